@@ -1,0 +1,1 @@
+//! GPS: NMEA codec, epoch assembly and quality gate.

@@ -1,0 +1,3 @@
+//! umbrad: the umbra positioning daemon as a library.
+
+pub mod gps;
