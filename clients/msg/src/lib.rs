@@ -1,1 +1,89 @@
-pub fn x(){}
+//! umbra's wire contract: what travels on the bus between `umbrad` and its clients.
+//!
+//! Every topic is one iceoryx2 publish-subscribe service named `umbra/v1/<topic>` with a paired
+//! event service of the same name, inside the iceoryx2 domain (file prefix) chosen by
+//! `[bus] domain`. Payloads are `#[repr(C)]`, fixed size and pointer free, with an explicit
+//! iceoryx2 type name so that any process (Rust, C, Python through ctypes) that lays out the same
+//! struct can read them. Enumerations travel as integer codes with named constants: a wrong
+//! discriminant read from shared memory must never be undefined behaviour. Unknown numbers are
+//! NaN (floats) or -1 (small signed integers); unknown times are [`UTC_UNKNOWN`] or 0 for
+//! monotonic times.
+//!
+//! This crate holds the data shapes and the client side ([`Client`], [`Subscription`]); the
+//! publishing side lives in the daemon.
+
+mod bus;
+mod payload;
+
+pub use bus::{
+    create_node, open_event, open_publish_subscribe, validate_domain, BusConfig, BusError, Client,
+    Subscription, Topic, DEFAULT_DOMAIN, DEFAULT_ROOT, MAX_NODES, MAX_SUBSCRIBERS,
+};
+pub use payload::*;
+
+/// Version of the payload layouts below. Bumped on any layout change; it is also part of every
+/// service name (`umbra/v1/...`) and type name (`umbra::v1::...`), so two incompatible versions
+/// never open each other's services.
+pub const SCHEMA_VERSION: u32 = 1;
+
+/// `utc_ns` value meaning "UTC time not known".
+pub const UTC_UNKNOWN: i64 = i64::MIN;
+
+/// Topic names (the last part of the service name).
+pub mod topic {
+    /// [`crate::GpsFix`]: every assembled receiver epoch, and a stale fix when the receiver is silent.
+    pub const GPS: &str = "gps";
+    /// [`crate::DeviceStatus`]: every configured device, its state and counters.
+    pub const DEVICES: &str = "devices";
+    /// Every topic the daemon publishes, in the order `umbractl status` shows them.
+    pub const ALL: &[&str] = &[GPS, DEVICES];
+}
+
+/// The iceoryx2 service name of a topic: `umbra/v1/<topic>`.
+pub fn service_name(topic: &str) -> String {
+    format!("umbra/v{SCHEMA_VERSION}/{topic}")
+}
+
+/// Writes `s` into a fixed byte field: truncated at a character boundary so it stays valid
+/// UTF-8, the rest zeroed (unused bytes in shared memory are always zero).
+pub fn set_fixed_str(dst: &mut [u8], s: &str) {
+    let mut end = s.len().min(dst.len());
+    while !s.is_char_boundary(end) {
+        end -= 1;
+    }
+    dst[..end].copy_from_slice(&s.as_bytes()[..end]);
+    dst[end..].fill(0);
+}
+
+/// Reads a fixed byte field written by [`set_fixed_str`]: up to the first NUL, invalid UTF-8
+/// replaced (the field comes from another process and is not trusted).
+pub fn fixed_str(src: &[u8]) -> std::borrow::Cow<'_, str> {
+    let end = src.iter().position(|&b| b == 0).unwrap_or(src.len());
+    String::from_utf8_lossy(&src[..end])
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn fixed_strings_truncate_on_char_boundaries_and_zero_the_rest() {
+        let mut field = [0xffu8; 6];
+        set_fixed_str(&mut field, "aé€x");
+        // "a" (1) + "é" (2) + "€" (3) = 6 bytes fit exactly; "x" is dropped.
+        assert_eq!(fixed_str(&field), "aé€");
+        set_fixed_str(&mut field, "ab€");
+        // "€" would end at byte 5, fits; one zero byte follows.
+        assert_eq!(&field[5..], &[0]);
+        assert_eq!(fixed_str(&field), "ab€");
+        set_fixed_str(&mut field, "abcde€");
+        assert_eq!(fixed_str(&field), "abcde");
+        assert_eq!(field[5], 0);
+    }
+
+    #[test]
+    fn service_names_carry_the_schema_version() {
+        assert_eq!(service_name(topic::GPS), "umbra/v1/gps");
+        assert_eq!(service_name(topic::DEVICES), "umbra/v1/devices");
+    }
+}

@@ -1,0 +1,427 @@
+//! The payload structs. Layouts are part of the contract: field order, sizes and offsets are
+//! pinned by tests below, and any change bumps [`crate::SCHEMA_VERSION`].
+
+use iceoryx2::prelude::ZeroCopySend;
+
+use crate::{SCHEMA_VERSION, UTC_UNKNOWN};
+
+/// The header every payload starts with.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("umbra::v1::Header")]
+pub struct Header {
+    /// [`SCHEMA_VERSION`] of the publisher.
+    pub schema_version: u32,
+    /// Reserved, zero.
+    pub reserved: u32,
+    /// Per-topic sequence number, starting at 1 for the first sample of a daemon run.
+    pub seq: u64,
+    /// CLOCK_MONOTONIC (ns) when the measurement's last byte arrived (or, for state that is
+    /// republished without new input, when the daemon decided it).
+    pub mono_ns: u64,
+    /// UTC time of validity in ns since the Unix epoch, [`UTC_UNKNOWN`] when not known.
+    pub utc_ns: i64,
+}
+
+impl Header {
+    /// A header for the given sequence number and times.
+    pub fn new(seq: u64, mono_ns: u64, utc_ns: i64) -> Self {
+        Self {
+            schema_version: SCHEMA_VERSION,
+            reserved: 0,
+            seq,
+            mono_ns,
+            utc_ns,
+        }
+    }
+}
+
+impl Default for Header {
+    fn default() -> Self {
+        Self::new(0, 0, UTC_UNKNOWN)
+    }
+}
+
+/// Fix mode as gpsd's TPV defines it.
+pub mod fix_mode {
+    /// Nothing seen from the receiver yet.
+    pub const NOT_SEEN: u8 = 0;
+    /// The receiver reports no fix.
+    pub const NO_FIX: u8 = 1;
+    /// Two-dimensional fix (no usable altitude).
+    pub const FIX_2D: u8 = 2;
+    /// Three-dimensional fix.
+    pub const FIX_3D: u8 = 3;
+
+    /// Human name of a mode code.
+    pub fn name(mode: u8) -> &'static str {
+        match mode {
+            NOT_SEEN => "not seen",
+            NO_FIX => "no fix",
+            FIX_2D => "2D",
+            FIX_3D => "3D",
+            _ => "invalid",
+        }
+    }
+}
+
+/// Why a fix is not usable for navigation ([`GpsFix::unusable_reason`]).
+pub mod reason {
+    /// The fix is usable.
+    pub const NONE: u16 = 0;
+    /// No sentence from the receiver yet.
+    pub const NO_DATA: u16 = 1;
+    /// The receiver has no 2D or 3D fix.
+    pub const NO_FIX: u16 = 2;
+    /// RMC status is not `A` (valid).
+    pub const RMC_INVALID: u16 = 3;
+    /// GGA quality not in the accepted set (invalid, dead reckoning, manual, simulator...).
+    pub const QUALITY: u16 = 4;
+    /// Fewer satellites used than `min_sats`.
+    pub const TOO_FEW_SATS: u16 = 5;
+    /// HDOP above `max_hdop`.
+    pub const HDOP_HIGH: u16 = 6;
+    /// Estimated horizontal error above `max_epe_h_m`.
+    pub const EPE_HIGH: u16 = 7;
+    /// The receiver has been silent for longer than `stale_timeout_s`.
+    pub const STALE: u16 = 8;
+    /// The receiver repeats its previous timestamp (frozen).
+    pub const FROZEN: u16 = 9;
+    /// All checks pass, but not yet for `settle_s` seconds.
+    pub const SETTLING: u16 = 10;
+
+    /// Machine name of a reason code, as `umbractl` prints it.
+    pub fn name(code: u16) -> &'static str {
+        match code {
+            NONE => "none",
+            NO_DATA => "no_data",
+            NO_FIX => "no_fix",
+            RMC_INVALID => "rmc_invalid",
+            QUALITY => "quality",
+            TOO_FEW_SATS => "too_few_sats",
+            HDOP_HIGH => "hdop_high",
+            EPE_HIGH => "epe_high",
+            STALE => "stale",
+            FROZEN => "frozen",
+            SETTLING => "settling",
+            _ => "unknown",
+        }
+    }
+}
+
+/// ROS `sensor_msgs/NavSatFix` covariance types ([`GpsFix::covariance_type`]).
+pub mod covariance_type {
+    /// No covariance known: the matrix is NaN. Never treat such a fix as perfect.
+    pub const UNKNOWN: u8 = 0;
+    /// Approximated from DOP and an assumed range error.
+    pub const APPROXIMATED: u8 = 1;
+    /// Diagonal known (from the receiver's own error estimates, e.g. GST).
+    pub const DIAGONAL_KNOWN: u8 = 2;
+    /// Full matrix known.
+    pub const KNOWN: u8 = 3;
+}
+
+/// One assembled, quality-assessed GPS receiver epoch. Published on topic `gps` when the epoch's
+/// last sentence arrives, and again (with `unusable_reason` = stale) while the receiver is silent.
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("umbra::v1::GpsFix")]
+pub struct GpsFix {
+    /// `header.mono_ns` is when this sample was decided: the arrival of the epoch's last
+    /// sentence, or the staleness deadline for a stale fix.
+    pub header: Header,
+    /// CLOCK_MONOTONIC (ns) of the epoch the position values come from; 0 if none yet. For a
+    /// stale fix, `header.mono_ns - fix_mono_ns` is the age of the values.
+    pub fix_mono_ns: u64,
+    /// Latitude, degrees, WGS84, north positive.
+    pub lat_deg: f64,
+    /// Longitude, degrees, WGS84, east positive.
+    pub lon_deg: f64,
+    /// Altitude above mean sea level (geoid), m.
+    pub alt_msl_m: f64,
+    /// Altitude above the WGS84 ellipsoid, m.
+    pub alt_hae_m: f64,
+    /// Speed over ground, m/s.
+    pub speed_mps: f64,
+    /// Course over ground, degrees true.
+    pub track_deg: f64,
+    /// Horizontal dilution of precision.
+    pub hdop: f64,
+    /// Vertical dilution of precision.
+    pub vdop: f64,
+    /// Position dilution of precision.
+    pub pdop: f64,
+    /// Estimated horizontal position error, m (1σ-equivalent radial, see the README).
+    pub epe_h_m: f64,
+    /// Estimated vertical position error, m.
+    pub epe_v_m: f64,
+    /// Heading of the vehicle (compass HDG corrected to true, or HDT), degrees true.
+    pub heading_true_deg: f64,
+    /// Magnetic heading (HDG with deviation applied), degrees magnetic.
+    pub heading_mag_deg: f64,
+    /// Magnetic variation, degrees, east positive.
+    pub magvar_deg: f64,
+    /// Position covariance in ENU, m², row-major (ROS convention); NaN when unknown.
+    pub position_covariance_m2: [f64; 9],
+    /// Satellites used in the solution, -1 unknown.
+    pub sats_used: i16,
+    /// Satellites in view (all constellations), -1 unknown.
+    pub sats_visible: i16,
+    /// A [`reason`] code; [`reason::NONE`] when usable.
+    pub unusable_reason: u16,
+    /// A [`fix_mode`] code.
+    pub mode: u8,
+    /// GGA quality indicator 0..=8, -1 unknown.
+    pub quality: i8,
+    /// 1 when the quality gate passes this fix for navigation, else 0.
+    pub usable: u8,
+    /// A [`covariance_type`] code.
+    pub covariance_type: u8,
+    /// Reserved, zero.
+    pub reserved: [u8; 6],
+}
+
+impl Default for GpsFix {
+    fn default() -> Self {
+        Self {
+            header: Header::default(),
+            fix_mono_ns: 0,
+            lat_deg: f64::NAN,
+            lon_deg: f64::NAN,
+            alt_msl_m: f64::NAN,
+            alt_hae_m: f64::NAN,
+            speed_mps: f64::NAN,
+            track_deg: f64::NAN,
+            hdop: f64::NAN,
+            vdop: f64::NAN,
+            pdop: f64::NAN,
+            epe_h_m: f64::NAN,
+            epe_v_m: f64::NAN,
+            heading_true_deg: f64::NAN,
+            heading_mag_deg: f64::NAN,
+            magvar_deg: f64::NAN,
+            position_covariance_m2: [f64::NAN; 9],
+            sats_used: -1,
+            sats_visible: -1,
+            unusable_reason: reason::NO_DATA,
+            mode: fix_mode::NOT_SEEN,
+            quality: -1,
+            usable: 0,
+            covariance_type: covariance_type::UNKNOWN,
+            reserved: [0; 6],
+        }
+    }
+}
+
+/// Device kinds ([`DeviceEntry::kind`]).
+pub mod device_kind {
+    /// A serial NMEA GPS receiver.
+    pub const GPS: u8 = 1;
+    /// A recorded NMEA log replayed in place of a receiver.
+    pub const GPS_REPLAY: u8 = 2;
+    /// A sonar rangefinder on its own serial port.
+    pub const SONAR: u8 = 3;
+    /// A microcontroller bridge timing chained sonars.
+    pub const SONAR_BRIDGE: u8 = 4;
+    /// A camera.
+    pub const CAMERA: u8 = 5;
+
+    /// Machine name of a kind code.
+    pub fn name(kind: u8) -> &'static str {
+        match kind {
+            GPS => "gps",
+            GPS_REPLAY => "gps-replay",
+            SONAR => "sonar",
+            SONAR_BRIDGE => "sonar-bridge",
+            CAMERA => "camera",
+            _ => "unknown",
+        }
+    }
+}
+
+/// Device states ([`DeviceEntry::state`]).
+pub mod device_state {
+    /// The device path does not exist (unplugged, not yet enumerated).
+    pub const ABSENT: u8 = 0;
+    /// Opened, nothing received yet.
+    pub const OPEN: u8 = 1;
+    /// Opened and delivering data.
+    pub const RECEIVING: u8 = 2;
+    /// Opened, but silent for longer than its staleness timeout.
+    pub const STALE: u8 = 3;
+    /// Exists but cannot be opened or read (permissions, busy, I/O error); see `last_error`.
+    pub const ERROR: u8 = 4;
+
+    /// Machine name of a state code.
+    pub fn name(state: u8) -> &'static str {
+        match state {
+            ABSENT => "absent",
+            OPEN => "open",
+            RECEIVING => "receiving",
+            STALE => "stale",
+            ERROR => "error",
+            _ => "unknown",
+        }
+    }
+}
+
+/// Capacity of [`DeviceEntry::name`].
+pub const DEVICE_NAME_LEN: usize = 32;
+/// Capacity of [`DeviceEntry::path`].
+pub const DEVICE_PATH_LEN: usize = 128;
+/// Capacity of [`DeviceEntry::last_error`].
+pub const DEVICE_ERROR_LEN: usize = 160;
+/// How many devices one [`DeviceStatus`] can carry.
+pub const MAX_DEVICES: usize = 16;
+
+/// One device's state and counters.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("umbra::v1::DeviceEntry")]
+pub struct DeviceEntry {
+    /// Bytes read from the device since the daemon started.
+    pub bytes: u64,
+    /// Sentences (or readings, or frames) that passed framing, checksum and parsing.
+    pub sentences_good: u64,
+    /// Sentences rejected for a missing or wrong checksum.
+    pub checksum_failures: u64,
+    /// Sentences rejected as malformed (framing, length, non-printable bytes, too few fields).
+    pub malformed: u64,
+    /// Valid sentences of types the daemon does not use (counted and skipped).
+    pub ignored: u64,
+    /// How many times the device was (re)opened after the first open.
+    pub reconnects: u64,
+    /// CLOCK_MONOTONIC (ns) of the last byte received; 0 never.
+    pub last_rx_mono_ns: u64,
+    /// CLOCK_MONOTONIC (ns) when the device entered its current state.
+    pub state_since_mono_ns: u64,
+    /// CLOCK_MONOTONIC (ns) of `last_error`; 0 never.
+    pub last_error_mono_ns: u64,
+    /// A [`device_kind`] code.
+    pub kind: u8,
+    /// A [`device_state`] code.
+    pub state: u8,
+    /// Reserved, zero.
+    pub reserved: [u8; 6],
+    /// Configured name (e.g. `gps`), UTF-8, NUL padded.
+    pub name: [u8; DEVICE_NAME_LEN],
+    /// Configured path (e.g. `/dev/serial/by-id/...`), UTF-8, NUL padded.
+    pub path: [u8; DEVICE_PATH_LEN],
+    /// The last error, e.g. `open /dev/ttyUSB0: No such file or directory`; empty when none.
+    pub last_error: [u8; DEVICE_ERROR_LEN],
+}
+
+impl Default for DeviceEntry {
+    fn default() -> Self {
+        Self {
+            bytes: 0,
+            sentences_good: 0,
+            checksum_failures: 0,
+            malformed: 0,
+            ignored: 0,
+            reconnects: 0,
+            last_rx_mono_ns: 0,
+            state_since_mono_ns: 0,
+            last_error_mono_ns: 0,
+            kind: 0,
+            state: device_state::ABSENT,
+            reserved: [0; 6],
+            name: [0; DEVICE_NAME_LEN],
+            path: [0; DEVICE_PATH_LEN],
+            last_error: [0; DEVICE_ERROR_LEN],
+        }
+    }
+}
+
+/// Every configured device, published on topic `devices` whenever one of them changes state
+/// and at least once a second while counters move.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("umbra::v1::DeviceStatus")]
+pub struct DeviceStatus {
+    /// Common header; `utc_ns` is unknown.
+    pub header: Header,
+    /// How many entries of `devices` are in use.
+    pub count: u32,
+    /// Reserved, zero.
+    pub reserved: u32,
+    /// The devices, in configuration order; entries past `count` are zeroed.
+    pub devices: [DeviceEntry; MAX_DEVICES],
+}
+
+impl Default for DeviceStatus {
+    fn default() -> Self {
+        Self {
+            header: Header::default(),
+            count: 0,
+            reserved: 0,
+            devices: [DeviceEntry::default(); MAX_DEVICES],
+        }
+    }
+}
+
+impl DeviceStatus {
+    /// The entries in use.
+    pub fn entries(&self) -> &[DeviceEntry] {
+        &self.devices[..(self.count as usize).min(MAX_DEVICES)]
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use core::mem::{align_of, offset_of, size_of};
+
+    // The layouts are read by other languages: pin them.
+    #[test]
+    fn header_layout() {
+        assert_eq!(size_of::<Header>(), 32);
+        assert_eq!(offset_of!(Header, seq), 8);
+        assert_eq!(offset_of!(Header, mono_ns), 16);
+        assert_eq!(offset_of!(Header, utc_ns), 24);
+    }
+
+    #[test]
+    fn gps_fix_layout() {
+        assert_eq!(align_of::<GpsFix>(), 8);
+        assert_eq!(offset_of!(GpsFix, fix_mono_ns), 32);
+        assert_eq!(offset_of!(GpsFix, lat_deg), 40);
+        assert_eq!(offset_of!(GpsFix, position_covariance_m2), 152);
+        assert_eq!(offset_of!(GpsFix, sats_used), 224);
+        assert_eq!(offset_of!(GpsFix, unusable_reason), 228);
+        assert_eq!(offset_of!(GpsFix, mode), 230);
+        assert_eq!(offset_of!(GpsFix, covariance_type), 233);
+        assert_eq!(size_of::<GpsFix>(), 240);
+    }
+
+    #[test]
+    fn device_layout() {
+        assert_eq!(offset_of!(DeviceEntry, kind), 72);
+        assert_eq!(offset_of!(DeviceEntry, name), 80);
+        assert_eq!(offset_of!(DeviceEntry, path), 112);
+        assert_eq!(offset_of!(DeviceEntry, last_error), 240);
+        assert_eq!(size_of::<DeviceEntry>(), 400);
+        assert_eq!(offset_of!(DeviceStatus, devices), 40);
+        assert_eq!(size_of::<DeviceStatus>(), 40 + 16 * 400);
+    }
+
+    #[test]
+    fn defaults_say_nothing_is_known() {
+        let fix = GpsFix::default();
+        assert!(fix.lat_deg.is_nan() && fix.hdop.is_nan());
+        assert_eq!(fix.usable, 0);
+        assert_eq!(fix.unusable_reason, reason::NO_DATA);
+        assert_eq!(fix.header.utc_ns, UTC_UNKNOWN);
+        assert_eq!(fix.header.schema_version, SCHEMA_VERSION);
+        assert!(fix.position_covariance_m2.iter().all(|v| v.is_nan()));
+    }
+
+    #[test]
+    fn code_names() {
+        assert_eq!(reason::name(reason::SETTLING), "settling");
+        assert_eq!(reason::name(999), "unknown");
+        assert_eq!(device_state::name(device_state::STALE), "stale");
+        assert_eq!(device_kind::name(device_kind::GPS_REPLAY), "gps-replay");
+        assert_eq!(fix_mode::name(fix_mode::FIX_3D), "3D");
+    }
+}
