@@ -1,3 +1,57 @@
-//! umbrad: the umbra positioning daemon as a library.
+//! umbrad, the umbra positioning daemon, as a library: `main.rs` parses arguments, sets up
+//! logging and signals, and calls [`run`]; tests call it in-process too.
+//!
+//! Shape: device tasks own their devices and send [`CoreEvent`]s over one channel to the core
+//! loop, which owns the fused state and the [`bus::Bus`] (iceoryx2 ports are not `Send`, so the
+//! core runs on the thread that calls [`run`]). One shutdown signal reaches every task.
 
+pub mod bus;
+pub mod config;
+mod core;
+pub mod device;
 pub mod gps;
+
+use std::future::Future;
+
+use thiserror::Error;
+use umbra_msg::DeviceEntry;
+
+pub use crate::config::Config;
+
+/// What device tasks tell the core.
+#[derive(Debug, Clone)]
+pub enum CoreEvent {
+    /// A receiver epoch was assembled.
+    GpsEpoch(gps::epoch::Fix),
+    /// The receiver produced no epoch for the staleness timeout; `now_ns` is when that was seen.
+    GpsSilent {
+        /// CLOCK_MONOTONIC of the deadline.
+        now_ns: u64,
+    },
+    /// A device's state or counters changed.
+    Device {
+        /// Its place in the `devices` topic.
+        index: usize,
+        /// Its new entry.
+        entry: DeviceEntry,
+    },
+}
+
+/// Why the daemon could not run.
+#[derive(Debug, Error)]
+pub enum RunError {
+    /// The bus could not be opened.
+    #[error("bus: {0}")]
+    Bus(#[from] bus::PublishError),
+}
+
+/// Runs the daemon until `shutdown` completes: opens the bus, starts every configured device
+/// task, runs the core loop, then stops the tasks and closes the bus (no iceoryx2 node is left
+/// behind). `ready` is called once the bus is up and every device task has started.
+pub async fn run(
+    config: Config,
+    shutdown: impl Future<Output = ()>,
+    ready: impl FnOnce(),
+) -> Result<(), RunError> {
+    core::run(config, shutdown, ready).await
+}

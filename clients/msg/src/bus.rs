@@ -35,15 +35,28 @@ pub const SUBSCRIBER_BUFFER: usize = 16;
 pub trait Topic: fmt::Debug + Copy + ZeroCopySend + 'static {
     /// The topic name (see [`crate::topic`]).
     const NAME: &'static str;
+    /// The payload's header.
+    fn header(&self) -> &crate::Header;
+    /// The payload's header, to stamp before publishing.
+    fn header_mut(&mut self) -> &mut crate::Header;
 }
 
-impl Topic for crate::GpsFix {
-    const NAME: &'static str = crate::topic::GPS;
+macro_rules! topic {
+    ($ty:ty, $name:expr) => {
+        impl Topic for $ty {
+            const NAME: &'static str = $name;
+            fn header(&self) -> &crate::Header {
+                &self.header
+            }
+            fn header_mut(&mut self) -> &mut crate::Header {
+                &mut self.header
+            }
+        }
+    };
 }
 
-impl Topic for crate::DeviceStatus {
-    const NAME: &'static str = crate::topic::DEVICES;
-}
+topic!(crate::GpsFix, crate::topic::GPS);
+topic!(crate::DeviceStatus, crate::topic::DEVICES);
 
 /// Where a daemon's bus lives: the `[bus]` section of its configuration.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -264,6 +277,13 @@ pub fn create_node(
     iceoryx_signals: bool,
 ) -> Result<Node<ipc::Service>, BusError> {
     let config = bus.iceoryx_config()?;
+    // iceoryx2 reports an unwritable root as an internal error; say what it is.
+    if bus.root.exists() && !writable_dir(&bus.root) {
+        return Err(BusError::Permission {
+            domain: bus.domain.clone(),
+            root: bus.root.clone(),
+        });
+    }
     let node_name =
         NodeName::new(name).map_err(|e| BusError::Iceoryx(format!("node name {name:?}: {e:?}")))?;
     let mode = if iceoryx_signals {
@@ -287,6 +307,16 @@ pub fn create_node(
                 bus.root.display()
             )),
         })
+}
+
+/// Whether this process may create entries in `dir` (write and search permission).
+fn writable_dir(dir: &std::path::Path) -> bool {
+    use std::os::unix::ffi::OsStrExt;
+    let Ok(path) = std::ffi::CString::new(dir.as_os_str().as_bytes()) else {
+        return false;
+    };
+    // SAFETY: access reads a NUL-terminated path we own.
+    unsafe { libc::access(path.as_ptr(), libc::W_OK | libc::X_OK) == 0 }
 }
 
 /// A client's connection to a daemon's bus.

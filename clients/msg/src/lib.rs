@@ -44,6 +44,19 @@ pub fn service_name(topic: &str) -> String {
     format!("umbra/v{SCHEMA_VERSION}/{topic}")
 }
 
+/// CLOCK_MONOTONIC now, in ns: the time base of every `mono_ns` field on the bus (the same clock
+/// in every process of the machine).
+pub fn mono_now_ns() -> u64 {
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: clock_gettime writes into the timespec we own; CLOCK_MONOTONIC always exists on
+    // Linux, so the call cannot fail with valid arguments.
+    unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
+    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
+}
+
 /// Writes `s` into a fixed byte field: truncated at a character boundary so it stays valid
 /// UTF-8, the rest zeroed (unused bytes in shared memory are always zero).
 pub fn set_fixed_str(dst: &mut [u8], s: &str) {
@@ -79,6 +92,13 @@ mod tests {
         set_fixed_str(&mut field, "abcde€");
         assert_eq!(fixed_str(&field), "abcde");
         assert_eq!(field[5], 0);
+    }
+
+    #[test]
+    fn monotonic_clock_moves_forward() {
+        let a = mono_now_ns();
+        let b = mono_now_ns();
+        assert!(a > 0 && b >= a);
     }
 
     #[test]

@@ -1,0 +1,518 @@
+//! The daemon's configuration: the TOML schema, its defaults, validation, and errors that name
+//! the file, line, column and key.
+//!
+//! Strict by design: unknown keys are errors, every value is checked before the daemon starts,
+//! and relative paths are resolved against the configuration file's directory, never against the
+//! working directory. `config/umbrad.toml` is the reference file; a test keeps it equal to the
+//! defaults here.
+
+use std::fmt;
+use std::ops::Range;
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+
+use crate::gps::gate::GateConfig;
+
+/// The whole configuration file.
+#[derive(Debug, Clone, PartialEq, Default, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct Config {
+    /// `[bus]`: where the daemon publishes.
+    #[serde(default)]
+    pub bus: BusSection,
+    /// `[log]`: what the daemon logs and how.
+    #[serde(default)]
+    pub log: LogSection,
+    /// `[gps]`: the GPS receiver, or a replayed log. Absent: no GPS.
+    #[serde(default)]
+    pub gps: Option<GpsSection>,
+}
+
+/// `[bus]`.
+#[derive(Debug, Clone, PartialEq, Deserialize, Serialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct BusSection {
+    /// The iceoryx2 domain (file prefix); clients must use the same one.
+    pub domain: String,
+    /// iceoryx2's root directory (management files; payloads live in /dev/shm).
+    pub root: PathBuf,
+    /// How often the daemon refreshes its publishers' connections, ms: a newly started
+    /// subscriber gets the current state of every topic within this time.
+    pub refresh_ms: u64,
+}
+
+impl Default for BusSection {
+    fn default() -> Self {
+        Self {
+            domain: umbra_msg::DEFAULT_DOMAIN.to_string(),
+            root: PathBuf::from(umbra_msg::DEFAULT_ROOT),
+            refresh_ms: 25,
+        }
+    }
+}
+
+impl BusSection {
+    /// The bus settings clients and the daemon share.
+    pub fn bus_config(&self) -> umbra_msg::BusConfig {
+        umbra_msg::BusConfig {
+            domain: self.domain.clone(),
+            root: self.root.clone(),
+        }
+    }
+}
+
+/// `[log]`.
+#[derive(Debug, Clone, PartialEq, Deserialize, Serialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct LogSection {
+    /// A tracing filter: `error`, `warn`, `info`, `debug`, `trace`, or directives such as
+    /// `info,umbrad::gps=debug`. The `RUST_LOG` environment variable overrides it.
+    pub level: String,
+    /// `text` (human, for a terminal or the journal) or `json` (one object per line).
+    pub format: LogFormat,
+}
+
+impl Default for LogSection {
+    fn default() -> Self {
+        Self {
+            level: "info".to_string(),
+            format: LogFormat::Text,
+        }
+    }
+}
+
+/// Log line format.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum LogFormat {
+    /// Human-readable lines.
+    Text,
+    /// One JSON object per line.
+    Json,
+}
+
+/// `[gps]`.
+#[derive(Debug, Clone, PartialEq, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct GpsSection {
+    /// Name shown on the `devices` topic.
+    #[serde(default = "default_gps_name")]
+    pub name: String,
+    /// Serial port of the receiver; prefer a stable path (`/dev/serial/by-id/...`, `/dev/umbra/gps`).
+    #[serde(default)]
+    pub device: Option<PathBuf>,
+    /// An NMEA log to replay instead of a receiver (demos, tests). Exclusive with `device`.
+    #[serde(default)]
+    pub replay: Option<PathBuf>,
+    /// Baud rate of the serial port (8N1).
+    #[serde(default = "default_baud")]
+    pub baud: u32,
+    /// First reconnect delay after the device fails or vanishes, s.
+    #[serde(default = "default_reconnect_min_s")]
+    pub reconnect_min_s: f64,
+    /// Longest reconnect delay (the delay doubles up to this), s.
+    #[serde(default = "default_reconnect_max_s")]
+    pub reconnect_max_s: f64,
+    /// Replay speed factor (2.0 = twice as fast as recorded).
+    #[serde(default = "default_replay_speed")]
+    pub replay_speed: f64,
+    /// Start the replay again at its end.
+    #[serde(default = "default_true")]
+    pub replay_loop: bool,
+    /// `[gps.gate]`: when a fix is usable for navigation.
+    #[serde(default)]
+    pub gate: GateConfig,
+}
+
+/// The receiver's path in the reference configuration (the udev rules shipped with umbra
+/// create it).
+pub const DEFAULT_GPS_DEVICE: &str = "/dev/umbra/gps";
+
+fn default_gps_name() -> String {
+    "gps".to_string()
+}
+fn default_baud() -> u32 {
+    4800
+}
+fn default_reconnect_min_s() -> f64 {
+    0.25
+}
+fn default_reconnect_max_s() -> f64 {
+    5.0
+}
+fn default_replay_speed() -> f64 {
+    1.0
+}
+fn default_true() -> bool {
+    true
+}
+
+/// Where GPS sentences come from.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum GpsSource {
+    /// A serial receiver at this path.
+    Serial(PathBuf),
+    /// A recorded NMEA log.
+    Replay(PathBuf),
+}
+
+impl GpsSection {
+    /// The source. Validation guarantees exactly one of `device` and `replay`; a replay wins
+    /// should both be set in a section built by code.
+    pub fn source(&self) -> GpsSource {
+        match (&self.replay, &self.device) {
+            (Some(file), _) => GpsSource::Replay(file.clone()),
+            (None, Some(dev)) => GpsSource::Serial(dev.clone()),
+            (None, None) => GpsSource::Serial(PathBuf::from(DEFAULT_GPS_DEVICE)),
+        }
+    }
+
+    /// A receiver on `device` with every other setting at its default.
+    pub fn with_device(device: impl Into<PathBuf>) -> Self {
+        Self {
+            name: default_gps_name(),
+            device: Some(device.into()),
+            replay: None,
+            baud: default_baud(),
+            reconnect_min_s: default_reconnect_min_s(),
+            reconnect_max_s: default_reconnect_max_s(),
+            replay_speed: default_replay_speed(),
+            replay_loop: true,
+            gate: GateConfig::default(),
+        }
+    }
+}
+
+/// Baud rates a serial GPS is run at.
+const BAUD_RATES: &[u32] = &[
+    1200, 2400, 4800, 9600, 19200, 38400, 57600, 115200, 230400, 460800, 921600,
+];
+
+/// A configuration error, located in its file.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ConfigError {
+    /// The file.
+    pub file: PathBuf,
+    /// 1-based line and column, when the error has a place in the file.
+    pub position: Option<(usize, usize)>,
+    /// What is wrong, naming the key.
+    pub message: String,
+}
+
+impl fmt::Display for ConfigError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self.position {
+            Some((line, col)) => {
+                write!(f, "{}:{line}:{col}: {}", self.file.display(), self.message)
+            }
+            None => write!(f, "{}: {}", self.file.display(), self.message),
+        }
+    }
+}
+
+impl std::error::Error for ConfigError {}
+
+/// A value that failed validation: its key path (e.g. `["gps", "gate", "max_hdop"]`) and why.
+struct Invalid {
+    key: Vec<String>,
+    message: String,
+}
+
+fn invalid(key: &[&str], message: impl Into<String>) -> Invalid {
+    Invalid {
+        key: key.iter().map(|s| s.to_string()).collect(),
+        message: message.into(),
+    }
+}
+
+impl Config {
+    /// Reads, parses and validates a configuration file.
+    pub fn load(path: &Path) -> Result<Config, ConfigError> {
+        let source = std::fs::read_to_string(path).map_err(|e| ConfigError {
+            file: path.to_path_buf(),
+            position: None,
+            message: format!("cannot read: {e}"),
+        })?;
+        // Relative paths in the file are relative to the file, wherever the daemon was started.
+        let absolute = std::path::absolute(path).unwrap_or_else(|_| path.to_path_buf());
+        let base = absolute.parent().unwrap_or(Path::new("/"));
+        Self::parse(&source, path, base)
+    }
+
+    /// Parses and validates configuration text; `file` names it in errors, and relative paths
+    /// in it are resolved against `base`.
+    pub fn parse(source: &str, file: &Path, base: &Path) -> Result<Config, ConfigError> {
+        let mut config: Config = toml::from_str(source).map_err(|e| ConfigError {
+            file: file.to_path_buf(),
+            position: e.span().map(|span| line_col(source, span.start)),
+            message: e.message().trim().to_string(),
+        })?;
+        config.validate().map_err(|bad| {
+            let key = bad.key.join(".");
+            ConfigError {
+                file: file.to_path_buf(),
+                position: locate(source, &bad.key).map(|span| line_col(source, span.start)),
+                message: format!("{key}: {}", bad.message),
+            }
+        })?;
+        config.resolve_paths(base);
+        Ok(config)
+    }
+
+    fn resolve_paths(&mut self, base: &Path) {
+        if let Some(gps) = &mut self.gps {
+            for path in [&mut gps.device, &mut gps.replay].into_iter().flatten() {
+                if path.is_relative() {
+                    *path = base.join(&*path);
+                }
+            }
+        }
+    }
+
+    fn validate(&self) -> Result<(), Invalid> {
+        self.bus
+            .bus_config()
+            .validate()
+            .map_err(|m| invalid(&["bus"], m))?;
+        if !(1..=10_000).contains(&self.bus.refresh_ms) {
+            return Err(invalid(
+                &["bus", "refresh_ms"],
+                "must be between 1 and 10000 ms",
+            ));
+        }
+        if let Err(e) = tracing_subscriber::EnvFilter::try_new(&self.log.level) {
+            return Err(invalid(
+                &["log", "level"],
+                format!("not a log filter ({e}); use error, warn, info, debug or trace"),
+            ));
+        }
+        if let Some(gps) = &self.gps {
+            gps.validate()?;
+        }
+        Ok(())
+    }
+}
+
+impl GpsSection {
+    fn validate(&self) -> Result<(), Invalid> {
+        match (&self.device, &self.replay) {
+            (None, None) => {
+                return Err(invalid(
+                    &["gps"],
+                    "missing key `device` (the receiver's serial port) or `replay` (an NMEA log)",
+                ))
+            }
+            (Some(_), Some(_)) => {
+                return Err(invalid(
+                    &["gps", "replay"],
+                    "`device` and `replay` exclude each other: set one",
+                ))
+            }
+            _ => {}
+        }
+        for (key, path) in [("device", &self.device), ("replay", &self.replay)] {
+            if let Some(p) = path {
+                if p.as_os_str().is_empty() {
+                    return Err(invalid(&["gps", key], "must not be empty"));
+                }
+                if p.as_os_str().len() > umbra_msg::DEVICE_PATH_LEN - 1 {
+                    return Err(invalid(
+                        &["gps", key],
+                        format!("longer than {} bytes", umbra_msg::DEVICE_PATH_LEN - 1),
+                    ));
+                }
+            }
+        }
+        if self.name.is_empty() || self.name.len() >= umbra_msg::DEVICE_NAME_LEN {
+            return Err(invalid(
+                &["gps", "name"],
+                format!("must be 1 to {} bytes", umbra_msg::DEVICE_NAME_LEN - 1),
+            ));
+        }
+        if !BAUD_RATES.contains(&self.baud) {
+            return Err(invalid(
+                &["gps", "baud"],
+                format!(
+                    "{} is not a serial baud rate; use one of {BAUD_RATES:?}",
+                    self.baud
+                ),
+            ));
+        }
+        if !(self.reconnect_min_s > 0.0 && self.reconnect_min_s <= 60.0) {
+            return Err(invalid(
+                &["gps", "reconnect_min_s"],
+                "must be > 0 and at most 60 s",
+            ));
+        }
+        if !(self.reconnect_max_s >= self.reconnect_min_s && self.reconnect_max_s <= 600.0) {
+            return Err(invalid(
+                &["gps", "reconnect_max_s"],
+                "must be at least reconnect_min_s and at most 600 s",
+            ));
+        }
+        if !(self.replay_speed > 0.0 && self.replay_speed <= 1000.0) {
+            return Err(invalid(
+                &["gps", "replay_speed"],
+                "must be > 0 and at most 1000",
+            ));
+        }
+        self.gate
+            .validate()
+            .map_err(|(key, message)| invalid(&["gps", "gate", key], message))
+    }
+}
+
+/// 1-based line and column (in characters) of a byte offset.
+fn line_col(source: &str, offset: usize) -> (usize, usize) {
+    let offset = offset.min(source.len());
+    let before = &source[..offset];
+    let line = before.matches('\n').count() + 1;
+    let line_start = before.rfind('\n').map_or(0, |i| i + 1);
+    let col = source[line_start..offset].chars().count() + 1;
+    (line, col)
+}
+
+/// The span of the value at `key` in the document, or of the deepest table on the way that
+/// exists (so that "missing key" errors point at the table that lacks it).
+fn locate(source: &str, key: &[String]) -> Option<Range<usize>> {
+    use toml::de::{DeTable, DeValue};
+    let doc = DeTable::parse(source).ok()?;
+    let mut table = doc.get_ref();
+    let mut found: Option<Range<usize>> = None;
+    for (depth, part) in key.iter().enumerate() {
+        let Some((k, v)) = table.iter().find(|(k, _)| k.get_ref().as_ref() == part) else {
+            break;
+        };
+        // A key's position is more useful than its value's for tables (`[gps]` header).
+        found = Some(if depth + 1 == key.len() {
+            v.span()
+        } else {
+            k.span()
+        });
+        match v.get_ref() {
+            DeValue::Table(t) => table = t,
+            _ => break,
+        }
+    }
+    found
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn parse(src: &str) -> Result<Config, ConfigError> {
+        Config::parse(src, Path::new("t.toml"), Path::new("/etc/umbra"))
+    }
+
+    #[test]
+    fn empty_file_is_all_defaults() {
+        assert_eq!(parse("").unwrap(), Config::default());
+    }
+
+    #[test]
+    fn unknown_key_is_located() {
+        let e = parse("[bus]\ndomain = \"x\"\ndomian = \"y\"\n").unwrap_err();
+        assert_eq!(e.position, Some((3, 1)), "{e}");
+        assert!(e.message.contains("unknown field `domian`"), "{e}");
+        assert!(e.to_string().starts_with("t.toml:3:1: "), "{e}");
+    }
+
+    #[test]
+    fn wrong_type_is_located() {
+        let e = parse("[gps]\ndevice = \"/dev/ttyUSB0\"\nbaud = \"fast\"\n").unwrap_err();
+        assert_eq!(e.position, Some((3, 8)), "{e}");
+        assert!(e.message.contains("invalid type"), "{e}");
+    }
+
+    #[test]
+    fn missing_device_points_at_the_gps_table() {
+        let e = parse("[bus]\n\n[gps]\nbaud = 9600\n").unwrap_err();
+        assert_eq!(e.position, Some((3, 1)), "{e}");
+        assert!(e.message.starts_with("gps: missing key `device`"), "{e}");
+    }
+
+    #[test]
+    fn invalid_values_are_located_by_key() {
+        let e = parse("[gps]\ndevice = \"/dev/x\"\nbaud = 4801\n").unwrap_err();
+        assert_eq!(e.position, Some((3, 8)), "{e}");
+        assert!(e.message.starts_with("gps.baud: 4801 is not"), "{e}");
+
+        let e = parse("[bus]\ndomain = \"a/b\"\n").unwrap_err();
+        assert!(e.message.contains("contains '/'"), "{e}");
+
+        let e = parse("[log]\nlevel = \"info,,=x[\"\n").unwrap_err();
+        assert!(e.message.starts_with("log.level:"), "{e}");
+        assert_eq!(e.position, Some((2, 9)), "{e}");
+
+        let e = parse("[gps]\ndevice = \"/dev/x\"\nreplay = \"a.log\"\n").unwrap_err();
+        assert!(e.message.contains("exclude each other"), "{e}");
+        assert_eq!(e.position, Some((3, 10)), "{e}");
+    }
+
+    #[test]
+    fn relative_paths_resolve_against_the_config_directory() {
+        let c = parse("[gps]\nreplay = \"logs/a.log\"\n").unwrap();
+        let gps = c.gps.unwrap();
+        assert_eq!(gps.replay, Some(PathBuf::from("/etc/umbra/logs/a.log")));
+        assert_eq!(gps.device, None);
+        assert_eq!(gps.baud, 4800);
+    }
+
+    #[test]
+    fn reference_file_equals_the_defaults() {
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../config");
+        let c = Config::load(&dir.join("umbrad.toml")).unwrap();
+        assert_eq!(c.bus, BusSection::default());
+        assert_eq!(c.log, LogSection::default());
+        assert_eq!(c.gps, Some(GpsSection::with_device(DEFAULT_GPS_DEVICE)));
+        // Every key of every section is spelled out in the file (none left to a default).
+        let text = std::fs::read_to_string(dir.join("umbrad.toml")).unwrap();
+        let defaults = Config {
+            gps: Some(GpsSection::with_device(DEFAULT_GPS_DEVICE)),
+            ..Config::default()
+        };
+        let table = toml::Table::try_from(&defaults).unwrap();
+        for (section, value) in &table {
+            let keys = keys_of(value, section);
+            for key in keys {
+                let leaf = key.rsplit('.').next().unwrap();
+                assert!(
+                    text.lines()
+                        .any(|l| l.trim_start().starts_with(&format!("{leaf} = "))),
+                    "config/umbrad.toml does not document {key}"
+                );
+            }
+        }
+    }
+
+    fn keys_of(value: &toml::Value, prefix: &str) -> Vec<String> {
+        match value {
+            toml::Value::Table(t) => t
+                .iter()
+                .flat_map(|(k, v)| keys_of(v, &format!("{prefix}.{k}")))
+                .collect(),
+            _ => vec![prefix.to_string()],
+        }
+    }
+
+    #[test]
+    fn demo_config_replays_a_shipped_log() {
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../config");
+        let c = Config::load(&dir.join("demo.toml")).unwrap();
+        let GpsSource::Replay(file) = c.gps.unwrap().source() else {
+            panic!("demo must replay");
+        };
+        assert!(file.is_file(), "{} missing", file.display());
+        assert_eq!(c.bus.domain, "umbra-demo");
+    }
+
+    #[test]
+    fn line_col_counts_characters() {
+        let src = "a\néé = 1\n";
+        assert_eq!(line_col(src, 0), (1, 1));
+        assert_eq!(line_col(src, 2), (2, 1));
+        assert_eq!(line_col(src, 6), (2, 3));
+    }
+}

@@ -1,0 +1,295 @@
+//! Serial devices: opening a port exclusively, telling when its path has gone or now names
+//! another tty, reconnect backoff, and the device's status as the `devices` topic shows it.
+//!
+//! A device task owns one [`DeviceTracker`] and reports through it; the core republishes the
+//! reports. Nothing here decodes bytes.
+
+use std::io;
+use std::os::unix::fs::MetadataExt;
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+use tokio::sync::mpsc;
+use tokio_serial::{DataBits, FlowControl, Parity, SerialPortBuilderExt, SerialStream, StopBits};
+use umbra_msg::{device_state, set_fixed_str, DeviceEntry};
+
+use crate::CoreEvent;
+
+/// Counter-only reports are sent at most this often; state changes go out at once.
+const REPORT_INTERVAL_NS: u64 = 1_000_000_000;
+
+/// A device's state and counters, and the channel its reports go to.
+#[derive(Debug)]
+pub struct DeviceTracker {
+    index: usize,
+    entry: DeviceEntry,
+    events: mpsc::UnboundedSender<CoreEvent>,
+    last_report_ns: u64,
+    dirty: bool,
+}
+
+impl DeviceTracker {
+    /// A tracker for device number `index` (its place in the `devices` topic).
+    pub fn new(
+        index: usize,
+        name: &str,
+        kind: u8,
+        path: &Path,
+        events: mpsc::UnboundedSender<CoreEvent>,
+    ) -> Self {
+        let mut entry = DeviceEntry {
+            kind,
+            state: device_state::ABSENT,
+            ..DeviceEntry::default()
+        };
+        set_fixed_str(&mut entry.name, name);
+        set_fixed_str(&mut entry.path, &path.to_string_lossy());
+        Self {
+            index,
+            entry,
+            events,
+            last_report_ns: 0,
+            dirty: true,
+        }
+    }
+
+    /// The current entry.
+    pub fn entry(&self) -> &DeviceEntry {
+        &self.entry
+    }
+
+    /// The current state code.
+    pub fn state(&self) -> u8 {
+        self.entry.state
+    }
+
+    /// Moves to `state` (reported at once if it changed).
+    pub fn set_state(&mut self, state: u8, now_ns: u64) {
+        if self.entry.state != state {
+            self.entry.state = state;
+            self.entry.state_since_mono_ns = now_ns;
+            self.send(now_ns);
+        }
+    }
+
+    /// Records an error and moves to `state` (reported at once).
+    pub fn fail(&mut self, state: u8, error: &str, now_ns: u64) {
+        set_fixed_str(&mut self.entry.last_error, error);
+        self.entry.last_error_mono_ns = now_ns;
+        self.entry.state = state;
+        self.entry.state_since_mono_ns = now_ns;
+        self.send(now_ns);
+    }
+
+    /// Counts a reopen after the first open.
+    pub fn count_reconnect(&mut self) {
+        self.entry.reconnects += 1;
+        self.dirty = true;
+    }
+
+    /// Lets the caller update the counters (bytes, sentences, ...).
+    pub fn counters(&mut self) -> &mut DeviceEntry {
+        self.dirty = true;
+        &mut self.entry
+    }
+
+    /// Sends a report if counters moved and the last report is older than a second.
+    pub fn report_if_due(&mut self, now_ns: u64) {
+        if self.dirty && now_ns.saturating_sub(self.last_report_ns) >= REPORT_INTERVAL_NS {
+            self.send(now_ns);
+        }
+    }
+
+    fn send(&mut self, now_ns: u64) {
+        self.last_report_ns = now_ns;
+        self.dirty = false;
+        // The core only goes away at shutdown, when losing a report does not matter.
+        let _ = self.events.send(CoreEvent::Device {
+            index: self.index,
+            entry: self.entry,
+        });
+    }
+}
+
+/// Doubling reconnect delay between a floor and a ceiling.
+#[derive(Debug, Clone)]
+pub struct Backoff {
+    min: Duration,
+    max: Duration,
+    next: Duration,
+}
+
+impl Backoff {
+    /// Starts at `min`, doubles up to `max`.
+    pub fn new(min: Duration, max: Duration) -> Self {
+        Self {
+            min,
+            max,
+            next: min,
+        }
+    }
+
+    /// The delay before the next attempt; each call doubles the one after.
+    pub fn next_delay(&mut self) -> Duration {
+        let d = self.next;
+        self.next = (self.next * 2).min(self.max);
+        d
+    }
+
+    /// After a success: the next failure waits `min` again.
+    pub fn reset(&mut self) {
+        self.next = self.min;
+    }
+}
+
+/// Which file a path leads to (after following symlinks): a stable name such as
+/// `/dev/serial/by-id/...` can be re-pointed at a new tty when a USB device comes back.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct DeviceIdentity {
+    dev: u64,
+    ino: u64,
+    rdev: u64,
+}
+
+impl DeviceIdentity {
+    /// Follows `path` to its device node. (`stat` on a device node is a quick syscall that does
+    /// not touch the device, fine to call from an async task once a second.)
+    pub fn of(path: &Path) -> io::Result<Self> {
+        let m = std::fs::metadata(path)?;
+        Ok(Self {
+            dev: m.dev(),
+            ino: m.ino(),
+            rdev: m.rdev(),
+        })
+    }
+}
+
+/// An open serial port and what its path led to when it was opened.
+pub struct OpenPort {
+    /// The port.
+    pub stream: SerialStream,
+    /// The identity of the device node opened.
+    pub identity: DeviceIdentity,
+    /// The path as configured.
+    pub path: PathBuf,
+}
+
+/// Opens a serial port exclusively (TIOCEXCL and flock: a second opener is refused) at `baud`
+/// 8N1, no flow control.
+pub fn open_serial(path: &Path, baud: u32) -> Result<OpenPort, OpenError> {
+    let identity = DeviceIdentity::of(path).map_err(|e| OpenError::from_io(path, e))?;
+    let stream = tokio_serial::new(path.to_string_lossy(), baud)
+        .data_bits(DataBits::Eight)
+        .parity(Parity::None)
+        .stop_bits(StopBits::One)
+        .flow_control(FlowControl::None)
+        .timeout(Duration::from_millis(0))
+        .open_native_async()
+        .map_err(|e| OpenError::from_serial(path, e))?;
+    Ok(OpenPort {
+        stream,
+        identity,
+        path: path.to_path_buf(),
+    })
+}
+
+/// Why a device could not be opened.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct OpenError {
+    /// `ABSENT` when the path does not exist, `ERROR` otherwise.
+    pub state: u8,
+    /// The message for `last_error`.
+    pub message: String,
+}
+
+impl OpenError {
+    fn from_io(path: &Path, e: io::Error) -> Self {
+        let state = if e.kind() == io::ErrorKind::NotFound {
+            device_state::ABSENT
+        } else {
+            device_state::ERROR
+        };
+        Self {
+            state,
+            message: format!("open {}: {e}", path.display()),
+        }
+    }
+
+    fn from_serial(path: &Path, e: tokio_serial::Error) -> Self {
+        let state = match e.kind() {
+            tokio_serial::ErrorKind::NoDevice => device_state::ABSENT,
+            tokio_serial::ErrorKind::Io(io::ErrorKind::NotFound) => device_state::ABSENT,
+            _ => device_state::ERROR,
+        };
+        Self {
+            state,
+            message: format!("open {}: {}", path.display(), e.description),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn backoff_doubles_to_the_ceiling_and_resets() {
+        let mut b = Backoff::new(Duration::from_millis(250), Duration::from_secs(1));
+        let delays: Vec<_> = (0..4).map(|_| b.next_delay().as_millis()).collect();
+        assert_eq!(delays, [250, 500, 1000, 1000]);
+        b.reset();
+        assert_eq!(b.next_delay().as_millis(), 250);
+    }
+
+    #[test]
+    fn missing_path_is_absent_not_error() {
+        let e = open_serial(Path::new("/nonexistent/umbra-test-tty"), 4800)
+            .err()
+            .map(|e| (e.state, e.message));
+        let (state, message) = e.unwrap_or_default();
+        assert_eq!(state, device_state::ABSENT);
+        assert!(message.contains("/nonexistent/umbra-test-tty"), "{message}");
+    }
+
+    #[test]
+    fn a_file_that_is_not_a_tty_is_an_error() {
+        let dir = std::env::temp_dir().join(format!("umbra-dev-test-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let file = dir.join("plain");
+        std::fs::write(&file, b"x").unwrap();
+        let e = open_serial(&file, 4800).err().map(|e| e.state);
+        assert_eq!(e, Some(device_state::ERROR));
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[tokio::test]
+    async fn tracker_reports_state_changes_at_once_and_counters_once_a_second() {
+        let (tx, mut rx) = mpsc::unbounded_channel();
+        let mut t = DeviceTracker::new(3, "gps", 1, Path::new("/dev/x"), tx);
+        t.set_state(device_state::OPEN, 10);
+        let Some(CoreEvent::Device { index, entry }) = rx.recv().await else {
+            panic!("no report");
+        };
+        assert_eq!(
+            (index, entry.state, entry.state_since_mono_ns),
+            (3, device_state::OPEN, 10)
+        );
+        t.counters().bytes += 5;
+        t.report_if_due(20);
+        assert!(
+            rx.try_recv().is_err(),
+            "counter report within a second of the last one"
+        );
+        t.report_if_due(10 + REPORT_INTERVAL_NS);
+        let Ok(CoreEvent::Device { entry, .. }) = rx.try_recv() else {
+            panic!("no counter report");
+        };
+        assert_eq!(entry.bytes, 5);
+        t.fail(device_state::ABSENT, "gone", 5_000_000_000);
+        let Ok(CoreEvent::Device { entry, .. }) = rx.try_recv() else {
+            panic!("no failure report");
+        };
+        assert_eq!(umbra_msg::fixed_str(&entry.last_error), "gone");
+        assert_eq!(entry.state, device_state::ABSENT);
+    }
+}
