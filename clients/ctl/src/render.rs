@@ -1,0 +1,645 @@
+//! How samples are printed: one JSON object per line, or aligned text for people.
+//!
+//! Pure: values in, strings out. No I/O and no clock: the caller passes "now" (CLOCK_MONOTONIC,
+//! ns) where an age is shown, so every output here is pinned by tests. Unknown values (NaN
+//! floats, -1 counts) are `null` in JSON and `-` in text. Strings from the bus come from another
+//! process: JSON escapes them, the text format shows control characters escaped so that a device
+//! path or error message can never drive the terminal.
+
+use serde_json::{Map, Value};
+use umbra_msg::{
+    device_kind, device_state, fix_mode, fixed_str, reason, topic, DeviceEntry, DeviceStatus,
+    GpsFix, UTC_UNKNOWN,
+};
+
+/// Output format (`--format`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Format {
+    /// Aligned text for people.
+    Human,
+    /// One JSON object per line, always with "topic".
+    Json,
+}
+
+/// A payload that can be printed in either format.
+pub trait Render {
+    /// The payload as one line of JSON, or as text (which may span several lines).
+    fn render(&self, format: Format, now_mono_ns: u64) -> String;
+}
+
+impl Render for GpsFix {
+    fn render(&self, format: Format, now_mono_ns: u64) -> String {
+        match format {
+            Format::Human => render_gps_human(self, now_mono_ns),
+            Format::Json => render_gps_json(self),
+        }
+    }
+}
+
+impl Render for DeviceStatus {
+    fn render(&self, format: Format, now_mono_ns: u64) -> String {
+        match format {
+            Format::Human => render_devices_human(self, now_mono_ns),
+            Format::Json => render_devices_json(self),
+        }
+    }
+}
+
+/// A `gps` sample as one JSON object; keys in the documented order.
+pub fn render_gps_json(fix: &GpsFix) -> String {
+    let mut o = Map::new();
+    o.insert("topic".into(), topic::GPS.into());
+    o.insert("seq".into(), fix.header.seq.into());
+    o.insert("mono_ns".into(), fix.header.mono_ns.into());
+    o.insert(
+        "time".into(),
+        iso8601_utc_ms(fix.header.utc_ns).map_or(Value::Null, Value::String),
+    );
+    o.insert("mode".into(), fix.mode.into());
+    o.insert("quality".into(), count(fix.quality.into()));
+    o.insert("lat".into(), number(fix.lat_deg));
+    o.insert("lon".into(), number(fix.lon_deg));
+    o.insert("alt_msl_m".into(), number(fix.alt_msl_m));
+    o.insert("alt_hae_m".into(), number(fix.alt_hae_m));
+    o.insert("speed_mps".into(), number(fix.speed_mps));
+    o.insert("track_deg".into(), number(fix.track_deg));
+    o.insert("sats_used".into(), count(fix.sats_used.into()));
+    o.insert("sats_visible".into(), count(fix.sats_visible.into()));
+    o.insert("hdop".into(), number(fix.hdop));
+    o.insert("vdop".into(), number(fix.vdop));
+    o.insert("pdop".into(), number(fix.pdop));
+    o.insert("epe_h_m".into(), number(fix.epe_h_m));
+    o.insert("heading_true_deg".into(), number(fix.heading_true_deg));
+    o.insert("usable".into(), (fix.usable != 0).into());
+    o.insert(
+        "unusable_reason".into(),
+        match fix.unusable_reason {
+            reason::NONE => Value::Null,
+            code => reason::name(code).into(),
+        },
+    );
+    Value::Object(o).to_string()
+}
+
+/// A `gps` sample as one line of text, e.g.
+/// `gps  #123  3D fix (q1)  usable   38.1104940 -122.6268970  alt 83.1 m  0.02 m/s 0.0°  sats 12/26  hdop 0.54  epe 2.6 m  age 0.3 s`.
+/// The age is `now_mono_ns - header.mono_ns`: how long ago the sample was decided.
+pub fn render_gps_human(fix: &GpsFix, now_mono_ns: u64) -> String {
+    let mode = match fix.mode {
+        fix_mode::FIX_2D | fix_mode::FIX_3D => format!("{} fix", fix_mode::name(fix.mode)),
+        other => fix_mode::name(other).to_string(),
+    };
+    let quality = if fix.quality >= 0 {
+        format!(" (q{})", fix.quality)
+    } else {
+        String::new()
+    };
+    let verdict = if fix.usable != 0 {
+        "usable".to_string()
+    } else {
+        format!("UNUSABLE ({})", reason::name(fix.unusable_reason))
+    };
+    let lat = fixed(fix.lat_deg, 7);
+    let lon = fixed(fix.lon_deg, 7);
+    format!(
+        "gps  #{seq}  {mode}{quality}  {verdict}  {lat:>11} {lon:>12}  alt {alt} m  {speed} m/s {track}°  \
+         sats {used}/{visible}  hdop {hdop}  epe {epe} m  age {age}",
+        seq = fix.header.seq,
+        alt = fixed(fix.alt_msl_m, 1),
+        speed = fixed(fix.speed_mps, 2),
+        track = fixed(fix.track_deg, 1),
+        used = count_text(fix.sats_used.into()),
+        visible = count_text(fix.sats_visible.into()),
+        hdop = fixed(fix.hdop, 2),
+        epe = fixed(fix.epe_h_m, 1),
+        age = age(fix.header.mono_ns, now_mono_ns),
+    )
+}
+
+/// A `devices` sample as one JSON object with every device in a `"devices"` array.
+pub fn render_devices_json(status: &DeviceStatus) -> String {
+    let mut o = devices_head(status);
+    o.insert(
+        "devices".into(),
+        Value::Array(
+            status
+                .entries()
+                .iter()
+                .map(|e| Value::Object(device_fields(e, Map::new())))
+                .collect(),
+        ),
+    );
+    Value::Object(o).to_string()
+}
+
+/// A `devices` sample as one JSON object per device (what `umbractl devices --format json`
+/// prints): the sample's `topic`, `seq` and `mono_ns`, then the device's fields.
+pub fn render_device_lines_json(status: &DeviceStatus) -> Vec<String> {
+    status
+        .entries()
+        .iter()
+        .map(|e| Value::Object(device_fields(e, devices_head(status))).to_string())
+        .collect()
+}
+
+/// A `devices` sample as text: a summary line, then the device table indented by two spaces.
+pub fn render_devices_human(status: &DeviceStatus, now_mono_ns: u64) -> String {
+    let n = status.entries().len();
+    let mut text = format!(
+        "devices  #{}  {n} device{}  age {}",
+        status.header.seq,
+        if n == 1 { "" } else { "s" },
+        age(status.header.mono_ns, now_mono_ns)
+    );
+    for line in render_devices_table(status).lines() {
+        text.push_str("\n  ");
+        text.push_str(line);
+    }
+    text
+}
+
+/// The device table: a header row, then one row per device. Text columns are left aligned,
+/// counters right aligned; an empty last error is `-`.
+pub fn render_devices_table(status: &DeviceStatus) -> String {
+    const HEAD: [&str; 11] = [
+        "NAME",
+        "KIND",
+        "STATE",
+        "PATH",
+        "BYTES",
+        "GOOD",
+        "CKSUM",
+        "MALFORMED",
+        "IGNORED",
+        "RECONNECTS",
+        "LAST-ERROR",
+    ];
+    // Counters (right aligned) are columns 4..=9.
+    let right_aligned = |column: usize| (4..=9).contains(&column);
+    let mut rows = vec![HEAD.map(String::from)];
+    for e in status.entries() {
+        let error = fixed_str(&e.last_error);
+        rows.push([
+            printable(&fixed_str(&e.name)),
+            device_kind::name(e.kind).to_string(),
+            device_state::name(e.state).to_string(),
+            printable(&fixed_str(&e.path)),
+            e.bytes.to_string(),
+            e.sentences_good.to_string(),
+            e.checksum_failures.to_string(),
+            e.malformed.to_string(),
+            e.ignored.to_string(),
+            e.reconnects.to_string(),
+            if error.is_empty() {
+                "-".to_string()
+            } else {
+                printable(&error)
+            },
+        ]);
+    }
+    let mut widths = [0usize; 11];
+    for row in &rows {
+        for (w, cell) in widths.iter_mut().zip(row) {
+            *w = (*w).max(cell.chars().count());
+        }
+    }
+    let mut text = String::new();
+    for row in &rows {
+        let mut line = String::new();
+        for (column, (cell, width)) in row.iter().zip(widths).enumerate() {
+            if column > 0 {
+                line.push_str("  ");
+            }
+            let pad = " ".repeat(width - cell.chars().count());
+            if right_aligned(column) {
+                line.push_str(&pad);
+                line.push_str(cell);
+            } else {
+                line.push_str(cell);
+                line.push_str(&pad);
+            }
+        }
+        text.push_str(line.trim_end());
+        text.push('\n');
+    }
+    text
+}
+
+/// `utc_ns` (ns since the Unix epoch) as ISO 8601 UTC with milliseconds,
+/// e.g. `2020-07-11T22:37:45.000Z`; `None` for [`UTC_UNKNOWN`]. Sub-millisecond digits are cut,
+/// not rounded, so a time never shows a second that has not begun yet.
+pub fn iso8601_utc_ms(utc_ns: i64) -> Option<String> {
+    if utc_ns == UTC_UNKNOWN {
+        return None;
+    }
+    let secs = utc_ns.div_euclid(1_000_000_000);
+    let ms = utc_ns.rem_euclid(1_000_000_000) / 1_000_000;
+    let (year, month, day) = civil_from_days(secs.div_euclid(86_400));
+    let second_of_day = secs.rem_euclid(86_400);
+    Some(format!(
+        "{year:04}-{month:02}-{day:02}T{:02}:{:02}:{:02}.{ms:03}Z",
+        second_of_day / 3600,
+        second_of_day % 3600 / 60,
+        second_of_day % 60
+    ))
+}
+
+/// Howard Hinnant's `civil_from_days`: the proleptic Gregorian (year, month, day) of a day
+/// count since 1970-01-01. Exact for every i64 nanosecond time (years 1677..=2262), and far
+/// beyond; see <https://howardhinnant.github.io/date_algorithms.html#civil_from_days>.
+fn civil_from_days(days: i64) -> (i64, u32, u32) {
+    let z = days + 719_468;
+    let era = z.div_euclid(146_097);
+    let doe = z.rem_euclid(146_097); // day of era, [0, 146096]
+    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365; // year of era, [0, 399]
+    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100); // day of year from March 1st, [0, 365]
+    let mp = (5 * doy + 2) / 153; // month from March, [0, 11]
+    let day = (doy - (153 * mp + 2) / 5 + 1) as u32; // [1, 31]
+    let month = if mp < 10 { mp + 3 } else { mp - 9 } as u32; // [1, 12]
+    let year = yoe + era * 400 + i64::from(month <= 2);
+    (year, month, day)
+}
+
+/// `topic`, `seq` and `mono_ns` of a devices sample.
+fn devices_head(status: &DeviceStatus) -> Map<String, Value> {
+    let mut o = Map::new();
+    o.insert("topic".into(), topic::DEVICES.into());
+    o.insert("seq".into(), status.header.seq.into());
+    o.insert("mono_ns".into(), status.header.mono_ns.into());
+    o
+}
+
+/// Appends one device's fields to `o`. Monotonic times that are 0 ("never") are null.
+fn device_fields(e: &DeviceEntry, mut o: Map<String, Value>) -> Map<String, Value> {
+    let error = fixed_str(&e.last_error);
+    o.insert("name".into(), fixed_str(&e.name).into());
+    o.insert("kind".into(), device_kind::name(e.kind).into());
+    o.insert("path".into(), fixed_str(&e.path).into());
+    o.insert("state".into(), device_state::name(e.state).into());
+    o.insert("bytes".into(), e.bytes.into());
+    o.insert("sentences_good".into(), e.sentences_good.into());
+    o.insert("checksum_failures".into(), e.checksum_failures.into());
+    o.insert("malformed".into(), e.malformed.into());
+    o.insert("ignored".into(), e.ignored.into());
+    o.insert("reconnects".into(), e.reconnects.into());
+    o.insert("last_rx_mono_ns".into(), mono_or_never(e.last_rx_mono_ns));
+    o.insert("state_since_mono_ns".into(), e.state_since_mono_ns.into());
+    o.insert(
+        "last_error".into(),
+        if error.is_empty() {
+            Value::Null
+        } else {
+            error.into()
+        },
+    );
+    o.insert(
+        "last_error_mono_ns".into(),
+        mono_or_never(e.last_error_mono_ns),
+    );
+    o
+}
+
+/// A float, or null when unknown (NaN) or not representable in JSON (infinite).
+fn number(v: f64) -> Value {
+    serde_json::Number::from_f64(v).map_or(Value::Null, Value::Number)
+}
+
+/// A small signed count, or null when unknown (negative).
+fn count(v: i32) -> Value {
+    if v < 0 {
+        Value::Null
+    } else {
+        v.into()
+    }
+}
+
+fn mono_or_never(ns: u64) -> Value {
+    if ns == 0 {
+        Value::Null
+    } else {
+        ns.into()
+    }
+}
+
+/// A float with `decimals` digits, `-` when unknown.
+fn fixed(v: f64, decimals: usize) -> String {
+    if v.is_finite() {
+        format!("{v:.decimals$}")
+    } else {
+        "-".to_string()
+    }
+}
+
+fn count_text(v: i32) -> String {
+    if v < 0 {
+        "-".to_string()
+    } else {
+        v.to_string()
+    }
+}
+
+/// `now - then` in seconds with one decimal, `-` when `then` is unknown (0).
+fn age(then_mono_ns: u64, now_mono_ns: u64) -> String {
+    if then_mono_ns == 0 {
+        return "-".to_string();
+    }
+    let tenths = now_mono_ns.saturating_sub(then_mono_ns) / 100_000_000;
+    format!("{}.{} s", tenths / 10, tenths % 10)
+}
+
+/// `s` with control characters escaped (`\n`, `\u{1b}`), for the terminal.
+fn printable(s: &str) -> String {
+    s.chars()
+        .map(|c| {
+            if c.is_control() {
+                c.escape_default().to_string()
+            } else {
+                c.to_string()
+            }
+        })
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use umbra_msg::{set_fixed_str, Header};
+
+    const SEC: u64 = 1_000_000_000;
+
+    fn good_fix() -> GpsFix {
+        GpsFix {
+            header: Header::new(123, 5 * SEC, 1_594_507_065_000_000_000),
+            fix_mono_ns: 5 * SEC,
+            lat_deg: 38.110494,
+            lon_deg: -122.626897,
+            alt_msl_m: 83.1,
+            alt_hae_m: 51.2,
+            speed_mps: 0.02,
+            track_deg: 0.0,
+            hdop: 0.54,
+            vdop: 0.9,
+            pdop: 1.05,
+            epe_h_m: 2.6,
+            sats_used: 12,
+            sats_visible: 26,
+            unusable_reason: reason::NONE,
+            mode: fix_mode::FIX_3D,
+            quality: 1,
+            usable: 1,
+            ..GpsFix::default()
+        }
+    }
+
+    fn entry(name: &str, kind: u8, state: u8, path: &str, error: &str) -> DeviceEntry {
+        let mut e = DeviceEntry {
+            kind,
+            state,
+            ..DeviceEntry::default()
+        };
+        set_fixed_str(&mut e.name, name);
+        set_fixed_str(&mut e.path, path);
+        set_fixed_str(&mut e.last_error, error);
+        e
+    }
+
+    fn two_devices() -> DeviceStatus {
+        let mut status = DeviceStatus {
+            header: Header::new(45, 7 * SEC, UTC_UNKNOWN),
+            count: 2,
+            ..DeviceStatus::default()
+        };
+        status.devices[0] = DeviceEntry {
+            bytes: 123_456,
+            sentences_good: 2000,
+            checksum_failures: 3,
+            malformed: 1,
+            ignored: 250,
+            reconnects: 0,
+            last_rx_mono_ns: 7 * SEC - 1000,
+            state_since_mono_ns: 2 * SEC,
+            ..entry(
+                "gps",
+                device_kind::GPS,
+                device_state::RECEIVING,
+                "/dev/ttyUSB0",
+                "",
+            )
+        };
+        status.devices[1] = DeviceEntry {
+            reconnects: 12,
+            state_since_mono_ns: 6 * SEC,
+            last_error_mono_ns: 6 * SEC,
+            ..entry(
+                "sonar-front",
+                device_kind::SONAR,
+                device_state::ABSENT,
+                "/dev/serial/by-id/usb-MaxBotix",
+                "open /dev/serial/by-id/usb-MaxBotix: No such file or directory",
+            )
+        };
+        status
+    }
+
+    #[test]
+    fn gps_json_has_every_field_in_order() {
+        assert_eq!(
+            render_gps_json(&good_fix()),
+            r#"{"topic":"gps","seq":123,"mono_ns":5000000000,"time":"2020-07-11T22:37:45.000Z","mode":3,"quality":1,"lat":38.110494,"lon":-122.626897,"alt_msl_m":83.1,"alt_hae_m":51.2,"speed_mps":0.02,"track_deg":0.0,"sats_used":12,"sats_visible":26,"hdop":0.54,"vdop":0.9,"pdop":1.05,"epe_h_m":2.6,"heading_true_deg":null,"usable":true,"unusable_reason":null}"#
+        );
+    }
+
+    #[test]
+    fn gps_json_says_null_for_everything_unknown() {
+        assert_eq!(
+            render_gps_json(&GpsFix::default()),
+            r#"{"topic":"gps","seq":0,"mono_ns":0,"time":null,"mode":0,"quality":null,"lat":null,"lon":null,"alt_msl_m":null,"alt_hae_m":null,"speed_mps":null,"track_deg":null,"sats_used":null,"sats_visible":null,"hdop":null,"vdop":null,"pdop":null,"epe_h_m":null,"heading_true_deg":null,"usable":false,"unusable_reason":"no_data"}"#
+        );
+    }
+
+    #[test]
+    fn gps_json_keeps_full_precision_and_names_reasons() {
+        let fix = GpsFix {
+            lat_deg: 38.11049412345678,
+            lon_deg: f64::INFINITY,
+            usable: 0,
+            unusable_reason: reason::HDOP_HIGH,
+            ..good_fix()
+        };
+        let v: Value = serde_json::from_str(&render_gps_json(&fix)).unwrap();
+        assert_eq!(v["lat"].as_f64(), Some(38.11049412345678));
+        assert_eq!(v["lon"], Value::Null);
+        assert_eq!(v["usable"], Value::Bool(false));
+        assert_eq!(v["unusable_reason"], "hdop_high");
+        let unknown = GpsFix {
+            unusable_reason: 999,
+            ..fix
+        };
+        let v: Value = serde_json::from_str(&render_gps_json(&unknown)).unwrap();
+        assert_eq!(v["unusable_reason"], "unknown");
+    }
+
+    #[test]
+    fn gps_text_for_a_usable_fix() {
+        assert_eq!(
+            render_gps_human(&good_fix(), 5 * SEC + 300_000_000),
+            "gps  #123  3D fix (q1)  usable   38.1104940 -122.6268970  alt 83.1 m  0.02 m/s 0.0°  \
+             sats 12/26  hdop 0.54  epe 2.6 m  age 0.3 s"
+        );
+    }
+
+    #[test]
+    fn gps_text_for_a_stale_fix_and_for_nothing_known() {
+        let stale = GpsFix {
+            header: Header::new(124, 8 * SEC, UTC_UNKNOWN),
+            usable: 0,
+            unusable_reason: reason::STALE,
+            ..good_fix()
+        };
+        assert_eq!(
+            render_gps_human(&stale, 10 * SEC + 50_000_000),
+            "gps  #124  3D fix (q1)  UNUSABLE (stale)   38.1104940 -122.6268970  alt 83.1 m  \
+             0.02 m/s 0.0°  sats 12/26  hdop 0.54  epe 2.6 m  age 2.0 s"
+        );
+        assert_eq!(
+            render_gps_human(&GpsFix::default(), 10 * SEC),
+            "gps  #0  not seen  UNUSABLE (no_data)            -            -  alt - m  - m/s -°  \
+             sats -/-  hdop -  epe - m  age -"
+        );
+    }
+
+    #[test]
+    fn gps_text_age_never_goes_negative() {
+        assert!(render_gps_human(&good_fix(), SEC).ends_with("age 0.0 s"));
+    }
+
+    #[test]
+    fn iso_times() {
+        assert_eq!(iso8601_utc_ms(UTC_UNKNOWN), None);
+        assert_eq!(iso8601_utc_ms(0).unwrap(), "1970-01-01T00:00:00.000Z");
+        assert_eq!(
+            iso8601_utc_ms(1_594_507_065_123_999_999).unwrap(),
+            "2020-07-11T22:37:45.123Z"
+        );
+        assert_eq!(iso8601_utc_ms(-1).unwrap(), "1969-12-31T23:59:59.999Z");
+        // Leap days, centuries and the ends of the i64 range.
+        assert_eq!(
+            iso8601_utc_ms(951_782_400 * SEC as i64).unwrap(),
+            "2000-02-29T00:00:00.000Z"
+        );
+        assert_eq!(
+            iso8601_utc_ms(4_107_542_399 * SEC as i64).unwrap(),
+            "2100-02-28T23:59:59.000Z"
+        );
+        assert_eq!(
+            iso8601_utc_ms(4_107_542_400 * SEC as i64).unwrap(),
+            "2100-03-01T00:00:00.000Z"
+        );
+        assert_eq!(
+            iso8601_utc_ms(i64::MAX).unwrap(),
+            "2262-04-11T23:47:16.854Z"
+        );
+        assert_eq!(
+            iso8601_utc_ms(i64::MIN + 1).unwrap(),
+            "1677-09-21T00:12:43.145Z"
+        );
+    }
+
+    #[test]
+    fn civil_from_days_matches_a_day_by_day_walk() {
+        let days_in = |y: i64, m: u32| match m {
+            2 if (y % 4 == 0 && y % 100 != 0) || y % 400 == 0 => 29,
+            2 => 28,
+            4 | 6 | 9 | 11 => 30,
+            _ => 31,
+        };
+        let (mut y, mut m, mut d) = (1600, 1, 1);
+        let start = -135_140; // 1600-01-01
+        for days in start..start + 300_000 {
+            assert_eq!(civil_from_days(days), (y, m, d), "day {days}");
+            d += 1;
+            if d > days_in(y, m) {
+                d = 1;
+                m += 1;
+                if m > 12 {
+                    m = 1;
+                    y += 1;
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn devices_json_with_all_devices_in_one_object() {
+        assert_eq!(
+            render_devices_json(&two_devices()),
+            concat!(
+                r#"{"topic":"devices","seq":45,"mono_ns":7000000000,"devices":["#,
+                r#"{"name":"gps","kind":"gps","path":"/dev/ttyUSB0","state":"receiving","bytes":123456,"#,
+                r#""sentences_good":2000,"checksum_failures":3,"malformed":1,"ignored":250,"reconnects":0,"#,
+                r#""last_rx_mono_ns":6999999000,"state_since_mono_ns":2000000000,"last_error":null,"#,
+                r#""last_error_mono_ns":null},"#,
+                r#"{"name":"sonar-front","kind":"sonar","path":"/dev/serial/by-id/usb-MaxBotix","#,
+                r#""state":"absent","bytes":0,"sentences_good":0,"checksum_failures":0,"malformed":0,"#,
+                r#""ignored":0,"reconnects":12,"last_rx_mono_ns":null,"state_since_mono_ns":6000000000,"#,
+                r#""last_error":"open /dev/serial/by-id/usb-MaxBotix: No such file or directory","#,
+                r#""last_error_mono_ns":6000000000}]}"#
+            )
+        );
+    }
+
+    #[test]
+    fn devices_json_one_line_per_device() {
+        let lines = render_device_lines_json(&two_devices());
+        assert_eq!(lines.len(), 2);
+        assert!(lines[0].starts_with(
+            r#"{"topic":"devices","seq":45,"mono_ns":7000000000,"name":"gps","kind":"gps","#
+        ));
+        let v: Value = serde_json::from_str(&lines[1]).unwrap();
+        assert_eq!(v["name"], "sonar-front");
+        assert_eq!(v["reconnects"], 12);
+        assert!(render_device_lines_json(&DeviceStatus::default()).is_empty());
+    }
+
+    #[test]
+    fn devices_json_never_reads_past_count() {
+        let mut status = two_devices();
+        status.count = 99;
+        let v: Value = serde_json::from_str(&render_devices_json(&status)).unwrap();
+        assert_eq!(v["devices"].as_array().map(Vec::len), Some(16));
+    }
+
+    #[test]
+    fn device_table() {
+        assert_eq!(
+            render_devices_table(&two_devices()),
+            "NAME         KIND   STATE      PATH                             BYTES  GOOD  CKSUM  MALFORMED  IGNORED  RECONNECTS  LAST-ERROR\n\
+             gps          gps    receiving  /dev/ttyUSB0                    123456  2000      3          1      250           0  -\n\
+             sonar-front  sonar  absent     /dev/serial/by-id/usb-MaxBotix       0     0      0          0        0          12  open /dev/serial/by-id/usb-MaxBotix: No such file or directory\n"
+        );
+    }
+
+    #[test]
+    fn devices_text_has_a_summary_line_and_the_indented_table() {
+        let text = render_devices_human(&two_devices(), 7 * SEC + 250_000_000);
+        let lines: Vec<&str> = text.lines().collect();
+        assert_eq!(lines[0], "devices  #45  2 devices  age 0.2 s");
+        assert!(lines[1].starts_with("  NAME         KIND"));
+        assert!(lines[3].starts_with("  sonar-front  sonar  absent"));
+        assert_eq!(lines.len(), 4);
+    }
+
+    #[test]
+    fn text_escapes_control_characters_from_the_bus() {
+        let mut status = DeviceStatus {
+            count: 1,
+            ..DeviceStatus::default()
+        };
+        status.devices[0] = entry("evil\u{1b}[2J", 0, 42, "/dev/x\n", "bad\tthing");
+        let table = render_devices_table(&status);
+        assert!(!table.contains('\u{1b}') && !table.contains('\t'));
+        assert!(table.contains(r"evil\u{1b}[2J  unknown  unknown  /dev/x\n"));
+        assert!(table.contains(r"bad\tthing"));
+        assert_eq!(table.lines().count(), 2);
+    }
+}

@@ -1,0 +1,250 @@
+//! `umbractl watch`: prints every sample of the chosen topics as it arrives.
+//!
+//! Event driven: every subscription's listener is attached to one iceoryx2 `WaitSet`, and the
+//! process sleeps until the daemon publishes. Two timers exist only while they are needed: a
+//! slow one (every [`MISSING_RETRY`]) while a topic does not exist yet (a daemon that is not
+//! running cannot wake anyone), and a fast one (every [`FIRST_SAMPLE_RECHECK`], for at most
+//! [`FIRST_SAMPLE_WAIT`]) while a new subscription waits for its current sample, which the
+//! daemon hands over without a wake-up.
+//!
+//! A daemon restart needs nothing from us: our subscription keeps the topic's services open, so
+//! the new daemon re-opens them and iceoryx2 connects our subscriber to its publisher. Nothing
+//! here looks at the publisher count, so nothing gives up when it drops to 0.
+
+use core::cell::Cell;
+use core::time::Duration;
+use std::io::Write;
+use std::time::Instant;
+
+use iceoryx2::prelude::{ipc, CallbackProgression, WaitSetBuilder};
+use iceoryx2::waitset::WaitSetRunResult;
+use umbra_msg::{BusError, Client};
+
+use crate::commands::{emit, unknown_topic};
+use crate::failure::Failure;
+use crate::render::Format;
+use crate::topics::{subscribe, Feed, FIRST_SAMPLE_RECHECK, FIRST_SAMPLE_WAIT};
+
+/// How often to look for topics that do not exist yet.
+pub const MISSING_RETRY: Duration = Duration::from_millis(250);
+
+/// How many times in a row opening a topic may fail for a reason other than "does not exist"
+/// before watch gives up (5 s at [`MISSING_RETRY`]). Such failures are normal for a moment while
+/// a daemon starts or stops (a service being created or torn down); a lasting one (another
+/// schema version, say) is an error.
+const TRANSIENT_FAILURES: u32 = 20;
+
+/// Prints every sample of `topics` until a signal, a closed stdout, or `count` samples.
+pub fn watch(
+    client: &Client,
+    topics: &[&'static str],
+    format: Format,
+    count: Option<u64>,
+    out: &mut dyn Write,
+) -> Result<(), Failure> {
+    let mut printer = Printer {
+        out,
+        format,
+        printed: 0,
+        limit: count,
+    };
+    let mut missing: Vec<Missing> = topics
+        .iter()
+        .map(|&name| Missing { name, failures: 0 })
+        .collect();
+    let mut watched: Vec<Watched> = Vec::new();
+    let mut new = subscribe_missing(client, &mut missing)?;
+    note_waiting(client, &new, &missing);
+    loop {
+        for w in &new {
+            printer.drain(w)?;
+            if printer.done() {
+                return Ok(());
+            }
+        }
+        watched.append(&mut new);
+
+        // The WaitSet and its guards borrow `watched`; they are rebuilt (cheaply) whenever a
+        // subscription or a timer comes or goes.
+        let waitset = WaitSetBuilder::new()
+            .create::<ipc::Service>()
+            .map_err(|e| anyhow::anyhow!("cannot create a WaitSet: {e:?}"))?;
+        let guards = watched
+            .iter()
+            .map(|w| waitset.attach_notification(w.feed.listener()))
+            .collect::<Result<Vec<_>, _>>()
+            .map_err(|e| anyhow::anyhow!("cannot wait on the topics: {e:?}"))?;
+        let retry_timer = if missing.is_empty() {
+            None
+        } else {
+            Some(
+                waitset
+                    .attach_interval(MISSING_RETRY)
+                    .map_err(|e| anyhow::anyhow!("cannot attach a timer: {e:?}"))?,
+            )
+        };
+        let recheck_timer = if watched.iter().any(Watched::awaiting_first_sample) {
+            Some(
+                waitset
+                    .attach_interval(FIRST_SAMPLE_RECHECK)
+                    .map_err(|e| anyhow::anyhow!("cannot attach a timer: {e:?}"))?,
+            )
+        } else {
+            None
+        };
+
+        loop {
+            let mut woken = vec![false; guards.len()];
+            let (mut retry_due, mut recheck_due) = (false, false);
+            let run = waitset
+                .wait_and_process_once(|id| {
+                    for (flag, guard) in woken.iter_mut().zip(&guards) {
+                        *flag |= id.has_event_from(guard);
+                    }
+                    retry_due |= retry_timer.as_ref().is_some_and(|t| id.has_event_from(t));
+                    recheck_due |= recheck_timer.as_ref().is_some_and(|t| id.has_event_from(t));
+                    CallbackProgression::Continue
+                })
+                .map_err(|e| anyhow::anyhow!("waiting for samples failed: {e:?}"))?;
+            match run {
+                WaitSetRunResult::Interrupt | WaitSetRunResult::TerminationRequest => return Ok(()),
+                WaitSetRunResult::StopRequest | WaitSetRunResult::AllEventsHandled => {}
+            }
+
+            for (w, woke) in watched.iter().zip(&woken) {
+                if *woke {
+                    // Before draining: a sample published after this wakes the next wait.
+                    w.feed.clear_events()?;
+                }
+                if *woke || (recheck_due && w.awaiting_first_sample()) {
+                    printer.drain(w)?;
+                    if printer.done() {
+                        return Ok(());
+                    }
+                }
+            }
+
+            if retry_due {
+                new = subscribe_missing(client, &mut missing)?;
+                if !new.is_empty() {
+                    break;
+                }
+            }
+            if recheck_timer.is_some() && !watched.iter().any(Watched::awaiting_first_sample) {
+                break;
+            }
+        }
+    }
+}
+
+/// Says once, on stderr, that watch is waiting: for the daemon when no watched topic has a
+/// publisher (none exists yet, or the daemon stopped while others held them open), else for
+/// the topics that do not exist yet.
+fn note_waiting(client: &Client, subscribed: &[Watched], missing: &[Missing]) {
+    let bus = client.bus();
+    if subscribed.iter().all(|w| w.feed.publishers() == 0) {
+        eprintln!(
+            "umbractl: waiting for umbrad in domain {:?} (root {})",
+            bus.domain,
+            bus.root.display()
+        );
+    } else if !missing.is_empty() {
+        let names: Vec<&str> = missing.iter().map(|m| m.name).collect();
+        eprintln!(
+            "umbractl: waiting for topic {} in domain {:?} (root {})",
+            names.join(", "),
+            bus.domain,
+            bus.root.display()
+        );
+    }
+}
+
+/// A topic not subscribed yet.
+struct Missing {
+    name: &'static str,
+    /// Consecutive failures other than "does not exist".
+    failures: u32,
+}
+
+/// A subscription being watched.
+struct Watched {
+    feed: Box<dyn Feed>,
+    /// Until when to look for the current sample that the daemon hands over without a
+    /// wake-up; `None` once it came (or the time is up).
+    first_sample_until: Cell<Option<Instant>>,
+}
+
+impl Watched {
+    fn awaiting_first_sample(&self) -> bool {
+        match self.first_sample_until.get() {
+            Some(until) if Instant::now() < until => true,
+            Some(_) => {
+                self.first_sample_until.set(None);
+                false
+            }
+            None => false,
+        }
+    }
+}
+
+/// Tries to subscribe to every missing topic; returns the new subscriptions and leaves the
+/// rest in `missing`.
+fn subscribe_missing(client: &Client, missing: &mut Vec<Missing>) -> Result<Vec<Watched>, Failure> {
+    let mut new = Vec::new();
+    let mut still_missing = Vec::new();
+    for mut m in missing.drain(..) {
+        match subscribe(client, m.name) {
+            None => return Err(unknown_topic(m.name)),
+            Some(Ok(feed)) => new.push(Watched {
+                feed,
+                first_sample_until: Cell::new(Some(Instant::now() + FIRST_SAMPLE_WAIT)),
+            }),
+            Some(Err(BusError::NoDaemon { .. })) => {
+                m.failures = 0;
+                still_missing.push(m);
+            }
+            Some(Err(e @ (BusError::Permission { .. } | BusError::Config(_)))) => {
+                return Err(e.into())
+            }
+            Some(Err(e)) => {
+                m.failures += 1;
+                if m.failures >= TRANSIENT_FAILURES {
+                    return Err(e.into());
+                }
+                still_missing.push(m);
+            }
+        }
+    }
+    *missing = still_missing;
+    Ok(new)
+}
+
+/// Prints samples and counts them against `--count`.
+struct Printer<'a> {
+    out: &'a mut dyn Write,
+    format: Format,
+    printed: u64,
+    limit: Option<u64>,
+}
+
+impl Printer<'_> {
+    /// Prints every queued sample of `w` (stopping early at the limit).
+    fn drain(&mut self, w: &Watched) -> Result<(), Failure> {
+        while !self.done() {
+            let Some(sample) = w.feed.try_next()? else {
+                break;
+            };
+            w.first_sample_until.set(None);
+            emit(
+                self.out,
+                &sample.render(self.format, umbra_msg::mono_now_ns()),
+            )?;
+            self.printed += 1;
+        }
+        Ok(())
+    }
+
+    fn done(&self) -> bool {
+        self.limit.is_some_and(|n| self.printed >= n)
+    }
+}
