@@ -1,1 +1,360 @@
+//! The harness of umbra's end-to-end tests: ptys that stand in for serial devices, the real
+//! `umbrad` and `umbractl` binaries as child processes, each test on a bus domain of its own
+//! under a scratch directory, and NMEA sentence builders.
+//!
+//! Every wait here has a deadline, and a test that misses one fails with what it saw instead of
+//! hanging.
 
+use std::ffi::CStr;
+use std::fs::File;
+use std::io::{BufRead, BufReader, Write};
+use std::os::fd::{FromRawFd, OwnedFd};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::sync::atomic::{AtomicU32, Ordering};
+use std::sync::mpsc;
+use std::time::{Duration, Instant};
+
+/// A built binary of the workspace (`umbrad`, `umbractl`), next to the test executable.
+pub fn binary(name: &str) -> PathBuf {
+    let exe = std::env::current_exe().expect("test executable path");
+    // target/<profile>/deps/<test> -> target/<profile>/<name>
+    let dir = exe
+        .parent()
+        .and_then(Path::parent)
+        .expect("test executable lives in target/<profile>/deps");
+    let path = dir.join(name);
+    assert!(
+        path.exists(),
+        "{} is not built: run the tests with `cargo test --workspace`",
+        path.display()
+    );
+    path
+}
+
+/// A scratch directory removed when dropped, with a bus domain unique to it.
+pub struct Scratch {
+    /// The directory.
+    pub dir: PathBuf,
+    /// The bus domain for this test.
+    pub domain: String,
+}
+
+impl Scratch {
+    /// A new scratch directory named after the test.
+    pub fn new(test: &str) -> Self {
+        static COUNTER: AtomicU32 = AtomicU32::new(0);
+        let n = COUNTER.fetch_add(1, Ordering::Relaxed);
+        let domain = format!("t{}-{n}", std::process::id());
+        let dir = std::env::temp_dir().join(format!("umbra-{test}-{domain}"));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).expect("create scratch dir");
+        Self { dir, domain }
+    }
+
+    /// The `[bus]` section for this test's domain and root.
+    pub fn bus_toml(&self) -> String {
+        format!(
+            "[bus]\ndomain = \"{}\"\nroot = \"{}\"\nrefresh_ms = 10\n",
+            self.domain,
+            self.dir.join("iox").display()
+        )
+    }
+
+    /// Writes a file in the scratch directory and returns its path.
+    pub fn write(&self, name: &str, contents: &str) -> PathBuf {
+        let path = self.dir.join(name);
+        std::fs::write(&path, contents).expect("write scratch file");
+        path
+    }
+}
+
+impl Drop for Scratch {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.dir);
+    }
+}
+
+/// A pseudo-terminal: the test writes to the master, the daemon opens the slave as its
+/// "serial port".
+pub struct Pty {
+    master: File,
+    // Held open so that the slave side keeps its raw settings between the daemon's opens.
+    _slave: OwnedFd,
+    /// The slave's path (`/dev/pts/N`).
+    pub path: PathBuf,
+}
+
+impl Pty {
+    /// Opens a new pty pair with the slave in raw mode (no echo, no line editing).
+    pub fn open() -> Pty {
+        let mut master: libc::c_int = -1;
+        let mut slave: libc::c_int = -1;
+        let mut name = [0 as libc::c_char; 128];
+        // SAFETY: openpty writes two fds and a NUL-terminated name into buffers we own; the
+        // name buffer is larger than any pts path.
+        let rc = unsafe {
+            libc::openpty(
+                &mut master,
+                &mut slave,
+                name.as_mut_ptr(),
+                std::ptr::null(),
+                std::ptr::null(),
+            )
+        };
+        assert_eq!(rc, 0, "openpty: {}", std::io::Error::last_os_error());
+        // SAFETY: both fds were just returned by openpty and are owned by nobody else.
+        let (master, slave) = unsafe { (File::from_raw_fd(master), OwnedFd::from_raw_fd(slave)) };
+        // SAFETY: termios is plain data; tcgetattr fills it from a valid fd.
+        unsafe {
+            use std::os::fd::AsRawFd;
+            let mut t: libc::termios = std::mem::zeroed();
+            assert_eq!(libc::tcgetattr(slave.as_raw_fd(), &mut t), 0);
+            libc::cfmakeraw(&mut t);
+            assert_eq!(libc::tcsetattr(slave.as_raw_fd(), libc::TCSANOW, &t), 0);
+        }
+        // SAFETY: openpty NUL-terminated the name.
+        let path = unsafe { CStr::from_ptr(name.as_ptr()) }
+            .to_string_lossy()
+            .into_owned();
+        Pty {
+            master,
+            _slave: slave,
+            path: PathBuf::from(path),
+        }
+    }
+
+    /// Writes bytes as the device would send them.
+    pub fn send(&mut self, bytes: &[u8]) {
+        self.master.write_all(bytes).expect("write to pty master");
+    }
+}
+
+/// A child process whose output lines are collected by a thread, killed when dropped.
+pub struct Proc {
+    /// The child.
+    pub child: Child,
+    lines: mpsc::Receiver<String>,
+    /// Every line seen so far (for failure messages).
+    pub seen: Vec<String>,
+}
+
+impl Proc {
+    /// Starts `program` with `args`; collects stdout lines when `stdout` is true, else stderr.
+    pub fn spawn(program: &Path, args: &[&str], collect_stdout: bool) -> Proc {
+        let mut cmd = Command::new(program);
+        cmd.args(args).stdin(Stdio::null());
+        if collect_stdout {
+            cmd.stdout(Stdio::piped()).stderr(Stdio::inherit());
+        } else {
+            cmd.stdout(Stdio::null()).stderr(Stdio::piped());
+        }
+        let mut child = cmd
+            .spawn()
+            .unwrap_or_else(|e| panic!("spawn {}: {e}", program.display()));
+        let (tx, rx) = mpsc::channel();
+        let reader: Box<dyn std::io::Read + Send> = if collect_stdout {
+            Box::new(child.stdout.take().expect("piped stdout"))
+        } else {
+            Box::new(child.stderr.take().expect("piped stderr"))
+        };
+        std::thread::spawn(move || {
+            for line in BufReader::new(reader).lines() {
+                let Ok(line) = line else { break };
+                if tx.send(line).is_err() {
+                    break;
+                }
+            }
+        });
+        Proc {
+            child,
+            lines: rx,
+            seen: Vec::new(),
+        }
+    }
+
+    /// The next line, or None at the deadline or when the stream ends.
+    pub fn next_line(&mut self, timeout: Duration) -> Option<String> {
+        let line = self.lines.recv_timeout(timeout).ok()?;
+        self.seen.push(line.clone());
+        Some(line)
+    }
+
+    /// Waits for a line satisfying `pred`; panics with everything seen if none comes in time.
+    pub fn wait_for(
+        &mut self,
+        timeout: Duration,
+        what: &str,
+        pred: impl Fn(&str) -> bool,
+    ) -> String {
+        let deadline = Instant::now() + timeout;
+        loop {
+            let left = deadline.saturating_duration_since(Instant::now());
+            match self.next_line(left) {
+                Some(line) if pred(&line) => return line,
+                Some(_) => continue,
+                None => panic!(
+                    "timed out after {timeout:?} waiting for {what}; saw:\n{}",
+                    self.seen.join("\n")
+                ),
+            }
+        }
+    }
+
+    /// Sends a signal to the child.
+    pub fn signal(&self, sig: libc::c_int) {
+        // SAFETY: kill with a pid we spawned and own.
+        unsafe { libc::kill(self.child.id() as libc::pid_t, sig) };
+    }
+
+    /// Waits for the child to exit, up to `timeout`; returns its exit code (None if killed by a
+    /// signal), or panics if it does not exit.
+    pub fn wait_exit(&mut self, timeout: Duration) -> Option<i32> {
+        let deadline = Instant::now() + timeout;
+        loop {
+            if let Some(status) = self.child.try_wait().expect("try_wait") {
+                return status.code();
+            }
+            assert!(
+                Instant::now() < deadline,
+                "process did not exit within {timeout:?}; output:\n{}",
+                self.seen.join("\n")
+            );
+            std::thread::sleep(Duration::from_millis(10));
+        }
+    }
+}
+
+impl Drop for Proc {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+/// Starts `umbrad --config FILE` and waits until it logs that it is ready.
+pub fn start_daemon(config: &Path) -> Proc {
+    let mut daemon = Proc::spawn(
+        &binary("umbrad"),
+        &["--config", &config.to_string_lossy()],
+        false,
+    );
+    daemon.wait_for(Duration::from_secs(20), "umbrad ready", |l| {
+        l.contains("ready")
+    });
+    daemon
+}
+
+/// Starts `umbractl --config FILE ARGS...` collecting its stdout.
+pub fn start_ctl(config: &Path, args: &[&str]) -> Proc {
+    let mut all = vec!["--config", config.to_str().expect("utf-8 path")];
+    all.extend_from_slice(args);
+    Proc::spawn(&binary("umbractl"), &all, true)
+}
+
+/// Runs `umbractl --config FILE ARGS...` to completion: (exit code, stdout, stderr).
+pub fn run_ctl(config: &Path, args: &[&str]) -> (Option<i32>, String, String) {
+    let out = Command::new(binary("umbractl"))
+        .arg("--config")
+        .arg(config)
+        .args(args)
+        .stdin(Stdio::null())
+        .output()
+        .expect("run umbractl");
+    (
+        out.status.code(),
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+/// `$BODY*HH\r\n` with the NMEA checksum of BODY.
+pub fn nmea(body: &str) -> String {
+    let sum = body.bytes().fold(0u8, |acc, b| acc ^ b);
+    format!("${body}*{sum:02X}\r\n")
+}
+
+/// A scripted receiver: one epoch per call at a given time of day, position moving north.
+#[derive(Debug, Clone)]
+pub struct Receiver {
+    /// Satellites used.
+    pub sats: u32,
+    /// HDOP.
+    pub hdop: f64,
+    /// GGA quality.
+    pub quality: u32,
+    /// RMC status `A` or `V`.
+    pub rmc_status: char,
+}
+
+impl Default for Receiver {
+    fn default() -> Self {
+        Self {
+            sats: 9,
+            hdop: 0.9,
+            quality: 1,
+            rmc_status: 'A',
+        }
+    }
+}
+
+impl Receiver {
+    /// The latitude, degrees, of epoch `n` (north by 1e-5° per epoch from 48.1173°).
+    pub fn lat_deg(n: u32) -> f64 {
+        48.1173 + f64::from(n) * 1e-5
+    }
+
+    /// The longitude, degrees, of every epoch (11.5167° E).
+    pub const LON_DEG: f64 = 11.516_666_666_666_667;
+
+    /// The sentences of epoch `n` (UTC 12:00:00 + n s on 2026-03-05): GGA, GSA, RMC.
+    pub fn epoch(&self, n: u32) -> String {
+        let secs = 12 * 3600 + n;
+        let time = format!("{:02}{:02}{:02}.00", secs / 3600, secs / 60 % 60, secs % 60);
+        let lat = Self::lat_deg(n);
+        let lat_min = (lat - 48.0) * 60.0;
+        let lat_field = format!("48{lat_min:07.4}");
+        let gga = nmea(&format!(
+            "GPGGA,{time},{lat_field},N,01131.0000,E,{},{:02},{:.1},545.4,M,46.9,M,,",
+            self.quality, self.sats, self.hdop
+        ));
+        let gsa = nmea(&format!(
+            "GPGSA,A,3,04,05,09,12,24,25,29,31,02,,,,1.8,{:.1},1.1",
+            self.hdop
+        ));
+        let rmc = nmea(&format!(
+            "GPRMC,{time},{},{lat_field},N,01131.0000,E,1.944,84.4,050326,003.1,W",
+            self.rmc_status
+        ));
+        format!("{gga}{gsa}{rmc}")
+    }
+}
+
+/// Parses one JSON line of `umbractl --format json`.
+pub fn json(line: &str) -> serde_json::Value {
+    serde_json::from_str(line).unwrap_or_else(|e| panic!("not JSON ({e}): {line}"))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn nmea_checksums_match_a_known_sentence() {
+        // From the NMEA 0183 standard's GGA example.
+        assert_eq!(
+            nmea("GPGGA,123519,4807.038,N,01131.000,E,1,08,0.9,545.4,M,46.9,M,,"),
+            "$GPGGA,123519,4807.038,N,01131.000,E,1,08,0.9,545.4,M,46.9,M,,*47\r\n"
+        );
+    }
+
+    #[test]
+    fn scripted_epochs_encode_the_expected_position() {
+        let e = Receiver::default().epoch(1);
+        assert!(
+            e.starts_with("$GPGGA,120001.00,4807.0386,N,01131.0000,E,1,09,0.9,"),
+            "{e}"
+        );
+        assert!(e.contains("$GPRMC,120001.00,A,4807.0386,N"), "{e}");
+    }
+}

@@ -1,0 +1,735 @@
+//! End-to-end GPS latency: an NMEA sentence written on a pty -> the `GpsFix` it completes,
+//! received by a subscriber in another process. The same harness measures gpsd, when it is
+//! installed, on the same kind of input, and prints the ratio.
+//!
+//! ```text
+//! cargo build --release -p umbrad
+//! cargo bench -p umbra-tests --bench latency [-- --epochs N] [--period-ms MS] [--no-spin] [--no-gpsd]
+//! ```
+//!
+//! For each peer the benchmark feeds a scripted receiver (GGA, GSA, RMC per epoch) into a fresh
+//! pty. Per epoch it writes every sentence but the last, sleeps 1 ms so that the peer has taken
+//! them in, reads CLOCK_MONOTONIC (t0), writes the epoch's last sentence, and waits for the
+//! report of that epoch at a client process (`umbra-probe`), which stamps CLOCK_MONOTONIC (t1)
+//! right after the report reaches it. The latency is t1 - t0. Epochs are identified by their
+//! latitude, which moves north by 1e-5° per epoch. Epochs start every 5 ms of wall time; the
+//! receiver's own clock says 1 s per epoch, which neither peer checks against the wall.
+//!
+//! - umbra: `umbrad` (release build, beside this benchmark) reading the pty, and the probe
+//!   subscribed to the `gps` topic, woken by the topic's event service. A second run with the
+//!   probe busy-polling the topic shows the floor of the shared-memory hop.
+//! - gpsd: `gpsd -N -n -b -S PORT -F SOCK PTY` on 127.0.0.1 (its default; never `-G`), the probe
+//!   connected to its JSON socket after `?WATCH={"enable":true,"json":true}`. gpsd writes several
+//!   TPV reports per epoch; the one counted is the first report of the epoch's position that
+//!   reaches the client after t0 (reports of it that arrive before t0, i.e. on an earlier
+//!   sentence of the epoch, are counted and shown as "early").
+//! - pty floor: a thread of this process blocked on the pty's slave, for the part of every
+//!   figure that is the kernel's pty alone.
+//!
+//! Both peers first run warm-up epochs: umbrad and gpsd learn which sentence ends an epoch from
+//! the first epochs they see, and report on it only then. A peer that never reports on the
+//! ender within the warm-up is reported as such, not measured. Percentiles are nearest-rank on
+//! the sorted samples. Nothing here asserts a time: the figures depend on the machine.
+
+use std::fs::File;
+use std::io::Read;
+use std::net::TcpListener;
+use std::ops::{Deref, DerefMut};
+use std::os::fd::AsRawFd;
+use std::os::unix::fs::OpenOptionsExt;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{mpsc, Arc};
+use std::time::{Duration, Instant, SystemTime};
+
+use umbra_msg::mono_now_ns;
+use umbra_tests::{Proc, Pty, Receiver, Scratch};
+
+/// The bus's connection refresh period used for the run (the daemon's default).
+const REFRESH_MS: u64 = 25;
+/// Pause between an epoch's first sentences and its last one, so that they are consumed.
+const HEAD_GAP: Duration = Duration::from_millis(1);
+/// Warm-up epochs before measuring (more if the peer has not yet reported on the ender).
+const WARMUP_EPOCHS: u32 = 20;
+/// Warm-up ends once this many epochs in a row were reported on their last sentence.
+const WARMUP_STREAK: u32 = 5;
+/// Longest warm-up, for gpsd's device identification and the enders to be learned.
+const WARMUP_MAX: Duration = Duration::from_secs(15);
+/// How long an epoch's report is waited for while warming up, and while measuring.
+const WARMUP_WAIT: Duration = Duration::from_millis(50);
+const MEASURE_WAIT: Duration = Duration::from_millis(100);
+/// A measured run stops after this many epochs in a row without a report, or this long.
+const MAX_MISSED_IN_A_ROW: u32 = 20;
+const MEASURE_MAX: Duration = Duration::from_secs(30);
+/// How long a process may take to start (to publish or accept a connection).
+const START_TIMEOUT: Duration = Duration::from_secs(20);
+
+/// Command-line options (after `cargo bench ... --`).
+struct Options {
+    /// Measured epochs per peer.
+    epochs: u32,
+    /// Wall time between the starts of two epochs.
+    period: Duration,
+    /// Also measure umbra with a busy-polling subscriber.
+    spin: bool,
+    /// Also measure gpsd, if installed.
+    gpsd: bool,
+}
+
+impl Options {
+    fn parse() -> Result<Self, String> {
+        let mut o = Options {
+            epochs: 2000,
+            period: Duration::from_millis(5),
+            spin: true,
+            gpsd: true,
+        };
+        let mut args = std::env::args().skip(1);
+        while let Some(arg) = args.next() {
+            match arg.as_str() {
+                // cargo bench passes --bench to every benchmark.
+                "--bench" => {}
+                "--epochs" => {
+                    o.epochs = args
+                        .next()
+                        .and_then(|v| v.parse().ok())
+                        .filter(|&n| n > 0)
+                        .ok_or("--epochs needs a positive count")?;
+                }
+                "--period-ms" => {
+                    let ms: f64 = args
+                        .next()
+                        .and_then(|v| v.parse().ok())
+                        .filter(|&ms: &f64| (2.0..=1000.0).contains(&ms))
+                        .ok_or("--period-ms needs a value from 2 to 1000")?;
+                    o.period = Duration::from_secs_f64(ms / 1000.0);
+                }
+                "--no-spin" => o.spin = false,
+                "--no-gpsd" => o.gpsd = false,
+                other => {
+                    return Err(format!(
+                        "unknown argument {other:?}; options: --epochs N, --period-ms MS, \
+                         --no-spin, --no-gpsd"
+                    ))
+                }
+            }
+        }
+        Ok(o)
+    }
+}
+
+fn main() {
+    let options = match Options::parse() {
+        Ok(o) => o,
+        Err(e) => {
+            eprintln!("latency: {e}");
+            std::process::exit(2);
+        }
+    };
+    let umbrad = match release_umbrad() {
+        Ok(path) => path,
+        Err(e) => {
+            eprintln!("latency: {e}");
+            std::process::exit(1);
+        }
+    };
+    let probe = PathBuf::from(env!("CARGO_BIN_EXE_umbra-probe"));
+
+    println!("GPS latency: sentence written on a pty -> report received by a client process");
+    print_machine("before");
+    println!(
+        "  {} epochs per peer after warm-up, one every {:?}; {:?} between an epoch's first \
+         sentences and its last",
+        options.epochs, options.period, HEAD_GAP
+    );
+    println!();
+
+    let mut results: Vec<Series> = Vec::new();
+    results.push(pty_floor(&options));
+    match measure_umbra(&options, &umbrad, &probe) {
+        Ok(mut series) => results.append(&mut series),
+        Err(e) => println!("umbra: {e}"),
+    }
+    if options.gpsd {
+        match find_gpsd() {
+            None => println!("gpsd: not installed (apt-get install gpsd), skipped"),
+            Some(gpsd) => match measure_gpsd(&options, &gpsd, &probe) {
+                Ok(series) => results.push(series),
+                Err(e) => println!("gpsd: {e}"),
+            },
+        }
+    }
+
+    println!();
+    print_table(&results);
+    print_machine("after");
+    println!(
+        "  note: this machine is shared and noisy (other builds and tests run beside the \
+         benchmark); compare runs, not single figures"
+    );
+}
+
+// ---------------------------------------------------------------------------------------------
+// The peers
+
+/// umbrad with an event-woken probe, then (optionally) with a busy-polling one.
+fn measure_umbra(options: &Options, umbrad: &Path, probe: &Path) -> Result<Vec<Series>, String> {
+    let scratch = Scratch::new("latency");
+    let pty = Pty::open();
+    let iox_root = scratch.dir.join("iox");
+    // No settling time: the gate never holds a sample back, but a settled gate (usable
+    // fixes) is the state a robot drives in.
+    let config = format!(
+        "[bus]\ndomain = \"{}\"\nroot = \"{}\"\nrefresh_ms = {REFRESH_MS}\n\n\
+         [gps]\ndevice = \"{}\"\n\n[gps.gate]\nsettle_s = 0.0\n",
+        scratch.domain,
+        iox_root.display(),
+        pty.path.display()
+    );
+    let config_path = scratch.write("umbrad.toml", &config);
+    let mut daemon = Stopping(Proc::spawn(
+        umbrad,
+        &["--config", &config_path.to_string_lossy()],
+        false,
+    ));
+    let mut feed = Feed::new(pty);
+
+    let mut results = Vec::new();
+    let modes: &[(&str, bool)] = if options.spin {
+        &[("umbra (event-woken)", false), ("umbra (busy-poll)", true)]
+    } else {
+        &[("umbra (event-woken)", false)]
+    };
+    for &(name, spin) in modes {
+        let mut args = vec![
+            "bus".to_string(),
+            "--domain".to_string(),
+            scratch.domain.clone(),
+            "--root".to_string(),
+            iox_root.to_string_lossy().into_owned(),
+            "--max-s".to_string(),
+            "120".to_string(),
+        ];
+        if spin {
+            args.push("--spin".to_string());
+        }
+        let args: Vec<&str> = args.iter().map(String::as_str).collect();
+        let mut client = Stopping(Proc::spawn(probe, &args, true));
+        // The daemon publishes "nothing heard yet" before it is ready, and the topic's history
+        // hands it to every new subscriber: the first line says the whole path is up.
+        if client.next_line(START_TIMEOUT).is_none() {
+            drain(&mut daemon);
+            return Err(format!(
+                "no sample from umbrad within {START_TIMEOUT:?}; its log:\n{}",
+                daemon.seen.join("\n")
+            ));
+        }
+        eprintln!("{name}: warming up");
+        let series = feed.run(name, &mut client, options)?;
+        eprintln!("{name}: {} samples", series.samples_ns.len());
+        results.push(series);
+    }
+    drain(&mut daemon);
+    if let Some(line) = daemon
+        .seen
+        .iter()
+        .find(|l| l.contains("WARN") || l.contains("ERROR"))
+    {
+        println!("umbrad logged: {line}");
+    }
+    Ok(results)
+}
+
+/// gpsd on its own pty, the probe on its JSON socket.
+fn measure_gpsd(options: &Options, gpsd: &Path, probe: &Path) -> Result<Series, String> {
+    let version = Command::new(gpsd)
+        .arg("-V")
+        .output()
+        .map(|o| String::from_utf8_lossy(&o.stdout).trim().to_string())
+        .unwrap_or_default();
+    let scratch = Scratch::new("latency-gpsd");
+    let pty = Pty::open();
+    let port = free_loopback_port()?;
+    let port_arg = port.to_string();
+    let socket = scratch.dir.join("gpsd.sock");
+    // -N foreground, -n open the device at once, -b never write to it, -S the JSON port; no -G,
+    // so gpsd listens on loopback only.
+    let mut server = Stopping(Proc::spawn(
+        gpsd,
+        &[
+            "-N",
+            "-n",
+            "-b",
+            "-S",
+            &port_arg,
+            "-F",
+            &socket.to_string_lossy(),
+            &pty.path.to_string_lossy(),
+        ],
+        false,
+    ));
+    let mut client = Stopping(Proc::spawn(
+        probe,
+        &["gpsd", "--port", &port_arg, "--max-s", "120"],
+        true,
+    ));
+    let name = format!("gpsd {}", version.split_whitespace().nth(1).unwrap_or(""));
+    let name = name.trim_end();
+    eprintln!("{name}: warming up (device identification takes a few seconds)");
+    let mut feed = Feed::new(pty);
+    let result = feed.run(name, &mut client, options);
+    drain(&mut server);
+    match result {
+        Ok(series) => {
+            eprintln!("{name}: {} samples", series.samples_ns.len());
+            Ok(series)
+        }
+        Err(e) => Err(format!("{e}; gpsd said:\n{}", server.seen.join("\n"))),
+    }
+}
+
+/// The kernel's share: a thread blocked reading the pty's slave, woken by the last sentence.
+fn pty_floor(options: &Options) -> Series {
+    let pty = Pty::open();
+    let (tx, rx) = mpsc::channel::<u64>();
+    let stop = Arc::new(AtomicBool::new(false));
+    let reader = match File::options()
+        .read(true)
+        .custom_flags(libc::O_NOCTTY)
+        .open(&pty.path)
+    {
+        Ok(f) => f,
+        Err(e) => {
+            let mut s = Series::new("pty only (floor)");
+            s.note = Some(format!("cannot open {}: {e}", pty.path.display()));
+            return s;
+        }
+    };
+    let stop_reader = Arc::clone(&stop);
+    let thread = std::thread::spawn(move || line_stamper(reader, &tx, &stop_reader));
+
+    let mut feed = Feed::new(pty);
+    let mut series = Series::new("pty only (floor)");
+    let started = Instant::now();
+    for _ in 0..options.epochs {
+        if started.elapsed() > MEASURE_MAX {
+            series.note = Some("stopped at the time limit".into());
+            break;
+        }
+        let epoch_start = Instant::now();
+        let (head, ender) = feed.next_epoch();
+        feed.pty.send(head.as_bytes());
+        std::thread::sleep(HEAD_GAP);
+        while rx.try_recv().is_ok() {}
+        let t0 = mono_now_ns();
+        feed.pty.send(ender.as_bytes());
+        match rx.recv_timeout(MEASURE_WAIT) {
+            Ok(t1) => series.samples_ns.push(t1.saturating_sub(t0)),
+            Err(_) => series.missed += 1,
+        }
+        sleep_until(epoch_start + options.period);
+    }
+    stop.store(true, Ordering::Relaxed);
+    let _ = thread.join();
+    series
+}
+
+/// Reads lines from the pty slave; sends the CLOCK_MONOTONIC of each completed line.
+fn line_stamper(mut slave: File, tx: &mpsc::Sender<u64>, stop: &AtomicBool) {
+    let mut buf = [0u8; 1024];
+    while !stop.load(Ordering::Relaxed) {
+        let mut poll = libc::pollfd {
+            fd: slave.as_raw_fd(),
+            events: libc::POLLIN,
+            revents: 0,
+        };
+        // SAFETY: one valid pollfd for the duration of the call.
+        let ready = unsafe { libc::poll(&mut poll, 1, 100) };
+        if ready <= 0 {
+            continue;
+        }
+        match slave.read(&mut buf) {
+            Ok(0) | Err(_) => return,
+            Ok(n) => {
+                let now = mono_now_ns();
+                for _ in buf[..n].iter().filter(|&&b| b == b'\n') {
+                    let _ = tx.send(now);
+                }
+            }
+        }
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// Feeding epochs and matching reports
+
+/// The scripted receiver on a pty, and the number of the next epoch it sends.
+struct Feed {
+    pty: Pty,
+    receiver: Receiver,
+    next: u32,
+}
+
+/// What became of one epoch.
+enum Outcome {
+    /// Its report reached the client this long after its last sentence was written.
+    Reported { latency_ns: u64, early: bool },
+    /// No report of it in time.
+    Missed,
+}
+
+impl Feed {
+    fn new(pty: Pty) -> Self {
+        Self {
+            pty,
+            receiver: Receiver::default(),
+            next: 1,
+        }
+    }
+
+    /// The next epoch's sentences split into (all but the last, the last).
+    fn next_epoch(&mut self) -> (String, String) {
+        let text = self.receiver.epoch(self.next);
+        self.next += 1;
+        let split = text.rfind('$').unwrap_or(0);
+        let (head, ender) = text.split_at(split);
+        (head.to_string(), ender.to_string())
+    }
+
+    /// Sends one epoch and waits up to `wait` for the client's report of it.
+    fn epoch(&mut self, client: &mut Proc, wait: Duration) -> Outcome {
+        let n = self.next;
+        let (head, ender) = self.next_epoch();
+        self.pty.send(head.as_bytes());
+        std::thread::sleep(HEAD_GAP);
+        let t0 = mono_now_ns();
+        self.pty.send(ender.as_bytes());
+        let deadline = Instant::now() + wait;
+        let mut early = false;
+        loop {
+            let left = deadline.saturating_duration_since(Instant::now());
+            let Some(line) = client.next_line(left) else {
+                return Outcome::Missed;
+            };
+            let Some((recv_ns, epoch)) = parse_report(&line) else {
+                continue;
+            };
+            if epoch < n {
+                // A late report of an earlier epoch, a repeat, or a stale republish.
+                continue;
+            }
+            if epoch > n {
+                return Outcome::Missed;
+            }
+            if recv_ns < t0 {
+                early = true;
+                continue;
+            }
+            return Outcome::Reported {
+                latency_ns: recv_ns - t0,
+                early,
+            };
+        }
+    }
+
+    /// Warm-up, then `options.epochs` measured epochs.
+    fn run(&mut self, name: &str, client: &mut Proc, options: &Options) -> Result<Series, String> {
+        let started = Instant::now();
+        let mut warmup = 0u32;
+        let mut streak = 0u32;
+        while warmup < WARMUP_EPOCHS || streak < WARMUP_STREAK {
+            if started.elapsed() > WARMUP_MAX {
+                return Err(format!(
+                    "never reported an epoch on its last sentence within {WARMUP_MAX:?} \
+                     ({warmup} warm-up epochs; the epoch ender was not learned, or nothing \
+                     was published)"
+                ));
+            }
+            let epoch_start = Instant::now();
+            match self.epoch(client, WARMUP_WAIT) {
+                Outcome::Reported { .. } => streak += 1,
+                Outcome::Missed => streak = 0,
+            }
+            warmup += 1;
+            sleep_until(epoch_start + options.period);
+        }
+
+        let mut series = Series::new(name);
+        series.warmup = warmup;
+        let started = Instant::now();
+        let mut missed_in_a_row = 0;
+        for _ in 0..options.epochs {
+            if started.elapsed() > MEASURE_MAX {
+                series.note = Some(format!("stopped at the {MEASURE_MAX:?} limit"));
+                break;
+            }
+            let epoch_start = Instant::now();
+            match self.epoch(client, MEASURE_WAIT) {
+                Outcome::Reported { latency_ns, early } => {
+                    series.samples_ns.push(latency_ns);
+                    series.early += u32::from(early);
+                    missed_in_a_row = 0;
+                }
+                Outcome::Missed => {
+                    series.missed += 1;
+                    missed_in_a_row += 1;
+                    if missed_in_a_row >= MAX_MISSED_IN_A_ROW {
+                        series.note = Some(format!(
+                            "stopped after {MAX_MISSED_IN_A_ROW} epochs in a row without a report"
+                        ));
+                        break;
+                    }
+                }
+            }
+            sleep_until(epoch_start + options.period);
+        }
+        Ok(series)
+    }
+}
+
+/// A probe line `seq mono_recv_ns lat_deg [...]`: (mono_recv_ns, epoch number), None for a
+/// report without a position.
+fn parse_report(line: &str) -> Option<(u64, u32)> {
+    let mut fields = line.split_whitespace();
+    let _seq = fields.next()?;
+    let recv_ns: u64 = fields.next()?.parse().ok()?;
+    let lat: f64 = fields.next()?.parse().ok()?;
+    Some((recv_ns, epoch_of(lat)?))
+}
+
+/// The epoch whose latitude this is (see [`Receiver::lat_deg`]).
+fn epoch_of(lat_deg: f64) -> Option<u32> {
+    let n = ((lat_deg - Receiver::lat_deg(0)) / 1e-5).round();
+    (n.is_finite() && n >= 0.0 && n <= f64::from(u32::MAX)).then_some(n as u32)
+}
+
+fn sleep_until(t: Instant) {
+    let left = t.saturating_duration_since(Instant::now());
+    if !left.is_zero() {
+        std::thread::sleep(left);
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// Results
+
+/// One peer's measured latencies.
+struct Series {
+    name: String,
+    samples_ns: Vec<u64>,
+    warmup: u32,
+    missed: u32,
+    /// Epochs whose position was reported before their last sentence was written.
+    early: u32,
+    note: Option<String>,
+}
+
+impl Series {
+    fn new(name: &str) -> Self {
+        Self {
+            name: name.to_string(),
+            samples_ns: Vec::new(),
+            warmup: 0,
+            missed: 0,
+            early: 0,
+            note: None,
+        }
+    }
+
+    /// Nearest-rank percentiles (p in 0..=100) of the samples, µs.
+    fn percentiles_us(&self, ps: &[f64]) -> Option<Vec<f64>> {
+        let mut sorted = self.samples_ns.clone();
+        sorted.sort_unstable();
+        let n = sorted.len();
+        if n == 0 {
+            return None;
+        }
+        Some(
+            ps.iter()
+                .map(|&p| {
+                    let rank = ((p / 100.0) * n as f64).ceil() as usize;
+                    sorted[rank.clamp(1, n) - 1] as f64 / 1000.0
+                })
+                .collect(),
+        )
+    }
+}
+
+fn print_table(results: &[Series]) {
+    const PS: [f64; 4] = [50.0, 90.0, 99.0, 100.0];
+    println!(
+        "{:<22} {:>7} {:>7} {:>6} {:>9} {:>9} {:>9} {:>9}",
+        "peer", "epochs", "missed", "early", "p50 µs", "p90 µs", "p99 µs", "max µs"
+    );
+    for s in results {
+        match s.percentiles_us(&PS) {
+            Some(p) => println!(
+                "{:<22} {:>7} {:>7} {:>6} {:>9.1} {:>9.1} {:>9.1} {:>9.1}",
+                s.name,
+                s.samples_ns.len(),
+                s.missed,
+                s.early,
+                p[0],
+                p[1],
+                p[2],
+                p[3]
+            ),
+            None => println!("{:<22} no samples", s.name),
+        }
+        if let Some(note) = &s.note {
+            println!("  {}: {note}", s.name);
+        }
+    }
+    let event = results.iter().find(|s| s.name == "umbra (event-woken)");
+    let gpsd = results.iter().find(|s| s.name.starts_with("gpsd"));
+    if let (Some(u), Some(g)) = (event, gpsd) {
+        if let (Some(u), Some(g)) = (
+            u.percentiles_us(&[50.0, 99.0]),
+            g.percentiles_us(&[50.0, 99.0]),
+        ) {
+            println!(
+                "ratio gpsd / umbra (event-woken): p50 {:.1}x, p99 {:.1}x",
+                g[0] / u[0],
+                g[1] / u[1]
+            );
+        }
+    }
+    let warmups: Vec<String> = results
+        .iter()
+        .filter(|s| s.warmup > 0)
+        .map(|s| format!("{} {}", s.name, s.warmup))
+        .collect();
+    if !warmups.is_empty() {
+        println!("warm-up epochs: {}", warmups.join(", "));
+    }
+}
+
+fn print_machine(when: &str) {
+    let nproc = std::thread::available_parallelism().map_or(0, |n| n.get());
+    let load = std::fs::read_to_string("/proc/loadavg").unwrap_or_default();
+    let load: Vec<&str> = load.split_whitespace().take(3).collect();
+    let cpu = std::fs::read_to_string("/proc/cpuinfo")
+        .ok()
+        .and_then(|s| {
+            s.lines()
+                .find(|l| l.starts_with("model name"))
+                .and_then(|l| l.split(':').nth(1))
+                .map(|m| m.trim().to_string())
+        })
+        .unwrap_or_else(|| "unknown CPU".into());
+    let kernel = std::fs::read_to_string("/proc/sys/kernel/osrelease").unwrap_or_default();
+    println!(
+        "machine ({when}): {nproc} CPUs ({cpu}), Linux {}, load average {}",
+        kernel.trim(),
+        load.join(" ")
+    );
+}
+
+// ---------------------------------------------------------------------------------------------
+// Processes and paths
+
+/// A child that is asked to stop (SIGTERM, so that it leaves the bus cleanly) when dropped,
+/// and killed by [`Proc`]'s own drop if it has not exited within 3 s.
+struct Stopping(Proc);
+
+impl Deref for Stopping {
+    type Target = Proc;
+    fn deref(&self) -> &Proc {
+        &self.0
+    }
+}
+
+impl DerefMut for Stopping {
+    fn deref_mut(&mut self) -> &mut Proc {
+        &mut self.0
+    }
+}
+
+impl Drop for Stopping {
+    fn drop(&mut self) {
+        if !matches!(self.0.child.try_wait(), Ok(None)) {
+            return;
+        }
+        self.0.signal(libc::SIGTERM);
+        let deadline = Instant::now() + Duration::from_secs(3);
+        while Instant::now() < deadline {
+            if !matches!(self.0.child.try_wait(), Ok(None)) {
+                return;
+            }
+            std::thread::sleep(Duration::from_millis(10));
+        }
+    }
+}
+
+/// Collects the lines a child has written so far into `seen`.
+fn drain(p: &mut Proc) {
+    while p.next_line(Duration::ZERO).is_some() {}
+}
+
+/// `target/release/umbrad`, beside this benchmark's own profile directory.
+fn release_umbrad() -> Result<PathBuf, String> {
+    let exe = std::env::current_exe().map_err(|e| format!("own path: {e}"))?;
+    // target/release/deps/latency-<hash> -> target/release/umbrad
+    let dir = exe
+        .parent()
+        .and_then(Path::parent)
+        .ok_or("the benchmark does not live in target/<profile>/deps")?;
+    let umbrad = dir.join("umbrad");
+    let modified = |p: &Path| std::fs::metadata(p).and_then(|m| m.modified()).ok();
+    let Some(built) = modified(&umbrad) else {
+        return Err(format!(
+            "{} is missing: build the daemon first with `cargo build --release -p umbrad`",
+            umbrad.display()
+        ));
+    };
+    let workspace = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+    let newest = ["daemon/src", "clients/msg/src"]
+        .iter()
+        .filter_map(|d| newest_file(&workspace.join(d)))
+        .max();
+    if newest.is_some_and(|n| n > built) {
+        eprintln!(
+            "latency: warning: {} is older than the daemon's sources; \
+             run `cargo build --release -p umbrad` to measure the current code",
+            umbrad.display()
+        );
+    }
+    Ok(umbrad)
+}
+
+/// The newest modification time of the files under `dir`.
+fn newest_file(dir: &Path) -> Option<SystemTime> {
+    let mut newest = None;
+    let mut stack = vec![dir.to_path_buf()];
+    while let Some(d) = stack.pop() {
+        let Ok(entries) = std::fs::read_dir(&d) else {
+            continue;
+        };
+        for entry in entries.flatten() {
+            let Ok(meta) = entry.metadata() else { continue };
+            if meta.is_dir() {
+                stack.push(entry.path());
+            } else if let Ok(t) = meta.modified() {
+                newest = newest.max(Some(t));
+            }
+        }
+    }
+    newest
+}
+
+fn find_gpsd() -> Option<PathBuf> {
+    let path = std::env::var_os("PATH").unwrap_or_default();
+    std::env::split_paths(&path)
+        .chain(["/usr/sbin", "/sbin", "/usr/local/sbin"].map(PathBuf::from))
+        .map(|d| d.join("gpsd"))
+        .find(|p| p.is_file())
+}
+
+/// A TCP port on 127.0.0.1 that nothing listens on now.
+fn free_loopback_port() -> Result<u16, String> {
+    TcpListener::bind("127.0.0.1:0")
+        .and_then(|l| l.local_addr())
+        .map(|a| a.port())
+        .map_err(|e| format!("no free loopback port: {e}"))
+}
