@@ -27,6 +27,18 @@ pub struct Config {
     /// `[gps]`: the GPS receiver, or a replayed log. Absent: no GPS.
     #[serde(default)]
     pub gps: Option<GpsSection>,
+    /// `[debug]`: fault injection for testing the service supervision.
+    #[serde(default)]
+    pub debug: DebugSection,
+}
+
+/// `[debug]`: fault injection, for testing that the service watchdog restarts a stuck daemon.
+/// Never set on a robot.
+#[derive(Debug, Clone, PartialEq, Default, Deserialize, Serialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct DebugSection {
+    /// When > 0, the core loop blocks its thread for good this many seconds after start.
+    pub stall_core_after_s: f64,
 }
 
 /// `[bus]`.
@@ -290,6 +302,13 @@ impl Config {
         if let Some(gps) = &self.gps {
             gps.validate()?;
         }
+        let stall = self.debug.stall_core_after_s;
+        if !(stall.is_finite() && (0.0..=86_400.0).contains(&stall)) {
+            return Err(invalid(
+                &["debug", "stall_core_after_s"],
+                "must be between 0 (off) and 86400 s",
+            ));
+        }
         Ok(())
     }
 }
@@ -466,6 +485,7 @@ mod tests {
         let c = Config::load(&dir.join("umbrad.toml")).unwrap();
         assert_eq!(c.bus, BusSection::default());
         assert_eq!(c.log, LogSection::default());
+        assert_eq!(c.debug, DebugSection::default());
         assert_eq!(c.gps, Some(GpsSection::with_device(DEFAULT_GPS_DEVICE)));
         // Every key of every section is spelled out in the file (none left to a default).
         let text = std::fs::read_to_string(dir.join("umbrad.toml")).unwrap();

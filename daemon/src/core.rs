@@ -16,10 +16,13 @@ use crate::config::GpsSource;
 use crate::device::DeviceTracker;
 use crate::gps::epoch::Fix;
 use crate::gps::gate::{Gate, Verdict};
+use crate::service::ServiceManager;
 use crate::{gps, Config, CoreEvent, RunError};
 
 /// How long stopping tasks may take before they are aborted.
 const STOP_GRACE: Duration = Duration::from_millis(1500);
+/// How long readiness waits for every device task's first open attempt.
+const FIRST_ATTEMPT_GRACE: Duration = Duration::from_secs(5);
 
 /// Range error assumed per unit of DOP when a receiver gives no error estimate of its own, m
 /// (a typical 1σ user-equivalent range error of single-frequency GPS).
@@ -61,35 +64,102 @@ pub(crate) async fn run(
     }
     drop(events_tx);
 
+    let mut service = ServiceManager::from_env();
     let mut core = Core {
         bus: &mut bus,
         devices,
         gps_gate,
         last_fix: None,
+        last_gps: None,
     };
     if core.gps_gate.is_some() {
         // Nothing heard yet: say so, so that a client sees "no data" rather than nothing.
         core.publish_gps_nothing_yet(umbra_msg::mono_now_ns());
     }
     core.publish_devices(umbra_msg::mono_now_ns());
+
+    tokio::pin!(shutdown);
+    // Ready once every device has been tried (its task's first open attempt is reported),
+    // so that the first STATUS line and `umbractl devices` say something true.
+    let mut untried: Vec<bool> = vec![true; core.devices.len()];
+    let tried_by = tokio::time::Instant::now() + FIRST_ATTEMPT_GRACE;
+    while untried.iter().any(|&u| u) {
+        tokio::select! {
+            biased;
+            _ = &mut shutdown => return finish(core.bus, &mut service, stop_tx, tasks).await,
+            event = events.recv() => match event {
+                Some(event) => {
+                    if let CoreEvent::Device { index, .. } = &event {
+                        if let Some(u) = untried.get_mut(*index) {
+                            *u = false;
+                        }
+                    }
+                    core.handle(event);
+                }
+                None => break,
+            },
+            _ = tokio::time::sleep_until(tried_by) => {
+                tracing::warn!("not every device reported its first open attempt in time");
+                break;
+            }
+        }
+    }
     ready();
+    service.ready();
+    service.status(&core.status_line());
 
     let mut refresh = tokio::time::interval(Duration::from_millis(config.bus.refresh_ms));
     refresh.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
-    tokio::pin!(shutdown);
+    // Pinged from this loop and nowhere else: if the loop stops, systemd sees it.
+    let watchdog_period = service
+        .watchdog_interval()
+        .unwrap_or(Duration::from_secs(3600));
+    let mut watchdog = tokio::time::interval(watchdog_period);
+    let stall_at = (config.debug.stall_core_after_s > 0.0).then(|| {
+        tokio::time::Instant::now() + Duration::from_secs_f64(config.debug.stall_core_after_s)
+    });
     loop {
         tokio::select! {
             biased;
             _ = &mut shutdown => break,
             event = events.recv() => match event {
-                Some(event) => core.handle(event),
+                Some(event) => {
+                    core.handle(event);
+                    service.status(&core.status_line());
+                }
                 // Every device task ended (they only end when told to): nothing left to do.
                 None => break,
             },
             _ = refresh.tick() => core.bus.update_connections(),
+            _ = watchdog.tick(), if service.watchdog_interval().is_some() => service.watchdog(),
+            _ = sleep_until_opt(stall_at) => {
+                tracing::error!("[debug] stall_core_after_s: blocking the core loop for good");
+                loop {
+                    std::thread::sleep(Duration::from_secs(3600));
+                }
+            }
         }
     }
+    finish(core.bus, &mut service, stop_tx, tasks).await
+}
 
+/// Sleeps until `at`, or forever when `None`.
+async fn sleep_until_opt(at: Option<tokio::time::Instant>) {
+    match at {
+        Some(at) => tokio::time::sleep_until(at).await,
+        None => std::future::pending().await,
+    }
+}
+
+/// Stops the device tasks and says so to the service manager. The caller drops the bus after
+/// this, which removes the daemon's iceoryx2 node.
+async fn finish(
+    _bus: &mut Bus,
+    service: &mut ServiceManager,
+    stop_tx: watch::Sender<bool>,
+    mut tasks: JoinSet<()>,
+) -> Result<(), RunError> {
+    service.stopping();
     tracing::info!("shutting down");
     let _ = stop_tx.send(true);
     let stopped = tokio::time::timeout(STOP_GRACE, async {
@@ -104,7 +174,6 @@ pub(crate) async fn run(
         tracing::warn!("device tasks did not stop in time; aborting them");
         tasks.abort_all();
     }
-    drop(bus);
     Ok(())
 }
 
@@ -113,6 +182,8 @@ struct Core<'a> {
     devices: Vec<DeviceEntry>,
     gps_gate: Option<Gate>,
     last_fix: Option<Fix>,
+    /// The last published GPS sample, for the status line.
+    last_gps: Option<GpsFix>,
 }
 
 impl Core<'_> {
@@ -126,6 +197,7 @@ impl Core<'_> {
                 let wire = gps_wire(Some(&fix), verdict, fix.mono_ns);
                 self.bus.gps.publish(wire);
                 self.last_fix = Some(fix);
+                self.last_gps = Some(wire);
             }
             CoreEvent::GpsSilent { now_ns } => {
                 let Some(gate) = self.gps_gate.as_mut() else {
@@ -134,6 +206,7 @@ impl Core<'_> {
                 let verdict = gate.stale(now_ns);
                 let wire = gps_wire(self.last_fix.as_ref(), verdict, now_ns);
                 self.bus.gps.publish(wire);
+                self.last_gps = Some(wire);
             }
             CoreEvent::Device { index, entry } => {
                 if let Some(slot) = self.devices.get_mut(index) {
@@ -142,6 +215,41 @@ impl Core<'_> {
                 }
             }
         }
+    }
+
+    /// What the daemon is doing, in one line for systemd's STATUS=, e.g.
+    /// `gps: 3D fix, 9 sats, usable; devices 1/1 receiving`.
+    fn status_line(&self) -> String {
+        use std::fmt::Write as _;
+        let mut line = String::new();
+        if let Some(gps) = &self.last_gps {
+            let _ = write!(line, "gps: {}", umbra_msg::fix_mode::name(gps.mode));
+            if gps.mode >= umbra_msg::fix_mode::FIX_2D {
+                line.push_str(" fix");
+            }
+            if gps.sats_used >= 0 {
+                let _ = write!(line, ", {} sats", gps.sats_used);
+            }
+            if gps.usable == 1 {
+                line.push_str(", usable");
+            } else {
+                let _ = write!(
+                    line,
+                    ", unusable ({})",
+                    umbra_msg::reason::name(gps.unusable_reason)
+                );
+            }
+            line.push_str("; ");
+        } else if self.gps_gate.is_some() {
+            line.push_str("gps: no data; ");
+        }
+        let receiving = self
+            .devices
+            .iter()
+            .filter(|d| d.state == umbra_msg::device_state::RECEIVING)
+            .count();
+        let _ = write!(line, "devices {receiving}/{} receiving", self.devices.len());
+        line
     }
 
     fn publish_gps_nothing_yet(&mut self, now_ns: u64) {

@@ -10,6 +10,7 @@ pub mod config;
 mod core;
 pub mod device;
 pub mod gps;
+pub mod service;
 
 use std::future::Future;
 

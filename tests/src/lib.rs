@@ -142,8 +142,21 @@ pub struct Proc {
 impl Proc {
     /// Starts `program` with `args`; collects stdout lines when `stdout` is true, else stderr.
     pub fn spawn(program: &Path, args: &[&str], collect_stdout: bool) -> Proc {
+        Self::spawn_with_env(program, args, &[], collect_stdout)
+    }
+
+    /// Like [`Proc::spawn`], with extra environment variables.
+    pub fn spawn_with_env(
+        program: &Path,
+        args: &[&str],
+        env: &[(&str, &str)],
+        collect_stdout: bool,
+    ) -> Proc {
         let mut cmd = Command::new(program);
         cmd.args(args).stdin(Stdio::null());
+        for (k, v) in env {
+            cmd.env(k, v);
+        }
         if collect_stdout {
             cmd.stdout(Stdio::piped()).stderr(Stdio::inherit());
         } else {
