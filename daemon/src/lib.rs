@@ -10,7 +10,9 @@ pub mod config;
 mod core;
 pub mod device;
 pub mod gps;
+pub mod laser;
 pub mod service;
+pub mod sonar;
 
 use std::future::Future;
 

@@ -1,0 +1,501 @@
+//! Synthetic laser scenes with known truth, for tests, benchmarks and simulators: a plane at a
+//! known pose, the rig's calibrated beams, and a rendered 8-bit frame of their spots through the
+//! same Brown–Conrady model the detector inverts. Deterministic for a seed (own SplitMix64
+//! generator). Pure: no I/O.
+//!
+//! The scene model, with the defaults of [`SceneSettings`]:
+//! - Spot: pixel-integrated circular Gaussian centred on the distorted projection of the
+//!   beam–plane intersection. Its width is the beam's own (1.5 mm σ growing 0.5 mrad) seen at
+//!   the spot's depth, combined with a 0.8 px optical blur; its total signal falls as 1/z² and
+//!   with the cosine of the incidence on a Lambertian plane (20 000 counts·px at 1 m): about
+//!   260 counts peak at 1 m (saturating on the background), 40 at 7 m.
+//! - Background: 40 counts, a smooth field (bilinear over 80 px cells, ±25) and a fine texture
+//!   (bilinear over 3 px cells, ±6).
+//! - Clutter: bright blobs away from every beam's image line: spot-like Gaussians (σ 1–2.5 px,
+//!   60–250 counts) and large soft disks (radius 8–25 px, 80–200 counts).
+//! - Sensor: Gaussian read noise (2 counts) plus shot noise (variance 0.05·signal), rounded and
+//!   clipped to 0..=255.
+
+use super::frame::{Image, PixelFormat};
+use super::rig::{Beam, Rig};
+use super::solve::SpotObservation;
+
+/// SplitMix64: small, fast, and good enough for noise and scene layout.
+#[derive(Debug, Clone)]
+pub struct Rng {
+    state: u64,
+    spare: Option<f64>,
+}
+
+impl Rng {
+    /// A generator for `seed`.
+    pub fn new(seed: u64) -> Self {
+        Self {
+            state: seed ^ 0x5DEE_CE66_D1CE_4E5B,
+            spare: None,
+        }
+    }
+
+    /// The next 64 random bits.
+    pub fn next_u64(&mut self) -> u64 {
+        self.state = self.state.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = self.state;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        z ^ (z >> 31)
+    }
+
+    /// Uniform in `[0, 1)`.
+    pub fn uniform(&mut self) -> f64 {
+        (self.next_u64() >> 11) as f64 * (1.0 / (1u64 << 53) as f64)
+    }
+
+    /// Uniform in `[lo, hi)`.
+    pub fn range(&mut self, lo: f64, hi: f64) -> f64 {
+        lo + (hi - lo) * self.uniform()
+    }
+
+    /// Standard normal (Box–Muller, both values used).
+    pub fn gaussian(&mut self) -> f64 {
+        if let Some(s) = self.spare.take() {
+            return s;
+        }
+        let u1 = 1.0 - self.uniform(); // (0, 1]
+        let u2 = self.uniform();
+        let r = (-2.0 * u1.ln()).sqrt();
+        let (s, c) = (std::f64::consts::TAU * u2).sin_cos();
+        self.spare = Some(r * s);
+        r * c
+    }
+}
+
+/// A plane's pose relative to the camera.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PlanePose {
+    /// Where the optical axis meets the plane, mm.
+    pub distance_mm: f64,
+    /// `n = Rx(θx)·Ry(θy)·(0,0,1)`, degrees.
+    pub theta_x_deg: f64,
+    /// Degrees.
+    pub theta_y_deg: f64,
+}
+
+impl PlanePose {
+    /// Unit normal, `n_z > 0`.
+    pub fn normal(&self) -> [f64; 3] {
+        let (sx, cx) = self.theta_x_deg.to_radians().sin_cos();
+        let (sy, cy) = self.theta_y_deg.to_radians().sin_cos();
+        [sy, -sx * cy, cx * cy]
+    }
+
+    /// Perpendicular distance from the projection centre, mm.
+    pub fn perpendicular_mm(&self) -> f64 {
+        self.normal()[2] * self.distance_mm
+    }
+
+    /// Where a beam meets the plane (`None` if it runs parallel or meets it behind its origin).
+    pub fn intersect(&self, beam: &Beam) -> Option<[f64; 3]> {
+        let n = self.normal();
+        let dot = |a: [f64; 3]| n[0] * a[0] + n[1] * a[1] + n[2] * a[2];
+        let nd = dot(beam.direction);
+        if nd.abs() < 1e-12 {
+            return None;
+        }
+        let s = (self.perpendicular_mm() - dot(beam.origin_mm)) / nd;
+        let (o, d) = (beam.origin_mm, beam.direction);
+        (s > 0.0).then(|| [o[0] + s * d[0], o[1] + s * d[1], o[2] + s * d[2]])
+    }
+}
+
+/// The exact spots of a pose: each beam–plane intersection projected analytically (no image, no
+/// noise), for the beams whose spot is in front of the camera and inside the image.
+pub fn exact_spots(rig: &Rig, pose: &PlanePose) -> Vec<SpotObservation> {
+    true_spots(rig, pose)
+        .into_iter()
+        .map(|t| SpotObservation {
+            laser: t.laser,
+            u: t.u,
+            v: t.v,
+            sigma_px: 0.0,
+        })
+        .collect()
+}
+
+/// A spot as rendered.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TrueSpot {
+    /// The beam's id.
+    pub laser: u32,
+    /// Centre, distorted pixels.
+    pub u: f64,
+    /// Centre, distorted pixels.
+    pub v: f64,
+    /// The beam–plane intersection, mm.
+    pub point_mm: [f64; 3],
+    /// Gaussian σ of the rendered spot, pixels.
+    pub sigma_px: f64,
+    /// Its total signal, counts·px.
+    pub flux: f64,
+}
+
+fn true_spots(rig: &Rig, pose: &PlanePose) -> Vec<TrueSpot> {
+    rig.beams
+        .iter()
+        .filter_map(|b| {
+            let p = pose.intersect(b)?;
+            let (u, v) = rig.camera.project(p)?;
+            rig.camera.contains(u, v).then_some(TrueSpot {
+                laser: b.id,
+                u,
+                v,
+                point_mm: p,
+                sigma_px: 0.0,
+                flux: 0.0,
+            })
+        })
+        .collect()
+}
+
+/// What a rendered scene looks like.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SceneSettings {
+    /// Total spot signal at 1 m, normal incidence, counts·px.
+    pub spot_flux_at_1m: f64,
+    /// Beam radius (Gaussian σ) at the rig, mm.
+    pub beam_sigma_mm: f64,
+    /// Growth of the beam σ with distance, mrad.
+    pub divergence_mrad: f64,
+    /// Optical blur, Gaussian σ, pixels.
+    pub psf_sigma_px: f64,
+    /// Mean background, counts.
+    pub background: f64,
+    /// Amplitude of the smooth background field, counts.
+    pub smooth_texture: f64,
+    /// Amplitude of the fine texture, counts.
+    pub fine_texture: f64,
+    /// Read noise σ, counts.
+    pub read_noise: f64,
+    /// Shot noise: variance per count of signal.
+    pub shot_noise_gain: f64,
+    /// Spot-like clutter blobs.
+    pub clutter_spots: usize,
+    /// Large clutter blobs.
+    pub clutter_disks: usize,
+    /// Clutter keeps at least this far from every beam's line, pixels.
+    pub clutter_line_distance_px: f64,
+}
+
+impl Default for SceneSettings {
+    fn default() -> Self {
+        Self {
+            spot_flux_at_1m: 20_000.0,
+            beam_sigma_mm: 1.5,
+            divergence_mrad: 0.5,
+            psf_sigma_px: 0.8,
+            background: 40.0,
+            smooth_texture: 25.0,
+            fine_texture: 6.0,
+            read_noise: 2.0,
+            shot_noise_gain: 0.05,
+            clutter_spots: 12,
+            clutter_disks: 4,
+            clutter_line_distance_px: 10.0,
+        }
+    }
+}
+
+/// A rendered frame and the truth behind it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Scene {
+    /// The Gray8 frame.
+    pub image: Image,
+    /// The spots as placed (only those inside the image).
+    pub spots: Vec<TrueSpot>,
+}
+
+/// Renders the laser-on frame of `pose`.
+pub fn render(rig: &Rig, pose: &PlanePose, settings: &SceneSettings, seed: u64) -> Scene {
+    render_pair(rig, pose, settings, seed).0
+}
+
+/// Renders the laser-on frame and a laser-off frame of the same scene (same background and
+/// clutter, independent sensor noise).
+pub fn render_pair(
+    rig: &Rig,
+    pose: &PlanePose,
+    settings: &SceneSettings,
+    seed: u64,
+) -> (Scene, Image) {
+    let cam = &rig.camera;
+    let (w, h) = (cam.width as usize, cam.height as usize);
+    let mut rng = Rng::new(seed);
+    let mut signal = background(w, h, settings, &mut rng);
+    add_clutter(rig, &mut signal, settings, &mut rng);
+    let off_signal = signal.clone();
+
+    let n = pose.normal();
+    let mut spots = true_spots(rig, pose);
+    for spot in &mut spots {
+        let Some(beam) = rig.beam(spot.laser) else {
+            continue;
+        };
+        let z = spot.point_mm[2];
+        let d = beam.direction;
+        let cos_incidence = (n[0] * d[0] + n[1] * d[1] + n[2] * d[2]).abs();
+        let sigma_mm = settings.beam_sigma_mm + settings.divergence_mrad * z / 1000.0;
+        let f = cam.fx.max(cam.fy);
+        spot.sigma_px = settings.psf_sigma_px.hypot(f * sigma_mm / z);
+        spot.flux = settings.spot_flux_at_1m * (1000.0 / z).powi(2) * cos_incidence;
+        add_gaussian(&mut signal, w, h, spot.u, spot.v, spot.sigma_px, spot.flux);
+    }
+    let image = expose(&signal, w, h, settings, &mut rng);
+    let off = expose(&off_signal, w, h, settings, &mut rng);
+    (Scene { image, spots }, off)
+}
+
+/// Converts a Gray8 image to YUYV (Y = gray, neutral chroma), as a YUYV camera would send it.
+pub fn gray_to_yuyv(image: &Image) -> Image {
+    let mut data = Vec::with_capacity(image.data.len() * 2);
+    for &g in &image.data {
+        data.extend_from_slice(&[g, 128]);
+    }
+    Image {
+        width: image.width,
+        height: image.height,
+        format: PixelFormat::Yuyv,
+        data,
+    }
+}
+
+/// Converts a Gray8 image to RGB8 with the signal in `channel` (0 = red) and a dimmer copy in
+/// the others, as a red laser on a grey surface looks to a colour camera.
+pub fn gray_to_rgb(image: &Image, channel: usize) -> Image {
+    let mut data = Vec::with_capacity(image.data.len() * 3);
+    for &g in &image.data {
+        for c in 0..3 {
+            data.push(if c == channel { g } else { g / 2 });
+        }
+    }
+    Image {
+        width: image.width,
+        height: image.height,
+        format: PixelFormat::Rgb8,
+        data,
+    }
+}
+
+/// Bilinear interpolation of a random grid with `cell`-pixel cells, amplitude ±1.
+struct ValueNoise {
+    cell: f64,
+    cols: usize,
+    values: Vec<f32>,
+}
+
+impl ValueNoise {
+    fn new(w: usize, h: usize, cell: f64, rng: &mut Rng) -> Self {
+        let cols = (w as f64 / cell).ceil() as usize + 2;
+        let rows = (h as f64 / cell).ceil() as usize + 2;
+        let values = (0..cols * rows)
+            .map(|_| (rng.uniform() * 2.0 - 1.0) as f32)
+            .collect();
+        Self { cell, cols, values }
+    }
+
+    fn at(&self, x: usize, y: usize) -> f32 {
+        let (fx, fy) = (x as f64 / self.cell, y as f64 / self.cell);
+        let (ix, iy) = (fx as usize, fy as usize);
+        let (tx, ty) = ((fx - ix as f64) as f32, (fy - iy as f64) as f32);
+        let i = iy * self.cols + ix;
+        let (a, b) = (self.values[i], self.values[i + 1]);
+        let (c, d) = (self.values[i + self.cols], self.values[i + self.cols + 1]);
+        let top = a + (b - a) * tx;
+        let bottom = c + (d - c) * tx;
+        top + (bottom - top) * ty
+    }
+}
+
+fn background(w: usize, h: usize, s: &SceneSettings, rng: &mut Rng) -> Vec<f32> {
+    let smooth = ValueNoise::new(w, h, 80.0, rng);
+    let fine = ValueNoise::new(w, h, 3.0, rng);
+    let mut out = Vec::with_capacity(w * h);
+    for y in 0..h {
+        for x in 0..w {
+            out.push(
+                s.background as f32
+                    + s.smooth_texture as f32 * smooth.at(x, y)
+                    + s.fine_texture as f32 * fine.at(x, y),
+            );
+        }
+    }
+    out
+}
+
+fn add_clutter(rig: &Rig, signal: &mut [f32], s: &SceneSettings, rng: &mut Rng) {
+    let (w, h) = (rig.camera.width as usize, rig.camera.height as usize);
+    let lines: Vec<(f64, f64)> = rig
+        .beams
+        .iter()
+        .flat_map(|b| rig.image_line(b, 2.0))
+        .map(|(u, v, _)| (u, v))
+        .collect();
+    let clear = |u: f64, v: f64, radius: f64| {
+        lines
+            .iter()
+            .all(|&(lu, lv)| (lu - u).hypot(lv - v) >= s.clutter_line_distance_px + radius)
+    };
+    let total = s.clutter_spots + s.clutter_disks;
+    let mut placed = 0;
+    for _ in 0..total * 50 {
+        if placed == total {
+            break;
+        }
+        let disk = placed >= s.clutter_spots;
+        let u = rng.range(0.0, w as f64);
+        let v = rng.range(0.0, h as f64);
+        if disk {
+            let radius = rng.range(8.0, 25.0);
+            let level = rng.range(80.0, 200.0);
+            if !clear(u, v, radius + 3.0) {
+                continue;
+            }
+            add_disk(signal, w, h, u, v, radius, level);
+        } else {
+            let sigma = rng.range(1.0, 2.5);
+            let peak = rng.range(60.0, 250.0);
+            if !clear(u, v, 3.0 * sigma) {
+                continue;
+            }
+            let flux = peak * std::f64::consts::TAU * sigma * sigma;
+            add_gaussian(signal, w, h, u, v, sigma, flux);
+        }
+        placed += 1;
+    }
+}
+
+fn add_disk(signal: &mut [f32], w: usize, h: usize, u: f64, v: f64, radius: f64, level: f64) {
+    let r = radius + 3.0;
+    let (x0, x1) = (
+        ((u - r).floor().max(0.0)) as usize,
+        ((u + r).ceil() as usize).min(w - 1),
+    );
+    let (y0, y1) = (
+        ((v - r).floor().max(0.0)) as usize,
+        ((v + r).ceil() as usize).min(h - 1),
+    );
+    for y in y0..=y1 {
+        for x in x0..=x1 {
+            let d = (x as f64 - u).hypot(y as f64 - v);
+            // Soft edge over about 2 px.
+            let a = (1.0 - (d - radius) / 2.0).clamp(0.0, 1.0);
+            signal[y * w + x] += (level * a) as f32;
+        }
+    }
+}
+
+/// Adds a pixel-integrated Gaussian of total `flux` centred at `(u, v)`.
+fn add_gaussian(signal: &mut [f32], w: usize, h: usize, u: f64, v: f64, sigma: f64, flux: f64) {
+    let r = (4.5 * sigma).ceil() + 1.0;
+    let x0 = (u - r).floor().max(0.0) as usize;
+    let x1 = ((u + r).ceil().max(0.0) as usize).min(w - 1);
+    let y0 = (v - r).floor().max(0.0) as usize;
+    let y1 = ((v + r).ceil().max(0.0) as usize).min(h - 1);
+    if x0 > x1 || y0 > y1 {
+        return;
+    }
+    let k = 1.0 / (std::f64::consts::SQRT_2 * sigma);
+    // Pixel x covers [x − 0.5, x + 0.5]: the integral is a difference of error functions.
+    let weights = |lo: usize, hi: usize, c: f64| -> Vec<f64> {
+        (lo..=hi)
+            .map(|i| 0.5 * (erf((i as f64 + 0.5 - c) * k) - erf((i as f64 - 0.5 - c) * k)))
+            .collect()
+    };
+    let wx = weights(x0, x1, u);
+    let wy = weights(y0, y1, v);
+    for (j, y) in (y0..=y1).enumerate() {
+        for (i, x) in (x0..=x1).enumerate() {
+            signal[y * w + x] += (flux * wx[i] * wy[j]) as f32;
+        }
+    }
+}
+
+fn expose(signal: &[f32], w: usize, h: usize, s: &SceneSettings, rng: &mut Rng) -> Image {
+    let data = signal
+        .iter()
+        .map(|&e| {
+            let e = e.max(0.0) as f64;
+            let sd = (s.read_noise * s.read_noise + s.shot_noise_gain * e).sqrt();
+            (e + sd * rng.gaussian()).round().clamp(0.0, 255.0) as u8
+        })
+        .collect();
+    Image {
+        width: w as u32,
+        height: h as u32,
+        format: PixelFormat::Gray8,
+        data,
+    }
+}
+
+/// The error function, to 1.2e-7 (Numerical Recipes' erfc Chebyshev fit): ample for rendering.
+pub fn erf(x: f64) -> f64 {
+    let z = x.abs();
+    let t = 1.0 / (1.0 + 0.5 * z);
+    let poly = -z * z - 1.265_512_23
+        + t * (1.000_023_68
+            + t * (0.374_091_96
+                + t * (0.096_784_18
+                    + t * (-0.186_288_06
+                        + t * (0.278_868_07
+                            + t * (-1.135_203_98
+                                + t * (1.488_515_87 + t * (-0.822_152_23 + t * 0.170_872_77))))))));
+    let erfc = t * poly.exp();
+    if x >= 0.0 {
+        1.0 - erfc
+    } else {
+        erfc - 1.0
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn erf_is_accurate() {
+        for &(x, e) in &[
+            (0.0, 0.0),
+            (0.5, 0.520_499_877_8),
+            (1.0, 0.842_700_792_9),
+            (-2.0, -0.995_322_265_0),
+        ] {
+            assert!((erf(x) - e).abs() < 2e-7, "{x}");
+        }
+    }
+
+    #[test]
+    fn rng_is_deterministic_and_roughly_normal() {
+        let mut a = Rng::new(7);
+        let mut b = Rng::new(7);
+        assert_eq!(a.next_u64(), b.next_u64());
+        let n = 20_000;
+        let xs: Vec<f64> = (0..n).map(|_| a.gaussian()).collect();
+        let mean = xs.iter().sum::<f64>() / n as f64;
+        let var = xs.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / n as f64;
+        assert!(
+            mean.abs() < 0.03 && (var - 1.0).abs() < 0.05,
+            "{mean} {var}"
+        );
+    }
+
+    #[test]
+    fn pose_normal_follows_the_convention() {
+        let p = PlanePose {
+            distance_mm: 2000.0,
+            theta_x_deg: 20.0,
+            theta_y_deg: -10.0,
+        };
+        let n = p.normal();
+        assert!((n[0].asin().to_degrees() + 10.0).abs() < 1e-12);
+        assert!(((-n[1]).atan2(n[2]).to_degrees() - 20.0).abs() < 1e-12);
+        assert!((n[0] * n[0] + n[1] * n[1] + n[2] * n[2] - 1.0).abs() < 1e-15);
+    }
+}
