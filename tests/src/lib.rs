@@ -128,6 +128,23 @@ impl Pty {
     pub fn send(&mut self, bytes: &[u8]) {
         self.master.write_all(bytes).expect("write to pty master");
     }
+
+    /// Writes what fits without blocking (nobody may be reading the slave any more); returns
+    /// how many bytes were taken.
+    pub fn try_send(&mut self, bytes: &[u8]) -> usize {
+        use std::os::fd::AsRawFd;
+        let fd = self.master.as_raw_fd();
+        // SAFETY: fcntl on a fd we own; only the O_NONBLOCK flag changes.
+        unsafe {
+            let flags = libc::fcntl(fd, libc::F_GETFL);
+            libc::fcntl(fd, libc::F_SETFL, flags | libc::O_NONBLOCK);
+        }
+        match self.master.write(bytes) {
+            Ok(n) => n,
+            Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => 0,
+            Err(e) => panic!("write to pty master: {e}"),
+        }
+    }
 }
 
 /// A child process whose output lines are collected by a thread, killed when dropped.
