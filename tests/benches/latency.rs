@@ -3,8 +3,9 @@
 //! installed, on the same kind of input, and prints the ratio.
 //!
 //! ```text
-//! cargo build --release -p umbrad
-//! cargo bench -p umbra-tests --bench latency [-- --epochs N] [--period-ms MS] [--no-spin] [--no-gpsd]
+//! cargo build --release -p umbrad      # the benchmark runs target/release/umbrad
+//! cargo bench -p umbra-tests --bench latency
+//! cargo bench -p umbra-tests --bench latency -- --epochs N --period-ms MS --no-spin --no-gpsd
 //! ```
 //!
 //! For each peer the benchmark feeds a scripted receiver (GGA, GSA, RMC per epoch) into a fresh
@@ -16,20 +17,29 @@
 //! receiver's own clock says 1 s per epoch, which neither peer checks against the wall.
 //!
 //! - umbra: `umbrad` (release build, beside this benchmark) reading the pty, and the probe
-//!   subscribed to the `gps` topic, woken by the topic's event service. A second run with the
-//!   probe busy-polling the topic shows the floor of the shared-memory hop.
+//!   subscribed to the `gps` topic, woken by the topic's event service: the headline figure.
+//!   The sample's own timestamp (when umbrad read the sentence) splits each latency into the
+//!   pty's share and umbrad's plus the bus's. A second run with the probe busy-polling the
+//!   topic shows the path without the subscriber's wake-up.
 //! - gpsd: `gpsd -N -n -b -S PORT -F SOCK PTY` on 127.0.0.1 (its default; never `-G`), the probe
-//!   connected to its JSON socket after `?WATCH={"enable":true,"json":true}`. gpsd writes several
-//!   TPV reports per epoch; the one counted is the first report of the epoch's position that
-//!   reaches the client after t0 (reports of it that arrive before t0, i.e. on an earlier
+//!   connected to its JSON socket after `?WATCH={"enable":true,"json":true}`. gpsd may write
+//!   several TPV reports per epoch; the one counted is the first report of the epoch's position
+//!   that reaches the client after t0 (reports of it that arrive before t0, i.e. on an earlier
 //!   sentence of the epoch, are counted and shown as "early").
 //! - pty floor: a thread of this process blocked on the pty's slave, for the part of every
 //!   figure that is the kernel's pty alone.
+//! - bus floor: this process publishing each epoch's `GpsFix` itself to the same event-woken
+//!   probe, for the part that is the bus alone (no daemon, no pty); the loan + send and the
+//!   notify (the system call that wakes the subscriber) are timed apart.
 //!
 //! Both peers first run warm-up epochs: umbrad and gpsd learn which sentence ends an epoch from
 //! the first epochs they see, and report on it only then. A peer that never reports on the
-//! ender within the warm-up is reported as such, not measured. Percentiles are nearest-rank on
-//! the sorted samples. Nothing here asserts a time: the figures depend on the machine.
+//! ender within the warm-up is reported as such, not measured. Each peer gets at most 10 s of
+//! warm-up and 20 s of measurement. Percentiles are nearest-rank on the sorted samples.
+//! Nothing here asserts a time: the figures depend on the machine. On a virtual machine most
+//! of each figure is the cost of waking an idle virtual CPU; `taskset -c 0 cargo bench ...`
+//! (every process on one CPU) shows how much. The exit code is 1 when umbra could not be
+//! measured.
 
 use std::fs::File;
 use std::io::Read;
@@ -43,7 +53,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{mpsc, Arc};
 use std::time::{Duration, Instant, SystemTime};
 
-use umbra_msg::mono_now_ns;
+use umbra_msg::{mono_now_ns, topic, BusConfig, GpsFix, Header};
 use umbra_tests::{Proc, Pty, Receiver, Scratch};
 
 /// The bus's connection refresh period used for the run (the daemon's default).
@@ -55,13 +65,15 @@ const WARMUP_EPOCHS: u32 = 20;
 /// Warm-up ends once this many epochs in a row were reported on their last sentence.
 const WARMUP_STREAK: u32 = 5;
 /// Longest warm-up, for gpsd's device identification and the enders to be learned.
-const WARMUP_MAX: Duration = Duration::from_secs(15);
-/// How long an epoch's report is waited for while warming up, and while measuring.
+const WARMUP_MAX: Duration = Duration::from_secs(10);
+/// How long an epoch's report is waited for while warming up.
 const WARMUP_WAIT: Duration = Duration::from_millis(50);
+/// How long an epoch's report is waited for while measuring; later, the epoch counts as missed.
 const MEASURE_WAIT: Duration = Duration::from_millis(100);
-/// A measured run stops after this many epochs in a row without a report, or this long.
+/// A measured run stops after this many epochs in a row without a report...
 const MAX_MISSED_IN_A_ROW: u32 = 20;
-const MEASURE_MAX: Duration = Duration::from_secs(30);
+/// ... or after this long.
+const MEASURE_MAX: Duration = Duration::from_secs(20);
 /// How long a process may take to start (to publish or accept a connection).
 const START_TIMEOUT: Duration = Duration::from_secs(20);
 
@@ -75,6 +87,8 @@ struct Options {
     spin: bool,
     /// Also measure gpsd, if installed.
     gpsd: bool,
+    /// Also measure umbra with this many subscribers in all (one of them never reading).
+    subscribers: Option<u32>,
 }
 
 impl Options {
@@ -84,6 +98,7 @@ impl Options {
             period: Duration::from_millis(5),
             spin: true,
             gpsd: true,
+            subscribers: None,
         };
         let mut args = std::env::args().skip(1);
         while let Some(arg) = args.next() {
@@ -105,12 +120,20 @@ impl Options {
                         .ok_or("--period-ms needs a value from 2 to 1000")?;
                     o.period = Duration::from_secs_f64(ms / 1000.0);
                 }
+                "--subscribers" => {
+                    o.subscribers = Some(
+                        args.next()
+                            .and_then(|v| v.parse().ok())
+                            .filter(|&n: &u32| (2..=120).contains(&n))
+                            .ok_or("--subscribers needs a count from 2 to 120")?,
+                    );
+                }
                 "--no-spin" => o.spin = false,
                 "--no-gpsd" => o.gpsd = false,
                 other => {
                     return Err(format!(
                         "unknown argument {other:?}; options: --epochs N, --period-ms MS, \
-                         --no-spin, --no-gpsd"
+                         --subscribers N, --no-spin, --no-gpsd"
                     ))
                 }
             }
@@ -135,9 +158,16 @@ fn main() {
         }
     };
     let probe = PathBuf::from(env!("CARGO_BIN_EXE_umbra-probe"));
+    catch_interrupts();
 
     println!("GPS latency: sentence written on a pty -> report received by a client process");
     print_machine("before");
+    let idle_check = CpuTimes::now();
+    std::thread::sleep(Duration::from_millis(500));
+    let cpu_before = CpuTimes::now();
+    if let Some(line) = CpuTimes::usage(idle_check.as_ref(), cpu_before.as_ref()) {
+        println!("  CPU time in the 0.5 s before the run: {line}");
+    }
     println!(
         "  {} epochs per peer after warm-up, one every {:?}; {:?} between an epoch's first \
          sentences and its last",
@@ -147,11 +177,19 @@ fn main() {
 
     let mut results: Vec<Series> = Vec::new();
     results.push(pty_floor(&options));
+    match bus_floor(&options, &probe) {
+        Ok(series) => results.push(series),
+        Err(e) => println!("bus only: {e}"),
+    }
+    let mut umbra_failed = false;
     match measure_umbra(&options, &umbrad, &probe) {
         Ok(mut series) => results.append(&mut series),
-        Err(e) => println!("umbra: {e}"),
+        Err(e) => {
+            println!("umbra: {e}");
+            umbra_failed = true;
+        }
     }
-    if options.gpsd {
+    if options.gpsd && !interrupted() {
         match find_gpsd() {
             None => println!("gpsd: not installed (apt-get install gpsd), skipped"),
             Some(gpsd) => match measure_gpsd(&options, &gpsd, &probe) {
@@ -163,11 +201,25 @@ fn main() {
 
     println!();
     print_table(&results);
+    println!(
+        "goal for umbra (event-woken) on a 2-CPU machine: p50 <= 50 µs, p99 <= 250 µs \
+         (a reference, not a check)"
+    );
     print_machine("after");
+    if let Some(line) = CpuTimes::usage(cpu_before.as_ref(), CpuTimes::now().as_ref()) {
+        println!("  CPU time during the run (the benchmark's own processes included): {line}");
+    }
     println!(
         "  note: this machine is shared and noisy (other builds and tests run beside the \
-         benchmark); compare runs, not single figures"
+         benchmark, and it is a virtual machine whose CPUs are woken by the host); compare \
+         runs, not single figures"
     );
+    if interrupted() {
+        std::process::exit(130);
+    }
+    if umbra_failed {
+        std::process::exit(1);
+    }
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -176,7 +228,8 @@ fn main() {
 /// umbrad with an event-woken probe, then (optionally) with a busy-polling one.
 fn measure_umbra(options: &Options, umbrad: &Path, probe: &Path) -> Result<Vec<Series>, String> {
     let scratch = Scratch::new("latency");
-    let pty = Pty::open();
+    // Declared before the processes, so dropped after them: the pty outlives its readers.
+    let mut feed = Feed::new(Pty::open());
     let iox_root = scratch.dir.join("iox");
     // No settling time: the gate never holds a sample back, but a settled gate (usable
     // fixes) is the state a robot drives in.
@@ -185,7 +238,7 @@ fn measure_umbra(options: &Options, umbrad: &Path, probe: &Path) -> Result<Vec<S
          [gps]\ndevice = \"{}\"\n\n[gps.gate]\nsettle_s = 0.0\n",
         scratch.domain,
         iox_root.display(),
-        pty.path.display()
+        feed.pty.path.display()
     );
     let config_path = scratch.write("umbrad.toml", &config);
     let mut daemon = Stopping(Proc::spawn(
@@ -193,15 +246,19 @@ fn measure_umbra(options: &Options, umbrad: &Path, probe: &Path) -> Result<Vec<S
         &["--config", &config_path.to_string_lossy()],
         false,
     ));
-    let mut feed = Feed::new(pty);
 
     let mut results = Vec::new();
-    let modes: &[(&str, bool)] = if options.spin {
-        &[("umbra (event-woken)", false), ("umbra (busy-poll)", true)]
-    } else {
-        &[("umbra (event-woken)", false)]
-    };
-    for &(name, spin) in modes {
+    let crowd_name = options
+        .subscribers
+        .map(|n| format!("umbra (event-woken, {n} subscribers, 1 never reading)"));
+    let mut modes: Vec<(&str, bool)> = vec![("umbra (event-woken)", false)];
+    if let Some(name) = &crowd_name {
+        modes.push((name, false));
+    }
+    if options.spin {
+        modes.push(("umbra (busy-poll)", true));
+    }
+    let probe_args = |extra: &[&str]| -> Vec<String> {
         let mut args = vec![
             "bus".to_string(),
             "--domain".to_string(),
@@ -211,9 +268,31 @@ fn measure_umbra(options: &Options, umbrad: &Path, probe: &Path) -> Result<Vec<S
             "--max-s".to_string(),
             "120".to_string(),
         ];
-        if spin {
-            args.push("--spin".to_string());
+        args.extend(extra.iter().map(|s| s.to_string()));
+        args
+    };
+    // The other subscribers of the crowded run: alive only during that run.
+    let mut crowd: Vec<Stopping> = Vec::new();
+    for &(name, spin) in &modes {
+        if interrupted() {
+            break;
         }
+        crowd.clear();
+        if Some(name) == crowd_name.as_deref() {
+            let others = options.subscribers.unwrap_or(1) - 1;
+            for i in 0..others {
+                let extra: &[&str] = if i == 0 { &["--never-read"] } else { &[] };
+                let args = probe_args(extra);
+                let args: Vec<&str> = args.iter().map(String::as_str).collect();
+                let mut other = Stopping(Proc::spawn(probe, &args, true));
+                if other.next_line(START_TIMEOUT).is_none() {
+                    return Err(format!("subscriber {i} of the crowd did not start"));
+                }
+                crowd.push(other);
+            }
+            eprintln!("{name}: {} other subscribers up", crowd.len());
+        }
+        let args = probe_args(if spin { &["--spin"] } else { &[] });
         let args: Vec<&str> = args.iter().map(String::as_str).collect();
         let mut client = Stopping(Proc::spawn(probe, &args, true));
         // The daemon publishes "nothing heard yet" before it is ready, and the topic's history
@@ -230,6 +309,7 @@ fn measure_umbra(options: &Options, umbrad: &Path, probe: &Path) -> Result<Vec<S
         eprintln!("{name}: {} samples", series.samples_ns.len());
         results.push(series);
     }
+    drop(crowd);
     drain(&mut daemon);
     if let Some(line) = daemon
         .seen
@@ -249,7 +329,7 @@ fn measure_gpsd(options: &Options, gpsd: &Path, probe: &Path) -> Result<Series, 
         .map(|o| String::from_utf8_lossy(&o.stdout).trim().to_string())
         .unwrap_or_default();
     let scratch = Scratch::new("latency-gpsd");
-    let pty = Pty::open();
+    let mut feed = Feed::new(Pty::open());
     let port = free_loopback_port()?;
     let port_arg = port.to_string();
     let socket = scratch.dir.join("gpsd.sock");
@@ -265,7 +345,7 @@ fn measure_gpsd(options: &Options, gpsd: &Path, probe: &Path) -> Result<Series, 
             &port_arg,
             "-F",
             &socket.to_string_lossy(),
-            &pty.path.to_string_lossy(),
+            &feed.pty.path.to_string_lossy(),
         ],
         false,
     ));
@@ -277,7 +357,6 @@ fn measure_gpsd(options: &Options, gpsd: &Path, probe: &Path) -> Result<Series, 
     let name = format!("gpsd {}", version.split_whitespace().nth(1).unwrap_or(""));
     let name = name.trim_end();
     eprintln!("{name}: warming up (device identification takes a few seconds)");
-    let mut feed = Feed::new(pty);
     let result = feed.run(name, &mut client, options);
     drain(&mut server);
     match result {
@@ -287,6 +366,107 @@ fn measure_gpsd(options: &Options, gpsd: &Path, probe: &Path) -> Result<Series, 
         }
         Err(e) => Err(format!("{e}; gpsd said:\n{}", server.seen.join("\n"))),
     }
+}
+
+/// The bus's share: this process publishes each epoch's `GpsFix` itself (no daemon, no pty) to
+/// the same event-woken probe; t0 is taken just before the sample is loaned.
+fn bus_floor(options: &Options, probe: &Path) -> Result<Series, String> {
+    let scratch = Scratch::new("latency-bus");
+    let bus = BusConfig {
+        domain: scratch.domain.clone(),
+        root: scratch.dir.join("iox"),
+    };
+    let err = |what: &str, e: &dyn std::fmt::Debug| format!("{what}: {e:?}");
+    let node = umbra_msg::create_node(&bus, "latency-bench", false).map_err(|e| e.to_string())?;
+    let service = umbra_msg::open_publish_subscribe::<GpsFix>(&node, &bus, true)
+        .map_err(|e| e.to_string())?;
+    let events = umbra_msg::open_event(&node, &bus, topic::GPS, true).map_err(|e| e.to_string())?;
+    let publisher = service
+        .publisher_builder()
+        .create()
+        .map_err(|e| err("publisher", &e))?;
+    let notifier = events
+        .notifier_builder()
+        .create()
+        .map_err(|e| err("notifier", &e))?;
+    // Returns how long loan + send and notify took.
+    let publish = |lat_deg: f64| -> Result<(u64, u64), String> {
+        let fix = GpsFix {
+            header: Header::new(0, mono_now_ns(), umbra_msg::UTC_UNKNOWN),
+            lat_deg,
+            ..GpsFix::default()
+        };
+        let start = mono_now_ns();
+        let sample = publisher.loan_uninit().map_err(|e| err("loan", &e))?;
+        sample
+            .write_payload(fix)
+            .send()
+            .map_err(|e| err("send", &e))?;
+        let sent = mono_now_ns();
+        notifier.notify().map_err(|e| err("notify", &e))?;
+        Ok((sent - start, mono_now_ns() - sent))
+    };
+
+    let root = bus.root.to_string_lossy().into_owned();
+    let args = [
+        "bus",
+        "--domain",
+        &scratch.domain,
+        "--root",
+        &root,
+        "--max-s",
+        "60",
+    ];
+    let mut client = Stopping(Proc::spawn(probe, &args, true));
+    // Every send connects subscribers that appeared since the last one.
+    let connect_by = Instant::now() + START_TIMEOUT;
+    loop {
+        publish(f64::NAN)?;
+        if client.next_line(Duration::from_millis(20)).is_some() {
+            break;
+        }
+        if Instant::now() > connect_by {
+            return Err(format!(
+                "the probe did not subscribe within {START_TIMEOUT:?}"
+            ));
+        }
+    }
+
+    let mut series = Series::new("bus only (event-woken)");
+    let started = Instant::now();
+    for n in 1..=options.epochs + WARMUP_EPOCHS {
+        if let Some(why) = stop_reason(started) {
+            series.note = Some(why);
+            break;
+        }
+        let epoch_start = Instant::now();
+        let t0 = mono_now_ns();
+        let (send_ns, notify_ns) = publish(Receiver::lat_deg(n))?;
+        let deadline = Instant::now() + MEASURE_WAIT;
+        let latency = loop {
+            let left = deadline.saturating_duration_since(Instant::now());
+            let Some(line) = client.next_line(left) else {
+                break None;
+            };
+            match parse_report(&line) {
+                Some(r) if r.epoch == n => break Some(r.recv_ns.saturating_sub(t0)),
+                _ => continue,
+            }
+        };
+        if n > WARMUP_EPOCHS {
+            match latency {
+                Some(ns) => {
+                    series.samples_ns.push(ns);
+                    series.stage("loan + send", send_ns);
+                    series.stage("notify (wakes the client)", notify_ns);
+                }
+                None => series.missed += 1,
+            }
+        }
+        sleep_until(epoch_start + options.period);
+    }
+    series.warmup = WARMUP_EPOCHS;
+    Ok(series)
 }
 
 /// The kernel's share: a thread blocked reading the pty's slave, woken by the last sentence.
@@ -313,8 +493,8 @@ fn pty_floor(options: &Options) -> Series {
     let mut series = Series::new("pty only (floor)");
     let started = Instant::now();
     for _ in 0..options.epochs {
-        if started.elapsed() > MEASURE_MAX {
-            series.note = Some("stopped at the time limit".into());
+        if let Some(why) = stop_reason(started) {
+            series.note = Some(why);
             break;
         }
         let epoch_start = Instant::now();
@@ -373,8 +553,13 @@ struct Feed {
 
 /// What became of one epoch.
 enum Outcome {
-    /// Its report reached the client this long after its last sentence was written.
-    Reported { latency_ns: u64, early: bool },
+    /// Its report reached the client this long after its last sentence was written; `read_ns`
+    /// is when the peer says it read that sentence, if it says.
+    Reported {
+        latency_ns: u64,
+        read_ns: Option<u64>,
+        early: bool,
+    },
     /// No report of it in time.
     Missed,
 }
@@ -412,9 +597,10 @@ impl Feed {
             let Some(line) = client.next_line(left) else {
                 return Outcome::Missed;
             };
-            let Some((recv_ns, epoch)) = parse_report(&line) else {
+            let Some(report) = parse_report(&line) else {
                 continue;
             };
+            let (epoch, recv_ns) = (report.epoch, report.recv_ns);
             if epoch < n {
                 // A late report of an earlier epoch, a repeat, or a stale republish.
                 continue;
@@ -428,6 +614,7 @@ impl Feed {
             }
             return Outcome::Reported {
                 latency_ns: recv_ns - t0,
+                read_ns: report.read_ns.map(|r| r.saturating_sub(t0)),
                 early,
             };
         }
@@ -439,6 +626,9 @@ impl Feed {
         let mut warmup = 0u32;
         let mut streak = 0u32;
         while warmup < WARMUP_EPOCHS || streak < WARMUP_STREAK {
+            if interrupted() {
+                return Err("interrupted".into());
+            }
             if started.elapsed() > WARMUP_MAX {
                 return Err(format!(
                     "never reported an epoch on its last sentence within {WARMUP_MAX:?} \
@@ -460,14 +650,22 @@ impl Feed {
         let started = Instant::now();
         let mut missed_in_a_row = 0;
         for _ in 0..options.epochs {
-            if started.elapsed() > MEASURE_MAX {
-                series.note = Some(format!("stopped at the {MEASURE_MAX:?} limit"));
+            if let Some(why) = stop_reason(started) {
+                series.note = Some(why);
                 break;
             }
             let epoch_start = Instant::now();
             match self.epoch(client, MEASURE_WAIT) {
-                Outcome::Reported { latency_ns, early } => {
+                Outcome::Reported {
+                    latency_ns,
+                    read_ns,
+                    early,
+                } => {
                     series.samples_ns.push(latency_ns);
+                    if let Some(read_ns) = read_ns {
+                        series.stage("written -> umbrad read it", read_ns);
+                        series.stage("read -> client", latency_ns.saturating_sub(read_ns));
+                    }
                     series.early += u32::from(early);
                     missed_in_a_row = 0;
                 }
@@ -488,20 +686,67 @@ impl Feed {
     }
 }
 
-/// A probe line `seq mono_recv_ns lat_deg [...]`: (mono_recv_ns, epoch number), None for a
-/// report without a position.
-fn parse_report(line: &str) -> Option<(u64, u32)> {
+/// One line of the probe.
+struct Report {
+    /// The epoch whose position it carries.
+    epoch: u32,
+    /// When it reached the probe.
+    recv_ns: u64,
+    /// When the peer read the epoch's last sentence (umbra's `header.mono_ns`).
+    read_ns: Option<u64>,
+}
+
+/// A probe line `seq mono_recv_ns lat_deg [header_mono_ns | time]`; None for a report without a
+/// position.
+fn parse_report(line: &str) -> Option<Report> {
     let mut fields = line.split_whitespace();
     let _seq = fields.next()?;
     let recv_ns: u64 = fields.next()?.parse().ok()?;
     let lat: f64 = fields.next()?.parse().ok()?;
-    Some((recv_ns, epoch_of(lat)?))
+    let read_ns = fields.next().and_then(|f| f.parse().ok());
+    Some(Report {
+        epoch: epoch_of(lat)?,
+        recv_ns,
+        read_ns,
+    })
 }
 
 /// The epoch whose latitude this is (see [`Receiver::lat_deg`]).
 fn epoch_of(lat_deg: f64) -> Option<u32> {
     let n = ((lat_deg - Receiver::lat_deg(0)) / 1e-5).round();
     (n.is_finite() && n >= 0.0 && n <= f64::from(u32::MAX)).then_some(n as u32)
+}
+
+/// Set by SIGINT/SIGTERM: every loop stops, so that the children are stopped by their guards
+/// instead of being left running.
+static INTERRUPTED: AtomicBool = AtomicBool::new(false);
+
+extern "C" fn on_interrupt(_signal: libc::c_int) {
+    INTERRUPTED.store(true, Ordering::Relaxed);
+}
+
+fn catch_interrupts() {
+    let handler = on_interrupt as extern "C" fn(libc::c_int) as libc::sighandler_t;
+    // SAFETY: the handler only stores to an atomic, which is async-signal-safe.
+    unsafe {
+        libc::signal(libc::SIGINT, handler);
+        libc::signal(libc::SIGTERM, handler);
+    }
+}
+
+fn interrupted() -> bool {
+    INTERRUPTED.load(Ordering::Relaxed)
+}
+
+/// Why a measured run that began at `started` must stop now, if it must.
+fn stop_reason(started: Instant) -> Option<String> {
+    if interrupted() {
+        Some("interrupted".into())
+    } else if started.elapsed() > MEASURE_MAX {
+        Some(format!("stopped at the {MEASURE_MAX:?} limit"))
+    } else {
+        None
+    }
 }
 
 fn sleep_until(t: Instant) {
@@ -518,6 +763,8 @@ fn sleep_until(t: Instant) {
 struct Series {
     name: String,
     samples_ns: Vec<u64>,
+    /// Parts of each sample, where the peer tells them apart: (what, one duration per sample).
+    stages: Vec<(&'static str, Vec<u64>)>,
     warmup: u32,
     missed: u32,
     /// Epochs whose position was reported before their last sentence was written.
@@ -530,6 +777,7 @@ impl Series {
         Self {
             name: name.to_string(),
             samples_ns: Vec::new(),
+            stages: Vec::new(),
             warmup: 0,
             missed: 0,
             early: 0,
@@ -539,21 +787,34 @@ impl Series {
 
     /// Nearest-rank percentiles (p in 0..=100) of the samples, µs.
     fn percentiles_us(&self, ps: &[f64]) -> Option<Vec<f64>> {
-        let mut sorted = self.samples_ns.clone();
-        sorted.sort_unstable();
-        let n = sorted.len();
-        if n == 0 {
-            return None;
-        }
-        Some(
-            ps.iter()
-                .map(|&p| {
-                    let rank = ((p / 100.0) * n as f64).ceil() as usize;
-                    sorted[rank.clamp(1, n) - 1] as f64 / 1000.0
-                })
-                .collect(),
-        )
+        percentiles_us(&self.samples_ns, ps)
     }
+
+    /// Records one sample's duration of the part `what`.
+    fn stage(&mut self, what: &'static str, ns: u64) {
+        match self.stages.iter_mut().find(|(w, _)| *w == what) {
+            Some((_, v)) => v.push(ns),
+            None => self.stages.push((what, vec![ns])),
+        }
+    }
+}
+
+/// Nearest-rank percentiles (p in 0..=100) of `samples_ns`, µs.
+fn percentiles_us(samples_ns: &[u64], ps: &[f64]) -> Option<Vec<f64>> {
+    let mut sorted = samples_ns.to_vec();
+    sorted.sort_unstable();
+    let n = sorted.len();
+    if n == 0 {
+        return None;
+    }
+    Some(
+        ps.iter()
+            .map(|&p| {
+                let rank = ((p / 100.0) * n as f64).ceil() as usize;
+                sorted[rank.clamp(1, n) - 1] as f64 / 1000.0
+            })
+            .collect(),
+    )
 }
 
 fn print_table(results: &[Series]) {
@@ -595,6 +856,19 @@ fn print_table(results: &[Series]) {
             );
         }
     }
+    for s in results {
+        let parts: Vec<String> = s
+            .stages
+            .iter()
+            .filter_map(|(what, ns)| {
+                let p = percentiles_us(ns, &[50.0, 99.0])?;
+                Some(format!("{what} p50 {:.1} p99 {:.1}", p[0], p[1]))
+            })
+            .collect();
+        if !parts.is_empty() {
+            println!("  {}: {} µs", s.name, parts.join("; "));
+        }
+    }
     let warmups: Vec<String> = results
         .iter()
         .filter(|s| s.warmup > 0)
@@ -602,6 +876,46 @@ fn print_table(results: &[Series]) {
         .collect();
     if !warmups.is_empty() {
         println!("warm-up epochs: {}", warmups.join(", "));
+    }
+}
+
+/// The machine's CPU time counters (/proc/stat, all CPUs, clock ticks).
+struct CpuTimes {
+    total: u64,
+    busy: u64,
+    steal: u64,
+}
+
+impl CpuTimes {
+    fn now() -> Option<Self> {
+        let stat = std::fs::read_to_string("/proc/stat").ok()?;
+        let line = stat.lines().find(|l| l.starts_with("cpu "))?;
+        // user nice system idle iowait irq softirq steal guest guest_nice
+        let v: Vec<u64> = line
+            .split_whitespace()
+            .skip(1)
+            .filter_map(|f| f.parse().ok())
+            .collect();
+        if v.len() < 8 {
+            return None;
+        }
+        let total: u64 = v[..8].iter().sum();
+        Some(Self {
+            total,
+            busy: total - v[3] - v[4],
+            steal: v[7],
+        })
+    }
+
+    /// "X% busy, Y% stolen by the hypervisor" between two readings.
+    fn usage(before: Option<&Self>, after: Option<&Self>) -> Option<String> {
+        let (before, after) = (before?, after?);
+        let total = after.total.saturating_sub(before.total).max(1) as f64;
+        Some(format!(
+            "{:.0}% busy, {:.1}% stolen by the hypervisor",
+            100.0 * after.busy.saturating_sub(before.busy) as f64 / total,
+            100.0 * after.steal.saturating_sub(before.steal) as f64 / total
+        ))
     }
 }
 

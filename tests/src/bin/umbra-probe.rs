@@ -15,6 +15,8 @@
 //! - `bus`: the `gps` topic of an umbrad. By default the probe sleeps on the topic's event
 //!   service ([`umbra_msg::Subscription::next`]), which is how clients are meant to read the bus;
 //!   `--spin` busy-polls instead, to show the floor of the shared-memory path (it burns a core).
+//!   The sample's `header.mono_ns` (when the daemon read the epoch's last bytes) follows as a
+//!   fourth field, so that a latency splits into the pty's share and the daemon's and bus's.
 //! - `gpsd`: the TPV reports of a gpsd, read as JSON from its TCP socket after
 //!   `?WATCH={"enable":true,"json":true}`; the time is taken right after the `read` that
 //!   returned the report's bytes. `seq` counts TPV reports; the report's `time` follows as a
@@ -32,7 +34,7 @@ use anyhow::{anyhow, bail, Context, Result};
 use umbra_msg::{mono_now_ns, BusConfig, Client, GpsFix};
 
 const USAGE: &str = "usage:
-  umbra-probe bus --domain DOMAIN --root DIR [--spin] [--max-s SECONDS]
+  umbra-probe bus --domain DOMAIN --root DIR [--spin | --never-read] [--max-s SECONDS]
   umbra-probe gpsd --port PORT [--max-s SECONDS]";
 
 /// How long the probe waits for the topic or the gpsd socket to appear.
@@ -45,7 +47,12 @@ const SPIN_CHECK: Duration = Duration::from_millis(20);
 /// What to listen to.
 enum Source {
     /// umbrad's `gps` topic.
-    Bus { bus: BusConfig, spin: bool },
+    Bus {
+        bus: BusConfig,
+        spin: bool,
+        /// Subscribe, then never read: the slow subscriber a publisher must not wait for.
+        never_read: bool,
+    },
     /// gpsd's JSON socket on 127.0.0.1.
     Gpsd { port: u16 },
 }
@@ -65,6 +72,7 @@ fn parse_args(mut args: impl Iterator<Item = String>) -> Result<Args> {
     let mut root = None;
     let mut port = None;
     let mut spin = false;
+    let mut never_read = false;
     let mut max_runtime = Duration::from_secs(300);
     while let Some(arg) = args.next() {
         let mut value = |name: &str| {
@@ -87,6 +95,7 @@ fn parse_args(mut args: impl Iterator<Item = String>) -> Result<Args> {
                 max_runtime = Duration::from_secs_f64(s);
             }
             "--spin" => spin = true,
+            "--never-read" => never_read = true,
             other => bail!("unknown argument {other:?}\n{USAGE}"),
         }
     }
@@ -97,7 +106,14 @@ fn parse_args(mut args: impl Iterator<Item = String>) -> Result<Args> {
                 root: root.ok_or_else(|| anyhow!("bus mode needs --root\n{USAGE}"))?,
             };
             bus.validate().map_err(|e| anyhow!(e))?;
-            Source::Bus { bus, spin }
+            if spin && never_read {
+                bail!("--spin and --never-read exclude each other\n{USAGE}");
+            }
+            Source::Bus {
+                bus,
+                spin,
+                never_read,
+            }
         }
         "gpsd" => Source::Gpsd {
             port: port.ok_or_else(|| anyhow!("gpsd mode needs --port\n{USAGE}"))?,
@@ -114,7 +130,11 @@ fn main() -> Result<()> {
     let args = parse_args(std::env::args().skip(1))?;
     let deadline = Instant::now() + args.max_runtime;
     match args.source {
-        Source::Bus { bus, spin } => probe_bus(&bus, spin, deadline),
+        Source::Bus {
+            bus,
+            spin,
+            never_read,
+        } => probe_bus(&bus, spin, never_read, deadline),
         Source::Gpsd { port } => probe_gpsd(port, deadline),
     }
 }
@@ -126,7 +146,7 @@ fn report(out: &mut impl Write, seq: u64, recv_ns: u64, lat_deg: f64, extra: &st
         .is_ok()
 }
 
-fn probe_bus(bus: &BusConfig, spin: bool, deadline: Instant) -> Result<()> {
+fn probe_bus(bus: &BusConfig, spin: bool, never_read: bool, deadline: Instant) -> Result<()> {
     let client = Client::connect(bus, "umbra-probe").context("joining the bus")?;
     let gps = match client.subscribe_when_available::<GpsFix>(CONNECT_TIMEOUT) {
         Ok(gps) => gps,
@@ -135,19 +155,43 @@ fn probe_bus(bus: &BusConfig, spin: bool, deadline: Instant) -> Result<()> {
         Err(e) => return Err(e).context("subscribing to the gps topic"),
     };
     let mut out = std::io::stdout().lock();
+    if never_read {
+        // Say that the subscription exists, then hold it without ever taking a sample.
+        if !report(&mut out, 0, mono_now_ns(), f64::NAN, " subscribed") {
+            return Ok(());
+        }
+        while Instant::now() < deadline {
+            if client.node().wait(WAIT_SLICE).is_err() {
+                return Ok(());
+            }
+        }
+        drop(gps);
+        return Ok(());
+    }
     let mut last_check = Instant::now();
     loop {
         let fix = if spin {
             gps.try_next().context("polling the gps topic")?
         } else {
             let wait = WAIT_SLICE.min(deadline.saturating_duration_since(Instant::now()));
-            gps.next(wait).context("waiting on the gps topic")?
+            match gps.next(wait) {
+                Ok(fix) => fix,
+                Err(_) if client.node().wait(Duration::ZERO).is_err() => return Ok(()),
+                Err(e) => return Err(e).context("waiting on the gps topic"),
+            }
         };
+        let got_one = fix.is_some();
         if let Some(fix) = fix {
             let recv_ns = mono_now_ns();
-            if !report(&mut out, fix.header.seq, recv_ns, fix.lat_deg, "") {
+            let decided = format!(" {}", fix.header.mono_ns);
+            if !report(&mut out, fix.header.seq, recv_ns, fix.lat_deg, &decided) {
                 return Ok(());
             }
+        }
+        if Instant::now() >= deadline {
+            return Ok(());
+        }
+        if got_one {
             continue;
         }
         if spin {
@@ -157,9 +201,9 @@ fn probe_bus(bus: &BusConfig, spin: bool, deadline: Instant) -> Result<()> {
             }
             last_check = Instant::now();
         }
-        // SIGINT/SIGTERM (iceoryx2's handler records them) or the end of our time: leave
-        // through the normal path, so that the node is removed from the bus.
-        if client.node().wait(Duration::ZERO).is_err() || Instant::now() >= deadline {
+        // SIGINT/SIGTERM (iceoryx2's handler records them): leave through the normal path, so
+        // that the node is removed from the bus.
+        if client.node().wait(Duration::ZERO).is_err() {
             return Ok(());
         }
     }
