@@ -18,6 +18,8 @@ const EX_CONFIG: u8 = 78;
 #[derive(Debug, Parser)]
 #[command(version)]
 struct Args {
+    #[command(subcommand)]
+    command: Option<Command>,
     /// The configuration file (TOML; see config/umbrad.toml for every key).
     #[arg(
         long,
@@ -32,8 +34,27 @@ struct Args {
     check: bool,
 }
 
+#[derive(Debug, clap::Subcommand)]
+enum Command {
+    /// Solve laser-spot images offline: one JSON object per image on stdout (`image, ok,
+    /// reason, distance_mm, perpendicular_mm, normal, theta_x_deg, theta_y_deg,
+    /// sigma_distance_mm, sigma_theta_x_deg, sigma_theta_y_deg, spots`). Exit 0 when every
+    /// image was read (solved or refused), 1 when one could not be read, 78 for a bad rig.
+    LaserSolve {
+        /// The rig file (camera intrinsics and laser beams; see config/rigs/).
+        #[arg(long, value_name = "RIG.toml")]
+        rig: PathBuf,
+        /// PGM (P5, 8-bit) or PNG (8-bit gray or RGB) images.
+        #[arg(required = true, value_name = "IMAGE")]
+        images: Vec<PathBuf>,
+    },
+}
+
 fn main() -> ExitCode {
     let args = Args::parse();
+    if let Some(Command::LaserSolve { rig, images }) = &args.command {
+        return laser_solve(rig, images);
+    }
     let config = match Config::load(&args.config) {
         Ok(config) => config,
         Err(e) => {
@@ -53,6 +74,40 @@ fn main() -> ExitCode {
             eprintln!("umbrad: {e:#}");
             ExitCode::FAILURE
         }
+    }
+}
+
+fn laser_solve(rig: &std::path::Path, images: &[PathBuf]) -> ExitCode {
+    use std::io::Write as _;
+    let rig = match umbrad::laser::Rig::load(rig) {
+        Ok(rig) => rig,
+        Err(e) => {
+            eprintln!("{e}");
+            return ExitCode::from(EX_CONFIG);
+        }
+    };
+    let mut detector = umbrad::laser::Detector::new(&rig);
+    let mut out = std::io::stdout().lock();
+    let mut unreadable = false;
+    for image in images {
+        let report = umbrad::laser::image_file::solve_image_file_with(&mut detector, image);
+        unreadable |= report.reason.as_deref() == Some("unreadable_image");
+        let line = match serde_json::to_string(&report) {
+            Ok(line) => line,
+            Err(e) => {
+                eprintln!("umbrad: {}: cannot encode the report: {e}", image.display());
+                return ExitCode::FAILURE;
+            }
+        };
+        if writeln!(out, "{line}").is_err() {
+            // The reader went away: nothing left to tell.
+            return ExitCode::SUCCESS;
+        }
+    }
+    if unreadable {
+        ExitCode::FAILURE
+    } else {
+        ExitCode::SUCCESS
     }
 }
 
