@@ -154,6 +154,8 @@ pub struct Proc {
     lines: mpsc::Receiver<String>,
     /// Every line seen so far (for failure messages).
     pub seen: Vec<String>,
+    /// Lines before this index happened before the last [`Proc::mark`].
+    mark: usize,
 }
 
 impl Proc {
@@ -200,6 +202,7 @@ impl Proc {
             child,
             lines: rx,
             seen: Vec::new(),
+            mark: 0,
         }
     }
 
@@ -210,13 +213,27 @@ impl Proc {
         Some(line)
     }
 
-    /// Waits for a line satisfying `pred`; panics with everything seen if none comes in time.
+    /// Marks "now": later waits only match lines that arrive after this call. Call it right
+    /// before acting on the system (unplugging, restarting, ...).
+    pub fn mark(&mut self) {
+        while let Ok(line) = self.lines.try_recv() {
+            self.seen.push(line);
+        }
+        self.mark = self.seen.len();
+    }
+
+    /// Waits for a line satisfying `pred` among those since the last [`Proc::mark`] (in any
+    /// order: a subscriber of several topics prints each wake-up's samples topic by topic);
+    /// panics with everything seen if none comes in time.
     pub fn wait_for(
         &mut self,
         timeout: Duration,
         what: &str,
         pred: impl Fn(&str) -> bool,
     ) -> String {
+        if let Some(line) = self.seen[self.mark..].iter().find(|l| pred(l)) {
+            return line.clone();
+        }
         let deadline = Instant::now() + timeout;
         loop {
             let left = deadline.saturating_duration_since(Instant::now());

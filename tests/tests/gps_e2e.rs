@@ -169,6 +169,7 @@ fn a_silent_receiver_turns_stale_and_says_how_old_its_fix_is() {
     let dev = wait_device_state(&mut watch, "stale");
     assert_eq!(dev["devices"][0]["name"], "gps");
     // Epochs again: fresh fixes, device receiving.
+    watch.mark();
     send_epochs(&mut pty, &Receiver::default(), 6..=8);
     wait_device_state(&mut watch, "receiving");
     let fix = wait_fix(&mut watch, 8);
@@ -192,6 +193,7 @@ fn unplug_and_replug_through_a_symlinked_path() {
     wait_fix(&mut watch, 2);
 
     // Unplug: the tty goes away and the by-id style link with it.
+    watch.mark();
     drop(pty);
     std::fs::remove_file(&link).unwrap();
     let dev = wait_device_state(&mut watch, "absent");
@@ -205,6 +207,7 @@ fn unplug_and_replug_through_a_symlinked_path() {
     });
 
     // Replug: a new tty behind the same link.
+    watch.mark();
     let mut pty = Pty::open();
     link_to(&link, &pty);
     let dev = wait_device_state(&mut watch, "open");
@@ -226,6 +229,7 @@ fn a_link_repointed_to_another_tty_is_followed() {
     send_epochs(&mut first, &Receiver::default(), 1..=3);
     wait_fix(&mut watch, 2);
     // The old tty stays open (no read error), but the link now names a new one.
+    watch.mark();
     let mut second = Pty::open();
     link_to(&link, &second);
     let dev = watch.wait_for(WAIT, "a reconnect", |l| {
@@ -251,6 +255,7 @@ fn a_subscriber_keeps_receiving_across_a_daemon_restart() {
     send_epochs(&mut pty, &Receiver::default(), 1..=3);
     let before = wait_fix(&mut watch, 3);
 
+    watch.mark();
     daemon.signal(libc::SIGTERM);
     assert_eq!(
         daemon.wait_exit(Duration::from_secs(5)),

@@ -97,6 +97,7 @@ fn after_sigkill_a_restarted_daemon_cleans_up_and_subscribers_resume() {
     }
     wait_epoch_at_least(&mut watch, 3);
 
+    watch.mark();
     daemon.signal(libc::SIGKILL);
     assert_eq!(
         daemon.wait_exit(Duration::from_secs(5)),
@@ -132,6 +133,7 @@ fn a_subscriber_killed_with_sigkill_leaves_the_daemon_unaffected() {
     wait_epoch_at_least(&mut victim, 2);
     wait_epoch_at_least(&mut other, 2);
 
+    other.mark();
     victim.signal(libc::SIGKILL);
     assert_eq!(victim.wait_exit(Duration::from_secs(5)), None);
     for n in 4..=40 {
