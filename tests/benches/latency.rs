@@ -248,15 +248,22 @@ fn measure_umbra(options: &Options, umbrad: &Path, probe: &Path) -> Result<Vec<S
     ));
 
     let mut results = Vec::new();
-    let crowd_name = options
-        .subscribers
-        .map(|n| format!("umbra (event-woken, {n} subscribers, 1 never reading)"));
-    let mut modes: Vec<(&str, bool)> = vec![("umbra (event-woken)", false)];
-    if let Some(name) = &crowd_name {
-        modes.push((name, false));
+    // With --subscribers: the crowded runs, once with the measured subscriber joining after the
+    // others (last to be notified) and once before them (first).
+    let crowd_names = options.subscribers.map(|n| {
+        [
+            format!("umbra (event-woken, {n} subscribers, 1 never reading, measured joins last)"),
+            format!("umbra (event-woken, {n} subscribers, 1 never reading, measured joins first)"),
+        ]
+    });
+    // (name, busy-poll, crowd: None, or Some(measured joins first))
+    let mut modes: Vec<(&str, bool, Option<bool>)> = vec![("umbra (event-woken)", false, None)];
+    if let Some([last, first]) = &crowd_names {
+        modes.push((last, false, Some(false)));
+        modes.push((first, false, Some(true)));
     }
     if options.spin {
-        modes.push(("umbra (busy-poll)", true));
+        modes.push(("umbra (busy-poll)", true, None));
     }
     let probe_args = |extra: &[&str]| -> Vec<String> {
         let mut args = vec![
@@ -271,26 +278,29 @@ fn measure_umbra(options: &Options, umbrad: &Path, probe: &Path) -> Result<Vec<S
         args.extend(extra.iter().map(|s| s.to_string()));
         args
     };
-    // The other subscribers of the crowded run: alive only during that run.
+    // The other subscribers of a crowded run: alive only during that run.
+    let spawn_crowd = |crowd: &mut Vec<Stopping>| -> Result<(), String> {
+        let others = options.subscribers.unwrap_or(1) - 1;
+        for i in 0..others {
+            let extra: &[&str] = if i == 0 { &["--never-read"] } else { &[] };
+            let args = probe_args(extra);
+            let args: Vec<&str> = args.iter().map(String::as_str).collect();
+            let mut other = Stopping(Proc::spawn(probe, &args, true));
+            if other.next_line(START_TIMEOUT).is_none() {
+                return Err(format!("subscriber {i} of the crowd did not start"));
+            }
+            crowd.push(other);
+        }
+        Ok(())
+    };
     let mut crowd: Vec<Stopping> = Vec::new();
-    for &(name, spin) in &modes {
+    for &(name, spin, crowded) in &modes {
         if interrupted() {
             break;
         }
         crowd.clear();
-        if Some(name) == crowd_name.as_deref() {
-            let others = options.subscribers.unwrap_or(1) - 1;
-            for i in 0..others {
-                let extra: &[&str] = if i == 0 { &["--never-read"] } else { &[] };
-                let args = probe_args(extra);
-                let args: Vec<&str> = args.iter().map(String::as_str).collect();
-                let mut other = Stopping(Proc::spawn(probe, &args, true));
-                if other.next_line(START_TIMEOUT).is_none() {
-                    return Err(format!("subscriber {i} of the crowd did not start"));
-                }
-                crowd.push(other);
-            }
-            eprintln!("{name}: {} other subscribers up", crowd.len());
+        if crowded == Some(false) {
+            spawn_crowd(&mut crowd)?;
         }
         let args = probe_args(if spin { &["--spin"] } else { &[] });
         let args: Vec<&str> = args.iter().map(String::as_str).collect();
@@ -303,6 +313,12 @@ fn measure_umbra(options: &Options, umbrad: &Path, probe: &Path) -> Result<Vec<S
                 "no sample from umbrad within {START_TIMEOUT:?}; its log:\n{}",
                 daemon.seen.join("\n")
             ));
+        }
+        if crowded == Some(true) {
+            spawn_crowd(&mut crowd)?;
+        }
+        if crowded.is_some() {
+            eprintln!("{name}: {} other subscribers up", crowd.len());
         }
         eprintln!("{name}: warming up");
         let series = feed.run(name, &mut client, options)?;
