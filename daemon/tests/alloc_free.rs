@@ -1,54 +1,16 @@
 //! The decode path allocates nothing: the whole corpus goes through `Decoder` and
 //! `EpochAssembler` under a counting global allocator, after a warm-up pass.
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
 use std::path::Path;
-use std::sync::atomic::{AtomicU64, Ordering};
 
 use umbrad::gps::conformance::LOGS;
 use umbrad::gps::{Decoder, EpochAssembler, Fix};
 
-struct Counting;
-
-static ALLOCATIONS: AtomicU64 = AtomicU64::new(0);
-
-thread_local! {
-    // Only this test's thread counts: the test harness allocates on its own threads.
-    static COUNTING: Cell<bool> = const { Cell::new(false) };
-}
-
-fn note() {
-    if COUNTING.with(Cell::get) {
-        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-    }
-}
-
-// SAFETY: forwards every call to the system allocator unchanged; only counts.
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        note();
-        // SAFETY: same contract as the caller's.
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
-        note();
-        // SAFETY: same contract as the caller's.
-        unsafe { System.alloc_zeroed(layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        note();
-        // SAFETY: same contract as the caller's.
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        // SAFETY: same contract as the caller's.
-        unsafe { System.dealloc(ptr, layout) }
-    }
-}
+#[path = "support/counting_alloc.rs"]
+mod counting_alloc;
 
 #[global_allocator]
-static GLOBAL: Counting = Counting;
+static GLOBAL: counting_alloc::Counting = counting_alloc::Counting;
 
 /// Decodes `corpus` in 64-byte reads (as from a serial port); returns (sentences, fixes, a
 /// value depending on every fix so nothing is optimised away).
@@ -88,11 +50,7 @@ fn decoding_the_corpus_allocates_nothing() {
     }
     let warm = decode(&corpus);
 
-    ALLOCATIONS.store(0, Ordering::Relaxed);
-    COUNTING.with(|c| c.set(true));
-    let measured = decode(&corpus);
-    COUNTING.with(|c| c.set(false));
-    let allocations = ALLOCATIONS.load(Ordering::Relaxed);
+    let (measured, allocations) = counting_alloc::count(|| decode(&corpus));
 
     assert_eq!(warm, measured);
     assert!(measured.0 > 2500, "only {} sentences", measured.0);
@@ -100,9 +58,7 @@ fn decoding_the_corpus_allocates_nothing() {
     assert_eq!(allocations, 0, "allocations while decoding");
 
     // The counter works.
-    COUNTING.with(|c| c.set(true));
-    let v = std::hint::black_box(vec![1u8; 16]);
-    COUNTING.with(|c| c.set(false));
+    let (v, counted) = counting_alloc::count(|| std::hint::black_box(vec![1u8; 16]));
     assert_eq!(v.len(), 16);
-    assert!(ALLOCATIONS.load(Ordering::Relaxed) >= 1);
+    assert!(counted >= 1);
 }

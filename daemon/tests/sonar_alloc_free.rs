@@ -2,10 +2,6 @@
 //! codecs, the sequencer and the obstacle model under a counting global allocator, after a
 //! warm-up pass.
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
-use std::sync::atomic::{AtomicU64, Ordering};
-
 use umbrad::sonar::bridge::{encode_line, Line, MAX_LINE_LEN};
 use umbrad::sonar::model::{HRLV_MAXSONAR_EZ, LV_MAXSONAR_EZ};
 use umbrad::sonar::obstacle::Mount;
@@ -14,46 +10,11 @@ use umbrad::sonar::{
     SequencingMode, SerialDecoder, MAX_SENSORS,
 };
 
-struct Counting;
-
-static ALLOCATIONS: AtomicU64 = AtomicU64::new(0);
-
-thread_local! {
-    // Only this test's thread counts: the test harness allocates on its own threads.
-    static COUNTING: Cell<bool> = const { Cell::new(false) };
-}
-
-fn note() {
-    if COUNTING.with(Cell::get) {
-        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-    }
-}
-
-// SAFETY: forwards every call to the system allocator unchanged; only counts.
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        note();
-        // SAFETY: same contract as the caller's.
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
-        note();
-        // SAFETY: same contract as the caller's.
-        unsafe { System.alloc_zeroed(layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        note();
-        // SAFETY: same contract as the caller's.
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        // SAFETY: same contract as the caller's.
-        unsafe { System.dealloc(ptr, layout) }
-    }
-}
+#[path = "support/counting_alloc.rs"]
+mod counting_alloc;
 
 #[global_allocator]
-static GLOBAL: Counting = Counting;
+static GLOBAL: counting_alloc::Counting = counting_alloc::Counting;
 
 const MS: u64 = 1_000_000;
 
@@ -156,16 +117,12 @@ fn the_sonar_path_allocates_nothing() {
     }
     let specs = specs();
     let warm = run(&specs, &bridge, &serial);
-    COUNTING.with(|c| c.set(true));
-    let before = ALLOCATIONS.load(Ordering::Relaxed);
-    let again = run(&specs, &bridge, &serial);
-    let after = ALLOCATIONS.load(Ordering::Relaxed);
-    COUNTING.with(|c| c.set(false));
+    let (again, allocations) = counting_alloc::count(|| run(&specs, &bridge, &serial));
     assert_eq!(warm, again);
-    assert!(
-        after == before,
-        "{} allocations for {} bridge bytes and {} serial bytes",
-        after - before,
+    assert_eq!(
+        allocations,
+        0,
+        "allocations for {} bridge bytes and {} serial bytes",
         bridge.len(),
         serial.len()
     );
