@@ -11,10 +11,6 @@ const WAIT: Duration = Duration::from_secs(15);
 
 /// A config for a receiver behind `link`, with a short settle time and staleness timeout so
 /// that the tests run in seconds.
-fn config(scratch: &Scratch, link: &Path) -> PathBuf {
-    config_with_stale_timeout(scratch, link, 0.8)
-}
-
 fn config_with_stale_timeout(scratch: &Scratch, link: &Path, stale_timeout_s: f64) -> PathBuf {
     scratch.write(
         "umbrad.toml",
@@ -25,6 +21,17 @@ fn config_with_stale_timeout(scratch: &Scratch, link: &Path, stale_timeout_s: f6
             link.display()
         ),
     )
+}
+
+/// A receiver on a fresh pty behind `<scratch>/gps` (the stable by-id style link the daemon is
+/// configured with): the scratch dir, the pty, the link and the config file.
+fn linked_receiver(test: &str, stale_timeout_s: f64) -> (Scratch, Pty, PathBuf, PathBuf) {
+    let scratch = Scratch::new(test);
+    let pty = Pty::open();
+    let link = scratch.dir.join("gps");
+    link_to(&link, &pty);
+    let cfg = config_with_stale_timeout(&scratch, &link, stale_timeout_s);
+    (scratch, pty, link, cfg)
 }
 
 fn link_to(link: &Path, pty: &Pty) {
@@ -60,11 +67,7 @@ fn wait_device_state(watch: &mut Proc, state: &str) -> serde_json::Value {
 
 #[test]
 fn fixes_reach_a_subscriber_process_with_their_values_and_gate() {
-    let scratch = Scratch::new("fixes");
-    let mut pty = Pty::open();
-    let link = scratch.dir.join("gps");
-    link_to(&link, &pty);
-    let cfg = config(&scratch, &link);
+    let (_scratch, mut pty, _link, cfg) = linked_receiver("fixes", 0.8);
     let _daemon = start_daemon(&cfg);
     let mut watch = start_ctl(&cfg, &["watch", "gps", "--format", "json"]);
 
@@ -148,11 +151,7 @@ fn fixes_reach_a_subscriber_process_with_their_values_and_gate() {
 
 #[test]
 fn a_silent_receiver_turns_stale_and_says_how_old_its_fix_is() {
-    let scratch = Scratch::new("stale");
-    let mut pty = Pty::open();
-    let link = scratch.dir.join("gps");
-    link_to(&link, &pty);
-    let cfg = config(&scratch, &link);
+    let (_scratch, mut pty, _link, cfg) = linked_receiver("stale", 0.8);
     let _daemon = start_daemon(&cfg);
     let mut watch = start_ctl(&cfg, &["watch", "--format", "json"]);
     send_epochs(&mut pty, &Receiver::default(), 1..=5);
@@ -178,11 +177,7 @@ fn a_silent_receiver_turns_stale_and_says_how_old_its_fix_is() {
 
 #[test]
 fn unplug_and_replug_through_a_symlinked_path() {
-    let scratch = Scratch::new("replug");
-    let mut pty = Pty::open();
-    let link = scratch.dir.join("gps");
-    link_to(&link, &pty);
-    let cfg = config(&scratch, &link);
+    let (_scratch, mut pty, link, cfg) = linked_receiver("replug", 0.8);
     let _daemon = start_daemon(&cfg);
     let mut watch = start_ctl(&cfg, &["watch", "--format", "json"]);
     send_epochs(&mut pty, &Receiver::default(), 1..=3);
@@ -219,11 +214,7 @@ fn unplug_and_replug_through_a_symlinked_path() {
 
 #[test]
 fn a_link_repointed_to_another_tty_is_followed() {
-    let scratch = Scratch::new("repoint");
-    let mut first = Pty::open();
-    let link = scratch.dir.join("gps");
-    link_to(&link, &first);
-    let cfg = config(&scratch, &link);
+    let (_scratch, mut first, link, cfg) = linked_receiver("repoint", 0.8);
     let _daemon = start_daemon(&cfg);
     let mut watch = start_ctl(&cfg, &["watch", "--format", "json"]);
     send_epochs(&mut first, &Receiver::default(), 1..=3);
@@ -245,11 +236,7 @@ fn a_link_repointed_to_another_tty_is_followed() {
 
 #[test]
 fn a_subscriber_keeps_receiving_across_a_daemon_restart() {
-    let scratch = Scratch::new("restart");
-    let mut pty = Pty::open();
-    let link = scratch.dir.join("gps");
-    link_to(&link, &pty);
-    let cfg = config(&scratch, &link);
+    let (_scratch, mut pty, _link, cfg) = linked_receiver("restart", 0.8);
     let mut daemon = start_daemon(&cfg);
     let mut watch = start_ctl(&cfg, &["watch", "gps", "--format", "json"]);
     send_epochs(&mut pty, &Receiver::default(), 1..=3);
@@ -277,11 +264,7 @@ fn a_subscriber_keeps_receiving_across_a_daemon_restart() {
 
 #[test]
 fn sigterm_exits_zero_and_leaves_no_node_behind() {
-    let scratch = Scratch::new("sigterm");
-    let pty = Pty::open();
-    let link = scratch.dir.join("gps");
-    link_to(&link, &pty);
-    let cfg = config(&scratch, &link);
+    let (scratch, _pty, _link, cfg) = linked_receiver("sigterm", 0.8);
     let nodes = scratch.dir.join("iox").join("nodes");
     let mut daemon = start_daemon(&cfg);
     assert_eq!(
@@ -329,12 +312,8 @@ fn status_without_a_daemon_exits_2() {
 
 #[test]
 fn status_shows_every_topic_at_once() {
-    let scratch = Scratch::new("status");
-    let mut pty = Pty::open();
-    let link = scratch.dir.join("gps");
-    link_to(&link, &pty);
     // Long enough that the receiver is not yet stale when status runs.
-    let cfg = config_with_stale_timeout(&scratch, &link, 30.0);
+    let (_scratch, mut pty, _link, cfg) = linked_receiver("status", 30.0);
     let _daemon = start_daemon(&cfg);
     let mut watch = start_ctl(&cfg, &["watch", "--format", "json"]);
     send_epochs(&mut pty, &Receiver::default(), 1..=4);
