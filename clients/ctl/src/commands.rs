@@ -88,10 +88,20 @@ pub(crate) fn unknown_topic(name: &str) -> Failure {
     ))
 }
 
-/// Publishers are registered but nothing arrives: most likely a daemon that died without
-/// removing its ports.
+/// Publishers are registered but nothing arrives: a daemon of another user that cannot open
+/// what this client created (iceoryx2 0.10 makes every bus file private to its creator), or a
+/// daemon that died without removing its ports.
 fn silent_daemon(client: &Client) -> Failure {
     let bus = client.bus();
+    if let Some(owner) = foreign_owner(&bus.root) {
+        return Failure::Permission(format!(
+            "the bus in domain {:?} (root {}) belongs to user {owner}, and its daemon cannot \
+             open what a client of another user creates: run this client as that user \
+             (e.g. `sudo -u {owner} umbractl ...`)",
+            bus.domain,
+            bus.root.display()
+        ));
+    }
     Failure::NoDaemon(format!(
         "no umbrad running in bus domain {:?} (root {}): its topics have publishers but no \
          sample arrived within {} s (a daemon that crashed?)",
@@ -137,5 +147,55 @@ mod tests {
             emit(&mut ClosedPipe, "x"),
             Err(Failure::StdoutClosed)
         ));
+    }
+}
+
+/// The name (or uid) of the owner of `dir` when that is not this process's effective user.
+fn foreign_owner(dir: &std::path::Path) -> Option<String> {
+    use std::os::unix::fs::MetadataExt;
+    let uid = std::fs::metadata(dir).ok()?.uid();
+    // SAFETY: geteuid has no preconditions.
+    if uid == unsafe { libc::geteuid() } {
+        return None;
+    }
+    Some(user_name(uid).unwrap_or_else(|| format!("uid {uid}")))
+}
+
+/// Looks a user name up in the password database.
+fn user_name(uid: u32) -> Option<String> {
+    // SAFETY: passwd is plain data (integers and pointers); all-zero is a valid value.
+    let mut pwd: libc::passwd = unsafe { std::mem::zeroed() };
+    let mut buf = vec![0 as libc::c_char; 4096];
+    let mut result: *mut libc::passwd = std::ptr::null_mut();
+    // SAFETY: getpwuid_r writes into `pwd` and `buf`, both ours and sized as passed; `result`
+    // is null or points at `pwd`.
+    let rc = unsafe { libc::getpwuid_r(uid, &mut pwd, buf.as_mut_ptr(), buf.len(), &mut result) };
+    if rc != 0 || result.is_null() || pwd.pw_name.is_null() {
+        return None;
+    }
+    // SAFETY: pw_name points into `buf`, NUL-terminated by getpwuid_r.
+    let name = unsafe { std::ffi::CStr::from_ptr(pwd.pw_name) };
+    Some(name.to_string_lossy().into_owned())
+}
+
+#[cfg(test)]
+mod owner_tests {
+    use super::*;
+
+    #[test]
+    fn a_directory_of_our_own_has_no_foreign_owner() {
+        let own = std::env::temp_dir().join(format!("umbractl-owner-{}", std::process::id()));
+        std::fs::create_dir_all(&own).unwrap();
+        assert_eq!(foreign_owner(&own), None);
+        std::fs::remove_dir_all(&own).unwrap();
+        assert_eq!(
+            foreign_owner(std::path::Path::new("/nonexistent/umbra")),
+            None
+        );
+    }
+
+    #[test]
+    fn root_has_a_name() {
+        assert_eq!(user_name(0).as_deref(), Some("root"));
     }
 }
