@@ -11,7 +11,7 @@ use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::*;
 use iceoryx2::service::port_factory::{event, publish_subscribe};
 use thiserror::Error;
-use umbra_msg::{BusConfig, BusError, DeviceStatus, GpsFix, Topic};
+use umbra_msg::{BusConfig, BusError, DeviceStatus, GpsFix, ObstacleState, Topic};
 
 /// Failures of the publishing side.
 #[derive(Debug, Error)]
@@ -129,6 +129,9 @@ impl<T: Topic> TopicPublisher<T> {
 pub struct Bus {
     /// `gps`.
     pub gps: TopicPublisher<GpsFix>,
+    /// `obstacles`: only with a `[sonar]` array configured, so that a daemon without sonars
+    /// offers no topic that would never carry a sample.
+    pub obstacles: Option<TopicPublisher<ObstacleState>>,
     /// `devices`.
     pub devices: TopicPublisher<DeviceStatus>,
     // Dropped last: ports first, then the node (field order is drop order).
@@ -137,11 +140,17 @@ pub struct Bus {
 
 impl Bus {
     /// Joins the bus and creates (or re-opens, after a restart) every topic. iceoryx2's own
-    /// signal handlers stay off: the daemon's shutdown path owns SIGINT and SIGTERM.
-    pub fn open(bus: &BusConfig) -> Result<Self, PublishError> {
+    /// signal handlers stay off: the daemon's shutdown path owns SIGINT and SIGTERM. The
+    /// `obstacles` topic is created only when `obstacles` is true.
+    pub fn open(bus: &BusConfig, obstacles: bool) -> Result<Self, PublishError> {
         let node = umbra_msg::create_node(bus, "umbrad", false)?;
         Ok(Self {
             gps: TopicPublisher::open(&node, bus)?,
+            obstacles: if obstacles {
+                Some(TopicPublisher::open(&node, bus)?)
+            } else {
+                None
+            },
             devices: TopicPublisher::open(&node, bus)?,
             node,
         })
@@ -151,6 +160,9 @@ impl Bus {
     /// current sample (iceoryx2 delivers history from the publisher's side).
     pub fn update_connections(&mut self) {
         self.gps.update_connections();
+        if let Some(obstacles) = &mut self.obstacles {
+            obstacles.update_connections();
+        }
         self.devices.update_connections();
     }
 

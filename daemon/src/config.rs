@@ -13,6 +13,7 @@ use std::path::{Path, PathBuf};
 use serde::{Deserialize, Serialize};
 
 use crate::gps::gate::GateConfig;
+use crate::sonar::config::SonarConfig;
 
 /// The whole configuration file.
 #[derive(Debug, Clone, PartialEq, Default, Deserialize, Serialize)]
@@ -27,6 +28,9 @@ pub struct Config {
     /// `[gps]`: the GPS receiver, or a replayed log. Absent: no GPS.
     #[serde(default)]
     pub gps: Option<GpsSection>,
+    /// `[sonar]`: the sonar rangefinders and the obstacle model. Absent: no sonars.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub sonar: Option<SonarConfig>,
     /// `[debug]`: fault injection for testing the service supervision.
     #[serde(default)]
     pub debug: DebugSection,
@@ -280,6 +284,15 @@ impl Config {
                 }
             }
         }
+        if let Some(sonar) = &mut self.sonar {
+            let bridge = sonar.bridge.as_mut().map(|b| &mut b.port);
+            let sensors = sonar.sensors.iter_mut().filter_map(|s| s.port.as_mut());
+            for path in bridge.into_iter().chain(sensors) {
+                if path.is_relative() {
+                    *path = base.join(&*path);
+                }
+            }
+        }
     }
 
     fn validate(&self) -> Result<(), Invalid> {
@@ -301,6 +314,15 @@ impl Config {
         }
         if let Some(gps) = &self.gps {
             gps.validate()?;
+        }
+        if let Some(sonar) = &self.sonar {
+            sonar.validate().map_err(|(key, message)| Invalid {
+                key: std::iter::once("sonar")
+                    .chain(key.split('.'))
+                    .map(str::to_string)
+                    .collect(),
+                message,
+            })?;
         }
         let stall = self.debug.stall_core_after_s;
         if !(stall.is_finite() && (0.0..=86_400.0).contains(&stall)) {
@@ -393,23 +415,39 @@ fn line_col(source: &str, offset: usize) -> (usize, usize) {
 }
 
 /// The span of the value at `key` in the document, or of the deepest table on the way that
-/// exists (so that "missing key" errors point at the table that lacks it).
+/// exists (so that "missing key" errors point at the table that lacks it). A numeric part
+/// after an array of tables (`sonar.sensors.2.id`) steps into that element.
 fn locate(source: &str, key: &[String]) -> Option<Range<usize>> {
     use toml::de::{DeTable, DeValue};
     let doc = DeTable::parse(source).ok()?;
     let mut table = doc.get_ref();
     let mut found: Option<Range<usize>> = None;
-    for (depth, part) in key.iter().enumerate() {
+    let mut parts = key.iter().peekable();
+    while let Some(part) = parts.next() {
         let Some((k, v)) = table.iter().find(|(k, _)| k.get_ref().as_ref() == part) else {
             break;
         };
-        // A key's position is more useful than its value's for tables (`[gps]` header).
-        found = Some(if depth + 1 == key.len() {
-            v.span()
+        let mut value = v;
+        // `[[sonar.sensors]]`: the next part is the element's index.
+        if let DeValue::Array(items) = value.get_ref() {
+            let element = parts
+                .peek()
+                .and_then(|p| p.parse::<usize>().ok())
+                .and_then(|i| items.get(i));
+            if let Some(element) = element {
+                parts.next();
+                value = element;
+            }
+        }
+        let last = parts.peek().is_none();
+        // A key's position is more useful than its value's for tables (`[gps]` header); an
+        // element of an array of tables has no key of its own, so its value's span stands in.
+        found = Some(if last || !std::ptr::eq(value, v) {
+            value.span()
         } else {
             k.span()
         });
-        match v.get_ref() {
+        match value.get_ref() {
             DeValue::Table(t) => table = t,
             _ => break,
         }
@@ -479,6 +517,72 @@ mod tests {
         assert_eq!(gps.baud, 4800);
     }
 
+    const SONAR: &str = r#"
+[sonar]
+sequencing = "free_running"
+cycle_ms = 100
+footprint = { length_m = 0.6, width_m = 0.4 }
+
+[[sonar.sensors]]
+id = 0
+name = "left"
+model = "lv_maxsonar_ez"
+port = "dev/sonar-left"
+mount = { x_m = 0.3, y_m = 0.1, yaw_deg = 45, beam_width_deg = 30 }
+
+[[sonar.sensors]]
+id = 1
+name = "right"
+model = "lv_maxsonar_ez"
+port = "/dev/sonar-right"
+mount = { x_m = 0.3, y_m = -0.1, yaw_deg = -45, beam_width_deg = 30 }
+"#;
+
+    #[test]
+    fn sonar_section_parses_and_resolves_ports() {
+        let c = parse(SONAR).unwrap();
+        let sonar = c.sonar.unwrap();
+        assert_eq!(sonar.cycle_ms, 100);
+        let ports: Vec<_> = sonar.sensors.iter().map(|s| s.port.clone()).collect();
+        assert_eq!(
+            ports,
+            [
+                Some(PathBuf::from("/etc/umbra/dev/sonar-left")),
+                Some(PathBuf::from("/dev/sonar-right"))
+            ]
+        );
+        let chained = SONAR
+            .replace(
+                "\"free_running\"",
+                "\"commanded\"\nbridge = { port = \"bridge\" }",
+            )
+            .replace("port = \"dev/sonar-left\"\n", "")
+            .replace("port = \"/dev/sonar-right\"\n", "")
+            .replace("cycle_ms = 100", "cycle_ms = 250");
+        let bridge = parse(&chained).unwrap().sonar.unwrap().bridge.unwrap();
+        assert_eq!(bridge.port, PathBuf::from("/etc/umbra/bridge"));
+    }
+
+    #[test]
+    fn sonar_errors_are_located_inside_arrays_of_tables() {
+        // The second sensor (`id` on line 15) repeats id 0.
+        let e = parse(&SONAR.replace("id = 1", "id = 0")).unwrap_err();
+        assert!(
+            e.message
+                .starts_with("sonar.sensors.1.id: id 0 is already used"),
+            "{e}"
+        );
+        assert_eq!(e.position, Some((15, 6)), "{e}");
+        // A mount value inside an inline table of the first sensor.
+        let e = parse(&SONAR.replace("x_m = 0.3, y_m = 0.1", "x_m = 3.0, y_m = 0.1")).unwrap_err();
+        assert!(e.message.starts_with("sonar.sensors.0.mount.x_m:"), "{e}");
+        assert_eq!(e.position, Some((12, 17)), "{e}");
+        // A key of the section itself.
+        let e = parse(&SONAR.replace("cycle_ms = 100", "cycle_ms = 0")).unwrap_err();
+        assert!(e.message.starts_with("sonar.cycle_ms:"), "{e}");
+        assert_eq!(e.position, Some((4, 12)), "{e}");
+    }
+
     #[test]
     fn reference_file_equals_the_defaults() {
         let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../config");
@@ -507,12 +611,55 @@ mod tests {
         }
     }
 
+    #[test]
+    fn reference_sonar_example_is_valid_and_spells_out_the_defaults() {
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../config");
+        let text = std::fs::read_to_string(dir.join("umbrad.toml")).unwrap();
+        let start = text.find("# [sonar]\n").expect("commented [sonar] example");
+        let end = text.find("\n[debug]").unwrap();
+        let example: String = text[start..end]
+            .lines()
+            .map(|l| {
+                l.strip_prefix("# ")
+                    .unwrap_or(if l == "#" { "" } else { l })
+            })
+            .collect::<Vec<_>>()
+            .join("\n");
+        let sonar = parse(&example).unwrap().sonar.expect("[sonar]");
+        assert_eq!(sonar.obstacle, crate::sonar::ObstacleConfig::default());
+        assert_eq!(sonar.cycle_ms, 250);
+        assert_eq!((sonar.reconnect_min_s, sonar.reconnect_max_s), (0.25, 5.0));
+        let bridge = sonar.bridge.as_ref().unwrap();
+        assert_eq!(
+            (bridge.name.as_str(), bridge.baud),
+            ("sonar-bridge", 115_200)
+        );
+        assert_eq!(sonar.sensors.len(), 4);
+        // Every key of the section appears, none left to a default.
+        let table = toml::Table::try_from(&sonar).unwrap();
+        for (section, value) in &table {
+            for key in keys_of(value, section) {
+                let leaf = key.rsplit('.').next().unwrap();
+                assert!(
+                    example.contains(&format!("{leaf} = ")),
+                    "the [sonar] example does not show {key}"
+                );
+            }
+        }
+    }
+
     fn keys_of(value: &toml::Value, prefix: &str) -> Vec<String> {
         match value {
             toml::Value::Table(t) => t
                 .iter()
                 .flat_map(|(k, v)| keys_of(v, &format!("{prefix}.{k}")))
                 .collect(),
+            // An array of tables (`[[sonar.sensors]]`): the keys of its elements.
+            toml::Value::Array(items)
+                if !items.is_empty() && items.iter().all(|v| v.is_table()) =>
+            {
+                items.iter().flat_map(|v| keys_of(v, prefix)).collect()
+            }
             _ => vec![prefix.to_string()],
         }
     }

@@ -9,9 +9,11 @@ use std::os::unix::fs::MetadataExt;
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
+use tokio::io::{AsyncReadExt, AsyncWriteExt};
 use tokio::sync::mpsc;
+use tokio::time::{sleep_until, Instant};
 use tokio_serial::{DataBits, FlowControl, Parity, SerialPortBuilderExt, SerialStream, StopBits};
-use umbra_msg::{device_state, set_fixed_str, DeviceEntry};
+use umbra_msg::{device_state, mono_now_ns, set_fixed_str, DeviceEntry};
 
 use crate::CoreEvent;
 
@@ -191,6 +193,182 @@ pub fn open_serial(path: &Path, baud: u32) -> Result<OpenPort, OpenError> {
         identity,
         path: path.to_path_buf(),
     })
+}
+
+/// Whether the configured path still leads to the tty that is open; `Some(reason)` if not.
+pub fn path_changed(open: &OpenPort) -> Option<String> {
+    match DeviceIdentity::of(&open.path) {
+        Ok(now) if now == open.identity => None,
+        Ok(_) => Some(format!(
+            "{} now leads to another device",
+            open.path.display()
+        )),
+        Err(e) => Some(format!("{} vanished: {e}", open.path.display())),
+    }
+}
+
+/// What [`ReconnectingPort::next`] saw.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum PortEvent {
+    /// `n` bytes arrived (in the caller's buffer) at `mono_ns`.
+    Bytes {
+        /// How many.
+        n: usize,
+        /// CLOCK_MONOTONIC when the read returned.
+        mono_ns: u64,
+    },
+    /// The port was (re)opened.
+    Opened,
+    /// The port failed and was closed; whatever was in flight is gone.
+    Lost,
+}
+
+/// A serial port that reopens itself: the reconnect loop every serial device task needs. On a
+/// read error, EOF, a vanished path or a path that now leads to another tty it closes the
+/// port, reports the failure through the device's tracker, and reopens with backoff. The
+/// caller feeds the bytes to its codec and calls [`ReconnectingPort::check_path`] now and then.
+pub struct ReconnectingPort {
+    path: PathBuf,
+    baud: u32,
+    /// Name in logs (`gps`, `sonar`, ...).
+    what: &'static str,
+    backoff: Backoff,
+    port: Option<OpenPort>,
+    opened_once: bool,
+    retry_at: Instant,
+}
+
+impl ReconnectingPort {
+    /// A closed port that is first opened by the first [`ReconnectingPort::next`].
+    pub fn new(path: &Path, baud: u32, what: &'static str, backoff: Backoff) -> Self {
+        Self {
+            path: path.to_path_buf(),
+            baud,
+            what,
+            backoff,
+            port: None,
+            opened_once: false,
+            retry_at: Instant::now(),
+        }
+    }
+
+    /// True while the port is open.
+    pub fn is_open(&self) -> bool {
+        self.port.is_some()
+    }
+
+    /// The configured path.
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// Waits for bytes (while open) or for the next open attempt (while closed). Cancel safe:
+    /// dropped before it completes, nothing was read and nothing changed.
+    pub async fn next(&mut self, buf: &mut [u8], tracker: &mut DeviceTracker) -> PortEvent {
+        loop {
+            if let Some(open) = &mut self.port {
+                let read = open.stream.read(buf).await;
+                let now_ns = mono_now_ns();
+                return match read {
+                    Ok(0) => {
+                        self.lose(tracker, "end of file on the device (unplugged?)", now_ns);
+                        PortEvent::Lost
+                    }
+                    Ok(n) => {
+                        tracker.counters().last_rx_mono_ns = now_ns;
+                        PortEvent::Bytes { n, mono_ns: now_ns }
+                    }
+                    Err(e) => {
+                        let message = format!("read {}: {e}", self.path.display());
+                        self.lose(tracker, &message, now_ns);
+                        PortEvent::Lost
+                    }
+                };
+            }
+            sleep_until(self.retry_at).await;
+            if self.try_open(tracker) {
+                return PortEvent::Opened;
+            }
+        }
+    }
+
+    /// Writes `bytes` (commands to the device). A failure closes the port like a read error.
+    pub async fn write(&mut self, bytes: &[u8], tracker: &mut DeviceTracker) -> bool {
+        let Some(open) = &mut self.port else {
+            return false;
+        };
+        // A tty takes a few bytes at once; the bound only guards against a wedged driver.
+        let written =
+            tokio::time::timeout(Duration::from_millis(100), open.stream.write_all(bytes)).await;
+        match written {
+            Ok(Ok(())) => true,
+            Ok(Err(e)) => {
+                let message = format!("write {}: {e}", self.path.display());
+                self.lose(tracker, &message, mono_now_ns());
+                false
+            }
+            Err(_) => {
+                let message = format!("write {}: timed out", self.path.display());
+                self.lose(tracker, &message, mono_now_ns());
+                false
+            }
+        }
+    }
+
+    /// Closes the port if its path vanished or now leads to another tty (and reopens at once).
+    /// Returns true when it did.
+    pub fn check_path(&mut self, tracker: &mut DeviceTracker) -> bool {
+        let Some(why) = self.port.as_ref().and_then(path_changed) else {
+            return false;
+        };
+        self.lose(tracker, &why, mono_now_ns());
+        self.retry_at = Instant::now();
+        true
+    }
+
+    fn try_open(&mut self, tracker: &mut DeviceTracker) -> bool {
+        let now_ns = mono_now_ns();
+        match open_serial(&self.path, self.baud) {
+            Ok(opened) => {
+                if self.opened_once {
+                    tracker.count_reconnect();
+                }
+                self.opened_once = true;
+                self.backoff.reset();
+                tracing::info!(
+                    device = %self.path.display(),
+                    baud = self.baud,
+                    "{} open",
+                    self.what
+                );
+                tracker.set_state(device_state::OPEN, now_ns);
+                self.port = Some(opened);
+                true
+            }
+            Err(e) => {
+                if tracker.state() != e.state
+                    || umbra_msg::fixed_str(&tracker.entry().last_error) != e.message
+                {
+                    tracing::warn!(
+                        device = %self.path.display(),
+                        error = %e.message,
+                        "{} unavailable",
+                        self.what
+                    );
+                }
+                tracker.fail(e.state, &e.message, now_ns);
+                self.retry_at = Instant::now() + self.backoff.next_delay();
+                false
+            }
+        }
+    }
+
+    fn lose(&mut self, tracker: &mut DeviceTracker, why: &str, now_ns: u64) {
+        self.port = None;
+        tracing::warn!(device = %self.path.display(), error = %why, "{} lost", self.what);
+        tracker.fail(device_state::ABSENT, why, now_ns);
+        self.retry_at = Instant::now() + self.backoff.next_delay();
+    }
 }
 
 /// Why a device could not be opened.

@@ -31,6 +31,8 @@ pub enum CoreEvent {
         /// CLOCK_MONOTONIC of the deadline.
         now_ns: u64,
     },
+    /// The sonar array completed a cycle.
+    Obstacles(sonar::ObstacleFrame),
     /// A device's state or counters changed.
     Device {
         /// Its place in the `devices` topic.

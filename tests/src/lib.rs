@@ -129,6 +129,29 @@ impl Pty {
         self.master.write_all(bytes).expect("write to pty master");
     }
 
+    /// What the daemon wrote to the slave (commands to the device), waiting up to `timeout`
+    /// for the first byte; empty when nothing came.
+    pub fn read_some(&mut self, timeout: Duration) -> Vec<u8> {
+        use std::io::Read;
+        use std::os::fd::AsRawFd;
+        let mut poll = libc::pollfd {
+            fd: self.master.as_raw_fd(),
+            events: libc::POLLIN,
+            revents: 0,
+        };
+        let ms = libc::c_int::try_from(timeout.as_millis()).unwrap_or(libc::c_int::MAX);
+        // SAFETY: poll on one pollfd we own, for a bounded time.
+        let ready = unsafe { libc::poll(&mut poll, 1, ms) };
+        if ready <= 0 || poll.revents & libc::POLLIN == 0 {
+            return Vec::new();
+        }
+        let mut buf = [0u8; 256];
+        match self.master.read(&mut buf) {
+            Ok(n) => buf[..n].to_vec(),
+            Err(_) => Vec::new(),
+        }
+    }
+
     /// Writes what fits without blocking (nobody may be reading the slave any more); returns
     /// how many bytes were taken.
     pub fn try_send(&mut self, bytes: &[u8]) -> usize {

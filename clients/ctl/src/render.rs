@@ -8,8 +8,8 @@
 
 use serde_json::{Map, Value};
 use umbra_msg::{
-    device_kind, device_state, fix_mode, fixed_str, reason, topic, DeviceEntry, DeviceStatus,
-    GpsFix, UTC_UNKNOWN,
+    device_kind, device_state, fix_mode, fixed_str, obstacle_flags, obstacle_level, reason, sector,
+    sonar_validity, topic, DeviceEntry, DeviceStatus, GpsFix, ObstacleState, UTC_UNKNOWN,
 };
 
 /// Output format (`--format`).
@@ -43,6 +43,178 @@ impl Render for DeviceStatus {
             Format::Json => render_devices_json(self),
         }
     }
+}
+
+impl Render for ObstacleState {
+    fn render(&self, format: Format, now_mono_ns: u64) -> String {
+        match format {
+            Format::Human => render_obstacles_human(self, now_mono_ns),
+            Format::Json => render_obstacles_json(self),
+        }
+    }
+}
+
+/// An `obstacles` sample as one JSON object: `topic, seq, mono_ns, cycle, flags` (names),
+/// `caution_m, stop_m`, `sectors` (left, centre, right), `nearest` (null when nothing is seen),
+/// `sensors`, and the `missing` and `out_of_order` sensor ids of the cycle.
+pub fn render_obstacles_json(state: &ObstacleState) -> String {
+    let mut o = Map::new();
+    o.insert("topic".into(), topic::OBSTACLES.into());
+    o.insert("seq".into(), state.header.seq.into());
+    o.insert("mono_ns".into(), state.header.mono_ns.into());
+    o.insert("cycle".into(), state.cycle.into());
+    o.insert(
+        "flags".into(),
+        obstacle_flags::names(state.flags)
+            .map(Value::from)
+            .collect::<Vec<_>>()
+            .into(),
+    );
+    o.insert("caution_m".into(), number(state.caution_m));
+    o.insert("stop_m".into(), number(state.stop_m));
+    let sectors = state
+        .sectors
+        .iter()
+        .zip([sector::LEFT, sector::CENTRE, sector::RIGHT])
+        .map(|(s, code)| {
+            let mut o = Map::new();
+            o.insert("sector".into(), sector::name(code).into());
+            o.insert("nearest_m".into(), number(s.nearest_m));
+            o.insert("nearest_sensor".into(), count(s.nearest_sensor.into()));
+            o.insert("level".into(), obstacle_level::name(s.level).into());
+            o.insert("blind".into(), (s.blind != 0).into());
+            o.insert("sensors".into(), mask_ids(s.sensors_mask));
+            o.insert("usable".into(), mask_ids(s.usable_mask));
+            Value::Object(o)
+        })
+        .collect::<Vec<_>>();
+    o.insert("sectors".into(), sectors.into());
+    let nearest = if state.nearest_sensor < 0 {
+        Value::Null
+    } else {
+        let mut n = Map::new();
+        n.insert("sensor".into(), state.nearest_sensor.into());
+        n.insert(
+            "sector".into(),
+            match u8::try_from(state.nearest_sector) {
+                Ok(code) => sector::name(code).into(),
+                Err(_) => Value::Null,
+            },
+        );
+        n.insert("range_m".into(), number(state.nearest_range_m));
+        n.insert("bearing_deg".into(), number(state.nearest_bearing_deg));
+        n.insert("x_m".into(), number(state.nearest_x_m));
+        n.insert("y_m".into(), number(state.nearest_y_m));
+        Value::Object(n)
+    };
+    o.insert("nearest".into(), nearest);
+    let sensors = state
+        .entries()
+        .iter()
+        .map(|e| {
+            let mut o = Map::new();
+            o.insert("id".into(), e.id.into());
+            o.insert("validity".into(), sonar_validity::name(e.validity).into());
+            o.insert("range_m".into(), number(e.range_m));
+            o.insert("raw_value".into(), count(e.raw_value));
+            o.insert(
+                "age_ns".into(),
+                if e.age_ns < 0 {
+                    Value::Null
+                } else {
+                    e.age_ns.into()
+                },
+            );
+            o.insert("fresh".into(), (e.fresh != 0).into());
+            o.insert("stuck".into(), (e.stuck != 0).into());
+            Value::Object(o)
+        })
+        .collect::<Vec<_>>();
+    o.insert("sensors".into(), sensors.into());
+    o.insert("missing".into(), mask_ids(state.missing_mask));
+    o.insert("out_of_order".into(), mask_ids(state.out_of_order_mask));
+    Value::Object(o).to_string()
+}
+
+/// An `obstacles` sample as text: the left / centre / right picture and the nearest obstacle,
+/// then one line with every sensor, e.g.
+/// `obstacles  #12  cycle 41  [L 1.20 m caution] [C 0.30 m STOP] [R clear]  nearest 0.30 m @ -3° (s2)  age 0.1 s`
+/// and `  s0 ok 1.20 m  s1 stale  s2 ok 0.30 m stuck`. Flags other than caution and stop follow
+/// the age.
+pub fn render_obstacles_human(state: &ObstacleState, now_mono_ns: u64) -> String {
+    let sectors: Vec<String> = state
+        .sectors
+        .iter()
+        .zip(["L", "C", "R"])
+        .map(|(s, letter)| {
+            if s.blind != 0 {
+                return format!("[{letter} blind]");
+            }
+            let range = if s.nearest_m.is_finite() {
+                format!(" {:.2} m", s.nearest_m)
+            } else {
+                String::new()
+            };
+            match s.level {
+                obstacle_level::STOP => format!("[{letter}{range} STOP]"),
+                obstacle_level::CAUTION => format!("[{letter}{range} caution]"),
+                _ if range.is_empty() => format!("[{letter} clear]"),
+                _ => format!("[{letter}{range}]"),
+            }
+        })
+        .collect();
+    let nearest = if state.nearest_sensor < 0 {
+        "nothing near".to_string()
+    } else {
+        format!(
+            "nearest {} m @ {}° (s{})",
+            fixed(state.nearest_range_m, 2),
+            fixed(state.nearest_bearing_deg, 0),
+            state.nearest_sensor
+        )
+    };
+    let others: Vec<&str> =
+        obstacle_flags::names(state.flags & !(obstacle_flags::CAUTION | obstacle_flags::STOP))
+            .collect();
+    let mut text = format!(
+        "obstacles  #{seq}  cycle {cycle}  {sectors}  {nearest}  age {age}",
+        seq = state.header.seq,
+        cycle = state.cycle,
+        sectors = sectors.join(" "),
+        age = age(state.header.mono_ns, now_mono_ns),
+    );
+    if !others.is_empty() {
+        text.push_str("  ");
+        text.push_str(&others.join(","));
+    }
+    if !state.entries().is_empty() {
+        let sensors: Vec<String> = state
+            .entries()
+            .iter()
+            .map(|e| {
+                let mut s = format!("s{} {}", e.id, sonar_validity::name(e.validity));
+                if e.range_m.is_finite() {
+                    s.push_str(&format!(" {:.2} m", e.range_m));
+                }
+                if e.stuck != 0 {
+                    s.push_str(" stuck");
+                }
+                s
+            })
+            .collect();
+        text.push_str("\n  ");
+        text.push_str(&sensors.join("  "));
+    }
+    text
+}
+
+/// The sensor ids set in a one-bit-per-id mask, as a JSON array.
+fn mask_ids(mask: u8) -> Value {
+    (0..8u8)
+        .filter(|id| mask & (1 << id) != 0)
+        .map(Value::from)
+        .collect::<Vec<_>>()
+        .into()
 }
 
 /// A `gps` sample as one JSON object; keys in the documented order.
@@ -439,6 +611,129 @@ mod tests {
             )
         };
         status
+    }
+
+    fn obstacle_scene() -> ObstacleState {
+        use umbra_msg::{ObstacleSector, SonarEntry};
+        let mut state = ObstacleState {
+            header: Header::new(12, 5 * SEC, UTC_UNKNOWN),
+            cycle: 41,
+            caution_m: 1.5,
+            stop_m: 0.5,
+            nearest_range_m: 0.3,
+            nearest_bearing_deg: -3.2,
+            nearest_x_m: 0.55,
+            nearest_y_m: -0.03,
+            nearest_sensor: 2,
+            nearest_sector: sector::CENTRE as i8,
+            flags: obstacle_flags::CAUTION | obstacle_flags::STOP | obstacle_flags::DEGRADED,
+            sensor_count: 4,
+            missing_mask: 0b1000,
+            ..ObstacleState::default()
+        };
+        state.sectors[0] = ObstacleSector {
+            nearest_m: 1.2,
+            nearest_sensor: 0,
+            level: obstacle_level::CAUTION,
+            sensors_mask: 0b0001,
+            usable_mask: 0b0001,
+            ..ObstacleSector::default()
+        };
+        state.sectors[1] = ObstacleSector {
+            nearest_m: 0.3,
+            nearest_sensor: 2,
+            level: obstacle_level::STOP,
+            sensors_mask: 0b0110,
+            usable_mask: 0b0110,
+            ..ObstacleSector::default()
+        };
+        state.sectors[2] = ObstacleSector {
+            sensors_mask: 0b1000,
+            blind: 1,
+            ..ObstacleSector::default()
+        };
+        let sensor = |id, validity, range_m, raw_value, stuck| SonarEntry {
+            range_m,
+            age_ns: if raw_value < 0 { -1 } else { 20_000_000 },
+            raw_value,
+            id,
+            validity,
+            fresh: u8::from(raw_value >= 0),
+            stuck,
+        };
+        state.sensors[0] = sensor(0, sonar_validity::OK, 1.2, 47, 0);
+        state.sensors[1] = sensor(1, sonar_validity::CLEAR, 6.45, 254, 0);
+        state.sensors[2] = sensor(2, sonar_validity::OK, 0.3, 12, 1);
+        state.sensors[3] = sensor(3, sonar_validity::MISSING, f64::NAN, -1, 0);
+        state
+    }
+
+    #[test]
+    fn obstacles_text_draws_the_sectors_and_every_sensor() {
+        assert_eq!(
+            render_obstacles_human(&obstacle_scene(), 5 * SEC + 100_000_000),
+            "obstacles  #12  cycle 41  [L 1.20 m caution] [C 0.30 m STOP] [R blind]  \
+             nearest 0.30 m @ -3° (s2)  age 0.1 s  degraded\n  \
+             s0 ok 1.20 m  s1 clear 6.45 m  s2 ok 0.30 m stuck  s3 missing"
+        );
+        let nothing = ObstacleState::default();
+        assert_eq!(
+            render_obstacles_human(&nothing, 0),
+            "obstacles  #0  cycle 0  [L clear] [C clear] [R clear]  nothing near  age -"
+        );
+    }
+
+    #[test]
+    fn obstacles_json_has_every_field() {
+        let json: Value = serde_json::from_str(&render_obstacles_json(&obstacle_scene())).unwrap();
+        let expected = serde_json::json!({
+            "topic": "obstacles", "seq": 12, "mono_ns": 5 * SEC, "cycle": 41,
+            "flags": ["caution", "stop", "degraded"], "caution_m": 1.5, "stop_m": 0.5,
+            "sectors": [
+                {"sector": "left", "nearest_m": 1.2, "nearest_sensor": 0, "level": "caution",
+                 "blind": false, "sensors": [0], "usable": [0]},
+                {"sector": "centre", "nearest_m": 0.3, "nearest_sensor": 2, "level": "stop",
+                 "blind": false, "sensors": [1, 2], "usable": [1, 2]},
+                {"sector": "right", "nearest_m": null, "nearest_sensor": null, "level": "clear",
+                 "blind": true, "sensors": [3], "usable": []},
+            ],
+            "nearest": {"sensor": 2, "sector": "centre", "range_m": 0.3, "bearing_deg": -3.2,
+                        "x_m": 0.55, "y_m": -0.03},
+            "sensors": [
+                {"id": 0, "validity": "ok", "range_m": 1.2, "raw_value": 47,
+                 "age_ns": 20_000_000, "fresh": true, "stuck": false},
+                {"id": 1, "validity": "clear", "range_m": 6.45, "raw_value": 254,
+                 "age_ns": 20_000_000, "fresh": true, "stuck": false},
+                {"id": 2, "validity": "ok", "range_m": 0.3, "raw_value": 12,
+                 "age_ns": 20_000_000, "fresh": true, "stuck": true},
+                {"id": 3, "validity": "missing", "range_m": null, "raw_value": null,
+                 "age_ns": null, "fresh": false, "stuck": false},
+            ],
+            "missing": [3], "out_of_order": [],
+        });
+        assert_eq!(json, expected);
+        let keys: Vec<_> = json.as_object().unwrap().keys().cloned().collect();
+        assert_eq!(
+            keys,
+            [
+                "topic",
+                "seq",
+                "mono_ns",
+                "cycle",
+                "flags",
+                "caution_m",
+                "stop_m",
+                "sectors",
+                "nearest",
+                "sensors",
+                "missing",
+                "out_of_order"
+            ]
+        );
+        let nothing: Value =
+            serde_json::from_str(&render_obstacles_json(&ObstacleState::default())).unwrap();
+        assert_eq!(nothing["nearest"], Value::Null);
+        assert_eq!(nothing["sensors"], serde_json::json!([]));
     }
 
     #[test]

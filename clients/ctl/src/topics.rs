@@ -8,7 +8,9 @@ use std::time::Instant;
 
 use iceoryx2::port::listener::Listener;
 use iceoryx2::prelude::ipc;
-use umbra_msg::{topic, BusError, Client, DeviceStatus, GpsFix, Subscription, Topic};
+use umbra_msg::{
+    topic, BusError, Client, DeviceStatus, GpsFix, ObstacleState, Subscription, Topic,
+};
 
 use crate::failure::Failure;
 use crate::render::Render;
@@ -26,6 +28,7 @@ pub trait TopicVisitor {
 pub fn visit_topic<V: TopicVisitor>(name: &str, visitor: V) -> Option<V::Output> {
     match name {
         topic::GPS => Some(visitor.visit::<GpsFix>()),
+        topic::OBSTACLES => Some(visitor.visit::<ObstacleState>()),
         topic::DEVICES => Some(visitor.visit::<DeviceStatus>()),
         _ => None,
     }

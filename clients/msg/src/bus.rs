@@ -56,6 +56,7 @@ macro_rules! topic {
 }
 
 topic!(crate::GpsFix, crate::topic::GPS);
+topic!(crate::ObstacleState, crate::topic::OBSTACLES);
 topic!(crate::DeviceStatus, crate::topic::DEVICES);
 
 /// Where a daemon's bus lives: the `[bus]` section of its configuration.

@@ -33,10 +33,12 @@ pub const UTC_UNKNOWN: i64 = i64::MIN;
 pub mod topic {
     /// [`crate::GpsFix`]: every assembled receiver epoch, and a stale fix when the receiver is silent.
     pub const GPS: &str = "gps";
+    /// [`crate::ObstacleState`]: the sonar array's obstacle picture after every cycle.
+    pub const OBSTACLES: &str = "obstacles";
     /// [`crate::DeviceStatus`]: every configured device, its state and counters.
     pub const DEVICES: &str = "devices";
     /// Every topic the daemon publishes, in the order `umbractl status` shows them.
-    pub const ALL: &[&str] = &[GPS, DEVICES];
+    pub const ALL: &[&str] = &[GPS, OBSTACLES, DEVICES];
 }
 
 /// The iceoryx2 service name of a topic: `umbra/v1/<topic>`.
@@ -105,5 +107,6 @@ mod tests {
     fn service_names_carry_the_schema_version() {
         assert_eq!(service_name(topic::GPS), "umbra/v1/gps");
         assert_eq!(service_name(topic::DEVICES), "umbra/v1/devices");
+        assert_eq!(service_name(topic::OBSTACLES), "umbra/v1/obstacles");
     }
 }

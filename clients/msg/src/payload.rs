@@ -213,6 +213,268 @@ impl Default for GpsFix {
     }
 }
 
+/// Most sonar sensors one [`ObstacleState`] carries.
+pub const MAX_SONARS: usize = 8;
+
+/// What a sonar's range means ([`SonarEntry::validity`]). 0 is `missing`, so a zeroed entry
+/// reads as "no sensor data".
+pub mod sonar_validity {
+    /// The sensor never reported.
+    pub const MISSING: u8 = 0;
+    /// A range within the model's limits.
+    pub const OK: u8 = 1;
+    /// At or under the model's minimum range: something is that close or closer.
+    pub const TOO_CLOSE: u8 = 2;
+    /// At or beyond the model's maximum range: nothing seen.
+    pub const CLEAR: u8 = 3;
+    /// The latest reading is older than `stale_ms`.
+    pub const STALE: u8 = 4;
+    /// The bridge saw no pulse from the sensor.
+    pub const ERROR: u8 = 5;
+
+    /// Machine name of a validity code.
+    pub fn name(code: u8) -> &'static str {
+        match code {
+            MISSING => "missing",
+            OK => "ok",
+            TOO_CLOSE => "too_close",
+            CLEAR => "clear",
+            STALE => "stale",
+            ERROR => "error",
+            _ => "unknown",
+        }
+    }
+
+    /// True for a sensor that currently measures (`ok`, `too_close`, `clear`).
+    pub fn is_usable(code: u8) -> bool {
+        matches!(code, OK | TOO_CLOSE | CLEAR)
+    }
+}
+
+/// How close a sector's nearest obstacle is ([`ObstacleSector::level`]).
+pub mod obstacle_level {
+    /// Nothing under `caution_m` (or no usable sensor: see [`crate::ObstacleSector::blind`]).
+    pub const CLEAR: u8 = 0;
+    /// Something under `caution_m`.
+    pub const CAUTION: u8 = 1;
+    /// Something under `stop_m`.
+    pub const STOP: u8 = 2;
+
+    /// Machine name of a level code.
+    pub fn name(code: u8) -> &'static str {
+        match code {
+            CLEAR => "clear",
+            CAUTION => "caution",
+            STOP => "stop",
+            _ => "unknown",
+        }
+    }
+}
+
+/// Sectors of the view, the indices of [`ObstacleState::sectors`].
+pub mod sector {
+    /// Yawed left of the centre sector.
+    pub const LEFT: u8 = 0;
+    /// Facing forward.
+    pub const CENTRE: u8 = 1;
+    /// Yawed right of the centre sector.
+    pub const RIGHT: u8 = 2;
+
+    /// Machine name of a sector code.
+    pub fn name(code: u8) -> &'static str {
+        match code {
+            LEFT => "left",
+            CENTRE => "centre",
+            RIGHT => "right",
+            _ => "unknown",
+        }
+    }
+}
+
+/// Bits of [`ObstacleState::flags`].
+pub mod obstacle_flags {
+    /// Some sector is at caution.
+    pub const CAUTION: u16 = 1 << 0;
+    /// Some sector is at stop.
+    pub const STOP: u16 = 1 << 1;
+    /// Some sensor is not usable (missing, stale, error).
+    pub const DEGRADED: u16 = 1 << 2;
+    /// Some sector has sensors but none usable.
+    pub const BLIND: u16 = 1 << 3;
+    /// Some sensor is flagged stuck.
+    pub const STUCK: u16 = 1 << 4;
+    /// Some sensor did not report in this cycle.
+    pub const MISSING: u16 = 1 << 5;
+    /// Chained sensors reported out of chain order.
+    pub const OUT_OF_ORDER: u16 = 1 << 6;
+    /// The cycle took longer than its period.
+    pub const OVERRUN: u16 = 1 << 7;
+
+    /// Every bit with its machine name, lowest bit first.
+    pub const NAMES: [(u16, &str); 8] = [
+        (CAUTION, "caution"),
+        (STOP, "stop"),
+        (DEGRADED, "degraded"),
+        (BLIND, "blind"),
+        (STUCK, "stuck"),
+        (MISSING, "missing"),
+        (OUT_OF_ORDER, "out_of_order"),
+        (OVERRUN, "overrun"),
+    ];
+
+    /// The names of the bits set in `flags`, lowest bit first (unknown bits are skipped).
+    pub fn names(flags: u16) -> impl Iterator<Item = &'static str> {
+        NAMES
+            .into_iter()
+            .filter(move |(bit, _)| flags & bit != 0)
+            .map(|(_, name)| name)
+    }
+}
+
+/// One sonar in an [`ObstacleState`].
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("umbra::v1::SonarEntry")]
+pub struct SonarEntry {
+    /// The median-filtered range, m, measured from the sensor face; NaN unless the validity is
+    /// `ok`, `too_close` or `clear`.
+    pub range_m: f64,
+    /// Age of the latest reading at the state's time, ns; -1 when it never reported.
+    pub age_ns: i64,
+    /// The latest reading unfiltered, in the model's unit (in, cm or mm); -1 unknown.
+    pub raw_value: i32,
+    /// The sensor's configured id, 0..=7.
+    pub id: u8,
+    /// A [`sonar_validity`] code.
+    pub validity: u8,
+    /// 1 when the sensor reported in this cycle, else 0.
+    pub fresh: u8,
+    /// 1 when the stuck-sensor check flags it, else 0.
+    pub stuck: u8,
+}
+
+impl Default for SonarEntry {
+    fn default() -> Self {
+        Self {
+            range_m: f64::NAN,
+            age_ns: -1,
+            raw_value: -1,
+            id: 0,
+            validity: sonar_validity::MISSING,
+            fresh: 0,
+            stuck: 0,
+        }
+    }
+}
+
+/// One sector (left, centre or right) of an [`ObstacleState`].
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("umbra::v1::ObstacleSector")]
+pub struct ObstacleSector {
+    /// Nearest range of the sector's `ok` and `too_close` sensors, m; NaN when none sees one.
+    pub nearest_m: f64,
+    /// Id of the sensor that sees `nearest_m`, -1 none.
+    pub nearest_sensor: i8,
+    /// An [`obstacle_level`] code.
+    pub level: u8,
+    /// The sector's sensors, one bit per id (bit 0 = sensor 0).
+    pub sensors_mask: u8,
+    /// Those of them usable in this cycle.
+    pub usable_mask: u8,
+    /// 1 when the sector has sensors but none usable, else 0.
+    pub blind: u8,
+    /// Reserved, zero.
+    pub reserved: [u8; 3],
+}
+
+impl Default for ObstacleSector {
+    fn default() -> Self {
+        Self {
+            nearest_m: f64::NAN,
+            nearest_sensor: -1,
+            level: obstacle_level::CLEAR,
+            sensors_mask: 0,
+            usable_mask: 0,
+            blind: 0,
+            reserved: [0; 3],
+        }
+    }
+}
+
+/// The obstacle picture of the sonar array after one cycle. Published on topic `obstacles` at
+/// the end of every cycle (`header.mono_ns`: the cycle's end).
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("umbra::v1::ObstacleState")]
+pub struct ObstacleState {
+    /// Common header; `utc_ns` is unknown.
+    pub header: Header,
+    /// The cycle's number (from 1 at each daemon start).
+    pub cycle: u64,
+    /// The caution threshold in force, m.
+    pub caution_m: f64,
+    /// The stop threshold in force, m.
+    pub stop_m: f64,
+    /// Nearest obstacle: range from the sensor face, m; NaN when no sensor sees one.
+    pub nearest_range_m: f64,
+    /// Nearest obstacle: direction of its point from the body origin, degrees, left positive.
+    pub nearest_bearing_deg: f64,
+    /// Nearest obstacle: its point in the body frame (x forward), m.
+    pub nearest_x_m: f64,
+    /// Nearest obstacle: its point in the body frame (y left), m.
+    pub nearest_y_m: f64,
+    /// Left, centre, right (index = [`sector`] code).
+    pub sectors: [ObstacleSector; 3],
+    /// The sensors, in id order; entries past `sensor_count` are default.
+    pub sensors: [SonarEntry; MAX_SONARS],
+    /// [`obstacle_flags`] bits.
+    pub flags: u16,
+    /// Nearest obstacle: the sensor that sees it, -1 none.
+    pub nearest_sensor: i8,
+    /// Nearest obstacle: its [`sector`] code, -1 none.
+    pub nearest_sector: i8,
+    /// How many entries of `sensors` are in use.
+    pub sensor_count: u8,
+    /// Sensors that did not report in this cycle, one bit per id.
+    pub missing_mask: u8,
+    /// Sensors out of chain order in this cycle, one bit per id.
+    pub out_of_order_mask: u8,
+    /// Reserved, zero.
+    pub reserved: u8,
+}
+
+impl Default for ObstacleState {
+    fn default() -> Self {
+        Self {
+            header: Header::default(),
+            cycle: 0,
+            caution_m: f64::NAN,
+            stop_m: f64::NAN,
+            nearest_range_m: f64::NAN,
+            nearest_bearing_deg: f64::NAN,
+            nearest_x_m: f64::NAN,
+            nearest_y_m: f64::NAN,
+            sectors: [ObstacleSector::default(); 3],
+            sensors: [SonarEntry::default(); MAX_SONARS],
+            flags: 0,
+            nearest_sensor: -1,
+            nearest_sector: -1,
+            sensor_count: 0,
+            missing_mask: 0,
+            out_of_order_mask: 0,
+            reserved: 0,
+        }
+    }
+}
+
+impl ObstacleState {
+    /// The entries in use.
+    pub fn entries(&self) -> &[SonarEntry] {
+        &self.sensors[..usize::from(self.sensor_count).min(MAX_SONARS)]
+    }
+}
+
 /// Device kinds ([`DeviceEntry::kind`]).
 pub mod device_kind {
     /// A serial NMEA GPS receiver.
@@ -423,5 +685,54 @@ mod tests {
         assert_eq!(device_state::name(device_state::STALE), "stale");
         assert_eq!(device_kind::name(device_kind::GPS_REPLAY), "gps-replay");
         assert_eq!(fix_mode::name(fix_mode::FIX_3D), "3D");
+    }
+
+    #[test]
+    fn obstacle_layout() {
+        assert_eq!(size_of::<SonarEntry>(), 24);
+        assert_eq!(offset_of!(SonarEntry, raw_value), 16);
+        assert_eq!(offset_of!(SonarEntry, id), 20);
+        assert_eq!(offset_of!(SonarEntry, stuck), 23);
+        assert_eq!(size_of::<ObstacleSector>(), 16);
+        assert_eq!(offset_of!(ObstacleSector, nearest_sensor), 8);
+        assert_eq!(offset_of!(ObstacleSector, blind), 12);
+        assert_eq!(align_of::<ObstacleState>(), 8);
+        assert_eq!(offset_of!(ObstacleState, cycle), 32);
+        assert_eq!(offset_of!(ObstacleState, caution_m), 40);
+        assert_eq!(offset_of!(ObstacleState, nearest_range_m), 56);
+        assert_eq!(offset_of!(ObstacleState, nearest_y_m), 80);
+        assert_eq!(offset_of!(ObstacleState, sectors), 88);
+        assert_eq!(offset_of!(ObstacleState, sensors), 136);
+        assert_eq!(offset_of!(ObstacleState, flags), 328);
+        assert_eq!(offset_of!(ObstacleState, nearest_sensor), 330);
+        assert_eq!(offset_of!(ObstacleState, sensor_count), 332);
+        assert_eq!(offset_of!(ObstacleState, reserved), 335);
+        assert_eq!(size_of::<ObstacleState>(), 336);
+    }
+
+    #[test]
+    fn obstacle_defaults_say_nothing_is_known() {
+        let state = ObstacleState::default();
+        assert!(state.nearest_range_m.is_nan() && state.caution_m.is_nan());
+        assert_eq!((state.nearest_sensor, state.nearest_sector), (-1, -1));
+        assert!(state.entries().is_empty());
+        assert!(state
+            .sectors
+            .iter()
+            .all(|s| s.nearest_m.is_nan() && s.nearest_sensor == -1));
+        assert!(state
+            .sensors
+            .iter()
+            .all(|s| s.validity == sonar_validity::MISSING && s.age_ns == -1));
+    }
+
+    #[test]
+    fn obstacle_flag_names() {
+        let flags = obstacle_flags::STOP | obstacle_flags::DEGRADED | obstacle_flags::OVERRUN;
+        let names: Vec<_> = obstacle_flags::names(flags | 1 << 12).collect();
+        assert_eq!(names, ["stop", "degraded", "overrun"]);
+        assert_eq!(sonar_validity::name(sonar_validity::TOO_CLOSE), "too_close");
+        assert_eq!(obstacle_level::name(obstacle_level::STOP), "stop");
+        assert_eq!(sector::name(sector::RIGHT), "right");
     }
 }

@@ -10,13 +10,12 @@
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
-use tokio::io::AsyncReadExt;
 use tokio::sync::{mpsc, watch};
 use tokio::time::{sleep_until, Instant};
 use umbra_msg::{device_state, mono_now_ns};
 
 use crate::config::{GpsSection, GpsSource};
-use crate::device::{open_serial, Backoff, DeviceIdentity, DeviceTracker, OpenPort};
+use crate::device::{Backoff, DeviceTracker, PortEvent, ReconnectingPort};
 use crate::gps::epoch::{EpochAssembler, Fix};
 use crate::gps::nmea::Decoder;
 use crate::CoreEvent;
@@ -102,83 +101,37 @@ impl Receiver {
         path: &Path,
         mut stop: watch::Receiver<bool>,
     ) {
-        let mut backoff = Backoff::new(
+        let backoff = Backoff::new(
             Duration::from_secs_f64(config.reconnect_min_s),
             Duration::from_secs_f64(config.reconnect_max_s),
         );
-        let mut port: Option<OpenPort> = None;
-        let mut opened_once = false;
-        let mut retry_at = Instant::now();
+        let mut port = ReconnectingPort::new(path, config.baud, "gps", backoff);
         let mut housekeeping = tokio::time::interval(HOUSEKEEPING);
         let mut buf = [0u8; 1024];
         loop {
             tokio::select! {
                 _ = stop.changed() => return,
-                read = read_port(&mut port, &mut buf) => {
-                    let now_ns = mono_now_ns();
-                    match read {
-                        Ok(0) => self.lose(&mut port, "end of file on the device (unplugged?)", now_ns),
-                        Ok(n) => {
-                            self.ingest(&buf[..n], now_ns);
-                            // After ingesting, so that the report carries these bytes.
-                            self.tracker.set_state(device_state::RECEIVING, now_ns);
-                            self.tracker.report_if_due(now_ns);
-                        }
-                        Err(e) => {
-                            let message = format!("read {}: {e}", path.display());
-                            self.lose(&mut port, &message, now_ns);
-                        }
+                event = port.next(&mut buf, &mut self.tracker) => match event {
+                    PortEvent::Bytes { n, mono_ns } => {
+                        self.ingest(&buf[..n], mono_ns);
+                        // After ingesting, so that the report carries these bytes.
+                        self.tracker.set_state(device_state::RECEIVING, mono_ns);
+                        self.tracker.report_if_due(mono_ns);
                     }
-                    if port.is_none() {
-                        retry_at = Instant::now() + backoff.next_delay();
-                    }
-                }
-                _ = sleep_until(retry_at), if port.is_none() => {
-                    let now_ns = mono_now_ns();
-                    match open_serial(path, config.baud) {
-                        Ok(opened) => {
-                            if opened_once {
-                                self.tracker.count_reconnect();
-                            }
-                            opened_once = true;
-                            backoff.reset();
-                            tracing::info!(device = %path.display(), baud = config.baud, "gps open");
-                            self.tracker.set_state(device_state::OPEN, now_ns);
-                            port = Some(opened);
-                        }
-                        Err(e) => {
-                            if self.tracker.state() != e.state
-                                || umbra_msg::fixed_str(&self.tracker.entry().last_error) != e.message
-                            {
-                                tracing::warn!(device = %path.display(), error = %e.message, "gps unavailable");
-                            }
-                            self.tracker.fail(e.state, &e.message, now_ns);
-                            retry_at = Instant::now() + backoff.next_delay();
-                        }
-                    }
-                }
+                    PortEvent::Opened => {}
+                    // Whatever half-sentence was in flight belongs to a stream that no longer
+                    // exists.
+                    PortEvent::Lost => self.decoder.reset(),
+                },
                 _ = sleep_until(self.stale_at) => self.silent(),
                 _ = housekeeping.tick() => {
-                    let now_ns = mono_now_ns();
-                    if let Some(open) = &port {
-                        if let Some(why) = path_changed(open) {
-                            self.lose(&mut port, &why, now_ns);
-                            retry_at = Instant::now();
-                        }
+                    if port.check_path(&mut self.tracker) {
+                        self.decoder.reset();
                     }
-                    self.tracker.report_if_due(now_ns);
+                    self.tracker.report_if_due(mono_now_ns());
                 }
             }
         }
-    }
-
-    /// The port failed: close it and say why.
-    fn lose(&mut self, port: &mut Option<OpenPort>, why: &str, now_ns: u64) {
-        *port = None;
-        tracing::warn!(error = %why, "gps lost");
-        // Whatever half-sentence was in flight belongs to a stream that no longer exists.
-        self.decoder.reset();
-        self.tracker.fail(device_state::ABSENT, why, now_ns);
     }
 
     async fn run_replay(
@@ -281,26 +234,6 @@ impl ReplayPacer {
             (Some(b), Some(n)) if n == b => Duration::ZERO,
             _ => self.nominal(),
         }
-    }
-}
-
-/// Whether the configured path still leads to the tty that is open; `Some(reason)` if not.
-fn path_changed(open: &OpenPort) -> Option<String> {
-    match DeviceIdentity::of(&open.path) {
-        Ok(now) if now == open.identity => None,
-        Ok(_) => Some(format!(
-            "{} now leads to another device",
-            open.path.display()
-        )),
-        Err(e) => Some(format!("{} vanished: {e}", open.path.display())),
-    }
-}
-
-/// Reads from the port if one is open; never completes otherwise.
-async fn read_port(port: &mut Option<OpenPort>, buf: &mut [u8]) -> std::io::Result<usize> {
-    match port {
-        Some(open) => open.stream.read(buf).await,
-        None => std::future::pending().await,
     }
 }
 

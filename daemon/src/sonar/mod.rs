@@ -14,6 +14,8 @@
 //! - [`obstacle`]: cycles -> ranges with a validity code, left / centre / right sectors, the
 //!   nearest obstacle and the caution / stop flags ([`ObstacleFrame`]);
 //! - [`config`]: the `[sonar]` configuration types and their validation.
+//!
+//! The one exception is `task`, the device tasks that own the ports and feed all of the above.
 
 pub mod bridge;
 pub mod config;
@@ -21,6 +23,7 @@ pub mod maxbotix;
 pub mod model;
 pub mod obstacle;
 pub mod sequence;
+pub(crate) mod task;
 
 pub use bridge::{BridgeDecoder, BridgeError, BridgeMessage, BridgeStats};
 pub use config::SonarConfig;
