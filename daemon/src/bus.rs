@@ -11,7 +11,9 @@ use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::*;
 use iceoryx2::service::port_factory::{event, publish_subscribe};
 use thiserror::Error;
-use umbra_msg::{BusConfig, BusError, DeviceStatus, GpsFix, ObstacleState, Topic};
+use umbra_msg::{
+    BusConfig, BusError, DeviceStatus, GpsFix, ObstacleState, PlaneObservation, Topic,
+};
 
 /// Failures of the publishing side.
 #[derive(Debug, Error)]
@@ -132,6 +134,8 @@ pub struct Bus {
     /// `obstacles`: only with a `[sonar]` array configured, so that a daemon without sonars
     /// offers no topic that would never carry a sample.
     pub obstacles: Option<TopicPublisher<ObstacleState>>,
+    /// `laser`: only with cameras configured.
+    pub laser: Option<TopicPublisher<PlaneObservation>>,
     /// `devices`.
     pub devices: TopicPublisher<DeviceStatus>,
     // Dropped last: ports first, then the node (field order is drop order).
@@ -141,12 +145,18 @@ pub struct Bus {
 impl Bus {
     /// Joins the bus and creates (or re-opens, after a restart) every topic. iceoryx2's own
     /// signal handlers stay off: the daemon's shutdown path owns SIGINT and SIGTERM. The
-    /// `obstacles` topic is created only when `obstacles` is true.
-    pub fn open(bus: &BusConfig, obstacles: bool) -> Result<Self, PublishError> {
+    /// `obstacles` topic is created only when `obstacles` is true, `laser` only when `laser`
+    /// is.
+    pub fn open(bus: &BusConfig, obstacles: bool, laser: bool) -> Result<Self, PublishError> {
         let node = umbra_msg::create_node(bus, "umbrad", false)?;
         Ok(Self {
             gps: TopicPublisher::open(&node, bus)?,
             obstacles: if obstacles {
+                Some(TopicPublisher::open(&node, bus)?)
+            } else {
+                None
+            },
+            laser: if laser {
                 Some(TopicPublisher::open(&node, bus)?)
             } else {
                 None
@@ -162,6 +172,9 @@ impl Bus {
         self.gps.update_connections();
         if let Some(obstacles) = &mut self.obstacles {
             obstacles.update_connections();
+        }
+        if let Some(laser) = &mut self.laser {
+            laser.update_connections();
         }
         self.devices.update_connections();
     }

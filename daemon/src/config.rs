@@ -31,9 +31,176 @@ pub struct Config {
     /// `[sonar]`: the sonar rangefinders and the obstacle model. Absent: no sonars.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub sonar: Option<SonarConfig>,
+    /// `[[camera]]`: cameras looking at laser spots (topic `laser`). Absent: no cameras.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub camera: Vec<CameraSection>,
     /// `[debug]`: fault injection for testing the service supervision.
     #[serde(default)]
     pub debug: DebugSection,
+}
+
+/// Most cameras one daemon runs.
+pub const MAX_CAMERAS: usize = 4;
+
+/// One `[[camera]]`: a camera and the laser rig calibrated with it.
+#[derive(Debug, Clone, PartialEq, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct CameraSection {
+    /// The camera's id on the `laser` topic (`camera_id`), unique.
+    pub id: u32,
+    /// Name shown on the `devices` topic.
+    pub name: String,
+    /// The rig file (camera intrinsics and beams), resolved against the config file's directory.
+    pub rig: PathBuf,
+    /// Where frames come from.
+    pub source: CameraSource,
+    /// `source = "files"`: the image files (PGM or PNG) to replay in a loop, in this order.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub files: Vec<PathBuf>,
+    /// `source = "files"`: a directory whose `.pgm` and `.png` files are replayed, in name
+    /// order (instead of `files`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub dir: Option<PathBuf>,
+    /// `source = "files"`: frames per second of the replay.
+    #[serde(default = "default_camera_fps")]
+    pub fps: f64,
+    /// Where the camera sits on the body.
+    #[serde(default)]
+    pub mount: CameraMount,
+    /// The rig, loaded and validated with the configuration (not a key of the file).
+    #[serde(skip)]
+    pub loaded_rig: Option<crate::laser::Rig>,
+}
+
+fn default_camera_fps() -> f64 {
+    10.0
+}
+
+/// Where a camera's frames come from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum CameraSource {
+    /// Image files replayed in a loop at `fps`.
+    Files,
+    /// Frames another process publishes on the `frames` topic with this camera's id.
+    Bus,
+}
+
+/// The camera's pose in the body frame (x forward, y left, z up): position, m, and attitude,
+/// degrees (roll about x, pitch about y, yaw about z, applied yaw first).
+#[derive(Debug, Clone, Copy, PartialEq, Default, Deserialize, Serialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct CameraMount {
+    /// Forward of the body origin, m.
+    pub x_m: f64,
+    /// Left of the body origin, m.
+    pub y_m: f64,
+    /// Above the body origin, m.
+    pub z_m: f64,
+    /// Roll, degrees.
+    pub roll_deg: f64,
+    /// Pitch, degrees.
+    pub pitch_deg: f64,
+    /// Yaw, degrees, left positive.
+    pub yaw_deg: f64,
+}
+
+/// How far from the body origin a camera may be mounted, m.
+const MAX_MOUNT_OFFSET_M: f64 = 100.0;
+
+impl CameraSection {
+    fn validate(&self, i: usize) -> Result<(), Invalid> {
+        let index = i.to_string();
+        let key = |k: &str| -> Vec<String> {
+            let mut key = vec!["camera".to_string(), index.clone()];
+            key.extend(k.split('.').filter(|p| !p.is_empty()).map(str::to_string));
+            key
+        };
+        let bad = |k: &str, message: String| Invalid {
+            key: key(k),
+            message,
+        };
+        if self.name.is_empty() || self.name.len() >= umbra_msg::DEVICE_NAME_LEN {
+            return Err(bad(
+                "name",
+                format!("must be 1 to {} bytes", umbra_msg::DEVICE_NAME_LEN - 1),
+            ));
+        }
+        let paths = std::iter::once(("rig", &self.rig))
+            .chain(self.dir.iter().map(|d| ("dir", d)))
+            .chain(self.files.iter().map(|f| ("files", f)));
+        for (k, path) in paths {
+            if path.as_os_str().is_empty() {
+                return Err(bad(k, "must not be empty".to_string()));
+            }
+        }
+        match self.source {
+            CameraSource::Files => {
+                match (self.files.is_empty(), &self.dir) {
+                    (true, None) => {
+                        return Err(bad(
+                            "",
+                            "source \"files\" needs `files` (a list of images) or `dir`"
+                                .to_string(),
+                        ))
+                    }
+                    (false, Some(_)) => {
+                        return Err(bad(
+                            "dir",
+                            "`files` and `dir` exclude each other: set one".to_string(),
+                        ))
+                    }
+                    _ => {}
+                }
+                if !(self.fps > 0.0 && self.fps <= 1000.0) {
+                    return Err(bad("fps", "must be > 0 and at most 1000".to_string()));
+                }
+            }
+            CameraSource::Bus => {
+                if !self.files.is_empty() {
+                    return Err(bad(
+                        "files",
+                        "only for source \"files\" (this camera's frames come from the bus)"
+                            .to_string(),
+                    ));
+                }
+                if self.dir.is_some() {
+                    return Err(bad(
+                        "dir",
+                        "only for source \"files\" (this camera's frames come from the bus)"
+                            .to_string(),
+                    ));
+                }
+            }
+        }
+        let m = &self.mount;
+        for (k, v) in [("x_m", m.x_m), ("y_m", m.y_m), ("z_m", m.z_m)] {
+            if !(v.is_finite() && v.abs() <= MAX_MOUNT_OFFSET_M) {
+                return Err(bad(
+                    &format!("mount.{k}"),
+                    format!("must be between -{MAX_MOUNT_OFFSET_M} and {MAX_MOUNT_OFFSET_M} m"),
+                ));
+            }
+        }
+        for (k, v) in [
+            ("roll_deg", m.roll_deg),
+            ("pitch_deg", m.pitch_deg),
+            ("yaw_deg", m.yaw_deg),
+        ] {
+            if !(v.is_finite() && v.abs() <= 180.0) {
+                return Err(bad(
+                    &format!("mount.{k}"),
+                    "must be between -180 and 180 degrees".to_string(),
+                ));
+            }
+        }
+        Ok(())
+    }
+
+    /// The rig, loaded at configuration load.
+    pub fn rig(&self) -> Option<&crate::laser::Rig> {
+        self.loaded_rig.as_ref()
+    }
 }
 
 /// `[debug]`: fault injection, for testing that the service watchdog restarts a stuck daemon.
@@ -273,12 +440,42 @@ impl Config {
             }
         })?;
         config.resolve_paths(base);
+        config.load_rigs().map_err(|bad| {
+            let key = bad.key.join(".");
+            ConfigError {
+                file: file.to_path_buf(),
+                position: locate(source, &bad.key).map(|span| line_col(source, span.start)),
+                message: format!("{key}: {}", bad.message),
+            }
+        })?;
         Ok(config)
+    }
+
+    /// Loads and validates every camera's rig (after the paths are resolved).
+    fn load_rigs(&mut self) -> Result<(), Invalid> {
+        for (i, camera) in self.camera.iter_mut().enumerate() {
+            let rig = crate::laser::Rig::load(&camera.rig).map_err(|e| Invalid {
+                key: vec!["camera".to_string(), i.to_string(), "rig".to_string()],
+                message: e.to_string(),
+            })?;
+            camera.loaded_rig = Some(rig);
+        }
+        Ok(())
     }
 
     fn resolve_paths(&mut self, base: &Path) {
         if let Some(gps) = &mut self.gps {
             for path in [&mut gps.device, &mut gps.replay].into_iter().flatten() {
+                if path.is_relative() {
+                    *path = base.join(&*path);
+                }
+            }
+        }
+        for camera in &mut self.camera {
+            let paths = std::iter::once(&mut camera.rig)
+                .chain(camera.dir.iter_mut())
+                .chain(camera.files.iter_mut());
+            for path in paths {
                 if path.is_relative() {
                     *path = base.join(&*path);
                 }
@@ -323,6 +520,21 @@ impl Config {
                     .collect(),
                 message,
             })?;
+        }
+        if self.camera.len() > MAX_CAMERAS {
+            return Err(invalid(
+                &["camera"],
+                format!("at most {MAX_CAMERAS} cameras"),
+            ));
+        }
+        for (i, camera) in self.camera.iter().enumerate() {
+            camera.validate(i)?;
+            if self.camera[..i].iter().any(|c| c.id == camera.id) {
+                return Err(Invalid {
+                    key: vec!["camera".to_string(), i.to_string(), "id".to_string()],
+                    message: format!("id {} is already used", camera.id),
+                });
+            }
         }
         let stall = self.debug.stall_core_after_s;
         if !(stall.is_finite() && (0.0..=86_400.0).contains(&stall)) {
@@ -661,6 +873,168 @@ mount = { x_m = 0.3, y_m = -0.1, yaw_deg = -45, beam_width_deg = 30 }
                 items.iter().flat_map(|v| keys_of(v, prefix)).collect()
             }
             _ => vec![prefix.to_string()],
+        }
+    }
+
+    fn laser_data() -> PathBuf {
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/laser")
+    }
+
+    fn parse_in_laser_data(src: &str) -> Result<Config, ConfigError> {
+        Config::parse(src, Path::new("t.toml"), &laser_data())
+    }
+
+    const CAMERAS: &str = r#"
+[[camera]]
+id = 0
+name = "front"
+rig = "rig-640x360.toml"
+source = "files"
+files = ["plane-2m.png", "plane-4m.pgm"]
+fps = 5.0
+mount = { x_m = 0.4, z_m = 0.3, pitch_deg = -10.0 }
+
+[[camera]]
+id = 7
+name = "up"
+rig = "rig-640x360.toml"
+source = "bus"
+"#;
+
+    #[test]
+    fn cameras_parse_resolve_and_load_their_rigs() {
+        let c = parse_in_laser_data(CAMERAS).unwrap();
+        assert_eq!(c.camera.len(), 2);
+        let front = &c.camera[0];
+        assert_eq!(front.source, CameraSource::Files);
+        assert_eq!(front.rig, laser_data().join("rig-640x360.toml"));
+        assert_eq!(
+            front.files,
+            [
+                laser_data().join("plane-2m.png"),
+                laser_data().join("plane-4m.pgm")
+            ]
+        );
+        assert_eq!(front.fps, 5.0);
+        assert_eq!(
+            front.mount,
+            CameraMount {
+                x_m: 0.4,
+                z_m: 0.3,
+                pitch_deg: -10.0,
+                ..CameraMount::default()
+            }
+        );
+        let rig = front.rig().expect("rig loaded");
+        assert_eq!((rig.camera.width, rig.camera.height), (640, 360));
+        let up = &c.camera[1];
+        assert_eq!((up.id, up.source, up.fps), (7, CameraSource::Bus, 10.0));
+        assert!(up.files.is_empty() && up.dir.is_none() && up.rig().is_some());
+    }
+
+    #[test]
+    fn camera_errors_are_located_by_key() {
+        let e = parse_in_laser_data(&CAMERAS.replace("id = 7", "id = 0")).unwrap_err();
+        assert_eq!(e.position, Some((12, 6)), "{e}");
+        assert!(
+            e.message.starts_with("camera.1.id: id 0 is already used"),
+            "{e}"
+        );
+
+        let e = parse_in_laser_data(&CAMERAS.replace("fps = 5.0", "fps = 0.0")).unwrap_err();
+        assert_eq!(e.position, Some((8, 7)), "{e}");
+        assert!(e.message.starts_with("camera.0.fps:"), "{e}");
+
+        let e = parse_in_laser_data(&CAMERAS.replace("pitch_deg = -10.0", "pitch_deg = 200.0"))
+            .unwrap_err();
+        assert!(e.message.starts_with("camera.0.mount.pitch_deg:"), "{e}");
+
+        let e = parse_in_laser_data(&CAMERAS.replace("source = \"bus\"", "source = \"usb\""))
+            .unwrap_err();
+        assert_eq!(e.position, Some((15, 10)), "{e}");
+
+        let only_files = CAMERAS.replace("files = [\"plane-2m.png\", \"plane-4m.pgm\"]\n", "");
+        let e = parse_in_laser_data(&only_files).unwrap_err();
+        assert_eq!(e.position, Some((2, 1)), "{e}");
+        assert!(e.message.contains("needs `files`"), "{e}");
+
+        let both = CAMERAS.replace("fps = 5.0", "fps = 5.0\ndir = \".\"");
+        let e = parse_in_laser_data(&both).unwrap_err();
+        assert!(e.message.contains("exclude each other"), "{e}");
+
+        let bus_files = format!("{CAMERAS}files = [\"a.png\"]\n");
+        let e = parse_in_laser_data(&bus_files).unwrap_err();
+        assert!(e.message.starts_with("camera.1.files: only for"), "{e}");
+    }
+
+    #[test]
+    fn a_broken_rig_is_reported_at_the_rig_key_with_its_own_error() {
+        let e = parse_in_laser_data(&CAMERAS.replace(
+            "rig = \"rig-640x360.toml\"\nsource = \"bus\"",
+            "rig = \"no-such-rig.toml\"\nsource = \"bus\"",
+        ))
+        .unwrap_err();
+        assert_eq!(e.position, Some((14, 7)), "{e}");
+        assert!(e.message.starts_with("camera.1.rig: "), "{e}");
+        assert!(e.message.contains("no-such-rig.toml"), "{e}");
+
+        let dir = std::env::temp_dir().join(format!("umbrad-rig-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let good = std::fs::read_to_string(laser_data().join("rig-640x360.toml")).unwrap();
+        std::fs::write(
+            dir.join("bad.toml"),
+            good.replace("fx = 700.0", "fx = -1.0"),
+        )
+        .unwrap();
+        let src = "[[camera]]\nid = 1\nname = \"c\"\nrig = \"bad.toml\"\nsource = \"bus\"\n";
+        let e = Config::parse(src, Path::new("t.toml"), &dir).unwrap_err();
+        std::fs::remove_dir_all(&dir).unwrap();
+        assert_eq!(e.position, Some((4, 7)), "{e}");
+        assert!(e.message.starts_with("camera.0.rig: "), "{e}");
+        assert!(e.message.contains("fx"), "{e}");
+    }
+
+    #[test]
+    fn reference_camera_example_is_valid_and_spells_out_the_defaults() {
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../config");
+        let text = std::fs::read_to_string(dir.join("umbrad.toml")).unwrap();
+        let start = text
+            .find("# [[camera]]\n")
+            .expect("commented [[camera]] example");
+        let end = start + text[start..].find("\n# [sonar]:").unwrap();
+        let example: String = text[start..end]
+            .lines()
+            .map(|l| {
+                l.strip_prefix("# ")
+                    .unwrap_or(if l == "#" { "" } else { l })
+            })
+            .collect::<Vec<_>>()
+            .join("\n");
+        let c = Config::parse(&example, Path::new("umbrad.toml"), &dir).unwrap();
+        assert_eq!(c.camera.len(), 2);
+        assert_eq!(c.camera[0].fps, default_camera_fps());
+        assert_eq!(c.camera[1].mount, CameraMount::default());
+        for camera in &c.camera {
+            let table = toml::Table::try_from(camera).unwrap();
+            for key in keys_of(&toml::Value::Table(table), "camera") {
+                let leaf = key.rsplit('.').next().unwrap();
+                assert!(
+                    example.contains(&format!("{leaf} = ")),
+                    "the [[camera]] example does not show {key}"
+                );
+            }
+        }
+        for key in [
+            "files",
+            "dir",
+            "x_m",
+            "y_m",
+            "z_m",
+            "roll_deg",
+            "pitch_deg",
+            "yaw_deg",
+        ] {
+            assert!(example.contains(&format!("{key} = ")), "{key}");
         }
     }
 

@@ -11,17 +11,18 @@ use tokio::sync::{mpsc, watch};
 use tokio::task::JoinSet;
 use umbra_msg::{
     covariance_type, device_kind, DeviceEntry, DeviceStatus, GpsFix, Header, ObstacleSector,
-    ObstacleState, SonarEntry,
+    ObstacleState, PlaneObservation, PlaneSpot, SonarEntry,
 };
 
 use crate::bus::Bus;
-use crate::config::GpsSource;
+use crate::camera::PlaneEvent;
+use crate::config::{CameraSource, GpsSource};
 use crate::device::DeviceTracker;
 use crate::gps::epoch::Fix;
 use crate::gps::gate::{Gate, Verdict};
 use crate::service::ServiceManager;
 use crate::sonar::{ObstacleConfig, ObstacleFrame};
-use crate::{gps, sonar, Config, CoreEvent, RunError};
+use crate::{camera, gps, sonar, Config, CoreEvent, RunError};
 
 /// How long stopping tasks may take before they are aborted.
 const STOP_GRACE: Duration = Duration::from_millis(1500);
@@ -37,7 +38,11 @@ pub(crate) async fn run(
     shutdown: impl Future<Output = ()>,
     ready: impl FnOnce(),
 ) -> Result<(), RunError> {
-    let mut bus = Bus::open(&config.bus.bus_config(), config.sonar.is_some())?;
+    let mut bus = Bus::open(
+        &config.bus.bus_config(),
+        config.sonar.is_some(),
+        !config.camera.is_empty(),
+    )?;
     tracing::info!(
         domain = %config.bus.domain,
         root = %config.bus.root.display(),
@@ -87,6 +92,61 @@ pub(crate) async fn run(
         }
         sonar::task::spawn(sonar, trackers, &events_tx, &stop_rx, &mut tasks);
     }
+    let mut bus_cameras = Vec::new();
+    for camera in &config.camera {
+        let Some(rig) = camera.rig() else {
+            // Loading the configuration loads the rig; a config built by code may skip it.
+            tracing::error!(camera = %camera.name, "camera without a loaded rig: not started");
+            continue;
+        };
+        let path = match camera.source {
+            CameraSource::Files => camera::device_path(camera),
+            CameraSource::Bus => camera.rig.clone(),
+        };
+        let tracker = DeviceTracker::new(
+            devices.len(),
+            &camera.name,
+            device_kind::CAMERA,
+            &path,
+            events_tx.clone(),
+        );
+        devices.push(*tracker.entry());
+        match camera.source {
+            CameraSource::Files => {
+                tasks.spawn(camera::run_files(
+                    camera.clone(),
+                    rig.clone(),
+                    tracker,
+                    events_tx.clone(),
+                    stop_rx.clone(),
+                ));
+            }
+            CameraSource::Bus => bus_cameras.push(camera::BusCamera {
+                id: camera.id,
+                detector: crate::laser::Detector::new(rig),
+                tracker,
+            }),
+        }
+    }
+    if !bus_cameras.is_empty() {
+        match camera::spawn_bus(
+            config.bus.bus_config(),
+            bus_cameras,
+            events_tx.clone(),
+            stop_rx.clone(),
+        ) {
+            Ok(thread) => {
+                let mut stop = stop_rx.clone();
+                tasks.spawn(async move {
+                    let _ = stop.changed().await;
+                    if let Ok(Err(_)) = tokio::task::spawn_blocking(move || thread.join()).await {
+                        tracing::error!("the frames thread panicked");
+                    }
+                });
+            }
+            Err(e) => tracing::error!(error = %e, "cannot start the frames thread"),
+        }
+    }
     drop(events_tx);
 
     let mut service = ServiceManager::from_env();
@@ -99,6 +159,7 @@ pub(crate) async fn run(
         obstacle_config: config.sonar.as_ref().map(|s| s.obstacle.clone()),
         sonar_configured,
         last_obstacles: None,
+        cameras: config.camera.iter().map(|c| (c.id, false)).collect(),
     };
     if core.gps_gate.is_some() {
         // Nothing heard yet: say so, so that a client sees "no data" rather than nothing.
@@ -218,6 +279,8 @@ struct Core<'a> {
     sonar_configured: usize,
     /// The last published obstacle state, for the status line.
     last_obstacles: Option<ObstacleState>,
+    /// Every configured camera's id, and whether its last frame gave a plane.
+    cameras: Vec<(u32, bool)>,
 }
 
 impl Core<'_> {
@@ -252,6 +315,20 @@ impl Core<'_> {
                 }
                 self.last_obstacles = Some(wire);
             }
+            CoreEvent::Plane(event) => {
+                let Some(slot) = self
+                    .cameras
+                    .iter_mut()
+                    .find(|(id, _)| *id == event.camera_id)
+                else {
+                    return;
+                };
+                let wire = plane_wire(&event);
+                slot.1 = wire.ok != 0;
+                if let Some(laser) = &mut self.bus.laser {
+                    laser.publish(wire);
+                }
+            }
             CoreEvent::Device { index, entry } => {
                 if let Some(slot) = self.devices.get_mut(index) {
                     *slot = entry;
@@ -262,8 +339,9 @@ impl Core<'_> {
     }
 
     /// What the daemon is doing, in one line for systemd's STATUS=, e.g.
-    /// `gps: 3D fix, 9 sats, usable; sonar 4/4; devices 1/1 receiving` (sonar: sensors that
-    /// measure, `ok`, `too_close` or `clear`, of those configured).
+    /// `gps: 3D fix, 9 sats, usable; sonar 4/4; camera 1/1; devices 1/1 receiving` (sonar:
+    /// sensors that measure, `ok`, `too_close` or `clear`, of those configured; camera: cameras
+    /// whose last frame gave a plane, of those configured).
     fn status_line(&self) -> String {
         use std::fmt::Write as _;
         let mut line = String::new();
@@ -296,6 +374,10 @@ impl Core<'_> {
                     .count()
             });
             let _ = write!(line, "sonar {measuring}/{}; ", self.sonar_configured);
+        }
+        if !self.cameras.is_empty() {
+            let seeing = self.cameras.iter().filter(|(_, ok)| *ok).count();
+            let _ = write!(line, "camera {seeing}/{}; ", self.cameras.len());
         }
         let receiving = self
             .devices
@@ -362,6 +444,58 @@ pub(crate) fn gps_wire(fix: Option<&Fix>, verdict: Verdict, mono_ns: u64) -> Gps
         wire.covariance_type = kind;
         wire.position_covariance_m2 = cov;
     }
+    wire
+}
+
+/// The wire sample of a processed camera frame: the plane, or the refusal with NaN for every
+/// plane value; the spots found either way (at most [`umbra_msg::MAX_PLANE_SPOTS`]).
+pub(crate) fn plane_wire(event: &PlaneEvent) -> PlaneObservation {
+    let mut wire = PlaneObservation {
+        header: Header::new(0, event.frame_mono_ns, umbra_msg::UTC_UNKNOWN),
+        frame_mono_ns: event.frame_mono_ns,
+        processing_ns: event.processing_ns,
+        camera_id: event.camera_id,
+        ..PlaneObservation::default()
+    };
+    let spots = match &event.result {
+        Ok(plane) => {
+            wire.ok = 1;
+            wire.distance_mm = plane.distance_mm;
+            wire.perpendicular_mm = plane.perpendicular_mm;
+            wire.normal = plane.normal;
+            wire.theta_x_deg = plane.theta_x_deg;
+            wire.theta_y_deg = plane.theta_y_deg;
+            wire.sigma_distance_mm = plane.sigma_distance_mm;
+            wire.sigma_theta_x_deg = plane.sigma_theta_x_deg;
+            wire.sigma_theta_y_deg = plane.sigma_theta_y_deg;
+            &plane.spots
+        }
+        Err(refusal) => {
+            wire.refusal_reason = refusal.reason.code();
+            wire.refusal_laser = refusal
+                .laser
+                .and_then(|l| i32::try_from(l).ok())
+                .unwrap_or(-1);
+            &refusal.spots
+        }
+    };
+    for (slot, spot) in wire.spots.iter_mut().zip(spots) {
+        *slot = PlaneSpot {
+            point_mm: spot.point_mm,
+            u: spot.u,
+            v: spot.v,
+            // A refused frame has no plane to measure from.
+            residual_mm: if wire.ok == 1 {
+                spot.residual_mm
+            } else {
+                f64::NAN
+            },
+            laser: spot.laser,
+            inlier: u8::from(spot.inlier),
+            reserved: [0; 3],
+        };
+    }
+    wire.spot_count = spots.len().min(umbra_msg::MAX_PLANE_SPOTS) as u8;
     wire
 }
 
@@ -562,5 +696,97 @@ mod tests {
         let wire = obstacle_wire(&frame, &config);
         assert!(wire.nearest_range_m.is_nan() && wire.nearest_x_m.is_nan());
         assert_eq!((wire.nearest_sensor, wire.nearest_sector), (-1, -1));
+    }
+
+    #[test]
+    fn wire_refusal_codes_are_the_solver_codes() {
+        use crate::laser::RefusalReason;
+        for reason in RefusalReason::ALL {
+            assert_eq!(
+                umbra_msg::plane_refusal::name(reason.code()),
+                reason.as_str()
+            );
+        }
+        assert_eq!(
+            umbra_msg::plane_refusal::name(umbra_msg::plane_refusal::NONE),
+            "none"
+        );
+        assert_eq!(
+            umbra_msg::plane_refusal::name(RefusalReason::ALL.len() as u16 + 1),
+            "unknown"
+        );
+    }
+
+    fn laser_data(name: &str) -> std::path::PathBuf {
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("tests/data/laser")
+            .join(name)
+    }
+
+    fn processed(image: &str) -> PlaneEvent {
+        let rig = crate::laser::Rig::load(&laser_data("rig-640x360.toml")).unwrap();
+        let mut detector = crate::laser::Detector::new(&rig);
+        let image = crate::laser::read_image(&laser_data(image)).unwrap();
+        crate::camera::process(&mut detector, 3, &image.as_frame(), 77 * MS)
+    }
+
+    #[test]
+    fn a_plane_goes_on_the_wire_with_its_spots() {
+        let event = processed("plane-2m.png");
+        let plane = event.result.clone().unwrap();
+        let wire = plane_wire(&event);
+        assert_eq!((wire.ok, wire.camera_id), (1, 3));
+        assert_eq!(wire.refusal_reason, umbra_msg::plane_refusal::NONE);
+        assert_eq!(wire.refusal_laser, -1);
+        assert_eq!(
+            (wire.header.mono_ns, wire.frame_mono_ns),
+            (77 * MS, 77 * MS)
+        );
+        assert_eq!(wire.header.utc_ns, umbra_msg::UTC_UNKNOWN);
+        assert_eq!(wire.processing_ns, event.processing_ns);
+        assert!(event.processing_ns > 0);
+        assert!((wire.distance_mm - 2000.2443980555595).abs() < 1e-6);
+        assert!((wire.theta_x_deg - 10.20482990449597).abs() < 1e-6);
+        assert_eq!(wire.normal, plane.normal);
+        assert_eq!(wire.sigma_theta_y_deg, plane.sigma_theta_y_deg);
+        assert_eq!(wire.entries().len(), 5);
+        for (w, s) in wire.entries().iter().zip(&plane.spots) {
+            assert_eq!(
+                (w.laser, w.u, w.v, w.point_mm),
+                (s.laser, s.u, s.v, s.point_mm)
+            );
+            assert_eq!((w.residual_mm, w.inlier), (s.residual_mm, 1));
+            assert_eq!(w.reserved, [0; 3]);
+        }
+        assert!(wire.spots[5..].iter().all(|s| s.u.is_nan()));
+    }
+
+    #[test]
+    fn a_refusal_goes_on_the_wire_named_with_nan_plane() {
+        let event = processed("grazing-rgb.png");
+        let wire = plane_wire(&event);
+        assert_eq!(wire.ok, 0);
+        assert_eq!(
+            umbra_msg::plane_refusal::name(wire.refusal_reason),
+            "grazing_incidence"
+        );
+        assert!(wire.distance_mm.is_nan() && wire.theta_x_deg.is_nan());
+        assert!(wire.normal.iter().all(|v| v.is_nan()));
+        assert_eq!(wire.entries().len(), 5);
+        assert!(wire
+            .entries()
+            .iter()
+            .all(|s| s.inlier == 0 && s.residual_mm.is_nan()));
+    }
+
+    #[test]
+    fn more_spots_than_the_wire_carries_are_cut() {
+        let mut event = processed("plane-2m.png");
+        if let Ok(plane) = &mut event.result {
+            let spot = plane.spots[0];
+            plane.spots = vec![spot; 12];
+        }
+        let wire = plane_wire(&event);
+        assert_eq!(usize::from(wire.spot_count), umbra_msg::MAX_PLANE_SPOTS);
     }
 }

@@ -4,8 +4,12 @@
 //! Shape: device tasks own their devices and send [`CoreEvent`]s over one channel to the core
 //! loop, which owns the fused state and the [`bus::Bus`] (iceoryx2 ports are not `Send`, so the
 //! core runs on the thread that calls [`run`]). One shutdown signal reaches every task.
+//!
+//! The daemon publishes every topic but one: it subscribes to `frames`, camera frames from
+//! another process, on a thread of its own ([`camera`]).
 
 pub mod bus;
+pub mod camera;
 pub mod config;
 mod core;
 pub mod device;
@@ -33,6 +37,8 @@ pub enum CoreEvent {
     },
     /// The sonar array completed a cycle.
     Obstacles(sonar::ObstacleFrame),
+    /// A camera frame was processed.
+    Plane(Box<camera::PlaneEvent>),
     /// A device's state or counters changed.
     Device {
         /// Its place in the `devices` topic.

@@ -8,8 +8,9 @@
 
 use serde_json::{Map, Value};
 use umbra_msg::{
-    device_kind, device_state, fix_mode, fixed_str, obstacle_flags, obstacle_level, reason, sector,
-    sonar_validity, topic, DeviceEntry, DeviceStatus, GpsFix, ObstacleState, UTC_UNKNOWN,
+    device_kind, device_state, fix_mode, fixed_str, obstacle_flags, obstacle_level, plane_refusal,
+    reason, sector, sonar_validity, topic, DeviceEntry, DeviceStatus, GpsFix, ObstacleState,
+    PlaneObservation, UTC_UNKNOWN,
 };
 
 /// Output format (`--format`).
@@ -52,6 +53,94 @@ impl Render for ObstacleState {
             Format::Json => render_obstacles_json(self),
         }
     }
+}
+
+impl Render for PlaneObservation {
+    fn render(&self, format: Format, now_mono_ns: u64) -> String {
+        match format {
+            Format::Human => render_laser_human(self, now_mono_ns),
+            Format::Json => render_laser_json(self),
+        }
+    }
+}
+
+/// A `laser` sample as one JSON object: `topic, seq, mono_ns, frame_mono_ns, processing_ns,
+/// camera_id, ok`, `refusal` (its name, null when ok) and `refusal_laser`, the plane
+/// (`distance_mm, perpendicular_mm, normal, theta_x_deg, theta_y_deg` and their sigmas, null
+/// when refused) and `spots` (`laser, u, v, point_mm, residual_mm, inlier`).
+pub fn render_laser_json(obs: &PlaneObservation) -> String {
+    let mut o = Map::new();
+    o.insert("topic".into(), topic::LASER.into());
+    o.insert("seq".into(), obs.header.seq.into());
+    o.insert("mono_ns".into(), obs.header.mono_ns.into());
+    o.insert("frame_mono_ns".into(), mono_or_never(obs.frame_mono_ns));
+    o.insert("processing_ns".into(), obs.processing_ns.into());
+    o.insert("camera_id".into(), obs.camera_id.into());
+    o.insert("ok".into(), (obs.ok != 0).into());
+    o.insert(
+        "refusal".into(),
+        if obs.refusal_reason == plane_refusal::NONE {
+            Value::Null
+        } else {
+            plane_refusal::name(obs.refusal_reason).into()
+        },
+    );
+    o.insert("refusal_laser".into(), count(obs.refusal_laser));
+    o.insert("distance_mm".into(), number(obs.distance_mm));
+    o.insert("perpendicular_mm".into(), number(obs.perpendicular_mm));
+    o.insert("normal".into(), numbers(&obs.normal));
+    o.insert("theta_x_deg".into(), number(obs.theta_x_deg));
+    o.insert("theta_y_deg".into(), number(obs.theta_y_deg));
+    o.insert("sigma_distance_mm".into(), number(obs.sigma_distance_mm));
+    o.insert("sigma_theta_x_deg".into(), number(obs.sigma_theta_x_deg));
+    o.insert("sigma_theta_y_deg".into(), number(obs.sigma_theta_y_deg));
+    let spots = obs
+        .entries()
+        .iter()
+        .map(|s| {
+            let mut o = Map::new();
+            o.insert("laser".into(), s.laser.into());
+            o.insert("u".into(), number(s.u));
+            o.insert("v".into(), number(s.v));
+            o.insert("point_mm".into(), numbers(&s.point_mm));
+            o.insert("residual_mm".into(), number(s.residual_mm));
+            o.insert("inlier".into(), (s.inlier != 0).into());
+            Value::Object(o)
+        })
+        .collect::<Vec<_>>();
+    o.insert("spots".into(), spots.into());
+    Value::Object(o).to_string()
+}
+
+/// A `laser` sample as one line of text, e.g.
+/// `laser  #12  cam 0  2000.2 mm ±0.5  θx 10.20° θy -14.91°  5 spots  age 0.1 s`, or for a
+/// refused frame `laser  #13  cam 0  REFUSED (grazing_incidence)  3 spots  age 0.1 s`.
+pub fn render_laser_human(obs: &PlaneObservation, now_mono_ns: u64) -> String {
+    let plane = if obs.ok != 0 {
+        format!(
+            "{} mm ±{}  θx {}° θy {}°",
+            fixed(obs.distance_mm, 1),
+            fixed(obs.sigma_distance_mm, 1),
+            fixed(obs.theta_x_deg, 2),
+            fixed(obs.theta_y_deg, 2),
+        )
+    } else if obs.refusal_laser >= 0 {
+        format!(
+            "REFUSED ({}, laser {})",
+            plane_refusal::name(obs.refusal_reason),
+            obs.refusal_laser
+        )
+    } else {
+        format!("REFUSED ({})", plane_refusal::name(obs.refusal_reason))
+    };
+    let spots = obs.entries().len();
+    format!(
+        "laser  #{seq}  cam {cam}  {plane}  {spots} spot{plural}  age {age}",
+        seq = obs.header.seq,
+        cam = obs.camera_id,
+        plural = if spots == 1 { "" } else { "s" },
+        age = age(obs.header.mono_ns, now_mono_ns),
+    )
 }
 
 /// An `obstacles` sample as one JSON object: `topic, seq, mono_ns, cycle, flags` (names),
@@ -476,6 +565,11 @@ fn number(v: f64) -> Value {
     serde_json::Number::from_f64(v).map_or(Value::Null, Value::Number)
 }
 
+/// Floats as a JSON array, NaN as null.
+fn numbers(v: &[f64]) -> Value {
+    v.iter().copied().map(number).collect::<Vec<_>>().into()
+}
+
 /// A small signed count, or null when unknown (negative).
 fn count(v: i32) -> Value {
     if v < 0 {
@@ -666,6 +760,104 @@ mod tests {
         state.sensors[2] = sensor(2, sonar_validity::OK, 0.3, 12, 1);
         state.sensors[3] = sensor(3, sonar_validity::MISSING, f64::NAN, -1, 0);
         state
+    }
+
+    fn plane_scene() -> PlaneObservation {
+        use umbra_msg::PlaneSpot;
+        let mut obs = PlaneObservation {
+            header: Header::new(12, 5 * SEC, UTC_UNKNOWN),
+            frame_mono_ns: 5 * SEC,
+            processing_ns: 120_000,
+            distance_mm: 2000.24,
+            perpendicular_mm: 1900.5,
+            normal: [-0.25, -0.125, 0.96],
+            theta_x_deg: 10.2,
+            theta_y_deg: -14.91,
+            sigma_distance_mm: 0.46,
+            sigma_theta_x_deg: 0.02,
+            sigma_theta_y_deg: 0.03,
+            camera_id: 0,
+            ok: 1,
+            spot_count: 5,
+            ..PlaneObservation::default()
+        };
+        for (i, spot) in obs.spots.iter_mut().take(5).enumerate() {
+            *spot = PlaneSpot {
+                point_mm: [10.0 * i as f64, -20.0, 2000.0],
+                u: 100.5 + i as f64,
+                v: 200.25,
+                residual_mm: 0.5,
+                laser: i as u32,
+                inlier: u8::from(i != 4),
+                reserved: [0; 3],
+            };
+        }
+        obs
+    }
+
+    #[test]
+    fn laser_text_shows_the_plane_or_the_refusal() {
+        assert_eq!(
+            render_laser_human(&plane_scene(), 5 * SEC + 100_000_000),
+            "laser  #12  cam 0  2000.2 mm ±0.5  θx 10.20° θy -14.91°  5 spots  age 0.1 s"
+        );
+        let refused = PlaneObservation {
+            header: Header::new(13, 5 * SEC, UTC_UNKNOWN),
+            camera_id: 3,
+            refusal_reason: plane_refusal::GRAZING_INCIDENCE,
+            spot_count: 3,
+            ..PlaneObservation::default()
+        };
+        assert_eq!(
+            render_laser_human(&refused, 5 * SEC + 100_000_000),
+            "laser  #13  cam 3  REFUSED (grazing_incidence)  3 spots  age 0.1 s"
+        );
+        let one = PlaneObservation {
+            refusal_reason: plane_refusal::SPOT_OUT_OF_RANGE,
+            refusal_laser: 2,
+            spot_count: 1,
+            ..PlaneObservation::default()
+        };
+        assert_eq!(
+            render_laser_human(&one, 0),
+            "laser  #0  cam 0  REFUSED (spot_out_of_range, laser 2)  1 spot  age -"
+        );
+    }
+
+    #[test]
+    fn laser_json_has_every_field() {
+        let json: Value = serde_json::from_str(&render_laser_json(&plane_scene())).unwrap();
+        let spot = |i: u32, inlier: bool| {
+            serde_json::json!({
+                "laser": i, "u": 100.5 + f64::from(i), "v": 200.25,
+                "point_mm": [10.0 * f64::from(i), -20.0, 2000.0], "residual_mm": 0.5,
+                "inlier": inlier,
+            })
+        };
+        assert_eq!(
+            json,
+            serde_json::json!({
+                "topic": "laser", "seq": 12, "mono_ns": 5 * SEC, "frame_mono_ns": 5 * SEC,
+                "processing_ns": 120_000, "camera_id": 0, "ok": true, "refusal": null,
+                "refusal_laser": null, "distance_mm": 2000.24, "perpendicular_mm": 1900.5,
+                "normal": [-0.25, -0.125, 0.96], "theta_x_deg": 10.2, "theta_y_deg": -14.91,
+                "sigma_distance_mm": 0.46, "sigma_theta_x_deg": 0.02, "sigma_theta_y_deg": 0.03,
+                "spots": [spot(0, true), spot(1, true), spot(2, true), spot(3, true), spot(4, false)],
+            })
+        );
+        let refused = PlaneObservation {
+            refusal_reason: plane_refusal::GRAZING_INCIDENCE,
+            refusal_laser: 1,
+            ..PlaneObservation::default()
+        };
+        let json: Value = serde_json::from_str(&render_laser_json(&refused)).unwrap();
+        assert_eq!(json["ok"], false);
+        assert_eq!(json["refusal"], "grazing_incidence");
+        assert_eq!(json["refusal_laser"], 1);
+        assert_eq!(json["frame_mono_ns"], Value::Null);
+        assert_eq!(json["distance_mm"], Value::Null);
+        assert_eq!(json["normal"], serde_json::json!([null, null, null]));
+        assert_eq!(json["spots"], serde_json::json!([]));
     }
 
     #[test]

@@ -42,7 +42,7 @@ fn usage_errors_exit_64() {
     let out = umbractl(&["watch", "gps", "sonar"]);
     assert_eq!(out.status.code(), Some(64));
     assert!(
-        stderr(&out).contains("[possible values: gps, obstacles, devices]"),
+        stderr(&out).contains("[possible values: gps, obstacles, laser, devices]"),
         "{}",
         stderr(&out)
     );

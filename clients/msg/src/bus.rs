@@ -57,6 +57,7 @@ macro_rules! topic {
 
 topic!(crate::GpsFix, crate::topic::GPS);
 topic!(crate::ObstacleState, crate::topic::OBSTACLES);
+topic!(crate::PlaneObservation, crate::topic::LASER);
 topic!(crate::DeviceStatus, crate::topic::DEVICES);
 
 /// Where a daemon's bus lives: the `[bus]` section of its configuration.

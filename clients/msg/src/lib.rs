@@ -13,11 +13,16 @@
 //! publishing side lives in the daemon.
 
 mod bus;
+mod frames;
 mod payload;
 
 pub use bus::{
     create_node, open_event, open_publish_subscribe, validate_domain, BusConfig, BusError, Client,
     Subscription, Topic, DEFAULT_DOMAIN, DEFAULT_ROOT, MAX_NODES, MAX_SUBSCRIBERS,
+};
+pub use frames::{
+    open_frame_events, open_frames, FrameError, FrameInfo, FramePublisher, FRAME_MAX_PUBLISHERS,
+    FRAME_MAX_SUBSCRIBERS, FRAME_SUBSCRIBER_BUFFER,
 };
 pub use payload::*;
 
@@ -35,10 +40,16 @@ pub mod topic {
     pub const GPS: &str = "gps";
     /// [`crate::ObstacleState`]: the sonar array's obstacle picture after every cycle.
     pub const OBSTACLES: &str = "obstacles";
+    /// [`crate::PlaneObservation`]: the plane each configured camera's laser spots show, per
+    /// processed frame.
+    pub const LASER: &str = "laser";
     /// [`crate::DeviceStatus`]: every configured device, its state and counters.
     pub const DEVICES: &str = "devices";
+    /// [`crate::CameraFrame`]: camera frames another process publishes for the daemon, the one
+    /// topic the daemon subscribes to (see [`crate::FramePublisher`]). Not in [`ALL`].
+    pub const FRAMES: &str = "frames";
     /// Every topic the daemon publishes, in the order `umbractl status` shows them.
-    pub const ALL: &[&str] = &[GPS, OBSTACLES, DEVICES];
+    pub const ALL: &[&str] = &[GPS, OBSTACLES, LASER, DEVICES];
 }
 
 /// The iceoryx2 service name of a topic: `umbra/v1/<topic>`.
@@ -108,5 +119,6 @@ mod tests {
         assert_eq!(service_name(topic::GPS), "umbra/v1/gps");
         assert_eq!(service_name(topic::DEVICES), "umbra/v1/devices");
         assert_eq!(service_name(topic::OBSTACLES), "umbra/v1/obstacles");
+        assert_eq!(service_name(topic::LASER), "umbra/v1/laser");
     }
 }

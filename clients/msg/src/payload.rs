@@ -475,6 +475,232 @@ impl ObstacleState {
     }
 }
 
+/// Most laser spots one [`PlaneObservation`] carries.
+pub const MAX_PLANE_SPOTS: usize = 8;
+
+/// Why a camera frame gave no plane ([`PlaneObservation::refusal_reason`]). The codes and
+/// names are those of the daemon's solver (`RefusalReason::code()` / `as_str()`).
+pub mod plane_refusal {
+    /// A plane was found.
+    pub const NONE: u16 = 0;
+    /// Fewer than 3 usable spots.
+    pub const TOO_FEW_SPOTS: u16 = 1;
+    /// The spots lie on one line.
+    pub const COLLINEAR_SPOTS: u16 = 2;
+    /// A spot's pixel ray is nearly parallel to its beam.
+    pub const RAY_PARALLEL_TO_BEAM: u16 = 3;
+    /// A spot triangulates at or behind the camera.
+    pub const PLANE_BEHIND_CAMERA: u16 = 4;
+    /// The plane is seen at more than the allowed incidence.
+    pub const GRAZING_INCIDENCE: u16 = 5;
+    /// A spot lies outside the configured depth range.
+    pub const SPOT_OUT_OF_RANGE: u16 = 6;
+    /// The frame's size is not the rig camera's.
+    pub const FRAME_SIZE_MISMATCH: u16 = 7;
+    /// A spot names no beam of the rig, repeats a beam, or is not a valid pixel.
+    pub const INVALID_SPOT: u16 = 8;
+
+    /// Machine name of a refusal code.
+    pub fn name(code: u16) -> &'static str {
+        match code {
+            NONE => "none",
+            TOO_FEW_SPOTS => "too_few_spots",
+            COLLINEAR_SPOTS => "collinear_spots",
+            RAY_PARALLEL_TO_BEAM => "ray_parallel_to_beam",
+            PLANE_BEHIND_CAMERA => "plane_behind_camera",
+            GRAZING_INCIDENCE => "grazing_incidence",
+            SPOT_OUT_OF_RANGE => "spot_out_of_range",
+            FRAME_SIZE_MISMATCH => "frame_size_mismatch",
+            INVALID_SPOT => "invalid_spot",
+            _ => "unknown",
+        }
+    }
+}
+
+/// One laser spot of a [`PlaneObservation`].
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("umbra::v1::PlaneSpot")]
+pub struct PlaneSpot {
+    /// The spot on its beam, camera frame (x right, y down, z forward), mm; NaN when it could
+    /// not be triangulated.
+    pub point_mm: [f64; 3],
+    /// Centre, distorted pixel coordinates (pixel centres at integers).
+    pub u: f64,
+    /// Centre, distorted pixel coordinates.
+    pub v: f64,
+    /// Signed distance from the fitted plane, mm; NaN when there is no plane.
+    pub residual_mm: f64,
+    /// The beam's id in the rig.
+    pub laser: u32,
+    /// 1 when the plane fit used the spot, else 0.
+    pub inlier: u8,
+    /// Reserved, zero.
+    pub reserved: [u8; 3],
+}
+
+impl Default for PlaneSpot {
+    fn default() -> Self {
+        Self {
+            point_mm: [f64::NAN; 3],
+            u: f64::NAN,
+            v: f64::NAN,
+            residual_mm: f64::NAN,
+            laser: 0,
+            inlier: 0,
+            reserved: [0; 3],
+        }
+    }
+}
+
+/// The plane one camera frame shows through its laser spots, or why it shows none. Published on
+/// topic `laser` for every processed frame (`header.mono_ns`: when the frame was taken or
+/// arrived; `utc_ns` unknown).
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("umbra::v1::PlaneObservation")]
+pub struct PlaneObservation {
+    /// Common header; `utc_ns` is unknown.
+    pub header: Header,
+    /// CLOCK_MONOTONIC (ns) when the frame was taken (or arrived, when the source gives no
+    /// capture time).
+    pub frame_mono_ns: u64,
+    /// Time spent detecting the spots and solving for the plane, ns.
+    pub processing_ns: u64,
+    /// Where the optical axis meets the plane (its z), mm; NaN when refused.
+    pub distance_mm: f64,
+    /// Perpendicular distance from the projection centre to the plane, mm; NaN when refused.
+    pub perpendicular_mm: f64,
+    /// Unit normal of the plane, camera frame, `n_z > 0`; NaN when refused.
+    pub normal: [f64; 3],
+    /// Attitude, `n = Rx(θx)·Ry(θy)·(0,0,1)`: θx, degrees; NaN when refused.
+    pub theta_x_deg: f64,
+    /// θy, degrees; NaN when refused.
+    pub theta_y_deg: f64,
+    /// 1σ of `distance_mm`; NaN when refused.
+    pub sigma_distance_mm: f64,
+    /// 1σ of `theta_x_deg`; NaN when refused.
+    pub sigma_theta_x_deg: f64,
+    /// 1σ of `theta_y_deg`; NaN when refused.
+    pub sigma_theta_y_deg: f64,
+    /// The spots found, inliers and outliers; entries past `spot_count` are default.
+    pub spots: [PlaneSpot; MAX_PLANE_SPOTS],
+    /// The camera's configured id.
+    pub camera_id: u32,
+    /// The beam whose spot caused the refusal, -1 none (or no refusal).
+    pub refusal_laser: i32,
+    /// A [`plane_refusal`] code; [`plane_refusal::NONE`] when `ok`.
+    pub refusal_reason: u16,
+    /// 1 when a plane was found, else 0.
+    pub ok: u8,
+    /// How many entries of `spots` are in use.
+    pub spot_count: u8,
+    /// Reserved, zero.
+    pub reserved: [u8; 4],
+}
+
+impl Default for PlaneObservation {
+    fn default() -> Self {
+        Self {
+            header: Header::default(),
+            frame_mono_ns: 0,
+            processing_ns: 0,
+            distance_mm: f64::NAN,
+            perpendicular_mm: f64::NAN,
+            normal: [f64::NAN; 3],
+            theta_x_deg: f64::NAN,
+            theta_y_deg: f64::NAN,
+            sigma_distance_mm: f64::NAN,
+            sigma_theta_x_deg: f64::NAN,
+            sigma_theta_y_deg: f64::NAN,
+            spots: [PlaneSpot::default(); MAX_PLANE_SPOTS],
+            camera_id: 0,
+            refusal_laser: -1,
+            refusal_reason: plane_refusal::NONE,
+            ok: 0,
+            spot_count: 0,
+            reserved: [0; 4],
+        }
+    }
+}
+
+impl PlaneObservation {
+    /// The spots in use.
+    pub fn entries(&self) -> &[PlaneSpot] {
+        &self.spots[..usize::from(self.spot_count).min(MAX_PLANE_SPOTS)]
+    }
+}
+
+/// Pixel formats of a [`CameraFrame`] ([`CameraFrame::format`]).
+pub mod frame_format {
+    /// 8-bit grey, one byte per pixel.
+    pub const GRAY8: u32 = 1;
+    /// YUYV 4:2:2 (`Y0 U Y1 V`), two bytes per pixel.
+    pub const YUYV: u32 = 2;
+    /// 8-bit RGB, three bytes per pixel.
+    pub const RGB8: u32 = 3;
+
+    /// Machine name of a format code.
+    pub fn name(code: u32) -> &'static str {
+        match code {
+            GRAY8 => "gray8",
+            YUYV => "yuyv",
+            RGB8 => "rgb8",
+            _ => "unknown",
+        }
+    }
+
+    /// Bytes per pixel of a format, `None` for an unknown code.
+    pub fn bytes_per_pixel(code: u32) -> Option<usize> {
+        match code {
+            GRAY8 => Some(1),
+            YUYV => Some(2),
+            RGB8 => Some(3),
+            _ => None,
+        }
+    }
+}
+
+/// Capacity of [`CameraFrame::data`]: a 1280×720 YUYV frame.
+pub const MAX_FRAME_BYTES: usize = 1280 * 720 * 2;
+
+/// One camera frame, published on topic `frames` by a camera process (or a simulator) for the
+/// daemon to detect laser spots in. The only topic the daemon subscribes to. Written in place
+/// in a loaned sample (see [`crate::FramePublisher`]): the struct is too big for a stack.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("umbra::v1::CameraFrame")]
+pub struct CameraFrame {
+    /// Common header: `mono_ns` is when the frame was taken (CLOCK_MONOTONIC); `utc_ns`
+    /// unknown.
+    pub header: Header,
+    /// The camera's configured id (`[[camera]] id`).
+    pub camera_id: u32,
+    /// Pixels per row.
+    pub width: u32,
+    /// Rows.
+    pub height: u32,
+    /// Bytes from one row's start to the next (at least `width` × bytes per pixel).
+    pub stride: u32,
+    /// Bytes of `data` in use: `stride` × `height`.
+    pub byte_len: u32,
+    /// A [`frame_format`] code.
+    pub format: u32,
+    /// Reserved, zero.
+    pub reserved: [u8; 8],
+    /// The pixels, row after row; bytes past `byte_len` are zero.
+    pub data: [u8; MAX_FRAME_BYTES],
+}
+
+impl CameraFrame {
+    /// The bytes in use (`byte_len` clamped to the capacity: the value comes from another
+    /// process).
+    pub fn bytes(&self) -> &[u8] {
+        let n = usize::try_from(self.byte_len).unwrap_or(usize::MAX);
+        &self.data[..n.min(MAX_FRAME_BYTES)]
+    }
+}
+
 /// Device kinds ([`DeviceEntry::kind`]).
 pub mod device_kind {
     /// A serial NMEA GPS receiver.
@@ -708,6 +934,66 @@ mod tests {
         assert_eq!(offset_of!(ObstacleState, sensor_count), 332);
         assert_eq!(offset_of!(ObstacleState, reserved), 335);
         assert_eq!(size_of::<ObstacleState>(), 336);
+    }
+
+    #[test]
+    fn plane_layout() {
+        assert_eq!(size_of::<PlaneSpot>(), 56);
+        assert_eq!(offset_of!(PlaneSpot, u), 24);
+        assert_eq!(offset_of!(PlaneSpot, residual_mm), 40);
+        assert_eq!(offset_of!(PlaneSpot, laser), 48);
+        assert_eq!(offset_of!(PlaneSpot, inlier), 52);
+        assert_eq!(align_of::<PlaneObservation>(), 8);
+        assert_eq!(offset_of!(PlaneObservation, frame_mono_ns), 32);
+        assert_eq!(offset_of!(PlaneObservation, processing_ns), 40);
+        assert_eq!(offset_of!(PlaneObservation, distance_mm), 48);
+        assert_eq!(offset_of!(PlaneObservation, normal), 64);
+        assert_eq!(offset_of!(PlaneObservation, theta_x_deg), 88);
+        assert_eq!(offset_of!(PlaneObservation, sigma_theta_y_deg), 120);
+        assert_eq!(offset_of!(PlaneObservation, spots), 128);
+        assert_eq!(offset_of!(PlaneObservation, camera_id), 576);
+        assert_eq!(offset_of!(PlaneObservation, refusal_laser), 580);
+        assert_eq!(offset_of!(PlaneObservation, refusal_reason), 584);
+        assert_eq!(offset_of!(PlaneObservation, ok), 586);
+        assert_eq!(offset_of!(PlaneObservation, spot_count), 587);
+        assert_eq!(offset_of!(PlaneObservation, reserved), 588);
+        assert_eq!(size_of::<PlaneObservation>(), 592);
+    }
+
+    #[test]
+    fn plane_defaults_say_nothing_is_known() {
+        let obs = PlaneObservation::default();
+        assert_eq!(obs.ok, 0);
+        assert!(obs.distance_mm.is_nan() && obs.normal.iter().all(|v| v.is_nan()));
+        assert_eq!(obs.refusal_laser, -1);
+        assert_eq!(obs.header.utc_ns, UTC_UNKNOWN);
+        assert!(obs.entries().is_empty());
+        assert!(obs
+            .spots
+            .iter()
+            .all(|s| s.u.is_nan() && s.reserved == [0; 3]));
+        assert_eq!(
+            plane_refusal::name(plane_refusal::GRAZING_INCIDENCE),
+            "grazing_incidence"
+        );
+        assert_eq!(plane_refusal::name(999), "unknown");
+    }
+
+    #[test]
+    fn camera_frame_layout() {
+        assert_eq!(align_of::<CameraFrame>(), 8);
+        assert_eq!(offset_of!(CameraFrame, camera_id), 32);
+        assert_eq!(offset_of!(CameraFrame, width), 36);
+        assert_eq!(offset_of!(CameraFrame, height), 40);
+        assert_eq!(offset_of!(CameraFrame, stride), 44);
+        assert_eq!(offset_of!(CameraFrame, byte_len), 48);
+        assert_eq!(offset_of!(CameraFrame, format), 52);
+        assert_eq!(offset_of!(CameraFrame, reserved), 56);
+        assert_eq!(offset_of!(CameraFrame, data), 64);
+        assert_eq!(size_of::<CameraFrame>(), 64 + 1280 * 720 * 2);
+        assert_eq!(frame_format::name(frame_format::YUYV), "yuyv");
+        assert_eq!(frame_format::bytes_per_pixel(frame_format::RGB8), Some(3));
+        assert_eq!(frame_format::bytes_per_pixel(0), None);
     }
 
     #[test]

@@ -1,0 +1,181 @@
+//! Laser end to end: the real `umbrad` with cameras, and a real subscriber in another process
+//! (`umbractl watch laser --format json`). A files camera replays the shipped test images; a
+//! bus camera gets the same images from another process on the `frames` topic
+//! (`umbra-frame-pub`). Both must show the distances and angles of
+//! `daemon/tests/data/laser/expected.json`, and the grazing image's refusal.
+
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+use serde_json::Value;
+use umbra_tests::{binary, json, run_ctl, start_ctl, start_daemon, Proc, Scratch};
+
+const WAIT: Duration = Duration::from_secs(15);
+
+fn laser_data() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../daemon/tests/data/laser")
+}
+
+const IMAGES: [&str; 3] = ["plane-2m.png", "plane-4m.pgm", "grazing-rgb.png"];
+
+/// expected.json's report of an image.
+fn expected(image: &str) -> Value {
+    let text = std::fs::read_to_string(laser_data().join("expected.json")).expect("expected.json");
+    let all: Value = serde_json::from_str(&text).expect("expected.json is JSON");
+    all["images"]
+        .as_array()
+        .expect("images")
+        .iter()
+        .find(|i| i["file"] == image)
+        .map(|i| i["report"].clone())
+        .expect("image in expected.json")
+}
+
+fn camera_toml(id: u32, name: &str, source: &str) -> String {
+    let rig = laser_data().join("rig-640x360.toml");
+    let mut text = format!(
+        "\n[[camera]]\nid = {id}\nname = \"{name}\"\nrig = \"{}\"\nsource = \"{source}\"\n",
+        rig.display()
+    );
+    if source == "files" {
+        let files: Vec<String> = IMAGES
+            .iter()
+            .map(|i| format!("\"{}\"", laser_data().join(i).display()))
+            .collect();
+        text.push_str(&format!("files = [{}]\nfps = 20.0\n", files.join(", ")));
+    }
+    text
+}
+
+fn close(a: &Value, b: &Value, tolerance: f64) -> bool {
+    match (a.as_f64(), b.as_f64()) {
+        (Some(a), Some(b)) => (a - b).abs() <= tolerance,
+        _ => false,
+    }
+}
+
+/// Waits until `watch` has shown, for camera `id`, an observation matching every image: the
+/// two planes within 0.5 mm and 0.05° of expected.json, and the grazing refusal.
+fn sees_every_image(watch: &mut Proc, id: u32) {
+    for image in IMAGES {
+        let want = expected(image);
+        let what = format!("camera {id}: {image}");
+        let line = watch.wait_for(WAIT, &what, |l| {
+            let v = json(l);
+            if v["topic"] != "laser" || v["camera_id"] != id {
+                return false;
+            }
+            if want["ok"] == true {
+                v["ok"] == true
+                    && close(&v["distance_mm"], &want["distance_mm"], 0.5)
+                    && close(&v["theta_x_deg"], &want["theta_x_deg"], 0.05)
+                    && close(&v["theta_y_deg"], &want["theta_y_deg"], 0.05)
+            } else {
+                v["ok"] == false && v["refusal"] == want["reason"]
+            }
+        });
+        let v = json(&line);
+        assert_eq!(
+            v["spots"].as_array().map(Vec::len),
+            want["spots"].as_array().map(Vec::len),
+            "{line}"
+        );
+        if want["ok"] == true {
+            assert!(v["processing_ns"].as_u64().is_some_and(|n| n > 0), "{line}");
+            assert!(v["spots"][0]["point_mm"][2].as_f64().is_some(), "{line}");
+        } else {
+            assert!(v["distance_mm"].is_null(), "{line}");
+        }
+    }
+}
+
+/// The camera's entry on `devices` once its counters show both planes (`sentences_good`) and
+/// refusals (`ignored`): counters are reported at most once a second.
+fn camera_device(config: &Path, name: &str) -> Value {
+    let deadline = std::time::Instant::now() + WAIT;
+    loop {
+        let (code, out, err) = run_ctl(config, &["devices", "--format", "json"]);
+        assert_eq!(code, Some(0), "{err}");
+        let camera = out
+            .lines()
+            .map(json)
+            .find(|d| d["name"] == name)
+            .unwrap_or_else(|| panic!("{name} not on devices: {out}"));
+        let counted = |key: &str| camera[key].as_u64().is_some_and(|n| n > 0);
+        if counted("sentences_good") && counted("ignored") {
+            return camera;
+        }
+        assert!(
+            std::time::Instant::now() < deadline,
+            "counters never moved: {camera}"
+        );
+        std::thread::sleep(Duration::from_millis(200));
+    }
+}
+
+#[test]
+fn a_files_camera_publishes_every_image_plane_and_refusal() {
+    let scratch = Scratch::new("laser-files");
+    let config = scratch.write(
+        "umbrad.toml",
+        &format!("{}{}", scratch.bus_toml(), camera_toml(0, "front", "files")),
+    );
+    let _daemon = start_daemon(&config);
+    let mut watch = start_ctl(&config, &["watch", "laser", "--format", "json"]);
+    sees_every_image(&mut watch, 0);
+
+    let camera = camera_device(&config, "front");
+    assert_eq!(camera["kind"], "camera", "{camera}");
+    assert_eq!(camera["state"], "receiving", "{camera}");
+    assert_eq!(
+        camera["path"],
+        laser_data().display().to_string(),
+        "{camera}"
+    );
+    assert_eq!(camera["malformed"], 0, "{camera}");
+
+    let (code, out, err) = run_ctl(&config, &["status"]);
+    assert_eq!(code, Some(0), "{err}");
+    assert!(
+        out.lines()
+            .any(|l| l.starts_with("laser  #") && l.contains("cam 0")),
+        "{out}"
+    );
+}
+
+#[test]
+fn a_bus_camera_reads_frames_another_process_publishes() {
+    let scratch = Scratch::new("laser-bus");
+    let config = scratch.write(
+        "umbrad.toml",
+        &format!("{}{}", scratch.bus_toml(), camera_toml(5, "up", "bus")),
+    );
+    let _daemon = start_daemon(&config);
+    let mut watch = start_ctl(&config, &["watch", "laser", "--format", "json"]);
+    let images: Vec<String> = IMAGES
+        .iter()
+        .map(|i| laser_data().join(i).display().to_string())
+        .collect();
+    let mut args = vec![
+        "--config".to_string(),
+        config.display().to_string(),
+        "--camera".to_string(),
+        "5".to_string(),
+        "--fps".to_string(),
+        "20".to_string(),
+    ];
+    args.extend(images);
+    let args: Vec<&str> = args.iter().map(String::as_str).collect();
+    let _publisher = Proc::spawn(&binary("umbra-frame-pub"), &args, false);
+    sees_every_image(&mut watch, 5);
+
+    let camera = camera_device(&config, "up");
+    assert_eq!(camera["kind"], "camera", "{camera}");
+    assert_eq!(camera["state"], "receiving", "{camera}");
+    assert_eq!(
+        camera["path"],
+        laser_data().join("rig-640x360.toml").display().to_string(),
+        "{camera}"
+    );
+    assert_eq!(camera["malformed"], 0, "{camera}");
+}
