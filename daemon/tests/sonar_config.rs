@@ -5,40 +5,7 @@ use umbrad::sonar::config::SonarConfig;
 use umbrad::sonar::{ObstacleConfig, SequencingMode};
 
 /// The robot: four LV sensors chained behind a bridge.
-const CHAINED: &str = r#"
-sequencing = "commanded"
-
-[bridge]
-port = "/dev/umbra/sonar-bridge"
-
-[footprint]
-length_m = 0.6
-width_m = 0.4
-
-[[sensors]]
-id = 0
-name = "outer-left"
-model = "lv_maxsonar_ez"
-mount = { x_m = 0.3, y_m = 0.1, yaw_deg = 45.0, beam_width_deg = 30.0 }
-
-[[sensors]]
-id = 1
-name = "inner-left"
-model = "lv_maxsonar_ez"
-mount = { x_m = 0.3, y_m = 0.05, yaw_deg = 0.0, beam_width_deg = 30.0 }
-
-[[sensors]]
-id = 2
-name = "inner-right"
-model = "lv_maxsonar_ez"
-mount = { x_m = 0.3, y_m = -0.05, yaw_deg = 0.0, beam_width_deg = 30.0 }
-
-[[sensors]]
-id = 3
-name = "outer-right"
-model = "lv_maxsonar_ez"
-mount = { x_m = 0.3, y_m = -0.1, yaw_deg = -45.0, beam_width_deg = 30.0 }
-"#;
+const CHAINED: &str = include_str!("data/sonar/bumper.toml");
 
 /// Two LV sensors free-running on their own ports.
 const FREE: &str = r#"

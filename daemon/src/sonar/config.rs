@@ -406,34 +406,7 @@ mod tests {
     use super::*;
 
     /// The robot of the reference configuration: four LVs on a bridge.
-    const ROBOT: &str = r#"
-        sequencing = "commanded"
-        [bridge]
-        port = "/dev/umbra/sonar-bridge"
-        [footprint]
-        length_m = 0.6
-        width_m = 0.4
-        [[sensors]]
-        id = 0
-        name = "outer-left"
-        model = "lv_maxsonar_ez"
-        mount = { x_m = 0.3, y_m = 0.1, yaw_deg = 45, beam_width_deg = 30 }
-        [[sensors]]
-        id = 1
-        name = "inner-left"
-        model = "lv_maxsonar_ez"
-        mount = { x_m = 0.3, y_m = 0.05, yaw_deg = 0, beam_width_deg = 30 }
-        [[sensors]]
-        id = 2
-        name = "inner-right"
-        model = "lv_maxsonar_ez"
-        mount = { x_m = 0.3, y_m = -0.05, yaw_deg = 0, beam_width_deg = 30 }
-        [[sensors]]
-        id = 3
-        name = "outer-right"
-        model = "lv_maxsonar_ez"
-        mount = { x_m = 0.3, y_m = -0.1, yaw_deg = -45, beam_width_deg = 30 }
-    "#;
+    const ROBOT: &str = include_str!("../../tests/data/sonar/bumper.toml");
 
     #[test]
     fn the_reference_robot_is_valid_with_defaults() {
@@ -453,9 +426,10 @@ mod tests {
         let text = format!("{ROBOT}\n[obstacle]\nstop_distance = 1.0\n");
         assert!(toml::from_str::<SonarConfig>(&text).is_err());
         let text = ROBOT.replace(
-            "beam_width_deg = 30 }",
-            "beam_width_deg = 30, pitch_deg = 0 }",
+            "beam_width_deg = 30.0 }",
+            "beam_width_deg = 30.0, pitch_deg = 0 }",
         );
+        assert_ne!(text, ROBOT, "the fixture changed shape");
         assert!(toml::from_str::<SonarConfig>(&text).is_err());
     }
 
