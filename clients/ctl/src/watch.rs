@@ -149,9 +149,12 @@ fn note_waiting(client: &Client, subscribed: &[Watched], missing: &[Missing]) {
             bus.root.display()
         );
     } else if !missing.is_empty() {
+        // The daemon publishes a topic only for what it is configured with (no [sonar], no
+        // obstacles): say so, without sounding like something is wrong.
         let names: Vec<&str> = missing.iter().map(|m| m.name).collect();
         eprintln!(
-            "umbractl: waiting for topic {} in domain {:?} (root {})",
+            "umbractl: topic {} not published in domain {:?} (root {}): the daemon has no such \
+             device configured, or has not started it yet; watching the others",
             names.join(", "),
             bus.domain,
             bus.root.display()
