@@ -431,23 +431,18 @@ impl Config {
             position: e.span().map(|span| line_col(source, span.start)),
             message: e.message().trim().to_string(),
         })?;
-        config.validate().map_err(|bad| {
+        // An invalid value, located at its key in the file.
+        let located = |bad: Invalid| {
             let key = bad.key.join(".");
             ConfigError {
                 file: file.to_path_buf(),
                 position: locate(source, &bad.key).map(|span| line_col(source, span.start)),
                 message: format!("{key}: {}", bad.message),
             }
-        })?;
+        };
+        config.validate().map_err(located)?;
         config.resolve_paths(base);
-        config.load_rigs().map_err(|bad| {
-            let key = bad.key.join(".");
-            ConfigError {
-                file: file.to_path_buf(),
-                position: locate(source, &bad.key).map(|span| line_col(source, span.start)),
-                message: format!("{key}: {}", bad.message),
-            }
-        })?;
+        config.load_rigs().map_err(located)?;
         Ok(config)
     }
 

@@ -304,27 +304,27 @@ pub struct Nearest {
     pub beam_width_deg: f64,
 }
 
-/// Bits of [`ObstacleFrame::flags`]. Stable (bus).
+/// Bits of [`ObstacleFrame::flags`]: the bus's `umbra_msg::obstacle_flags`, one definition.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Hash)]
 pub struct ObstacleFlags(pub u16);
 
 impl ObstacleFlags {
     /// Some sector is at caution (or stop).
-    pub const CAUTION: u16 = 1 << 0;
+    pub const CAUTION: u16 = umbra_msg::obstacle_flags::CAUTION;
     /// Some sector is at stop.
-    pub const STOP: u16 = 1 << 1;
+    pub const STOP: u16 = umbra_msg::obstacle_flags::STOP;
     /// Some sensor is `missing`, `stale` or `error`.
-    pub const DEGRADED: u16 = 1 << 2;
+    pub const DEGRADED: u16 = umbra_msg::obstacle_flags::DEGRADED;
     /// Some sector that has sensors has no usable one.
-    pub const BLIND: u16 = 1 << 3;
+    pub const BLIND: u16 = umbra_msg::obstacle_flags::BLIND;
     /// Some sensor is flagged stuck.
-    pub const STUCK: u16 = 1 << 4;
+    pub const STUCK: u16 = umbra_msg::obstacle_flags::STUCK;
     /// Some sensor did not report in this cycle.
-    pub const MISSING: u16 = 1 << 5;
+    pub const MISSING: u16 = umbra_msg::obstacle_flags::MISSING;
     /// Some sensor reported out of chain order in this cycle.
-    pub const OUT_OF_ORDER: u16 = 1 << 6;
+    pub const OUT_OF_ORDER: u16 = umbra_msg::obstacle_flags::OUT_OF_ORDER;
     /// The cycle overran its period.
-    pub const OVERRUN: u16 = 1 << 7;
+    pub const OVERRUN: u16 = umbra_msg::obstacle_flags::OVERRUN;
 
     /// True when every bit of `bits` is set.
     pub const fn contains(self, bits: u16) -> bool {
