@@ -488,10 +488,11 @@ impl Config {
     }
 
     fn validate(&self) -> Result<(), Invalid> {
+        umbra_msg::validate_domain(&self.bus.domain).map_err(|m| invalid(&["bus", "domain"], m))?;
         self.bus
             .bus_config()
             .validate()
-            .map_err(|m| invalid(&["bus"], m))?;
+            .map_err(|m| invalid(&["bus", "root"], m))?;
         if !(1..=10_000).contains(&self.bus.refresh_ms) {
             return Err(invalid(
                 &["bus", "refresh_ms"],
@@ -705,6 +706,15 @@ mod tests {
 
         let e = parse("[bus]\ndomain = \"a/b\"\n").unwrap_err();
         assert!(e.message.contains("contains '/'"), "{e}");
+
+        // A 49-byte root + "/umbra-demo_" + 39 digits + ".event" = 106 bytes fits; 108 do not.
+        let fits = format!("/{}", "r".repeat(48));
+        let root = |r: &str| format!("[bus]\ndomain = \"umbra-demo\"\nroot = \"{r}\"\n");
+        assert!(parse(&root(&fits)).is_ok());
+        let e = parse(&root(&format!("{fits}rr"))).unwrap_err();
+        assert!(e.message.contains("by 1 bytes"), "{e}");
+        assert!(e.message.starts_with("bus.root:"), "{e}");
+        assert_eq!(e.position, Some((3, 8)), "{e}");
 
         let e = parse("[log]\nlevel = \"info,,=x[\"\n").unwrap_err();
         assert!(e.message.starts_with("log.level:"), "{e}");

@@ -68,6 +68,24 @@ impl TargetScratch {
     }
 }
 
+/// A directory under /run, removed when dropped.
+struct RunDir(PathBuf);
+
+impl RunDir {
+    fn new(name: &str) -> Self {
+        let dir = Path::new("/run").join(name);
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).expect("create dir under /run");
+        Self(dir)
+    }
+}
+
+impl Drop for RunDir {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
+}
+
 impl Drop for TargetScratch {
     fn drop(&mut self) {
         let _ = std::fs::remove_dir_all(&self.0);
@@ -739,8 +757,10 @@ fn the_bus_crosses_the_sandbox_namespaces() {
         .expect("chmod scratch dir");
     // An unprivileged uid of its own: the bus's 0600 files belong to it.
     let uid = 64_000 + std::process::id() % 1000;
-    let run = scratch.0.join("run");
-    std::fs::create_dir_all(&run).expect("create run dir");
+    // The bus root goes where the unit's RuntimeDirectory= puts it, under /run: short enough
+    // for event socket paths wherever the checkout lies.
+    let run_dir = RunDir::new(&format!("umbra-test-sbx{}", std::process::id()));
+    let run = run_dir.0.clone();
     std::os::unix::fs::chown(&run, Some(uid), Some(uid)).expect("chown run dir");
     let domain = format!("sbx{}", std::process::id());
     let root = run.join("iceoryx2");

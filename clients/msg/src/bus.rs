@@ -60,6 +60,13 @@ topic!(crate::ObstacleState, crate::topic::OBSTACLES);
 topic!(crate::PlaneObservation, crate::topic::LASER);
 topic!(crate::DeviceStatus, crate::topic::DEVICES);
 
+/// The longest path a unix socket address holds (`sun_path` less its terminating NUL).
+const MAX_SOCKET_PATH: usize = 107;
+/// Decimal digits of the largest u128: iceoryx2's listener ids.
+const EVENT_ID_DIGITS: usize = 39;
+/// The suffix iceoryx2 gives event socket files.
+const EVENT_SUFFIX: &str = ".event";
+
 /// Where a daemon's bus lives: the `[bus]` section of its configuration.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct BusConfig {
@@ -97,9 +104,24 @@ impl BusConfig {
                 self.root.display()
             ));
         }
-        let len = self.root.as_os_str().len();
-        if len > 200 {
-            return Err(format!("bus root is {len} bytes long, at most 200 fit"));
+        // iceoryx2 binds each listener's unix socket at `<root>/<domain>_<id>.event`, the id a
+        // u128 in decimal; a longer path than a socket address holds fails only when a client
+        // first listens, with nothing naming the path. Refuse it here instead.
+        let socket = self.root.as_os_str().len()
+            + 1
+            + self.domain.len()
+            + 1
+            + EVENT_ID_DIGITS
+            + EVENT_SUFFIX.len();
+        if socket > MAX_SOCKET_PATH {
+            return Err(format!(
+                "bus root {:?} with domain {:?} is too long: iceoryx2's event sockets there \
+                 would take up to {socket} bytes and a unix socket path holds {MAX_SOCKET_PATH}; \
+                 shorten the root or the domain by {} bytes",
+                self.root.display(),
+                self.domain,
+                socket - MAX_SOCKET_PATH
+            ));
         }
         Ok(())
     }
@@ -470,5 +492,29 @@ impl<T: Topic> Subscription<T> {
     /// The event listener, to attach to a `WaitSet`.
     pub fn listener(&self) -> &Listener<ipc::Service> {
         &self.listener
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_root_is_refused_when_event_socket_paths_would_not_fit() {
+        let bus = |root: &str| BusConfig {
+            domain: "robot7".into(),
+            root: PathBuf::from(root),
+        };
+        // "/" + "robot7_" + 39 digits + ".event" take 53 bytes: 54 are left for the root.
+        let longest = format!("/{}", "a".repeat(53));
+        assert_eq!(bus(&longest).validate(), Ok(()));
+        let e = bus(&format!("{longest}b")).validate().unwrap_err();
+        assert!(e.contains("up to 108 bytes"), "{e}");
+        assert!(e.contains("by 1 bytes"), "{e}");
+        assert_eq!(BusConfig::default().validate(), Ok(()));
+        assert!(bus("run/umbra")
+            .validate()
+            .unwrap_err()
+            .contains("absolute"));
     }
 }
