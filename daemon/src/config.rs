@@ -61,7 +61,16 @@ pub struct CameraSection {
     /// order (instead of `files`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub dir: Option<PathBuf>,
-    /// `source = "files"`: frames per second of the replay.
+    /// `source = "v4l2"`: the video device node (`/dev/video0`, or a stable name such as
+    /// `/dev/v4l/by-id/...-video-index0`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub device: Option<PathBuf>,
+    /// `source = "v4l2"`: the pixel format to capture in (default: the first of GREY, YUYV,
+    /// MJPG the device offers).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub pixel_format: Option<PixelFormatChoice>,
+    /// `source = "files"`: frames per second of the replay; `source = "v4l2"`: the rate asked
+    /// of the device.
     #[serde(default = "default_camera_fps")]
     pub fps: f64,
     /// Where the camera sits on the body.
@@ -84,6 +93,25 @@ pub enum CameraSource {
     Files,
     /// Frames another process publishes on the `frames` topic with this camera's id.
     Bus,
+    /// A V4L2 video device.
+    V4l2,
+}
+
+/// `pixel_format` of a V4L2 camera.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Serialize)]
+pub enum PixelFormatChoice {
+    /// The first of GREY, YUYV, MJPG the device offers.
+    #[serde(rename = "auto")]
+    Auto,
+    /// 8-bit grayscale.
+    #[serde(rename = "GREY")]
+    Grey,
+    /// YUYV 4:2:2; the detector reads its luma (or the rig's channel).
+    #[serde(rename = "YUYV")]
+    Yuyv,
+    /// Motion JPEG, decoded to luma.
+    #[serde(rename = "MJPG")]
+    Mjpg,
 }
 
 /// The camera's pose in the body frame (x forward, y left, z up): position, m, and attitude,
@@ -134,44 +162,63 @@ impl CameraSection {
                 return Err(bad(k, "must not be empty".to_string()));
             }
         }
-        match self.source {
-            CameraSource::Files => {
-                match (self.files.is_empty(), &self.dir) {
-                    (true, None) => {
-                        return Err(bad(
-                            "",
-                            "source \"files\" needs `files` (a list of images) or `dir`"
-                                .to_string(),
-                        ))
-                    }
-                    (false, Some(_)) => {
-                        return Err(bad(
-                            "dir",
-                            "`files` and `dir` exclude each other: set one".to_string(),
-                        ))
-                    }
-                    _ => {}
-                }
-                if !(self.fps > 0.0 && self.fps <= 1000.0) {
-                    return Err(bad("fps", "must be > 0 and at most 1000".to_string()));
-                }
+        let elsewhere = |k: &str, source: &str| {
+            Err(bad(
+                k,
+                format!(
+                    "only for source {source:?} (this camera's source is {:?})",
+                    self.source_name()
+                ),
+            ))
+        };
+        if self.source != CameraSource::V4l2 {
+            if self.device.is_some() {
+                return elsewhere("device", "v4l2");
             }
-            CameraSource::Bus => {
-                if !self.files.is_empty() {
+            if self.pixel_format.is_some() {
+                return elsewhere("pixel_format", "v4l2");
+            }
+        }
+        if self.source != CameraSource::Files {
+            if !self.files.is_empty() {
+                return elsewhere("files", "files");
+            }
+            if self.dir.is_some() {
+                return elsewhere("dir", "files");
+            }
+        }
+        if !(self.fps > 0.0 && self.fps <= 1000.0) {
+            return Err(bad("fps", "must be > 0 and at most 1000".to_string()));
+        }
+        match self.source {
+            CameraSource::Files => match (self.files.is_empty(), &self.dir) {
+                (true, None) => {
                     return Err(bad(
-                        "files",
-                        "only for source \"files\" (this camera's frames come from the bus)"
-                            .to_string(),
-                    ));
+                        "",
+                        "source \"files\" needs `files` (a list of images) or `dir`".to_string(),
+                    ))
                 }
-                if self.dir.is_some() {
+                (false, Some(_)) => {
                     return Err(bad(
                         "dir",
-                        "only for source \"files\" (this camera's frames come from the bus)"
-                            .to_string(),
-                    ));
+                        "`files` and `dir` exclude each other: set one".to_string(),
+                    ))
                 }
-            }
+                _ => {}
+            },
+            CameraSource::Bus => {}
+            CameraSource::V4l2 => match &self.device {
+                None => {
+                    return Err(bad(
+                        "",
+                        "source \"v4l2\" needs `device` (e.g. \"/dev/video0\")".to_string(),
+                    ))
+                }
+                Some(d) if d.as_os_str().is_empty() => {
+                    return Err(bad("device", "must not be empty".to_string()))
+                }
+                Some(_) => {}
+            },
         }
         let m = &self.mount;
         for (k, v) in [("x_m", m.x_m), ("y_m", m.y_m), ("z_m", m.z_m)] {
@@ -195,6 +242,14 @@ impl CameraSection {
             }
         }
         Ok(())
+    }
+
+    fn source_name(&self) -> &'static str {
+        match self.source {
+            CameraSource::Files => "files",
+            CameraSource::Bus => "bus",
+            CameraSource::V4l2 => "v4l2",
+        }
     }
 
     /// The rig, loaded at configuration load.
@@ -469,6 +524,7 @@ impl Config {
         for camera in &mut self.camera {
             let paths = std::iter::once(&mut camera.rig)
                 .chain(camera.dir.iter_mut())
+                .chain(camera.device.iter_mut())
                 .chain(camera.files.iter_mut());
             for path in paths {
                 if path.is_relative() {
@@ -970,6 +1026,52 @@ source = "bus"
         let bus_files = format!("{CAMERAS}files = [\"a.png\"]\n");
         let e = parse_in_laser_data(&bus_files).unwrap_err();
         assert!(e.message.starts_with("camera.1.files: only for"), "{e}");
+
+        let bus_device = format!("{CAMERAS}device = \"/dev/video0\"\n");
+        let e = parse_in_laser_data(&bus_device).unwrap_err();
+        assert_eq!(
+            e.message,
+            "camera.1.device: only for source \"v4l2\" (this camera's source is \"bus\")"
+        );
+        assert_eq!(e.position, Some((16, 10)), "{e}");
+    }
+
+    #[test]
+    fn v4l2_cameras_need_a_device_and_take_a_pixel_format() {
+        let v4l2 = CAMERAS.replace("source = \"bus\"", "source = \"v4l2\"");
+        let e = parse_in_laser_data(&v4l2).unwrap_err();
+        assert!(
+            e.message
+                .starts_with("camera.1: source \"v4l2\" needs `device`"),
+            "{e}"
+        );
+        let c = parse_in_laser_data(&format!(
+            "{v4l2}device = \"/dev/v4l/by-id/cam-video-index0\"\npixel_format = \"YUYV\"\n"
+        ))
+        .unwrap();
+        let up = &c.camera[1];
+        assert_eq!(up.source, CameraSource::V4l2);
+        assert_eq!(
+            up.device.as_deref(),
+            Some(Path::new("/dev/v4l/by-id/cam-video-index0"))
+        );
+        assert_eq!(up.pixel_format, Some(PixelFormatChoice::Yuyv));
+        assert_eq!(up.fps, 10.0);
+        let e = parse_in_laser_data(&format!(
+            "{v4l2}device = \"/dev/video0\"\npixel_format = \"RGB3\"\n"
+        ))
+        .unwrap_err();
+        assert_eq!(e.position, Some((17, 16)), "{e}");
+        assert!(e.message.contains("auto"), "{e}");
+        let e = parse_in_laser_data(&format!(
+            "{v4l2}device = \"/dev/video0\"\nfiles = [\"a.png\"]\n"
+        ))
+        .unwrap_err();
+        assert!(
+            e.message
+                .starts_with("camera.1.files: only for source \"files\""),
+            "{e}"
+        );
     }
 
     #[test]
@@ -1016,9 +1118,12 @@ source = "bus"
             .collect::<Vec<_>>()
             .join("\n");
         let c = Config::parse(&example, Path::new("umbrad.toml"), &dir).unwrap();
-        assert_eq!(c.camera.len(), 2);
+        assert_eq!(c.camera.len(), 3);
         assert_eq!(c.camera[0].fps, default_camera_fps());
+        assert_eq!(c.camera[0].source, CameraSource::V4l2);
+        assert_eq!(c.camera[0].pixel_format, Some(PixelFormatChoice::Auto));
         assert_eq!(c.camera[1].mount, CameraMount::default());
+        assert_eq!(c.camera[2].source, CameraSource::Files);
         for camera in &c.camera {
             let table = toml::Table::try_from(camera).unwrap();
             for key in keys_of(&toml::Value::Table(table), "camera") {

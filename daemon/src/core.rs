@@ -102,6 +102,7 @@ pub(crate) async fn run(
         let path = match camera.source {
             CameraSource::Files => camera::device_path(camera),
             CameraSource::Bus => camera.rig.clone(),
+            CameraSource::V4l2 => camera.device.clone().unwrap_or_default(),
         };
         let tracker = DeviceTracker::new(
             devices.len(),
@@ -126,6 +127,19 @@ pub(crate) async fn run(
                 detector: crate::laser::Detector::new(rig),
                 tracker,
             }),
+            CameraSource::V4l2 => {
+                let v4l2 = camera::V4l2Camera {
+                    camera: camera.clone(),
+                    rig: rig.clone(),
+                    tracker,
+                };
+                match camera::spawn_v4l2(v4l2, events_tx.clone(), stop_rx.clone()) {
+                    Ok(thread) => join_at_stop(&mut tasks, &stop_rx, thread, "camera"),
+                    Err(e) => {
+                        tracing::error!(camera = %camera.name, error = %e, "cannot start the camera thread")
+                    }
+                }
+            }
         }
     }
     if !bus_cameras.is_empty() {
@@ -135,15 +149,7 @@ pub(crate) async fn run(
             events_tx.clone(),
             stop_rx.clone(),
         ) {
-            Ok(thread) => {
-                let mut stop = stop_rx.clone();
-                tasks.spawn(async move {
-                    let _ = stop.changed().await;
-                    if let Ok(Err(_)) = tokio::task::spawn_blocking(move || thread.join()).await {
-                        tracing::error!("the frames thread panicked");
-                    }
-                });
-            }
+            Ok(thread) => join_at_stop(&mut tasks, &stop_rx, thread, "frames"),
             Err(e) => tracing::error!(error = %e, "cannot start the frames thread"),
         }
     }
@@ -233,6 +239,22 @@ pub(crate) async fn run(
 }
 
 /// Sleeps until `at`, or forever when `None`.
+/// Has a task join a device thread once the daemon stops (the thread watches `stop` too).
+fn join_at_stop(
+    tasks: &mut JoinSet<()>,
+    stop: &watch::Receiver<bool>,
+    thread: std::thread::JoinHandle<()>,
+    what: &'static str,
+) {
+    let mut stop = stop.clone();
+    tasks.spawn(async move {
+        let _ = stop.changed().await;
+        if let Ok(Err(_)) = tokio::task::spawn_blocking(move || thread.join()).await {
+            tracing::error!(thread = what, "a device thread panicked");
+        }
+    });
+}
+
 async fn sleep_until_opt(at: Option<tokio::time::Instant>) {
     match at {
         Some(at) => tokio::time::sleep_until(at).await,

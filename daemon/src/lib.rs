@@ -17,6 +17,7 @@ pub mod gps;
 pub mod laser;
 pub mod service;
 pub mod sonar;
+pub mod v4l2;
 
 use std::future::Future;
 
