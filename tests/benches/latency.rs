@@ -21,6 +21,10 @@
 //!   The sample's own timestamp (when umbrad read the sentence) splits each latency into the
 //!   pty's share and umbrad's plus the bus's. A second run with the probe busy-polling the
 //!   topic shows the path without the subscriber's wake-up.
+//! - `--subscribers N`: umbra again with N subscribers in all, one of which never reads. The
+//!   event-woken probe is measured once joined after the others (notified last) and once
+//!   before them (notified first); with busy-polling on, a busy-polling probe among them
+//!   measures the daemon's publish latency (written -> sample in shared memory) in the crowd.
 //! - gpsd: `gpsd -N -n -b -S PORT -F SOCK PTY` on 127.0.0.1 (its default; never `-G`), the probe
 //!   connected to its JSON socket after `?WATCH={"enable":true,"json":true}`. gpsd may write
 //!   several TPV reports per epoch; the one counted is the first report of the epoch's position
@@ -254,16 +258,22 @@ fn measure_umbra(options: &Options, umbrad: &Path, probe: &Path) -> Result<Vec<S
         [
             format!("umbra (event-woken, {n} subscribers, 1 never reading, measured joins last)"),
             format!("umbra (event-woken, {n} subscribers, 1 never reading, measured joins first)"),
+            format!("umbra (busy-poll, {n} subscribers, 1 never reading)"),
         ]
     });
     // (name, busy-poll, crowd: None, or Some(measured joins first))
     let mut modes: Vec<(&str, bool, Option<bool>)> = vec![("umbra (event-woken)", false, None)];
-    if let Some([last, first]) = &crowd_names {
+    if let Some([last, first, _]) = &crowd_names {
         modes.push((last, false, Some(false)));
         modes.push((first, false, Some(true)));
     }
     if options.spin {
         modes.push(("umbra (busy-poll)", true, None));
+        // The daemon's publish latency itself: written -> the sample is in shared memory, seen
+        // by a subscriber that does not wait for its turn in the notification fan-out.
+        if let Some([_, _, spin]) = &crowd_names {
+            modes.push((spin, true, Some(false)));
+        }
     }
     let probe_args = |extra: &[&str]| -> Vec<String> {
         let mut args = vec![
