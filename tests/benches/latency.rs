@@ -181,9 +181,15 @@ fn main() {
 
     let mut results: Vec<Series> = Vec::new();
     results.push(pty_floor(&options));
-    match bus_floor(&options, &probe) {
+    match bus_floor(&options, &probe, 0) {
         Ok(series) => results.push(series),
         Err(e) => println!("bus only: {e}"),
+    }
+    if let Some(n) = options.subscribers {
+        match bus_floor(&options, &probe, n - 1) {
+            Ok(series) => results.push(series),
+            Err(e) => println!("bus only, {n} subscribers: {e}"),
+        }
     }
     let mut umbra_failed = false;
     match measure_umbra(&options, &umbrad, &probe) {
@@ -395,8 +401,10 @@ fn measure_gpsd(options: &Options, gpsd: &Path, probe: &Path) -> Result<Series, 
 }
 
 /// The bus's share: this process publishes each epoch's `GpsFix` itself (no daemon, no pty) to
-/// the same event-woken probe; t0 is taken just before the sample is loaned.
-fn bus_floor(options: &Options, probe: &Path) -> Result<Series, String> {
+/// the same event-woken probe; t0 is taken just before the sample is loaned. With `crowd`
+/// other subscribers (the first never reading) joined before the probe, the loan + send and
+/// notify times are the daemon's publishing work in that crowd.
+fn bus_floor(options: &Options, probe: &Path, crowd: u32) -> Result<Series, String> {
     let scratch = Scratch::new("latency-bus");
     let bus = BusConfig {
         domain: scratch.domain.clone(),
@@ -443,22 +451,49 @@ fn bus_floor(options: &Options, probe: &Path) -> Result<Series, String> {
         "--max-s",
         "60",
     ];
+    let mut others = Vec::new();
+    for i in 0..crowd {
+        let mut with = args.to_vec();
+        if i == 0 {
+            with.push("--never-read");
+        }
+        others.push(Stopping(Proc::spawn(probe, &with, true)));
+    }
     let mut client = Stopping(Proc::spawn(probe, &args, true));
-    // Every send connects subscribers that appeared since the last one.
+    // Every send connects subscribers that appeared since the last one; each says so with
+    // its first line (the never-reading one when it has subscribed).
     let connect_by = Instant::now() + START_TIMEOUT;
+    let mut up = vec![false; others.len()];
     loop {
         publish(f64::NAN)?;
-        if client.next_line(Duration::from_millis(20)).is_some() {
+        for (other, up) in others.iter_mut().zip(up.iter_mut()) {
+            while other.next_line(Duration::ZERO).is_some() {
+                *up = true;
+            }
+        }
+        if up.iter().all(|&u| u) && client.next_line(Duration::from_millis(20)).is_some() {
             break;
         }
         if Instant::now() > connect_by {
             return Err(format!(
-                "the probe did not subscribe within {START_TIMEOUT:?}"
+                "the probe or {} of the crowd did not subscribe within {START_TIMEOUT:?}",
+                up.iter().filter(|&&u| !u).count()
             ));
         }
+        std::thread::sleep(Duration::from_millis(5));
     }
-
-    let mut series = Series::new("bus only (event-woken)");
+    if crowd > 0 {
+        eprintln!("bus only: {crowd} other subscribers up");
+    }
+    let name = if crowd == 0 {
+        "bus only (event-woken)".to_string()
+    } else {
+        format!(
+            "bus only ({} subscribers, 1 never reading, measured joins last)",
+            crowd + 1
+        )
+    };
+    let mut series = Series::new(&name);
     let started = Instant::now();
     for n in 1..=options.epochs + WARMUP_EPOCHS {
         if let Some(why) = stop_reason(started) {

@@ -179,3 +179,55 @@ fn a_bus_camera_reads_frames_another_process_publishes() {
     );
     assert_eq!(camera["malformed"], 0, "{camera}");
 }
+
+/// V4L2 cameras that cannot capture — a device that is not there, a node that is no video
+/// device — say so on `devices`, and the camera beside them goes on publishing planes.
+#[test]
+fn v4l2_cameras_that_cannot_capture_say_why_and_others_go_on() {
+    let scratch = Scratch::new("laser-v4l2");
+    let v4l2 = |id: u32, name: &str, device: &str| {
+        format!("{}device = \"{device}\"\n", camera_toml(id, name, "v4l2"))
+    };
+    let missing = format!("/dev/umbra-test-{}-video0", std::process::id());
+    let config = scratch.write(
+        "umbrad.toml",
+        &format!(
+            "{}{}{}{}",
+            scratch.bus_toml(),
+            v4l2(1, "gone", &missing),
+            v4l2(2, "notvideo", "/dev/null"),
+            camera_toml(0, "front", "files")
+        ),
+    );
+    let _daemon = start_daemon(&config);
+    let mut watch = start_ctl(&config, &["watch", "laser", "--format", "json"]);
+    sees_every_image(&mut watch, 0);
+
+    let (code, out, err) = run_ctl(&config, &["devices", "--format", "json"]);
+    assert_eq!(code, Some(0), "{err}");
+    let devices: Vec<Value> = out.lines().map(json).collect();
+    let entry = |name: &str| {
+        devices
+            .iter()
+            .find(|d| d["name"] == name)
+            .unwrap_or_else(|| panic!("{name} not on devices: {out}"))
+            .clone()
+    };
+    let gone = entry("gone");
+    assert_eq!(gone["kind"], "camera", "{gone}");
+    assert_eq!(gone["state"], "absent", "{gone}");
+    assert_eq!(gone["path"], missing, "{gone}");
+    assert_eq!(
+        gone["last_error"],
+        format!("open {missing}: No such file or directory (os error 2)"),
+        "{gone}"
+    );
+    let notvideo = entry("notvideo");
+    assert_eq!(notvideo["state"], "error", "{notvideo}");
+    assert_eq!(
+        notvideo["last_error"],
+        "/dev/null: VIDIOC_QUERYCAP: Inappropriate ioctl for device (os error 25)",
+        "{notvideo}"
+    );
+    assert_eq!(entry("front")["state"], "receiving");
+}
