@@ -22,7 +22,9 @@ use std::time::{Duration, Instant};
 use tokio::sync::{mpsc, watch};
 use umbra_msg::{device_state, frame_format, mono_now_ns, BusConfig, CameraFrame};
 
-use crate::config::{CameraSection, PixelFormatChoice};
+use nalgebra::{Matrix3, Rotation3, Vector3};
+
+use crate::config::{CameraMount, CameraSection, PixelFormatChoice};
 use crate::device::{Backoff, DeviceTracker};
 use crate::laser::{
     read_image, Detector, Frame, Image, PixelFormat, PlaneSolution, Refusal, RefusalReason, Rig,
@@ -33,11 +35,55 @@ use crate::v4l2::mjpeg::MjpegDecoder;
 use crate::v4l2::raw;
 use crate::CoreEvent;
 
+/// Where a camera sits on the body: the rigid transform from camera coordinates (x right, y
+/// down, z forward) to body coordinates (x forward, y left, z up), from its `mount`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct BodyPose {
+    /// Body-from-camera rotation.
+    rotation: Matrix3<f64>,
+    /// The camera's projection centre in the body frame, mm.
+    origin_mm: Vector3<f64>,
+}
+
+impl BodyPose {
+    /// The pose of a camera mounted at `mount`: with no rotation it looks forward (its z along
+    /// body x), its x to the right (body −y), its y down (body −z); the mount's rotation is
+    /// `Rz(yaw)·Ry(pitch)·Rx(roll)` on top (yaw left positive, pitch positive looking down).
+    pub fn from_mount(mount: &CameraMount) -> Self {
+        #[rustfmt::skip]
+        let level = Matrix3::new(
+            0.0, 0.0, 1.0,
+            -1.0, 0.0, 0.0,
+            0.0, -1.0, 0.0,
+        );
+        let turn = Rotation3::from_euler_angles(
+            mount.roll_deg.to_radians(),
+            mount.pitch_deg.to_radians(),
+            mount.yaw_deg.to_radians(),
+        );
+        Self {
+            rotation: turn.matrix() * level,
+            origin_mm: Vector3::new(mount.x_m, mount.y_m, mount.z_m) * 1000.0,
+        }
+    }
+
+    /// A plane `n·p = d` of the camera frame (`normal`, `perpendicular_mm`) in the body frame:
+    /// its normal and its distance from the body origin along that normal, mm.
+    pub fn plane(&self, normal: [f64; 3], perpendicular_mm: f64) -> ([f64; 3], f64) {
+        let n = self.rotation * Vector3::from(normal);
+        (n.into(), perpendicular_mm + n.dot(&self.origin_mm))
+    }
+}
+
 /// One processed frame of one camera.
 #[derive(Debug, Clone)]
 pub struct PlaneEvent {
     /// The camera's configured id.
     pub camera_id: u32,
+    /// The plane's normal in the body frame (NaN when refused).
+    pub body_normal: [f64; 3],
+    /// The plane's distance from the body origin, mm (NaN when refused).
+    pub body_perpendicular_mm: f64,
     /// CLOCK_MONOTONIC (ns) when the frame was taken or arrived.
     pub frame_mono_ns: u64,
     /// Time spent detecting and solving, ns.
@@ -46,18 +92,25 @@ pub struct PlaneEvent {
     pub result: Result<PlaneSolution, Refusal>,
 }
 
-/// Detects and solves one frame.
+/// Detects and solves one frame of the camera at `body`.
 pub fn process(
     detector: &mut Detector,
     camera_id: u32,
+    body: &BodyPose,
     frame: &Frame<'_>,
     frame_mono_ns: u64,
 ) -> PlaneEvent {
     let start = Instant::now();
     let result = detector.solve(frame);
+    let (body_normal, body_perpendicular_mm) = match &result {
+        Ok(plane) => body.plane(plane.normal, plane.perpendicular_mm),
+        Err(_) => ([f64::NAN; 3], f64::NAN),
+    };
     let processing_ns = u64::try_from(start.elapsed().as_nanos()).unwrap_or(u64::MAX);
     PlaneEvent {
         camera_id,
+        body_normal,
+        body_perpendicular_mm,
         frame_mono_ns,
         processing_ns,
         result,
@@ -152,6 +205,7 @@ pub(crate) async fn run_files(
         None => tracker.set_state(device_state::OPEN, now),
     }
     let mut detector = Detector::new(&rig);
+    let body = BodyPose::from_mount(&camera.mount);
     let mut tick = tokio::time::interval(Duration::from_secs_f64(1.0 / camera.fps));
     tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
     for image in images.iter().cycle() {
@@ -160,7 +214,13 @@ pub(crate) async fn run_files(
             _ = stop.changed() => return,
             _ = tick.tick() => {}
         }
-        let event = process(&mut detector, camera.id, &image.as_frame(), mono_now_ns());
+        let event = process(
+            &mut detector,
+            camera.id,
+            &body,
+            &image.as_frame(),
+            mono_now_ns(),
+        );
         deliver(&mut tracker, &events, event, image.data.len());
     }
 }
@@ -171,6 +231,8 @@ pub(crate) struct BusCamera {
     pub id: u32,
     /// Its detector (rig and tracking state).
     pub detector: Detector,
+    /// Where it sits on the body.
+    pub body: BodyPose,
     /// Its entry on `devices`.
     pub tracker: DeviceTracker,
 }
@@ -288,7 +350,7 @@ fn handle_frame(
             } else {
                 arrived
             };
-            let event = process(&mut camera.detector, camera.id, &view, taken);
+            let event = process(&mut camera.detector, camera.id, &camera.body, &view, taken);
             deliver(&mut camera.tracker, events, event, view.data.len());
         }
         Err(error) => {
@@ -465,6 +527,7 @@ fn stream<D: Driver>(
     backoff: &mut Backoff,
 ) -> Option<CaptureError> {
     let negotiated = capture.negotiated().clone();
+    let body = BodyPose::from_mount(&camera.mount);
     let mut last_frame = Instant::now();
     let mut dropped = 0u64;
     while !stopped(stop) {
@@ -500,7 +563,7 @@ fn stream<D: Driver>(
         }
         match v4l2_frame(&negotiated, frame.data, mjpeg) {
             Ok(view) => {
-                let event = process(detector, camera.id, &view, frame.mono_ns);
+                let event = process(detector, camera.id, &body, &view, frame.mono_ns);
                 deliver(tracker, events, event, frame.data.len());
             }
             Err(e) => {
@@ -595,6 +658,57 @@ mod tests {
 
         let frame = gray_frame(0, 4);
         assert!(frame_view(&frame).is_err());
+    }
+
+    #[test]
+    fn planes_turn_into_the_body_frame_by_the_mount() {
+        let close = |a: ([f64; 3], f64), b: ([f64; 3], f64)| {
+            a.0.iter().zip(&b.0).all(|(x, y)| (x - y).abs() < 1e-12) && (a.1 - b.1).abs() < 1e-9
+        };
+        let mount = |x_m, z_m, roll_deg, pitch_deg, yaw_deg| {
+            BodyPose::from_mount(&CameraMount {
+                x_m,
+                y_m: 0.0,
+                z_m,
+                roll_deg,
+                pitch_deg,
+                yaw_deg,
+            })
+        };
+        // A wall straight ahead of a level camera 0.4 m forward of the origin: 2 m from the
+        // camera, 2.4 m from the origin, its normal along body x.
+        let level = mount(0.4, 0.3, 0.0, 0.0, 0.0);
+        assert!(close(
+            level.plane([0.0, 0.0, 1.0], 2000.0),
+            ([1.0, 0.0, 0.0], 2400.0)
+        ));
+        // Camera axes: its x (right) is body -y, its y (down) is body -z.
+        assert!(close(
+            level.plane([1.0, 0.0, 0.0], 100.0),
+            ([0.0, -1.0, 0.0], 100.0)
+        ));
+        assert!(close(
+            level.plane([0.0, 1.0, 0.0], 100.0),
+            ([0.0, 0.0, -1.0], 100.0 - 300.0)
+        ));
+        // Pitched down 90°: it looks at the ground, 0.3 m + 1.2 m below the origin.
+        let down = mount(0.0, 0.3, 0.0, 90.0, 0.0);
+        assert!(close(
+            down.plane([0.0, 0.0, 1.0], 1500.0),
+            ([0.0, 0.0, -1.0], 1200.0)
+        ));
+        // Yawed 90° left: it looks along body y.
+        let left = mount(0.0, 0.0, 0.0, 0.0, 90.0);
+        assert!(close(
+            left.plane([0.0, 0.0, 1.0], 800.0),
+            ([0.0, 1.0, 0.0], 800.0)
+        ));
+        // Rolled 90° (about its axis, which is body x): its right points down.
+        let rolled = mount(0.0, 0.0, 90.0, 0.0, 0.0);
+        assert!(close(
+            rolled.plane([1.0, 0.0, 0.0], 50.0),
+            ([0.0, 0.0, -1.0], 50.0)
+        ));
     }
 
     mod v4l2_thread {

@@ -115,7 +115,8 @@ pub enum PixelFormatChoice {
 }
 
 /// The camera's pose in the body frame (x forward, y left, z up): position, m, and attitude,
-/// degrees (roll about x, pitch about y, yaw about z, applied yaw first).
+/// degrees (roll about x, pitch about y, yaw about z, applied yaw first: `Rz·Ry·Rx`). With all
+/// angles 0 the camera looks forward, its image's right to body −y, down to body −z.
 #[derive(Debug, Clone, Copy, PartialEq, Default, Deserialize, Serialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct CameraMount {
@@ -125,9 +126,9 @@ pub struct CameraMount {
     pub y_m: f64,
     /// Above the body origin, m.
     pub z_m: f64,
-    /// Roll, degrees.
+    /// Roll, degrees, right side down positive.
     pub roll_deg: f64,
-    /// Pitch, degrees.
+    /// Pitch, degrees, looking down positive.
     pub pitch_deg: f64,
     /// Yaw, degrees, left positive.
     pub yaw_deg: f64,

@@ -125,6 +125,7 @@ pub(crate) async fn run(
             CameraSource::Bus => bus_cameras.push(camera::BusCamera {
                 id: camera.id,
                 detector: crate::laser::Detector::new(rig),
+                body: camera::BodyPose::from_mount(&camera.mount),
                 tracker,
             }),
             CameraSource::V4l2 => {
@@ -490,6 +491,8 @@ pub(crate) fn plane_wire(event: &PlaneEvent) -> PlaneObservation {
             wire.sigma_distance_mm = plane.sigma_distance_mm;
             wire.sigma_theta_x_deg = plane.sigma_theta_x_deg;
             wire.sigma_theta_y_deg = plane.sigma_theta_y_deg;
+            wire.body_normal = event.body_normal;
+            wire.body_perpendicular_mm = event.body_perpendicular_mm;
             &plane.spots
         }
         Err(refusal) => {
@@ -749,7 +752,12 @@ mod tests {
         let rig = crate::laser::Rig::load(&laser_data("rig-640x360.toml")).unwrap();
         let mut detector = crate::laser::Detector::new(&rig);
         let image = crate::laser::read_image(&laser_data(image)).unwrap();
-        crate::camera::process(&mut detector, 3, &image.as_frame(), 77 * MS)
+        let body = crate::camera::BodyPose::from_mount(&crate::config::CameraMount {
+            x_m: 0.5,
+            z_m: 0.2,
+            ..Default::default()
+        });
+        crate::camera::process(&mut detector, 3, &body, &image.as_frame(), 77 * MS)
     }
 
     #[test]
@@ -771,6 +779,14 @@ mod tests {
         assert!((wire.theta_x_deg - 10.20482990449597).abs() < 1e-6);
         assert_eq!(wire.normal, plane.normal);
         assert_eq!(wire.sigma_theta_y_deg, plane.sigma_theta_y_deg);
+        // The mount is level, 0.5 m forward and 0.2 m up: the camera's axes, renamed.
+        let n = plane.normal;
+        let body_normal = [n[2], -n[0], -n[1]];
+        for (w, b) in wire.body_normal.iter().zip(body_normal) {
+            assert!((w - b).abs() < 1e-12, "{:?}", wire.body_normal);
+        }
+        let body_perpendicular = plane.perpendicular_mm + 500.0 * n[2] - 200.0 * n[1];
+        assert!((wire.body_perpendicular_mm - body_perpendicular).abs() < 1e-9);
         assert_eq!(wire.entries().len(), 5);
         for (w, s) in wire.entries().iter().zip(&plane.spots) {
             assert_eq!(
@@ -794,6 +810,7 @@ mod tests {
         );
         assert!(wire.distance_mm.is_nan() && wire.theta_x_deg.is_nan());
         assert!(wire.normal.iter().all(|v| v.is_nan()));
+        assert!(wire.body_normal.iter().all(|v| v.is_nan()) && wire.body_perpendicular_mm.is_nan());
         assert_eq!(wire.entries().len(), 5);
         assert!(wire
             .entries()

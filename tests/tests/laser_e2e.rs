@@ -83,8 +83,14 @@ fn sees_every_image(watch: &mut Proc, id: u32) {
         if want["ok"] == true {
             assert!(v["processing_ns"].as_u64().is_some_and(|n| n > 0), "{line}");
             assert!(v["spots"][0]["point_mm"][2].as_f64().is_some(), "{line}");
+            // No mount: the body frame is the camera's, axes renamed (z forward is x, ...).
+            let n = |i: usize| v["normal"][i].as_f64().unwrap();
+            let body = |i: usize| v["body_normal"][i].as_f64().unwrap();
+            assert_eq!([body(0), body(1), body(2)], [n(2), -n(0), -n(1)], "{line}");
+            assert_eq!(v["body_perpendicular_mm"], v["perpendicular_mm"], "{line}");
         } else {
             assert!(v["distance_mm"].is_null(), "{line}");
+            assert!(v["body_perpendicular_mm"].is_null(), "{line}");
         }
     }
 }

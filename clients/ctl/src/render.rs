@@ -66,8 +66,8 @@ impl Render for PlaneObservation {
 
 /// A `laser` sample as one JSON object: `topic, seq, mono_ns, frame_mono_ns, processing_ns,
 /// camera_id, ok`, `refusal` (its name, null when ok) and `refusal_laser`, the plane
-/// (`distance_mm, perpendicular_mm, normal, theta_x_deg, theta_y_deg` and their sigmas, null
-/// when refused) and `spots` (`laser, u, v, point_mm, residual_mm, inlier`).
+/// (`distance_mm, perpendicular_mm, normal, theta_x_deg, theta_y_deg` and their sigmas, then
+/// `body_normal, body_perpendicular_mm`; null when refused) and `spots` (`laser, u, v, point_mm, residual_mm, inlier`).
 pub fn render_laser_json(obs: &PlaneObservation) -> String {
     let mut o = Map::new();
     o.insert("topic".into(), topic::LASER.into());
@@ -94,6 +94,11 @@ pub fn render_laser_json(obs: &PlaneObservation) -> String {
     o.insert("sigma_distance_mm".into(), number(obs.sigma_distance_mm));
     o.insert("sigma_theta_x_deg".into(), number(obs.sigma_theta_x_deg));
     o.insert("sigma_theta_y_deg".into(), number(obs.sigma_theta_y_deg));
+    o.insert("body_normal".into(), numbers(&obs.body_normal));
+    o.insert(
+        "body_perpendicular_mm".into(),
+        number(obs.body_perpendicular_mm),
+    );
     let spots = obs
         .entries()
         .iter()
@@ -776,6 +781,8 @@ mod tests {
             sigma_distance_mm: 0.46,
             sigma_theta_x_deg: 0.02,
             sigma_theta_y_deg: 0.03,
+            body_normal: [0.96, 0.25, 0.125],
+            body_perpendicular_mm: 2300.5,
             camera_id: 0,
             ok: 1,
             spot_count: 5,
@@ -842,6 +849,7 @@ mod tests {
                 "refusal_laser": null, "distance_mm": 2000.24, "perpendicular_mm": 1900.5,
                 "normal": [-0.25, -0.125, 0.96], "theta_x_deg": 10.2, "theta_y_deg": -14.91,
                 "sigma_distance_mm": 0.46, "sigma_theta_x_deg": 0.02, "sigma_theta_y_deg": 0.03,
+                "body_normal": [0.96, 0.25, 0.125], "body_perpendicular_mm": 2300.5,
                 "spots": [spot(0, true), spot(1, true), spot(2, true), spot(3, true), spot(4, false)],
             })
         );
@@ -857,6 +865,8 @@ mod tests {
         assert_eq!(json["frame_mono_ns"], Value::Null);
         assert_eq!(json["distance_mm"], Value::Null);
         assert_eq!(json["normal"], serde_json::json!([null, null, null]));
+        assert_eq!(json["body_normal"], serde_json::json!([null, null, null]));
+        assert_eq!(json["body_perpendicular_mm"], Value::Null);
         assert_eq!(json["spots"], serde_json::json!([]));
     }
 

@@ -1,6 +1,6 @@
 //! umbra's wire contract: what travels on the bus between `umbrad` and its clients.
 //!
-//! Every topic is one iceoryx2 publish-subscribe service named `umbra/v1/<topic>` with a paired
+//! Every topic is one iceoryx2 publish-subscribe service named `umbra/v2/<topic>` with a paired
 //! event service of the same name, inside the iceoryx2 domain (file prefix) chosen by
 //! `[bus] domain`. Payloads are `#[repr(C)]`, fixed size and pointer free, with an explicit
 //! iceoryx2 type name so that any process (Rust, C, Python through ctypes) that lays out the same
@@ -27,9 +27,9 @@ pub use frames::{
 pub use payload::*;
 
 /// Version of the payload layouts below. Bumped on any layout change; it is also part of every
-/// service name (`umbra/v1/...`) and type name (`umbra::v1::...`), so two incompatible versions
+/// service name (`umbra/v2/...`) and type name (`umbra::v2::...`), so two incompatible versions
 /// never open each other's services.
-pub const SCHEMA_VERSION: u32 = 1;
+pub const SCHEMA_VERSION: u32 = 2;
 
 /// `utc_ns` value meaning "UTC time not known".
 pub const UTC_UNKNOWN: i64 = i64::MIN;
@@ -52,7 +52,7 @@ pub mod topic {
     pub const ALL: &[&str] = &[GPS, OBSTACLES, LASER, DEVICES];
 }
 
-/// The iceoryx2 service name of a topic: `umbra/v1/<topic>`.
+/// The iceoryx2 service name of a topic: `umbra/v2/<topic>`.
 pub fn service_name(topic: &str) -> String {
     format!("umbra/v{SCHEMA_VERSION}/{topic}")
 }
@@ -116,9 +116,9 @@ mod tests {
 
     #[test]
     fn service_names_carry_the_schema_version() {
-        assert_eq!(service_name(topic::GPS), "umbra/v1/gps");
-        assert_eq!(service_name(topic::DEVICES), "umbra/v1/devices");
-        assert_eq!(service_name(topic::OBSTACLES), "umbra/v1/obstacles");
-        assert_eq!(service_name(topic::LASER), "umbra/v1/laser");
+        assert_eq!(service_name(topic::GPS), "umbra/v2/gps");
+        assert_eq!(service_name(topic::DEVICES), "umbra/v2/devices");
+        assert_eq!(service_name(topic::OBSTACLES), "umbra/v2/obstacles");
+        assert_eq!(service_name(topic::LASER), "umbra/v2/laser");
     }
 }

@@ -8,7 +8,7 @@ use crate::{SCHEMA_VERSION, UTC_UNKNOWN};
 /// The header every payload starts with.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("umbra::v1::Header")]
+#[type_name("umbra::v2::Header")]
 pub struct Header {
     /// [`SCHEMA_VERSION`] of the publisher.
     pub schema_version: u32,
@@ -125,7 +125,7 @@ pub mod covariance_type {
 /// last sentence arrives, and again (with `unusable_reason` = stale) while the receiver is silent.
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("umbra::v1::GpsFix")]
+#[type_name("umbra::v2::GpsFix")]
 pub struct GpsFix {
     /// `header.mono_ns` is when this sample was decided: the arrival of the epoch's last
     /// sentence, or the staleness deadline for a stale fix.
@@ -334,7 +334,7 @@ pub mod obstacle_flags {
 /// One sonar in an [`ObstacleState`].
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("umbra::v1::SonarEntry")]
+#[type_name("umbra::v2::SonarEntry")]
 pub struct SonarEntry {
     /// The median-filtered range, m, measured from the sensor face; NaN unless the validity is
     /// `ok`, `too_close` or `clear`.
@@ -370,7 +370,7 @@ impl Default for SonarEntry {
 /// One sector (left, centre or right) of an [`ObstacleState`].
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("umbra::v1::ObstacleSector")]
+#[type_name("umbra::v2::ObstacleSector")]
 pub struct ObstacleSector {
     /// Nearest range of the sector's `ok` and `too_close` sensors, m; NaN when none sees one.
     pub nearest_m: f64,
@@ -406,7 +406,7 @@ impl Default for ObstacleSector {
 /// the end of every cycle (`header.mono_ns`: the cycle's end).
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("umbra::v1::ObstacleState")]
+#[type_name("umbra::v2::ObstacleState")]
 pub struct ObstacleState {
     /// Common header; `utc_ns` is unknown.
     pub header: Header,
@@ -520,7 +520,7 @@ pub mod plane_refusal {
 /// One laser spot of a [`PlaneObservation`].
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("umbra::v1::PlaneSpot")]
+#[type_name("umbra::v2::PlaneSpot")]
 pub struct PlaneSpot {
     /// The spot on its beam, camera frame (x right, y down, z forward), mm; NaN when it could
     /// not be triangulated.
@@ -558,7 +558,7 @@ impl Default for PlaneSpot {
 /// arrived; `utc_ns` unknown).
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("umbra::v1::PlaneObservation")]
+#[type_name("umbra::v2::PlaneObservation")]
 pub struct PlaneObservation {
     /// Common header; `utc_ns` is unknown.
     pub header: Header,
@@ -583,6 +583,12 @@ pub struct PlaneObservation {
     pub sigma_theta_x_deg: f64,
     /// 1σ of `theta_y_deg`; NaN when refused.
     pub sigma_theta_y_deg: f64,
+    /// The plane's unit normal in the body frame (x forward, y left, z up): `normal` turned by
+    /// the camera's configured mount; NaN when refused.
+    pub body_normal: [f64; 3],
+    /// Distance from the body origin to the plane along `body_normal`, mm (negative when the
+    /// origin is beyond the plane); NaN when refused.
+    pub body_perpendicular_mm: f64,
     /// The spots found, inliers and outliers; entries past `spot_count` are default.
     pub spots: [PlaneSpot; MAX_PLANE_SPOTS],
     /// The camera's configured id.
@@ -613,6 +619,8 @@ impl Default for PlaneObservation {
             sigma_distance_mm: f64::NAN,
             sigma_theta_x_deg: f64::NAN,
             sigma_theta_y_deg: f64::NAN,
+            body_normal: [f64::NAN; 3],
+            body_perpendicular_mm: f64::NAN,
             spots: [PlaneSpot::default(); MAX_PLANE_SPOTS],
             camera_id: 0,
             refusal_laser: -1,
@@ -669,7 +677,7 @@ pub const MAX_FRAME_BYTES: usize = 1280 * 720 * 2;
 /// in a loaned sample (see [`crate::FramePublisher`]): the struct is too big for a stack.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("umbra::v1::CameraFrame")]
+#[type_name("umbra::v2::CameraFrame")]
 pub struct CameraFrame {
     /// Common header: `mono_ns` is when the frame was taken (CLOCK_MONOTONIC); `utc_ns`
     /// unknown.
@@ -765,7 +773,7 @@ pub const MAX_DEVICES: usize = 16;
 /// One device's state and counters.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("umbra::v1::DeviceEntry")]
+#[type_name("umbra::v2::DeviceEntry")]
 pub struct DeviceEntry {
     /// Bytes read from the device since the daemon started.
     pub bytes: u64,
@@ -825,7 +833,7 @@ impl Default for DeviceEntry {
 /// and at least once a second while counters move.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("umbra::v1::DeviceStatus")]
+#[type_name("umbra::v2::DeviceStatus")]
 pub struct DeviceStatus {
     /// Common header; `utc_ns` is unknown.
     pub header: Header,
@@ -950,14 +958,16 @@ mod tests {
         assert_eq!(offset_of!(PlaneObservation, normal), 64);
         assert_eq!(offset_of!(PlaneObservation, theta_x_deg), 88);
         assert_eq!(offset_of!(PlaneObservation, sigma_theta_y_deg), 120);
-        assert_eq!(offset_of!(PlaneObservation, spots), 128);
-        assert_eq!(offset_of!(PlaneObservation, camera_id), 576);
-        assert_eq!(offset_of!(PlaneObservation, refusal_laser), 580);
-        assert_eq!(offset_of!(PlaneObservation, refusal_reason), 584);
-        assert_eq!(offset_of!(PlaneObservation, ok), 586);
-        assert_eq!(offset_of!(PlaneObservation, spot_count), 587);
-        assert_eq!(offset_of!(PlaneObservation, reserved), 588);
-        assert_eq!(size_of::<PlaneObservation>(), 592);
+        assert_eq!(offset_of!(PlaneObservation, body_normal), 128);
+        assert_eq!(offset_of!(PlaneObservation, body_perpendicular_mm), 152);
+        assert_eq!(offset_of!(PlaneObservation, spots), 160);
+        assert_eq!(offset_of!(PlaneObservation, camera_id), 608);
+        assert_eq!(offset_of!(PlaneObservation, refusal_laser), 612);
+        assert_eq!(offset_of!(PlaneObservation, refusal_reason), 616);
+        assert_eq!(offset_of!(PlaneObservation, ok), 618);
+        assert_eq!(offset_of!(PlaneObservation, spot_count), 619);
+        assert_eq!(offset_of!(PlaneObservation, reserved), 620);
+        assert_eq!(size_of::<PlaneObservation>(), 624);
     }
 
     #[test]
