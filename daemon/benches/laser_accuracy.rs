@@ -28,6 +28,8 @@ struct Bin {
     rep_tx: Vec<f64>,
     rep_ty: Vec<f64>,
     along_err: Vec<f64>,
+    /// Per spot: its error along the line over the σ the detector reported for it.
+    pull: Vec<f64>,
     /// Per solved pose, per spot: (depth mm, baseline mm).
     geometry: Vec<Vec<(f64, f64)>>,
 }
@@ -99,8 +101,9 @@ fn run(rig: &Rig, laser_off: bool, poses: usize, seed: u64) -> Vec<(f64, Bin)> {
                     // runs along the beam's crossing direction, up to distortion.
                     let c = beam.crossing_mm();
                     let l = c[0].hypot(c[1]);
-                    bin.along_err
-                        .push(((s.u - t.u) * c[0] + (s.v - t.v) * c[1]) / l);
+                    let along = ((s.u - t.u) * c[0] + (s.v - t.v) * c[1]) / l;
+                    bin.along_err.push(along);
+                    bin.pull.push(along / s.sigma_px);
                     geometry.push((t.point_mm[2], beam.baseline_mm()));
                 }
                 bin.geometry.push(geometry);
@@ -116,8 +119,8 @@ fn print(title: &str, rig: &Rig, bins: &[(f64, Bin)], goals: bool) -> Vec<String
     let mean_b = rig.beams.iter().map(|b| b.baseline_mm()).sum::<f64>() / rig.beams.len() as f64;
     println!("\n{title}");
     println!(
-        "{:>4} {:>8} | {:>7} {:>7} {:>6} {:>6} | {:>7} {:>7} | {:>6} {:>7} {:>7} {:>5} | {:>6} {:>6} {:>6} {:>6} | {:>6} {:>6} {:>6} {:>6}",
-        "m", "ok/n", "d_rms", "d_max", "rms%", "max%", "σd_meas", "σd_rep", "σ_u", "lim_1", "lim_N", "ratio",
+        "{:>4} {:>8} | {:>7} {:>7} {:>6} {:>6} | {:>7} {:>7} | {:>6} {:>5} {:>7} {:>7} {:>5} | {:>6} {:>6} {:>6} {:>6} | {:>6} {:>6} {:>6} {:>6}",
+        "m", "ok/n", "d_rms", "d_max", "rms%", "max%", "σd_meas", "σd_rep", "σ_u", "pull", "lim_1", "lim_N", "ratio",
         "θx_rms", "θx_max", "θy_rms", "θy_max", "σθx_ms", "σθx_rp", "σθy_ms", "σθy_rp"
     );
     let mut misses = Vec::new();
@@ -141,7 +144,7 @@ fn print(title: &str, rig: &Rig, bins: &[(f64, Bin)], goals: bool) -> Vec<String
         let d_rms = rms(&b.dist_err);
         let ratio = d_rms / lim_n;
         println!(
-            "{:>4} {:>4}/{:<3} | {:>7.2} {:>7.2} {:>6.3} {:>6.3} | {:>7.2} {:>7.2} | {:>6.3} {:>7.2} {:>7.2} {:>5.2} | {:>6.3} {:>6.3} {:>6.3} {:>6.3} | {:>6.3} {:>6.3} {:>6.3} {:>6.3}",
+            "{:>4} {:>4}/{:<3} | {:>7.2} {:>7.2} {:>6.3} {:>6.3} | {:>7.2} {:>7.2} | {:>6.3} {:>5.2} {:>7.2} {:>7.2} {:>5.2} | {:>6.3} {:>6.3} {:>6.3} {:>6.3} | {:>6.3} {:>6.3} {:>6.3} {:>6.3}",
             centre / 1000.0,
             b.dist_err.len(),
             b.poses,
@@ -152,6 +155,7 @@ fn print(title: &str, rig: &Rig, bins: &[(f64, Bin)], goals: bool) -> Vec<String
             std(&b.dist_err),
             rms(&b.rep_dist),
             sigma_u,
+            rms(&b.pull),
             lim_1,
             lim_n,
             ratio,
@@ -210,9 +214,15 @@ fn main() {
         .unwrap_or(100);
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../config/rigs");
     let load = |name: &str| Rig::load(&dir.join(name)).unwrap_or_else(|e| panic!("{e}"));
-    let rig5 = load("example-5beam.toml");
-    let rig3 = load("example-3beam.toml");
     let s = SceneSettings::default();
+    // The detector is told the rendered camera's shot noise, as a rig file tells it a real
+    // camera's (`[detect] shot_noise_gain`).
+    let with_gain = |mut rig: Rig| {
+        rig.detect.shot_noise_gain = s.shot_noise_gain;
+        rig
+    };
+    let rig5 = with_gain(load("example-5beam.toml"));
+    let rig3 = with_gain(load("example-3beam.toml"));
     println!("laser accuracy: {poses} poses per bin, distance ±2% around the bin, θx, θy uniform in ±30°");
     println!(
         "scene: spot flux {} counts·px at 1 m (1/z², cos incidence), beam σ {} mm + {} mrad, blur {} px; \
@@ -222,7 +232,8 @@ fn main() {
         s.fine_texture, s.read_noise, s.shot_noise_gain, s.clutter_spots, s.clutter_disks
     );
     println!("columns: d = distance error (mm, %), σd_meas = spread of the error, σd_rep = RMS of the reported σ,");
-    println!("  σ_u = measured centroid error along the line (px, RMS), lim_1 = z²σ_u/(f·b) for one spot (mean b),");
+    println!("  σ_u = measured centroid error along the line (px, RMS), pull = RMS of each spot's error over its reported σ (1 = honest),");
+    println!("  lim_1 = z²σ_u/(f·b) for one spot (mean b),");
     println!("  lim_N = all spots together, ratio = d_rms / lim_N; θ errors in degrees, σθ measured vs reported");
     println!("{PAPER}");
     let mut misses = Vec::new();

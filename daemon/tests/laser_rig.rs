@@ -284,6 +284,11 @@ fn settings_problems_are_refused() {
         "1..=254",
     );
     invalid(
+        |s| s + "[detect]\nshot_noise_gain = -0.1\n",
+        "detect.shot_noise_gain",
+        "0..=100",
+    );
+    invalid(
         |s| s + "[detect]\nmax_line_offset_px = 9.0\n",
         "detect.max_line_offset_px",
         "half the window",

@@ -153,3 +153,38 @@ fn yuyv_rgb_and_laser_off_frames_agree_with_gray() {
         .unwrap();
     check(&rig5, &pose, &paired, "laser-off");
 }
+
+/// The camera's shot noise widens each spot's reported σ and moves no centre (the plane moves
+/// a little: the fit's weights change). Nearer spots sit on the rig's σ floor,
+/// `min_centroid_sigma_px`, either way.
+#[test]
+fn shot_noise_widens_the_reported_sigma_only() {
+    let quiet = rig("example-5beam.toml");
+    let mut noisy = quiet.clone();
+    noisy.detect.shot_noise_gain = 0.05;
+    let settings = SceneSettings::default();
+    for (i, &d) in [2000.0, 4000.0].iter().enumerate() {
+        let pose = PlanePose {
+            distance_mm: d,
+            theta_x_deg: 10.0,
+            theta_y_deg: -5.0,
+        };
+        let scene = render(&quiet, &pose, &settings, 40 + i as u64);
+        let a = Detector::new(&quiet)
+            .solve(&scene.image.as_frame())
+            .unwrap();
+        let b = Detector::new(&noisy)
+            .solve(&scene.image.as_frame())
+            .unwrap();
+        assert!((a.distance_mm - b.distance_mm).abs() < 0.2 * a.sigma_distance_mm);
+        assert!(b.sigma_distance_mm > a.sigma_distance_mm, "{d}");
+        for (sa, sb) in a.spots.iter().zip(&b.spots) {
+            assert_eq!((sa.laser, sa.u, sa.v), (sb.laser, sb.u, sb.v));
+            let ratio = sb.sigma_px / sa.sigma_px;
+            // Off the floor (all of them at 4 m) the signal's variance adds a few percent to
+            // the background's at these spot brightnesses.
+            let low = if d == 4000.0 { 1.01 } else { 1.0 };
+            assert!((low..1.2).contains(&ratio), "{d} mm, {sa:?} -> {sb:?}");
+        }
+    }
+}

@@ -420,13 +420,16 @@ impl Detector {
         let mut m = near(cu, cv);
         let tangent = |m: usize| (line.samples[m].tu as f64, line.samples[m].tv as f64);
         let (mut tu, mut tv) = tangent(m);
-        // Centroid variance along the line: σ_n²·Σ((x − x̂)·t)²/W².
-        let mut var_along = 0.0;
+        // Centroid variance along the line: Σ a²·(σ_n² + g·S)/W², a = (x − x̂)·t, S the pixel's
+        // signal over the background (shot noise, g the camera's variance per count).
+        let (mut var_along, mut var_shot) = (0.0, 0.0);
         for y in y0..=y1 {
             for x in x0..=x1 {
-                if weight(x, y) > 0.0 {
+                let wv = weight(x, y);
+                if wv > 0.0 {
                     let a = (x as f64 - cu) * tu + (y as f64 - cv) * tv;
                     var_along += a * a;
+                    var_shot += a * a * (wv + cut);
                 }
             }
         }
@@ -434,7 +437,8 @@ impl Detector {
         // variance: inflate the variance by the AR(1) factor (1 + ρ)/(1 − ρ) of the border's
         // neighbour correlation (checked against rendered scenes in benches/laser_accuracy.rs).
         let texture = ring.texture_factor();
-        let mut sigma = noise * var_along.sqrt() / sw * texture;
+        let background_var = (noise * texture).powi(2) * var_along;
+        let mut sigma = (background_var + d.shot_noise_gain * var_shot).sqrt() / sw;
         if d.refine == Refine::Gaussian {
             let start = (cu, cv, amplitude, area);
             if let Some((gu, gv, gs)) =

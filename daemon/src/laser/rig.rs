@@ -75,6 +75,10 @@ pub struct DetectSettings {
     pub max_candidates: u32,
     /// Centre estimator.
     pub refine: Refine,
+    /// The camera's shot noise: variance (counts²) per count of signal, i.e. 1/K for a gain of
+    /// K electrons per count (EMVA 1288 "system gain", or full well / 255 for 8 bits). It
+    /// enters each spot's reported uncertainty, not the centre; 0 leaves it out.
+    pub shot_noise_gain: f64,
 }
 
 impl Default for DetectSettings {
@@ -92,6 +96,7 @@ impl Default for DetectSettings {
             track_radius_px: 12.0,
             max_candidates: 4,
             refine: Refine::Centroid,
+            shot_noise_gain: 0.0,
         }
     }
 }
@@ -643,6 +648,12 @@ fn check_detect(d: &DetectSettings, ck: &Checker<'_>) -> Result<(), RigError> {
         return Err(e(
             "min_peak_dn",
             format!("{}: must be 1..=254", d.min_peak_dn),
+        ));
+    }
+    if !(d.shot_noise_gain.is_finite() && (0.0..=100.0).contains(&d.shot_noise_gain)) {
+        return Err(e(
+            "shot_noise_gain",
+            format!("{}: must be 0..=100 counts per count", d.shot_noise_gain),
         ));
     }
     let half_window = (d.window_px / 2) as f64;
