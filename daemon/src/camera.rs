@@ -434,6 +434,16 @@ fn v4l2_state(e: &std::io::Error) -> u8 {
     }
 }
 
+/// The state after a capture that ran and failed: absent when its node has gone with it
+/// (unplugged), else by the error.
+fn v4l2_failed_state(e: &CaptureError, device: &Path) -> u8 {
+    match e {
+        _ if !device.exists() => device_state::ABSENT,
+        CaptureError::Io { source, .. } => v4l2_state(source),
+        _ => device_state::ERROR,
+    }
+}
+
 /// Opens, captures, and reopens after any failure with a growing delay, until stopped. The
 /// device comes from `open`: the real node, or a simulated driver in tests.
 fn run_v4l2<D: Driver>(
@@ -490,13 +500,10 @@ fn run_v4l2<D: Driver>(
                     &mut backoff,
                 ) {
                     None => return,
-                    Some(e) => {
-                        let state = match &e {
-                            CaptureError::Io { source, .. } => v4l2_state(source),
-                            _ => device_state::ERROR,
-                        };
-                        (state, format!("{}: {e}", device.display()))
-                    }
+                    Some(e) => (
+                        v4l2_failed_state(&e, &device),
+                        format!("{}: {e}", device.display()),
+                    ),
                 }
             }
         };

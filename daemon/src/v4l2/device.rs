@@ -219,10 +219,10 @@ impl Driver for Device {
         if pfd.revents & (libc::POLLERR | libc::POLLHUP | libc::POLLNVAL) != 0
             && pfd.revents & libc::POLLIN == 0
         {
-            // A vanished device (unplugged USB camera) polls as an error.
-            return Err(io::Error::new(
-                io::ErrorKind::BrokenPipe,
-                "the device reports an error (unplugged?)",
+            // An unregistered device (an unplugged USB camera) polls as EPOLLERR | EPOLLHUP
+            // (v4l2-dev.c, v4l2_poll); so does a queue in a streaming error.
+            return Err(io::Error::other(
+                "the device reports an error (unplugged, or a streaming error)",
             ));
         }
         Ok(true)
