@@ -623,6 +623,7 @@ fn udev_rules_example_is_well_formed() {
     assert!(rules.contains("EXAMPLE"), "placeholder values are marked");
     assert!(rules.contains("udevadm info -a -n /dev/ttyUSB0"));
     assert!(rules.contains("/dev/serial/by-id/"));
+    assert!(rules.contains("/dev/v4l/by-id/"));
     let mut links = Vec::new();
     for (n, line) in rules.lines().enumerate().map(|(n, l)| (n + 1, l.trim())) {
         if line.is_empty() || line.starts_with('#') {
@@ -643,14 +644,23 @@ fn udev_rules_example_is_well_formed() {
             assert!(ops.contains(&op), "line {n}: {key} takes {ops:?}, not {op}");
             keys.insert(key.to_string(), (op.to_string(), value.to_string()));
         }
-        assert_eq!(keys["SUBSYSTEM"], ("==".into(), "tty".into()), "line {n}");
-        assert_eq!(keys["GROUP"], ("=".into(), "dialout".into()), "line {n}");
+        // Serial ports through dialout, cameras through video: the unit's groups.
+        let group = match keys["SUBSYSTEM"].1.as_str() {
+            "tty" => "dialout",
+            "video4linux" => "video",
+            other => panic!("line {n}: subsystem {other} is none of umbrad's"),
+        };
+        assert_eq!(keys["SUBSYSTEM"].0, "==", "line {n}");
+        assert_eq!(keys["GROUP"], ("=".into(), group.into()), "line {n}");
         assert_eq!(keys["MODE"], ("=".into(), "0660".into()), "line {n}");
         let (op, link) = &keys["SYMLINK"];
         assert_eq!(op, "+=", "line {n}: add a link, keep udev's own");
         links.push(link.clone());
     }
-    assert_eq!(links, ["umbra/gps", "umbra/sonar-bridge"]);
+    assert_eq!(
+        links,
+        ["umbra/gps", "umbra/sonar-bridge", "umbra/camera-front"]
+    );
     udevadm_parses(&systemd_dir().join("99-umbra.rules"));
 }
 
