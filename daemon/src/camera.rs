@@ -487,6 +487,9 @@ fn run_v4l2<D: Driver>(
                 opened_before = true;
                 last_error.clear();
                 tracing::info!(camera = %camera.name, device = %device.display(), format = %capture.negotiated(), "camera streaming");
+                if let Some(fps) = capture.negotiated().fps.filter(|&f| f < 0.9 * camera.fps) {
+                    tracing::warn!(camera = %camera.name, asked = camera.fps, got = fps, "the camera runs slower than asked in this format (another pixel_format may be faster)");
+                }
                 tracker.set_state(device_state::OPEN, mono_now_ns());
                 match stream(
                     &camera,
@@ -929,8 +932,8 @@ mod tests {
             assert_eq!(e.state, device_state::ERROR);
             assert_eq!(
                 fixed_str(&e.last_error),
-                "/dev/video9: asked for GREY 640x360, the driver set GREY 320x180 (the rig is \
-                 calibrated for GREY 640x360)"
+                "/dev/video9: asked for GREY 640x360, the driver set GREY 320x180 (the rig's \
+                 intrinsics hold for its own frame size only)"
             );
         }
 

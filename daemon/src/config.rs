@@ -66,7 +66,7 @@ pub struct CameraSection {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub device: Option<PathBuf>,
     /// `source = "v4l2"`: the pixel format to capture in (default: the first of GREY, YUYV,
-    /// MJPG the device offers).
+    /// MJPG the device gives at the rig's size).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub pixel_format: Option<PixelFormatChoice>,
     /// `source = "files"`: frames per second of the replay; `source = "v4l2"`: the rate asked
@@ -100,7 +100,7 @@ pub enum CameraSource {
 /// `pixel_format` of a V4L2 camera.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Serialize)]
 pub enum PixelFormatChoice {
-    /// The first of GREY, YUYV, MJPG the device offers.
+    /// The first of GREY, YUYV, MJPG the device gives at the rig's size.
     #[serde(rename = "auto")]
     Auto,
     /// 8-bit grayscale.

@@ -29,7 +29,7 @@ pub const PREFERRED_FORMATS: [u32; 3] = [raw::PIX_FMT_GREY, raw::PIX_FMT_YUYV, r
 /// Which pixel format to capture in.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum FormatChoice {
-    /// The first of [`PREFERRED_FORMATS`] the device offers.
+    /// The first of [`PREFERRED_FORMATS`] the device gives at the asked size.
     Auto,
     /// Exactly this fourcc (one of [`PREFERRED_FORMATS`]).
     Only(u32),
@@ -156,7 +156,8 @@ impl fmt::Display for CaptureError {
             ),
             CaptureError::FormatRefused { wanted, got } => write!(
                 f,
-                "asked for {wanted}, the driver set {got} (the rig is calibrated for {wanted})"
+                "asked for {wanted}, the driver set {got} (the rig's intrinsics hold for its own \
+                 frame size only)"
             ),
             CaptureError::TooFewBuffers(n) => write!(f, "the driver granted {n} buffers, 2 needed"),
             CaptureError::BadBuffer(i) => write!(f, "the driver returned unknown buffer {i}"),
@@ -251,30 +252,44 @@ impl<D: Driver> Capture<D> {
             FormatChoice::Only(f) => vec![f],
         };
         let names = |fs: &[u32]| fs.iter().map(|&f| raw::fourcc_name(f)).collect::<Vec<_>>();
-        let Some(fourcc) = wanted.iter().copied().find(|f| offered.contains(f)) else {
+        let candidates: Vec<u32> = wanted
+            .iter()
+            .copied()
+            .filter(|f| offered.contains(f))
+            .collect();
+        if candidates.is_empty() {
             return Err(CaptureError::NoUsableFormat {
                 wanted: names(&wanted),
                 offered: names(&offered),
             });
-        };
-
-        let mut format = raw::Format {
-            type_: raw::BUF_TYPE_VIDEO_CAPTURE,
-            ..raw::Format::default()
-        };
-        // `pix` is the union member for video capture, the type set above.
-        format.fmt.pix.width = settings.width;
-        format.fmt.pix.height = settings.height;
-        format.fmt.pix.pixelformat = fourcc;
-        format.fmt.pix.field = raw::FIELD_NONE;
-        driver
-            .ioctl(Request::SetFormat(&mut format))
-            .map_err(io_err("VIDIOC_S_FMT"))?;
-        // SAFETY: as above; the driver filled `pix` for the capture type.
-        let pix = unsafe { format.fmt.pix };
-        if pix.pixelformat != fourcc || pix.width != settings.width || pix.height != settings.height
-        {
-            return Err(CaptureError::FormatRefused {
+        }
+        // The first format, in order of preference, that the driver gives at the rig's size
+        // (cameras often offer the largest sizes in MJPEG only).
+        let mut refused = None;
+        let mut chosen = None;
+        for fourcc in candidates {
+            let mut format = raw::Format {
+                type_: raw::BUF_TYPE_VIDEO_CAPTURE,
+                ..raw::Format::default()
+            };
+            // `pix` is the union member for video capture, the type set above.
+            format.fmt.pix.width = settings.width;
+            format.fmt.pix.height = settings.height;
+            format.fmt.pix.pixelformat = fourcc;
+            format.fmt.pix.field = raw::FIELD_NONE;
+            driver
+                .ioctl(Request::SetFormat(&mut format))
+                .map_err(io_err("VIDIOC_S_FMT"))?;
+            // SAFETY: as above; the driver filled `pix` for the capture type.
+            let pix = unsafe { format.fmt.pix };
+            if pix.pixelformat == fourcc
+                && pix.width == settings.width
+                && pix.height == settings.height
+            {
+                chosen = Some((fourcc, pix));
+                break;
+            }
+            refused.get_or_insert(CaptureError::FormatRefused {
                 wanted: format!(
                     "{} {}x{}",
                     raw::fourcc_name(fourcc),
@@ -289,6 +304,12 @@ impl<D: Driver> Capture<D> {
                 ),
             });
         }
+        let Some((fourcc, pix)) = chosen else {
+            return Err(refused.unwrap_or(CaptureError::NoUsableFormat {
+                wanted: names(&wanted),
+                offered: names(&offered),
+            }));
+        };
         let row = settings.width * bytes_per_pixel(fourcc);
         let bytes_per_line = pix.bytesperline.max(row);
 

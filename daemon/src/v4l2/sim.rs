@@ -30,6 +30,8 @@ pub(crate) struct Sim {
     pub(crate) formats: Vec<u32>,
     /// The largest frame it can give; larger requests are cut down to it.
     pub(crate) max_size: (u32, u32),
+    /// Formats with a smaller largest frame than `max_size`.
+    pub(crate) format_max: Vec<(u32, (u32, u32))>,
     /// Bytes of padding at the end of every row.
     pub(crate) row_padding: u32,
     pub(crate) time_per_frame: bool,
@@ -64,6 +66,7 @@ impl Sim {
             caps: raw::CAP_VIDEO_CAPTURE | raw::CAP_STREAMING,
             formats: formats.to_vec(),
             max_size: (W, H),
+            format_max: Vec::new(),
             row_padding: 0,
             time_per_frame: true,
             max_buffers: 8,
@@ -154,8 +157,13 @@ impl Driver for Sim {
                 if !self.formats.contains(&pix.pixelformat) {
                     pix.pixelformat = self.formats[0];
                 }
-                pix.width = pix.width.min(self.max_size.0);
-                pix.height = pix.height.min(self.max_size.1);
+                let max = self
+                    .format_max
+                    .iter()
+                    .find(|(f, _)| *f == pix.pixelformat)
+                    .map_or(self.max_size, |&(_, m)| m);
+                pix.width = pix.width.min(max.0);
+                pix.height = pix.height.min(max.1);
                 pix.field = raw::FIELD_NONE;
                 let bpp = match pix.pixelformat {
                     raw::PIX_FMT_GREY => 1,

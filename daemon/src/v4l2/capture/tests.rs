@@ -30,6 +30,25 @@ fn auto_prefers_uncompressed_formats_in_order() {
 }
 
 #[test]
+fn auto_falls_back_to_a_format_that_has_the_rigs_size() {
+    use raw::{PIX_FMT_GREY as GREY, PIX_FMT_MJPEG as MJPG, PIX_FMT_YUYV as YUYV};
+    let mut sim = Sim::new(&[GREY, YUYV, MJPG]);
+    sim.format_max = vec![(GREY, (32, 24)), (YUYV, (32, 24))];
+    let c = Capture::start(sim, &settings(FormatChoice::Auto)).unwrap();
+    assert_eq!(c.negotiated().fourcc, MJPG);
+    assert_eq!((c.negotiated().width, c.negotiated().height), (W, H));
+
+    // None has it: the refusal of the preferred one is reported.
+    let mut sim = Sim::new(&[YUYV, MJPG]);
+    sim.format_max = vec![(YUYV, (32, 24)), (MJPG, (16, 12))];
+    let e = Capture::start(sim, &settings(FormatChoice::Auto)).unwrap_err();
+    assert_eq!(
+        e.to_string(),
+        "asked for YUYV 64x48, the driver set YUYV 32x24 (the rig's intrinsics hold for its own frame size only)"
+    );
+}
+
+#[test]
 fn negotiation_reports_what_the_driver_set() {
     let mut sim = Sim::new(&[raw::PIX_FMT_YUYV]);
     sim.row_padding = 32;
@@ -89,7 +108,7 @@ fn devices_that_cannot_serve_the_rig_are_refused_by_name() {
     let e = Capture::start(sim, &settings(FormatChoice::Auto)).unwrap_err();
     assert_eq!(
         e.to_string(),
-        "asked for GREY 64x48, the driver set GREY 32x24 (the rig is calibrated for GREY 64x48)"
+        "asked for GREY 64x48, the driver set GREY 32x24 (the rig's intrinsics hold for its own frame size only)"
     );
 
     let mut sim = Sim::new(&[raw::PIX_FMT_GREY]);
