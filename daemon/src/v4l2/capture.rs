@@ -2,9 +2,9 @@
 //! dequeue / requeue cycle that hands out one filled buffer at a time, in place.
 //!
 //! [`Capture::start`] asks the driver what it is (`VIDIOC_QUERYCAP`), which formats it offers
-//! (`VIDIOC_ENUM_FMT`), sets the rig's frame size in the chosen format (`VIDIOC_S_FMT`: a
-//! driver that cannot give that size is refused, since the rig's intrinsics hold for it
-//! alone), asks for the frame rate (`VIDIOC_S_PARM`, where the driver allows it), maps the
+//! (`VIDIOC_ENUM_FMT`), sets the rig's frame size in the first wanted format that has it
+//! (`VIDIOC_S_FMT`: a driver that cannot give that size in any is refused, since the rig's
+//! intrinsics hold for it alone), asks for the frame rate (`VIDIOC_S_PARM`, where the driver allows it), maps the
 //! buffers and starts streaming. [`Capture::next`] waits for a filled buffer and lends it out
 //! until the next call, which queues it back: the frame is read where the driver wrote it.
 //!
