@@ -2,8 +2,11 @@
 //! detect the laser spots, solve for the plane, time it, and hand the result to the core as a
 //! [`PlaneEvent`].
 //!
-//! Two sources, by `[[camera]] source`:
+//! Three sources, by `[[camera]] source`:
 //!
+//! - **v4l2** ([`spawn_v4l2`]): a thread per camera captures from the device
+//!   ([`crate::v4l2::capture`]), detects in the driver's buffer in place (MJPEG decoded to
+//!   luma first), and reopens the device with backoff when it fails or goes.
 //! - **files** ([`run_files`]): a tokio task loads the images once and replays them in a loop
 //!   at `fps`. Detection runs inline on the task: it takes about 0.1 ms per frame (README,
 //!   "Laser-visual positioning"), less than handing the frame to a blocking thread would.
@@ -14,7 +17,9 @@
 //!
 //! Counters on `devices`: frames that gave a plane are `sentences_good`, refused frames
 //! `ignored`, frames that could not be read or do not fit (unknown format, wrong size, larger
-//! than a `CameraFrame` carries) `malformed`.
+//! than a `CameraFrame` carries, damaged or undecodable V4L2 buffers) `malformed`.
+//!
+//! Every plane is also given in the body frame, through the camera's mount ([`BodyPose`]).
 
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
