@@ -25,7 +25,7 @@ use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
 use tokio::sync::{mpsc, watch};
-use umbra_msg::{device_state, frame_format, mono_now_ns, BusConfig, CameraFrame};
+use umbra_msg::{device_state, frame_flags, frame_format, mono_now_ns, BusConfig, CameraFrame};
 
 use nalgebra::{Matrix3, Rotation3, Vector3};
 
@@ -105,8 +105,32 @@ pub fn process(
     frame: &Frame<'_>,
     frame_mono_ns: u64,
 ) -> PlaneEvent {
-    let start = Instant::now();
-    let result = detector.solve(frame);
+    process_pair(
+        detector,
+        camera_id,
+        body,
+        frame,
+        None,
+        frame_mono_ns,
+        Instant::now(),
+    )
+}
+
+/// Detects and solves a laser-on frame, with its laser-off partner subtracted when there is
+/// one; the processing time counts from `start`.
+fn process_pair(
+    detector: &mut Detector,
+    camera_id: u32,
+    body: &BodyPose,
+    frame: &Frame<'_>,
+    laser_off: Option<&Frame<'_>>,
+    frame_mono_ns: u64,
+    start: Instant,
+) -> PlaneEvent {
+    let result = match laser_off {
+        Some(off) => detector.solve_with_laser_off(frame, off),
+        None => detector.solve(frame),
+    };
     let (body_normal, body_perpendicular_mm) = match &result {
         Ok(plane) => body.plane(plane.normal, plane.perpendicular_mm),
         Err(_) => ([f64::NAN; 3], f64::NAN),
@@ -119,6 +143,131 @@ pub fn process(
         frame_mono_ns,
         processing_ns,
         result,
+    }
+}
+
+/// The longest a held frame waits for its partner of a laser on/off pair, ns.
+const PULSE_PARTNER_MAX_NS: u64 = 1_000_000_000;
+
+/// The first frame of a laser on/off pair, copied (its source reuses the memory), until its
+/// partner comes.
+#[derive(Debug, Default)]
+pub(crate) struct PulsePairs {
+    held: Option<(Image, u64)>,
+    /// The last pair's buffer, for the next copy.
+    spare: Vec<u8>,
+}
+
+impl PulsePairs {
+    /// Keeps a packed copy of `frame`, taken at `mono_ns`.
+    fn hold(&mut self, frame: &Frame<'_>, mono_ns: u64) {
+        let mut data = match self.held.take() {
+            Some((image, _)) => image.data,
+            None => std::mem::take(&mut self.spare),
+        };
+        let row = frame.width as usize * frame.format.bytes_per_pixel();
+        data.clear();
+        for r in 0..frame.height as usize {
+            data.extend_from_slice(&frame.data[r * frame.stride..r * frame.stride + row]);
+        }
+        let image = Image {
+            width: frame.width,
+            height: frame.height,
+            format: frame.format,
+            data,
+        };
+        self.held = Some((image, mono_ns));
+    }
+
+    /// The held frame, if it can pair with `frame` taken at `mono_ns`: same size and format,
+    /// and recent.
+    fn partner(&mut self, frame: &Frame<'_>, mono_ns: u64) -> Option<(Image, u64)> {
+        let (image, held_ns) = self.held.take()?;
+        let fits = (image.width, image.height, image.format)
+            == (frame.width, frame.height, frame.format)
+            && mono_ns.saturating_sub(held_ns) <= PULSE_PARTNER_MAX_NS;
+        if fits {
+            Some((image, held_ns))
+        } else {
+            self.spare = image.data;
+            None
+        }
+    }
+
+    /// Frames that alternate lasers on and off: the first of a pair is held, the second
+    /// completes it, and whichever has the lasers on is solved with the other subtracted. One
+    /// event per pair.
+    fn alternate(
+        &mut self,
+        detector: &mut Detector,
+        camera_id: u32,
+        body: &BodyPose,
+        frame: &Frame<'_>,
+        mono_ns: u64,
+    ) -> Option<PlaneEvent> {
+        let start = Instant::now();
+        let Some((held, held_ns)) = self.partner(frame, mono_ns) else {
+            self.hold(frame, mono_ns);
+            return None;
+        };
+        let other = held.as_frame();
+        let event = match detector.laser_on_in_first(frame, &other) {
+            Some(true) => process_pair(
+                detector,
+                camera_id,
+                body,
+                frame,
+                Some(&other),
+                mono_ns,
+                start,
+            ),
+            Some(false) => process_pair(
+                detector,
+                camera_id,
+                body,
+                &other,
+                Some(frame),
+                held_ns,
+                start,
+            ),
+            // Not the rig's size: solved alone, which refuses it by name.
+            None => process_pair(detector, camera_id, body, frame, None, mono_ns, start),
+        };
+        self.spare = held.data;
+        Some(event)
+    }
+
+    /// Frames that say whether they are laser-off (bus frames): a laser-off frame is held; a
+    /// laser-on frame is solved with the held one subtracted when it fits, alone otherwise.
+    fn flagged(
+        &mut self,
+        detector: &mut Detector,
+        camera_id: u32,
+        body: &BodyPose,
+        frame: &Frame<'_>,
+        laser_off: bool,
+        mono_ns: u64,
+    ) -> Option<PlaneEvent> {
+        if laser_off {
+            self.hold(frame, mono_ns);
+            return None;
+        }
+        let start = Instant::now();
+        let partner = self.partner(frame, mono_ns);
+        let off = partner.as_ref().map(|(image, _)| image.as_frame());
+        let event = process_pair(
+            detector,
+            camera_id,
+            body,
+            frame,
+            off.as_ref(),
+            mono_ns,
+            start,
+        );
+        if let Some((image, _)) = partner {
+            self.spare = image.data;
+        }
+        Some(event)
     }
 }
 
@@ -211,6 +360,7 @@ pub(crate) async fn run_files(
     }
     let mut detector = Detector::new(&rig);
     let body = BodyPose::from_mount(&camera.mount);
+    let mut pairs = PulsePairs::default();
     let mut tick = tokio::time::interval(Duration::from_secs_f64(1.0 / camera.fps));
     tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
     for image in images.iter().cycle() {
@@ -219,14 +369,34 @@ pub(crate) async fn run_files(
             _ = stop.changed() => return,
             _ = tick.tick() => {}
         }
-        let event = process(
-            &mut detector,
-            camera.id,
-            &body,
-            &image.as_frame(),
-            mono_now_ns(),
-        );
-        deliver(&mut tracker, &events, event, image.data.len());
+        let frame = image.as_frame();
+        let now = mono_now_ns();
+        let event = if camera.pulsed {
+            pairs.alternate(&mut detector, camera.id, &body, &frame, now)
+        } else {
+            Some(process(&mut detector, camera.id, &body, &frame, now))
+        };
+        deliver_or_hold(&mut tracker, &events, event, image.data.len());
+    }
+}
+
+/// [`deliver`]s the event a frame gave; a frame held for its laser on/off partner only counts
+/// its bytes.
+fn deliver_or_hold(
+    tracker: &mut DeviceTracker,
+    events: &mpsc::UnboundedSender<CoreEvent>,
+    event: Option<PlaneEvent>,
+    bytes: usize,
+) {
+    match event {
+        Some(event) => deliver(tracker, events, event, bytes),
+        None => {
+            let now = mono_now_ns();
+            let counters = tracker.counters();
+            counters.bytes += bytes as u64;
+            counters.last_rx_mono_ns = now;
+            tracker.report_if_due(now);
+        }
     }
 }
 
@@ -238,6 +408,8 @@ pub(crate) struct BusCamera {
     pub detector: Detector,
     /// Where it sits on the body.
     pub body: BodyPose,
+    /// Its last laser-off frame, for the next laser-on one.
+    pub pairs: PulsePairs,
     /// Its entry on `devices`.
     pub tracker: DeviceTracker,
 }
@@ -355,8 +527,16 @@ fn handle_frame(
             } else {
                 arrived
             };
-            let event = process(&mut camera.detector, camera.id, &camera.body, &view, taken);
-            deliver(&mut camera.tracker, events, event, view.data.len());
+            let laser_off = frame.flags & frame_flags::LASER_OFF != 0;
+            let event = camera.pairs.flagged(
+                &mut camera.detector,
+                camera.id,
+                &camera.body,
+                &view,
+                laser_off,
+                taken,
+            );
+            deliver_or_hold(&mut camera.tracker, events, event, view.data.len());
         }
         Err(error) => {
             camera.tracker.counters().malformed += 1;
@@ -543,6 +723,8 @@ fn stream<D: Driver>(
 ) -> Option<CaptureError> {
     let negotiated = capture.negotiated().clone();
     let body = BodyPose::from_mount(&camera.mount);
+    // A new capture starts new pairs.
+    let mut pairs = PulsePairs::default();
     let mut last_frame = Instant::now();
     let mut dropped = 0u64;
     while !stopped(stop) {
@@ -578,8 +760,12 @@ fn stream<D: Driver>(
         }
         match v4l2_frame(&negotiated, frame.data, mjpeg) {
             Ok(view) => {
-                let event = process(detector, camera.id, &body, &view, frame.mono_ns);
-                deliver(tracker, events, event, frame.data.len());
+                let event = if camera.pulsed {
+                    pairs.alternate(detector, camera.id, &body, &view, frame.mono_ns)
+                } else {
+                    Some(process(detector, camera.id, &body, &view, frame.mono_ns))
+                };
+                deliver_or_hold(tracker, events, event, frame.data.len());
             }
             Err(e) => {
                 let now = mono_now_ns();
@@ -805,7 +991,7 @@ mod tests {
         fn sim(formats: &[u32], content: Vec<u8>) -> Sim {
             let mut sim = Sim::new(formats);
             sim.max_size = (640, 360);
-            sim.content = Some(content);
+            sim.contents = vec![content];
             sim
         }
 
@@ -867,6 +1053,54 @@ mod tests {
                 |_, p| p.len() >= 3,
             );
             assert_planes(&planes);
+        }
+
+        #[test]
+        fn pulsed_lasers_give_one_plane_per_on_off_pair_whatever_the_phase() {
+            let rig = rig();
+            let pose = PlanePose {
+                distance_mm: 5000.0,
+                theta_x_deg: 5.0,
+                theta_y_deg: -8.0,
+            };
+            let (on, off) =
+                crate::laser::synth::render_pair(&rig, &pose, &SceneSettings::default(), 8);
+            let mut truth = Detector::new(&rig);
+            let want = truth
+                .solve_with_laser_off(&on.image.as_frame(), &off.as_frame())
+                .unwrap();
+            for first_on in [true, false] {
+                let (a, b) = if first_on {
+                    (on.image.data.clone(), off.data.clone())
+                } else {
+                    (off.data.clone(), on.image.data.clone())
+                };
+                let camera = CameraSection {
+                    pulsed: true,
+                    ..v4l2_section(None)
+                };
+                let (devices, planes) = run(
+                    camera,
+                    move || {
+                        let mut s = sim(&[raw::PIX_FMT_GREY], Vec::new());
+                        s.contents = vec![a.clone(), b.clone()];
+                        s.frames = Some(8);
+                        Ok(s)
+                    },
+                    |d, _| d.last().is_some_and(|e| e.state == device_state::STALE),
+                );
+                // 8 frames, 4 pairs; each the laser-on frame solved with the other subtracted.
+                assert_eq!(planes.len(), 4, "first frame on: {first_on}");
+                for p in &planes {
+                    let got = p.result.as_ref().unwrap();
+                    assert_eq!(
+                        got.distance_mm, want.distance_mm,
+                        "first frame on: {first_on}"
+                    );
+                }
+                let last = devices.last().unwrap();
+                assert_eq!(last.bytes, 8 * 640 * 360, "{last:?}");
+            }
         }
 
         #[test]
@@ -986,6 +1220,7 @@ mod tests {
             dir: dir.map(PathBuf::from),
             device: None,
             pixel_format: None,
+            pulsed: false,
             fps: 10.0,
             mount: Default::default(),
             loaded_rig: None,

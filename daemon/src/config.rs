@@ -73,6 +73,11 @@ pub struct CameraSection {
     /// of the device.
     #[serde(default = "default_camera_fps")]
     pub fps: f64,
+    /// `source = "v4l2"` or `"files"`: the lasers are pulsed, on in every other frame; each
+    /// laser-on frame is solved with its laser-off neighbour subtracted (bus frames say which
+    /// are laser-off with their own flag).
+    #[serde(default)]
+    pub pulsed: bool,
     /// Where the camera sits on the body.
     #[serde(default)]
     pub mount: CameraMount,
@@ -190,6 +195,14 @@ impl CameraSection {
         }
         if !(self.fps > 0.0 && self.fps <= 1000.0) {
             return Err(bad("fps", "must be > 0 and at most 1000".to_string()));
+        }
+        if self.pulsed && self.source == CameraSource::Bus {
+            return Err(bad(
+                "pulsed",
+                "not for source \"bus\": bus frames mark laser-off frames with their own flag \
+                 (frame_flags::LASER_OFF)"
+                    .to_string(),
+            ));
         }
         match self.source {
             CameraSource::Files => match (self.files.is_empty(), &self.dir) {
@@ -1027,6 +1040,14 @@ source = "bus"
         let bus_files = format!("{CAMERAS}files = [\"a.png\"]\n");
         let e = parse_in_laser_data(&bus_files).unwrap_err();
         assert!(e.message.starts_with("camera.1.files: only for"), "{e}");
+
+        let bus_pulsed = format!("{CAMERAS}pulsed = true\n");
+        let e = parse_in_laser_data(&bus_pulsed).unwrap_err();
+        assert!(
+            e.message
+                .starts_with("camera.1.pulsed: not for source \"bus\""),
+            "{e}"
+        );
 
         let bus_device = format!("{CAMERAS}device = \"/dev/video0\"\n");
         let e = parse_in_laser_data(&bus_device).unwrap_err();

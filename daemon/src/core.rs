@@ -126,6 +126,7 @@ pub(crate) async fn run(
                 id: camera.id,
                 detector: crate::laser::Detector::new(rig),
                 body: camera::BodyPose::from_mount(&camera.mount),
+                pairs: camera::PulsePairs::default(),
                 tracker,
             }),
             CameraSource::V4l2 => {

@@ -98,6 +98,14 @@ fn sees_every_image(watch: &mut Proc, id: u32) {
 /// The camera's entry on `devices` once its counters show both planes (`sentences_good`) and
 /// refusals (`ignored`): counters are reported at most once a second.
 fn camera_device(config: &Path, name: &str) -> Value {
+    let counted = |camera: &Value, key: &str| camera[key].as_u64().is_some_and(|n| n > 0);
+    camera_device_when(config, name, |c| {
+        counted(c, "sentences_good") && counted(c, "ignored")
+    })
+}
+
+/// The camera's entry on `devices` once `ready` holds for it.
+fn camera_device_when(config: &Path, name: &str, ready: impl Fn(&Value) -> bool) -> Value {
     let deadline = std::time::Instant::now() + WAIT;
     loop {
         let (code, out, err) = run_ctl(config, &["devices", "--format", "json"]);
@@ -107,8 +115,7 @@ fn camera_device(config: &Path, name: &str) -> Value {
             .map(json)
             .find(|d| d["name"] == name)
             .unwrap_or_else(|| panic!("{name} not on devices: {out}"));
-        let counted = |key: &str| camera[key].as_u64().is_some_and(|n| n > 0);
-        if counted("sentences_good") && counted("ignored") {
+        if ready(&camera) {
             return camera;
         }
         assert!(
@@ -183,6 +190,75 @@ fn a_bus_camera_reads_frames_another_process_publishes() {
         laser_data().join("rig-640x360.toml").display().to_string(),
         "{camera}"
     );
+    assert_eq!(camera["malformed"], 0, "{camera}");
+}
+
+/// A camera process that pulses its lasers flags its laser-off frames; the daemon subtracts
+/// each from the laser-on frame after it, and publishes one plane per pair.
+#[test]
+fn a_bus_cameras_laser_off_frames_are_subtracted() {
+    use umbrad::laser::synth::{render_pair, PlanePose, SceneSettings};
+    use umbrad::laser::{write_image, Detector, Rig};
+    let scratch = Scratch::new("laser-pulsed");
+    let rig = Rig::load(&laser_data().join("rig-640x360.toml")).unwrap();
+    let pose = PlanePose {
+        distance_mm: 5000.0,
+        theta_x_deg: 6.0,
+        theta_y_deg: -4.0,
+    };
+    let (on, off) = render_pair(&rig, &pose, &SceneSettings::default(), 21);
+    let (on_path, off_path) = (scratch.dir.join("on.png"), scratch.dir.join("off.png"));
+    write_image(&on_path, &on.image).unwrap();
+    write_image(&off_path, &off).unwrap();
+    let paired = Detector::new(&rig)
+        .solve_with_laser_off(&on.image.as_frame(), &off.as_frame())
+        .unwrap();
+    let alone = Detector::new(&rig).solve(&on.image.as_frame()).unwrap();
+    assert!((paired.distance_mm - alone.distance_mm).abs() > 1e-3);
+
+    let config = scratch.write(
+        "umbrad.toml",
+        &format!("{}{}", scratch.bus_toml(), camera_toml(4, "pulsed", "bus")),
+    );
+    let _daemon = start_daemon(&config);
+    let mut watch = start_ctl(&config, &["watch", "laser", "--format", "json"]);
+    let args = [
+        "--config".to_string(),
+        config.display().to_string(),
+        "--camera".to_string(),
+        "4".to_string(),
+        "--fps".to_string(),
+        "20".to_string(),
+        format!("off:{}", off_path.display()),
+        on_path.display().to_string(),
+    ];
+    let args: Vec<&str> = args.iter().map(String::as_str).collect();
+    let _publisher = Proc::spawn(&binary("umbra-frame-pub"), &args, false);
+    // The first laser-on frame may arrive before the publisher has reached the daemon with a
+    // laser-off one, and then is solved alone; from the first pair on, every plane is a pair's.
+    let is_paired = |v: &Value| {
+        v["ok"] == true
+            && v["distance_mm"]
+                .as_f64()
+                .is_some_and(|d| (d - paired.distance_mm).abs() < 1e-6)
+    };
+    watch.wait_for(WAIT, "a plane from a laser on/off pair", |l| {
+        let v = json(l);
+        v["topic"] == "laser" && v["camera_id"] == 4 && is_paired(&v)
+    });
+    for _ in 0..2 {
+        watch.mark();
+        let line = watch.wait_for(WAIT, "the next plane of camera 4", |l| {
+            let v = json(l);
+            v["topic"] == "laser" && v["camera_id"] == 4
+        });
+        assert!(is_paired(&json(&line)), "{line} vs {}", paired.distance_mm);
+    }
+    // The laser-off frames gave no plane and none was refused.
+    let camera = camera_device_when(&config, "pulsed", |c| {
+        c["sentences_good"].as_u64() > Some(0)
+    });
+    assert_eq!(camera["ignored"], 0, "{camera}");
     assert_eq!(camera["malformed"], 0, "{camera}");
 }
 

@@ -96,6 +96,8 @@ pub struct FrameInfo {
     pub stride: u32,
     /// A [`frame_format`] code.
     pub format: u32,
+    /// [`crate::frame_flags`] bits (0: an ordinary, laser-on frame).
+    pub flags: u8,
 }
 
 impl FrameInfo {
@@ -186,7 +188,7 @@ impl FramePublisher {
         let p = slot.as_mut_ptr();
         // SAFETY: `p` points to one properly aligned, writable CameraFrame in the loaned
         // sample. Every field is written below through raw field pointers (no reference to
-        // uninitialised memory is made): the scalars, the reserved bytes, `data.len()` bytes of
+        // uninitialised memory is made): the scalars and flags, the reserved bytes, `data.len()` bytes of
         // pixels (checked to fit) and zeros for the rest of `data`. After that the whole
         // payload is initialised and `assume_init` is sound.
         let sample = unsafe {
@@ -197,7 +199,8 @@ impl FramePublisher {
             addr_of_mut!((*p).stride).write(info.stride);
             addr_of_mut!((*p).byte_len).write(data.len() as u32);
             addr_of_mut!((*p).format).write(info.format);
-            addr_of_mut!((*p).reserved).write([0; 8]);
+            addr_of_mut!((*p).flags).write(info.flags);
+            addr_of_mut!((*p).reserved).write([0; 7]);
             let pixels = addr_of_mut!((*p).data).cast::<u8>();
             core::ptr::copy_nonoverlapping(data.as_ptr(), pixels, data.len());
             core::ptr::write_bytes(pixels.add(data.len()), 0, MAX_FRAME_BYTES - data.len());
@@ -225,6 +228,7 @@ mod tests {
             height,
             stride,
             format,
+            flags: 0,
         }
     }
 
@@ -264,6 +268,7 @@ mod tests {
         let frame = FrameInfo {
             camera_id: 7,
             mono_ns: 42,
+            flags: crate::frame_flags::LASER_OFF,
             ..info(6, 3, 6, frame_format::GRAY8)
         };
         assert_eq!(publisher.publish(&frame, &pixels), Ok(1));
@@ -275,6 +280,10 @@ mod tests {
         let got: &CameraFrame = sample.payload();
         assert_eq!((got.camera_id, got.width, got.height), (7, 6, 3));
         assert_eq!((got.stride, got.format), (6, frame_format::GRAY8));
+        assert_eq!(
+            (got.flags, got.reserved),
+            (crate::frame_flags::LASER_OFF, [0; 7])
+        );
         assert_eq!((got.header.seq, got.header.mono_ns), (1, 42));
         assert_eq!(got.bytes(), &pixels[..]);
         assert!(got.data[pixels.len()..].iter().all(|&b| b == 0));

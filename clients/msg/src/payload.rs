@@ -639,6 +639,13 @@ impl PlaneObservation {
     }
 }
 
+/// Flags of a [`CameraFrame`] ([`CameraFrame::flags`]).
+pub mod frame_flags {
+    /// The frame was taken with the lasers off (their pulses alternate with the frames): the
+    /// daemon subtracts it from the next laser-on frame of the camera instead of solving it.
+    pub const LASER_OFF: u8 = 1;
+}
+
 /// Pixel formats of a [`CameraFrame`] ([`CameraFrame::format`]).
 pub mod frame_format {
     /// 8-bit grey, one byte per pixel.
@@ -694,8 +701,10 @@ pub struct CameraFrame {
     pub byte_len: u32,
     /// A [`frame_format`] code.
     pub format: u32,
+    /// [`frame_flags`] bits.
+    pub flags: u8,
     /// Reserved, zero.
-    pub reserved: [u8; 8],
+    pub reserved: [u8; 7],
     /// The pixels, row after row; bytes past `byte_len` are zero.
     pub data: [u8; MAX_FRAME_BYTES],
 }
@@ -998,7 +1007,8 @@ mod tests {
         assert_eq!(offset_of!(CameraFrame, stride), 44);
         assert_eq!(offset_of!(CameraFrame, byte_len), 48);
         assert_eq!(offset_of!(CameraFrame, format), 52);
-        assert_eq!(offset_of!(CameraFrame, reserved), 56);
+        assert_eq!(offset_of!(CameraFrame, flags), 56);
+        assert_eq!(offset_of!(CameraFrame, reserved), 57);
         assert_eq!(offset_of!(CameraFrame, data), 64);
         assert_eq!(size_of::<CameraFrame>(), 64 + 1280 * 720 * 2);
         assert_eq!(frame_format::name(frame_format::YUYV), "yuyv");

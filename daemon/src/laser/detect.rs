@@ -208,6 +208,30 @@ impl Detector {
         self.solve_pair(on, Some(off))
     }
 
+    /// Of two frames of a camera whose lasers are pulsed, whether `a` is the one with the
+    /// lasers on: the spots make the larger difference between them somewhere on the beams'
+    /// search bands. `None` when the frames differ in size.
+    pub fn laser_on_in_first(&self, a: &Frame<'_>, b: &Frame<'_>) -> Option<bool> {
+        let (w, h) = (self.rig.camera.width, self.rig.camera.height);
+        if (a.width, a.height, b.width, b.height) != (w, h, w, h)
+            || !a.is_consistent()
+            || !b.is_consistent()
+        {
+            return None;
+        }
+        let channel = self.rig.detect.channel;
+        let (va, vb) = (a.channel(channel), b.channel(channel));
+        let (mut up, mut down) = (i32::MIN, i32::MIN);
+        for line in &self.lines {
+            for &(x, y) in &line.band {
+                let d = va.get(x as u32, y as u32) as i32 - vb.get(x as u32, y as u32) as i32;
+                up = up.max(d);
+                down = down.max(-d);
+            }
+        }
+        Some(up >= down)
+    }
+
     fn solve_pair(
         &mut self,
         frame: &Frame<'_>,

@@ -23,6 +23,6 @@ pub mod synth;
 pub use camera::Camera;
 pub use detect::Detector;
 pub use frame::{Frame, FrameError, Image, PixelFormat};
-pub use image_file::{read_image, solve_image_file, ImageError, ImageReport};
+pub use image_file::{read_image, solve_image_file, write_image, ImageError, ImageReport};
 pub use rig::{BeamSpec, Channel, DetectSettings, Refine, Rig, RigError, SolveSettings};
 pub use solve::{solve, PlaneSolution, Refusal, RefusalReason, Spot, SpotObservation};

@@ -45,8 +45,8 @@ pub(crate) struct Sim {
     pub(crate) gone_after: Option<u32>,
     /// Only this many frames are ever filled (the camera then stops delivering).
     pub(crate) frames: Option<u32>,
-    /// Every frame's bytes, when set (else a pattern of its sequence number).
-    pub(crate) content: Option<Vec<u8>>,
+    /// The frames' bytes, in turn by sequence number (empty: a pattern of the number).
+    pub(crate) contents: Vec<Vec<u8>>,
 
     pub(crate) format: raw::PixFormat,
     pub(crate) parm: raw::Fract,
@@ -75,7 +75,7 @@ impl Sim {
             damaged: None,
             gone_after: None,
             frames: None,
-            content: None,
+            contents: Vec::new(),
             format: raw::PixFormat::default(),
             parm: raw::Fract {
                 numerator: 1,
@@ -98,7 +98,8 @@ impl Sim {
     /// Writes frame `seq` into buffer `index`: byte (x, y) of row y is (x + y + seq) mod 251.
     fn fill(&mut self, index: u32, seq: u32) -> u32 {
         let (ptr, len) = self.memory[index as usize];
-        if let Some(content) = &self.content {
+        if !self.contents.is_empty() {
+            let content = &self.contents[seq as usize % self.contents.len()];
             let used = content.len().min(len);
             // SAFETY: `used <= len`, inside the allocation, which the capture does not read
             // while the driver owns the buffer.
