@@ -1104,6 +1104,32 @@ mod tests {
         }
 
         #[test]
+        fn a_pair_without_a_laser_off_frame_is_refused_not_solved_wrong() {
+            // The pulses stopped: both frames of every pair have the lasers on, and their
+            // difference holds no spots.
+            let rig = rig();
+            let on = scene(&rig).data;
+            let camera = CameraSection {
+                pulsed: true,
+                ..v4l2_section(None)
+            };
+            let (_, planes) = run(
+                camera,
+                move || {
+                    let mut s = sim(&[raw::PIX_FMT_GREY], on.clone());
+                    s.frames = Some(4);
+                    Ok(s)
+                },
+                |_, p| p.len() >= 2,
+            );
+            assert_eq!(planes.len(), 2);
+            for p in &planes {
+                let refusal = p.result.as_ref().unwrap_err();
+                assert_eq!(refusal.reason, RefusalReason::TooFewSpots);
+            }
+        }
+
+        #[test]
         fn a_camera_that_is_missing_or_unplugged_is_reopened() {
             let rig = rig();
             let gray = scene(&rig).data;
