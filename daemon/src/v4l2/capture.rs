@@ -494,9 +494,22 @@ fn set_frame_rate<D: Driver>(driver: &mut D, fps: f64) -> Result<Option<f64>, Ca
         numerator: 1000,
         denominator,
     };
-    driver
-        .ioctl(Request::SetParm(&mut parm))
-        .map_err(io_err("VIDIOC_S_PARM"))?;
+    match driver.ioctl(Request::SetParm(&mut parm)) {
+        Ok(()) => {}
+        // A driver that claims the capability and then refuses the interval keeps its own rate;
+        // the frames are no worse for it.
+        Err(e)
+            if e.raw_os_error() == Some(libc::EINVAL) || e.raw_os_error() == Some(libc::ENOTTY) =>
+        {
+            return Ok(None)
+        }
+        Err(source) => {
+            return Err(CaptureError::Io {
+                what: "VIDIOC_S_PARM",
+                source,
+            })
+        }
+    }
     // SAFETY: as above; the driver wrote back the interval it set.
     let set = unsafe { parm.parm.capture.timeperframe };
     Ok((set.numerator > 0 && set.denominator > 0)

@@ -32,6 +32,8 @@ pub(crate) struct Sim {
     pub(crate) max_size: (u32, u32),
     /// Formats with a smaller largest frame than `max_size`.
     pub(crate) format_max: Vec<(u32, (u32, u32))>,
+    /// S_PARM fails with EINVAL although G_PARM claims TIMEPERFRAME.
+    pub(crate) refuse_parm: bool,
     /// Bytes of padding at the end of every row.
     pub(crate) row_padding: u32,
     pub(crate) time_per_frame: bool,
@@ -67,6 +69,7 @@ impl Sim {
             formats: formats.to_vec(),
             max_size: (W, H),
             format_max: Vec::new(),
+            refuse_parm: false,
             row_padding: 0,
             time_per_frame: true,
             max_buffers: 8,
@@ -195,7 +198,7 @@ impl Driver for Sim {
                 c.timeperframe = self.parm;
             }
             Request::SetParm(p) => {
-                if !self.time_per_frame {
+                if !self.time_per_frame || self.refuse_parm {
                     return Err(err(libc::EINVAL));
                 }
                 // SAFETY: as above.

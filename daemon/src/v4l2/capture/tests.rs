@@ -73,6 +73,13 @@ fn negotiation_reports_what_the_driver_set() {
     sim.time_per_frame = false;
     let c = Capture::start(sim, &settings(FormatChoice::Auto)).unwrap();
     assert_eq!(c.negotiated().fps, None);
+
+    // Claims the capability, then refuses the interval: it runs at its own rate.
+    let mut sim = Sim::new(&[raw::PIX_FMT_GREY]);
+    sim.refuse_parm = true;
+    let mut c = Capture::start(sim, &settings(FormatChoice::Auto)).unwrap();
+    assert_eq!(c.negotiated().fps, None);
+    assert!(c.next(Duration::ZERO).unwrap().is_some());
 }
 
 #[test]
