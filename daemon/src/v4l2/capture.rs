@@ -280,7 +280,8 @@ impl<D: Driver> Capture<D> {
             driver
                 .ioctl(Request::SetFormat(&mut format))
                 .map_err(io_err("VIDIOC_S_FMT"))?;
-            // SAFETY: as above; the driver filled `pix` for the capture type.
+            // SAFETY: `pix` is the union member of the capture type set above, and the driver
+            // filled it (a plain-integer struct: every bit pattern is a value).
             let pix = unsafe { format.fmt.pix };
             if pix.pixelformat == fourcc
                 && pix.width == settings.width
