@@ -1,7 +1,8 @@
 //! Accuracy of the laser-visual plane solution on rendered scenes (synth: spots through the lens
 //! model, read + shot noise, smooth + fine background texture, clutter blobs), per distance bin
-//! 1–7 m with θx, θy uniform in ±30°, for the 5- and 3-beam example rigs, and with laser-off
-//! frames for the 5-beam rig. Prints, per bin: distance error RMS/max (mm, %), attitude error
+//! 1–7 m with θx, θy uniform in ±30°, for the 5- and 3-beam example rigs, with laser-off
+//! frames for the 5-beam rig, and for the 5-beam rig solved with a miscalibrated copy of itself
+//! (what calibration error costs). Prints, per bin: distance error RMS/max (mm, %), attitude error
 //! RMS/max, the measured spread against the reported σ, the detector's measured centroid noise
 //! σ_u along the line, and the physical limit σ_z ≈ z²σ_u/(f·b) for one spot and for all spots
 //! together (1/σ² = Σ 1/σ_zi²), using that measured σ_u.
@@ -48,9 +49,10 @@ fn std(v: &[f64]) -> f64 {
     (v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1.0).max(1.0)).sqrt()
 }
 
-fn run(rig: &Rig, laser_off: bool, poses: usize, seed: u64) -> Vec<(f64, Bin)> {
+/// Renders with `rig` (the truth) and solves with `calibrated` (the rig as calibrated).
+fn run(rig: &Rig, calibrated: &Rig, laser_off: bool, poses: usize, seed: u64) -> Vec<(f64, Bin)> {
     let settings = SceneSettings::default();
-    let mut detector = Detector::new(rig);
+    let mut detector = Detector::new(calibrated);
     let mut rng = Rng::new(seed);
     (1..=7)
         .map(|m| {
@@ -207,6 +209,38 @@ fn print(title: &str, rig: &Rig, bins: &[(f64, Bin)], goals: bool) -> Vec<String
     misses
 }
 
+/// `text` (a rig file) with every `[[laser]]` direction's x and y moved by `dir_sigma` and
+/// every origin coordinate by `origin_sigma_mm` (Gaussian, 1σ).
+fn perturb_beams(text: &str, rng: &mut Rng, dir_sigma: f64, origin_sigma_mm: f64) -> String {
+    let mut out = String::new();
+    for line in text.lines() {
+        let key = ["direction", "origin_mm"]
+            .into_iter()
+            .find(|k| line.starts_with(&format!("{k} = [")));
+        let Some(key) = key else {
+            out.push_str(line);
+            out.push('\n');
+            continue;
+        };
+        let inside = &line[line.find('[').unwrap() + 1..line.find(']').unwrap()];
+        let mut v: Vec<f64> = inside
+            .split(',')
+            .map(|x| x.trim().parse().unwrap())
+            .collect();
+        let n = if key == "direction" { 2 } else { 3 };
+        let sigma = if key == "direction" {
+            dir_sigma
+        } else {
+            origin_sigma_mm
+        };
+        for x in v.iter_mut().take(n) {
+            *x += sigma * rng.gaussian();
+        }
+        out.push_str(&format!("{key} = [{}, {}, {}]\n", v[0], v[1], v[2]));
+    }
+    out
+}
+
 fn main() {
     let poses = std::env::var("LASER_BENCH_POSES")
         .ok()
@@ -223,6 +257,14 @@ fn main() {
     };
     let rig5 = with_gain(load("example-5beam.toml"));
     let rig3 = with_gain(load("example-3beam.toml"));
+    // A calibration error: each beam's direction off by 0.1 mrad and its origin by 0.1 mm
+    // (1σ per axis), the solver not knowing it.
+    let miscalibrated = {
+        let text = std::fs::read_to_string(dir.join("example-5beam.toml")).unwrap();
+        let mut rng = Rng::new(77);
+        let perturbed = perturb_beams(&text, &mut rng, 1e-4, 0.1);
+        with_gain(Rig::parse(&perturbed, "miscalibrated").unwrap_or_else(|e| panic!("{e}")))
+    };
     println!("laser accuracy: {poses} poses per bin, distance ±2% around the bin, θx, θy uniform in ±30°");
     println!(
         "scene: spot flux {} counts·px at 1 m (1/z², cos incidence), beam σ {} mm + {} mrad, blur {} px; \
@@ -240,21 +282,28 @@ fn main() {
     misses.extend(print(
         "5-beam rig (example-5beam.toml)",
         &rig5,
-        &run(&rig5, false, poses, 1),
+        &run(&rig5, &rig5, false, poses, 1),
         true,
     ));
     misses.extend(print(
         "3-beam rig (example-3beam.toml), no goals",
         &rig3,
-        &run(&rig3, false, poses, 2),
+        &run(&rig3, &rig3, false, poses, 2),
         false,
     ));
     misses.extend(print(
         "5-beam rig, laser-off frame subtracted",
         &rig5,
-        &run(&rig5, true, poses, 3),
+        &run(&rig5, &rig5, true, poses, 3),
         true,
     ));
+    // Not a goal: what calibration error costs, beside the first table.
+    print(
+        "5-beam rig solved with beams miscalibrated by 0.1 mrad / 0.1 mm (1σ), no goals",
+        &rig5,
+        &run(&rig5, &miscalibrated, false, poses, 1),
+        false,
+    );
     println!("\ngoals (5-beam): distance max ≤ 0.5% at 1-4 m, ≤ 1% at 5-7 m; attitude RMS ≤ 0.3° at 1 m, ≤ 1° at 2 m; RMS ≤ 1.5× limit");
     if misses.is_empty() {
         println!("all goals met");
