@@ -898,20 +898,25 @@ mount = { x_m = 0.3, y_m = -0.1, yaw_deg = -45, beam_width_deg = 30 }
         }
     }
 
-    #[test]
-    fn reference_sonar_example_is_valid_and_spells_out_the_defaults() {
-        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../config");
-        let text = std::fs::read_to_string(dir.join("umbrad.toml")).unwrap();
-        let start = text.find("# [sonar]\n").expect("commented [sonar] example");
-        let end = text.find("\n[debug]").unwrap();
-        let example: String = text[start..end]
+    /// A commented-out example block of the reference config, uncommented.
+    fn uncommented(block: &str) -> String {
+        block
             .lines()
             .map(|l| {
                 l.strip_prefix("# ")
                     .unwrap_or(if l == "#" { "" } else { l })
             })
             .collect::<Vec<_>>()
-            .join("\n");
+            .join("\n")
+    }
+
+    #[test]
+    fn reference_sonar_example_is_valid_and_spells_out_the_defaults() {
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../config");
+        let text = std::fs::read_to_string(dir.join("umbrad.toml")).unwrap();
+        let start = text.find("# [sonar]\n").expect("commented [sonar] example");
+        let end = text.find("\n[debug]").unwrap();
+        let example = uncommented(&text[start..end]);
         let sonar = parse(&example).unwrap().sonar.expect("[sonar]");
         assert_eq!(sonar.obstacle, crate::sonar::ObstacleConfig::default());
         assert_eq!(sonar.cycle_ms, 250);
@@ -1131,14 +1136,7 @@ source = "bus"
             .find("# [[camera]]\n")
             .expect("commented [[camera]] example");
         let end = start + text[start..].find("\n# [sonar]:").unwrap();
-        let example: String = text[start..end]
-            .lines()
-            .map(|l| {
-                l.strip_prefix("# ")
-                    .unwrap_or(if l == "#" { "" } else { l })
-            })
-            .collect::<Vec<_>>()
-            .join("\n");
+        let example = uncommented(&text[start..end]);
         let c = Config::parse(&example, Path::new("umbrad.toml"), &dir).unwrap();
         assert_eq!(c.camera.len(), 3);
         assert_eq!(c.camera[0].fps, default_camera_fps());
