@@ -68,6 +68,15 @@ impl TargetScratch {
     }
 }
 
+/// The first directory above `path` that other users cannot search (no `o+x`), if any.
+fn closed_ancestor(path: &Path) -> Option<PathBuf> {
+    let path = path.canonicalize().ok()?;
+    path.ancestors()
+        .skip(1)
+        .find(|dir| std::fs::metadata(dir).is_ok_and(|m| m.permissions().mode() & 0o001 == 0))
+        .map(Path::to_path_buf)
+}
+
 /// A directory under /run, removed when dropped.
 struct RunDir(PathBuf);
 
@@ -762,30 +771,46 @@ fn the_bus_crosses_the_sandbox_namespaces() {
             return;
         }
     }
-    let scratch = TargetScratch::new("sandbox");
-    std::fs::set_permissions(&scratch.0, std::fs::Permissions::from_mode(0o755))
-        .expect("chmod scratch dir");
+    // The unprivileged uid runs the binaries where they were built: every directory above them
+    // must let others through (a checkout under a 0700 directory does not).
+    for bin in [&umbrad, &umbractl] {
+        if let Some(dir) = closed_ancestor(bin) {
+            println!(
+                "note: {} is not searchable by other users, so the sandbox's uid cannot run {}; \
+                 skipping",
+                dir.display(),
+                bin.display()
+            );
+            return;
+        }
+    }
     // An unprivileged uid of its own: the bus's 0600 files belong to it.
     let uid = 64_000 + std::process::id() % 1000;
-    // The bus root goes where the unit's RuntimeDirectory= puts it, under /run: short enough
-    // for event socket paths wherever the checkout lies.
+    // Everything the daemon reads or writes goes where the unit's RuntimeDirectory= puts the
+    // bus, under /run: short enough for event socket paths, and readable by that uid wherever
+    // the checkout lies. The config and the replay log are copied there.
     let run_dir = RunDir::new(&format!("umbra-test-sbx{}", std::process::id()));
     let run = run_dir.0.clone();
-    std::os::unix::fs::chown(&run, Some(uid), Some(uid)).expect("chown run dir");
     let domain = format!("sbx{}", std::process::id());
     let root = run.join("iceoryx2");
-    let replay = workspace.join("config/replay/ublox-neo-m9n-nmea.log");
-    let config = scratch.0.join("umbrad.toml");
+    let replay = run.join("replay.log");
+    std::fs::copy(
+        workspace.join("config/replay/ublox-neo-m9n-nmea.log"),
+        &replay,
+    )
+    .expect("copy the replay log");
+    let config = run.join("umbrad.toml");
     std::fs::write(
         &config,
         format!(
             "[bus]\ndomain = \"{domain}\"\nroot = \"{}\"\nrefresh_ms = 10\n\n\
              [gps]\nreplay = \"{}\"\nreplay_speed = 10.0\n",
             root.display(),
-            replay.canonicalize().expect("replay log").display()
+            replay.display()
         ),
     )
     .expect("write config");
+    std::os::unix::fs::chown(&run, Some(uid), Some(uid)).expect("chown run dir");
 
     let as_user = format!("setpriv --reuid={uid} --regid={uid} --clear-groups --no-new-privs");
     let script = format!(
