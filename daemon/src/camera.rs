@@ -24,13 +24,13 @@
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
-use tokio::sync::{mpsc, watch};
+use tokio::sync::watch;
 use umbra_msg::{device_state, frame_flags, frame_format, mono_now_ns, BusConfig, CameraFrame};
 
 use nalgebra::{Matrix3, Rotation3, Vector3};
 
 use crate::config::{CameraMount, CameraSection, PixelFormatChoice};
-use crate::device::{Backoff, DeviceTracker};
+use crate::device::{Backoff, DeviceTracker, Inbox};
 use crate::laser::{
     read_image, Detector, Frame, Image, PixelFormat, PlaneSolution, Refusal, RefusalReason, Rig,
 };
@@ -38,7 +38,6 @@ use crate::v4l2::capture::{Capture, CaptureError, FormatChoice, Negotiated, Sett
 use crate::v4l2::device::{Device, Driver};
 use crate::v4l2::mjpeg::MjpegDecoder;
 use crate::v4l2::raw;
-use crate::CoreEvent;
 
 /// Where a camera sits on the body: the rigid transform from camera coordinates (x right, y
 /// down, z forward) to body coordinates (x forward, y left, z up), from its `mount`.
@@ -274,7 +273,7 @@ impl PulsePairs {
 /// Counts a processed frame on its device and sends it to the core.
 fn deliver(
     tracker: &mut DeviceTracker,
-    events: &mpsc::UnboundedSender<CoreEvent>,
+    planes: &Inbox<PlaneEvent>,
     event: PlaneEvent,
     bytes: usize,
 ) {
@@ -290,7 +289,7 @@ fn deliver(
     tracker.set_state(device_state::RECEIVING, now);
     tracker.report_if_due(now);
     // The core only goes away at shutdown.
-    let _ = events.send(CoreEvent::Plane(Box::new(event)));
+    planes.send(event);
 }
 
 /// The device path shown for a camera: its image directory (files), or its rig (bus).
@@ -326,7 +325,7 @@ pub(crate) async fn run_files(
     camera: CameraSection,
     rig: Rig,
     mut tracker: DeviceTracker,
-    events: mpsc::UnboundedSender<CoreEvent>,
+    planes: Inbox<PlaneEvent>,
     mut stop: watch::Receiver<bool>,
 ) {
     let mut images: Vec<Image> = Vec::new();
@@ -376,7 +375,7 @@ pub(crate) async fn run_files(
         } else {
             Some(process(&mut detector, camera.id, &body, &frame, now))
         };
-        deliver_or_hold(&mut tracker, &events, event, image.data.len());
+        deliver_or_hold(&mut tracker, &planes, event, image.data.len());
     }
 }
 
@@ -384,12 +383,12 @@ pub(crate) async fn run_files(
 /// its bytes.
 fn deliver_or_hold(
     tracker: &mut DeviceTracker,
-    events: &mpsc::UnboundedSender<CoreEvent>,
+    planes: &Inbox<PlaneEvent>,
     event: Option<PlaneEvent>,
     bytes: usize,
 ) {
     match event {
-        Some(event) => deliver(tracker, events, event, bytes),
+        Some(event) => deliver(tracker, planes, event, bytes),
         None => {
             let now = mono_now_ns();
             let counters = tracker.counters();
@@ -422,12 +421,12 @@ const STOP_POLL: Duration = Duration::from_millis(100);
 pub(crate) fn spawn_bus(
     bus: BusConfig,
     cameras: Vec<BusCamera>,
-    events: mpsc::UnboundedSender<CoreEvent>,
+    planes: Inbox<PlaneEvent>,
     stop: watch::Receiver<bool>,
 ) -> std::io::Result<std::thread::JoinHandle<()>> {
     std::thread::Builder::new()
         .name("umbrad-frames".to_string())
-        .spawn(move || run_bus(&bus, cameras, &events, &stop))
+        .spawn(move || run_bus(&bus, cameras, &planes, &stop))
 }
 
 fn stopped(stop: &watch::Receiver<bool>) -> bool {
@@ -437,7 +436,7 @@ fn stopped(stop: &watch::Receiver<bool>) -> bool {
 fn run_bus(
     bus: &BusConfig,
     mut cameras: Vec<BusCamera>,
-    events: &mpsc::UnboundedSender<CoreEvent>,
+    planes: &Inbox<PlaneEvent>,
     stop: &watch::Receiver<bool>,
 ) {
     let fail_all = |cameras: &mut Vec<BusCamera>, error: &str| {
@@ -486,7 +485,7 @@ fn run_bus(
                 Ok(Some(sample)) => {
                     let frame: &CameraFrame = sample.payload();
                     match cameras.iter_mut().find(|c| c.id == frame.camera_id) {
-                        Some(camera) => handle_frame(camera, frame, events),
+                        Some(camera) => handle_frame(camera, frame, planes),
                         None => {
                             unknown_cameras += 1;
                             if unknown_cameras.is_power_of_two() {
@@ -514,11 +513,7 @@ fn run_bus(
 }
 
 /// Checks a frame from the bus and, when it is one, processes it in place.
-fn handle_frame(
-    camera: &mut BusCamera,
-    frame: &CameraFrame,
-    events: &mpsc::UnboundedSender<CoreEvent>,
-) {
+fn handle_frame(camera: &mut BusCamera, frame: &CameraFrame, planes: &Inbox<PlaneEvent>) {
     let arrived = mono_now_ns();
     match frame_view(frame) {
         Ok(view) => {
@@ -536,7 +531,7 @@ fn handle_frame(
                 laser_off,
                 taken,
             );
-            deliver_or_hold(&mut camera.tracker, events, event, view.data.len());
+            deliver_or_hold(&mut camera.tracker, planes, event, view.data.len());
         }
         Err(error) => {
             camera.tracker.counters().malformed += 1;
@@ -584,14 +579,14 @@ const V4L2_BACKOFF: (Duration, Duration) = (Duration::from_millis(250), Duration
 /// Starts the thread of one V4L2 camera; it ends when `stop` turns true or its sender goes.
 pub(crate) fn spawn_v4l2(
     camera: V4l2Camera,
-    events: mpsc::UnboundedSender<CoreEvent>,
+    planes: Inbox<PlaneEvent>,
     stop: watch::Receiver<bool>,
 ) -> std::io::Result<std::thread::JoinHandle<()>> {
     std::thread::Builder::new()
         .name(format!("umbrad-cam{}", camera.camera.id))
         .spawn(move || {
             let path = camera.camera.device.clone().unwrap_or_default();
-            run_v4l2(camera, || Device::open(&path), &events, &stop);
+            run_v4l2(camera, || Device::open(&path), &planes, &stop);
         })
 }
 
@@ -634,7 +629,7 @@ fn v4l2_failed_state(e: &CaptureError, device: &Path) -> u8 {
 fn run_v4l2<D: Driver>(
     camera: V4l2Camera,
     mut open: impl FnMut() -> std::io::Result<D>,
-    events: &mpsc::UnboundedSender<CoreEvent>,
+    planes: &Inbox<PlaneEvent>,
     stop: &watch::Receiver<bool>,
 ) {
     let V4l2Camera {
@@ -682,7 +677,7 @@ fn run_v4l2<D: Driver>(
                     &mut detector,
                     &mut mjpeg,
                     &mut tracker,
-                    events,
+                    planes,
                     stop,
                     stale_after,
                     &mut backoff,
@@ -716,7 +711,7 @@ fn stream<D: Driver>(
     detector: &mut Detector,
     mjpeg: &mut MjpegDecoder,
     tracker: &mut DeviceTracker,
-    events: &mpsc::UnboundedSender<CoreEvent>,
+    planes: &Inbox<PlaneEvent>,
     stop: &watch::Receiver<bool>,
     stale_after: Duration,
     backoff: &mut Backoff,
@@ -765,7 +760,7 @@ fn stream<D: Driver>(
                 } else {
                     Some(process(detector, camera.id, &body, &view, frame.mono_ns))
                 };
-                deliver_or_hold(tracker, events, event, frame.data.len());
+                deliver_or_hold(tracker, planes, event, frame.data.len());
             }
             Err(e) => {
                 let now = mono_now_ns();
@@ -950,15 +945,28 @@ mod tests {
             open: impl FnMut() -> std::io::Result<D> + Send + 'static,
             until: impl Fn(&[DeviceEntry], &[PlaneEvent]) -> bool,
         ) -> (Vec<DeviceEntry>, Vec<PlaneEvent>) {
+            enum Seen {
+                Device(DeviceEntry),
+                Plane(PlaneEvent),
+            }
             let rig = rig();
-            let (tx, mut rx) = mpsc::unbounded_channel();
+            let (tx, mut rx) = tokio::sync::mpsc::unbounded_channel();
+            let reports = {
+                let tx = tx.clone();
+                Inbox::new(move |r: crate::device::DeviceReport| {
+                    let _ = tx.send(Seen::Device(r.entry));
+                })
+            };
+            let planes_inbox = Inbox::new(move |p| {
+                let _ = tx.send(Seen::Plane(p));
+            });
             let (stop_tx, stop_rx) = watch::channel(false);
             let tracker = DeviceTracker::new(
                 0,
                 "cam",
                 device_kind::CAMERA,
                 Path::new("/dev/video9"),
-                tx.clone(),
+                reports,
             );
             let thread = std::thread::spawn(move || {
                 let camera = V4l2Camera {
@@ -966,22 +974,21 @@ mod tests {
                     rig,
                     tracker,
                 };
-                run_v4l2(camera, open, &tx, &stop_rx);
+                run_v4l2(camera, open, &planes_inbox, &stop_rx);
             });
             let (mut devices, mut planes) = (Vec::new(), Vec::new());
             let deadline = Instant::now() + Duration::from_secs(10);
             while !until(&devices, &planes) && Instant::now() < deadline {
                 match rx.try_recv() {
-                    Ok(CoreEvent::Device { entry, .. }) => devices.push(entry),
-                    Ok(CoreEvent::Plane(p)) => planes.push(*p),
-                    Ok(_) => {}
+                    Ok(Seen::Device(entry)) => devices.push(entry),
+                    Ok(Seen::Plane(p)) => planes.push(p),
                     Err(_) => std::thread::sleep(Duration::from_millis(5)),
                 }
             }
             stop_tx.send(true).unwrap();
             thread.join().unwrap();
             while let Ok(event) = rx.try_recv() {
-                if let CoreEvent::Device { entry, .. } = event {
+                if let Seen::Device(entry) = event {
                     devices.push(entry);
                 }
             }

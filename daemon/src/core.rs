@@ -17,7 +17,7 @@ use umbra_msg::{
 use crate::bus::Bus;
 use crate::camera::PlaneEvent;
 use crate::config::{CameraSource, GpsSource};
-use crate::device::DeviceTracker;
+use crate::device::{DeviceReport, DeviceTracker, Inbox};
 use crate::gps::epoch::Fix;
 use crate::gps::gate::{Gate, Verdict};
 use crate::service::ServiceManager;
@@ -51,6 +51,18 @@ pub(crate) async fn run(
     );
 
     let (events_tx, mut events) = mpsc::unbounded_channel();
+    let reports = {
+        let tx = events_tx.clone();
+        Inbox::new(move |r| {
+            let _ = tx.send(CoreEvent::Device(r));
+        })
+    };
+    let planes = {
+        let tx = events_tx.clone();
+        Inbox::new(move |p| {
+            let _ = tx.send(CoreEvent::Plane(Box::new(p)));
+        })
+    };
     let (stop_tx, stop_rx) = watch::channel(false);
     let mut tasks = JoinSet::new();
     let mut devices: Vec<DeviceEntry> = Vec::new();
@@ -61,7 +73,7 @@ pub(crate) async fn run(
             GpsSource::Replay(file) => (device_kind::GPS_REPLAY, file),
             GpsSource::Serial(dev) => (device_kind::GPS, dev),
         };
-        let tracker = DeviceTracker::new(devices.len(), &gps.name, kind, &path, events_tx.clone());
+        let tracker = DeviceTracker::new(devices.len(), &gps.name, kind, &path, reports.clone());
         devices.push(*tracker.entry());
         gps_gate = Some(Gate::new(gps.gate.clone()));
         tasks.spawn(gps::task::run(
@@ -76,7 +88,7 @@ pub(crate) async fn run(
         sonar_configured = sonar.sensors.len();
         let mut trackers = Vec::new();
         let mut add = |name: &str, kind: u8, path: &std::path::Path| {
-            let tracker = DeviceTracker::new(devices.len(), name, kind, path, events_tx.clone());
+            let tracker = DeviceTracker::new(devices.len(), name, kind, path, reports.clone());
             devices.push(*tracker.entry());
             trackers.push(tracker);
         };
@@ -109,7 +121,7 @@ pub(crate) async fn run(
             &camera.name,
             device_kind::CAMERA,
             &path,
-            events_tx.clone(),
+            reports.clone(),
         );
         devices.push(*tracker.entry());
         match camera.source {
@@ -118,7 +130,7 @@ pub(crate) async fn run(
                     camera.clone(),
                     rig.clone(),
                     tracker,
-                    events_tx.clone(),
+                    planes.clone(),
                     stop_rx.clone(),
                 ));
             }
@@ -135,7 +147,7 @@ pub(crate) async fn run(
                     rig: rig.clone(),
                     tracker,
                 };
-                match camera::spawn_v4l2(v4l2, events_tx.clone(), stop_rx.clone()) {
+                match camera::spawn_v4l2(v4l2, planes.clone(), stop_rx.clone()) {
                     Ok(thread) => join_at_stop(&mut tasks, &stop_rx, thread, "camera"),
                     Err(e) => {
                         tracing::error!(camera = %camera.name, error = %e, "cannot start the camera thread")
@@ -148,14 +160,14 @@ pub(crate) async fn run(
         match camera::spawn_bus(
             config.bus.bus_config(),
             bus_cameras,
-            events_tx.clone(),
+            planes.clone(),
             stop_rx.clone(),
         ) {
             Ok(thread) => join_at_stop(&mut tasks, &stop_rx, thread, "frames"),
             Err(e) => tracing::error!(error = %e, "cannot start the frames thread"),
         }
     }
-    drop(events_tx);
+    drop((events_tx, reports, planes));
 
     let mut service = ServiceManager::from_env();
     let mut core = Core {
@@ -186,7 +198,7 @@ pub(crate) async fn run(
             _ = &mut shutdown => return finish(core.bus, &mut service, stop_tx, tasks).await,
             event = events.recv() => match event {
                 Some(event) => {
-                    if let CoreEvent::Device { index, .. } = &event {
+                    if let CoreEvent::Device(DeviceReport { index, .. }) = &event {
                         if let Some(u) = untried.get_mut(*index) {
                             *u = false;
                         }
@@ -353,7 +365,7 @@ impl Core<'_> {
                     laser.publish(wire);
                 }
             }
-            CoreEvent::Device { index, entry } => {
+            CoreEvent::Device(DeviceReport { index, entry }) => {
                 if let Some(slot) = self.devices.get_mut(index) {
                     *slot = entry;
                     self.publish_devices(entry.last_rx_mono_ns.max(entry.state_since_mono_ns));

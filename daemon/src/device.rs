@@ -1,31 +1,184 @@
 //! Serial devices: opening a port exclusively, telling when its path has gone or now names
 //! another tty, reconnect backoff, and the device's status as the `devices` topic shows it.
 //!
-//! A device task owns one [`DeviceTracker`] and reports through it; the core republishes the
-//! reports. Nothing here decodes bytes.
+//! A device task owns one [`DeviceTracker`] and reports through it ([`DeviceReport`]s into an
+//! [`Inbox`]); the core republishes the reports. Each domain makes its trackers from the
+//! [`DeviceRegistry`], which hands out the places in the `devices` topic. Nothing here decodes
+//! bytes.
 
 use std::io;
 use std::os::unix::fs::MetadataExt;
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 use std::time::Duration;
 
+use serde::{Deserialize, Serialize};
 use tokio::io::{AsyncReadExt, AsyncWriteExt};
-use tokio::sync::mpsc;
 use tokio::time::{sleep_until, Instant};
 use tokio_serial::{DataBits, FlowControl, Parity, SerialPortBuilderExt, SerialStream, StopBits};
-use umbra_msg::{device_state, mono_now_ns, set_fixed_str, DeviceEntry};
-
-use crate::CoreEvent;
+use umbra_msg::{device_state, fixed_str, mono_now_ns, set_fixed_str, DeviceEntry};
 
 /// Counter-only reports are sent at most this often; state changes go out at once.
 const REPORT_INTERVAL_NS: u64 = 1_000_000_000;
 
-/// A device's state and counters, and the channel its reports go to.
+/// Where a device task sends what it has to say: the core's inbox, seen through the one type
+/// of message this task sends (device code never sees the core's own event type).
+pub struct Inbox<T> {
+    deliver: Arc<dyn Fn(T) + Send + Sync>,
+}
+
+impl<T> Clone for Inbox<T> {
+    fn clone(&self) -> Self {
+        Self {
+            deliver: Arc::clone(&self.deliver),
+        }
+    }
+}
+
+impl<T> std::fmt::Debug for Inbox<T> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("Inbox")
+    }
+}
+
+impl<T> Inbox<T> {
+    /// An inbox that hands each message to `deliver`.
+    pub fn new(deliver: impl Fn(T) + Send + Sync + 'static) -> Self {
+        Self {
+            deliver: Arc::new(deliver),
+        }
+    }
+
+    /// Sends one message. The core only goes away at shutdown, when a lost message does not
+    /// matter, so this never fails.
+    pub fn send(&self, message: T) {
+        (self.deliver)(message);
+    }
+}
+
+/// One device's entry as its task last reported it: its place in the `devices` topic and its
+/// state and counters. Recorded and replayed like any other input of the core.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct DeviceReport {
+    /// Its place in the `devices` topic.
+    pub index: usize,
+    /// Its entry.
+    pub entry: DeviceEntry,
+}
+
+/// The serialized form of a [`DeviceReport`]: every field of the entry, strings as text.
+#[derive(Serialize, Deserialize)]
+struct ReportFields {
+    index: u32,
+    kind: u8,
+    state: u8,
+    name: String,
+    path: String,
+    last_error: String,
+    bytes: u64,
+    sentences_good: u64,
+    checksum_failures: u64,
+    malformed: u64,
+    ignored: u64,
+    reconnects: u64,
+    last_rx_mono_ns: u64,
+    state_since_mono_ns: u64,
+    last_error_mono_ns: u64,
+}
+
+impl Serialize for DeviceReport {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        let e = &self.entry;
+        ReportFields {
+            index: u32::try_from(self.index).unwrap_or(u32::MAX),
+            kind: e.kind,
+            state: e.state,
+            name: fixed_str(&e.name).to_string(),
+            path: fixed_str(&e.path).to_string(),
+            last_error: fixed_str(&e.last_error).to_string(),
+            bytes: e.bytes,
+            sentences_good: e.sentences_good,
+            checksum_failures: e.checksum_failures,
+            malformed: e.malformed,
+            ignored: e.ignored,
+            reconnects: e.reconnects,
+            last_rx_mono_ns: e.last_rx_mono_ns,
+            state_since_mono_ns: e.state_since_mono_ns,
+            last_error_mono_ns: e.last_error_mono_ns,
+        }
+        .serialize(s)
+    }
+}
+
+impl<'de> Deserialize<'de> for DeviceReport {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        let f = ReportFields::deserialize(d)?;
+        let mut entry = DeviceEntry {
+            kind: f.kind,
+            state: f.state,
+            bytes: f.bytes,
+            sentences_good: f.sentences_good,
+            checksum_failures: f.checksum_failures,
+            malformed: f.malformed,
+            ignored: f.ignored,
+            reconnects: f.reconnects,
+            last_rx_mono_ns: f.last_rx_mono_ns,
+            state_since_mono_ns: f.state_since_mono_ns,
+            last_error_mono_ns: f.last_error_mono_ns,
+            ..DeviceEntry::default()
+        };
+        set_fixed_str(&mut entry.name, &f.name);
+        set_fixed_str(&mut entry.path, &f.path);
+        set_fixed_str(&mut entry.last_error, &f.last_error);
+        Ok(Self {
+            index: f.index as usize,
+            entry,
+        })
+    }
+}
+
+/// Hands out the places in the `devices` topic: each domain asks it for a tracker per device
+/// it owns, in its own order, and the topic lists them in the order they were asked for.
+#[derive(Debug)]
+pub struct DeviceRegistry {
+    entries: Vec<DeviceEntry>,
+    reports: Inbox<DeviceReport>,
+}
+
+impl DeviceRegistry {
+    /// An empty registry whose trackers report to `reports`.
+    pub fn new(reports: Inbox<DeviceReport>) -> Self {
+        Self {
+            entries: Vec::new(),
+            reports,
+        }
+    }
+
+    /// A tracker for the next device.
+    pub fn tracker(&mut self, name: &str, kind: u8, path: &Path) -> DeviceTracker {
+        let tracker =
+            DeviceTracker::new(self.entries.len(), name, kind, path, self.reports.clone());
+        self.entries.push(*tracker.entry());
+        tracker
+    }
+
+    /// Every device's first entry, in topic order.
+    pub fn entries(&self) -> &[DeviceEntry] {
+        &self.entries
+    }
+
+    /// Consumes the registry: every device's first entry, in topic order.
+    pub fn into_entries(self) -> Vec<DeviceEntry> {
+        self.entries
+    }
+}
+
+/// A device's state and counters, and the inbox its reports go to.
 #[derive(Debug)]
 pub struct DeviceTracker {
     index: usize,
     entry: DeviceEntry,
-    events: mpsc::UnboundedSender<CoreEvent>,
+    reports: Inbox<DeviceReport>,
     last_report_ns: u64,
     dirty: bool,
 }
@@ -37,7 +190,7 @@ impl DeviceTracker {
         name: &str,
         kind: u8,
         path: &Path,
-        events: mpsc::UnboundedSender<CoreEvent>,
+        reports: Inbox<DeviceReport>,
     ) -> Self {
         let mut entry = DeviceEntry {
             kind,
@@ -49,7 +202,7 @@ impl DeviceTracker {
         Self {
             index,
             entry,
-            events,
+            reports,
             last_report_ns: 0,
             dirty: true,
         }
@@ -105,8 +258,7 @@ impl DeviceTracker {
     fn send(&mut self, now_ns: u64) {
         self.last_report_ns = now_ns;
         self.dirty = false;
-        // The core only goes away at shutdown, when losing a report does not matter.
-        let _ = self.events.send(CoreEvent::Device {
+        self.reports.send(DeviceReport {
             index: self.index,
             entry: self.entry,
         });
@@ -440,12 +592,21 @@ mod tests {
         std::fs::remove_dir_all(&dir).unwrap();
     }
 
-    #[tokio::test]
-    async fn tracker_reports_state_changes_at_once_and_counters_once_a_second() {
-        let (tx, mut rx) = mpsc::unbounded_channel();
+    fn inbox() -> (Inbox<DeviceReport>, std::sync::mpsc::Receiver<DeviceReport>) {
+        let (tx, rx) = std::sync::mpsc::channel();
+        let tx = std::sync::Mutex::new(tx);
+        let inbox = Inbox::new(move |r| {
+            let _ = tx.lock().map(|tx| tx.send(r));
+        });
+        (inbox, rx)
+    }
+
+    #[test]
+    fn tracker_reports_state_changes_at_once_and_counters_once_a_second() {
+        let (tx, rx) = inbox();
         let mut t = DeviceTracker::new(3, "gps", 1, Path::new("/dev/x"), tx);
         t.set_state(device_state::OPEN, 10);
-        let Some(CoreEvent::Device { index, entry }) = rx.recv().await else {
+        let Ok(DeviceReport { index, entry }) = rx.try_recv() else {
             panic!("no report");
         };
         assert_eq!(
@@ -459,15 +620,28 @@ mod tests {
             "counter report within a second of the last one"
         );
         t.report_if_due(10 + REPORT_INTERVAL_NS);
-        let Ok(CoreEvent::Device { entry, .. }) = rx.try_recv() else {
+        let Ok(DeviceReport { entry, .. }) = rx.try_recv() else {
             panic!("no counter report");
         };
         assert_eq!(entry.bytes, 5);
         t.fail(device_state::ABSENT, "gone", 5_000_000_000);
-        let Ok(CoreEvent::Device { entry, .. }) = rx.try_recv() else {
+        let Ok(DeviceReport { entry, .. }) = rx.try_recv() else {
             panic!("no failure report");
         };
         assert_eq!(umbra_msg::fixed_str(&entry.last_error), "gone");
         assert_eq!(entry.state, device_state::ABSENT);
+    }
+
+    #[test]
+    fn registry_numbers_devices_in_the_order_they_are_asked_for() {
+        let (tx, _rx) = inbox();
+        let mut registry = DeviceRegistry::new(tx);
+        let a = registry.tracker("gps", 1, Path::new("/dev/a"));
+        let b = registry.tracker("sonar", 3, Path::new("/dev/b"));
+        assert_eq!((a.index, b.index), (0, 1));
+        let entries = registry.into_entries();
+        assert_eq!(entries.len(), 2);
+        assert_eq!(fixed_str(&entries[1].name), "sonar");
+        assert_eq!(fixed_str(&entries[1].path), "/dev/b");
     }
 }

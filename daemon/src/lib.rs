@@ -22,7 +22,6 @@ pub mod v4l2;
 use std::future::Future;
 
 use thiserror::Error;
-use umbra_msg::DeviceEntry;
 
 pub use crate::config::Config;
 
@@ -41,12 +40,7 @@ pub enum CoreEvent {
     /// A camera frame was processed.
     Plane(Box<camera::PlaneEvent>),
     /// A device's state or counters changed.
-    Device {
-        /// Its place in the `devices` topic.
-        index: usize,
-        /// Its new entry.
-        entry: DeviceEntry,
-    },
+    Device(device::DeviceReport),
 }
 
 /// Why the daemon could not run.
