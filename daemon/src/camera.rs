@@ -946,19 +946,19 @@ mod tests {
             until: impl Fn(&[DeviceEntry], &[PlaneEvent]) -> bool,
         ) -> (Vec<DeviceEntry>, Vec<PlaneEvent>) {
             enum Seen {
-                Device(DeviceEntry),
-                Plane(PlaneEvent),
+                Device(Box<DeviceEntry>),
+                Plane(Box<PlaneEvent>),
             }
             let rig = rig();
             let (tx, mut rx) = tokio::sync::mpsc::unbounded_channel();
             let reports = {
                 let tx = tx.clone();
                 Inbox::new(move |r: crate::device::DeviceReport| {
-                    let _ = tx.send(Seen::Device(r.entry));
+                    let _ = tx.send(Seen::Device(Box::new(r.entry)));
                 })
             };
             let planes_inbox = Inbox::new(move |p| {
-                let _ = tx.send(Seen::Plane(p));
+                let _ = tx.send(Seen::Plane(Box::new(p)));
             });
             let (stop_tx, stop_rx) = watch::channel(false);
             let tracker = DeviceTracker::new(
@@ -980,8 +980,8 @@ mod tests {
             let deadline = Instant::now() + Duration::from_secs(10);
             while !until(&devices, &planes) && Instant::now() < deadline {
                 match rx.try_recv() {
-                    Ok(Seen::Device(entry)) => devices.push(entry),
-                    Ok(Seen::Plane(p)) => planes.push(p),
+                    Ok(Seen::Device(entry)) => devices.push(*entry),
+                    Ok(Seen::Plane(p)) => planes.push(*p),
                     Err(_) => std::thread::sleep(Duration::from_millis(5)),
                 }
             }
@@ -989,7 +989,7 @@ mod tests {
             thread.join().unwrap();
             while let Ok(event) = rx.try_recv() {
                 if let Seen::Device(entry) = event {
-                    devices.push(entry);
+                    devices.push(*entry);
                 }
             }
             (devices, planes)

@@ -596,7 +596,9 @@ mod tests {
         let (tx, rx) = std::sync::mpsc::channel();
         let tx = std::sync::Mutex::new(tx);
         let inbox = Inbox::new(move |r| {
-            let _ = tx.lock().map(|tx| tx.send(r));
+            if let Ok(tx) = tx.lock() {
+                let _ = tx.send(r);
+            }
         });
         (inbox, rx)
     }
