@@ -7,7 +7,7 @@ use std::time::Instant;
 use umbra_msg::{topic, BusError, Client, DeviceStatus};
 
 use crate::failure::Failure;
-use crate::render::{render_device_lines_json, render_devices_table, Format};
+use crate::render::{render_devices_table, Format};
 use crate::topics::{first_sample, subscribe, Feed, FIRST_SAMPLE_WAIT};
 
 /// Prints the current sample of every topic in [`topic::ALL`] that a daemon publishes.
@@ -60,7 +60,7 @@ pub fn devices(client: &Client, format: Format, out: &mut dyn Write) -> Result<(
     match format {
         Format::Human => emit(out, render_devices_table(&status).trim_end()),
         Format::Json => {
-            for line in render_device_lines_json(&status) {
+            for line in umbra_msg::json::device_lines(&status) {
                 emit(out, &line)?;
             }
             Ok(())

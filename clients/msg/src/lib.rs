@@ -10,11 +10,15 @@
 //! monotonic times.
 //!
 //! This crate holds the data shapes and the client side ([`Client`], [`Subscription`]); the
-//! publishing side lives in the daemon.
+//! publishing side lives in the daemon. With the cargo feature `json` (off by default),
+//! `json` holds the JSON encoding of the payloads that `umbractl --format json` prints.
 
 mod bus;
 mod frames;
+#[cfg(feature = "json")]
+pub mod json;
 mod payload;
+mod time;
 
 pub use bus::{
     create_node, open_event, open_publish_subscribe, validate_domain, BusConfig, BusError, Client,
@@ -25,6 +29,7 @@ pub use frames::{
     FRAME_MAX_SUBSCRIBERS, FRAME_SUBSCRIBER_BUFFER,
 };
 pub use payload::*;
+pub use time::iso8601_utc_ms;
 
 /// Version of the payload layouts below. Bumped on any layout change; it is also part of every
 /// service name (`umbra/v2/...`) and type name (`umbra::v2::...`), so two incompatible versions

@@ -1,0 +1,633 @@
+//! The JSON encoding of the bus payloads: one object per sample, on one line, always with
+//! `"topic"` first (feature `json`).
+//!
+//! This is the one place the encoding lives, so that every program that prints samples as JSON
+//! (`umbractl --format json`, the daemon's replay dump) prints the same field names and values.
+//! The shapes are a contract: `umbractl --help` documents them (JSON OUTPUT), and other programs
+//! parse them. Keys come out in the documented order (serde_json's `preserve_order`). Unknown
+//! values are `null`: NaN or infinite floats, negative counts, monotonic times of 0 ("never"),
+//! [`crate::UTC_UNKNOWN`] times. Codes are their machine names (`reason::name`,
+//! `device_state::name`, ...). Strings from the bus (device names, paths, errors) come from
+//! another process: JSON escaping keeps them harmless, so they are encoded as read.
+//!
+//! Pure: payloads in, strings out, no I/O and no clock.
+
+use serde_json::{Map, Value};
+
+use crate::{
+    device_kind, device_state, fixed_str, iso8601_utc_ms, obstacle_flags, obstacle_level,
+    plane_refusal, reason, sector, sonar_validity, topic, DeviceEntry, DeviceStatus, GpsFix,
+    ObstacleState, PlaneObservation,
+};
+
+/// A `gps` sample as one JSON object; keys in the documented order.
+pub fn gps(fix: &GpsFix) -> String {
+    let mut o = Map::new();
+    o.insert("topic".into(), topic::GPS.into());
+    o.insert("seq".into(), fix.header.seq.into());
+    o.insert("mono_ns".into(), fix.header.mono_ns.into());
+    o.insert(
+        "time".into(),
+        iso8601_utc_ms(fix.header.utc_ns).map_or(Value::Null, Value::String),
+    );
+    o.insert("mode".into(), fix.mode.into());
+    o.insert("quality".into(), count(fix.quality.into()));
+    o.insert("lat".into(), number(fix.lat_deg));
+    o.insert("lon".into(), number(fix.lon_deg));
+    o.insert("alt_msl_m".into(), number(fix.alt_msl_m));
+    o.insert("alt_hae_m".into(), number(fix.alt_hae_m));
+    o.insert("speed_mps".into(), number(fix.speed_mps));
+    o.insert("track_deg".into(), number(fix.track_deg));
+    o.insert("sats_used".into(), count(fix.sats_used.into()));
+    o.insert("sats_visible".into(), count(fix.sats_visible.into()));
+    o.insert("hdop".into(), number(fix.hdop));
+    o.insert("vdop".into(), number(fix.vdop));
+    o.insert("pdop".into(), number(fix.pdop));
+    o.insert("epe_h_m".into(), number(fix.epe_h_m));
+    o.insert("heading_true_deg".into(), number(fix.heading_true_deg));
+    o.insert("usable".into(), (fix.usable != 0).into());
+    o.insert(
+        "unusable_reason".into(),
+        match fix.unusable_reason {
+            reason::NONE => Value::Null,
+            code => reason::name(code).into(),
+        },
+    );
+    Value::Object(o).to_string()
+}
+
+/// A `devices` sample as one JSON object with every device in a `"devices"` array.
+pub fn devices(status: &DeviceStatus) -> String {
+    let mut o = devices_head(status);
+    o.insert(
+        "devices".into(),
+        Value::Array(
+            status
+                .entries()
+                .iter()
+                .map(|e| Value::Object(device_fields(e, Map::new())))
+                .collect(),
+        ),
+    );
+    Value::Object(o).to_string()
+}
+
+/// A `devices` sample as one JSON object per device (what `umbractl devices --format json`
+/// prints): the sample's `topic`, `seq` and `mono_ns`, then the device's fields.
+pub fn device_lines(status: &DeviceStatus) -> Vec<String> {
+    status
+        .entries()
+        .iter()
+        .map(|e| Value::Object(device_fields(e, devices_head(status))).to_string())
+        .collect()
+}
+
+/// An `obstacles` sample as one JSON object: `topic, seq, mono_ns, cycle, flags` (names),
+/// `caution_m, stop_m`, `sectors` (left, centre, right), `nearest` (null when nothing is seen),
+/// `sensors`, and the `missing` and `out_of_order` sensor ids of the cycle.
+pub fn obstacles(state: &ObstacleState) -> String {
+    let mut o = Map::new();
+    o.insert("topic".into(), topic::OBSTACLES.into());
+    o.insert("seq".into(), state.header.seq.into());
+    o.insert("mono_ns".into(), state.header.mono_ns.into());
+    o.insert("cycle".into(), state.cycle.into());
+    o.insert(
+        "flags".into(),
+        obstacle_flags::names(state.flags)
+            .map(Value::from)
+            .collect::<Vec<_>>()
+            .into(),
+    );
+    o.insert("caution_m".into(), number(state.caution_m));
+    o.insert("stop_m".into(), number(state.stop_m));
+    let sectors = state
+        .sectors
+        .iter()
+        .zip([sector::LEFT, sector::CENTRE, sector::RIGHT])
+        .map(|(s, code)| {
+            let mut o = Map::new();
+            o.insert("sector".into(), sector::name(code).into());
+            o.insert("nearest_m".into(), number(s.nearest_m));
+            o.insert("nearest_sensor".into(), count(s.nearest_sensor.into()));
+            o.insert("level".into(), obstacle_level::name(s.level).into());
+            o.insert("blind".into(), (s.blind != 0).into());
+            o.insert("sensors".into(), mask_ids(s.sensors_mask));
+            o.insert("usable".into(), mask_ids(s.usable_mask));
+            Value::Object(o)
+        })
+        .collect::<Vec<_>>();
+    o.insert("sectors".into(), sectors.into());
+    let nearest = if state.nearest_sensor < 0 {
+        Value::Null
+    } else {
+        let mut n = Map::new();
+        n.insert("sensor".into(), state.nearest_sensor.into());
+        n.insert(
+            "sector".into(),
+            match u8::try_from(state.nearest_sector) {
+                Ok(code) => sector::name(code).into(),
+                Err(_) => Value::Null,
+            },
+        );
+        n.insert("range_m".into(), number(state.nearest_range_m));
+        n.insert("bearing_deg".into(), number(state.nearest_bearing_deg));
+        n.insert("x_m".into(), number(state.nearest_x_m));
+        n.insert("y_m".into(), number(state.nearest_y_m));
+        Value::Object(n)
+    };
+    o.insert("nearest".into(), nearest);
+    let sensors = state
+        .entries()
+        .iter()
+        .map(|e| {
+            let mut o = Map::new();
+            o.insert("id".into(), e.id.into());
+            o.insert("validity".into(), sonar_validity::name(e.validity).into());
+            o.insert("range_m".into(), number(e.range_m));
+            o.insert("raw_value".into(), count(e.raw_value));
+            o.insert(
+                "age_ns".into(),
+                if e.age_ns < 0 {
+                    Value::Null
+                } else {
+                    e.age_ns.into()
+                },
+            );
+            o.insert("fresh".into(), (e.fresh != 0).into());
+            o.insert("stuck".into(), (e.stuck != 0).into());
+            Value::Object(o)
+        })
+        .collect::<Vec<_>>();
+    o.insert("sensors".into(), sensors.into());
+    o.insert("missing".into(), mask_ids(state.missing_mask));
+    o.insert("out_of_order".into(), mask_ids(state.out_of_order_mask));
+    Value::Object(o).to_string()
+}
+
+/// A `laser` sample as one JSON object: `topic, seq, mono_ns, frame_mono_ns, processing_ns,
+/// camera_id, ok`, `refusal` (its name, null when ok) and `refusal_laser`, the plane
+/// (`distance_mm, perpendicular_mm, normal, theta_x_deg, theta_y_deg` and their sigmas, then
+/// `body_normal, body_perpendicular_mm`; null when refused) and `spots` (`laser, u, v,
+/// point_mm, residual_mm, inlier`).
+pub fn laser(obs: &PlaneObservation) -> String {
+    let mut o = Map::new();
+    o.insert("topic".into(), topic::LASER.into());
+    o.insert("seq".into(), obs.header.seq.into());
+    o.insert("mono_ns".into(), obs.header.mono_ns.into());
+    o.insert("frame_mono_ns".into(), mono_or_never(obs.frame_mono_ns));
+    o.insert("processing_ns".into(), obs.processing_ns.into());
+    o.insert("camera_id".into(), obs.camera_id.into());
+    o.insert("ok".into(), (obs.ok != 0).into());
+    o.insert(
+        "refusal".into(),
+        if obs.refusal_reason == plane_refusal::NONE {
+            Value::Null
+        } else {
+            plane_refusal::name(obs.refusal_reason).into()
+        },
+    );
+    o.insert("refusal_laser".into(), count(obs.refusal_laser));
+    o.insert("distance_mm".into(), number(obs.distance_mm));
+    o.insert("perpendicular_mm".into(), number(obs.perpendicular_mm));
+    o.insert("normal".into(), numbers(&obs.normal));
+    o.insert("theta_x_deg".into(), number(obs.theta_x_deg));
+    o.insert("theta_y_deg".into(), number(obs.theta_y_deg));
+    o.insert("sigma_distance_mm".into(), number(obs.sigma_distance_mm));
+    o.insert("sigma_theta_x_deg".into(), number(obs.sigma_theta_x_deg));
+    o.insert("sigma_theta_y_deg".into(), number(obs.sigma_theta_y_deg));
+    o.insert("body_normal".into(), numbers(&obs.body_normal));
+    o.insert(
+        "body_perpendicular_mm".into(),
+        number(obs.body_perpendicular_mm),
+    );
+    let spots = obs
+        .entries()
+        .iter()
+        .map(|s| {
+            let mut o = Map::new();
+            o.insert("laser".into(), s.laser.into());
+            o.insert("u".into(), number(s.u));
+            o.insert("v".into(), number(s.v));
+            o.insert("point_mm".into(), numbers(&s.point_mm));
+            o.insert("residual_mm".into(), number(s.residual_mm));
+            o.insert("inlier".into(), (s.inlier != 0).into());
+            Value::Object(o)
+        })
+        .collect::<Vec<_>>();
+    o.insert("spots".into(), spots.into());
+    Value::Object(o).to_string()
+}
+
+/// `topic`, `seq` and `mono_ns` of a devices sample.
+fn devices_head(status: &DeviceStatus) -> Map<String, Value> {
+    let mut o = Map::new();
+    o.insert("topic".into(), topic::DEVICES.into());
+    o.insert("seq".into(), status.header.seq.into());
+    o.insert("mono_ns".into(), status.header.mono_ns.into());
+    o
+}
+
+/// Appends one device's fields to `o`. Monotonic times that are 0 ("never") are null.
+fn device_fields(e: &DeviceEntry, mut o: Map<String, Value>) -> Map<String, Value> {
+    let error = fixed_str(&e.last_error);
+    o.insert("name".into(), fixed_str(&e.name).into());
+    o.insert("kind".into(), device_kind::name(e.kind).into());
+    o.insert("path".into(), fixed_str(&e.path).into());
+    o.insert("state".into(), device_state::name(e.state).into());
+    o.insert("bytes".into(), e.bytes.into());
+    o.insert("sentences_good".into(), e.sentences_good.into());
+    o.insert("checksum_failures".into(), e.checksum_failures.into());
+    o.insert("malformed".into(), e.malformed.into());
+    o.insert("ignored".into(), e.ignored.into());
+    o.insert("reconnects".into(), e.reconnects.into());
+    o.insert("last_rx_mono_ns".into(), mono_or_never(e.last_rx_mono_ns));
+    o.insert("state_since_mono_ns".into(), e.state_since_mono_ns.into());
+    o.insert(
+        "last_error".into(),
+        if error.is_empty() {
+            Value::Null
+        } else {
+            error.into()
+        },
+    );
+    o.insert(
+        "last_error_mono_ns".into(),
+        mono_or_never(e.last_error_mono_ns),
+    );
+    o
+}
+
+/// A float, or null when unknown (NaN) or not representable in JSON (infinite).
+fn number(v: f64) -> Value {
+    serde_json::Number::from_f64(v).map_or(Value::Null, Value::Number)
+}
+
+/// Floats as a JSON array, NaN as null.
+fn numbers(v: &[f64]) -> Value {
+    v.iter().copied().map(number).collect::<Vec<_>>().into()
+}
+
+/// A small signed count, or null when unknown (negative).
+fn count(v: i32) -> Value {
+    if v < 0 {
+        Value::Null
+    } else {
+        v.into()
+    }
+}
+
+/// A monotonic time, or null when 0 ("never").
+fn mono_or_never(ns: u64) -> Value {
+    if ns == 0 {
+        Value::Null
+    } else {
+        ns.into()
+    }
+}
+
+/// The sensor ids set in a one-bit-per-id mask, as a JSON array.
+fn mask_ids(mask: u8) -> Value {
+    (0..8u8)
+        .filter(|id| mask & (1 << id) != 0)
+        .map(Value::from)
+        .collect::<Vec<_>>()
+        .into()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::{fix_mode, set_fixed_str, Header, UTC_UNKNOWN};
+
+    const SEC: u64 = 1_000_000_000;
+
+    fn good_fix() -> GpsFix {
+        GpsFix {
+            header: Header::new(123, 5 * SEC, 1_594_507_065_000_000_000),
+            fix_mono_ns: 5 * SEC,
+            lat_deg: 38.110494,
+            lon_deg: -122.626897,
+            alt_msl_m: 83.1,
+            alt_hae_m: 51.2,
+            speed_mps: 0.02,
+            track_deg: 0.0,
+            hdop: 0.54,
+            vdop: 0.9,
+            pdop: 1.05,
+            epe_h_m: 2.6,
+            sats_used: 12,
+            sats_visible: 26,
+            unusable_reason: reason::NONE,
+            mode: fix_mode::FIX_3D,
+            quality: 1,
+            usable: 1,
+            ..GpsFix::default()
+        }
+    }
+
+    fn entry(name: &str, kind: u8, state: u8, path: &str, error: &str) -> DeviceEntry {
+        let mut e = DeviceEntry {
+            kind,
+            state,
+            ..DeviceEntry::default()
+        };
+        set_fixed_str(&mut e.name, name);
+        set_fixed_str(&mut e.path, path);
+        set_fixed_str(&mut e.last_error, error);
+        e
+    }
+
+    fn two_devices() -> DeviceStatus {
+        let mut status = DeviceStatus {
+            header: Header::new(45, 7 * SEC, UTC_UNKNOWN),
+            count: 2,
+            ..DeviceStatus::default()
+        };
+        status.devices[0] = DeviceEntry {
+            bytes: 123_456,
+            sentences_good: 2000,
+            checksum_failures: 3,
+            malformed: 1,
+            ignored: 250,
+            reconnects: 0,
+            last_rx_mono_ns: 7 * SEC - 1000,
+            state_since_mono_ns: 2 * SEC,
+            ..entry(
+                "gps",
+                device_kind::GPS,
+                device_state::RECEIVING,
+                "/dev/ttyUSB0",
+                "",
+            )
+        };
+        status.devices[1] = DeviceEntry {
+            reconnects: 12,
+            state_since_mono_ns: 6 * SEC,
+            last_error_mono_ns: 6 * SEC,
+            ..entry(
+                "sonar-front",
+                device_kind::SONAR,
+                device_state::ABSENT,
+                "/dev/serial/by-id/usb-MaxBotix",
+                "open /dev/serial/by-id/usb-MaxBotix: No such file or directory",
+            )
+        };
+        status
+    }
+
+    fn obstacle_scene() -> ObstacleState {
+        use crate::{ObstacleSector, SonarEntry};
+        let mut state = ObstacleState {
+            header: Header::new(12, 5 * SEC, UTC_UNKNOWN),
+            cycle: 41,
+            caution_m: 1.5,
+            stop_m: 0.5,
+            nearest_range_m: 0.3,
+            nearest_bearing_deg: -3.2,
+            nearest_x_m: 0.55,
+            nearest_y_m: -0.03,
+            nearest_sensor: 2,
+            nearest_sector: sector::CENTRE as i8,
+            flags: obstacle_flags::CAUTION | obstacle_flags::STOP | obstacle_flags::DEGRADED,
+            sensor_count: 4,
+            missing_mask: 0b1000,
+            ..ObstacleState::default()
+        };
+        state.sectors[0] = ObstacleSector {
+            nearest_m: 1.2,
+            nearest_sensor: 0,
+            level: obstacle_level::CAUTION,
+            sensors_mask: 0b0001,
+            usable_mask: 0b0001,
+            ..ObstacleSector::default()
+        };
+        state.sectors[1] = ObstacleSector {
+            nearest_m: 0.3,
+            nearest_sensor: 2,
+            level: obstacle_level::STOP,
+            sensors_mask: 0b0110,
+            usable_mask: 0b0110,
+            ..ObstacleSector::default()
+        };
+        state.sectors[2] = ObstacleSector {
+            sensors_mask: 0b1000,
+            blind: 1,
+            ..ObstacleSector::default()
+        };
+        let sensor = |id, validity, range_m, raw_value, stuck| SonarEntry {
+            range_m,
+            age_ns: if raw_value < 0 { -1 } else { 20_000_000 },
+            raw_value,
+            id,
+            validity,
+            fresh: u8::from(raw_value >= 0),
+            stuck,
+        };
+        state.sensors[0] = sensor(0, sonar_validity::OK, 1.2, 47, 0);
+        state.sensors[1] = sensor(1, sonar_validity::CLEAR, 6.45, 254, 0);
+        state.sensors[2] = sensor(2, sonar_validity::OK, 0.3, 12, 1);
+        state.sensors[3] = sensor(3, sonar_validity::MISSING, f64::NAN, -1, 0);
+        state
+    }
+
+    fn plane_scene() -> PlaneObservation {
+        use crate::PlaneSpot;
+        let mut obs = PlaneObservation {
+            header: Header::new(12, 5 * SEC, UTC_UNKNOWN),
+            frame_mono_ns: 5 * SEC,
+            processing_ns: 120_000,
+            distance_mm: 2000.24,
+            perpendicular_mm: 1900.5,
+            normal: [-0.25, -0.125, 0.96],
+            theta_x_deg: 10.2,
+            theta_y_deg: -14.91,
+            sigma_distance_mm: 0.46,
+            sigma_theta_x_deg: 0.02,
+            sigma_theta_y_deg: 0.03,
+            body_normal: [0.96, 0.25, 0.125],
+            body_perpendicular_mm: 2300.5,
+            camera_id: 0,
+            ok: 1,
+            spot_count: 5,
+            ..PlaneObservation::default()
+        };
+        for (i, spot) in obs.spots.iter_mut().take(5).enumerate() {
+            *spot = PlaneSpot {
+                point_mm: [10.0 * i as f64, -20.0, 2000.0],
+                u: 100.5 + i as f64,
+                v: 200.25,
+                residual_mm: 0.5,
+                laser: i as u32,
+                inlier: u8::from(i != 4),
+                reserved: [0; 3],
+            };
+        }
+        obs
+    }
+
+    #[test]
+    fn gps_json_has_every_field_in_order() {
+        assert_eq!(
+            gps(&good_fix()),
+            r#"{"topic":"gps","seq":123,"mono_ns":5000000000,"time":"2020-07-11T22:37:45.000Z","mode":3,"quality":1,"lat":38.110494,"lon":-122.626897,"alt_msl_m":83.1,"alt_hae_m":51.2,"speed_mps":0.02,"track_deg":0.0,"sats_used":12,"sats_visible":26,"hdop":0.54,"vdop":0.9,"pdop":1.05,"epe_h_m":2.6,"heading_true_deg":null,"usable":true,"unusable_reason":null}"#
+        );
+    }
+
+    #[test]
+    fn gps_json_says_null_for_everything_unknown() {
+        assert_eq!(
+            gps(&GpsFix::default()),
+            r#"{"topic":"gps","seq":0,"mono_ns":0,"time":null,"mode":0,"quality":null,"lat":null,"lon":null,"alt_msl_m":null,"alt_hae_m":null,"speed_mps":null,"track_deg":null,"sats_used":null,"sats_visible":null,"hdop":null,"vdop":null,"pdop":null,"epe_h_m":null,"heading_true_deg":null,"usable":false,"unusable_reason":"no_data"}"#
+        );
+    }
+
+    #[test]
+    fn gps_json_keeps_full_precision_and_names_reasons() {
+        let fix = GpsFix {
+            lat_deg: 38.11049412345678,
+            lon_deg: f64::INFINITY,
+            usable: 0,
+            unusable_reason: reason::HDOP_HIGH,
+            ..good_fix()
+        };
+        let v: Value = serde_json::from_str(&gps(&fix)).unwrap();
+        assert_eq!(v["lat"].as_f64(), Some(38.11049412345678));
+        assert_eq!(v["lon"], Value::Null);
+        assert_eq!(v["usable"], Value::Bool(false));
+        assert_eq!(v["unusable_reason"], "hdop_high");
+        let unknown = GpsFix {
+            unusable_reason: 999,
+            ..fix
+        };
+        let v: Value = serde_json::from_str(&gps(&unknown)).unwrap();
+        assert_eq!(v["unusable_reason"], "unknown");
+    }
+    #[test]
+    fn devices_json_with_all_devices_in_one_object() {
+        assert_eq!(
+            devices(&two_devices()),
+            concat!(
+                r#"{"topic":"devices","seq":45,"mono_ns":7000000000,"devices":["#,
+                r#"{"name":"gps","kind":"gps","path":"/dev/ttyUSB0","state":"receiving","bytes":123456,"#,
+                r#""sentences_good":2000,"checksum_failures":3,"malformed":1,"ignored":250,"reconnects":0,"#,
+                r#""last_rx_mono_ns":6999999000,"state_since_mono_ns":2000000000,"last_error":null,"#,
+                r#""last_error_mono_ns":null},"#,
+                r#"{"name":"sonar-front","kind":"sonar","path":"/dev/serial/by-id/usb-MaxBotix","#,
+                r#""state":"absent","bytes":0,"sentences_good":0,"checksum_failures":0,"malformed":0,"#,
+                r#""ignored":0,"reconnects":12,"last_rx_mono_ns":null,"state_since_mono_ns":6000000000,"#,
+                r#""last_error":"open /dev/serial/by-id/usb-MaxBotix: No such file or directory","#,
+                r#""last_error_mono_ns":6000000000}]}"#
+            )
+        );
+    }
+
+    #[test]
+    fn devices_json_one_line_per_device() {
+        let lines = device_lines(&two_devices());
+        assert_eq!(lines.len(), 2);
+        assert!(lines[0].starts_with(
+            r#"{"topic":"devices","seq":45,"mono_ns":7000000000,"name":"gps","kind":"gps","#
+        ));
+        let v: Value = serde_json::from_str(&lines[1]).unwrap();
+        assert_eq!(v["name"], "sonar-front");
+        assert_eq!(v["reconnects"], 12);
+        assert!(device_lines(&DeviceStatus::default()).is_empty());
+    }
+
+    #[test]
+    fn devices_json_never_reads_past_count() {
+        let mut status = two_devices();
+        status.count = 99;
+        let v: Value = serde_json::from_str(&devices(&status)).unwrap();
+        assert_eq!(v["devices"].as_array().map(Vec::len), Some(16));
+    }
+    #[test]
+    fn obstacles_json_has_every_field() {
+        let json: Value = serde_json::from_str(&obstacles(&obstacle_scene())).unwrap();
+        let expected = serde_json::json!({
+            "topic": "obstacles", "seq": 12, "mono_ns": 5 * SEC, "cycle": 41,
+            "flags": ["caution", "stop", "degraded"], "caution_m": 1.5, "stop_m": 0.5,
+            "sectors": [
+                {"sector": "left", "nearest_m": 1.2, "nearest_sensor": 0, "level": "caution",
+                 "blind": false, "sensors": [0], "usable": [0]},
+                {"sector": "centre", "nearest_m": 0.3, "nearest_sensor": 2, "level": "stop",
+                 "blind": false, "sensors": [1, 2], "usable": [1, 2]},
+                {"sector": "right", "nearest_m": null, "nearest_sensor": null, "level": "clear",
+                 "blind": true, "sensors": [3], "usable": []},
+            ],
+            "nearest": {"sensor": 2, "sector": "centre", "range_m": 0.3, "bearing_deg": -3.2,
+                        "x_m": 0.55, "y_m": -0.03},
+            "sensors": [
+                {"id": 0, "validity": "ok", "range_m": 1.2, "raw_value": 47,
+                 "age_ns": 20_000_000, "fresh": true, "stuck": false},
+                {"id": 1, "validity": "clear", "range_m": 6.45, "raw_value": 254,
+                 "age_ns": 20_000_000, "fresh": true, "stuck": false},
+                {"id": 2, "validity": "ok", "range_m": 0.3, "raw_value": 12,
+                 "age_ns": 20_000_000, "fresh": true, "stuck": true},
+                {"id": 3, "validity": "missing", "range_m": null, "raw_value": null,
+                 "age_ns": null, "fresh": false, "stuck": false},
+            ],
+            "missing": [3], "out_of_order": [],
+        });
+        assert_eq!(json, expected);
+        let keys: Vec<_> = json.as_object().unwrap().keys().cloned().collect();
+        assert_eq!(
+            keys,
+            [
+                "topic",
+                "seq",
+                "mono_ns",
+                "cycle",
+                "flags",
+                "caution_m",
+                "stop_m",
+                "sectors",
+                "nearest",
+                "sensors",
+                "missing",
+                "out_of_order"
+            ]
+        );
+        let nothing: Value = serde_json::from_str(&obstacles(&ObstacleState::default())).unwrap();
+        assert_eq!(nothing["nearest"], Value::Null);
+        assert_eq!(nothing["sensors"], serde_json::json!([]));
+    }
+    #[test]
+    fn laser_json_has_every_field() {
+        let json: Value = serde_json::from_str(&laser(&plane_scene())).unwrap();
+        let spot = |i: u32, inlier: bool| {
+            serde_json::json!({
+                "laser": i, "u": 100.5 + f64::from(i), "v": 200.25,
+                "point_mm": [10.0 * f64::from(i), -20.0, 2000.0], "residual_mm": 0.5,
+                "inlier": inlier,
+            })
+        };
+        assert_eq!(
+            json,
+            serde_json::json!({
+                "topic": "laser", "seq": 12, "mono_ns": 5 * SEC, "frame_mono_ns": 5 * SEC,
+                "processing_ns": 120_000, "camera_id": 0, "ok": true, "refusal": null,
+                "refusal_laser": null, "distance_mm": 2000.24, "perpendicular_mm": 1900.5,
+                "normal": [-0.25, -0.125, 0.96], "theta_x_deg": 10.2, "theta_y_deg": -14.91,
+                "sigma_distance_mm": 0.46, "sigma_theta_x_deg": 0.02, "sigma_theta_y_deg": 0.03,
+                "body_normal": [0.96, 0.25, 0.125], "body_perpendicular_mm": 2300.5,
+                "spots": [spot(0, true), spot(1, true), spot(2, true), spot(3, true), spot(4, false)],
+            })
+        );
+        let refused = PlaneObservation {
+            refusal_reason: plane_refusal::GRAZING_INCIDENCE,
+            refusal_laser: 1,
+            ..PlaneObservation::default()
+        };
+        let json: Value = serde_json::from_str(&laser(&refused)).unwrap();
+        assert_eq!(json["ok"], false);
+        assert_eq!(json["refusal"], "grazing_incidence");
+        assert_eq!(json["refusal_laser"], 1);
+        assert_eq!(json["frame_mono_ns"], Value::Null);
+        assert_eq!(json["distance_mm"], Value::Null);
+        assert_eq!(json["normal"], serde_json::json!([null, null, null]));
+        assert_eq!(json["body_normal"], serde_json::json!([null, null, null]));
+        assert_eq!(json["body_perpendicular_mm"], Value::Null);
+        assert_eq!(json["spots"], serde_json::json!([]));
+    }
+}
