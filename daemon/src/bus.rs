@@ -76,13 +76,11 @@ impl<T: Topic> TopicPublisher<T> {
         })
     }
 
-    /// Stamps the next sequence number into `value` and publishes it, then wakes the
-    /// subscribers. A failure is logged and counted; it never stops the daemon.
-    pub fn publish(&mut self, mut value: T) {
-        self.seq += 1;
-        let header = value.header_mut();
-        header.seq = self.seq;
-        header.schema_version = umbra_msg::SCHEMA_VERSION;
+    /// Publishes `value` (its header stamped by the core), then wakes the subscribers. A
+    /// failure is logged and counted; it never stops the daemon.
+    pub fn publish(&mut self, value: &T) {
+        self.seq = value.header().seq;
+        let value = *value;
         let sent = self
             .publisher
             .loan_uninit()
@@ -104,8 +102,8 @@ impl<T: Topic> TopicPublisher<T> {
         }
     }
 
-    /// Samples published so far.
-    pub fn published(&self) -> u64 {
+    /// The sequence number of the last sample published.
+    pub fn last_seq(&self) -> u64 {
         self.seq
     }
 
@@ -182,5 +180,25 @@ impl Bus {
     /// The iceoryx2 node name, for logs.
     pub fn node_name(&self) -> String {
         self.node.name().to_string()
+    }
+}
+
+impl crate::core::Outputs for Bus {
+    fn publish(&mut self, sample: crate::core::SampleRef<'_>) {
+        use crate::core::SampleRef;
+        match sample {
+            SampleRef::Gps(s) => self.gps.publish(s),
+            SampleRef::Obstacles(s) => {
+                if let Some(obstacles) = &mut self.obstacles {
+                    obstacles.publish(s);
+                }
+            }
+            SampleRef::Laser(s) => {
+                if let Some(laser) = &mut self.laser {
+                    laser.publish(s);
+                }
+            }
+            SampleRef::Devices(s) => self.devices.publish(s),
+        }
     }
 }

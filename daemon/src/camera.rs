@@ -39,6 +39,87 @@ use crate::v4l2::device::{Device, Driver};
 use crate::v4l2::mjpeg::MjpegDecoder;
 use crate::v4l2::raw;
 
+/// Starts every configured camera, with its tracker from `registry`: a task per files
+/// camera, a thread per V4L2 camera, one thread for every bus camera; a task joins each
+/// thread once the daemon stops.
+pub(crate) fn spawn(
+    cameras: &[CameraSection],
+    bus: &BusConfig,
+    registry: &mut crate::device::DeviceRegistry,
+    planes: Inbox<PlaneEvent>,
+    stop: &watch::Receiver<bool>,
+    tasks: &mut tokio::task::JoinSet<()>,
+) {
+    use crate::config::CameraSource;
+    let mut bus_cameras = Vec::new();
+    for camera in cameras {
+        let Some(rig) = camera.rig() else {
+            // Loading the configuration loads the rig; a config built by code may skip it.
+            tracing::error!(camera = %camera.name, "camera without a loaded rig: not started");
+            continue;
+        };
+        let path = match camera.source {
+            CameraSource::Files => device_path(camera),
+            CameraSource::Bus => camera.rig.clone(),
+            CameraSource::V4l2 => camera.device.clone().unwrap_or_default(),
+        };
+        let tracker = registry.tracker(&camera.name, umbra_msg::device_kind::CAMERA, &path);
+        match camera.source {
+            CameraSource::Files => {
+                tasks.spawn(run_files(
+                    camera.clone(),
+                    rig.clone(),
+                    tracker,
+                    planes.clone(),
+                    stop.clone(),
+                ));
+            }
+            CameraSource::Bus => bus_cameras.push(BusCamera {
+                id: camera.id,
+                detector: Detector::new(rig),
+                body: BodyPose::from_mount(&camera.mount),
+                pairs: PulsePairs::default(),
+                tracker,
+            }),
+            CameraSource::V4l2 => {
+                let v4l2 = V4l2Camera {
+                    camera: camera.clone(),
+                    rig: rig.clone(),
+                    tracker,
+                };
+                match spawn_v4l2(v4l2, planes.clone(), stop.clone()) {
+                    Ok(thread) => join_at_stop(tasks, stop, thread, "camera"),
+                    Err(e) => {
+                        tracing::error!(camera = %camera.name, error = %e, "cannot start the camera thread")
+                    }
+                }
+            }
+        }
+    }
+    if !bus_cameras.is_empty() {
+        match spawn_bus(bus.clone(), bus_cameras, planes, stop.clone()) {
+            Ok(thread) => join_at_stop(tasks, stop, thread, "frames"),
+            Err(e) => tracing::error!(error = %e, "cannot start the frames thread"),
+        }
+    }
+}
+
+/// Has a task join a device thread once the daemon stops (the thread watches `stop` too).
+fn join_at_stop(
+    tasks: &mut tokio::task::JoinSet<()>,
+    stop: &watch::Receiver<bool>,
+    thread: std::thread::JoinHandle<()>,
+    what: &'static str,
+) {
+    let mut stop = stop.clone();
+    tasks.spawn(async move {
+        let _ = stop.changed().await;
+        if let Ok(Err(_)) = tokio::task::spawn_blocking(move || thread.join()).await {
+            tracing::error!(thread = what, "a device thread panicked");
+        }
+    });
+}
+
 /// Where a camera sits on the body: the rigid transform from camera coordinates (x right, y
 /// down, z forward) to body coordinates (x forward, y left, z up), from its `mount`.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -80,7 +161,7 @@ impl BodyPose {
 }
 
 /// One processed frame of one camera.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct PlaneEvent {
     /// The camera's configured id.
     pub camera_id: u32,

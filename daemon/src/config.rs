@@ -495,6 +495,23 @@ impl Config {
     /// Parses and validates configuration text; `file` names it in errors, and relative paths
     /// in it are resolved against `base`.
     pub fn parse(source: &str, file: &Path, base: &Path) -> Result<Config, ConfigError> {
+        Self::parse_with(source, file, base, true)
+    }
+
+    /// Parses and validates the configuration text of a record (see [`crate::record`]): like
+    /// [`Config::parse`], but the rigs are not loaded, since a replay takes the laser path's
+    /// results from the record and the rig files may not be on this machine.
+    pub fn parse_recorded(source: &str, file: &Path) -> Result<Config, ConfigError> {
+        let base = file.parent().unwrap_or(Path::new("/"));
+        Self::parse_with(source, file, base, false)
+    }
+
+    fn parse_with(
+        source: &str,
+        file: &Path,
+        base: &Path,
+        load_rigs: bool,
+    ) -> Result<Config, ConfigError> {
         let mut config: Config = toml::from_str(source).map_err(|e| ConfigError {
             file: file.to_path_buf(),
             position: e.span().map(|span| line_col(source, span.start)),
@@ -511,7 +528,9 @@ impl Config {
         };
         config.validate().map_err(located)?;
         config.resolve_paths(base);
-        config.load_rigs().map_err(located)?;
+        if load_rigs {
+            config.load_rigs().map_err(located)?;
+        }
         Ok(config)
     }
 

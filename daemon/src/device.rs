@@ -56,6 +56,76 @@ impl<T> Inbox<T> {
     }
 }
 
+/// What happened on a serial port, as its device task saw it: the input of the domain that
+/// decodes the port (the GPS receiver, the sonar array). Recorded and replayed.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub enum PortInput {
+    /// Bytes were read.
+    Read {
+        /// CLOCK_MONOTONIC when the read returned, ns.
+        mono_ns: u64,
+        /// The bytes, as read.
+        bytes: Vec<u8>,
+    },
+    /// The daemon wrote (or tried to write) a command to the device.
+    Wrote {
+        /// CLOCK_MONOTONIC of the write, ns.
+        mono_ns: u64,
+        /// The bytes.
+        bytes: Vec<u8>,
+    },
+    /// The stream broke (read error, unplug, a re-pointed path): whatever was in flight is
+    /// gone.
+    Broken {
+        /// CLOCK_MONOTONIC when that was seen, ns.
+        mono_ns: u64,
+    },
+    /// The stream ended cleanly (the end of a replayed log): what is pending is complete.
+    Ended {
+        /// CLOCK_MONOTONIC when that was seen, ns.
+        mono_ns: u64,
+    },
+}
+
+/// A port's decoding counters, kept by the domain that decodes it and shown on `devices`
+/// beside the state its task reports.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct DecodeCounters {
+    /// Bytes decoded.
+    pub bytes: u64,
+    /// Sentences (readings, lines) that passed framing, checksum and parsing.
+    pub sentences_good: u64,
+    /// Rejected for a missing or wrong checksum.
+    pub checksum_failures: u64,
+    /// Rejected as malformed.
+    pub malformed: u64,
+    /// Valid, but of no use to the daemon.
+    pub ignored: u64,
+}
+
+impl DecodeCounters {
+    /// Writes the counters into `entry`.
+    pub fn apply(&self, entry: &mut DeviceEntry) {
+        entry.bytes = self.bytes;
+        entry.sentences_good = self.sentences_good;
+        entry.checksum_failures = self.checksum_failures;
+        entry.malformed = self.malformed;
+        entry.ignored = self.ignored;
+    }
+}
+
+/// [`PortInput`] of one port: which device (its place in `devices`) and which of the domain's
+/// ports (the GPS: 0; the sonar bridge: 0; a free-running sonar: its sensor id).
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct PortTraffic {
+    /// The device's place in the `devices` topic.
+    pub device: usize,
+    /// The domain's own number for the port.
+    pub port: u8,
+    /// What happened.
+    pub input: PortInput,
+}
+
 /// One device's entry as its task last reported it: its place in the `devices` topic and its
 /// state and counters. Recorded and replayed like any other input of the core.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -206,6 +276,11 @@ impl DeviceTracker {
             last_report_ns: 0,
             dirty: true,
         }
+    }
+
+    /// Its place in the `devices` topic.
+    pub fn index(&self) -> usize {
+        self.index
     }
 
     /// The current entry.

@@ -1,9 +1,12 @@
 //! umbrad, the umbra positioning daemon, as a library: `main.rs` parses arguments, sets up
-//! logging and signals, and calls [`run`]; tests call it in-process too.
+//! logging and signals, and calls [`run`] or [`core::replay`]; tests call them in-process too.
 //!
-//! Shape: device tasks own their devices and send [`CoreEvent`]s over one channel to the core
-//! loop, which owns the fused state and the [`bus::Bus`] (iceoryx2 ports are not `Send`, so the
-//! core runs on the thread that calls [`run`]). One shutdown signal reaches every task.
+//! Shape: device tasks own their devices and send what happens on them over one channel to
+//! the core loop ([`core`]), a dispatcher that hands each [`CoreEvent`] to its domain ([`gps`],
+//! [`sonar`], [`laser`]) and publishes what they produce on the [`bus::Bus`] (iceoryx2 ports
+//! are not `Send`, so the core runs on the thread that calls [`run`]). Every event can be
+//! written to a [`record`] and replayed through the same core. One shutdown signal reaches
+//! every task.
 //!
 //! The daemon publishes every topic but one: it subscribes to `frames`, camera frames from
 //! another process, on a thread of its own ([`camera`]).
@@ -11,10 +14,11 @@
 pub mod bus;
 pub mod camera;
 pub mod config;
-mod core;
+pub mod core;
 pub mod device;
 pub mod gps;
 pub mod laser;
+pub mod record;
 pub mod service;
 pub mod sonar;
 pub mod v4l2;
@@ -24,24 +28,7 @@ use std::future::Future;
 use thiserror::Error;
 
 pub use crate::config::Config;
-
-/// What device tasks tell the core.
-#[derive(Debug, Clone)]
-pub enum CoreEvent {
-    /// A receiver epoch was assembled.
-    GpsEpoch(gps::epoch::Fix),
-    /// The receiver produced no epoch for the staleness timeout; `now_ns` is when that was seen.
-    GpsSilent {
-        /// CLOCK_MONOTONIC of the deadline.
-        now_ns: u64,
-    },
-    /// The sonar array completed a cycle.
-    Obstacles(sonar::ObstacleFrame),
-    /// A camera frame was processed.
-    Plane(Box<camera::PlaneEvent>),
-    /// A device's state or counters changed.
-    Device(device::DeviceReport),
-}
+pub use crate::core::CoreEvent;
 
 /// Why the daemon could not run.
 #[derive(Debug, Error)]
@@ -53,11 +40,13 @@ pub enum RunError {
 
 /// Runs the daemon until `shutdown` completes: opens the bus, starts every configured device
 /// task, runs the core loop, then stops the tasks and closes the bus (no iceoryx2 node is left
-/// behind). `ready` is called once the bus is up and every device task has started.
+/// behind). `ready` is called once the bus is up and every device task has started. With a
+/// `recorder`, every event the core steps is written to it first.
 pub async fn run(
     config: Config,
     shutdown: impl Future<Output = ()>,
     ready: impl FnOnce(),
+    recorder: Option<record::Recorder>,
 ) -> Result<(), RunError> {
-    core::run(config, shutdown, ready).await
+    core::live::run(config, shutdown, ready, recorder).await
 }

@@ -1,5 +1,6 @@
 //! `umbrad`: parses arguments, sets up logging, loads the configuration, wires SIGTERM and
-//! SIGINT to one shutdown, and runs [`umbrad::run`].
+//! SIGINT to one shutdown, and runs [`umbrad::run`] (with `--record`, writing every input to
+//! a record) or replays a record (`umbrad replay`).
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -9,9 +10,19 @@ use clap::Parser;
 use tokio::signal::unix::{signal, SignalKind};
 use tracing_subscriber::EnvFilter;
 use umbrad::config::{Config, LogFormat};
+use umbrad::core::replay::Pace;
+use umbrad::record::{ReadError, RecordHeader, Recorder};
 
 /// sysexits.h EX_CONFIG: the configuration is invalid.
 const EX_CONFIG: u8 = 78;
+/// sysexits.h EX_DATAERR: the record is not one this umbrad can replay.
+const EX_DATAERR: u8 = 65;
+/// sysexits.h EX_USAGE: a bad option value.
+const EX_USAGE: u8 = 64;
+/// sysexits.h EX_NOINPUT: the record cannot be read.
+const EX_NOINPUT: u8 = 66;
+/// sysexits.h EX_CANTCREAT: the record cannot be created.
+const EX_CANTCREAT: u8 = 73;
 
 /// umbra's positioning daemon: GPS, sonar and laser-visual positioning for ground robots,
 /// published on an iceoryx2 shared-memory bus.
@@ -32,6 +43,11 @@ struct Args {
     /// when not.
     #[arg(long)]
     check: bool,
+    /// Also write every input of the core (device bytes as read, commands written, camera
+    /// results, device states, the passing of time) to this record file (MCAP), for
+    /// `umbrad replay`. Flushed every 0.2 s and synced to the disk every second.
+    #[arg(long, value_name = "PATH")]
+    record: Option<PathBuf>,
 }
 
 #[derive(Debug, clap::Subcommand)]
@@ -48,12 +64,60 @@ enum Command {
         #[arg(required = true, value_name = "IMAGE")]
         images: Vec<PathBuf>,
     },
+    /// Replay a record (`--record`) through the same core, with time taken only from the
+    /// record: on the bus as the live daemon published it (for `umbractl watch` and any
+    /// client), or as JSON lines (`--dump`). Exit 0 when replayed (also when the record was cut
+    /// short: a warning says where), 65 when the file is not an umbra record of this version,
+    /// 66 when it cannot be read, 78 when its configuration is invalid, 1 when the bus cannot
+    /// be opened.
+    Replay {
+        /// The record file.
+        #[arg(value_name = "PATH")]
+        path: PathBuf,
+        /// Play at this multiple of the recorded speed.
+        #[arg(long, value_name = "X", default_value_t = 1.0, conflicts_with = "max")]
+        speed: f64,
+        /// Play as fast as the CPU allows.
+        #[arg(long)]
+        max: bool,
+        /// Print every output sample as one JSON line (the fields of `umbractl --format
+        /// json`, with `topic`) instead of publishing on the bus; always as fast as possible.
+        #[arg(long, conflicts_with_all = ["speed", "max"])]
+        dump: bool,
+        /// Publish in this bus domain instead of the recorded configuration's.
+        #[arg(long, value_name = "NAME")]
+        domain: Option<String>,
+        /// The iceoryx2 root directory of that bus instead of the recorded configuration's.
+        #[arg(long, value_name = "DIR")]
+        root: Option<PathBuf>,
+    },
 }
 
 fn main() -> ExitCode {
     let args = Args::parse();
-    if let Some(Command::LaserSolve { rig, images }) = &args.command {
-        return laser_solve(rig, images);
+    match &args.command {
+        Some(Command::LaserSolve { rig, images }) => return laser_solve(rig, images),
+        Some(Command::Replay {
+            path,
+            speed,
+            max,
+            dump,
+            domain,
+            root,
+        }) => {
+            let pace = if *max { Pace::Max } else { Pace::Speed(*speed) };
+            let target = if *dump {
+                ReplayTarget::Dump
+            } else {
+                ReplayTarget::Bus {
+                    domain: domain.clone(),
+                    root: root.clone(),
+                    pace,
+                }
+            };
+            return replay(path, target);
+        }
+        None => {}
     }
     let config = match Config::load(&args.config) {
         Ok(config) => config,
@@ -67,7 +131,30 @@ fn main() -> ExitCode {
         return ExitCode::SUCCESS;
     }
     init_logging(&config);
-    match serve(config) {
+    let recorder = match &args.record {
+        None => None,
+        Some(path) => {
+            let text = match std::fs::read_to_string(&args.config) {
+                Ok(text) => text,
+                Err(e) => {
+                    eprintln!("umbrad: {}: {e}", args.config.display());
+                    return ExitCode::from(EX_CONFIG);
+                }
+            };
+            let config_path = std::path::absolute(&args.config).unwrap_or(args.config.clone());
+            match Recorder::create(path, &RecordHeader::new(&config_path, text)) {
+                Ok(recorder) => {
+                    tracing::info!(record = %path.display(), "recording");
+                    Some(recorder)
+                }
+                Err(e) => {
+                    eprintln!("umbrad: cannot record: {e}");
+                    return ExitCode::from(EX_CANTCREAT);
+                }
+            }
+        }
+    };
+    match serve(config, recorder) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             tracing::error!(error = format!("{e:#}"), "umbrad failed");
@@ -124,24 +211,128 @@ fn init_logging(config: &Config) {
     }
 }
 
-fn serve(config: Config) -> anyhow::Result<()> {
+/// Where a replay's samples go.
+enum ReplayTarget {
+    /// JSON lines on stdout.
+    Dump,
+    /// The bus.
+    Bus {
+        domain: Option<String>,
+        root: Option<PathBuf>,
+        pace: Pace,
+    },
+}
+
+fn replay(path: &std::path::Path, target: ReplayTarget) -> ExitCode {
+    let record = match umbrad::record::read(path) {
+        Ok(record) => record,
+        Err(ReadError::Io(e)) => {
+            eprintln!("umbrad: {}: {e}", path.display());
+            return ExitCode::from(EX_NOINPUT);
+        }
+        Err(ReadError::Invalid(why)) => {
+            eprintln!("umbrad: {}: {why}", path.display());
+            return ExitCode::from(EX_DATAERR);
+        }
+    };
+    if let Some(why) = &record.truncated {
+        eprintln!(
+            "umbrad: warning: {}: {why}; replaying the {} whole events",
+            path.display(),
+            record.events.len()
+        );
+    }
+    let mut config = match Config::parse_recorded(&record.header.config, &record.header.config_path)
+    {
+        Ok(config) => config,
+        Err(e) => {
+            eprintln!(
+                "umbrad: {}: the recorded configuration: {e}",
+                path.display()
+            );
+            return ExitCode::from(EX_CONFIG);
+        }
+    };
+    let (domain, root, pace) = match target {
+        ReplayTarget::Dump => {
+            let mut out = umbrad::core::replay::JsonLines::new(std::io::stdout().lock());
+            umbrad::core::replay::replay_into(&record, &config, &mut out);
+            return match out.finish() {
+                Ok(()) => ExitCode::SUCCESS,
+                // The reader went away: nothing left to tell.
+                Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => ExitCode::SUCCESS,
+                Err(e) => {
+                    eprintln!("umbrad: stdout: {e}");
+                    ExitCode::FAILURE
+                }
+            };
+        }
+        ReplayTarget::Bus { domain, root, pace } => (domain, root, pace),
+    };
+    if let Some(domain) = domain {
+        config.bus.domain = domain;
+    }
+    if let Some(root) = root {
+        config.bus.root = root;
+    }
+    let bus = config.bus.bus_config();
+    if let Err(e) = umbra_msg::validate_domain(&bus.domain).and_then(|()| bus.validate()) {
+        eprintln!("umbrad: replay bus: {e}");
+        return ExitCode::from(EX_USAGE);
+    }
+    init_logging(&config);
+    let played = runtime().and_then(|runtime| {
+        runtime.block_on(async {
+            let shutdown = shutdown_signal()?;
+            let stats =
+                umbrad::core::replay::replay_on_bus(&record, &config, &bus, pace, shutdown, || {
+                    tracing::info!("replaying")
+                })
+                .await
+                .context("cannot replay")?;
+            anyhow::Ok(stats)
+        })
+    });
+    match played {
+        Ok(stats) => {
+            tracing::info!(events = stats.events, "replay finished");
+            ExitCode::SUCCESS
+        }
+        Err(e) => {
+            tracing::error!(error = format!("{e:#}"), "replay failed");
+            eprintln!("umbrad: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+/// One thread: see [`serve`].
+fn runtime() -> anyhow::Result<tokio::runtime::Runtime> {
+    tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .context("cannot start the async runtime")
+}
+
+/// SIGTERM or SIGINT, whichever comes first.
+fn shutdown_signal() -> anyhow::Result<impl std::future::Future<Output = ()>> {
+    let mut term = signal(SignalKind::terminate()).context("cannot handle SIGTERM")?;
+    let mut int = signal(SignalKind::interrupt()).context("cannot handle SIGINT")?;
+    Ok(async move {
+        tokio::select! {
+            _ = term.recv() => tracing::info!("SIGTERM"),
+            _ = int.recv() => tracing::info!("SIGINT"),
+        }
+    })
+}
+
+fn serve(config: Config, recorder: Option<Recorder>) -> anyhow::Result<()> {
     // One thread: serial input is a few hundred bytes a second, and keeping the device tasks,
     // the core and the bus on one thread keeps every hop on the sentence-to-subscriber path a
     // same-thread wake-up. Blocking work (camera capture) gets threads of its own.
-    let runtime = tokio::runtime::Builder::new_current_thread()
-        .enable_all()
-        .build()
-        .context("cannot start the async runtime")?;
-    runtime.block_on(async {
-        let mut term = signal(SignalKind::terminate()).context("cannot handle SIGTERM")?;
-        let mut int = signal(SignalKind::interrupt()).context("cannot handle SIGINT")?;
-        let shutdown = async move {
-            tokio::select! {
-                _ = term.recv() => tracing::info!("SIGTERM"),
-                _ = int.recv() => tracing::info!("SIGINT"),
-            }
-        };
-        umbrad::run(config, shutdown, || tracing::info!("ready"))
+    runtime()?.block_on(async {
+        let shutdown = shutdown_signal()?;
+        umbrad::run(config, shutdown, || tracing::info!("ready"), recorder)
             .await
             .context("cannot run")
     })

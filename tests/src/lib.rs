@@ -304,11 +304,15 @@ impl Drop for Proc {
 
 /// Starts `umbrad --config FILE` and waits until it logs that it is ready.
 pub fn start_daemon(config: &Path) -> Proc {
-    let mut daemon = Proc::spawn(
-        &binary("umbrad"),
-        &["--config", &config.to_string_lossy()],
-        false,
-    );
+    start_daemon_with(config, &[])
+}
+
+/// Starts `umbrad --config FILE ARGS...` and waits until it logs that it is ready.
+pub fn start_daemon_with(config: &Path, args: &[&str]) -> Proc {
+    let config = config.to_string_lossy();
+    let mut all = vec!["--config", &config];
+    all.extend_from_slice(args);
+    let mut daemon = Proc::spawn(&binary("umbrad"), &all, false);
     daemon.wait_for(Duration::from_secs(20), "umbrad ready", |l| {
         l.contains("ready")
     });

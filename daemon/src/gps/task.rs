@@ -1,45 +1,59 @@
-//! The GPS device task: owns the receiver's serial port (or a replayed log), decodes its bytes
-//! into epochs, and tells the core about epochs, silence and the device's state.
+//! The GPS device task: owns the receiver's serial port (or a replayed log) and tells the
+//! core what happened on it ([`PortTraffic`]: bytes read, the stream broken or ended) and how
+//! the device is ([`DeviceTracker`]). Decoding is the core's ([`super::Receiver`]), so that a
+//! record of this traffic replays to the same fixes.
 //!
 //! The port is reopened with bounded backoff whenever it fails, hits EOF, its path disappears,
 //! or its path starts leading to another tty (a USB receiver that came back under a new name
-//! behind the same `/dev/serial/by-id/...` link). Silence longer than the gate's staleness
-//! timeout is reported to the core every second until epochs flow again, whatever the port's
-//! state, so the published fix turns stale instead of silently ageing.
+//! behind the same `/dev/serial/by-id/...` link). A port silent for longer than the gate's
+//! staleness timeout shows `stale` on `devices`.
 
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
-use tokio::sync::{mpsc, watch};
+use tokio::sync::watch;
+use tokio::task::JoinSet;
 use tokio::time::{sleep_until, Instant};
-use umbra_msg::{device_state, mono_now_ns};
+use umbra_msg::{device_kind, device_state, mono_now_ns};
 
 use crate::config::{GpsSection, GpsSource};
-use crate::device::{Backoff, DeviceTracker, PortEvent, ReconnectingPort};
-use crate::gps::epoch::{EpochAssembler, Fix};
+use crate::device::{
+    Backoff, DeviceRegistry, DeviceTracker, Inbox, PortEvent, PortInput, PortTraffic,
+    ReconnectingPort,
+};
+use crate::gps::epoch::EpochAssembler;
 use crate::gps::nmea::Decoder;
-use crate::CoreEvent;
 
-/// While silent, the stale fix is republished this often so that its age is visible.
-const STALE_REPEAT: Duration = Duration::from_secs(1);
-/// How often counters are reported and the device path is checked.
-const HOUSEKEEPING: Duration = Duration::from_secs(1);
+/// How often counters are reported, the device path is checked and silence looked for.
+const HOUSEKEEPING: Duration = Duration::from_millis(250);
+
+/// Starts the receiver's task, with its tracker from `registry`.
+pub(crate) fn spawn(
+    config: &GpsSection,
+    registry: &mut DeviceRegistry,
+    traffic: Inbox<PortTraffic>,
+    stop: &watch::Receiver<bool>,
+    tasks: &mut JoinSet<()>,
+) {
+    let (kind, path) = match config.source() {
+        GpsSource::Replay(file) => (device_kind::GPS_REPLAY, file),
+        GpsSource::Serial(dev) => (device_kind::GPS, dev),
+    };
+    let tracker = registry.tracker(&config.name, kind, &path);
+    tasks.spawn(run(config.clone(), tracker, traffic, stop.clone()));
+}
 
 /// Runs until `stop` turns true.
-pub(crate) async fn run(
+async fn run(
     config: GpsSection,
     tracker: DeviceTracker,
-    events: mpsc::UnboundedSender<CoreEvent>,
+    traffic: Inbox<PortTraffic>,
     stop: watch::Receiver<bool>,
 ) {
-    let stale_timeout = Duration::from_secs_f64(config.gate.stale_timeout_s);
-    let mut gps = Receiver {
-        decoder: Decoder::new(),
-        assembler: EpochAssembler::new(),
+    let mut gps = Port {
         tracker,
-        events,
-        stale_timeout,
-        stale_at: Instant::now() + stale_timeout,
+        traffic,
+        stale_ns: (config.gate.stale_timeout_s * 1e9) as u64,
     };
     match config.source() {
         GpsSource::Serial(path) => gps.run_serial(&config, &path, stop).await,
@@ -47,52 +61,43 @@ pub(crate) async fn run(
     }
 }
 
-/// Decoding state and reporting shared by the serial and replay paths.
-struct Receiver {
-    decoder: Decoder,
-    assembler: EpochAssembler,
+/// The device's tracker and where its traffic goes.
+struct Port {
     tracker: DeviceTracker,
-    events: mpsc::UnboundedSender<CoreEvent>,
-    stale_timeout: Duration,
-    stale_at: Instant,
+    traffic: Inbox<PortTraffic>,
+    /// Silence after which the port shows `stale`, ns.
+    stale_ns: u64,
 }
 
-impl Receiver {
-    /// Decodes bytes that arrived at `mono_ns`; returns the fixes completed by them.
-    fn ingest(&mut self, bytes: &[u8], mono_ns: u64) -> usize {
-        let mut epochs = 0;
-        let assembler = &mut self.assembler;
-        let events = &self.events;
-        let mut emit = |fix: Fix| {
-            epochs += 1;
-            let _ = events.send(CoreEvent::GpsEpoch(fix));
-        };
-        self.decoder.push_sentences(bytes, |sentence| {
-            assembler.push(sentence, mono_ns, &mut emit)
+impl Port {
+    fn send(&self, input: PortInput) {
+        self.traffic.send(PortTraffic {
+            device: self.tracker.index(),
+            port: 0,
+            input,
         });
-        let stats = self.decoder.stats();
-        let c = self.tracker.counters();
-        c.bytes = stats.bytes;
-        c.sentences_good = stats.sentences_good;
-        c.checksum_failures = stats.checksum_failures;
-        // The bus has no separate counter for lines over the length limit: they are malformed.
-        c.malformed = stats.malformed + stats.overlong;
-        c.ignored = stats.ignored;
-        c.last_rx_mono_ns = mono_ns;
-        if epochs > 0 {
-            self.stale_at = Instant::now() + self.stale_timeout;
-        }
-        epochs
     }
 
-    /// The staleness deadline passed: tell the core, and look again in a second.
-    fn silent(&mut self) {
-        let now_ns = mono_now_ns();
-        let _ = self.events.send(CoreEvent::GpsSilent { now_ns });
-        if self.tracker.state() == device_state::RECEIVING {
+    /// Bytes that arrived at `mono_ns` go to the core.
+    fn received(&mut self, bytes: &[u8], mono_ns: u64) {
+        self.send(PortInput::Read {
+            mono_ns,
+            bytes: bytes.to_vec(),
+        });
+        self.tracker.counters().last_rx_mono_ns = mono_ns;
+        // After sending, so that the report follows these bytes.
+        self.tracker.set_state(device_state::RECEIVING, mono_ns);
+        self.tracker.report_if_due(mono_ns);
+    }
+
+    /// A receiving port that delivered nothing for the staleness timeout shows `stale`.
+    fn mark_silence(&mut self, now_ns: u64) {
+        let last = self.tracker.entry().last_rx_mono_ns;
+        if self.tracker.state() == device_state::RECEIVING
+            && now_ns.saturating_sub(last) > self.stale_ns
+        {
             self.tracker.set_state(device_state::STALE, now_ns);
         }
-        self.stale_at = Instant::now() + STALE_REPEAT;
     }
 
     async fn run_serial(
@@ -112,23 +117,17 @@ impl Receiver {
             tokio::select! {
                 _ = stop.changed() => return,
                 event = port.next(&mut buf, &mut self.tracker) => match event {
-                    PortEvent::Bytes { n, mono_ns } => {
-                        self.ingest(&buf[..n], mono_ns);
-                        // After ingesting, so that the report carries these bytes.
-                        self.tracker.set_state(device_state::RECEIVING, mono_ns);
-                        self.tracker.report_if_due(mono_ns);
-                    }
+                    PortEvent::Bytes { n, mono_ns } => self.received(&buf[..n], mono_ns),
                     PortEvent::Opened => {}
-                    // Whatever half-sentence was in flight belongs to a stream that no longer
-                    // exists.
-                    PortEvent::Lost => self.decoder.reset(),
+                    PortEvent::Lost => self.send(PortInput::Broken { mono_ns: mono_now_ns() }),
                 },
-                _ = sleep_until(self.stale_at) => self.silent(),
                 _ = housekeeping.tick() => {
+                    let now_ns = mono_now_ns();
                     if port.check_path(&mut self.tracker) {
-                        self.decoder.reset();
+                        self.send(PortInput::Broken { mono_ns: now_ns });
                     }
-                    self.tracker.report_if_due(mono_now_ns());
+                    self.mark_silence(now_ns);
+                    self.tracker.report_if_due(now_ns);
                 }
             }
         }
@@ -159,7 +158,13 @@ impl Receiver {
             self.tracker.set_state(device_state::OPEN, mono_now_ns());
             tracing::info!(file = %file.display(), lines = lines.len(), "gps replay");
         }
-        let pacer = ReplayPacer::new(config.replay_speed);
+        // The log is paced by its own epochs' times: this task reads them with a decoder of
+        // its own (the core's does the real decoding).
+        let mut pacing = Pacing {
+            decoder: Decoder::new(),
+            assembler: EpochAssembler::new(),
+            pacer: ReplayPacer::new(config.replay_speed),
+        };
         let mut next_line = 0usize;
         let mut feed_at = Instant::now();
         let mut housekeeping = tokio::time::interval(HOUSEKEEPING);
@@ -170,35 +175,53 @@ impl Receiver {
                 _ = stop.changed() => return,
                 _ = sleep_until(feed_at), if more => {
                     let now_ns = mono_now_ns();
-                    let before = self.last_time_of_day();
-                    let epochs = self.ingest(lines[next_line], now_ns);
-                    self.tracker.set_state(device_state::RECEIVING, now_ns);
+                    self.received(lines[next_line], now_ns);
+                    feed_at = Instant::now() + pacing.delay_after(lines[next_line]);
                     next_line += 1;
-                    let delay = if epochs > 0 { pacer.delay(before, self.last_time_of_day()) } else { Duration::ZERO };
-                    feed_at = Instant::now() + delay;
                     if next_line == lines.len() {
                         passes += 1;
-                        self.assembler.flush(&mut |fix| {
-                            let _ = self.events.send(CoreEvent::GpsEpoch(fix));
-                        });
+                        self.send(PortInput::Ended { mono_ns: mono_now_ns() });
+                        pacing.assembler.flush(&mut |_| {});
                         if config.replay_loop {
                             next_line = 0;
-                            feed_at = Instant::now() + pacer.nominal();
+                            feed_at = Instant::now() + pacing.pacer.nominal();
                             tracing::debug!(passes, "gps replay looping");
                         } else {
                             tracing::info!("gps replay finished");
                         }
                     }
+                }
+                _ = housekeeping.tick() => {
+                    let now_ns = mono_now_ns();
+                    self.mark_silence(now_ns);
                     self.tracker.report_if_due(now_ns);
                 }
-                _ = sleep_until(self.stale_at) => self.silent(),
-                _ = housekeeping.tick() => self.tracker.report_if_due(mono_now_ns()),
             }
         }
     }
+}
 
-    fn last_time_of_day(&self) -> Option<u32> {
-        self.assembler.last_time_of_day_ms()
+/// The replay's own view of the log's epochs, for pacing.
+struct Pacing {
+    decoder: Decoder,
+    assembler: EpochAssembler,
+    pacer: ReplayPacer,
+}
+
+impl Pacing {
+    /// How long to wait after feeding `line`: the log time between the epoch it completed and
+    /// the one before; nothing when it completed none.
+    fn delay_after(&mut self, line: &[u8]) -> Duration {
+        let before = self.assembler.last_time_of_day_ms();
+        let mut epochs = 0;
+        let assembler = &mut self.assembler;
+        self.decoder
+            .push_sentences(line, |s| assembler.push(s, 0, &mut |_| epochs += 1));
+        if epochs == 0 {
+            return Duration::ZERO;
+        }
+        self.pacer
+            .delay(before, self.assembler.last_time_of_day_ms())
     }
 }
 

@@ -13,14 +13,18 @@
 //! millimetres; the plane's normal has `n_z > 0`; `n = Rx(θx)·Ry(θy)·(0,0,1)`.
 
 pub mod camera;
+pub mod cameras;
 pub mod detect;
 pub mod frame;
 pub mod image_file;
 pub mod rig;
 pub mod solve;
 pub mod synth;
+pub mod wire;
 
+pub use crate::camera::PlaneEvent;
 pub use camera::Camera;
+pub use cameras::Cameras;
 pub use detect::Detector;
 pub use frame::{Frame, FrameError, Image, PixelFormat};
 pub use image_file::{read_image, solve_image_file, write_image, ImageError, ImageReport};

@@ -19,7 +19,7 @@
 //! covariance of `ñ`, pushed through the Jacobians of distance and angles.
 
 use nalgebra::{Matrix3, SymmetricEigen, Vector3};
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use super::rig::Rig;
 
@@ -43,7 +43,7 @@ pub struct SpotObservation {
 }
 
 /// A triangulated spot.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct Spot {
     /// The beam's id.
     pub laser: u32,
@@ -64,7 +64,7 @@ pub struct Spot {
 }
 
 /// Why no plane was reported. Codes are stable (they travel on the bus); 0 means "no refusal".
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[repr(u16)]
 pub enum RefusalReason {
     /// Fewer than 3 usable spots.
@@ -130,7 +130,7 @@ impl std::fmt::Display for RefusalReason {
 }
 
 /// A refused frame: why, which beam's spot caused it (where one did), and the spots found.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Refusal {
     /// Why.
     pub reason: RefusalReason,
@@ -152,7 +152,7 @@ impl std::fmt::Display for Refusal {
 impl std::error::Error for Refusal {}
 
 /// The plane the camera sees.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct PlaneSolution {
     /// Where the optical axis meets the plane (its z), mm.
     pub distance_mm: f64,

@@ -13,10 +13,13 @@
 //!   chain, commanded or constant loop), with missing, out-of-order and overrun reports;
 //! - [`obstacle`]: cycles -> ranges with a validity code, left / centre / right sectors, the
 //!   nearest obstacle and the caution / stop flags ([`ObstacleFrame`]);
-//! - [`config`]: the `[sonar]` configuration types and their validation.
+//! - [`config`]: the `[sonar]` configuration types and their validation;
+//! - [`wire`]: the `obstacles` sample;
+//! - [`array`]: all of the above as the core drives it: port traffic in, samples out.
 //!
-//! The one exception is `task`, the device tasks that own the ports and feed all of the above.
+//! The one exception is `task`, the device tasks that own the ports and feed the [`Array`].
 
+pub mod array;
 pub mod bridge;
 pub mod config;
 pub mod maxbotix;
@@ -24,7 +27,9 @@ pub mod model;
 pub mod obstacle;
 pub mod sequence;
 pub(crate) mod task;
+pub mod wire;
 
+pub use array::{Array, PortProblem};
 pub use bridge::{BridgeDecoder, BridgeError, BridgeMessage, BridgeStats};
 pub use config::SonarConfig;
 pub use maxbotix::{SerialDecoder, SerialError, SerialStats};

@@ -1,0 +1,52 @@
+//! What the core steps on: everything the device tasks tell it, and the passing of time. The
+//! record ([`crate::record`]) is a list of these, so nothing else may influence what the core
+//! publishes.
+
+use serde::{Deserialize, Serialize};
+
+use crate::device::{DeviceReport, PortInput, PortTraffic};
+use crate::laser::PlaneEvent;
+
+/// One input of the core.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub enum CoreEvent {
+    /// The daemon started at `mono_ns` with these devices (in `devices` order), none of them
+    /// tried yet.
+    Start {
+        /// CLOCK_MONOTONIC, ns.
+        mono_ns: u64,
+        /// Every device's first entry.
+        devices: Vec<DeviceReport>,
+    },
+    /// Time reached `mono_ns`: a deadline the core asked for (a stale receiver, a sonar cycle
+    /// to close) has passed.
+    Tick {
+        /// CLOCK_MONOTONIC, ns.
+        mono_ns: u64,
+    },
+    /// Traffic on the GPS receiver's port.
+    Gps(PortTraffic),
+    /// Traffic on a sonar port.
+    Sonar(PortTraffic),
+    /// A camera frame was processed.
+    Plane(Box<PlaneEvent>),
+    /// A device's state or counters changed.
+    Device(Box<DeviceReport>),
+}
+
+impl CoreEvent {
+    /// The event's own time, CLOCK_MONOTONIC ns.
+    pub fn mono_ns(&self) -> u64 {
+        match self {
+            CoreEvent::Start { mono_ns, .. } | CoreEvent::Tick { mono_ns } => *mono_ns,
+            CoreEvent::Gps(t) | CoreEvent::Sonar(t) => match &t.input {
+                PortInput::Read { mono_ns, .. }
+                | PortInput::Wrote { mono_ns, .. }
+                | PortInput::Broken { mono_ns }
+                | PortInput::Ended { mono_ns } => *mono_ns,
+            },
+            CoreEvent::Plane(p) => p.frame_mono_ns,
+            CoreEvent::Device(r) => r.entry.state_since_mono_ns.max(r.entry.last_rx_mono_ns),
+        }
+    }
+}

@@ -1,0 +1,218 @@
+//! The live daemon: opens the bus, has each domain start its device tasks, and runs the one
+//! loop that steps the [`Core`] on their events and on the deadlines the core asks for,
+//! publishing on the bus and, with `--record`, writing every event to the record first.
+//!
+//! Readiness is a flag of the loop: the daemon is ready once every device has been tried (its
+//! task reported its first open attempt) or [`FIRST_ATTEMPT_GRACE`] passed, so that the first
+//! STATUS line and `umbractl devices` say something true.
+
+use std::future::Future;
+use std::time::Duration;
+
+use tokio::sync::{mpsc, watch};
+use tokio::task::JoinSet;
+use umbra_msg::mono_now_ns;
+
+use super::{Core, CoreEvent};
+use crate::bus::Bus;
+use crate::config::Config;
+use crate::device::{DeviceRegistry, DeviceReport, Inbox};
+use crate::record::Recorder;
+use crate::service::ServiceManager;
+use crate::{gps, sonar, RunError};
+
+/// How long stopping tasks may take before they are aborted.
+const STOP_GRACE: Duration = Duration::from_millis(1500);
+/// How long readiness waits for every device task's first open attempt.
+const FIRST_ATTEMPT_GRACE: Duration = Duration::from_secs(5);
+
+/// Runs the daemon until `shutdown` completes (see [`crate::run`]).
+pub(crate) async fn run(
+    config: Config,
+    shutdown: impl Future<Output = ()>,
+    ready: impl FnOnce(),
+    recorder: Option<Recorder>,
+) -> Result<(), RunError> {
+    let mut bus = Bus::open(
+        &config.bus.bus_config(),
+        config.sonar.is_some(),
+        !config.camera.is_empty(),
+    )?;
+    tracing::info!(
+        domain = %config.bus.domain,
+        root = %config.bus.root.display(),
+        node = %bus.node_name(),
+        "bus open"
+    );
+
+    let (events_tx, mut events) = mpsc::unbounded_channel();
+    let (stop_tx, stop_rx) = watch::channel(false);
+    let mut tasks = JoinSet::new();
+    let mut registry = DeviceRegistry::new(inbox(&events_tx, |r| CoreEvent::Device(Box::new(r))));
+    if let Some(gps) = &config.gps {
+        gps::task::spawn(
+            gps,
+            &mut registry,
+            inbox(&events_tx, CoreEvent::Gps),
+            &stop_rx,
+            &mut tasks,
+        );
+    }
+    if let Some(sonar) = &config.sonar {
+        sonar::task::spawn(
+            sonar,
+            &mut registry,
+            inbox(&events_tx, CoreEvent::Sonar),
+            &stop_rx,
+            &mut tasks,
+        );
+    }
+    crate::camera::spawn(
+        &config.camera,
+        &config.bus.bus_config(),
+        &mut registry,
+        inbox(&events_tx, |p| CoreEvent::Plane(Box::new(p))),
+        &stop_rx,
+        &mut tasks,
+    );
+    let devices = registry
+        .into_entries()
+        .into_iter()
+        .enumerate()
+        .map(|(index, entry)| DeviceReport { index, entry })
+        .collect();
+    drop(events_tx);
+
+    let mut service = ServiceManager::from_env();
+    let mut core = Core::new(&config);
+    let step = |core: &mut Core, bus: &mut Bus, event: CoreEvent| {
+        if let Some(recorder) = &recorder {
+            recorder.write(mono_now_ns(), &event);
+        }
+        core.step(&event, bus);
+    };
+    step(
+        &mut core,
+        &mut bus,
+        CoreEvent::Start {
+            mono_ns: mono_now_ns(),
+            devices,
+        },
+    );
+
+    tokio::pin!(shutdown);
+    let mut ready = Some(ready);
+    let tried_by = tokio::time::Instant::now() + FIRST_ATTEMPT_GRACE;
+    let mut status = String::new();
+    let mut refresh = tokio::time::interval(Duration::from_millis(config.bus.refresh_ms));
+    refresh.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+    // Pinged from this loop and nowhere else: if the loop stops, systemd sees it.
+    let watchdog_period = service
+        .watchdog_interval()
+        .unwrap_or(Duration::from_secs(3600));
+    let mut watchdog = tokio::time::interval(watchdog_period);
+    let stall_at = (config.debug.stall_core_after_s > 0.0).then(|| {
+        tokio::time::Instant::now() + Duration::from_secs_f64(config.debug.stall_core_after_s)
+    });
+    loop {
+        let deadline = core.next_deadline_ns().map(instant_of);
+        tokio::select! {
+            biased;
+            _ = &mut shutdown => break,
+            event = events.recv() => match event {
+                Some(event) => step(&mut core, &mut bus, event),
+                // Every device task ended (they only end when told to): nothing left to do.
+                None => break,
+            },
+            _ = sleep_until_opt(deadline) => {
+                step(&mut core, &mut bus, CoreEvent::Tick { mono_ns: mono_now_ns() });
+            }
+            _ = tokio::time::sleep_until(tried_by), if ready.is_some() => {
+                tracing::warn!("not every device reported its first open attempt in time");
+                if let Some(ready) = ready.take() {
+                    become_ready(ready, &mut service);
+                }
+            }
+            _ = refresh.tick() => bus.update_connections(),
+            _ = watchdog.tick(), if service.watchdog_interval().is_some() => service.watchdog(),
+            _ = sleep_until_opt(stall_at) => {
+                tracing::error!("[debug] stall_core_after_s: blocking the core loop for good");
+                loop {
+                    std::thread::sleep(Duration::from_secs(3600));
+                }
+            }
+        }
+        if ready.is_some() && core.every_device_tried() {
+            if let Some(ready) = ready.take() {
+                become_ready(ready, &mut service);
+            }
+        }
+        if ready.is_none() {
+            let line = core.status_line();
+            if line != status {
+                service.status(&line);
+                status = line;
+            }
+        }
+    }
+    service.stopping();
+    tracing::info!("shutting down");
+    stop(stop_tx, tasks).await;
+    if let Some(recorder) = recorder {
+        match recorder.finish() {
+            Ok(events) => tracing::info!(events, "record closed"),
+            Err(e) => tracing::error!(error = %e, "the record could not be closed"),
+        }
+    }
+    // The bus is dropped here, which removes the daemon's iceoryx2 node.
+    drop(bus);
+    Ok(())
+}
+
+/// An inbox whose messages reach the core loop as `wrap(message)`.
+fn inbox<T: 'static>(
+    events: &mpsc::UnboundedSender<CoreEvent>,
+    wrap: fn(T) -> CoreEvent,
+) -> Inbox<T> {
+    let events = events.clone();
+    Inbox::new(move |message| {
+        // The core only goes away at shutdown, when a lost message does not matter.
+        let _ = events.send(wrap(message));
+    })
+}
+
+fn become_ready(ready: impl FnOnce(), service: &mut ServiceManager) {
+    ready();
+    service.ready();
+}
+
+/// The tokio instant of CLOCK_MONOTONIC time `mono_ns`.
+fn instant_of(mono_ns: u64) -> tokio::time::Instant {
+    let wait = mono_ns.saturating_sub(mono_now_ns());
+    tokio::time::Instant::now() + Duration::from_nanos(wait)
+}
+
+/// Sleeps until `at`, or forever when `None`.
+async fn sleep_until_opt(at: Option<tokio::time::Instant>) {
+    match at {
+        Some(at) => tokio::time::sleep_until(at).await,
+        None => std::future::pending().await,
+    }
+}
+
+/// Stops the device tasks, aborting those that take longer than [`STOP_GRACE`].
+async fn stop(stop_tx: watch::Sender<bool>, mut tasks: JoinSet<()>) {
+    let _ = stop_tx.send(true);
+    let stopped = tokio::time::timeout(STOP_GRACE, async {
+        while let Some(result) = tasks.join_next().await {
+            if let Err(e) = result {
+                tracing::error!(error = %e, "device task failed");
+            }
+        }
+    })
+    .await;
+    if stopped.is_err() {
+        tracing::warn!("device tasks did not stop in time; aborting them");
+        tasks.abort_all();
+    }
+}

@@ -1,0 +1,228 @@
+//! The core: a dispatcher from [`CoreEvent`]s to published samples. It owns no device, no bus
+//! and no clock: [`Core::step`] hands each event to the domain it belongs to (the GPS
+//! [`Receiver`], the sonar [`Array`], the [`Cameras`], the device table) and gives what they
+//! produce to an [`Outputs`] sink, stamped with each topic's sequence number. The live daemon's
+//! sink is the bus ([`live`]), a replay's the bus or JSON lines ([`replay`]), a test's a
+//! `Vec<Sample>`. Because the core takes time only from its events, the same events always
+//! give the same samples: a record replays bit for bit.
+//!
+//! Adding a capability costs a field here and an arm in [`Core::step`].
+
+mod devices;
+pub mod event;
+pub(crate) mod live;
+pub mod replay;
+
+use umbra_msg::{DeviceStatus, GpsFix, ObstacleState, PlaneObservation, Topic};
+
+pub use event::CoreEvent;
+
+use crate::config::Config;
+use crate::gps::Receiver;
+use crate::laser::Cameras;
+use crate::sonar::Array;
+use devices::DeviceTable;
+
+/// One published sample, borrowed.
+#[derive(Debug, Clone, Copy)]
+pub enum SampleRef<'a> {
+    /// `gps`.
+    Gps(&'a GpsFix),
+    /// `obstacles`.
+    Obstacles(&'a ObstacleState),
+    /// `laser`.
+    Laser(&'a PlaneObservation),
+    /// `devices`.
+    Devices(&'a DeviceStatus),
+}
+
+/// One published sample, owned (a test's or a dump's copy).
+#[derive(Debug, Clone, PartialEq)]
+pub enum Sample {
+    /// `gps`.
+    Gps(Box<GpsFix>),
+    /// `obstacles`.
+    Obstacles(Box<ObstacleState>),
+    /// `laser`.
+    Laser(Box<PlaneObservation>),
+    /// `devices`.
+    Devices(Box<DeviceStatus>),
+}
+
+impl SampleRef<'_> {
+    /// An owned copy.
+    pub fn to_owned(self) -> Sample {
+        match self {
+            SampleRef::Gps(s) => Sample::Gps(Box::new(*s)),
+            SampleRef::Obstacles(s) => Sample::Obstacles(Box::new(*s)),
+            SampleRef::Laser(s) => Sample::Laser(Box::new(*s)),
+            SampleRef::Devices(s) => Sample::Devices(Box::new(*s)),
+        }
+    }
+}
+
+/// Where the core's samples go.
+pub trait Outputs {
+    /// Publishes one sample (its header already stamped).
+    fn publish(&mut self, sample: SampleRef<'_>);
+}
+
+impl Outputs for Vec<Sample> {
+    fn publish(&mut self, sample: SampleRef<'_>) {
+        self.push(sample.to_owned());
+    }
+}
+
+/// Each topic's next sequence number.
+#[derive(Debug, Default)]
+struct Sequence {
+    gps: u64,
+    obstacles: u64,
+    laser: u64,
+    devices: u64,
+}
+
+/// Stamps `sample`'s header with the topic's next sequence number and the bus schema.
+fn stamp<T: Topic>(counter: &mut u64, mut sample: T) -> T {
+    *counter += 1;
+    let header = sample.header_mut();
+    header.seq = *counter;
+    header.schema_version = umbra_msg::SCHEMA_VERSION;
+    sample
+}
+
+/// The daemon's state: every domain's, and the device table.
+#[derive(Debug)]
+pub struct Core {
+    gps: Option<Receiver>,
+    sonar: Option<Array>,
+    cameras: Cameras,
+    devices: DeviceTable,
+    seq: Sequence,
+}
+
+impl Core {
+    /// The core of a validated configuration, before its [`CoreEvent::Start`].
+    pub fn new(config: &Config) -> Self {
+        Self {
+            gps: config.gps.as_ref().map(Receiver::new),
+            sonar: config.sonar.as_ref().and_then(Array::new),
+            cameras: Cameras::new(&config.camera),
+            devices: DeviceTable::default(),
+            seq: Sequence::default(),
+        }
+    }
+
+    /// Steps one event: every sample it gives goes to `out`.
+    pub fn step(&mut self, event: &CoreEvent, out: &mut impl Outputs) {
+        let Self {
+            gps,
+            sonar,
+            cameras,
+            devices,
+            seq,
+        } = self;
+        let mut publish_gps = |fix: GpsFix| out.publish(SampleRef::Gps(&stamp(&mut seq.gps, fix)));
+        match event {
+            CoreEvent::Start {
+                mono_ns,
+                devices: entries,
+            } => {
+                devices.start(entries);
+                if let Some(gps) = gps {
+                    publish_gps(gps.start(*mono_ns));
+                }
+                if let Some(sonar) = sonar {
+                    sonar.start(*mono_ns, &mut |o| {
+                        out.publish(SampleRef::Obstacles(&stamp(&mut seq.obstacles, o)))
+                    });
+                }
+                let status = stamp(&mut seq.devices, devices.sample(*mono_ns));
+                out.publish(SampleRef::Devices(&status));
+            }
+            CoreEvent::Tick { mono_ns } => {
+                if let Some(gps) = gps {
+                    gps.tick(*mono_ns, &mut publish_gps);
+                }
+                if let Some(sonar) = sonar {
+                    sonar.tick(*mono_ns, &mut |o| {
+                        out.publish(SampleRef::Obstacles(&stamp(&mut seq.obstacles, o)))
+                    });
+                }
+            }
+            CoreEvent::Gps(traffic) => {
+                let Some(gps) = gps else {
+                    return;
+                };
+                gps.input(&traffic.input, &mut publish_gps);
+                devices.decoded(traffic.device, gps.counters());
+            }
+            CoreEvent::Sonar(traffic) => {
+                let Some(sonar) = sonar else {
+                    return;
+                };
+                let mut problems = Vec::new();
+                sonar.input(
+                    traffic.port,
+                    &traffic.input,
+                    &mut |o| out.publish(SampleRef::Obstacles(&stamp(&mut seq.obstacles, o))),
+                    &mut |p| problems.push(p),
+                );
+                devices.decoded(traffic.device, sonar.counters(traffic.port));
+                for problem in problems {
+                    if let Some(mono_ns) = devices.problem(traffic.device, &problem) {
+                        let status = stamp(&mut seq.devices, devices.sample(mono_ns));
+                        out.publish(SampleRef::Devices(&status));
+                    }
+                }
+            }
+            CoreEvent::Plane(event) => {
+                if let Some(wire) = cameras.plane(event) {
+                    out.publish(SampleRef::Laser(&stamp(&mut seq.laser, wire)));
+                }
+            }
+            CoreEvent::Device(report) => {
+                if let Some(mono_ns) = devices.report(report) {
+                    let status = stamp(&mut seq.devices, devices.sample(mono_ns));
+                    out.publish(SampleRef::Devices(&status));
+                }
+            }
+        }
+    }
+
+    /// When the core next wants a [`CoreEvent::Tick`], CLOCK_MONOTONIC ns.
+    pub fn next_deadline_ns(&self) -> Option<u64> {
+        let gps = self.gps.as_ref().and_then(Receiver::next_deadline_ns);
+        let sonar = self.sonar.as_ref().and_then(Array::next_deadline_ns);
+        match (gps, sonar) {
+            (Some(a), Some(b)) => Some(a.min(b)),
+            (a, b) => a.or(b),
+        }
+    }
+
+    /// Whether every device has reported at least once since the start (its first open
+    /// attempt).
+    pub fn every_device_tried(&self) -> bool {
+        self.devices.every_device_reported()
+    }
+
+    /// What the daemon is doing, in one line for systemd's STATUS=, e.g.
+    /// `gps: 3D fix, 9 sats, usable; sonar 4/4; camera 1/1; devices 1/1 receiving` (sonar:
+    /// sensors that measure, `ok`, `too_close` or `clear`, of those configured; camera: cameras
+    /// whose last frame gave a plane, of those configured). Each domain writes its own part.
+    pub fn status_line(&self) -> String {
+        let mut line = String::new();
+        if let Some(gps) = &self.gps {
+            gps.status(&mut line);
+        }
+        if let Some(sonar) = &self.sonar {
+            sonar.status(&mut line);
+        }
+        self.cameras.status(&mut line);
+        self.devices.status(&mut line);
+        line
+    }
+}
+
+#[cfg(test)]
+mod tests;

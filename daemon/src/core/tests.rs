@@ -1,0 +1,289 @@
+//! The core stepped on hand-made events: what each event publishes, with which sequence
+//! numbers and times, and that the same events always give the same samples.
+
+use std::path::Path;
+
+use umbra_msg::{device_kind, device_state, fix_mode, fixed_str, reason, DeviceEntry};
+
+use super::*;
+use crate::device::{DeviceReport, PortInput, PortTraffic};
+
+const MS: u64 = 1_000_000;
+const S: u64 = 1_000_000_000;
+
+fn nmea(body: &str) -> String {
+    let sum = body.bytes().fold(0u8, |acc, b| acc ^ b);
+    format!("${body}*{sum:02X}\r\n")
+}
+
+/// One GGA + RMC epoch at 12:00:0`n` UTC, 9 satellites, HDOP 0.9.
+fn epoch(n: u32) -> Vec<u8> {
+    let gga = nmea(&format!(
+        "GPGGA,12000{n}.00,4807.0380,N,01131.0000,E,1,09,0.9,545.4,M,46.9,M,,"
+    ));
+    let rmc = nmea(&format!(
+        "GPRMC,12000{n}.00,A,4807.0380,N,01131.0000,E,0.0,84.4,050326,003.1,W"
+    ));
+    format!("{gga}{rmc}").into_bytes()
+}
+
+fn config(text: &str) -> Config {
+    Config::parse(text, Path::new("test.toml"), Path::new("/")).expect("valid config")
+}
+
+fn gps_config() -> Config {
+    config("[gps]\ndevice = \"/dev/ttyUSB0\"\n")
+}
+
+fn entry(name: &str, kind: u8, state: u8, since: u64) -> DeviceEntry {
+    let mut e = DeviceEntry {
+        kind,
+        state,
+        state_since_mono_ns: since,
+        ..DeviceEntry::default()
+    };
+    umbra_msg::set_fixed_str(&mut e.name, name);
+    umbra_msg::set_fixed_str(&mut e.path, "/dev/ttyUSB0");
+    e
+}
+
+fn start(mono_ns: u64) -> CoreEvent {
+    CoreEvent::Start {
+        mono_ns,
+        devices: vec![DeviceReport {
+            index: 0,
+            entry: entry("gps", device_kind::GPS, device_state::ABSENT, 0),
+        }],
+    }
+}
+
+fn read(mono_ns: u64, bytes: Vec<u8>) -> CoreEvent {
+    CoreEvent::Gps(PortTraffic {
+        device: 0,
+        port: 0,
+        input: PortInput::Read { mono_ns, bytes },
+    })
+}
+
+fn gps(samples: &[Sample]) -> Vec<GpsFix> {
+    samples
+        .iter()
+        .filter_map(|s| match s {
+            Sample::Gps(g) => Some(**g),
+            _ => None,
+        })
+        .collect()
+}
+
+fn devices(samples: &[Sample]) -> Vec<DeviceStatus> {
+    samples
+        .iter()
+        .filter_map(|s| match s {
+            Sample::Devices(d) => Some(**d),
+            _ => None,
+        })
+        .collect()
+}
+
+#[test]
+fn the_start_says_nothing_is_known_yet() {
+    let mut core = Core::new(&gps_config());
+    let mut out = Vec::new();
+    core.step(&start(5 * MS), &mut out);
+    let fixes = gps(&out);
+    assert_eq!(fixes.len(), 1);
+    assert_eq!((fixes[0].header.seq, fixes[0].header.mono_ns), (1, 5 * MS));
+    assert_eq!(fixes[0].header.schema_version, umbra_msg::SCHEMA_VERSION);
+    assert_eq!((fixes[0].mode, fixes[0].usable), (fix_mode::NOT_SEEN, 0));
+    let table = devices(&out);
+    assert_eq!(table.len(), 1);
+    assert_eq!((table[0].header.seq, table[0].count), (1, 1));
+    assert_eq!(fixed_str(&table[0].devices[0].name), "gps");
+    assert!(!core.every_device_tried());
+    assert_eq!(core.status_line(), "gps: no data; devices 0/1 receiving");
+    // The fix turns stale the gate's 3 s after the start.
+    assert_eq!(core.next_deadline_ns(), Some(5 * MS + 3 * S + 1));
+}
+
+#[test]
+fn an_epoch_is_published_when_its_bytes_arrive_and_counted_on_devices() {
+    let mut core = Core::new(&gps_config());
+    let mut out = Vec::new();
+    core.step(&start(0), &mut out);
+    out.clear();
+    // The first epoch is published on the next one's first sentence (the ender is not
+    // learned yet); the second on its own RMC.
+    core.step(&read(1000 * MS, epoch(1)), &mut out);
+    core.step(&read(2000 * MS, epoch(2)), &mut out);
+    core.step(&read(3000 * MS, epoch(3)), &mut out);
+    let fixes = gps(&out);
+    assert!(fixes.len() >= 2, "{} fixes", fixes.len());
+    let last = fixes.last().unwrap();
+    assert_eq!(last.mode, fix_mode::FIX_3D);
+    assert_eq!(last.sats_used, 9);
+    assert!(
+        (last.lat_deg - (48.0 + 7.038 / 60.0)).abs() < 1e-9,
+        "{}",
+        last.lat_deg
+    );
+    assert_eq!(last.unusable_reason, reason::SETTLING);
+    let seqs: Vec<u64> = fixes.iter().map(|f| f.header.seq).collect();
+    assert_eq!(seqs, (2..2 + fixes.len() as u64).collect::<Vec<_>>());
+    // Decoding counters reach `devices` with the task's next report.
+    let report = DeviceReport {
+        index: 0,
+        entry: entry("gps", device_kind::GPS, device_state::RECEIVING, 1000 * MS),
+    };
+    core.step(&CoreEvent::Device(Box::new(report)), &mut out);
+    let table = devices(&out);
+    let gps = table.last().unwrap().devices[0];
+    assert_eq!(gps.state, device_state::RECEIVING);
+    assert_eq!(gps.sentences_good, 6);
+    assert_eq!(gps.bytes, (epoch(1).len() * 3) as u64);
+    assert_eq!(table.last().unwrap().header.seq, 2);
+    assert!(core.every_device_tried());
+    assert!(core
+        .status_line()
+        .starts_with("gps: 3D fix, 9 sats, unusable (settling); "));
+}
+
+#[test]
+fn a_silent_receiver_is_republished_stale_every_second() {
+    let mut core = Core::new(&gps_config());
+    let mut out = Vec::new();
+    core.step(&start(0), &mut out);
+    core.step(&read(1000 * MS, epoch(1)), &mut out);
+    core.step(&read(2000 * MS, epoch(2)), &mut out);
+    out.clear();
+    let due = core.next_deadline_ns().unwrap();
+    // A tick before the deadline publishes nothing.
+    core.step(&CoreEvent::Tick { mono_ns: due - 1 }, &mut out);
+    assert!(out.is_empty());
+    core.step(&CoreEvent::Tick { mono_ns: due }, &mut out);
+    let stale = gps(&out);
+    assert_eq!(stale.len(), 1);
+    assert_eq!(
+        (stale[0].unusable_reason, stale[0].header.mono_ns),
+        (reason::STALE, due)
+    );
+    // Still the last fix's position, said to be stale.
+    assert!(stale[0].lat_deg.is_finite());
+    assert_eq!(core.next_deadline_ns(), Some(due + S));
+}
+
+#[test]
+fn a_broken_stream_loses_the_sentence_in_flight() {
+    let mut core = Core::new(&gps_config());
+    let mut out = Vec::new();
+    core.step(&start(0), &mut out);
+    let bytes = epoch(1);
+    let (head, tail) = bytes.split_at(20);
+    core.step(&read(MS, head.to_vec()), &mut out);
+    core.step(
+        &CoreEvent::Gps(PortTraffic {
+            device: 0,
+            port: 0,
+            input: PortInput::Broken { mono_ns: 2 * MS },
+        }),
+        &mut out,
+    );
+    core.step(&read(3 * MS, tail.to_vec()), &mut out);
+    core.step(&read(4 * MS, epoch(2)), &mut out);
+    let counters = core.gps.as_ref().unwrap().counters();
+    // The GGA cut in two never decodes; the rest do.
+    assert_eq!(counters.sentences_good, 3, "{counters:?}");
+}
+
+#[test]
+fn a_bridge_that_runs_another_configuration_is_named_on_devices() {
+    let text = "[sonar]\nsequencing = \"commanded\"\ncycle_ms = 100\n\
+        [sonar.bridge]\nport = \"/dev/ttyACM0\"\n\
+        [sonar.footprint]\nlength_m = 0.6\nwidth_m = 0.4\n\
+        [[sonar.sensors]]\nid = 0\nname = \"a\"\nmodel = \"lv_maxsonar_ez\"\n\
+        mount = { x_m = 0.3, y_m = 0.0, yaw_deg = 0.0, beam_width_deg = 30.0 }\n";
+    let mut core = Core::new(&config(text));
+    let mut out = Vec::new();
+    core.step(
+        &CoreEvent::Start {
+            mono_ns: 0,
+            devices: vec![DeviceReport {
+                index: 0,
+                entry: entry(
+                    "sonar-bridge",
+                    device_kind::SONAR_BRIDGE,
+                    device_state::OPEN,
+                    0,
+                ),
+            }],
+        },
+        &mut out,
+    );
+    out.clear();
+    // A status line for a constant loop of 4 sensors.
+    let status = nmea("SBS,1,L,4").into_bytes();
+    core.step(
+        &CoreEvent::Sonar(PortTraffic {
+            device: 0,
+            port: 0,
+            input: PortInput::Read {
+                mono_ns: 7 * MS,
+                bytes: status,
+            },
+        }),
+        &mut out,
+    );
+    let table = devices(&out);
+    assert_eq!(table.len(), 1, "{out:?}");
+    let bridge = table[0].devices[0];
+    let error = fixed_str(&bridge.last_error);
+    assert!(error.starts_with("/dev/ttyUSB0: "), "{error}");
+    assert_eq!(bridge.last_error_mono_ns, 7 * MS);
+    // Commanded: a trigger written starts a cycle, closed by the next one.
+    out.clear();
+    for t in [100, 200] {
+        core.step(
+            &CoreEvent::Sonar(PortTraffic {
+                device: 0,
+                port: 0,
+                input: PortInput::Wrote {
+                    mono_ns: t * MS,
+                    bytes: vec![b'T'],
+                },
+            }),
+            &mut out,
+        );
+    }
+    let obstacles = out
+        .iter()
+        .filter(|s| matches!(s, Sample::Obstacles(_)))
+        .count();
+    assert_eq!(obstacles, 1, "{out:?}");
+    assert_eq!(
+        core.next_deadline_ns(),
+        None,
+        "commanded cycles close on triggers only"
+    );
+}
+
+#[test]
+fn the_same_events_give_the_same_samples() {
+    let events = [
+        start(0),
+        read(1000 * MS, epoch(1)),
+        read(2000 * MS, epoch(2)),
+        CoreEvent::Tick { mono_ns: 6 * S },
+        read(7 * S, epoch(3)),
+    ];
+    let run = || {
+        let mut core = Core::new(&gps_config());
+        let mut out = Vec::new();
+        for e in &events {
+            core.step(e, &mut out);
+        }
+        out
+    };
+    let (a, b) = (run(), run());
+    assert!(a.len() >= 5, "{a:?}");
+    // Bit for bit: NaN fields compare equal only through their bytes.
+    assert_eq!(format!("{a:?}"), format!("{b:?}"));
+}

@@ -1,0 +1,155 @@
+//! The receiver as the core sees it: its port's traffic in, `gps` samples out. Decodes the
+//! bytes ([`Decoder`]), assembles epochs ([`EpochAssembler`]), judges each one ([`Gate`]), and
+//! republishes the last fix as stale once a second while the receiver is silent.
+//!
+//! Pure: no I/O, no clock. Time comes only from the inputs' `mono_ns` and the core's ticks,
+//! so a recorded input replays to the same samples.
+
+use umbra_msg::GpsFix;
+
+use super::epoch::{EpochAssembler, Fix};
+use super::gate::Gate;
+use super::nmea::{CodecStats, Decoder};
+use super::wire::gps_wire;
+use crate::config::GpsSection;
+use crate::device::{DecodeCounters, PortInput};
+
+/// While silent, the stale fix is republished this often so that its age is visible, ns.
+const STALE_REPEAT_NS: u64 = 1_000_000_000;
+
+/// The GPS receiver's decoding and judging state.
+#[derive(Debug)]
+pub struct Receiver {
+    decoder: Decoder,
+    assembler: EpochAssembler,
+    gate: Gate,
+    /// The gate's staleness timeout, ns.
+    stale_timeout_ns: u64,
+    /// When the fix turns (or is next republished) stale; `None` before the start.
+    stale_at_ns: Option<u64>,
+    last_fix: Option<Fix>,
+    /// The last published sample, for the status line.
+    last_wire: Option<GpsFix>,
+}
+
+impl Receiver {
+    /// A receiver judged by `config`'s gate.
+    pub fn new(config: &GpsSection) -> Self {
+        Self {
+            decoder: Decoder::new(),
+            assembler: EpochAssembler::new(),
+            gate: Gate::new(config.gate.clone()),
+            stale_timeout_ns: (config.gate.stale_timeout_s * 1e9) as u64,
+            stale_at_ns: None,
+            last_fix: None,
+            last_wire: None,
+        }
+    }
+
+    /// The daemon started at `mono_ns`: the first sample says that nothing was heard yet, so
+    /// that a client sees "no data" rather than nothing.
+    pub fn start(&mut self, mono_ns: u64) -> GpsFix {
+        self.stale_at_ns = Some(mono_ns.saturating_add(self.stale_timeout_ns + 1));
+        let mut wire = GpsFix::default();
+        wire.header.mono_ns = mono_ns;
+        wire
+    }
+
+    /// Takes what happened on the receiver's port; every epoch it completes is judged and
+    /// handed to `out`.
+    pub fn input(&mut self, input: &PortInput, out: &mut impl FnMut(GpsFix)) {
+        let Self {
+            decoder,
+            assembler,
+            gate,
+            stale_timeout_ns,
+            stale_at_ns,
+            last_fix,
+            last_wire,
+        } = self;
+        let mut judge = |fix: Fix| {
+            let verdict = gate.assess(&fix);
+            let wire = gps_wire(Some(&fix), verdict, fix.mono_ns);
+            // The gate calls a fix stale once strictly more than the timeout has passed.
+            *stale_at_ns = Some(fix.mono_ns.saturating_add(*stale_timeout_ns + 1));
+            *last_fix = Some(fix);
+            *last_wire = Some(wire);
+            out(wire);
+        };
+        match input {
+            PortInput::Read { mono_ns, bytes } => {
+                decoder.push_sentences(bytes, |sentence| {
+                    assembler.push(sentence, *mono_ns, &mut judge)
+                });
+            }
+            // Whatever half-sentence was in flight belongs to a stream that no longer exists.
+            PortInput::Broken { .. } => decoder.reset(),
+            PortInput::Ended { .. } => {
+                decoder.reset();
+                assembler.flush(&mut judge);
+            }
+            PortInput::Wrote { .. } => {}
+        }
+    }
+
+    /// Time passed to `now_ns`: past the staleness deadline, the last fix is republished as
+    /// stale (and again every second).
+    pub fn tick(&mut self, now_ns: u64, out: &mut impl FnMut(GpsFix)) {
+        let Some(at) = self.stale_at_ns else {
+            return;
+        };
+        if now_ns < at {
+            return;
+        }
+        let verdict = self.gate.stale(now_ns);
+        let wire = gps_wire(self.last_fix.as_ref(), verdict, now_ns);
+        self.last_wire = Some(wire);
+        self.stale_at_ns = Some(now_ns.saturating_add(STALE_REPEAT_NS));
+        out(wire);
+    }
+
+    /// When [`Receiver::tick`] next has something to do.
+    pub fn next_deadline_ns(&self) -> Option<u64> {
+        self.stale_at_ns
+    }
+
+    /// The port's decoding counters, as `devices` shows them.
+    pub fn counters(&self) -> DecodeCounters {
+        let stats: CodecStats = self.decoder.stats();
+        DecodeCounters {
+            bytes: stats.bytes,
+            sentences_good: stats.sentences_good,
+            checksum_failures: stats.checksum_failures,
+            // The bus has no separate counter for lines over the length limit: they are
+            // malformed.
+            malformed: stats.malformed + stats.overlong,
+            ignored: stats.ignored,
+        }
+    }
+
+    /// This part of the status line, e.g. `gps: 3D fix, 9 sats, usable; `.
+    pub fn status(&self, line: &mut String) {
+        use std::fmt::Write as _;
+        let Some(gps) = &self.last_wire else {
+            line.push_str("gps: no data; ");
+            return;
+        };
+        let _ = write!(line, "gps: {}", umbra_msg::fix_mode::name(gps.mode));
+        if gps.mode >= umbra_msg::fix_mode::FIX_2D {
+            line.push_str(" fix");
+        }
+        if gps.sats_used >= 0 {
+            let _ = write!(line, ", {} sats", gps.sats_used);
+        }
+        if gps.usable == 1 {
+            line.push_str(", usable");
+        } else {
+            let _ = write!(
+                line,
+                ", unusable ({})",
+                umbra_msg::reason::name(gps.unusable_reason)
+            );
+        }
+        line.push_str("; ");
+    }
+}

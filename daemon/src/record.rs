@@ -1,0 +1,573 @@
+//! The input record: every event the core steps, written while the daemon runs
+//! (`umbrad --record PATH`) and read back by `umbrad replay PATH`.
+//!
+//! The file is [MCAP](https://mcap.dev) (profile `umbra`), the container ROS 2 bags and
+//! Foxglove use, so `mcap info`, `mcap cat` and Foxglove open it: a header, one metadata record
+//! `umbra` (umbra's version, [`RECORD_SCHEMA`], the bus schema, the config file's path and
+//! text), then one message per core event, on a channel per kind of event (`core/start`,
+//! `core/tick`, `gps/port`, `sonar/port`, `laser/plane`, `devices/report`). A message is the
+//! event in [postcard](https://docs.rs/postcard) encoding (`umbra.CoreEvent`), its `log_time`
+//! the CLOCK_MONOTONIC ns when the core stepped it, its `publish_time` the event's own time.
+//! Messages are written unchunked, so a file cut short (a crash, a power cut) is read up to
+//! its last whole message.
+//!
+//! The core thread only appends encoded events to a buffer; a writer thread of its own moves
+//! them to the file every [`DRAIN`], flushes it to the kernel, and syncs it to the disk every
+//! [`SYNC`]: a power cut loses at most the last second.
+
+use std::collections::BTreeMap;
+use std::fs::File;
+use std::io::BufWriter;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex};
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+use thiserror::Error;
+
+use crate::core::CoreEvent;
+
+/// The version of the record's contents (the events' encoding). A record of another version
+/// is refused, never misread.
+pub const RECORD_SCHEMA: u32 = 1;
+/// The MCAP profile of an umbra record.
+pub const PROFILE: &str = "umbra";
+/// How often the writer thread moves events to the file and flushes it.
+pub const DRAIN: Duration = Duration::from_millis(200);
+/// How often the writer thread syncs the file to the disk.
+pub const SYNC: Duration = Duration::from_secs(1);
+
+/// The channels, in the order of [`channel_of`]'s codes.
+const CHANNELS: [&str; 6] = [
+    "core/start",
+    "core/tick",
+    "gps/port",
+    "sonar/port",
+    "laser/plane",
+    "devices/report",
+];
+
+/// Which channel an event goes on (an index into [`CHANNELS`]).
+fn channel_of(event: &CoreEvent) -> usize {
+    match event {
+        CoreEvent::Start { .. } => 0,
+        CoreEvent::Tick { .. } => 1,
+        CoreEvent::Gps(_) => 2,
+        CoreEvent::Sonar(_) => 3,
+        CoreEvent::Plane(_) => 4,
+        CoreEvent::Device(_) => 5,
+    }
+}
+
+/// What the record says about itself.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct RecordHeader {
+    /// The umbrad version that wrote it.
+    pub umbra_version: String,
+    /// [`RECORD_SCHEMA`] of the writer.
+    pub record_schema: u32,
+    /// The bus schema of the writer (`umbra/v<schema>/...`).
+    pub bus_schema: u32,
+    /// The config file the daemon ran with.
+    pub config_path: PathBuf,
+    /// Its text.
+    pub config: String,
+}
+
+impl RecordHeader {
+    /// The header of a record written by this umbrad with `config` (from `config_path`).
+    pub fn new(config_path: &Path, config: String) -> Self {
+        Self {
+            umbra_version: env!("CARGO_PKG_VERSION").to_string(),
+            record_schema: RECORD_SCHEMA,
+            bus_schema: umbra_msg::SCHEMA_VERSION,
+            config_path: config_path.to_path_buf(),
+            config,
+        }
+    }
+
+    fn to_metadata(&self) -> BTreeMap<String, String> {
+        BTreeMap::from([
+            ("umbra_version".to_string(), self.umbra_version.clone()),
+            ("record_schema".to_string(), self.record_schema.to_string()),
+            ("bus_schema".to_string(), self.bus_schema.to_string()),
+            (
+                "config_path".to_string(),
+                self.config_path.display().to_string(),
+            ),
+            ("config".to_string(), self.config.clone()),
+        ])
+    }
+
+    fn from_metadata(m: &BTreeMap<String, String>) -> Result<Self, ReadError> {
+        let field = |key: &str| {
+            m.get(key)
+                .cloned()
+                .ok_or_else(|| ReadError::Invalid(format!("the umbra metadata has no {key}")))
+        };
+        let number = |key: &str| -> Result<u32, ReadError> {
+            field(key)?.parse().map_err(|_| {
+                ReadError::Invalid(format!("the umbra metadata's {key} is not a number"))
+            })
+        };
+        Ok(Self {
+            umbra_version: field("umbra_version")?,
+            record_schema: number("record_schema")?,
+            bus_schema: number("bus_schema")?,
+            config_path: PathBuf::from(field("config_path")?),
+            config: field("config")?,
+        })
+    }
+}
+
+/// Why a record could not be written.
+#[derive(Debug, Error)]
+pub enum RecordError {
+    /// The file could not be created or written.
+    #[error("{path}: {source}")]
+    Io {
+        /// The record's path.
+        path: PathBuf,
+        /// What the system said.
+        source: std::io::Error,
+    },
+    /// The MCAP writer failed.
+    #[error("{path}: {detail}")]
+    Mcap {
+        /// The record's path.
+        path: PathBuf,
+        /// What the writer said.
+        detail: String,
+    },
+}
+
+/// Events encoded on the core thread, waiting for the writer thread.
+#[derive(Debug, Default)]
+struct Pending {
+    /// (channel, log_time, publish_time, end offset in `data`) per event.
+    index: Vec<(usize, u64, u64, usize)>,
+    data: Vec<u8>,
+}
+
+/// The writing side: [`Recorder::write`] on the core thread, the file on a thread of its own.
+#[derive(Debug)]
+pub struct Recorder {
+    pending: Arc<Mutex<Pending>>,
+    done: Arc<AtomicBool>,
+    thread: Option<JoinHandle<Result<u64, RecordError>>>,
+    path: PathBuf,
+}
+
+type McapWriter = mcap::Writer<BufWriter<File>>;
+
+impl Recorder {
+    /// Creates (or truncates) `path`, writes the header, and starts the writer thread.
+    pub fn create(path: &Path, header: &RecordHeader) -> Result<Self, RecordError> {
+        let io = |source| RecordError::Io {
+            path: path.to_path_buf(),
+            source,
+        };
+        let mcap_err = |e: mcap::McapError| RecordError::Mcap {
+            path: path.to_path_buf(),
+            detail: e.to_string(),
+        };
+        let file = File::create(path).map_err(io)?;
+        let sync = file.try_clone().map_err(io)?;
+        let mut writer = mcap::WriteOptions::new()
+            .profile(PROFILE)
+            .library(format!("umbrad {}", env!("CARGO_PKG_VERSION")))
+            .use_chunks(false)
+            .disable_seeking(true)
+            .create(BufWriter::new(file))
+            .map_err(mcap_err)?;
+        writer
+            .write_metadata(&mcap::records::Metadata {
+                name: PROFILE.to_string(),
+                metadata: header.to_metadata(),
+            })
+            .map_err(mcap_err)?;
+        let schema = writer
+            .add_schema(
+                "umbra.CoreEvent",
+                "rust-postcard",
+                b"umbrad::core::CoreEvent, postcard 1 encoding; see daemon/src/core/event.rs",
+            )
+            .map_err(mcap_err)?;
+        let mut channels = [0u16; CHANNELS.len()];
+        for (id, topic) in channels.iter_mut().zip(CHANNELS) {
+            *id = writer
+                .add_channel(schema, topic, "rust-postcard", &BTreeMap::new())
+                .map_err(mcap_err)?;
+        }
+        writer.flush().map_err(mcap_err)?;
+        let pending = Arc::new(Mutex::new(Pending::default()));
+        let done = Arc::new(AtomicBool::new(false));
+        let thread = {
+            let (pending, done, path) = (pending.clone(), done.clone(), path.to_path_buf());
+            std::thread::Builder::new()
+                .name("umbrad-record".to_string())
+                .spawn(move || write_loop(writer, sync, channels, &pending, &done, &path))
+                .map_err(io)?
+        };
+        Ok(Self {
+            pending,
+            done,
+            thread: Some(thread),
+            path: path.to_path_buf(),
+        })
+    }
+
+    /// Appends `event`, stepped at `log_time` (CLOCK_MONOTONIC ns). Never blocks on the disk.
+    pub fn write(&self, log_time: u64, event: &CoreEvent) {
+        let Ok(mut pending) = self.pending.lock() else {
+            return;
+        };
+        let Pending { index, data } = &mut *pending;
+        let start = data.len();
+        match postcard::to_io(event, &mut *data) {
+            Ok(_) => index.push((channel_of(event), log_time, event.mono_ns(), data.len())),
+            Err(e) => {
+                data.truncate(start);
+                tracing::error!(error = %e, "an event could not be recorded");
+            }
+        }
+    }
+
+    /// Writes what is left, closes the file (with MCAP's summary) and returns how many events
+    /// were recorded.
+    pub fn finish(mut self) -> Result<u64, RecordError> {
+        self.done.store(true, Ordering::Release);
+        let Some(thread) = self.thread.take() else {
+            return Ok(0);
+        };
+        thread.thread().unpark();
+        match thread.join() {
+            Ok(result) => result,
+            Err(_) => Err(RecordError::Mcap {
+                path: self.path.clone(),
+                detail: "the writer thread panicked".to_string(),
+            }),
+        }
+    }
+}
+
+impl Drop for Recorder {
+    fn drop(&mut self) {
+        self.done.store(true, Ordering::Release);
+    }
+}
+
+/// The writer thread: drains, flushes and syncs until `done`, then finishes the file.
+fn write_loop(
+    mut writer: McapWriter,
+    sync: File,
+    channels: [u16; CHANNELS.len()],
+    pending: &Mutex<Pending>,
+    done: &AtomicBool,
+    path: &Path,
+) -> Result<u64, RecordError> {
+    let mcap_err = |e: mcap::McapError| RecordError::Mcap {
+        path: path.to_path_buf(),
+        detail: e.to_string(),
+    };
+    let mut taken = Pending::default();
+    let mut written = 0u64;
+    let mut sequence = [0u32; CHANNELS.len()];
+    let mut synced_at = Instant::now();
+    loop {
+        let finishing = done.load(Ordering::Acquire);
+        if let Ok(mut p) = pending.lock() {
+            std::mem::swap(&mut *p, &mut taken);
+        }
+        let mut start = 0;
+        for &(channel, log_time, publish_time, end) in &taken.index {
+            sequence[channel] = sequence[channel].wrapping_add(1);
+            let header = mcap::records::MessageHeader {
+                channel_id: channels[channel],
+                sequence: sequence[channel],
+                log_time,
+                publish_time,
+            };
+            writer
+                .write_to_known_channel(&header, &taken.data[start..end])
+                .map_err(mcap_err)?;
+            start = end;
+            written += 1;
+        }
+        taken.index.clear();
+        taken.data.clear();
+        writer.flush().map_err(mcap_err)?;
+        if finishing {
+            writer.finish().map_err(mcap_err)?;
+            drop(writer);
+            sync.sync_data().map_err(|source| RecordError::Io {
+                path: path.to_path_buf(),
+                source,
+            })?;
+            return Ok(written);
+        }
+        if synced_at.elapsed() >= SYNC {
+            if let Err(e) = sync.sync_data() {
+                tracing::warn!(record = %path.display(), error = %e, "cannot sync the record");
+            }
+            synced_at = Instant::now();
+        }
+        std::thread::park_timeout(DRAIN);
+    }
+}
+
+/// Why a record could not be read.
+#[derive(Debug, Error)]
+pub enum ReadError {
+    /// The file could not be read.
+    #[error("{0}")]
+    Io(std::io::Error),
+    /// Not an umbra record, or one this umbrad cannot read.
+    #[error("{0}")]
+    Invalid(String),
+}
+
+/// A record read back.
+#[derive(Debug, Clone)]
+pub struct Record {
+    /// What it says about itself.
+    pub header: RecordHeader,
+    /// Every whole event, in the order the core stepped them, with its `log_time`.
+    pub events: Vec<(u64, CoreEvent)>,
+    /// Why reading stopped before the end of the file, when it did (a file cut short).
+    pub truncated: Option<String>,
+}
+
+/// Reads a record whole. A file cut short is read up to its last whole event (`truncated`
+/// says so); a file that is not an umbra record of [`RECORD_SCHEMA`] is refused.
+pub fn read(path: &Path) -> Result<Record, ReadError> {
+    let bytes = std::fs::read(path).map_err(ReadError::Io)?;
+    parse(&bytes)
+}
+
+/// [`read`] on bytes in memory.
+pub fn parse(bytes: &[u8]) -> Result<Record, ReadError> {
+    if !bytes.starts_with(mcap::MAGIC) {
+        return Err(ReadError::Invalid(
+            "not an MCAP file (an umbra record starts with MCAP's magic bytes)".to_string(),
+        ));
+    }
+    let reader = mcap::read::LinearReader::new_with_options(
+        bytes,
+        mcap::read::Options::IgnoreEndMagic.into(),
+    )
+    .map_err(|e| ReadError::Invalid(format!("not a readable MCAP file: {e}")))?;
+    let mut header = None;
+    let mut profile_seen = false;
+    let mut events = Vec::new();
+    let mut truncated = None;
+    let mut ended = false;
+    for record in reader {
+        let record = match record {
+            Ok(record) => record,
+            Err(e) => {
+                truncated = Some(format!("cut short after {} events: {e}", events.len()));
+                break;
+            }
+        };
+        match record {
+            mcap::records::Record::Header(h) => {
+                if h.profile != PROFILE {
+                    return Err(ReadError::Invalid(format!(
+                        "an MCAP file of profile {:?}, not an umbra record",
+                        h.profile
+                    )));
+                }
+                profile_seen = true;
+            }
+            mcap::records::Record::Metadata(m) if m.name == PROFILE => {
+                let h = RecordHeader::from_metadata(&m.metadata)?;
+                if h.record_schema != RECORD_SCHEMA {
+                    return Err(ReadError::Invalid(format!(
+                        "a record of schema {} (umbrad {}); this umbrad {} reads schema {RECORD_SCHEMA}",
+                        h.record_schema,
+                        h.umbra_version,
+                        env!("CARGO_PKG_VERSION")
+                    )));
+                }
+                header = Some(h);
+            }
+            mcap::records::Record::Message { header: m, data } => {
+                if header.is_none() {
+                    return Err(ReadError::Invalid(
+                        "a message before the umbra metadata".to_string(),
+                    ));
+                }
+                match postcard::from_bytes::<CoreEvent>(&data) {
+                    Ok(event) => events.push((m.log_time, event)),
+                    Err(e) => {
+                        return Err(ReadError::Invalid(format!(
+                            "event {} (log time {} ns) does not decode: {e}",
+                            events.len(),
+                            m.log_time
+                        )))
+                    }
+                }
+            }
+            mcap::records::Record::DataEnd(_) | mcap::records::Record::Footer(_) => ended = true,
+            // The summary, and what a newer writer may add.
+            _ => {}
+        }
+    }
+    if truncated.is_none() && !ended {
+        truncated = Some(format!(
+            "no end after {} events (the daemon did not stop cleanly)",
+            events.len()
+        ));
+    }
+    if !profile_seen {
+        return Err(ReadError::Invalid(
+            "the MCAP file has no header".to_string(),
+        ));
+    }
+    let Some(header) = header else {
+        return Err(ReadError::Invalid(
+            "no umbra metadata (version, schema, config)".to_string(),
+        ));
+    };
+    Ok(Record {
+        header,
+        events,
+        truncated,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::device::{DeviceReport, PortInput, PortTraffic};
+
+    fn scratch(name: &str) -> PathBuf {
+        let dir = std::env::temp_dir().join(format!("umbra-record-{}-{name}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        dir.join("r.mcap")
+    }
+
+    fn events() -> Vec<(u64, CoreEvent)> {
+        let mut entry = umbra_msg::DeviceEntry::default();
+        umbra_msg::set_fixed_str(&mut entry.name, "gps");
+        umbra_msg::set_fixed_str(&mut entry.last_error, "open /dev/x: gone");
+        entry.bytes = 12;
+        let mut events = vec![(
+            10,
+            CoreEvent::Start {
+                mono_ns: 10,
+                devices: vec![DeviceReport { index: 0, entry }],
+            },
+        )];
+        for i in 0..200u64 {
+            events.push((
+                100 + i,
+                CoreEvent::Gps(PortTraffic {
+                    device: 0,
+                    port: 0,
+                    input: PortInput::Read {
+                        mono_ns: 99 + i,
+                        bytes: format!("$GPGGA,{i}*00\r\n").into_bytes(),
+                    },
+                }),
+            ));
+        }
+        events.push((400, CoreEvent::Tick { mono_ns: 400 }));
+        events.push((
+            401,
+            CoreEvent::Device(Box::new(DeviceReport { index: 0, entry })),
+        ));
+        events
+    }
+
+    fn write(path: &Path, events: &[(u64, CoreEvent)]) -> RecordHeader {
+        let header = RecordHeader::new(Path::new("/etc/umbra/umbrad.toml"), "[gps]\n".to_string());
+        let recorder = Recorder::create(path, &header).unwrap();
+        for (t, e) in events {
+            recorder.write(*t, e);
+        }
+        assert_eq!(recorder.finish().unwrap(), events.len() as u64);
+        header
+    }
+
+    #[test]
+    fn a_record_reads_back_every_event_and_its_header() {
+        let path = scratch("roundtrip");
+        let events = events();
+        let header = write(&path, &events);
+        let record = read(&path).unwrap();
+        assert_eq!(record.header, header);
+        assert_eq!(record.truncated, None);
+        assert_eq!(record.events, events);
+        std::fs::remove_dir_all(path.parent().unwrap()).unwrap();
+    }
+
+    #[test]
+    fn a_cut_record_reads_to_its_last_whole_event() {
+        let path = scratch("cut");
+        let events = events();
+        write(&path, &events);
+        let bytes = std::fs::read(&path).unwrap();
+        let whole = parse(&bytes).unwrap();
+        // Every cut point in the data section: a prefix of the events, never an error.
+        let mut seen = std::collections::BTreeSet::new();
+        for cut in (bytes.len() / 4..bytes.len() - 1).step_by(37) {
+            let record = parse(&bytes[..cut]).unwrap();
+            assert!(record.truncated.is_some(), "cut at {cut} not flagged");
+            assert_eq!(record.events[..], whole.events[..record.events.len()]);
+            seen.insert(record.events.len());
+        }
+        assert!(seen.len() > 10, "{seen:?}");
+        std::fs::remove_dir_all(path.parent().unwrap()).unwrap();
+    }
+
+    #[test]
+    fn events_reach_the_disk_while_the_daemon_runs() {
+        let path = scratch("live");
+        let header = RecordHeader::new(Path::new("/x.toml"), String::new());
+        let recorder = Recorder::create(&path, &header).unwrap();
+        for (t, e) in events() {
+            recorder.write(t, &e);
+        }
+        // Within a few drain periods the file holds them all, before any finish.
+        let deadline = Instant::now() + Duration::from_secs(5);
+        let record = loop {
+            let record = read(&path).unwrap();
+            if record.events.len() == events().len() || Instant::now() > deadline {
+                break record;
+            }
+            std::thread::sleep(DRAIN / 2);
+        };
+        assert_eq!(record.events.len(), events().len());
+        assert!(record
+            .truncated
+            .as_deref()
+            .is_some_and(|t| t.contains("no end")));
+        recorder.finish().unwrap();
+        assert_eq!(read(&path).unwrap().truncated, None);
+        std::fs::remove_dir_all(path.parent().unwrap()).unwrap();
+    }
+
+    #[test]
+    fn other_files_and_other_schemas_are_refused_by_name() {
+        let path = scratch("refuse");
+        std::fs::write(&path, b"$GPGGA\r\n").unwrap();
+        let Err(ReadError::Invalid(why)) = read(&path) else {
+            panic!("accepted a text file");
+        };
+        assert!(why.contains("not an MCAP file"), "{why}");
+        let mut header = RecordHeader::new(Path::new("/x.toml"), String::new());
+        header.record_schema = RECORD_SCHEMA + 1;
+        Recorder::create(&path, &header).unwrap().finish().unwrap();
+        let Err(ReadError::Invalid(why)) = read(&path) else {
+            panic!("accepted another schema");
+        };
+        assert!(
+            why.contains(&format!("schema {}", RECORD_SCHEMA + 1)),
+            "{why}"
+        );
+        std::fs::remove_dir_all(path.parent().unwrap()).unwrap();
+    }
+}

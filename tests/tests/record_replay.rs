@@ -1,0 +1,293 @@
+//! Record and replay end to end: the real `umbrad --record` on a GPS (the demo capture,
+//! replayed by the daemon itself), a free-running sonar on a pty and a files camera, watched
+//! by a real `umbractl watch --format json` in another process; then `umbrad replay`. Every
+//! sample the live subscriber saw must come out of the replay of the record with the same
+//! seq, values and mono_ns; two replays of one record must be byte-identical; a record cut
+//! short replays up to its last whole event; another record schema is refused with 65.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+use umbra_tests::{binary, json, start_ctl, start_daemon_with, Proc, Pty, Scratch};
+
+fn repo(path: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("..").join(path)
+}
+
+/// GPS from the demo capture at 4× speed, one LV-MaxSonar on `sonar`, a files camera.
+fn config_toml(scratch: &Scratch, sonar: &Path) -> String {
+    let laser = repo("daemon/tests/data/laser");
+    format!(
+        "{bus}
+[gps]
+replay = \"{gps}\"
+replay_speed = 4.0
+
+[sonar]
+sequencing = \"free_running\"
+cycle_ms = 100
+
+[sonar.footprint]
+length_m = 0.6
+width_m = 0.4
+
+[[sonar.sensors]]
+id = 0
+name = \"front\"
+model = \"lv_maxsonar_ez\"
+port = \"{sonar}\"
+mount = {{ x_m = 0.3, y_m = 0.0, yaw_deg = 0.0, beam_width_deg = 30.0 }}
+
+[[camera]]
+id = 0
+name = \"cam\"
+rig = \"{rig}\"
+source = \"files\"
+files = [\"{a}\", \"{b}\", \"{c}\"]
+fps = 20.0
+",
+        bus = scratch.bus_toml(),
+        gps = repo("config/replay/ublox-neo-m9n-nmea.log").display(),
+        sonar = sonar.display(),
+        rig = laser.join("rig-640x360.toml").display(),
+        a = laser.join("plane-2m.png").display(),
+        b = laser.join("plane-4m.pgm").display(),
+        c = laser.join("grazing-rgb.png").display(),
+    )
+}
+
+/// `umbrad ARGS...` to completion: (exit code, stdout, stderr).
+fn umbrad(args: &[&str]) -> (Option<i32>, String, String) {
+    let out = Command::new(binary("umbrad"))
+        .args(args)
+        .stdin(Stdio::null())
+        .output()
+        .expect("run umbrad");
+    (
+        out.status.code(),
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+/// `umbrad replay PATH --dump`: exit code 0 and the JSON lines.
+fn dump(record: &Path) -> (String, String) {
+    let (code, out, err) = umbrad(&["replay", &record.to_string_lossy(), "--dump"]);
+    assert_eq!(code, Some(0), "replay --dump failed: {err}");
+    (out, err)
+}
+
+/// Every line `watch` printed within `for_how_long`.
+fn collect(watch: &mut Proc, for_how_long: Duration) -> Vec<String> {
+    let until = Instant::now() + for_how_long;
+    let mut lines = Vec::new();
+    while let Some(left) = until.checked_duration_since(Instant::now()) {
+        if let Some(line) = watch.next_line(left) {
+            lines.push(line);
+        }
+    }
+    lines
+}
+
+/// Runs the daemon with `--record` for a few seconds under a live subscriber; returns the
+/// record's path and what the subscriber saw.
+fn record_a_run(scratch: &Scratch) -> (PathBuf, Vec<String>) {
+    let mut sonar = Pty::open();
+    let config = scratch.write("umbrad.toml", &config_toml(scratch, &sonar.path));
+    let record = scratch.dir.join("run.mcap");
+    let mut daemon = start_daemon_with(&config, &["--record", &record.to_string_lossy()]);
+    let mut watch = start_ctl(&config, &["watch", "--format", "json"]);
+    // The sensor ranges 12 in, then 40 in, ten times a second.
+    let feeder = std::thread::spawn(move || {
+        for i in 0..40 {
+            let inches = if i < 20 { 12 } else { 40 };
+            sonar.send(format!("R{inches:03}\r").as_bytes());
+            std::thread::sleep(Duration::from_millis(100));
+        }
+        sonar
+    });
+    let seen = collect(&mut watch, Duration::from_secs(5));
+    let _sonar = feeder.join().expect("sonar feeder");
+    daemon.signal(libc::SIGTERM);
+    assert_eq!(
+        daemon.wait_exit(Duration::from_secs(5)),
+        Some(0),
+        "umbrad exit"
+    );
+    (record, seen)
+}
+
+fn topic_and_seq(line: &str) -> (String, u64) {
+    let v = json(line);
+    (
+        v["topic"].as_str().unwrap_or_default().to_string(),
+        v["seq"].as_u64().unwrap_or(0),
+    )
+}
+
+#[test]
+fn a_live_run_replays_to_the_samples_it_published_and_replays_repeat_bit_for_bit() {
+    let scratch = Scratch::new("record-replay");
+    let (record, seen) = record_a_run(&scratch);
+    let (first, err) = dump(&record);
+    assert!(!err.contains("warning"), "a clean record warns: {err}");
+    let (second, _) = dump(&record);
+    assert_eq!(first, second, "two replays of one record differ");
+
+    let replayed: std::collections::HashMap<(String, u64), &str> =
+        first.lines().map(|l| (topic_and_seq(l), l)).collect();
+    let mut matched = std::collections::BTreeMap::<String, usize>::new();
+    for line in &seen {
+        let key = topic_and_seq(line);
+        let Some(replay) = replayed.get(&key) else {
+            panic!("live sample {key:?} is not in the replay:\n{line}");
+        };
+        // Same fields, same values, same seq and mono_ns: the same JSON text.
+        assert_eq!(json(line), json(replay), "{key:?}");
+        *matched.entry(key.0).or_default() += 1;
+    }
+    for (topic, at_least) in [("gps", 5), ("obstacles", 20), ("laser", 40), ("devices", 2)] {
+        let n = matched.get(topic).copied().unwrap_or(0);
+        assert!(
+            n >= at_least,
+            "{topic}: {n} live samples matched: {matched:?}"
+        );
+    }
+    // The replay carries the whole run: sonar ranges of both phases, fixes, planes.
+    let ranges: Vec<f64> = first
+        .lines()
+        .map(json)
+        .filter(|v| v["topic"] == "obstacles")
+        .filter_map(|v| v["sensors"][0]["range_m"].as_f64())
+        .collect();
+    assert!(
+        ranges.iter().any(|r| (r - 0.3048).abs() < 1e-9),
+        "{ranges:?}"
+    );
+    assert!(
+        ranges.iter().any(|r| (r - 1.016).abs() < 1e-9),
+        "{ranges:?}"
+    );
+    assert!(first
+        .lines()
+        .map(json)
+        .any(|v| v["topic"] == "gps" && v["lat"].is_number()));
+}
+
+#[test]
+fn a_record_cut_short_replays_to_its_last_whole_event_with_a_warning() {
+    let scratch = Scratch::new("record-cut");
+    let (record, _) = record_a_run(&scratch);
+    let (full, _) = dump(&record);
+    let bytes = std::fs::read(&record).expect("read record");
+    let cut = scratch.dir.join("cut.mcap");
+    // Cut in the middle of the data: as a power cut would leave it.
+    std::fs::write(&cut, &bytes[..bytes.len() * 2 / 3 + 7]).expect("write cut record");
+    let (partial, err) = dump(&cut);
+    assert!(
+        err.contains("warning") && err.contains("cut short"),
+        "{err}"
+    );
+    let partial: Vec<&str> = partial.lines().collect();
+    let full: Vec<&str> = full.lines().collect();
+    assert!(
+        partial.len() > 10 && partial.len() < full.len(),
+        "{} of {}",
+        partial.len(),
+        full.len()
+    );
+    assert_eq!(
+        partial[..],
+        full[..partial.len()],
+        "a cut record replays a prefix"
+    );
+}
+
+#[test]
+fn a_record_of_another_schema_or_no_record_is_refused_with_65() {
+    let scratch = Scratch::new("record-schema");
+    let path = scratch.dir.join("future.mcap");
+    let mut header =
+        umbrad::record::RecordHeader::new(Path::new("/etc/umbra/umbrad.toml"), String::new());
+    header.record_schema = umbrad::record::RECORD_SCHEMA + 1;
+    let recorder = umbrad::record::Recorder::create(&path, &header).expect("create record");
+    recorder.finish().expect("finish record");
+    let (code, out, err) = umbrad(&["replay", &path.to_string_lossy(), "--dump"]);
+    assert_eq!(code, Some(65), "{err}");
+    assert!(out.is_empty(), "{out}");
+    assert!(
+        err.contains("future.mcap")
+            && err.contains(&format!("schema {}", umbrad::record::RECORD_SCHEMA + 1)),
+        "{err}"
+    );
+
+    let text = scratch.write("not-a-record.mcap", "$GPGGA,hello\r\n");
+    let (code, _, err) = umbrad(&["replay", &text.to_string_lossy(), "--dump"]);
+    assert_eq!(code, Some(65), "{err}");
+    assert!(err.contains("not an MCAP file"), "{err}");
+
+    let (code, _, err) = umbrad(&["replay", "/nonexistent/umbra.mcap", "--dump"]);
+    assert_eq!(code, Some(66), "{err}");
+    assert!(err.contains("/nonexistent/umbra.mcap"), "{err}");
+}
+
+#[test]
+fn a_replay_on_the_bus_is_watched_like_a_live_daemon() {
+    let scratch = Scratch::new("replay-bus");
+    let (record, _) = record_a_run(&scratch);
+    let (dumped, _) = dump(&record);
+    let replay_domain = format!("{}r", scratch.domain);
+    let config = scratch.write(
+        "replay-bus.toml",
+        &format!(
+            "[bus]\ndomain = \"{replay_domain}\"\nroot = \"{}\"\n",
+            scratch.dir.join("iox").display()
+        ),
+    );
+    let mut watch = start_ctl(&config, &["watch", "gps", "--format", "json"]);
+    let mut replay = Proc::spawn(
+        &binary("umbrad"),
+        &[
+            "replay",
+            &record.to_string_lossy(),
+            "--speed",
+            "2",
+            "--domain",
+            &replay_domain,
+            "--root",
+            &scratch.dir.join("iox").to_string_lossy(),
+        ],
+        false,
+    );
+    let gps: std::collections::HashMap<u64, serde_json::Value> = dumped
+        .lines()
+        .map(json)
+        .filter(|v| v["topic"] == "gps")
+        .map(|v| (v["seq"].as_u64().unwrap_or(0), v))
+        .collect();
+    let mut matched = 0;
+    let until = Instant::now() + Duration::from_secs(10);
+    while matched < 3 && Instant::now() < until {
+        let Some(line) = watch.next_line(Duration::from_millis(500)) else {
+            continue;
+        };
+        let v = json(&line);
+        let seq = v["seq"].as_u64().unwrap_or(0);
+        assert_eq!(
+            Some(&v),
+            gps.get(&seq),
+            "bus sample {seq} differs from the dump"
+        );
+        matched += 1;
+    }
+    assert!(
+        matched >= 3,
+        "only {matched} gps samples from the replay on the bus"
+    );
+    assert_eq!(
+        replay.wait_exit(Duration::from_secs(20)),
+        Some(0),
+        "replay exit"
+    );
+}
