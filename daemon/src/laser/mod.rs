@@ -2,7 +2,7 @@
 //! pointers fixed beside a camera give the distance and attitude of the surface it looks at.
 //!
 //! - [`rig`]: the camera and its calibrated beams, from a strict TOML rig file.
-//! - [`camera`]: pinhole + Brown–Conrady projection and its inverse.
+//! - [`intrinsics`]: the camera's pinhole + Brown–Conrady projection and its inverse.
 //! - [`frame`]: borrowed camera frames (Gray8, RGB8, YUYV) and the channel read from them.
 //! - [`detect`]: the [`Detector`], which finds each beam's spot on its image line.
 //! - [`mod@solve`]: triangulation, plane fit, uncertainty, refusals ([`solve()`]).
@@ -12,17 +12,17 @@
 //! Conventions (FACTS, "Laser-visual positioning"): camera frame x right, y down, z forward,
 //! millimetres; the plane's normal has `n_z > 0`; `n = Rx(θx)·Ry(θy)·(0,0,1)`.
 
-pub mod camera;
 pub mod detect;
 pub mod frame;
 pub mod image_file;
+pub mod intrinsics;
 pub mod rig;
 pub mod solve;
 pub mod synth;
 
-pub use camera::Camera;
 pub use detect::Detector;
 pub use frame::{Frame, FrameError, Image, PixelFormat};
 pub use image_file::{read_image, solve_image_file, write_image, ImageError, ImageReport};
+pub use intrinsics::Intrinsics;
 pub use rig::{BeamSpec, Channel, DetectSettings, Refine, Rig, RigError, SolveSettings};
 pub use solve::{solve, PlaneSolution, Refusal, RefusalReason, Spot, SpotObservation};

@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
-use super::camera::Camera;
+use super::intrinsics::Intrinsics;
 
 /// Most beams a rig may have (spots are kept in small fixed-size buffers per frame).
 pub const MAX_BEAMS: usize = 16;
@@ -200,7 +200,7 @@ impl Beam {
 #[derive(Debug, Clone, PartialEq)]
 pub struct Rig {
     /// The camera's intrinsics.
-    pub camera: Camera,
+    pub camera: Intrinsics,
     /// The beams, in file order.
     pub beams: Vec<Beam>,
     /// Detection settings.
@@ -361,7 +361,7 @@ impl Rig {
             camera_line: line_of(file.camera.span()),
         };
         let c = file.camera.into_inner();
-        let camera = Camera {
+        let camera = Intrinsics {
             width: c.width,
             height: c.height,
             fx: c.fx,
@@ -387,7 +387,7 @@ impl Rig {
 
     /// Builds and validates a rig from values (calibration tools, tests, simulators).
     pub fn new(
-        camera: Camera,
+        camera: Intrinsics,
         beams: &[BeamSpec],
         detect: DetectSettings,
         solve: SolveSettings,
@@ -406,7 +406,7 @@ impl Rig {
     }
 
     fn build(
-        camera: Camera,
+        camera: Intrinsics,
         specs: &[BeamSpec],
         detect: DetectSettings,
         solve: SolveSettings,
@@ -534,7 +534,7 @@ fn norm3(v: [f64; 3]) -> f64 {
     (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt()
 }
 
-fn check_camera(c: &Camera, ck: &Checker<'_>) -> Result<(), RigError> {
+fn check_camera(c: &Intrinsics, ck: &Checker<'_>) -> Result<(), RigError> {
     if c.width == 0 || c.width > 32_768 {
         return Err(ck.camera("width", "must be 1..=32768 pixels"));
     }

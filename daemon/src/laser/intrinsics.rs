@@ -1,11 +1,11 @@
-//! The camera model: pinhole intrinsics with Brown–Conrady distortion `[k1, k2, p1, p2, k3]`
-//! on normalized coordinates (OpenCV's convention: x right, y down, z forward; pixel centres at
-//! integer coordinates). Forward projection, its Jacobian, and the iterative inverse that turns
-//! a distorted pixel back into a normalized ray. Pure: no I/O.
+//! A camera's intrinsics, the lens model of the rig: pinhole with Brown–Conrady distortion
+//! `[k1, k2, p1, p2, k3]` on normalized coordinates (OpenCV's convention: x right, y down,
+//! z forward; pixel centres at integer coordinates). Forward projection, its Jacobian, and the
+//! iterative inverse that turns a distorted pixel back into a normalized ray. Pure: no I/O.
 
 /// Intrinsics of one camera, as calibrated (OpenCV model without skew).
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Camera {
+pub struct Intrinsics {
     /// Image width in pixels.
     pub width: u32,
     /// Image height in pixels.
@@ -22,7 +22,7 @@ pub struct Camera {
     pub distortion: [f64; 5],
 }
 
-impl Camera {
+impl Intrinsics {
     /// Applies the distortion to a normalized point `(x, y) = (X/Z, Y/Z)`.
     pub fn distort(&self, x: f64, y: f64) -> (f64, f64) {
         let [k1, k2, p1, p2, k3] = self.distortion;
@@ -33,7 +33,7 @@ impl Camera {
         (xd, yd)
     }
 
-    /// Jacobian of [`Camera::distort`] at `(x, y)`, row-major `[[dxd/dx, dxd/dy], [dyd/dx, dyd/dy]]`.
+    /// Jacobian of [`Intrinsics::distort`] at `(x, y)`, row-major `[[dxd/dx, dxd/dy], [dyd/dx, dyd/dy]]`.
     pub fn distort_jacobian(&self, x: f64, y: f64) -> [[f64; 2]; 2] {
         let [k1, k2, p1, p2, k3] = self.distortion;
         let r2 = x * x + y * y;
@@ -61,7 +61,7 @@ impl Camera {
         Some(self.normalized_to_pixel(p[0] / p[2], p[1] / p[2]))
     }
 
-    /// Jacobian of [`Camera::normalized_to_pixel`] (pixels per normalized unit).
+    /// Jacobian of [`Intrinsics::normalized_to_pixel`] (pixels per normalized unit).
     pub fn pixel_jacobian(&self, x: f64, y: f64) -> [[f64; 2]; 2] {
         let j = self.distort_jacobian(x, y);
         [
@@ -106,8 +106,8 @@ impl Camera {
 mod tests {
     use super::*;
 
-    fn camera() -> Camera {
-        Camera {
+    fn camera() -> Intrinsics {
+        Intrinsics {
             width: 1280,
             height: 720,
             fx: 1400.0,
