@@ -15,14 +15,14 @@ use umbra_msg::{
 };
 
 use crate::bus::Bus;
-use crate::camera::PlaneEvent;
-use crate::config::{CameraSource, GpsSource};
-use crate::device::{DeviceReport, DeviceTracker, Inbox};
+use crate::config::GpsSource;
+use crate::device::{DeviceRegistry, DeviceReport, Inbox};
 use crate::gps::epoch::Fix;
 use crate::gps::gate::{Gate, Verdict};
+use crate::laser::PlaneEvent;
 use crate::service::ServiceManager;
 use crate::sonar::{ObstacleConfig, ObstacleFrame};
-use crate::{camera, gps, sonar, Config, CoreEvent, RunError};
+use crate::{gps, sonar, Config, CoreEvent, RunError};
 
 /// How long stopping tasks may take before they are aborted.
 const STOP_GRACE: Duration = Duration::from_millis(1500);
@@ -65,7 +65,7 @@ pub(crate) async fn run(
     };
     let (stop_tx, stop_rx) = watch::channel(false);
     let mut tasks = JoinSet::new();
-    let mut devices: Vec<DeviceEntry> = Vec::new();
+    let mut registry = DeviceRegistry::new(reports.clone());
     let mut gps_gate = None;
 
     if let Some(gps) = config.gps.clone() {
@@ -73,8 +73,7 @@ pub(crate) async fn run(
             GpsSource::Replay(file) => (device_kind::GPS_REPLAY, file),
             GpsSource::Serial(dev) => (device_kind::GPS, dev),
         };
-        let tracker = DeviceTracker::new(devices.len(), &gps.name, kind, &path, reports.clone());
-        devices.push(*tracker.entry());
+        let tracker = registry.tracker(&gps.name, kind, &path);
         gps_gate = Some(Gate::new(gps.gate.clone()));
         tasks.spawn(gps::task::run(
             gps,
@@ -88,9 +87,7 @@ pub(crate) async fn run(
         sonar_configured = sonar.sensors.len();
         let mut trackers = Vec::new();
         let mut add = |name: &str, kind: u8, path: &std::path::Path| {
-            let tracker = DeviceTracker::new(devices.len(), name, kind, path, reports.clone());
-            devices.push(*tracker.entry());
-            trackers.push(tracker);
+            trackers.push(registry.tracker(name, kind, path));
         };
         match (&sonar.bridge, sonar.sequencing.is_chained()) {
             (Some(bridge), true) => add(&bridge.name, device_kind::SONAR_BRIDGE, &bridge.port),
@@ -104,69 +101,15 @@ pub(crate) async fn run(
         }
         sonar::task::spawn(sonar, trackers, &events_tx, &stop_rx, &mut tasks);
     }
-    let mut bus_cameras = Vec::new();
-    for camera in &config.camera {
-        let Some(rig) = camera.rig() else {
-            // Loading the configuration loads the rig; a config built by code may skip it.
-            tracing::error!(camera = %camera.name, "camera without a loaded rig: not started");
-            continue;
-        };
-        let path = match camera.source {
-            CameraSource::Files => camera::device_path(camera),
-            CameraSource::Bus => camera.rig.clone(),
-            CameraSource::V4l2 => camera.device.clone().unwrap_or_default(),
-        };
-        let tracker = DeviceTracker::new(
-            devices.len(),
-            &camera.name,
-            device_kind::CAMERA,
-            &path,
-            reports.clone(),
-        );
-        devices.push(*tracker.entry());
-        match camera.source {
-            CameraSource::Files => {
-                tasks.spawn(camera::run_files(
-                    camera.clone(),
-                    rig.clone(),
-                    tracker,
-                    planes.clone(),
-                    stop_rx.clone(),
-                ));
-            }
-            CameraSource::Bus => bus_cameras.push(camera::BusCamera {
-                id: camera.id,
-                detector: crate::laser::Detector::new(rig),
-                body: camera::BodyPose::from_mount(&camera.mount),
-                pairs: camera::PulsePairs::default(),
-                tracker,
-            }),
-            CameraSource::V4l2 => {
-                let v4l2 = camera::V4l2Camera {
-                    camera: camera.clone(),
-                    rig: rig.clone(),
-                    tracker,
-                };
-                match camera::spawn_v4l2(v4l2, planes.clone(), stop_rx.clone()) {
-                    Ok(thread) => join_at_stop(&mut tasks, &stop_rx, thread, "camera"),
-                    Err(e) => {
-                        tracing::error!(camera = %camera.name, error = %e, "cannot start the camera thread")
-                    }
-                }
-            }
-        }
-    }
-    if !bus_cameras.is_empty() {
-        match camera::spawn_bus(
-            config.bus.bus_config(),
-            bus_cameras,
-            planes.clone(),
-            stop_rx.clone(),
-        ) {
-            Ok(thread) => join_at_stop(&mut tasks, &stop_rx, thread, "frames"),
-            Err(e) => tracing::error!(error = %e, "cannot start the frames thread"),
-        }
-    }
+    crate::laser::task::spawn(
+        &config.camera,
+        &config.bus.bus_config(),
+        &mut registry,
+        planes.clone(),
+        &stop_rx,
+        &mut tasks,
+    );
+    let devices = registry.into_entries();
     drop((events_tx, reports, planes));
 
     let mut service = ServiceManager::from_env();
@@ -253,22 +196,6 @@ pub(crate) async fn run(
 }
 
 /// Sleeps until `at`, or forever when `None`.
-/// Has a task join a device thread once the daemon stops (the thread watches `stop` too).
-fn join_at_stop(
-    tasks: &mut JoinSet<()>,
-    stop: &watch::Receiver<bool>,
-    thread: std::thread::JoinHandle<()>,
-    what: &'static str,
-) {
-    let mut stop = stop.clone();
-    tasks.spawn(async move {
-        let _ = stop.changed().await;
-        if let Ok(Err(_)) = tokio::task::spawn_blocking(move || thread.join()).await {
-            tracing::error!(thread = what, "a device thread panicked");
-        }
-    });
-}
-
 async fn sleep_until_opt(at: Option<tokio::time::Instant>) {
     match at {
         Some(at) => tokio::time::sleep_until(at).await,
@@ -765,12 +692,12 @@ mod tests {
         let rig = crate::laser::Rig::load(&laser_data("rig-640x360.toml")).unwrap();
         let mut detector = crate::laser::Detector::new(&rig);
         let image = crate::laser::read_image(&laser_data(image)).unwrap();
-        let body = crate::camera::BodyPose::from_mount(&crate::config::CameraMount {
+        let body = crate::laser::task::BodyPose::from_mount(&crate::config::CameraMount {
             x_m: 0.5,
             z_m: 0.2,
             ..Default::default()
         });
-        crate::camera::process(&mut detector, 3, &body, &image.as_frame(), 77 * MS)
+        crate::laser::task::process(&mut detector, 3, &body, &image.as_frame(), 77 * MS)
     }
 
     #[test]

@@ -6,10 +6,9 @@
 //! core runs on the thread that calls [`run`]). One shutdown signal reaches every task.
 //!
 //! The daemon publishes every topic but one: it subscribes to `frames`, camera frames from
-//! another process, on a thread of its own ([`camera`]).
+//! another process, on a thread of its own (`laser::source::bus`).
 
 pub mod bus;
-pub mod camera;
 pub mod config;
 mod core;
 pub mod device;
@@ -38,7 +37,7 @@ pub enum CoreEvent {
     /// The sonar array completed a cycle.
     Obstacles(sonar::ObstacleFrame),
     /// A camera frame was processed.
-    Plane(Box<camera::PlaneEvent>),
+    Plane(Box<laser::PlaneEvent>),
     /// A device's state or counters changed.
     Device(device::DeviceReport),
 }

@@ -8,6 +8,11 @@
 //! - [`mod@solve`]: triangulation, plane fit, uncertainty, refusals ([`solve()`]).
 //! - [`image_file`]: PGM/PNG files and the offline `laser-solve` report.
 //! - [`synth`]: rendered test scenes with known truth (tests, benchmarks, simulators).
+//! - `source`: where a camera's frames come from: `source/v4l2.rs` (a capture thread per
+//!   camera), `source/files.rs` (images replayed on a task), `source/bus.rs` (the `frames`
+//!   subscriber thread).
+//! - [`task`]: what every source shares (each frame's [`task::process`] step, laser on/off pairs,
+//!   delivery as a [`PlaneEvent`]) and `spawn`, which starts every configured camera.
 //!
 //! Conventions (FACTS, "Laser-visual positioning"): camera frame x right, y down, z forward,
 //! millimetres; the plane's normal has `n_z > 0`; `n = Rx(θx)·Ry(θy)·(0,0,1)`.
@@ -18,7 +23,9 @@ pub mod image_file;
 pub mod intrinsics;
 pub mod rig;
 pub mod solve;
+pub(crate) mod source;
 pub mod synth;
+pub mod task;
 
 pub use detect::Detector;
 pub use frame::{Frame, FrameError, Image, PixelFormat};
@@ -26,3 +33,4 @@ pub use image_file::{read_image, solve_image_file, write_image, ImageError, Imag
 pub use intrinsics::Intrinsics;
 pub use rig::{BeamSpec, Channel, DetectSettings, Refine, Rig, RigError, SolveSettings};
 pub use solve::{solve, PlaneSolution, Refusal, RefusalReason, Spot, SpotObservation};
+pub use task::PlaneEvent;

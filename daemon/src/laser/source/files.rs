@@ -1,0 +1,138 @@
+//! The files camera: images (PGM or PNG) loaded once, from a list or a directory, and replayed
+//! in a loop at `fps` on a tokio task, as if a camera took them; each frame goes through
+//! [`process`] like any other. The images stand in for a camera in demos and tests.
+
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+use tokio::sync::watch;
+use umbra_msg::{device_state, mono_now_ns};
+
+use crate::config::CameraSection;
+use crate::device::{DeviceTracker, Inbox};
+use crate::laser::task::{deliver_or_hold, process, BodyPose, PlaneEvent, PulsePairs};
+use crate::laser::{read_image, Detector, Image, Rig};
+
+/// The device path shown for a camera: its image directory (files), or its rig (bus).
+pub(crate) fn device_path(camera: &CameraSection) -> PathBuf {
+    match (&camera.dir, camera.files.first()) {
+        (Some(dir), _) => dir.clone(),
+        (None, Some(file)) => file.parent().unwrap_or(Path::new("/")).to_path_buf(),
+        (None, None) => camera.rig.clone(),
+    }
+}
+
+/// The images of a files camera: `files` in order, or `dir`'s `.pgm` and `.png` files in name
+/// order.
+fn image_paths(camera: &CameraSection) -> Result<Vec<PathBuf>, String> {
+    let Some(dir) = &camera.dir else {
+        return Ok(camera.files.clone());
+    };
+    let entries = std::fs::read_dir(dir).map_err(|e| format!("read dir {}: {e}", dir.display()))?;
+    let mut paths: Vec<PathBuf> = entries
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| {
+            p.extension()
+                .and_then(|e| e.to_str())
+                .is_some_and(|e| e.eq_ignore_ascii_case("pgm") || e.eq_ignore_ascii_case("png"))
+        })
+        .collect();
+    paths.sort();
+    Ok(paths)
+}
+
+/// A files camera: loads its images, then replays them in a loop at `fps` until stopped.
+pub(crate) async fn run_files(
+    camera: CameraSection,
+    rig: Rig,
+    mut tracker: DeviceTracker,
+    planes: Inbox<PlaneEvent>,
+    mut stop: watch::Receiver<bool>,
+) {
+    let mut images: Vec<Image> = Vec::new();
+    let mut last_error = None;
+    match image_paths(&camera) {
+        Ok(paths) => {
+            for path in paths {
+                match read_image(&path) {
+                    Ok(image) => images.push(image),
+                    Err(e) => {
+                        tracker.counters().malformed += 1;
+                        tracing::warn!(camera = %camera.name, image = %path.display(), error = %e, "image not readable");
+                        last_error = Some(format!("{}: {e}", path.display()));
+                    }
+                }
+            }
+        }
+        Err(e) => last_error = Some(e),
+    }
+    let now = mono_now_ns();
+    if images.is_empty() {
+        let error = last_error.unwrap_or_else(|| "no images to replay".to_string());
+        tracing::error!(camera = %camera.name, %error, "camera has nothing to replay");
+        tracker.fail(device_state::ERROR, &error, now);
+        let _ = stop.changed().await;
+        return;
+    }
+    match last_error {
+        Some(error) => tracker.fail(device_state::OPEN, &error, now),
+        None => tracker.set_state(device_state::OPEN, now),
+    }
+    let mut detector = Detector::new(&rig);
+    let body = BodyPose::from_mount(&camera.mount);
+    let mut pairs = PulsePairs::default();
+    let mut tick = tokio::time::interval(Duration::from_secs_f64(1.0 / camera.fps));
+    tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+    for image in images.iter().cycle() {
+        tokio::select! {
+            biased;
+            _ = stop.changed() => return,
+            _ = tick.tick() => {}
+        }
+        let frame = image.as_frame();
+        let now = mono_now_ns();
+        let event = if camera.pulsed {
+            pairs.alternate(&mut detector, camera.id, &body, &frame, now)
+        } else {
+            Some(process(&mut detector, camera.id, &body, &frame, now))
+        };
+        deliver_or_hold(&mut tracker, &planes, event, image.data.len());
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::section;
+    use super::*;
+
+    #[test]
+    fn a_files_camera_is_shown_by_its_image_directory() {
+        assert_eq!(
+            device_path(&section(&["/data/a/1.png", "/data/b/2.png"], None)),
+            PathBuf::from("/data/a")
+        );
+        assert_eq!(
+            device_path(&section(&[], Some("/data/frames"))),
+            PathBuf::from("/data/frames")
+        );
+    }
+
+    #[test]
+    fn a_directory_replays_its_images_in_name_order() {
+        let dir = std::env::temp_dir().join(format!("umbrad-camera-dir-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        for name in ["b.PNG", "a.pgm", "notes.txt", "c.png"] {
+            std::fs::write(dir.join(name), b"").unwrap();
+        }
+        let paths = image_paths(&section(&[], dir.to_str())).unwrap();
+        std::fs::remove_dir_all(&dir).unwrap();
+        let names: Vec<_> = paths
+            .iter()
+            .map(|p| p.file_name().unwrap().to_string_lossy().into_owned())
+            .collect();
+        assert_eq!(names, ["a.pgm", "b.PNG", "c.png"]);
+        assert!(image_paths(&section(&[], Some("/no/such/dir")))
+            .unwrap_err()
+            .contains("/no/such/dir"));
+    }
+}
