@@ -13,6 +13,7 @@
 //!   subscriber thread).
 //! - [`task`]: what every source shares (each frame's [`task::process`] step, laser on/off pairs,
 //!   delivery as a [`PlaneEvent`]) and `spawn`, which starts every configured camera.
+//! - `wire`: a [`PlaneEvent`] as the `laser` topic's payload.
 //!
 //! Conventions (FACTS, "Laser-visual positioning"): camera frame x right, y down, z forward,
 //! millimetres; the plane's normal has `n_z > 0`; `n = Rx(θx)·Ry(θy)·(0,0,1)`.
@@ -26,6 +27,7 @@ pub mod solve;
 pub(crate) mod source;
 pub mod synth;
 pub mod task;
+pub(crate) mod wire;
 
 pub use detect::Detector;
 pub use frame::{Frame, FrameError, Image, PixelFormat};
