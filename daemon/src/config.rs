@@ -12,6 +12,7 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
+use crate::body::Mount;
 use crate::gps::gate::GateConfig;
 use crate::sonar::config::SonarConfig;
 
@@ -78,9 +79,10 @@ pub struct CameraSection {
     /// are laser-off with their own flag).
     #[serde(default)]
     pub pulsed: bool,
-    /// Where the camera sits on the body.
+    /// Where the camera sits on the body. With all angles 0 it looks forward, its image's
+    /// right to body −y, down to body −z.
     #[serde(default)]
-    pub mount: CameraMount,
+    pub mount: Mount,
     /// The rig, loaded and validated with the configuration (not a key of the file).
     #[serde(skip)]
     pub loaded_rig: Option<crate::laser::Rig>,
@@ -117,26 +119,6 @@ pub enum PixelFormatChoice {
     /// Motion JPEG, decoded to luma.
     #[serde(rename = "MJPG")]
     Mjpg,
-}
-
-/// The camera's pose in the body frame (x forward, y left, z up): position, m, and attitude,
-/// degrees (roll about x, pitch about y, yaw about z, applied yaw first: `Rz·Ry·Rx`). With all
-/// angles 0 the camera looks forward, its image's right to body −y, down to body −z.
-#[derive(Debug, Clone, Copy, PartialEq, Default, Deserialize, Serialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct CameraMount {
-    /// Forward of the body origin, m.
-    pub x_m: f64,
-    /// Left of the body origin, m.
-    pub y_m: f64,
-    /// Above the body origin, m.
-    pub z_m: f64,
-    /// Roll, degrees, right side down positive.
-    pub roll_deg: f64,
-    /// Pitch, degrees, looking down positive.
-    pub pitch_deg: f64,
-    /// Yaw, degrees, left positive.
-    pub yaw_deg: f64,
 }
 
 /// How far from the body origin a camera may be mounted, m.
@@ -998,11 +980,11 @@ source = "bus"
         assert_eq!(front.fps, 5.0);
         assert_eq!(
             front.mount,
-            CameraMount {
+            Mount {
                 x_m: 0.4,
                 z_m: 0.3,
                 pitch_deg: -10.0,
-                ..CameraMount::default()
+                ..Mount::default()
             }
         );
         let rig = front.rig().expect("rig loaded");
@@ -1142,7 +1124,7 @@ source = "bus"
         assert_eq!(c.camera[0].fps, default_camera_fps());
         assert_eq!(c.camera[0].source, CameraSource::V4l2);
         assert_eq!(c.camera[0].pixel_format, Some(PixelFormatChoice::Auto));
-        assert_eq!(c.camera[1].mount, CameraMount::default());
+        assert_eq!(c.camera[1].mount, Mount::default());
         assert_eq!(c.camera[2].source, CameraSource::Files);
         for camera in &c.camera {
             let table = toml::Table::try_from(camera).unwrap();

@@ -487,8 +487,8 @@ fn position_covariance(fix: &Fix) -> (u8, [f64; 9]) {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::body::Mount;
     use crate::sonar::model::LV_MAXSONAR_EZ;
-    use crate::sonar::obstacle::Mount;
     use crate::sonar::{Echo, ObstacleModel, Reading, SensorSpec, Sequencer, SequencingMode};
     use umbra_msg::{obstacle_flags, obstacle_level, sector, sonar_validity};
 
@@ -501,18 +501,20 @@ mod tests {
             x_m: 0.3,
             y_m,
             yaw_deg,
-            beam_width_deg: 30.0,
+            ..Mount::default()
         };
         let specs = [
             SensorSpec {
                 id: 0,
                 model: LV_MAXSONAR_EZ,
                 mount: mount(0.0, 0.0),
+                beam_width_deg: 30.0,
             },
             SensorSpec {
                 id: 1,
                 model: LV_MAXSONAR_EZ,
                 mount: mount(-0.1, -45.0),
+                beam_width_deg: 30.0,
             },
         ];
         let config = ObstacleConfig {

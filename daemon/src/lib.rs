@@ -8,6 +8,7 @@
 //! The daemon publishes every topic but one: it subscribes to `frames`, camera frames from
 //! another process, on a thread of its own (`laser::source::bus`).
 
+pub mod body;
 pub mod bus;
 pub mod config;
 mod core;

@@ -2,9 +2,9 @@
 //! codecs, the sequencer and the obstacle model under a counting global allocator, after a
 //! warm-up pass.
 
+use umbrad::body::Mount;
 use umbrad::sonar::bridge::{encode_line, Line, MAX_LINE_LEN};
 use umbrad::sonar::model::{HRLV_MAXSONAR_EZ, LV_MAXSONAR_EZ};
-use umbrad::sonar::obstacle::Mount;
 use umbrad::sonar::{
     BridgeDecoder, BridgeMessage, ObstacleConfig, ObstacleModel, SensorSpec, Sequencer,
     SequencingMode, SerialDecoder, MAX_SENSORS,
@@ -27,8 +27,9 @@ fn specs() -> Vec<SensorSpec> {
                 x_m: 0.3,
                 y_m: 0.1 - 0.2 * f64::from(id) / 3.0,
                 yaw_deg: 45.0 - 30.0 * f64::from(id),
-                beam_width_deg: 30.0,
+                ..Mount::default()
             },
+            beam_width_deg: 30.0,
         })
         .collect()
 }

@@ -6,10 +6,11 @@
 //! checks them on a fixed sample: never a panic, every byte and every line counted once, values
 //! within the model's range, and the same output however the stream is cut into reads.
 
+use umbrad::body::Mount;
 use umbrad::gps::{Decoder, EpochAssembler};
 use umbrad::sonar::bridge::{encode_line, parse_line, BridgeMode, Line, MAX_LINE_LEN};
 use umbrad::sonar::model::{HC_SR04, HRLV_MAXSONAR_EZ, LV_MAXSONAR_EZ};
-use umbrad::sonar::obstacle::{Mount, ObstacleFlags};
+use umbrad::sonar::obstacle::ObstacleFlags;
 use umbrad::sonar::{
     BridgeDecoder, BridgeMessage, Echo, ModelSpec, ObstacleConfig, ObstacleModel, Reading,
     SensorSpec, Sequencer, SequencingMode, SerialDecoder, MAX_SENSORS,
@@ -252,8 +253,9 @@ fn sequencer_and_obstacle_model_properties() {
                     x_m: 0.3,
                     y_m: 0.0,
                     yaw_deg: rng.below(181) as f64 - 90.0,
-                    beam_width_deg: 30.0,
+                    ..Mount::default()
                 },
+                beam_width_deg: 30.0,
             })
             .collect();
         let config = ObstacleConfig {

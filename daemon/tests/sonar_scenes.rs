@@ -5,9 +5,10 @@
 //! The array is the robot's: outer sensors 20 cm apart yawed 45° outward, inner ones 10 cm
 //! apart facing forward, all on the front edge (x = 0.3 m) of a 0.6 m x 0.4 m footprint.
 
+use umbrad::body::Mount;
 use umbrad::sonar::bridge::{encode_line, Line, MAX_LINE_LEN};
 use umbrad::sonar::model::LV_MAXSONAR_EZ;
-use umbrad::sonar::obstacle::{Level, Mount, ObstacleFlags, Sector};
+use umbrad::sonar::obstacle::{Level, ObstacleFlags, Sector};
 use umbrad::sonar::{
     BridgeDecoder, BridgeMessage, ObstacleConfig, ObstacleFrame, ObstacleModel, SensorMask,
     SensorSpec, Sequencer, SequencingMode, SerialDecoder, Validity, MAX_SENSORS,
@@ -21,7 +22,7 @@ fn robot() -> Vec<SensorSpec> {
         x_m: 0.3,
         y_m,
         yaw_deg,
-        beam_width_deg: 30.0,
+        ..Mount::default()
     };
     [
         mount(0.10, 45.0),
@@ -35,6 +36,7 @@ fn robot() -> Vec<SensorSpec> {
         id: id as u8,
         model: LV_MAXSONAR_EZ,
         mount,
+        beam_width_deg: 30.0,
     })
     .collect()
 }
@@ -51,7 +53,8 @@ enum World {
 }
 
 /// Range the sensor reads in this world, inches, as the LV reports it (6..=254).
-fn sense(world: World, mount: &Mount) -> u32 {
+fn sense(world: World, sensor: &SensorSpec) -> u32 {
+    let mount = &sensor.mount;
     let yaw = mount.yaw_deg.to_radians();
     let range_m = match world {
         World::Empty => f64::INFINITY,
@@ -66,7 +69,7 @@ fn sense(world: World, mount: &Mount) -> u32 {
         World::Pole { x_m, y_m } => {
             let (dx, dy) = (x_m - mount.x_m, y_m - mount.y_m);
             let off_axis = (dy.atan2(dx) - yaw).to_degrees().abs();
-            if off_axis <= mount.beam_width_deg / 2.0 {
+            if off_axis <= sensor.beam_width_deg / 2.0 {
                 dx.hypot(dy)
             } else {
                 f64::INFINITY
@@ -166,7 +169,7 @@ impl Chain {
 
     fn world(&mut self, world: World) -> ObstacleFrame {
         let specs = robot();
-        let says = [0, 1, 2, 3].map(|i| Says::Inches(sense(world, &specs[i].mount)));
+        let says = [0, 1, 2, 3].map(|i| Says::Inches(sense(world, &specs[i])));
         self.cycle(says).expect("a complete cycle makes a frame")
     }
 }
@@ -227,7 +230,7 @@ fn obstacle_on_the_left_is_seen_by_the_left_sensor_only() {
     let mut chain = Chain::new(&ObstacleConfig::default());
     let pole = World::Pole { x_m: 0.6, y_m: 0.4 };
     let specs = robot();
-    assert_eq!(sense(pole, &specs[0].mount), 17);
+    assert_eq!(sense(pole, &specs[0]), 17);
     let mut frame = chain.world(pole);
     for _ in 0..2 {
         frame = chain.world(pole);
@@ -292,10 +295,10 @@ fn a_single_spike_does_not_stop_the_robot() {
     chain.world(wall);
     chain.world(wall);
     let says = [
-        Says::Inches(sense(wall, &robot()[0].mount)),
+        Says::Inches(sense(wall, &robot()[0])),
         Says::Inches(8),
         Says::Inches(67),
-        Says::Inches(sense(wall, &robot()[3].mount)),
+        Says::Inches(sense(wall, &robot()[3])),
     ];
     let frame = chain.cycle(says).unwrap();
     assert_eq!(frame.sensors()[1].value, Some(8));
@@ -403,7 +406,7 @@ fn a_stuck_sensor_is_flagged_while_the_others_see_the_robot_move() {
         let wall = World::Wall {
             x_m: 3.3 - 0.05 * f64::from(k),
         };
-        let mut says = [0, 1, 2, 3].map(|i| Says::Inches(sense(wall, &specs[i].mount)));
+        let mut says = [0, 1, 2, 3].map(|i| Says::Inches(sense(wall, &specs[i])));
         says[2] = Says::Inches(40);
         let frame = chain.cycle(says).unwrap();
         assert!(!frame.sensors()[1].stuck && !frame.sensors()[0].stuck);
@@ -429,7 +432,7 @@ fn a_stuck_sensor_is_flagged_while_the_others_see_the_robot_move() {
         let wall = World::Wall {
             x_m: 3.3 - 0.05 * f64::from(k),
         };
-        let mut says = [0, 1, 2, 3].map(|i| Says::Inches(sense(wall, &specs[i].mount)));
+        let mut says = [0, 1, 2, 3].map(|i| Says::Inches(sense(wall, &specs[i])));
         says[3] = Says::Inches(254);
         let frame = chain.cycle(says).unwrap();
         assert!(!frame.flags.contains(ObstacleFlags::STUCK));
@@ -448,7 +451,7 @@ fn stuck_check_off_never_flags() {
         let wall = World::Wall {
             x_m: 6.0 - 0.05 * f64::from(k),
         };
-        let mut says = [0, 1, 2, 3].map(|i| Says::Inches(sense(wall, &specs[i].mount)));
+        let mut says = [0, 1, 2, 3].map(|i| Says::Inches(sense(wall, &specs[i])));
         says[2] = Says::Inches(40);
         let frame = chain.cycle(says).unwrap();
         assert!(!frame.flags.contains(ObstacleFlags::STUCK));

@@ -11,7 +11,8 @@
 
 use libfuzzer_sys::fuzz_target;
 use umbrad::sonar::model::LV_MAXSONAR_EZ;
-use umbrad::sonar::obstacle::{Mount, ObstacleFlags, ObstacleFrame};
+use umbrad::body::Mount;
+use umbrad::sonar::obstacle::{ObstacleFlags, ObstacleFrame};
 use umbrad::sonar::{
     Cycle, Echo, ObstacleConfig, ObstacleModel, Reading, SensorSpec, Sequencer, SequencingMode,
 };
@@ -52,8 +53,9 @@ fuzz_target!(|data: &[u8]| {
                 x_m: 0.3,
                 y_m: 0.0,
                 yaw_deg: (i as f64) * 30.0 - 90.0,
-                beam_width_deg: 30.0,
+                ..Mount::default()
             },
+            beam_width_deg: 30.0,
         })
         .collect();
     let config = ObstacleConfig {

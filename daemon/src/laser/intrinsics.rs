@@ -2,6 +2,9 @@
 //! `[k1, k2, p1, p2, k3]` on normalized coordinates (OpenCV's convention: x right, y down,
 //! z forward; pixel centres at integer coordinates). Forward projection, its Jacobian, and the
 //! iterative inverse that turns a distorted pixel back into a normalized ray. Pure: no I/O.
+//!
+//! Not to be confused with where a camera sits ([`crate::body`]) or where its frames come
+//! from (`laser/source/`).
 
 /// Intrinsics of one camera, as calibrated (OpenCV model without skew).
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -1,17 +1,16 @@
 //! What every camera source shares, and the one place that starts them.
 //!
-//! Each frame, whatever its source ([`super::source`]), takes one step, [`process`]: detect the
+//! Each frame, whatever its source (`laser/source/`), takes one step, [`process`]: detect the
 //! laser spots, solve for the plane, time it, and give the plane in the body frame too, through
 //! the camera's mount ([`BodyPose`]). Pulsed lasers pair each laser-on frame with its laser-off
-//! neighbour first ([`PulsePairs`]). [`deliver`] counts the result on the camera's device and
+//! neighbour first (`PulsePairs`). `deliver` counts the result on the camera's device and
 //! hands it to the core as a [`PlaneEvent`], the laser domain's output.
 //!
-//! [`spawn`] starts every configured camera: a tokio task per files camera, a thread per V4L2
+//! `spawn` starts every configured camera: a tokio task per files camera, a thread per V4L2
 //! camera, one thread for all the bus cameras, and a task that joins each thread at stop.
 
 use std::time::Instant;
 
-use nalgebra::{Matrix3, Rotation3, Vector3};
 use tokio::sync::watch;
 use tokio::task::JoinSet;
 use umbra_msg::{device_kind, device_state, mono_now_ns};
@@ -20,48 +19,9 @@ use super::source::bus::{spawn_bus, BusCamera};
 use super::source::files::{device_path, run_files};
 use super::source::v4l2::{spawn_v4l2, V4l2Camera};
 use super::{Detector, Frame, Image, PlaneSolution, Refusal, RefusalReason};
-use crate::config::{CameraMount, CameraSection, CameraSource};
+use crate::body::BodyPose;
+use crate::config::{CameraSection, CameraSource};
 use crate::device::{DeviceTracker, Inbox};
-
-/// Where a camera sits on the body: the rigid transform from camera coordinates (x right, y
-/// down, z forward) to body coordinates (x forward, y left, z up), from its `mount`.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct BodyPose {
-    /// Body-from-camera rotation.
-    rotation: Matrix3<f64>,
-    /// The camera's projection centre in the body frame, mm.
-    origin_mm: Vector3<f64>,
-}
-
-impl BodyPose {
-    /// The pose of a camera mounted at `mount`: with no rotation it looks forward (its z along
-    /// body x), its x to the right (body −y), its y down (body −z); the mount's rotation is
-    /// `Rz(yaw)·Ry(pitch)·Rx(roll)` on top (yaw left positive, pitch positive looking down).
-    pub fn from_mount(mount: &CameraMount) -> Self {
-        #[rustfmt::skip]
-        let level = Matrix3::new(
-            0.0, 0.0, 1.0,
-            -1.0, 0.0, 0.0,
-            0.0, -1.0, 0.0,
-        );
-        let turn = Rotation3::from_euler_angles(
-            mount.roll_deg.to_radians(),
-            mount.pitch_deg.to_radians(),
-            mount.yaw_deg.to_radians(),
-        );
-        Self {
-            rotation: turn.matrix() * level,
-            origin_mm: Vector3::new(mount.x_m, mount.y_m, mount.z_m) * 1000.0,
-        }
-    }
-
-    /// A plane `n·p = d` of the camera frame (`normal`, `perpendicular_mm`) in the body frame:
-    /// its normal and its distance from the body origin along that normal, mm.
-    pub fn plane(&self, normal: [f64; 3], perpendicular_mm: f64) -> ([f64; 3], f64) {
-        let n = self.rotation * Vector3::from(normal);
-        (n.into(), perpendicular_mm + n.dot(&self.origin_mm))
-    }
-}
 
 /// One processed frame of one camera.
 #[derive(Debug, Clone)]
@@ -375,60 +335,4 @@ fn join_at_stop(
             tracing::error!(thread = what, "a device thread panicked");
         }
     });
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn planes_turn_into_the_body_frame_by_the_mount() {
-        let close = |a: ([f64; 3], f64), b: ([f64; 3], f64)| {
-            a.0.iter().zip(&b.0).all(|(x, y)| (x - y).abs() < 1e-12) && (a.1 - b.1).abs() < 1e-9
-        };
-        let mount = |x_m, z_m, roll_deg, pitch_deg, yaw_deg| {
-            BodyPose::from_mount(&CameraMount {
-                x_m,
-                y_m: 0.0,
-                z_m,
-                roll_deg,
-                pitch_deg,
-                yaw_deg,
-            })
-        };
-        // A wall straight ahead of a level camera 0.4 m forward of the origin: 2 m from the
-        // camera, 2.4 m from the origin, its normal along body x.
-        let level = mount(0.4, 0.3, 0.0, 0.0, 0.0);
-        assert!(close(
-            level.plane([0.0, 0.0, 1.0], 2000.0),
-            ([1.0, 0.0, 0.0], 2400.0)
-        ));
-        // Camera axes: its x (right) is body -y, its y (down) is body -z.
-        assert!(close(
-            level.plane([1.0, 0.0, 0.0], 100.0),
-            ([0.0, -1.0, 0.0], 100.0)
-        ));
-        assert!(close(
-            level.plane([0.0, 1.0, 0.0], 100.0),
-            ([0.0, 0.0, -1.0], 100.0 - 300.0)
-        ));
-        // Pitched down 90°: it looks at the ground, 0.3 m + 1.2 m below the origin.
-        let down = mount(0.0, 0.3, 0.0, 90.0, 0.0);
-        assert!(close(
-            down.plane([0.0, 0.0, 1.0], 1500.0),
-            ([0.0, 0.0, -1.0], 1200.0)
-        ));
-        // Yawed 90° left: it looks along body y.
-        let left = mount(0.0, 0.0, 0.0, 0.0, 90.0);
-        assert!(close(
-            left.plane([0.0, 0.0, 1.0], 800.0),
-            ([0.0, 1.0, 0.0], 800.0)
-        ));
-        // Rolled 90° (about its axis, which is body x): its right points down.
-        let rolled = mount(0.0, 0.0, 90.0, 0.0, 0.0);
-        assert!(close(
-            rolled.plane([1.0, 0.0, 0.0], 50.0),
-            ([0.0, 0.0, -1.0], 50.0)
-        ));
-    }
 }

@@ -96,7 +96,7 @@ mod tests {
         let rig = crate::laser::Rig::load(&laser_data("rig-640x360.toml")).unwrap();
         let mut detector = crate::laser::Detector::new(&rig);
         let image = crate::laser::read_image(&laser_data(image)).unwrap();
-        let body = crate::laser::task::BodyPose::from_mount(&crate::config::CameraMount {
+        let body = crate::body::BodyPose::from_mount(&crate::body::Mount {
             x_m: 0.5,
             z_m: 0.2,
             ..Default::default()

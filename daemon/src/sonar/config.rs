@@ -14,9 +14,10 @@ use serde::{Deserialize, Serialize};
 
 use super::bridge::DEFAULT_BAUD;
 use super::model::{self, ModelSpec};
-use super::obstacle::{Mount, ObstacleConfig};
+use super::obstacle::ObstacleConfig;
 use super::sequence::SequencingMode;
 use super::{SensorSpec, MAX_SENSORS};
+use crate::body::Mount;
 
 /// Longest sensor name (the `devices` topic's fixed name field, NUL included).
 pub const MAX_NAME_LEN: usize = 31;
@@ -107,7 +108,7 @@ pub struct Footprint {
 
 /// One `[[sonar.sensors]]` entry.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
+#[serde(from = "SensorTable", into = "SensorTable")]
 pub struct SensorConfig {
     /// 0..=7, unique; the ids of all sensors are 0..n. On a chain, the sensor's position
     /// (0 is strobed first) and the id the bridge reports it under.
@@ -118,10 +119,79 @@ pub struct SensorConfig {
     /// of `[sonar.models]`).
     pub model: String,
     /// Free-running: the sensor's own serial port (9600 8N1). Chained: not set.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub port: Option<PathBuf>,
-    /// Where the sensor sits.
+    /// Where the sensor sits: the `mount` table's `x_m`, `y_m` and `yaw_deg` (a sonar is
+    /// mounted level: the table has no height, roll or pitch).
     pub mount: Mount,
+    /// Full width of the sensor's beam, degrees (depends on the model variant: an LV EZ0 is
+    /// the widest, an EZ4 the narrowest). A property of the sensor, not of where it sits; the
+    /// file writes it in the `mount` table all the same (`mount.beam_width_deg`).
+    pub beam_width_deg: f64,
+}
+
+/// A `[[sonar.sensors]]` entry as the file spells it: [`SensorConfig`] with the beam width
+/// inside the `mount` table, every mount key required.
+#[derive(Serialize, Deserialize)]
+// The names the errors give are those of the types the file was read into before.
+#[serde(deny_unknown_fields, expecting = "struct SensorConfig")]
+struct SensorTable {
+    id: u8,
+    name: String,
+    model: String,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    port: Option<PathBuf>,
+    mount: MountTable,
+}
+
+/// A sensor's `mount` table.
+#[derive(Serialize, Deserialize)]
+#[serde(deny_unknown_fields, expecting = "struct Mount")]
+struct MountTable {
+    x_m: f64,
+    y_m: f64,
+    yaw_deg: f64,
+    beam_width_deg: f64,
+}
+
+impl From<SensorTable> for SensorConfig {
+    fn from(s: SensorTable) -> Self {
+        let MountTable {
+            x_m,
+            y_m,
+            yaw_deg,
+            beam_width_deg,
+        } = s.mount;
+        Self {
+            id: s.id,
+            name: s.name,
+            model: s.model,
+            port: s.port,
+            mount: Mount {
+                x_m,
+                y_m,
+                yaw_deg,
+                ..Mount::default()
+            },
+            beam_width_deg,
+        }
+    }
+}
+
+impl From<SensorConfig> for SensorTable {
+    fn from(s: SensorConfig) -> Self {
+        Self {
+            id: s.id,
+            name: s.name,
+            model: s.model,
+            port: s.port,
+            mount: MountTable {
+                x_m: s.mount.x_m,
+                y_m: s.mount.y_m,
+                yaw_deg: s.mount.yaw_deg,
+                beam_width_deg: s.beam_width_deg,
+            },
+        }
+    }
 }
 
 type Invalid = (String, String);
@@ -151,6 +221,7 @@ impl SonarConfig {
                 id: s.id,
                 model,
                 mount: s.mount,
+                beam_width_deg: s.beam_width_deg,
             });
         }
         specs.sort_by_key(|s| s.id);
@@ -260,7 +331,7 @@ impl SonarConfig {
                     return Err(invalid(key("port"), "must not be empty"));
                 }
             }
-            self.validate_mount(i, &s.mount)?;
+            self.validate_mount(i, &s.mount, s.beam_width_deg)?;
             if self.sequencing.is_chained() {
                 if s.port.is_some() {
                     return Err(invalid(
@@ -298,7 +369,7 @@ impl SonarConfig {
         Ok(())
     }
 
-    fn validate_mount(&self, i: usize, m: &Mount) -> Result<(), Invalid> {
+    fn validate_mount(&self, i: usize, m: &Mount, beam_width_deg: f64) -> Result<(), Invalid> {
         let key = |k: &str| format!("sensors.{i}.mount.{k}");
         let half_l = self.footprint.length_m / 2.0 + MOUNT_TOLERANCE_M;
         let half_w = self.footprint.width_m / 2.0 + MOUNT_TOLERANCE_M;
@@ -326,13 +397,10 @@ impl SonarConfig {
                 format!("must be -180 to 180 degrees, got {}", m.yaw_deg),
             ));
         }
-        if !(m.beam_width_deg.is_finite() && m.beam_width_deg > 0.0 && m.beam_width_deg < 180.0) {
+        if !(beam_width_deg.is_finite() && beam_width_deg > 0.0 && beam_width_deg < 180.0) {
             return Err(invalid(
                 key("beam_width_deg"),
-                format!(
-                    "must be more than 0 and under 180 degrees, got {}",
-                    m.beam_width_deg
-                ),
+                format!("must be more than 0 and under 180 degrees, got {beam_width_deg}"),
             ));
         }
         Ok(())

@@ -92,8 +92,12 @@ pub struct SensorSpec {
     pub id: u8,
     /// Its model.
     pub model: ModelSpec,
-    /// Its mount on the robot.
-    pub mount: obstacle::Mount,
+    /// Where it sits on the body: its face's position and the yaw it faces (sonars are
+    /// mounted level).
+    pub mount: crate::body::Mount,
+    /// Full width of its beam, degrees (depends on the model variant: an LV EZ0 is the
+    /// widest, an EZ4 the narrowest).
+    pub beam_width_deg: f64,
 }
 
 /// A set of sensors, one bit per sensor id (bit 0 = sensor 0).

@@ -37,35 +37,19 @@ use serde::{Deserialize, Serialize};
 
 use super::sequence::Cycle;
 use super::{Echo, SensorMask, SensorSpec, MAX_SENSORS};
+use crate::body::Mount;
 
 /// Longest median filter.
 pub const MAX_MEDIAN_LEN: u8 = 9;
 
-/// Where a sensor sits on the robot: the `mount` table of a sensor. Body frame: x forward,
-/// y left, origin at the centre of the robot's footprint; yaw from x towards y.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct Mount {
-    /// Forward position of the sensor face, m.
-    pub x_m: f64,
-    /// Leftward position, m.
-    pub y_m: f64,
-    /// Direction the sensor faces, degrees, positive to the left, -180..=180.
-    pub yaw_deg: f64,
-    /// Full width of the sensor's beam, degrees (depends on the model variant: an LV EZ0 is
-    /// the widest, an EZ4 the narrowest).
-    pub beam_width_deg: f64,
-}
-
-impl Mount {
-    /// The point `range_m` along the sensor's axis, body frame (x, y), m.
-    pub fn point_at(&self, range_m: f64) -> (f64, f64) {
-        let yaw = self.yaw_deg.to_radians();
-        (
-            self.x_m + range_m * yaw.cos(),
-            self.y_m + range_m * yaw.sin(),
-        )
-    }
+/// The point `range_m` along a sensor's axis, body frame (x, y), m. Sonars are mounted level
+/// (their `mount` table has no height, roll or pitch), so the axis is the mount's yaw.
+fn point_on_axis(mount: &Mount, range_m: f64) -> (f64, f64) {
+    let yaw = mount.yaw_deg.to_radians();
+    (
+        mount.x_m + range_m * yaw.cos(),
+        mount.y_m + range_m * yaw.sin(),
+    )
 }
 
 /// Thresholds and filters of the obstacle model: `[sonar.obstacle]`.
@@ -557,7 +541,7 @@ impl ObstacleModel {
                 sec.nearest_sensor = Some(i as u8);
             }
             if nearest.is_none_or(|n| r < n.range_m) {
-                let (x_m, y_m) = spec.mount.point_at(r);
+                let (x_m, y_m) = point_on_axis(&spec.mount, r);
                 nearest = Some(Nearest {
                     sensor: i as u8,
                     sector,
@@ -566,7 +550,7 @@ impl ObstacleModel {
                     y_m,
                     bearing_deg: y_m.atan2(x_m).to_degrees(),
                     distance_m: x_m.hypot(y_m),
-                    beam_width_deg: spec.mount.beam_width_deg,
+                    beam_width_deg: spec.beam_width_deg,
                 });
             }
         }
@@ -622,8 +606,9 @@ mod tests {
                 x_m: 0.3,
                 y_m: 0.0,
                 yaw_deg,
-                beam_width_deg: 30.0,
+                ..Mount::default()
             },
+            beam_width_deg: 30.0,
         }
     }
 

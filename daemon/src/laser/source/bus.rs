@@ -9,8 +9,9 @@ use tokio::sync::watch;
 use umbra_msg::{device_state, frame_flags, frame_format, mono_now_ns, BusConfig, CameraFrame};
 
 use super::{stopped, STOP_POLL};
+use crate::body::BodyPose;
 use crate::device::{DeviceTracker, Inbox};
-use crate::laser::task::{deliver_or_hold, BodyPose, PlaneEvent, PulsePairs};
+use crate::laser::task::{deliver_or_hold, PlaneEvent, PulsePairs};
 use crate::laser::{Detector, Frame, PixelFormat};
 
 /// A camera whose frames come over the bus.

@@ -8,9 +8,10 @@ use std::time::Duration;
 use tokio::sync::watch;
 use umbra_msg::{device_state, mono_now_ns};
 
+use crate::body::BodyPose;
 use crate::config::CameraSection;
 use crate::device::{DeviceTracker, Inbox};
-use crate::laser::task::{deliver_or_hold, process, BodyPose, PlaneEvent, PulsePairs};
+use crate::laser::task::{deliver_or_hold, process, PlaneEvent, PulsePairs};
 use crate::laser::{read_image, Detector, Image, Rig};
 
 /// The device path shown for a camera: its image directory (files), or its rig (bus).

@@ -12,9 +12,10 @@ use tokio::sync::watch;
 use umbra_msg::{device_state, mono_now_ns};
 
 use super::{stopped, STOP_POLL};
+use crate::body::BodyPose;
 use crate::config::{CameraSection, PixelFormatChoice};
 use crate::device::{Backoff, DeviceTracker, Inbox};
-use crate::laser::task::{deliver_or_hold, process, BodyPose, PlaneEvent, PulsePairs};
+use crate::laser::task::{deliver_or_hold, process, PlaneEvent, PulsePairs};
 use crate::laser::{Detector, Frame, PixelFormat, Rig};
 use crate::v4l2::capture::{Capture, CaptureError, FormatChoice, Negotiated, Settings};
 use crate::v4l2::device::{Device, Driver};
