@@ -9,10 +9,10 @@
 //! every task.
 //!
 //! The daemon publishes every topic but one: it subscribes to `frames`, camera frames from
-//! another process, on a thread of its own ([`camera`]).
+//! another process, on a thread of its own (`laser::source::bus`).
 
+pub mod body;
 pub mod bus;
-pub mod camera;
 pub mod config;
 pub mod core;
 pub mod device;

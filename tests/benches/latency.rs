@@ -93,6 +93,8 @@ struct Options {
     gpsd: bool,
     /// Also measure umbra with this many subscribers in all (one of them never reading).
     subscribers: Option<u32>,
+    /// Also measure umbra recording every input (`umbrad --record`).
+    record: bool,
 }
 
 impl Options {
@@ -103,6 +105,7 @@ impl Options {
             spin: true,
             gpsd: true,
             subscribers: None,
+            record: false,
         };
         let mut args = std::env::args().skip(1);
         while let Some(arg) = args.next() {
@@ -134,10 +137,11 @@ impl Options {
                 }
                 "--no-spin" => o.spin = false,
                 "--no-gpsd" => o.gpsd = false,
+                "--record" => o.record = true,
                 other => {
                     return Err(format!(
                         "unknown argument {other:?}; options: --epochs N, --period-ms MS, \
-                         --subscribers N, --no-spin, --no-gpsd"
+                         --subscribers N, --no-spin, --no-gpsd, --record"
                     ))
                 }
             }
@@ -192,11 +196,18 @@ fn main() {
         }
     }
     let mut umbra_failed = false;
-    match measure_umbra(&options, &umbrad, &probe) {
-        Ok(mut series) => results.append(&mut series),
-        Err(e) => {
-            println!("umbra: {e}");
-            umbra_failed = true;
+    let recording: &[bool] = if options.record {
+        &[false, true]
+    } else {
+        &[false]
+    };
+    for &record in recording {
+        match measure_umbra(&options, &umbrad, &probe, record) {
+            Ok(mut series) => results.append(&mut series),
+            Err(e) => {
+                println!("umbra: {e}");
+                umbra_failed = true;
+            }
         }
     }
     if options.gpsd && !interrupted() {
@@ -235,8 +246,14 @@ fn main() {
 // ---------------------------------------------------------------------------------------------
 // The peers
 
-/// umbrad with an event-woken probe, then (optionally) with a busy-polling one.
-fn measure_umbra(options: &Options, umbrad: &Path, probe: &Path) -> Result<Vec<Series>, String> {
+/// umbrad with an event-woken probe, then (optionally) with a busy-polling one; with `record`,
+/// umbrad also writes every input to a record (`--record`), and the crowded runs are left out.
+fn measure_umbra(
+    options: &Options,
+    umbrad: &Path,
+    probe: &Path,
+    record: bool,
+) -> Result<Vec<Series>, String> {
     let scratch = Scratch::new("latency");
     // Declared before the processes, so dropped after them: the pty outlives its readers.
     let mut feed = Feed::new(Pty::open());
@@ -251,16 +268,22 @@ fn measure_umbra(options: &Options, umbrad: &Path, probe: &Path) -> Result<Vec<S
         feed.pty.path.display()
     );
     let config_path = scratch.write("umbrad.toml", &config);
-    let mut daemon = Stopping(Proc::spawn(
-        umbrad,
-        &["--config", &config_path.to_string_lossy()],
-        false,
-    ));
+    let config_arg = config_path.to_string_lossy().into_owned();
+    let record_path = scratch
+        .dir
+        .join("latency.mcap")
+        .to_string_lossy()
+        .into_owned();
+    let mut daemon_args = vec!["--config", &config_arg];
+    if record {
+        daemon_args.extend(["--record", &record_path]);
+    }
+    let mut daemon = Stopping(Proc::spawn(umbrad, &daemon_args, false));
 
     let mut results = Vec::new();
     // With --subscribers: the crowded runs, once with the measured subscriber joining after the
     // others (last to be notified) and once before them (first).
-    let crowd_names = options.subscribers.map(|n| {
+    let crowd_names = options.subscribers.filter(|_| !record).map(|n| {
         [
             format!("umbra (event-woken, {n} subscribers, 1 never reading, measured joins last)"),
             format!("umbra (event-woken, {n} subscribers, 1 never reading, measured joins first)"),
@@ -268,13 +291,21 @@ fn measure_umbra(options: &Options, umbrad: &Path, probe: &Path) -> Result<Vec<S
         ]
     });
     // (name, busy-poll, crowd: None, or Some(measured joins first))
-    let mut modes: Vec<(&str, bool, Option<bool>)> = vec![("umbra (event-woken)", false, None)];
+    let (woken, polling) = if record {
+        (
+            "umbra (event-woken, --record)",
+            "umbra (busy-poll, --record)",
+        )
+    } else {
+        ("umbra (event-woken)", "umbra (busy-poll)")
+    };
+    let mut modes: Vec<(&str, bool, Option<bool>)> = vec![(woken, false, None)];
     if let Some([last, first, _]) = &crowd_names {
         modes.push((last, false, Some(false)));
         modes.push((first, false, Some(true)));
     }
     if options.spin {
-        modes.push(("umbra (busy-poll)", true, None));
+        modes.push((polling, true, None));
         // The daemon's publish latency itself: written -> the sample is in shared memory, seen
         // by a subscriber that does not wait for its turn in the notification fan-out.
         if let Some([_, _, spin]) = &crowd_names {

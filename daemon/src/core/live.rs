@@ -67,7 +67,7 @@ pub(crate) async fn run(
             &mut tasks,
         );
     }
-    crate::camera::spawn(
+    crate::laser::task::spawn(
         &config.camera,
         &config.bus.bus_config(),
         &mut registry,

@@ -1,6 +1,7 @@
-//! The `laser` topic's sample: a processed frame ([`PlaneEvent`]) as [`PlaneObservation`].
+//! The `laser` topic's wire encoding: a processed camera frame ([`PlaneEvent`]) as the
+//! [`PlaneObservation`] the bus carries, field by field, with NaN and -1 for what is not known.
 //!
-//! Pure: no I/O, no clock.
+//! Pure: no I/O, no clock (the sample's time is the frame's).
 
 use umbra_msg::{Header, PlaneObservation, PlaneSpot};
 
@@ -95,12 +96,12 @@ mod tests {
         let rig = crate::laser::Rig::load(&laser_data("rig-640x360.toml")).unwrap();
         let mut detector = crate::laser::Detector::new(&rig);
         let image = crate::laser::read_image(&laser_data(image)).unwrap();
-        let body = crate::camera::BodyPose::from_mount(&crate::config::CameraMount {
+        let body = crate::body::BodyPose::from_mount(&crate::body::Mount {
             x_m: 0.5,
             z_m: 0.2,
             ..Default::default()
         });
-        crate::camera::process(&mut detector, 3, &body, &image.as_frame(), 77 * MS)
+        crate::laser::task::process(&mut detector, 3, &body, &image.as_frame(), 77 * MS)
     }
 
     #[test]
