@@ -142,6 +142,22 @@ pub enum RecordError {
     },
 }
 
+impl RecordError {
+    /// The writer's error; an I/O error keeps the system's words.
+    fn from_mcap(path: &Path, e: mcap::McapError) -> Self {
+        match e {
+            mcap::McapError::Io(source) => RecordError::Io {
+                path: path.to_path_buf(),
+                source,
+            },
+            e => RecordError::Mcap {
+                path: path.to_path_buf(),
+                detail: e.to_string(),
+            },
+        }
+    }
+}
+
 /// Events encoded on the core thread, waiting for the writer thread.
 #[derive(Debug, Default)]
 struct Pending {
@@ -155,6 +171,9 @@ struct Pending {
 pub struct Recorder {
     pending: Arc<Mutex<Pending>>,
     done: Arc<AtomicBool>,
+    /// Set by the writer thread when the file could not be written: the recording stopped,
+    /// and events are no longer kept.
+    failed: Arc<AtomicBool>,
     thread: Option<JoinHandle<Result<u64, RecordError>>>,
     path: PathBuf,
 }
@@ -168,10 +187,7 @@ impl Recorder {
             path: path.to_path_buf(),
             source,
         };
-        let mcap_err = |e: mcap::McapError| RecordError::Mcap {
-            path: path.to_path_buf(),
-            detail: e.to_string(),
-        };
+        let mcap_err = |e| RecordError::from_mcap(path, e);
         let file = File::create(path).map_err(io)?;
         let sync = file.try_clone().map_err(io)?;
         let mut writer = mcap::WriteOptions::new()
@@ -203,16 +219,30 @@ impl Recorder {
         writer.flush().map_err(mcap_err)?;
         let pending = Arc::new(Mutex::new(Pending::default()));
         let done = Arc::new(AtomicBool::new(false));
+        let failed = Arc::new(AtomicBool::new(false));
         let thread = {
-            let (pending, done, path) = (pending.clone(), done.clone(), path.to_path_buf());
+            let (pending, done, failed) = (pending.clone(), done.clone(), failed.clone());
+            let path = path.to_path_buf();
             std::thread::Builder::new()
                 .name("umbrad-record".to_string())
-                .spawn(move || write_loop(writer, sync, channels, &pending, &done, &path))
+                .spawn(move || {
+                    let result = write_loop(writer, sync, channels, &pending, &done, &path);
+                    if let Err(e) = &result {
+                        // The daemon goes on without its record; say so at once.
+                        tracing::error!(error = %e, "recording stopped");
+                        failed.store(true, Ordering::Release);
+                        if let Ok(mut p) = pending.lock() {
+                            *p = Pending::default();
+                        }
+                    }
+                    result
+                })
                 .map_err(io)?
         };
         Ok(Self {
             pending,
             done,
+            failed,
             thread: Some(thread),
             path: path.to_path_buf(),
         })
@@ -220,6 +250,9 @@ impl Recorder {
 
     /// Appends `event`, stepped at `log_time` (CLOCK_MONOTONIC ns). Never blocks on the disk.
     pub fn write(&self, log_time: u64, event: &CoreEvent) {
+        if self.failed.load(Ordering::Relaxed) {
+            return;
+        }
         let Ok(mut pending) = self.pending.lock() else {
             return;
         };
@@ -253,8 +286,19 @@ impl Recorder {
 }
 
 impl Drop for Recorder {
+    /// Without [`Recorder::finish`] (a panic unwinding through the core loop), what was
+    /// recorded is still written and the file closed, so that the event that led to the panic
+    /// can be replayed.
     fn drop(&mut self) {
         self.done.store(true, Ordering::Release);
+        if let Some(thread) = self.thread.take() {
+            thread.thread().unpark();
+            match thread.join() {
+                Ok(Ok(events)) => tracing::info!(events, "record closed"),
+                Ok(Err(e)) => tracing::error!(error = %e, "the record could not be closed"),
+                Err(_) => tracing::error!("the record's writer thread panicked"),
+            }
+        }
     }
 }
 
@@ -267,10 +311,7 @@ fn write_loop(
     done: &AtomicBool,
     path: &Path,
 ) -> Result<u64, RecordError> {
-    let mcap_err = |e: mcap::McapError| RecordError::Mcap {
-        path: path.to_path_buf(),
-        detail: e.to_string(),
-    };
+    let mcap_err = |e| RecordError::from_mcap(path, e);
     let mut taken = Pending::default();
     let mut written = 0u64;
     let mut sequence = [0u32; CHANNELS.len()];

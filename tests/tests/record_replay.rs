@@ -291,3 +291,20 @@ fn a_replay_on_the_bus_is_watched_like_a_live_daemon() {
         "replay exit"
     );
 }
+
+#[test]
+fn a_record_that_cannot_be_written_is_refused_at_the_start_with_73() {
+    let scratch = Scratch::new("record-refused");
+    let config = scratch.write(
+        "umbrad.toml",
+        &format!("{}[gps]\ndevice = \"/dev/null\"\n", scratch.bus_toml()),
+    );
+    for (path, why) in [
+        ("/nonexistent/dir/run.mcap", "No such file or directory"),
+        ("/dev/full", "No space left on device"),
+    ] {
+        let (code, _, err) = umbrad(&["--config", &config.to_string_lossy(), "--record", path]);
+        assert_eq!(code, Some(73), "{path}: {err}");
+        assert!(err.contains(path) && err.contains(why), "{path}: {err}");
+    }
+}
