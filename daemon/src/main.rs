@@ -48,6 +48,10 @@ struct Args {
     /// `umbrad replay`. Flushed every 0.2 s and synced to the disk every second.
     #[arg(long, value_name = "PATH")]
     record: Option<PathBuf>,
+    /// With --record: also record every camera frame as captured (large: a 640x360 gray camera
+    /// at 30 fps writes about 7 MB/s), for `umbrad replay --frames`.
+    #[arg(long, requires = "record")]
+    record_frames: bool,
 }
 
 #[derive(Debug, clap::Subcommand)]
@@ -84,6 +88,11 @@ enum Command {
         /// json`, with `topic`) instead of publishing on the bus; always as fast as possible.
         #[arg(long, conflicts_with_all = ["speed", "max"])]
         dump: bool,
+        /// Write the recorded camera frames (`--record-frames`) to DIR instead of replaying:
+        /// `cam<ID>-<N>-<mono_ns>.pgm` (gray; YUYV as its luma) or `.png` (RGB), and each
+        /// camera's rig as `cam<ID>.rig.toml`, for `umbrad laser-solve --rig`.
+        #[arg(long, value_name = "DIR", conflicts_with_all = ["speed", "max", "dump"])]
+        frames: Option<PathBuf>,
         /// Publish in this bus domain instead of the recorded configuration's.
         #[arg(long, value_name = "NAME")]
         domain: Option<String>,
@@ -102,9 +111,13 @@ fn main() -> ExitCode {
             speed,
             max,
             dump,
+            frames,
             domain,
             root,
         }) => {
+            if let Some(dir) = frames {
+                return export_frames(path, dir);
+            }
             let pace = if *max { Pace::Max } else { Pace::Speed(*speed) };
             let target = if *dump {
                 ReplayTarget::Dump
@@ -142,7 +155,21 @@ fn main() -> ExitCode {
                 }
             };
             let config_path = std::path::absolute(&args.config).unwrap_or(args.config.clone());
-            match Recorder::create(path, &RecordHeader::new(&config_path, text)) {
+            let mut header = RecordHeader::new(&config_path, text);
+            for camera in &config.camera {
+                // Loading the configuration read each rig: it is there.
+                if let Ok(rig) = std::fs::read_to_string(&camera.rig) {
+                    header.rigs.insert(camera.id, rig);
+                }
+            }
+            let created = Recorder::create(path, &header).map(|r| {
+                if args.record_frames {
+                    r.with_frames()
+                } else {
+                    r
+                }
+            });
+            match created {
                 Ok(recorder) => {
                     tracing::info!(record = %path.display(), "recording");
                     Some(recorder)
@@ -304,6 +331,89 @@ fn replay(path: &std::path::Path, target: ReplayTarget) -> ExitCode {
             ExitCode::FAILURE
         }
     }
+}
+
+/// `umbrad replay PATH --frames DIR`: the recorded frames as image files, each camera's rig
+/// beside them.
+fn export_frames(path: &std::path::Path, dir: &std::path::Path) -> ExitCode {
+    use umbrad::laser::{write_image, Image, PixelFormat};
+    let record = match umbrad::record::read(path) {
+        Ok(record) => record,
+        Err(ReadError::Io(e)) => {
+            eprintln!("umbrad: {}: {e}", path.display());
+            return ExitCode::from(EX_NOINPUT);
+        }
+        Err(ReadError::Invalid(why)) => {
+            eprintln!("umbrad: {}: {why}", path.display());
+            return ExitCode::from(EX_DATAERR);
+        }
+    };
+    if let Some(why) = &record.truncated {
+        eprintln!("umbrad: warning: {}: {why}", path.display());
+    }
+    if record.frame_count() == 0 {
+        eprintln!(
+            "umbrad: {}: no frames in this record (record with --record-frames)",
+            path.display()
+        );
+        return ExitCode::from(EX_DATAERR);
+    }
+    if let Err(e) = std::fs::create_dir_all(dir) {
+        eprintln!("umbrad: {}: {e}", dir.display());
+        return ExitCode::from(EX_CANTCREAT);
+    }
+    for (id, rig) in &record.header.rigs {
+        let file = dir.join(format!("cam{id}.rig.toml"));
+        if let Err(e) = std::fs::write(&file, rig) {
+            eprintln!("umbrad: {}: {e}", file.display());
+            return ExitCode::from(EX_CANTCREAT);
+        }
+    }
+    let mut counts = std::collections::BTreeMap::<u32, u64>::new();
+    for frame in record.frames() {
+        let frame = match frame {
+            Ok(frame) => frame,
+            Err(why) => {
+                eprintln!("umbrad: {}: {why}", path.display());
+                return ExitCode::from(EX_DATAERR);
+            }
+        };
+        let f = &frame.image;
+        let (format, data, ext) = match f.format {
+            PixelFormat::Gray8 => (PixelFormat::Gray8, f.data.clone(), "pgm"),
+            PixelFormat::Rgb8 => (PixelFormat::Rgb8, f.data.clone(), "png"),
+            // What the detector reads of a YUYV frame: its luma.
+            PixelFormat::Yuyv => (
+                PixelFormat::Gray8,
+                f.data.iter().step_by(2).copied().collect(),
+                "pgm",
+            ),
+        };
+        let n = counts.entry(frame.camera_id).or_default();
+        *n += 1;
+        let suffix = match frame.laser_off {
+            Some(true) => "-off",
+            _ => "",
+        };
+        let file = dir.join(format!(
+            "cam{}-{:06}-{}{suffix}.{ext}",
+            frame.camera_id, n, frame.mono_ns
+        ));
+        let image = Image {
+            width: f.width,
+            height: f.height,
+            format,
+            data,
+        };
+        if let Err(e) = write_image(&file, &image) {
+            eprintln!("umbrad: {e}");
+            return ExitCode::from(EX_CANTCREAT);
+        }
+    }
+    for (id, n) in counts {
+        println!("camera {id}: {n} frames");
+    }
+    ExitCode::SUCCESS
 }
 
 /// One thread: see [`serve`].

@@ -11,9 +11,15 @@
 //! Messages are written unchunked, so a file cut short (a crash, a power cut) is read up to
 //! its last whole message.
 //!
-//! The core thread only appends encoded events to a buffer; a writer thread of its own moves
-//! them to the file every [`DRAIN`], flushes it to the kernel, and syncs it to the disk every
-//! [`SYNC`]: a power cut loses at most the last second.
+//! With `--record-frames` the camera threads also write every frame they solve, as it was
+//! captured (channel `laser/frame`, [`FrameRecord`]); `umbrad replay --frames DIR` writes them
+//! out as image files beside each camera's rig, for `umbrad laser-solve`. The rigs' texts are in
+//! the metadata (`rig.<camera id>`) whether or not frames are recorded.
+//!
+//! The core thread only appends encoded events to a buffer (the camera threads to another, so
+//! that a frame's copy never holds up the core); a writer thread of its own moves them to the
+//! file every [`DRAIN`], flushes it to the kernel, and syncs it to the disk every [`SYNC`]: a
+//! power cut loses at most the last second.
 
 use std::collections::BTreeMap;
 use std::fs::File;
@@ -27,6 +33,7 @@ use std::time::{Duration, Instant};
 use thiserror::Error;
 
 use crate::core::CoreEvent;
+use crate::laser::{Frame, Image, PixelFormat};
 
 /// The version of the record's contents (the events' encoding). A record of another version
 /// is refused, never misread.
@@ -39,14 +46,19 @@ pub const DRAIN: Duration = Duration::from_millis(200);
 pub const SYNC: Duration = Duration::from_secs(1);
 
 /// The channels, in the order of [`channel_of`]'s codes.
-const CHANNELS: [&str; 6] = [
+const CHANNELS: [&str; 7] = [
     "core/start",
     "core/tick",
     "gps/port",
     "sonar/port",
     "laser/plane",
     "devices/report",
+    "laser/frame",
 ];
+/// The frames' channel, an index into [`CHANNELS`].
+const FRAME_CHANNEL: usize = 6;
+/// The frames' encoding (see [`FrameRecord`]).
+const FRAME_ENCODING: &str = "umbra-frame";
 
 /// Which channel an event goes on (an index into [`CHANNELS`]).
 fn channel_of(event: &CoreEvent) -> usize {
@@ -73,6 +85,8 @@ pub struct RecordHeader {
     pub config_path: PathBuf,
     /// Its text.
     pub config: String,
+    /// Each camera's rig file text, by camera id.
+    pub rigs: BTreeMap<u32, String>,
 }
 
 impl RecordHeader {
@@ -84,6 +98,7 @@ impl RecordHeader {
             bus_schema: umbra_msg::SCHEMA_VERSION,
             config_path: config_path.to_path_buf(),
             config,
+            rigs: BTreeMap::new(),
         }
     }
 
@@ -98,6 +113,13 @@ impl RecordHeader {
             ),
             ("config".to_string(), self.config.clone()),
         ])
+        .into_iter()
+        .chain(
+            self.rigs
+                .iter()
+                .map(|(id, text)| (format!("rig.{id}"), text.clone())),
+        )
+        .collect()
     }
 
     fn from_metadata(m: &BTreeMap<String, String>) -> Result<Self, ReadError> {
@@ -117,6 +139,10 @@ impl RecordHeader {
             bus_schema: number("bus_schema")?,
             config_path: PathBuf::from(field("config_path")?),
             config: field("config")?,
+            rigs: m
+                .iter()
+                .filter_map(|(k, v)| Some((k.strip_prefix("rig.")?.parse().ok()?, v.clone())))
+                .collect(),
         })
     }
 }
@@ -170,12 +196,15 @@ struct Pending {
 #[derive(Debug)]
 pub struct Recorder {
     pending: Arc<Mutex<Pending>>,
+    frames: Arc<Mutex<Pending>>,
     done: Arc<AtomicBool>,
     /// Set by the writer thread when the file could not be written: the recording stopped,
     /// and events are no longer kept.
     failed: Arc<AtomicBool>,
     thread: Option<JoinHandle<Result<u64, RecordError>>>,
     path: PathBuf,
+    /// Whether the cameras' frames are recorded too.
+    with_frames: bool,
 }
 
 type McapWriter = mcap::Writer<BufWriter<File>>;
@@ -210,29 +239,48 @@ impl Recorder {
                 b"umbrad::core::CoreEvent, postcard 1 encoding; see daemon/src/core/event.rs",
             )
             .map_err(mcap_err)?;
+        let frame_schema = writer
+            .add_schema(
+                "umbra.FrameRecord",
+                FRAME_ENCODING,
+                b"little-endian camera_id u32, mono_ns u64, width u32, height u32, format u8 \
+                  (0 Gray8, 1 Rgb8, 2 YUYV), laser_off u8 (0 on, 1 off, 2 not known), then the \
+                  packed rows; see daemon/src/record.rs",
+            )
+            .map_err(mcap_err)?;
         let mut channels = [0u16; CHANNELS.len()];
-        for (id, topic) in channels.iter_mut().zip(CHANNELS) {
+        for (i, (id, topic)) in channels.iter_mut().zip(CHANNELS).enumerate() {
+            let (schema, encoding) = if i == FRAME_CHANNEL {
+                (frame_schema, FRAME_ENCODING)
+            } else {
+                (schema, "rust-postcard")
+            };
             *id = writer
-                .add_channel(schema, topic, "rust-postcard", &BTreeMap::new())
+                .add_channel(schema, topic, encoding, &BTreeMap::new())
                 .map_err(mcap_err)?;
         }
         writer.flush().map_err(mcap_err)?;
         let pending = Arc::new(Mutex::new(Pending::default()));
+        let frames = Arc::new(Mutex::new(Pending::default()));
         let done = Arc::new(AtomicBool::new(false));
         let failed = Arc::new(AtomicBool::new(false));
         let thread = {
             let (pending, done, failed) = (pending.clone(), done.clone(), failed.clone());
+            let frames = frames.clone();
             let path = path.to_path_buf();
             std::thread::Builder::new()
                 .name("umbrad-record".to_string())
                 .spawn(move || {
-                    let result = write_loop(writer, sync, channels, &pending, &done, &path);
+                    let sources = [&*pending, &*frames];
+                    let result = write_loop(writer, sync, channels, sources, &done, &path);
                     if let Err(e) = &result {
                         // The daemon goes on without its record; say so at once.
                         tracing::error!(error = %e, "recording stopped");
                         failed.store(true, Ordering::Release);
-                        if let Ok(mut p) = pending.lock() {
-                            *p = Pending::default();
+                        for buffer in [&pending, &frames] {
+                            if let Ok(mut p) = buffer.lock() {
+                                *p = Pending::default();
+                            }
                         }
                     }
                     result
@@ -241,11 +289,19 @@ impl Recorder {
         };
         Ok(Self {
             pending,
+            frames,
             done,
             failed,
             thread: Some(thread),
             path: path.to_path_buf(),
+            with_frames: false,
         })
+    }
+
+    /// Records the cameras' frames too (`--record-frames`).
+    pub fn with_frames(mut self) -> Self {
+        self.with_frames = true;
+        self
     }
 
     /// Appends `event`, stepped at `log_time` (CLOCK_MONOTONIC ns). Never blocks on the disk.
@@ -265,6 +321,15 @@ impl Recorder {
                 tracing::error!(error = %e, "an event could not be recorded");
             }
         }
+    }
+
+    /// A handle for the camera threads to record frames through, when frames are recorded.
+    pub fn frame_sink(&self) -> Option<FrameSink> {
+        self.with_frames.then(|| FrameSink {
+            frames: self.frames.clone(),
+            failed: self.failed.clone(),
+            done: self.done.clone(),
+        })
     }
 
     /// Writes what is left, closes the file (with MCAP's summary) and returns how many events
@@ -302,12 +367,119 @@ impl Drop for Recorder {
     }
 }
 
+/// Where the camera threads record frames (`--record-frames`); cheap to clone.
+#[derive(Debug, Clone)]
+pub struct FrameSink {
+    frames: Arc<Mutex<Pending>>,
+    failed: Arc<AtomicBool>,
+    done: Arc<AtomicBool>,
+}
+
+/// Size of a [`FrameRecord`]'s header.
+const FRAME_HEADER_LEN: usize = 22;
+
+impl FrameSink {
+    /// Records `frame` of camera `camera_id`, taken at `mono_ns`; `laser_off` says whether its
+    /// lasers were off, when the source knows. The rows are packed (stride dropped).
+    pub fn write(&self, camera_id: u32, mono_ns: u64, laser_off: Option<bool>, frame: &Frame<'_>) {
+        if self.failed.load(Ordering::Relaxed) || self.done.load(Ordering::Relaxed) {
+            return;
+        }
+        let row = frame.width as usize * frame.format.bytes_per_pixel();
+        let log_time = umbra_msg::mono_now_ns();
+        let Ok(mut pending) = self.frames.lock() else {
+            return;
+        };
+        let Pending { index, data } = &mut *pending;
+        data.reserve(FRAME_HEADER_LEN + row * frame.height as usize);
+        data.extend_from_slice(&camera_id.to_le_bytes());
+        data.extend_from_slice(&mono_ns.to_le_bytes());
+        data.extend_from_slice(&frame.width.to_le_bytes());
+        data.extend_from_slice(&frame.height.to_le_bytes());
+        data.push(match frame.format {
+            PixelFormat::Gray8 => 0,
+            PixelFormat::Rgb8 => 1,
+            PixelFormat::Yuyv => 2,
+        });
+        data.push(match laser_off {
+            Some(false) => 0,
+            Some(true) => 1,
+            None => 2,
+        });
+        for r in 0..frame.height as usize {
+            let start = r * frame.stride;
+            data.extend_from_slice(&frame.data[start..start + row]);
+        }
+        index.push((FRAME_CHANNEL, log_time, mono_ns, data.len()));
+    }
+}
+
+/// A recorded frame.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FrameRecord {
+    /// When the camera thread recorded it, CLOCK_MONOTONIC ns.
+    pub log_time: u64,
+    /// The camera's configured id.
+    pub camera_id: u32,
+    /// When the frame was taken, CLOCK_MONOTONIC ns (the `laser` sample's `frame_mono_ns`).
+    pub mono_ns: u64,
+    /// Whether its lasers were off (pulsed cameras), when the source knew.
+    pub laser_off: Option<bool>,
+    /// The frame, rows packed.
+    pub image: Image,
+}
+
+impl FrameRecord {
+    fn decode(log_time: u64, bytes: &[u8]) -> Result<Self, String> {
+        let (head, data) = bytes
+            .split_at_checked(FRAME_HEADER_LEN)
+            .ok_or("a frame record shorter than its header")?;
+        let u32_at =
+            |i: usize| u32::from_le_bytes([head[i], head[i + 1], head[i + 2], head[i + 3]]);
+        let mut mono = [0u8; 8];
+        mono.copy_from_slice(&head[4..12]);
+        let (width, height) = (u32_at(12), u32_at(16));
+        let format = match head[20] {
+            0 => PixelFormat::Gray8,
+            1 => PixelFormat::Rgb8,
+            2 => PixelFormat::Yuyv,
+            other => return Err(format!("a frame of unknown format {other}")),
+        };
+        let laser_off = match head[21] {
+            0 => Some(false),
+            1 => Some(true),
+            _ => None,
+        };
+        let stride = width as usize * format.bytes_per_pixel();
+        Frame::new(width, height, format, data, stride)
+            .map_err(|e| format!("a frame of camera {}: {e}", u32_at(0)))?;
+        if data.len() != stride * height as usize {
+            return Err(format!(
+                "a frame of camera {} with trailing bytes",
+                u32_at(0)
+            ));
+        }
+        Ok(Self {
+            log_time,
+            camera_id: u32_at(0),
+            mono_ns: u64::from_le_bytes(mono),
+            laser_off,
+            image: Image {
+                width,
+                height,
+                format,
+                data: data.to_vec(),
+            },
+        })
+    }
+}
+
 /// The writer thread: drains, flushes and syncs until `done`, then finishes the file.
 fn write_loop(
     mut writer: McapWriter,
     sync: File,
     channels: [u16; CHANNELS.len()],
-    pending: &Mutex<Pending>,
+    sources: [&Mutex<Pending>; 2],
     done: &AtomicBool,
     path: &Path,
 ) -> Result<u64, RecordError> {
@@ -318,26 +490,28 @@ fn write_loop(
     let mut synced_at = Instant::now();
     loop {
         let finishing = done.load(Ordering::Acquire);
-        if let Ok(mut p) = pending.lock() {
-            std::mem::swap(&mut *p, &mut taken);
+        for source in sources {
+            if let Ok(mut p) = source.lock() {
+                std::mem::swap(&mut *p, &mut taken);
+            }
+            let mut start = 0;
+            for &(channel, log_time, publish_time, end) in &taken.index {
+                sequence[channel] = sequence[channel].wrapping_add(1);
+                let header = mcap::records::MessageHeader {
+                    channel_id: channels[channel],
+                    sequence: sequence[channel],
+                    log_time,
+                    publish_time,
+                };
+                writer
+                    .write_to_known_channel(&header, &taken.data[start..end])
+                    .map_err(mcap_err)?;
+                start = end;
+                written += 1;
+            }
+            taken.index.clear();
+            taken.data.clear();
         }
-        let mut start = 0;
-        for &(channel, log_time, publish_time, end) in &taken.index {
-            sequence[channel] = sequence[channel].wrapping_add(1);
-            let header = mcap::records::MessageHeader {
-                channel_id: channels[channel],
-                sequence: sequence[channel],
-                log_time,
-                publish_time,
-            };
-            writer
-                .write_to_known_channel(&header, &taken.data[start..end])
-                .map_err(mcap_err)?;
-            start = end;
-            written += 1;
-        }
-        taken.index.clear();
-        taken.data.clear();
         writer.flush().map_err(mcap_err)?;
         if finishing {
             writer.finish().map_err(mcap_err)?;
@@ -370,7 +544,7 @@ pub enum ReadError {
 }
 
 /// A record read back.
-#[derive(Debug, Clone)]
+#[derive(Debug)]
 pub struct Record {
     /// What it says about itself.
     pub header: RecordHeader,
@@ -378,17 +552,102 @@ pub struct Record {
     pub events: Vec<(u64, CoreEvent)>,
     /// Why reading stopped before the end of the file, when it did (a file cut short).
     pub truncated: Option<String>,
+    /// How many frames the record holds.
+    frames: usize,
+    /// The channels the frames are on.
+    frame_channels: std::collections::BTreeSet<u16>,
+    bytes: Bytes,
 }
 
-/// Reads a record whole. A file cut short is read up to its last whole event (`truncated`
-/// says so); a file that is not an umbra record of [`RECORD_SCHEMA`] is refused.
+/// The record's bytes: the file mapped (frames are read from it on demand, never all at
+/// once), or a copy in memory.
+#[derive(Debug)]
+enum Bytes {
+    Mapped(memmap2::Mmap),
+    Owned(Vec<u8>),
+}
+
+impl Bytes {
+    fn as_slice(&self) -> &[u8] {
+        match self {
+            Bytes::Mapped(m) => m,
+            Bytes::Owned(v) => v,
+        }
+    }
+}
+
+impl Record {
+    /// How many frames the record holds (`--record-frames`).
+    pub fn frame_count(&self) -> usize {
+        self.frames
+    }
+
+    /// The recorded frames, in the order they were written, read from the file one at a time
+    /// (a long record's frames do not fit in memory); one that does not decode says why.
+    pub fn frames(&self) -> impl Iterator<Item = Result<FrameRecord, String>> + '_ {
+        let reader = mcap::read::LinearReader::new_with_options(
+            self.bytes.as_slice(),
+            mcap::read::Options::IgnoreEndMagic.into(),
+        )
+        .ok();
+        reader
+            .into_iter()
+            .flatten()
+            // The end of what could be read was reported by `read` already.
+            .map_while(Result::ok)
+            .filter_map(|record| match record {
+                mcap::records::Record::Message { header, data }
+                    if self.frame_channels.contains(&header.channel_id) =>
+                {
+                    Some(FrameRecord::decode(header.log_time, &data))
+                }
+                _ => None,
+            })
+    }
+}
+
+/// Reads a record. A file cut short is read up to its last whole event (`truncated` says
+/// so); a file that is not an umbra record of [`RECORD_SCHEMA`] is refused. The file is
+/// mapped, not read whole: it must not be shortened while it is replayed (a record still
+/// being written only grows, which is fine).
 pub fn read(path: &Path) -> Result<Record, ReadError> {
-    let bytes = std::fs::read(path).map_err(ReadError::Io)?;
-    parse(&bytes)
+    let file = File::open(path).map_err(ReadError::Io)?;
+    if file.metadata().map_err(ReadError::Io)?.len() == 0 {
+        return Err(ReadError::Invalid("an empty file".to_string()));
+    }
+    // SAFETY: the map is only read, and only through slices that live no longer than the
+    // `Record` that owns it. Records are append-only files: the one way to invalidate the
+    // mapping is to truncate the file while it is replayed, which the doc above rules out.
+    let map = unsafe { memmap2::Mmap::map(&file) }.map_err(ReadError::Io)?;
+    parse_bytes(Bytes::Mapped(map))
 }
 
 /// [`read`] on bytes in memory.
-pub fn parse(bytes: &[u8]) -> Result<Record, ReadError> {
+pub fn parse(bytes: Vec<u8>) -> Result<Record, ReadError> {
+    parse_bytes(Bytes::Owned(bytes))
+}
+
+fn parse_bytes(source: Bytes) -> Result<Record, ReadError> {
+    let (header, events, truncated, frames, frame_channels) = scan(source.as_slice())?;
+    Ok(Record {
+        header,
+        events,
+        truncated,
+        frames,
+        frame_channels,
+        bytes: source,
+    })
+}
+
+type Scanned = (
+    RecordHeader,
+    Vec<(u64, CoreEvent)>,
+    Option<String>,
+    usize,
+    std::collections::BTreeSet<u16>,
+);
+
+fn scan(bytes: &[u8]) -> Result<Scanned, ReadError> {
     if !bytes.starts_with(mcap::MAGIC) {
         return Err(ReadError::Invalid(
             "not an MCAP file (an umbra record starts with MCAP's magic bytes)".to_string(),
@@ -404,6 +663,8 @@ pub fn parse(bytes: &[u8]) -> Result<Record, ReadError> {
     let mut events = Vec::new();
     let mut truncated = None;
     let mut ended = false;
+    let mut frame_channels = std::collections::BTreeSet::new();
+    let mut frames = 0;
     for record in reader {
         let record = match record {
             Ok(record) => record,
@@ -433,6 +694,14 @@ pub fn parse(bytes: &[u8]) -> Result<Record, ReadError> {
                     )));
                 }
                 header = Some(h);
+            }
+            mcap::records::Record::Channel(c) if c.topic == CHANNELS[FRAME_CHANNEL] => {
+                frame_channels.insert(c.id);
+            }
+            mcap::records::Record::Message { header: m, .. }
+                if frame_channels.contains(&m.channel_id) =>
+            {
+                frames += 1;
             }
             mcap::records::Record::Message { header: m, data } => {
                 if header.is_none() {
@@ -472,11 +741,7 @@ pub fn parse(bytes: &[u8]) -> Result<Record, ReadError> {
             "no umbra metadata (version, schema, config)".to_string(),
         ));
     };
-    Ok(Record {
-        header,
-        events,
-        truncated,
-    })
+    Ok((header, events, truncated, frames, frame_channels))
 }
 
 #[cfg(test)]
@@ -551,12 +816,17 @@ mod tests {
         let events = events();
         write(&path, &events);
         let bytes = std::fs::read(&path).unwrap();
-        let whole = parse(&bytes).unwrap();
+        let whole = parse(bytes.clone()).unwrap();
         // Every cut point in the data section: a prefix of the events, never an error.
         let mut seen = std::collections::BTreeSet::new();
         for cut in (bytes.len() / 4..bytes.len() - 1).step_by(37) {
-            let record = parse(&bytes[..cut]).unwrap();
-            assert!(record.truncated.is_some(), "cut at {cut} not flagged");
+            let record = parse(bytes[..cut].to_vec()).unwrap();
+            // A cut in the summary after the data loses nothing; one that loses events says so.
+            let lost = record.events.len() < whole.events.len();
+            assert!(
+                !lost || record.truncated.is_some(),
+                "cut at {cut} not flagged"
+            );
             assert_eq!(record.events[..], whole.events[..record.events.len()]);
             seen.insert(record.events.len());
         }
@@ -610,5 +880,51 @@ mod tests {
             "{why}"
         );
         std::fs::remove_dir_all(path.parent().unwrap()).unwrap();
+    }
+}
+
+#[cfg(test)]
+mod frame_tests {
+    use super::*;
+
+    #[test]
+    fn recorded_frames_read_back_packed_with_their_times() {
+        let dir = std::env::temp_dir().join(format!("umbra-record-frames-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("f.mcap");
+        let mut header = RecordHeader::new(Path::new("/x.toml"), String::new());
+        header.rigs.insert(3, "[camera]\n".to_string());
+        let recorder = Recorder::create(&path, &header).unwrap().with_frames();
+        let sink = recorder.frame_sink().expect("frames on");
+        // A 4x2 gray frame in rows of 6 bytes (stride 6): the padding is not recorded.
+        let data: Vec<u8> = (0..12).collect();
+        let frame = Frame::new(4, 2, PixelFormat::Gray8, &data, 6).unwrap();
+        sink.write(3, 77, Some(true), &frame);
+        recorder.write(80, &CoreEvent::Tick { mono_ns: 80 });
+        recorder.finish().unwrap();
+        let record = read(&path).unwrap();
+        assert_eq!(
+            record.header.rigs.get(&3).map(String::as_str),
+            Some("[camera]\n")
+        );
+        assert_eq!(record.events.len(), 1);
+        assert_eq!(record.frame_count(), 1);
+        let f = record.frames().next().unwrap().unwrap();
+        assert_eq!((f.camera_id, f.mono_ns, f.laser_off), (3, 77, Some(true)));
+        assert_eq!((f.image.width, f.image.height), (4, 2));
+        assert_eq!(f.image.data, [0, 1, 2, 3, 6, 7, 8, 9]);
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn without_frames_there_is_no_frame_sink() {
+        let dir =
+            std::env::temp_dir().join(format!("umbra-record-noframes-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("f.mcap");
+        let recorder = Recorder::create(&path, &RecordHeader::new(&path, String::new())).unwrap();
+        assert!(recorder.frame_sink().is_none());
+        recorder.finish().unwrap();
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 }

@@ -308,3 +308,98 @@ fn a_record_that_cannot_be_written_is_refused_at_the_start_with_73() {
         assert!(err.contains(path) && err.contains(why), "{path}: {err}");
     }
 }
+
+#[test]
+fn recorded_frames_come_back_as_images_that_laser_solve_reads() {
+    let scratch = Scratch::new("record-frames");
+    let laser = repo("daemon/tests/data/laser");
+    let config = scratch.write(
+        "umbrad.toml",
+        &format!(
+            "{}\n[[camera]]\nid = 3\nname = \"cam\"\nrig = \"{}\"\nsource = \"files\"\n\
+             files = [\"{}\", \"{}\"]\nfps = 20.0\n",
+            scratch.bus_toml(),
+            laser.join("rig-640x360.toml").display(),
+            laser.join("plane-2m.png").display(),
+            laser.join("grazing-rgb.png").display(),
+        ),
+    );
+    let record = scratch.dir.join("frames.mcap");
+    let mut daemon = start_daemon_with(
+        &config,
+        &["--record", &record.to_string_lossy(), "--record-frames"],
+    );
+    std::thread::sleep(Duration::from_millis(1500));
+    daemon.signal(libc::SIGTERM);
+    assert_eq!(daemon.wait_exit(Duration::from_secs(5)), Some(0));
+
+    let out_dir = scratch.dir.join("frames");
+    let (code, out, err) = umbrad(&[
+        "replay",
+        &record.to_string_lossy(),
+        "--frames",
+        &out_dir.to_string_lossy(),
+    ]);
+    assert_eq!(code, Some(0), "{err}");
+    let mut images: Vec<PathBuf> = std::fs::read_dir(&out_dir)
+        .expect("frames dir")
+        .map(|e| e.expect("entry").path())
+        .filter(|p| p.extension().is_some_and(|e| e == "pgm" || e == "png"))
+        .collect();
+    images.sort();
+    assert!(images.len() >= 10, "{} frames: {out}", images.len());
+    assert!(
+        out.contains(&format!("camera 3: {} frames", images.len())),
+        "{out}"
+    );
+    // Each frame's time is its `laser` sample's frame_mono_ns.
+    let (dumped, _) = dump(&record);
+    let planes: std::collections::HashMap<u64, serde_json::Value> = dumped
+        .lines()
+        .map(json)
+        .filter(|v| v["topic"] == "laser")
+        .map(|v| (v["frame_mono_ns"].as_u64().unwrap_or(0), v))
+        .collect();
+    let rig = out_dir.join("cam3.rig.toml");
+    let mut args = vec![
+        "laser-solve".to_string(),
+        "--rig".to_string(),
+        rig.display().to_string(),
+    ];
+    args.extend(images.iter().map(|p| p.display().to_string()));
+    let args: Vec<&str> = args.iter().map(String::as_str).collect();
+    let (code, solved, err) = umbrad(&args);
+    assert_eq!(code, Some(0), "{err}");
+    let mut checked = 0;
+    for (image, line) in images.iter().zip(solved.lines()) {
+        let mono: u64 = image
+            .file_stem()
+            .and_then(|s| s.to_str())
+            .and_then(|s| s.rsplit('-').next())
+            .and_then(|s| s.parse().ok())
+            .expect("cam<ID>-<N>-<mono_ns>");
+        let Some(live) = planes.get(&mono) else {
+            continue;
+        };
+        let offline = json(line);
+        assert_eq!(offline["ok"], live["ok"], "{}: {line}", image.display());
+        if live["ok"] == true {
+            let (a, b) = (
+                offline["distance_mm"].as_f64(),
+                live["distance_mm"].as_f64(),
+            );
+            assert!(
+                (a.unwrap() - b.unwrap()).abs() < 0.5,
+                "{}: {a:?} vs {b:?}",
+                image.display()
+            );
+        } else {
+            assert_eq!(offline["reason"], live["refusal"], "{}", image.display());
+        }
+        checked += 1;
+    }
+    assert!(
+        checked >= 10,
+        "only {checked} frames matched a laser sample"
+    );
+}

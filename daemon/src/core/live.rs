@@ -72,6 +72,7 @@ pub(crate) async fn run(
         &config.bus.bus_config(),
         &mut registry,
         inbox(&events_tx, |p| CoreEvent::Plane(Box::new(p))),
+        recorder.as_ref().and_then(Recorder::frame_sink),
         &stop_rx,
         &mut tasks,
     );

@@ -265,6 +265,7 @@ pub(crate) fn spawn(
     bus: &umbra_msg::BusConfig,
     registry: &mut crate::device::DeviceRegistry,
     planes: crate::device::Inbox<PlaneEvent>,
+    frames: Option<crate::record::FrameSink>,
     stop: &tokio::sync::watch::Receiver<bool>,
     tasks: &mut tokio::task::JoinSet<()>,
 ) {
@@ -288,6 +289,7 @@ pub(crate) fn spawn(
                     rig.clone(),
                     tracker,
                     planes.clone(),
+                    frames.clone(),
                     stop.clone(),
                 ));
             }
@@ -297,12 +299,14 @@ pub(crate) fn spawn(
                 body: BodyPose::from_mount(&camera.mount),
                 pairs: PulsePairs::default(),
                 tracker,
+                frames: frames.clone(),
             }),
             CameraSource::V4l2 => {
                 let v4l2 = V4l2Camera {
                     camera: camera.clone(),
                     rig: rig.clone(),
                     tracker,
+                    frames: frames.clone(),
                 };
                 match spawn_v4l2(v4l2, planes.clone(), stop.clone()) {
                     Ok(thread) => join_at_stop(tasks, stop, thread, "camera"),

@@ -13,6 +13,7 @@ use crate::body::BodyPose;
 use crate::device::{DeviceTracker, Inbox};
 use crate::laser::task::{deliver_or_hold, PlaneEvent, PulsePairs};
 use crate::laser::{Detector, Frame, PixelFormat};
+use crate::record::FrameSink;
 
 /// A camera whose frames come over the bus.
 pub(crate) struct BusCamera {
@@ -26,6 +27,8 @@ pub(crate) struct BusCamera {
     pub pairs: PulsePairs,
     /// Its entry on `devices`.
     pub tracker: DeviceTracker,
+    /// Where its frames are recorded (`--record-frames`).
+    pub frames: Option<FrameSink>,
 }
 
 /// Starts the thread that reads `frames` for every bus camera; it ends when `stop` turns true
@@ -131,6 +134,9 @@ fn handle_frame(camera: &mut BusCamera, frame: &CameraFrame, planes: &Inbox<Plan
                 arrived
             };
             let laser_off = frame.flags & frame_flags::LASER_OFF != 0;
+            if let Some(frames) = &camera.frames {
+                frames.write(camera.id, taken, Some(laser_off), &view);
+            }
             let event = camera.pairs.flagged(
                 &mut camera.detector,
                 camera.id,

@@ -13,6 +13,7 @@ use crate::config::CameraSection;
 use crate::device::{DeviceTracker, Inbox};
 use crate::laser::task::{deliver_or_hold, process, PlaneEvent, PulsePairs};
 use crate::laser::{read_image, Detector, Image, Rig};
+use crate::record::FrameSink;
 
 /// The device path shown for a camera: its image directory (files), or its rig (bus).
 pub(crate) fn device_path(camera: &CameraSection) -> PathBuf {
@@ -48,6 +49,7 @@ pub(crate) async fn run_files(
     rig: Rig,
     mut tracker: DeviceTracker,
     planes: Inbox<PlaneEvent>,
+    frames: Option<FrameSink>,
     mut stop: watch::Receiver<bool>,
 ) {
     let mut images: Vec<Image> = Vec::new();
@@ -92,6 +94,9 @@ pub(crate) async fn run_files(
         }
         let frame = image.as_frame();
         let now = mono_now_ns();
+        if let Some(frames) = &frames {
+            frames.write(camera.id, now, None, &frame);
+        }
         let event = if camera.pulsed {
             pairs.alternate(&mut detector, camera.id, &body, &frame, now)
         } else {

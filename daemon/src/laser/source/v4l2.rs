@@ -17,6 +17,7 @@ use crate::config::{CameraSection, PixelFormatChoice};
 use crate::device::{Backoff, DeviceTracker, Inbox};
 use crate::laser::task::{deliver_or_hold, process, PlaneEvent, PulsePairs};
 use crate::laser::{Detector, Frame, PixelFormat, Rig};
+use crate::record::FrameSink;
 use crate::v4l2::capture::{Capture, CaptureError, FormatChoice, Negotiated, Settings};
 use crate::v4l2::device::{Device, Driver};
 use crate::v4l2::mjpeg::MjpegDecoder;
@@ -30,6 +31,8 @@ pub(crate) struct V4l2Camera {
     pub rig: Rig,
     /// Its entry on `devices`.
     pub tracker: DeviceTracker,
+    /// Where its frames are recorded (`--record-frames`).
+    pub frames: Option<FrameSink>,
 }
 
 /// Buffers asked of the driver: one being read, one being filled, two for jitter.
@@ -97,6 +100,7 @@ fn run_v4l2<D: Driver>(
         camera,
         rig,
         mut tracker,
+        frames,
     } = camera;
     let device = camera.device.clone().unwrap_or_default();
     let settings = v4l2_settings(&camera, &rig);
@@ -139,6 +143,7 @@ fn run_v4l2<D: Driver>(
                     &mut mjpeg,
                     &mut tracker,
                     planes,
+                    frames.as_ref(),
                     stop,
                     stale_after,
                     &mut backoff,
@@ -173,6 +178,7 @@ fn stream<D: Driver>(
     mjpeg: &mut MjpegDecoder,
     tracker: &mut DeviceTracker,
     planes: &Inbox<PlaneEvent>,
+    frames: Option<&FrameSink>,
     stop: &watch::Receiver<bool>,
     stale_after: Duration,
     backoff: &mut Backoff,
@@ -216,6 +222,9 @@ fn stream<D: Driver>(
         }
         match v4l2_frame(&negotiated, frame.data, mjpeg) {
             Ok(view) => {
+                if let Some(frames) = frames {
+                    frames.write(camera.id, frame.mono_ns, None, &view);
+                }
                 let event = if camera.pulsed {
                     pairs.alternate(detector, camera.id, &body, &view, frame.mono_ns)
                 } else {
@@ -330,6 +339,7 @@ mod tests {
                 camera,
                 rig,
                 tracker,
+                frames: None,
             };
             run_v4l2(camera, open, &planes_inbox, &stop_rx);
         });
