@@ -16,6 +16,9 @@ use crate::body::Mount;
 use crate::gps::gate::GateConfig;
 use crate::sonar::config::SonarConfig;
 
+mod invalid;
+pub use invalid::Invalid;
+
 /// The whole configuration file.
 #[derive(Debug, Clone, PartialEq, Default, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
@@ -125,17 +128,9 @@ pub enum PixelFormatChoice {
 const MAX_MOUNT_OFFSET_M: f64 = 100.0;
 
 impl CameraSection {
-    fn validate(&self, i: usize) -> Result<(), Invalid> {
-        let index = i.to_string();
-        let key = |k: &str| -> Vec<String> {
-            let mut key = vec!["camera".to_string(), index.clone()];
-            key.extend(k.split('.').filter(|p| !p.is_empty()).map(str::to_string));
-            key
-        };
-        let bad = |k: &str, message: String| Invalid {
-            key: key(k),
-            message,
-        };
+    /// Checks every value. The error names the key within the camera's table.
+    fn validate(&self) -> Result<(), Invalid> {
+        let bad = |k: &str, message: String| Invalid::new(&[k], message);
         if self.name.is_empty() || self.name.len() >= umbra_msg::DEVICE_NAME_LEN {
             return Err(bad(
                 "name",
@@ -189,9 +184,9 @@ impl CameraSection {
         match self.source {
             CameraSource::Files => match (self.files.is_empty(), &self.dir) {
                 (true, None) => {
-                    return Err(bad(
-                        "",
-                        "source \"files\" needs `files` (a list of images) or `dir`".to_string(),
+                    return Err(Invalid::new(
+                        &[],
+                        "source \"files\" needs `files` (a list of images) or `dir`",
                     ))
                 }
                 (false, Some(_)) => {
@@ -205,9 +200,9 @@ impl CameraSection {
             CameraSource::Bus => {}
             CameraSource::V4l2 => match &self.device {
                 None => {
-                    return Err(bad(
-                        "",
-                        "source \"v4l2\" needs `device` (e.g. \"/dev/video0\")".to_string(),
+                    return Err(Invalid::new(
+                        &[],
+                        "source \"v4l2\" needs `device` (e.g. \"/dev/video0\")",
                     ))
                 }
                 Some(d) if d.as_os_str().is_empty() => {
@@ -219,8 +214,8 @@ impl CameraSection {
         let m = &self.mount;
         for (k, v) in [("x_m", m.x_m), ("y_m", m.y_m), ("z_m", m.z_m)] {
             if !(v.is_finite() && v.abs() <= MAX_MOUNT_OFFSET_M) {
-                return Err(bad(
-                    &format!("mount.{k}"),
+                return Err(Invalid::new(
+                    &["mount", k],
                     format!("must be between -{MAX_MOUNT_OFFSET_M} and {MAX_MOUNT_OFFSET_M} m"),
                 ));
             }
@@ -231,9 +226,9 @@ impl CameraSection {
             ("yaw_deg", m.yaw_deg),
         ] {
             if !(v.is_finite() && v.abs() <= 180.0) {
-                return Err(bad(
-                    &format!("mount.{k}"),
-                    "must be between -180 and 180 degrees".to_string(),
+                return Err(Invalid::new(
+                    &["mount", k],
+                    "must be between -180 and 180 degrees",
                 ));
             }
         }
@@ -447,19 +442,6 @@ impl fmt::Display for ConfigError {
 
 impl std::error::Error for ConfigError {}
 
-/// A value that failed validation: its key path (e.g. `["gps", "gate", "max_hdop"]`) and why.
-struct Invalid {
-    key: Vec<String>,
-    message: String,
-}
-
-fn invalid(key: &[&str], message: impl Into<String>) -> Invalid {
-    Invalid {
-        key: key.iter().map(|s| s.to_string()).collect(),
-        message: message.into(),
-    }
-}
-
 impl Config {
     /// Reads, parses and validates a configuration file.
     pub fn load(path: &Path) -> Result<Config, ConfigError> {
@@ -500,13 +482,10 @@ impl Config {
             message: e.message().trim().to_string(),
         })?;
         // An invalid value, located at its key in the file.
-        let located = |bad: Invalid| {
-            let key = bad.key.join(".");
-            ConfigError {
-                file: file.to_path_buf(),
-                position: locate(source, &bad.key).map(|span| line_col(source, span.start)),
-                message: format!("{key}: {}", bad.message),
-            }
+        let located = |bad: Invalid| ConfigError {
+            file: file.to_path_buf(),
+            position: locate(source, &bad.key).map(|span| line_col(source, span.start)),
+            message: bad.to_string(),
         };
         config.validate().map_err(located)?;
         config.resolve_paths(base);
@@ -519,9 +498,10 @@ impl Config {
     /// Loads and validates every camera's rig (after the paths are resolved).
     fn load_rigs(&mut self) -> Result<(), Invalid> {
         for (i, camera) in self.camera.iter_mut().enumerate() {
-            let rig = crate::laser::Rig::load(&camera.rig).map_err(|e| Invalid {
-                key: vec!["camera".to_string(), i.to_string(), "rig".to_string()],
-                message: e.to_string(),
+            let rig = crate::laser::Rig::load(&camera.rig).map_err(|e| {
+                Invalid::new(&["rig"], e.to_string())
+                    .at_index(i)
+                    .within("camera")
             })?;
             camera.loaded_rig = Some(rig);
         }
@@ -558,55 +538,77 @@ impl Config {
         }
     }
 
+    /// Checks every section (bus, log, gps, sonar, cameras, debug: the first error found is
+    /// the one reported). The error names the key by its full path.
     fn validate(&self) -> Result<(), Invalid> {
-        umbra_msg::validate_domain(&self.bus.domain).map_err(|m| invalid(&["bus", "domain"], m))?;
-        self.bus
-            .bus_config()
+        self.bus.validate().map_err(|e| e.within("bus"))?;
+        self.log.validate().map_err(|e| e.within("log"))?;
+        if let Some(gps) = &self.gps {
+            gps.validate().map_err(|e| e.within("gps"))?;
+        }
+        if let Some(sonar) = &self.sonar {
+            sonar.validate().map_err(|e| e.within("sonar"))?;
+        }
+        validate_cameras(&self.camera).map_err(|e| e.within("camera"))?;
+        self.debug.validate().map_err(|e| e.within("debug"))
+    }
+}
+
+/// The `[[camera]]` array. The error names the key within it (`["2", "fps"]`; empty for the
+/// array itself).
+fn validate_cameras(cameras: &[CameraSection]) -> Result<(), Invalid> {
+    if cameras.len() > MAX_CAMERAS {
+        return Err(Invalid::new(&[], format!("at most {MAX_CAMERAS} cameras")));
+    }
+    for (i, camera) in cameras.iter().enumerate() {
+        camera.validate().map_err(|e| e.at_index(i))?;
+        if cameras[..i].iter().any(|c| c.id == camera.id) {
+            return Err(
+                Invalid::new(&["id"], format!("id {} is already used", camera.id)).at_index(i),
+            );
+        }
+    }
+    Ok(())
+}
+
+impl BusSection {
+    /// Checks the domain, the root and the refresh period. The error names the key within
+    /// `[bus]`.
+    fn validate(&self) -> Result<(), Invalid> {
+        umbra_msg::validate_domain(&self.domain).map_err(|m| Invalid::new(&["domain"], m))?;
+        self.bus_config()
             .validate()
-            .map_err(|m| invalid(&["bus", "root"], m))?;
-        if !(1..=10_000).contains(&self.bus.refresh_ms) {
-            return Err(invalid(
-                &["bus", "refresh_ms"],
+            .map_err(|m| Invalid::new(&["root"], m))?;
+        if !(1..=10_000).contains(&self.refresh_ms) {
+            return Err(Invalid::new(
+                &["refresh_ms"],
                 "must be between 1 and 10000 ms",
             ));
         }
-        if let Err(e) = tracing_subscriber::EnvFilter::try_new(&self.log.level) {
-            return Err(invalid(
-                &["log", "level"],
+        Ok(())
+    }
+}
+
+impl LogSection {
+    /// Checks the filter. The error names the key within `[log]`.
+    fn validate(&self) -> Result<(), Invalid> {
+        if let Err(e) = tracing_subscriber::EnvFilter::try_new(&self.level) {
+            return Err(Invalid::new(
+                &["level"],
                 format!("not a log filter ({e}); use error, warn, info, debug or trace"),
             ));
         }
-        if let Some(gps) = &self.gps {
-            gps.validate()?;
-        }
-        if let Some(sonar) = &self.sonar {
-            sonar.validate().map_err(|(key, message)| Invalid {
-                key: std::iter::once("sonar")
-                    .chain(key.split('.'))
-                    .map(str::to_string)
-                    .collect(),
-                message,
-            })?;
-        }
-        if self.camera.len() > MAX_CAMERAS {
-            return Err(invalid(
-                &["camera"],
-                format!("at most {MAX_CAMERAS} cameras"),
-            ));
-        }
-        for (i, camera) in self.camera.iter().enumerate() {
-            camera.validate(i)?;
-            if self.camera[..i].iter().any(|c| c.id == camera.id) {
-                return Err(Invalid {
-                    key: vec!["camera".to_string(), i.to_string(), "id".to_string()],
-                    message: format!("id {} is already used", camera.id),
-                });
-            }
-        }
-        let stall = self.debug.stall_core_after_s;
+        Ok(())
+    }
+}
+
+impl DebugSection {
+    /// Checks the fault injection. The error names the key within `[debug]`.
+    fn validate(&self) -> Result<(), Invalid> {
+        let stall = self.stall_core_after_s;
         if !(stall.is_finite() && (0.0..=86_400.0).contains(&stall)) {
-            return Err(invalid(
-                &["debug", "stall_core_after_s"],
+            return Err(Invalid::new(
+                &["stall_core_after_s"],
                 "must be between 0 (off) and 86400 s",
             ));
         }
@@ -615,17 +617,18 @@ impl Config {
 }
 
 impl GpsSection {
+    /// Checks every value, and the gate's. The error names the key within `[gps]`.
     fn validate(&self) -> Result<(), Invalid> {
         match (&self.device, &self.replay) {
             (None, None) => {
-                return Err(invalid(
-                    &["gps"],
+                return Err(Invalid::new(
+                    &[],
                     "missing key `device` (the receiver's serial port) or `replay` (an NMEA log)",
                 ))
             }
             (Some(_), Some(_)) => {
-                return Err(invalid(
-                    &["gps", "replay"],
+                return Err(Invalid::new(
+                    &["replay"],
                     "`device` and `replay` exclude each other: set one",
                 ))
             }
@@ -634,25 +637,25 @@ impl GpsSection {
         for (key, path) in [("device", &self.device), ("replay", &self.replay)] {
             if let Some(p) = path {
                 if p.as_os_str().is_empty() {
-                    return Err(invalid(&["gps", key], "must not be empty"));
+                    return Err(Invalid::new(&[key], "must not be empty"));
                 }
                 if p.as_os_str().len() > umbra_msg::DEVICE_PATH_LEN - 1 {
-                    return Err(invalid(
-                        &["gps", key],
+                    return Err(Invalid::new(
+                        &[key],
                         format!("longer than {} bytes", umbra_msg::DEVICE_PATH_LEN - 1),
                     ));
                 }
             }
         }
         if self.name.is_empty() || self.name.len() >= umbra_msg::DEVICE_NAME_LEN {
-            return Err(invalid(
-                &["gps", "name"],
+            return Err(Invalid::new(
+                &["name"],
                 format!("must be 1 to {} bytes", umbra_msg::DEVICE_NAME_LEN - 1),
             ));
         }
         if !BAUD_RATES.contains(&self.baud) {
-            return Err(invalid(
-                &["gps", "baud"],
+            return Err(Invalid::new(
+                &["baud"],
                 format!(
                     "{} is not a serial baud rate; use one of {BAUD_RATES:?}",
                     self.baud
@@ -660,26 +663,24 @@ impl GpsSection {
             ));
         }
         if !(self.reconnect_min_s > 0.0 && self.reconnect_min_s <= 60.0) {
-            return Err(invalid(
-                &["gps", "reconnect_min_s"],
+            return Err(Invalid::new(
+                &["reconnect_min_s"],
                 "must be > 0 and at most 60 s",
             ));
         }
         if !(self.reconnect_max_s >= self.reconnect_min_s && self.reconnect_max_s <= 600.0) {
-            return Err(invalid(
-                &["gps", "reconnect_max_s"],
+            return Err(Invalid::new(
+                &["reconnect_max_s"],
                 "must be at least reconnect_min_s and at most 600 s",
             ));
         }
         if !(self.replay_speed > 0.0 && self.replay_speed <= 1000.0) {
-            return Err(invalid(
-                &["gps", "replay_speed"],
+            return Err(Invalid::new(
+                &["replay_speed"],
                 "must be > 0 and at most 1000",
             ));
         }
-        self.gate
-            .validate()
-            .map_err(|(key, message)| invalid(&["gps", "gate", key], message))
+        self.gate.validate().map_err(|e| e.within("gate"))
     }
 }
 

@@ -39,7 +39,7 @@ fn parse(text: &str) -> SonarConfig {
 fn error(text: &str) -> (String, String) {
     match parse(text).validate() {
         Ok(()) => panic!("valid, expected an error:\n{text}"),
-        Err(e) => e,
+        Err(e) => (e.key_path(), e.message),
     }
 }
 
@@ -131,7 +131,10 @@ fn too_many_or_no_sensors() {
     assert_error(&text, "sensors", "1 to 8 sensors, got 9");
     let mut c = parse(CHAINED);
     c.sensors.clear();
-    assert_eq!(c.validate().map_err(|e| e.0), Err("sensors".to_string()));
+    assert_eq!(
+        c.validate().map_err(|e| e.key_path()),
+        Err("sensors".to_string())
+    );
 }
 
 #[test]

@@ -26,6 +26,7 @@
 use serde::{Deserialize, Serialize};
 
 use super::epoch::Fix;
+use crate::config::Invalid;
 
 /// Thresholds of the gate: the `[gps.gate]` table of the configuration file.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -73,40 +74,42 @@ impl Default for GateConfig {
 }
 
 impl GateConfig {
-    /// Checks every value's range. The error is the key (within `[gps.gate]`) and what is wrong
-    /// with its value.
-    pub fn validate(&self) -> Result<(), (&'static str, String)> {
-        fn positive(key: &'static str, v: f64) -> Result<(), (&'static str, String)> {
+    /// Checks every value's range. The error names the key within `[gps.gate]`.
+    pub fn validate(&self) -> Result<(), Invalid> {
+        fn positive(key: &str, v: f64) -> Result<(), Invalid> {
             if v.is_finite() && v > 0.0 {
                 Ok(())
             } else {
-                Err((key, format!("must be a finite number > 0, got {v}")))
+                Err(Invalid::new(
+                    &[key],
+                    format!("must be a finite number > 0, got {v}"),
+                ))
             }
         }
         positive("max_hdop", self.max_hdop)?;
         positive("max_epe_h_m", self.max_epe_h_m)?;
         positive("stale_timeout_s", self.stale_timeout_s)?;
         if !(self.settle_s.is_finite() && self.settle_s >= 0.0) {
-            return Err((
-                "settle_s",
+            return Err(Invalid::new(
+                &["settle_s"],
                 format!("must be a finite number >= 0, got {}", self.settle_s),
             ));
         }
         if !(self.relax_factor.is_finite() && self.relax_factor >= 1.0) {
-            return Err((
-                "relax_factor",
+            return Err(Invalid::new(
+                &["relax_factor"],
                 format!("must be a finite number >= 1, got {}", self.relax_factor),
             ));
         }
-        let quality = "accepted_quality";
+        let quality = |message: String| Invalid::new(&["accepted_quality"], message);
         if self.accepted_quality.is_empty() {
-            return Err((quality, "must list at least one quality".into()));
+            return Err(quality("must list at least one quality".into()));
         }
         if let Some(q) = self.accepted_quality.iter().find(|&&q| q > 8) {
-            return Err((quality, format!("{q} is not a GGA quality (0..=8)")));
+            return Err(quality(format!("{q} is not a GGA quality (0..=8)")));
         }
         if self.accepted_quality.contains(&0) {
-            return Err((quality, "must not accept 0 (invalid fix)".into()));
+            return Err(quality("must not accept 0 (invalid fix)".into()));
         }
         Ok(())
     }

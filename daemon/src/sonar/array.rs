@@ -58,7 +58,9 @@ impl Array {
     pub fn new(config: &SonarConfig) -> Option<Self> {
         let specs = match config.sensor_specs() {
             Ok(specs) => specs,
-            Err((key, message)) => {
+            Err(e) => {
+                let key = e.key_path();
+                let message = e.message;
                 tracing::error!(key = %format!("sonar.{key}"), %message, "sonar not started");
                 return None;
             }

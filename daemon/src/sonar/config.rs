@@ -3,9 +3,8 @@
 //! validation.
 //!
 //! Pure: no I/O, no clock. Paths are kept as written (the daemon's configuration resolves them
-//! against the file's directory). [`SonarConfig::validate`] returns the failing key's path
-//! within `[sonar]`, dot-separated, with array indices as numbers (`sensors.2.mount.x_m`), and
-//! what is wrong.
+//! against the file's directory). [`SonarConfig::validate`] names the failing key by its path
+//! within `[sonar]`, with array indices as numbers (`sensors.2.mount.x_m`).
 
 use std::collections::BTreeMap;
 use std::path::PathBuf;
@@ -18,6 +17,7 @@ use super::obstacle::ObstacleConfig;
 use super::sequence::SequencingMode;
 use super::{SensorSpec, MAX_SENSORS};
 use crate::body::Mount;
+use crate::config::Invalid;
 
 /// Longest sensor name (the `devices` topic's fixed name field, NUL included).
 pub const MAX_NAME_LEN: usize = 31;
@@ -194,10 +194,8 @@ impl From<SensorConfig> for SensorTable {
     }
 }
 
-type Invalid = (String, String);
-
-fn invalid(key: impl Into<String>, message: impl Into<String>) -> Invalid {
-    (key.into(), message.into())
+fn invalid(key: &str, message: impl Into<String>) -> Invalid {
+    Invalid::new(&[key], message)
 }
 
 impl SonarConfig {
@@ -211,12 +209,12 @@ impl SonarConfig {
 
     /// The sensors resolved (model looked up), sorted by id. Fails like
     /// [`SonarConfig::validate`] on an unknown model; call that first for the full check.
-    pub fn sensor_specs(&self) -> Result<Vec<SensorSpec>, (String, String)> {
+    pub fn sensor_specs(&self) -> Result<Vec<SensorSpec>, Invalid> {
         let mut specs = Vec::with_capacity(self.sensors.len());
         for (i, s) in self.sensors.iter().enumerate() {
             let model = self
                 .model(&s.model)
-                .ok_or_else(|| unknown_model(i, &s.model))?;
+                .ok_or_else(|| unknown_model(&s.model).at_index(i).within("sensors"))?;
             specs.push(SensorSpec {
                 id: s.id,
                 model,
@@ -240,11 +238,10 @@ impl SonarConfig {
         models
     }
 
-    /// Checks every value. The error is the key path within `[sonar]` and what is wrong.
-    pub fn validate(&self) -> Result<(), (String, String)> {
+    /// Checks every value. The error names the key by its path within `[sonar]`.
+    pub fn validate(&self) -> Result<(), Invalid> {
         for (name, m) in &self.models {
-            m.validate()
-                .map_err(|(key, message)| invalid(format!("models.{name}.{key}"), message))?;
+            m.validate().map_err(|e| e.within(name).within("models"))?;
         }
         if !(1..=10_000).contains(&self.cycle_ms) {
             return Err(invalid("cycle_ms", "must be 1 to 10000 ms"));
@@ -264,18 +261,16 @@ impl SonarConfig {
         let fp = self.footprint;
         for (key, v) in [("length_m", fp.length_m), ("width_m", fp.width_m)] {
             if !(v.is_finite() && v > 0.0 && v <= 20.0) {
-                return Err(invalid(
-                    format!("footprint.{key}"),
-                    format!("must be > 0 and at most 20 m, got {v}"),
-                ));
+                return Err(
+                    invalid(key, format!("must be > 0 and at most 20 m, got {v}"))
+                        .within("footprint"),
+                );
             }
         }
-        self.obstacle
-            .validate()
-            .map_err(|(key, message)| invalid(format!("obstacle.{key}"), message))?;
+        self.obstacle.validate().map_err(|e| e.within("obstacle"))?;
         if self.obstacle.stale_ms < self.cycle_ms {
-            return Err(invalid(
-                "obstacle.stale_ms",
+            return Err(Invalid::new(
+                &["obstacle", "stale_ms"],
                 format!(
                     "must be at least cycle_ms ({} ms): every sensor would go stale between cycles",
                     self.cycle_ms
@@ -296,86 +291,100 @@ impl SonarConfig {
         }
         let mut seen = [None::<usize>; MAX_SENSORS];
         for (i, s) in self.sensors.iter().enumerate() {
-            let key = |k: &str| format!("sensors.{i}.{k}");
-            let id = usize::from(s.id);
-            if id >= n {
+            self.validate_sensor(i, s, &mut seen)
+                .map_err(|e| e.at_index(i).within("sensors"))?;
+        }
+        Ok(())
+    }
+
+    /// Sensor `i`, `s`, given where the ids before it were `seen`. The error names the key
+    /// within the sensor's table.
+    fn validate_sensor(
+        &self,
+        i: usize,
+        s: &SensorConfig,
+        seen: &mut [Option<usize>; MAX_SENSORS],
+    ) -> Result<(), Invalid> {
+        let n = self.sensors.len();
+        let id = usize::from(s.id);
+        if id >= n {
+            return Err(invalid(
+                "id",
+                format!("ids must be 0 to {} (one per sensor), got {}", n - 1, s.id),
+            ));
+        }
+        if let Some(first) = seen[id] {
+            return Err(invalid(
+                "id",
+                format!("id {} is already used by sensors.{first}", s.id),
+            ));
+        }
+        seen[id] = Some(i);
+        if s.name.is_empty() || s.name.len() > MAX_NAME_LEN {
+            return Err(invalid(
+                "name",
+                format!("must be 1 to {MAX_NAME_LEN} bytes"),
+            ));
+        }
+        if let Some(j) = self.sensors[..i].iter().position(|o| o.name == s.name) {
+            return Err(invalid(
+                "name",
+                format!("`{}` is already the name of sensors.{j}", s.name),
+            ));
+        }
+        let model = self
+            .model(&s.model)
+            .ok_or_else(|| unknown_model(&s.model))?;
+        if let Some(p) = &s.port {
+            if p.as_os_str().is_empty() {
+                return Err(invalid("port", "must not be empty"));
+            }
+        }
+        self.validate_mount(&s.mount, s.beam_width_deg)
+            .map_err(|e| e.within("mount"))?;
+        if self.sequencing.is_chained() {
+            if s.port.is_some() {
                 return Err(invalid(
-                    key("id"),
-                    format!("ids must be 0 to {} (one per sensor), got {}", n - 1, s.id),
+                    "port",
+                    "chained sensors are read through the bridge: remove `port`",
                 ));
             }
-            if let Some(first) = seen[id] {
+            if !model.has_pulse() {
                 return Err(invalid(
-                    key("id"),
-                    format!("id {} is already used by sensors.{first}", s.id),
+                    "model",
+                    format!(
+                        "`{}` has no pulse-width output (pulse_us_per_unit = 0): it cannot be chained",
+                        s.model
+                    ),
                 ));
             }
-            seen[id] = Some(i);
-            if s.name.is_empty() || s.name.len() > MAX_NAME_LEN {
+        } else {
+            if s.port.is_none() {
                 return Err(invalid(
-                    key("name"),
-                    format!("must be 1 to {MAX_NAME_LEN} bytes"),
+                    "port",
+                    "missing key `port`: a free-running sensor needs its own serial port",
                 ));
             }
-            if let Some(j) = self.sensors[..i].iter().position(|o| o.name == s.name) {
+            if !model.has_serial() {
                 return Err(invalid(
-                    key("name"),
-                    format!("`{}` is already the name of sensors.{j}", s.name),
+                    "model",
+                    format!(
+                        "`{}` has no serial output (serial_digits = 0): it cannot free-run on a serial port",
+                        s.model
+                    ),
                 ));
-            }
-            let model = self
-                .model(&s.model)
-                .ok_or_else(|| unknown_model(i, &s.model))?;
-            if let Some(p) = &s.port {
-                if p.as_os_str().is_empty() {
-                    return Err(invalid(key("port"), "must not be empty"));
-                }
-            }
-            self.validate_mount(i, &s.mount, s.beam_width_deg)?;
-            if self.sequencing.is_chained() {
-                if s.port.is_some() {
-                    return Err(invalid(
-                        key("port"),
-                        "chained sensors are read through the bridge: remove `port`",
-                    ));
-                }
-                if !model.has_pulse() {
-                    return Err(invalid(
-                        key("model"),
-                        format!(
-                            "`{}` has no pulse-width output (pulse_us_per_unit = 0): it cannot be chained",
-                            s.model
-                        ),
-                    ));
-                }
-            } else {
-                if s.port.is_none() {
-                    return Err(invalid(
-                        key("port"),
-                        "missing key `port`: a free-running sensor needs its own serial port",
-                    ));
-                }
-                if !model.has_serial() {
-                    return Err(invalid(
-                        key("model"),
-                        format!(
-                            "`{}` has no serial output (serial_digits = 0): it cannot free-run on a serial port",
-                            s.model
-                        ),
-                    ));
-                }
             }
         }
         Ok(())
     }
 
-    fn validate_mount(&self, i: usize, m: &Mount, beam_width_deg: f64) -> Result<(), Invalid> {
-        let key = |k: &str| format!("sensors.{i}.mount.{k}");
+    /// A sensor's `mount` table. The error names the key within it.
+    fn validate_mount(&self, m: &Mount, beam_width_deg: f64) -> Result<(), Invalid> {
         let half_l = self.footprint.length_m / 2.0 + MOUNT_TOLERANCE_M;
         let half_w = self.footprint.width_m / 2.0 + MOUNT_TOLERANCE_M;
         if !(m.x_m.is_finite() && m.x_m.abs() <= half_l) {
             return Err(invalid(
-                key("x_m"),
+                "x_m",
                 format!(
                     "{} m is outside the robot (footprint length {} m, centred on the body origin)",
                     m.x_m, self.footprint.length_m
@@ -384,7 +393,7 @@ impl SonarConfig {
         }
         if !(m.y_m.is_finite() && m.y_m.abs() <= half_w) {
             return Err(invalid(
-                key("y_m"),
+                "y_m",
                 format!(
                     "{} m is outside the robot (footprint width {} m, centred on the body origin)",
                     m.y_m, self.footprint.width_m
@@ -393,13 +402,13 @@ impl SonarConfig {
         }
         if !(m.yaw_deg.is_finite() && (-180.0..=180.0).contains(&m.yaw_deg)) {
             return Err(invalid(
-                key("yaw_deg"),
+                "yaw_deg",
                 format!("must be -180 to 180 degrees, got {}", m.yaw_deg),
             ));
         }
         if !(beam_width_deg.is_finite() && beam_width_deg > 0.0 && beam_width_deg < 180.0) {
             return Err(invalid(
-                key("beam_width_deg"),
+                "beam_width_deg",
                 format!("must be more than 0 and under 180 degrees, got {beam_width_deg}"),
             ));
         }
@@ -422,24 +431,7 @@ impl SonarConfig {
                 "chained sequencing needs a [sonar.bridge] (its `port`): chained LV sensors cannot be read on serial",
             ));
         };
-        if bridge.port.as_os_str().is_empty() {
-            return Err(invalid("bridge.port", "must not be empty"));
-        }
-        if bridge.name.is_empty() || bridge.name.len() > MAX_NAME_LEN {
-            return Err(invalid(
-                "bridge.name",
-                format!("must be 1 to {MAX_NAME_LEN} bytes"),
-            ));
-        }
-        if !BAUD_RATES.contains(&bridge.baud) {
-            return Err(invalid(
-                "bridge.baud",
-                format!(
-                    "{} is not a serial baud rate; use one of {BAUD_RATES:?}",
-                    bridge.baud
-                ),
-            ));
-        }
+        bridge.validate().map_err(|e| e.within("bridge"))?;
         let chain_ms: u32 = self
             .sensors
             .iter()
@@ -459,10 +451,36 @@ impl SonarConfig {
     }
 }
 
-fn unknown_model(i: usize, name: &str) -> Invalid {
+impl BridgeConfig {
+    /// Checks the port, name and baud rate. The error names the key within `[sonar.bridge]`.
+    fn validate(&self) -> Result<(), Invalid> {
+        if self.port.as_os_str().is_empty() {
+            return Err(invalid("port", "must not be empty"));
+        }
+        if self.name.is_empty() || self.name.len() > MAX_NAME_LEN {
+            return Err(invalid(
+                "name",
+                format!("must be 1 to {MAX_NAME_LEN} bytes"),
+            ));
+        }
+        if !BAUD_RATES.contains(&self.baud) {
+            return Err(invalid(
+                "baud",
+                format!(
+                    "{} is not a serial baud rate; use one of {BAUD_RATES:?}",
+                    self.baud
+                ),
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// A sensor's `model` names no model. The error names the key within the sensor's table.
+fn unknown_model(name: &str) -> Invalid {
     let builtin: Vec<&str> = model::BUILTIN_MODELS.iter().map(|(n, _)| *n).collect();
     invalid(
-        format!("sensors.{i}.model"),
+        "model",
         format!(
             "unknown model `{name}`; built-in models are {builtin:?}, others go in [sonar.models.<name>]"
         ),

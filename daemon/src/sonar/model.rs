@@ -11,6 +11,8 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::config::Invalid;
+
 /// Extra pulse width tolerated past either end of a model's range, µs, on top of half a unit:
 /// a microcontroller's `micros()` ticks in 4 µs steps and `pulseIn` adds a few µs, so a target
 /// at the minimum range can time a hair under it.
@@ -207,11 +209,11 @@ impl ModelSpec {
         })
     }
 
-    /// Checks the entry. The error is the key (within the model's table) and what is wrong.
-    pub fn validate(&self) -> Result<(), (&'static str, String)> {
+    /// Checks the entry. The error names the key within the model's table.
+    pub fn validate(&self) -> Result<(), Invalid> {
         if !matches!(self.serial_digits, 0 | 3 | 4) {
-            return Err((
-                "serial_digits",
+            return Err(Invalid::new(
+                &["serial_digits"],
                 format!(
                     "must be 0 (no serial output), 3 (LV inches) or 4 (HRLV millimetres), got {}",
                     self.serial_digits
@@ -219,8 +221,8 @@ impl ModelSpec {
             ));
         }
         if !(self.pulse_us_per_unit.is_finite() && self.pulse_us_per_unit >= 0.0) {
-            return Err((
-                "pulse_us_per_unit",
+            return Err(Invalid::new(
+                &["pulse_us_per_unit"],
                 format!(
                     "must be a finite number >= 0 (0: no pulse output), got {}",
                     self.pulse_us_per_unit
@@ -228,20 +230,20 @@ impl ModelSpec {
             ));
         }
         if !self.has_serial() && !self.has_pulse() {
-            return Err((
-                "serial_digits",
-                "the model needs an output: serial_digits > 0 or pulse_us_per_unit > 0".into(),
+            return Err(Invalid::new(
+                &["serial_digits"],
+                "the model needs an output: serial_digits > 0 or pulse_us_per_unit > 0",
             ));
         }
         if !(self.min_range.is_finite() && self.min_range > 0.0) {
-            return Err((
-                "min_range",
+            return Err(Invalid::new(
+                &["min_range"],
                 format!("must be a finite number > 0, got {}", self.min_range),
             ));
         }
         if !(self.max_range.is_finite() && self.max_range > self.min_range) {
-            return Err((
-                "max_range",
+            return Err(Invalid::new(
+                &["max_range"],
                 format!(
                     "must be a finite number > min_range ({}), got {}",
                     self.min_range, self.max_range
@@ -253,8 +255,8 @@ impl ModelSpec {
             && self.max_reading() >= self.max_range
             && max_m <= 100.0)
         {
-            return Err((
-                "max_reading",
+            return Err(Invalid::new(
+                &["max_reading"],
                 format!(
                     "must be at least max_range ({}) and at most 100 m, got {}",
                     self.max_range,
@@ -265,8 +267,8 @@ impl ModelSpec {
         if self.has_serial() {
             let largest = 10f64.powi(i32::from(self.serial_digits)) - 1.0;
             if self.max_reading() > largest {
-                return Err((
-                    "max_reading",
+                return Err(Invalid::new(
+                    &["max_reading"],
                     format!(
                         "{} does not fit in {} serial digits",
                         self.max_reading(),
@@ -276,8 +278,8 @@ impl ModelSpec {
             }
         }
         if !(1..=1000).contains(&self.period_ms) {
-            return Err((
-                "period_ms",
+            return Err(Invalid::new(
+                &["period_ms"],
                 format!("must be 1 to 1000 ms, got {}", self.period_ms),
             ));
         }
@@ -370,24 +372,30 @@ mod tests {
         let bad = |f: fn(&mut ModelSpec)| {
             let mut m = LV_MAXSONAR_EZ;
             f(&mut m);
-            m.validate().map_err(|(k, _)| k)
+            m.validate().map_err(|e| e.key_path())
         };
-        assert_eq!(bad(|m| m.serial_digits = 5), Err("serial_digits"));
+        assert_eq!(bad(|m| m.serial_digits = 5), Err("serial_digits".into()));
         assert_eq!(
             bad(|m| m.pulse_us_per_unit = f64::NAN),
-            Err("pulse_us_per_unit")
+            Err("pulse_us_per_unit".into())
         );
-        assert_eq!(bad(|m| m.min_range = 0.0), Err("min_range"));
-        assert_eq!(bad(|m| m.max_range = 3.0), Err("max_range"));
-        assert_eq!(bad(|m| m.max_reading = Some(1000.0)), Err("max_reading"));
-        assert_eq!(bad(|m| m.max_reading = Some(100.0)), Err("max_reading"));
-        assert_eq!(bad(|m| m.period_ms = 0), Err("period_ms"));
+        assert_eq!(bad(|m| m.min_range = 0.0), Err("min_range".into()));
+        assert_eq!(bad(|m| m.max_range = 3.0), Err("max_range".into()));
+        assert_eq!(
+            bad(|m| m.max_reading = Some(1000.0)),
+            Err("max_reading".into())
+        );
+        assert_eq!(
+            bad(|m| m.max_reading = Some(100.0)),
+            Err("max_reading".into())
+        );
+        assert_eq!(bad(|m| m.period_ms = 0), Err("period_ms".into()));
         assert_eq!(
             bad(|m| {
                 m.serial_digits = 0;
                 m.pulse_us_per_unit = 0.0;
             }),
-            Err("serial_digits")
+            Err("serial_digits".into())
         );
     }
 }

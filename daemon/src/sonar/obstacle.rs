@@ -38,6 +38,7 @@ use serde::{Deserialize, Serialize};
 use super::sequence::Cycle;
 use super::{Echo, SensorMask, SensorSpec, MAX_SENSORS};
 use crate::body::Mount;
+use crate::config::Invalid;
 
 /// Longest median filter.
 pub const MAX_MEDIAN_LEN: u8 = 9;
@@ -90,19 +91,18 @@ impl Default for ObstacleConfig {
 }
 
 impl ObstacleConfig {
-    /// Checks every value's range. The error is the key (within `[sonar.obstacle]`) and what
-    /// is wrong with its value.
-    pub fn validate(&self) -> Result<(), (&'static str, String)> {
+    /// Checks every value's range. The error names the key within `[sonar.obstacle]`.
+    pub fn validate(&self) -> Result<(), Invalid> {
         if !(self.stop_m.is_finite() && self.stop_m > 0.0) {
-            return Err((
-                "stop_m",
+            return Err(Invalid::new(
+                &["stop_m"],
                 format!("must be a finite number > 0, got {}", self.stop_m),
             ));
         }
         if !(self.caution_m.is_finite() && self.caution_m > self.stop_m && self.caution_m <= 100.0)
         {
-            return Err((
-                "caution_m",
+            return Err(Invalid::new(
+                &["caution_m"],
                 format!(
                     "must be more than stop_m ({}) and at most 100 m, got {}",
                     self.stop_m, self.caution_m
@@ -110,14 +110,14 @@ impl ObstacleConfig {
             ));
         }
         if !(1..=60_000).contains(&self.stale_ms) {
-            return Err((
-                "stale_ms",
+            return Err(Invalid::new(
+                &["stale_ms"],
                 format!("must be 1 to 60000 ms, got {}", self.stale_ms),
             ));
         }
         if self.median_len == 0 || self.median_len > MAX_MEDIAN_LEN || self.median_len & 1 == 0 {
-            return Err((
-                "median_len",
+            return Err(Invalid::new(
+                &["median_len"],
                 format!(
                     "must be odd, 1 (off) to {MAX_MEDIAN_LEN}, got {}",
                     self.median_len
@@ -127,8 +127,8 @@ impl ObstacleConfig {
         if !(self.centre_half_width_deg.is_finite()
             && (0.0..90.0).contains(&self.centre_half_width_deg))
         {
-            return Err((
-                "centre_half_width_deg",
+            return Err(Invalid::new(
+                &["centre_half_width_deg"],
                 format!(
                     "must be at least 0 and under 90 degrees, got {}",
                     self.centre_half_width_deg
@@ -136,8 +136,8 @@ impl ObstacleConfig {
             ));
         }
         if self.stuck_cycles == 1 || self.stuck_cycles > 1_000_000 {
-            return Err((
-                "stuck_cycles",
+            return Err(Invalid::new(
+                &["stuck_cycles"],
                 format!(
                     "must be 0 (off) or 2 to 1000000 cycles, got {}",
                     self.stuck_cycles
@@ -698,18 +698,18 @@ mod tests {
         let bad = |f: fn(&mut ObstacleConfig)| {
             let mut c = ObstacleConfig::default();
             f(&mut c);
-            c.validate().map_err(|(k, _)| k)
+            c.validate().map_err(|e| e.key_path())
         };
-        assert_eq!(bad(|c| c.stop_m = 0.0), Err("stop_m"));
-        assert_eq!(bad(|c| c.caution_m = 0.2), Err("caution_m"));
-        assert_eq!(bad(|c| c.stale_ms = 0), Err("stale_ms"));
-        assert_eq!(bad(|c| c.median_len = 4), Err("median_len"));
-        assert_eq!(bad(|c| c.median_len = 11), Err("median_len"));
+        assert_eq!(bad(|c| c.stop_m = 0.0), Err("stop_m".into()));
+        assert_eq!(bad(|c| c.caution_m = 0.2), Err("caution_m".into()));
+        assert_eq!(bad(|c| c.stale_ms = 0), Err("stale_ms".into()));
+        assert_eq!(bad(|c| c.median_len = 4), Err("median_len".into()));
+        assert_eq!(bad(|c| c.median_len = 11), Err("median_len".into()));
         assert_eq!(
             bad(|c| c.centre_half_width_deg = 90.0),
-            Err("centre_half_width_deg")
+            Err("centre_half_width_deg".into())
         );
-        assert_eq!(bad(|c| c.stuck_cycles = 1), Err("stuck_cycles"));
+        assert_eq!(bad(|c| c.stuck_cycles = 1), Err("stuck_cycles".into()));
         assert_eq!(bad(|c| c.stuck_cycles = 0), Ok(()));
     }
 }

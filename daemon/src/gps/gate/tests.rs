@@ -55,19 +55,25 @@ fn validate_names_the_bad_key() {
             Err(e) => e,
         }
     };
-    assert_eq!(bad(|c| c.max_hdop = 0.0).0, "max_hdop");
-    assert_eq!(bad(|c| c.max_hdop = f64::NAN).0, "max_hdop");
-    assert_eq!(bad(|c| c.max_epe_h_m = -1.0).0, "max_epe_h_m");
-    assert_eq!(bad(|c| c.relax_factor = 0.9).0, "relax_factor");
-    assert_eq!(bad(|c| c.stale_timeout_s = 0.0).0, "stale_timeout_s");
-    assert_eq!(bad(|c| c.settle_s = -1.0).0, "settle_s");
-    assert_eq!(bad(|c| c.accepted_quality = vec![]).0, "accepted_quality");
+    assert_eq!(bad(|c| c.max_hdop = 0.0).key_path(), "max_hdop");
+    assert_eq!(bad(|c| c.max_hdop = f64::NAN).key_path(), "max_hdop");
+    assert_eq!(bad(|c| c.max_epe_h_m = -1.0).key_path(), "max_epe_h_m");
+    assert_eq!(bad(|c| c.relax_factor = 0.9).key_path(), "relax_factor");
     assert_eq!(
-        bad(|c| c.accepted_quality = vec![1, 9]).0,
+        bad(|c| c.stale_timeout_s = 0.0).key_path(),
+        "stale_timeout_s"
+    );
+    assert_eq!(bad(|c| c.settle_s = -1.0).key_path(), "settle_s");
+    assert_eq!(
+        bad(|c| c.accepted_quality = vec![]).key_path(),
         "accepted_quality"
     );
     assert_eq!(
-        bad(|c| c.accepted_quality = vec![0, 1]).0,
+        bad(|c| c.accepted_quality = vec![1, 9]).key_path(),
+        "accepted_quality"
+    );
+    assert_eq!(
+        bad(|c| c.accepted_quality = vec![0, 1]).key_path(),
         "accepted_quality"
     );
 }
