@@ -1,10 +1,14 @@
-//! The daemon's configuration: the TOML schema, its defaults, validation, and errors that name
-//! the file, line, column and key.
+//! The daemon's configuration: the TOML file, its `[bus]`, `[log]` and `[debug]` sections, and
+//! errors that name the file, line, column and key.
+//!
+//! Each domain owns its section, its defaults and its validation (`gps/config.rs`,
+//! `sonar/config.rs`, `laser/config.rs`); this file composes them, resolves their paths, and
+//! locates the [`Invalid`] value any of them reports in the file's text.
 //!
 //! Strict by design: unknown keys are errors, every value is checked before the daemon starts,
 //! and relative paths are resolved against the configuration file's directory, never against the
 //! working directory. `config/umbrad.toml` is the reference file; a test keeps it equal to the
-//! defaults here.
+//! sections' defaults.
 
 use std::fmt;
 use std::ops::Range;
@@ -12,12 +16,15 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
-use crate::body::Mount;
-use crate::gps::gate::GateConfig;
 use crate::sonar::config::SonarConfig;
 
 mod invalid;
 pub use invalid::Invalid;
+
+// The domains' sections, also under the names they had before each domain owned its own
+// (benches, tests and clients of the library use these).
+pub use crate::gps::config::{GpsSection, GpsSource, DEFAULT_GPS_DEVICE};
+pub use crate::laser::config::{CameraSection, CameraSource, PixelFormatChoice, MAX_CAMERAS};
 
 /// The whole configuration file.
 #[derive(Debug, Clone, PartialEq, Default, Deserialize, Serialize)]
@@ -41,212 +48,6 @@ pub struct Config {
     /// `[debug]`: fault injection for testing the service supervision.
     #[serde(default)]
     pub debug: DebugSection,
-}
-
-/// Most cameras one daemon runs.
-pub const MAX_CAMERAS: usize = 4;
-
-/// One `[[camera]]`: a camera and the laser rig calibrated with it.
-#[derive(Debug, Clone, PartialEq, Deserialize, Serialize)]
-#[serde(deny_unknown_fields)]
-pub struct CameraSection {
-    /// The camera's id on the `laser` topic (`camera_id`), unique.
-    pub id: u32,
-    /// Name shown on the `devices` topic.
-    pub name: String,
-    /// The rig file (camera intrinsics and beams), resolved against the config file's directory.
-    pub rig: PathBuf,
-    /// Where frames come from.
-    pub source: CameraSource,
-    /// `source = "files"`: the image files (PGM or PNG) to replay in a loop, in this order.
-    #[serde(default, skip_serializing_if = "Vec::is_empty")]
-    pub files: Vec<PathBuf>,
-    /// `source = "files"`: a directory whose `.pgm` and `.png` files are replayed, in name
-    /// order (instead of `files`).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub dir: Option<PathBuf>,
-    /// `source = "v4l2"`: the video device node (`/dev/video0`, or a stable name such as
-    /// `/dev/v4l/by-id/...-video-index0`).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub device: Option<PathBuf>,
-    /// `source = "v4l2"`: the pixel format to capture in (default: the first of GREY, YUYV,
-    /// MJPG the device gives at the rig's size).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub pixel_format: Option<PixelFormatChoice>,
-    /// `source = "files"`: frames per second of the replay; `source = "v4l2"`: the rate asked
-    /// of the device.
-    #[serde(default = "default_camera_fps")]
-    pub fps: f64,
-    /// `source = "v4l2"` or `"files"`: the lasers are pulsed, on in every other frame; each
-    /// laser-on frame is solved with its laser-off neighbour subtracted (bus frames say which
-    /// are laser-off with their own flag).
-    #[serde(default)]
-    pub pulsed: bool,
-    /// Where the camera sits on the body. With all angles 0 it looks forward, its image's
-    /// right to body −y, down to body −z.
-    #[serde(default)]
-    pub mount: Mount,
-    /// The rig, loaded and validated with the configuration (not a key of the file).
-    #[serde(skip)]
-    pub loaded_rig: Option<crate::laser::Rig>,
-}
-
-fn default_camera_fps() -> f64 {
-    10.0
-}
-
-/// Where a camera's frames come from.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Serialize)]
-#[serde(rename_all = "lowercase")]
-pub enum CameraSource {
-    /// Image files replayed in a loop at `fps`.
-    Files,
-    /// Frames another process publishes on the `frames` topic with this camera's id.
-    Bus,
-    /// A V4L2 video device.
-    V4l2,
-}
-
-/// `pixel_format` of a V4L2 camera.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Serialize)]
-pub enum PixelFormatChoice {
-    /// The first of GREY, YUYV, MJPG the device gives at the rig's size.
-    #[serde(rename = "auto")]
-    Auto,
-    /// 8-bit grayscale.
-    #[serde(rename = "GREY")]
-    Grey,
-    /// YUYV 4:2:2; the detector reads its luma (or the rig's channel).
-    #[serde(rename = "YUYV")]
-    Yuyv,
-    /// Motion JPEG, decoded to luma.
-    #[serde(rename = "MJPG")]
-    Mjpg,
-}
-
-/// How far from the body origin a camera may be mounted, m.
-const MAX_MOUNT_OFFSET_M: f64 = 100.0;
-
-impl CameraSection {
-    /// Checks every value. The error names the key within the camera's table.
-    fn validate(&self) -> Result<(), Invalid> {
-        let bad = |k: &str, message: String| Invalid::new(&[k], message);
-        if self.name.is_empty() || self.name.len() >= umbra_msg::DEVICE_NAME_LEN {
-            return Err(bad(
-                "name",
-                format!("must be 1 to {} bytes", umbra_msg::DEVICE_NAME_LEN - 1),
-            ));
-        }
-        let paths = std::iter::once(("rig", &self.rig))
-            .chain(self.dir.iter().map(|d| ("dir", d)))
-            .chain(self.files.iter().map(|f| ("files", f)));
-        for (k, path) in paths {
-            if path.as_os_str().is_empty() {
-                return Err(bad(k, "must not be empty".to_string()));
-            }
-        }
-        let elsewhere = |k: &str, source: &str| {
-            Err(bad(
-                k,
-                format!(
-                    "only for source {source:?} (this camera's source is {:?})",
-                    self.source_name()
-                ),
-            ))
-        };
-        if self.source != CameraSource::V4l2 {
-            if self.device.is_some() {
-                return elsewhere("device", "v4l2");
-            }
-            if self.pixel_format.is_some() {
-                return elsewhere("pixel_format", "v4l2");
-            }
-        }
-        if self.source != CameraSource::Files {
-            if !self.files.is_empty() {
-                return elsewhere("files", "files");
-            }
-            if self.dir.is_some() {
-                return elsewhere("dir", "files");
-            }
-        }
-        if !(self.fps > 0.0 && self.fps <= 1000.0) {
-            return Err(bad("fps", "must be > 0 and at most 1000".to_string()));
-        }
-        if self.pulsed && self.source == CameraSource::Bus {
-            return Err(bad(
-                "pulsed",
-                "not for source \"bus\": bus frames mark laser-off frames with their own flag \
-                 (frame_flags::LASER_OFF)"
-                    .to_string(),
-            ));
-        }
-        match self.source {
-            CameraSource::Files => match (self.files.is_empty(), &self.dir) {
-                (true, None) => {
-                    return Err(Invalid::new(
-                        &[],
-                        "source \"files\" needs `files` (a list of images) or `dir`",
-                    ))
-                }
-                (false, Some(_)) => {
-                    return Err(bad(
-                        "dir",
-                        "`files` and `dir` exclude each other: set one".to_string(),
-                    ))
-                }
-                _ => {}
-            },
-            CameraSource::Bus => {}
-            CameraSource::V4l2 => match &self.device {
-                None => {
-                    return Err(Invalid::new(
-                        &[],
-                        "source \"v4l2\" needs `device` (e.g. \"/dev/video0\")",
-                    ))
-                }
-                Some(d) if d.as_os_str().is_empty() => {
-                    return Err(bad("device", "must not be empty".to_string()))
-                }
-                Some(_) => {}
-            },
-        }
-        let m = &self.mount;
-        for (k, v) in [("x_m", m.x_m), ("y_m", m.y_m), ("z_m", m.z_m)] {
-            if !(v.is_finite() && v.abs() <= MAX_MOUNT_OFFSET_M) {
-                return Err(Invalid::new(
-                    &["mount", k],
-                    format!("must be between -{MAX_MOUNT_OFFSET_M} and {MAX_MOUNT_OFFSET_M} m"),
-                ));
-            }
-        }
-        for (k, v) in [
-            ("roll_deg", m.roll_deg),
-            ("pitch_deg", m.pitch_deg),
-            ("yaw_deg", m.yaw_deg),
-        ] {
-            if !(v.is_finite() && v.abs() <= 180.0) {
-                return Err(Invalid::new(
-                    &["mount", k],
-                    "must be between -180 and 180 degrees",
-                ));
-            }
-        }
-        Ok(())
-    }
-
-    fn source_name(&self) -> &'static str {
-        match self.source {
-            CameraSource::Files => "files",
-            CameraSource::Bus => "bus",
-            CameraSource::V4l2 => "v4l2",
-        }
-    }
-
-    /// The rig, loaded at configuration load.
-    pub fn rig(&self) -> Option<&crate::laser::Rig> {
-        self.loaded_rig.as_ref()
-    }
 }
 
 /// `[debug]`: fault injection, for testing that the service watchdog restarts a stuck daemon.
@@ -321,103 +122,6 @@ pub enum LogFormat {
     Json,
 }
 
-/// `[gps]`.
-#[derive(Debug, Clone, PartialEq, Deserialize, Serialize)]
-#[serde(deny_unknown_fields)]
-pub struct GpsSection {
-    /// Name shown on the `devices` topic.
-    #[serde(default = "default_gps_name")]
-    pub name: String,
-    /// Serial port of the receiver; prefer a stable path (`/dev/serial/by-id/...`, `/dev/umbra/gps`).
-    #[serde(default)]
-    pub device: Option<PathBuf>,
-    /// An NMEA log to replay instead of a receiver (demos, tests). Exclusive with `device`.
-    #[serde(default)]
-    pub replay: Option<PathBuf>,
-    /// Baud rate of the serial port (8N1).
-    #[serde(default = "default_baud")]
-    pub baud: u32,
-    /// First reconnect delay after the device fails or vanishes, s.
-    #[serde(default = "default_reconnect_min_s")]
-    pub reconnect_min_s: f64,
-    /// Longest reconnect delay (the delay doubles up to this), s.
-    #[serde(default = "default_reconnect_max_s")]
-    pub reconnect_max_s: f64,
-    /// Replay speed factor (2.0 = twice as fast as recorded).
-    #[serde(default = "default_replay_speed")]
-    pub replay_speed: f64,
-    /// Start the replay again at its end.
-    #[serde(default = "default_true")]
-    pub replay_loop: bool,
-    /// `[gps.gate]`: when a fix is usable for navigation.
-    #[serde(default)]
-    pub gate: GateConfig,
-}
-
-/// The receiver's path in the reference configuration (the udev rules shipped with umbra
-/// create it).
-pub const DEFAULT_GPS_DEVICE: &str = "/dev/umbra/gps";
-
-fn default_gps_name() -> String {
-    "gps".to_string()
-}
-fn default_baud() -> u32 {
-    4800
-}
-fn default_reconnect_min_s() -> f64 {
-    0.25
-}
-fn default_reconnect_max_s() -> f64 {
-    5.0
-}
-fn default_replay_speed() -> f64 {
-    1.0
-}
-fn default_true() -> bool {
-    true
-}
-
-/// Where GPS sentences come from.
-#[derive(Debug, Clone, PartialEq, Eq)]
-pub enum GpsSource {
-    /// A serial receiver at this path.
-    Serial(PathBuf),
-    /// A recorded NMEA log.
-    Replay(PathBuf),
-}
-
-impl GpsSection {
-    /// The source. Validation guarantees exactly one of `device` and `replay`; a replay wins
-    /// should both be set in a section built by code.
-    pub fn source(&self) -> GpsSource {
-        match (&self.replay, &self.device) {
-            (Some(file), _) => GpsSource::Replay(file.clone()),
-            (None, Some(dev)) => GpsSource::Serial(dev.clone()),
-            (None, None) => GpsSource::Serial(PathBuf::from(DEFAULT_GPS_DEVICE)),
-        }
-    }
-
-    /// A receiver on `device` with every other setting at its default.
-    pub fn with_device(device: impl Into<PathBuf>) -> Self {
-        Self {
-            name: default_gps_name(),
-            device: Some(device.into()),
-            replay: None,
-            baud: default_baud(),
-            reconnect_min_s: default_reconnect_min_s(),
-            reconnect_max_s: default_reconnect_max_s(),
-            replay_speed: default_replay_speed(),
-            replay_loop: true,
-            gate: GateConfig::default(),
-        }
-    }
-}
-
-/// Baud rates a serial GPS is run at.
-const BAUD_RATES: &[u32] = &[
-    1200, 2400, 4800, 9600, 19200, 38400, 57600, 115200, 230400, 460800, 921600,
-];
-
 /// A configuration error, located in its file.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ConfigError {
@@ -490,22 +194,10 @@ impl Config {
         config.validate().map_err(located)?;
         config.resolve_paths(base);
         if load_rigs {
-            config.load_rigs().map_err(located)?;
+            crate::laser::config::load_rigs(&mut config.camera)
+                .map_err(|e| located(e.within("camera")))?;
         }
         Ok(config)
-    }
-
-    /// Loads and validates every camera's rig (after the paths are resolved).
-    fn load_rigs(&mut self) -> Result<(), Invalid> {
-        for (i, camera) in self.camera.iter_mut().enumerate() {
-            let rig = crate::laser::Rig::load(&camera.rig).map_err(|e| {
-                Invalid::new(&["rig"], e.to_string())
-                    .at_index(i)
-                    .within("camera")
-            })?;
-            camera.loaded_rig = Some(rig);
-        }
-        Ok(())
     }
 
     fn resolve_paths(&mut self, base: &Path) {
@@ -549,26 +241,9 @@ impl Config {
         if let Some(sonar) = &self.sonar {
             sonar.validate().map_err(|e| e.within("sonar"))?;
         }
-        validate_cameras(&self.camera).map_err(|e| e.within("camera"))?;
+        crate::laser::config::validate(&self.camera).map_err(|e| e.within("camera"))?;
         self.debug.validate().map_err(|e| e.within("debug"))
     }
-}
-
-/// The `[[camera]]` array. The error names the key within it (`["2", "fps"]`; empty for the
-/// array itself).
-fn validate_cameras(cameras: &[CameraSection]) -> Result<(), Invalid> {
-    if cameras.len() > MAX_CAMERAS {
-        return Err(Invalid::new(&[], format!("at most {MAX_CAMERAS} cameras")));
-    }
-    for (i, camera) in cameras.iter().enumerate() {
-        camera.validate().map_err(|e| e.at_index(i))?;
-        if cameras[..i].iter().any(|c| c.id == camera.id) {
-            return Err(
-                Invalid::new(&["id"], format!("id {} is already used", camera.id)).at_index(i),
-            );
-        }
-    }
-    Ok(())
 }
 
 impl BusSection {
@@ -613,74 +288,6 @@ impl DebugSection {
             ));
         }
         Ok(())
-    }
-}
-
-impl GpsSection {
-    /// Checks every value, and the gate's. The error names the key within `[gps]`.
-    fn validate(&self) -> Result<(), Invalid> {
-        match (&self.device, &self.replay) {
-            (None, None) => {
-                return Err(Invalid::new(
-                    &[],
-                    "missing key `device` (the receiver's serial port) or `replay` (an NMEA log)",
-                ))
-            }
-            (Some(_), Some(_)) => {
-                return Err(Invalid::new(
-                    &["replay"],
-                    "`device` and `replay` exclude each other: set one",
-                ))
-            }
-            _ => {}
-        }
-        for (key, path) in [("device", &self.device), ("replay", &self.replay)] {
-            if let Some(p) = path {
-                if p.as_os_str().is_empty() {
-                    return Err(Invalid::new(&[key], "must not be empty"));
-                }
-                if p.as_os_str().len() > umbra_msg::DEVICE_PATH_LEN - 1 {
-                    return Err(Invalid::new(
-                        &[key],
-                        format!("longer than {} bytes", umbra_msg::DEVICE_PATH_LEN - 1),
-                    ));
-                }
-            }
-        }
-        if self.name.is_empty() || self.name.len() >= umbra_msg::DEVICE_NAME_LEN {
-            return Err(Invalid::new(
-                &["name"],
-                format!("must be 1 to {} bytes", umbra_msg::DEVICE_NAME_LEN - 1),
-            ));
-        }
-        if !BAUD_RATES.contains(&self.baud) {
-            return Err(Invalid::new(
-                &["baud"],
-                format!(
-                    "{} is not a serial baud rate; use one of {BAUD_RATES:?}",
-                    self.baud
-                ),
-            ));
-        }
-        if !(self.reconnect_min_s > 0.0 && self.reconnect_min_s <= 60.0) {
-            return Err(Invalid::new(
-                &["reconnect_min_s"],
-                "must be > 0 and at most 60 s",
-            ));
-        }
-        if !(self.reconnect_max_s >= self.reconnect_min_s && self.reconnect_max_s <= 600.0) {
-            return Err(Invalid::new(
-                &["reconnect_max_s"],
-                "must be at least reconnect_min_s and at most 600 s",
-            ));
-        }
-        if !(self.replay_speed > 0.0 && self.replay_speed <= 1000.0) {
-            return Err(Invalid::new(
-                &["replay_speed"],
-                "must be > 0 and at most 1000",
-            ));
-        }
-        self.gate.validate().map_err(|e| e.within("gate"))
     }
 }
 
@@ -738,6 +345,8 @@ fn locate(source: &str, key: &[String]) -> Option<Range<usize>> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::body::Mount;
+    use crate::laser::config::default_camera_fps;
 
     fn parse(src: &str) -> Result<Config, ConfigError> {
         Config::parse(src, Path::new("t.toml"), Path::new("/etc/umbra"))

@@ -7,11 +7,11 @@
 
 use umbra_msg::GpsFix;
 
+use super::config::GpsSection;
 use super::epoch::{EpochAssembler, Fix};
 use super::gate::Gate;
 use super::nmea::{CodecStats, Decoder};
 use super::wire::gps_wire;
-use crate::config::GpsSection;
 use crate::device::{DecodeCounters, PortInput};
 
 /// While silent, the stale fix is republished this often so that its age is visible, ns.

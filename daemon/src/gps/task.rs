@@ -16,7 +16,7 @@ use tokio::task::JoinSet;
 use tokio::time::{sleep_until, Instant};
 use umbra_msg::{device_kind, device_state, mono_now_ns};
 
-use crate::config::{GpsSection, GpsSource};
+use super::config::{GpsSection, GpsSource};
 use crate::device::{
     Backoff, DeviceRegistry, DeviceTracker, Inbox, PortEvent, PortInput, PortTraffic,
     ReconnectingPort,

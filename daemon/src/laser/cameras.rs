@@ -5,8 +5,8 @@
 
 use umbra_msg::PlaneObservation;
 
+use super::config::CameraSection;
 use super::PlaneEvent;
-use crate::config::CameraSection;
 
 /// Every configured camera's id, and whether its last frame gave a plane.
 #[derive(Debug, Clone, Default)]

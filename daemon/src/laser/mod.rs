@@ -1,6 +1,7 @@
 //! Laser-visual positioning: where GPS fails under a structure, the spots of three or more laser
 //! pointers fixed beside a camera give the distance and attitude of the surface it looks at.
 //!
+//! - [`config`]: the `[[camera]]` section: each camera, its source and mount, its loaded rig.
 //! - [`rig`]: the camera and its calibrated beams, from a strict TOML rig file.
 //! - [`intrinsics`]: the camera's pinhole + Brown–Conrady projection and its inverse.
 //! - [`frame`]: borrowed camera frames (Gray8, RGB8, YUYV) and the channel read from them.
@@ -19,6 +20,7 @@
 //! millimetres; the plane's normal has `n_z > 0`; `n = Rx(θx)·Ry(θy)·(0,0,1)`.
 
 pub mod cameras;
+pub mod config;
 pub mod detect;
 pub mod frame;
 pub mod image_file;
@@ -31,6 +33,7 @@ pub mod task;
 pub mod wire;
 
 pub use cameras::Cameras;
+pub use config::CameraSection;
 pub use detect::Detector;
 pub use frame::{Frame, FrameError, Image, PixelFormat};
 pub use image_file::{read_image, solve_image_file, write_image, ImageError, ImageReport};

@@ -15,12 +15,12 @@ use tokio::sync::watch;
 use tokio::task::JoinSet;
 use umbra_msg::{device_kind, device_state, mono_now_ns};
 
+use super::config::{CameraSection, CameraSource};
 use super::source::bus::{spawn_bus, BusCamera};
 use super::source::files::{device_path, run_files};
 use super::source::v4l2::{spawn_v4l2, V4l2Camera};
 use super::{Detector, Frame, Image, PlaneSolution, Refusal, RefusalReason};
 use crate::body::BodyPose;
-use crate::config::{CameraSection, CameraSource};
 use crate::device::{DeviceTracker, Inbox};
 
 /// One processed frame of one camera: the laser path's output, and what the core records.

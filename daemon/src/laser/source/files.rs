@@ -9,8 +9,8 @@ use tokio::sync::watch;
 use umbra_msg::{device_state, mono_now_ns};
 
 use crate::body::BodyPose;
-use crate::config::CameraSection;
 use crate::device::{DeviceTracker, Inbox};
+use crate::laser::config::CameraSection;
 use crate::laser::task::{deliver_or_hold, process, PlaneEvent, PulsePairs};
 use crate::laser::{read_image, Detector, Image, Rig};
 

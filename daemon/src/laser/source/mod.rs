@@ -35,13 +35,13 @@ fn stopped(stop: &watch::Receiver<bool>) -> bool {
 
 /// A camera section with every optional key unset (a files camera of `files` or `dir`).
 #[cfg(test)]
-fn section(files: &[&str], dir: Option<&str>) -> crate::config::CameraSection {
+fn section(files: &[&str], dir: Option<&str>) -> crate::laser::config::CameraSection {
     use std::path::PathBuf;
-    crate::config::CameraSection {
+    crate::laser::config::CameraSection {
         id: 0,
         name: "c".to_string(),
         rig: PathBuf::from("/etc/umbra/rigs/r.toml"),
-        source: crate::config::CameraSource::Files,
+        source: crate::laser::config::CameraSource::Files,
         files: files.iter().map(PathBuf::from).collect(),
         dir: dir.map(PathBuf::from),
         device: None,

@@ -13,8 +13,8 @@ use umbra_msg::{device_state, mono_now_ns};
 
 use super::{stopped, STOP_POLL};
 use crate::body::BodyPose;
-use crate::config::{CameraSection, PixelFormatChoice};
 use crate::device::{Backoff, DeviceTracker, Inbox};
+use crate::laser::config::{CameraSection, PixelFormatChoice};
 use crate::laser::task::{deliver_or_hold, process, PlaneEvent, PulsePairs};
 use crate::laser::{Detector, Frame, PixelFormat, Rig};
 use crate::v4l2::capture::{Capture, CaptureError, FormatChoice, Negotiated, Settings};
@@ -287,7 +287,7 @@ mod tests {
 
     fn v4l2_section(format: Option<PixelFormatChoice>) -> CameraSection {
         CameraSection {
-            source: crate::config::CameraSource::V4l2,
+            source: crate::laser::config::CameraSource::V4l2,
             device: Some(PathBuf::from("/dev/video9")),
             pixel_format: format,
             fps: 30.0,
