@@ -147,7 +147,10 @@ impl fmt::Display for ConfigError {
 impl std::error::Error for ConfigError {}
 
 impl Config {
-    /// Reads, parses and validates a configuration file.
+    /// Reads, parses and validates a configuration file. What it gives is the daemon's plan:
+    /// every value checked, every path resolved, every camera's rig loaded and the sonar's
+    /// sensors resolved, so that nothing in it needs checking again when the daemon starts its
+    /// devices.
     pub fn load(path: &Path) -> Result<Config, ConfigError> {
         let source = std::fs::read_to_string(path).map_err(|e| ConfigError {
             file: path.to_path_buf(),
@@ -160,15 +163,17 @@ impl Config {
         Self::parse(&source, path, base)
     }
 
-    /// Parses and validates configuration text; `file` names it in errors, and relative paths
-    /// in it are resolved against `base`.
+    /// Parses and validates configuration text into the same plan as [`Config::load`]; `file`
+    /// names it in errors, and relative paths in it are resolved against `base`.
     pub fn parse(source: &str, file: &Path, base: &Path) -> Result<Config, ConfigError> {
         Self::parse_with(source, file, base, true)
     }
 
     /// Parses and validates the configuration text of a record (see [`crate::record`]): like
     /// [`Config::parse`], but the rigs are not loaded, since a replay takes the laser path's
-    /// results from the record and the rig files may not be on this machine.
+    /// results from the record and the rig files may not be on this machine. Only a replay
+    /// builds such a configuration, and a replay starts no camera: its cameras'
+    /// [`CameraSection::rig`] is `None`, which is why the live camera start still checks it.
     pub fn parse_recorded(source: &str, file: &Path) -> Result<Config, ConfigError> {
         let base = file.parent().unwrap_or(Path::new("/"));
         Self::parse_with(source, file, base, false)
@@ -231,14 +236,15 @@ impl Config {
     }
 
     /// Checks every section (bus, log, gps, sonar, cameras, debug: the first error found is
-    /// the one reported). The error names the key by its full path.
-    fn validate(&self) -> Result<(), Invalid> {
+    /// the one reported), resolving what the sections resolve as they pass (the sonar's
+    /// sensors). The error names the key by its full path.
+    fn validate(&mut self) -> Result<(), Invalid> {
         self.bus.validate().map_err(|e| e.within("bus"))?;
         self.log.validate().map_err(|e| e.within("log"))?;
         if let Some(gps) = &self.gps {
             gps.validate().map_err(|e| e.within("gps"))?;
         }
-        if let Some(sonar) = &self.sonar {
+        if let Some(sonar) = &mut self.sonar {
             sonar.validate().map_err(|e| e.within("sonar"))?;
         }
         crate::laser::config::validate(&self.camera).map_err(|e| e.within("camera"))?;
@@ -441,6 +447,9 @@ mount = { x_m = 0.3, y_m = -0.1, yaw_deg = -45, beam_width_deg = 30 }
         let c = parse(SONAR).unwrap();
         let sonar = c.sonar.unwrap();
         assert_eq!(sonar.cycle_ms, 100);
+        // Part of the plan: the sensors come resolved.
+        let ids: Vec<u8> = sonar.sensor_specs().iter().map(|s| s.id).collect();
+        assert_eq!(ids, [0, 1]);
         let ports: Vec<_> = sonar.sensors.iter().map(|s| s.port.clone()).collect();
         assert_eq!(
             ports,
@@ -621,6 +630,17 @@ source = "bus"
         let up = &c.camera[1];
         assert_eq!((up.id, up.source, up.fps), (7, CameraSource::Bus, 10.0));
         assert!(up.files.is_empty() && up.dir.is_none() && up.rig().is_some());
+    }
+
+    #[test]
+    fn a_recorded_config_is_validated_but_loads_no_rig() {
+        let file = laser_data().join("recorded.toml");
+        let c = Config::parse_recorded(&format!("{CAMERAS}{SONAR}"), &file).unwrap();
+        assert_eq!(c.camera[0].rig, laser_data().join("rig-640x360.toml"));
+        assert!(c.camera.iter().all(|camera| camera.rig().is_none()));
+        assert_eq!(c.sonar.unwrap().sensor_specs().len(), 2);
+        let e = Config::parse_recorded(&CAMERAS.replace("fps = 5.0", "fps = 0.0"), &file);
+        assert_eq!(e.unwrap_err().position, Some((8, 7)));
     }
 
     #[test]

@@ -54,7 +54,7 @@ fn assert_error(text: &str, key: &str, fragment: &str) {
 
 #[test]
 fn both_references_are_valid_with_the_documented_defaults() {
-    let c = parse(CHAINED);
+    let mut c = parse(CHAINED);
     assert_eq!(c.validate(), Ok(()));
     assert_eq!(c.sequencing, SequencingMode::Commanded);
     assert_eq!(
@@ -160,9 +160,9 @@ fn a_configured_model_is_checked_and_usable() {
         "{}\n[models.xl_ez]\nunit = \"cm\"\nserial_digits = 3\npulse_us_per_unit = 58.0\nmin_range = 20\nmax_range = 765\nperiod_ms = 100\n",
         CHAINED.replacen("\"lv_maxsonar_ez\"", "\"xl_ez\"", 1)
     );
-    let c = parse(&text);
+    let mut c = parse(&text);
     assert_eq!(c.validate(), Ok(()));
-    assert_eq!(c.sensor_specs().unwrap()[0].model.min_range, 20.0);
+    assert_eq!(c.sensor_specs()[0].model.min_range, 20.0);
     let bad = text.replace("max_range = 765", "max_range = 1765");
     assert_error(
         &bad,

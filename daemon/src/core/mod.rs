@@ -106,7 +106,7 @@ impl Core {
     pub fn new(config: &Config) -> Self {
         Self {
             gps: config.gps.as_ref().map(Receiver::new),
-            sonar: config.sonar.as_ref().and_then(Array::new),
+            sonar: config.sonar.as_ref().map(Array::new),
             cameras: Cameras::new(&config.camera),
             devices: DeviceTable::default(),
             seq: Sequence::default(),

@@ -57,7 +57,9 @@ pub struct CameraSection {
     /// right to body −y, down to body −z.
     #[serde(default)]
     pub mount: Mount,
-    /// The rig, loaded and validated with the configuration (not a key of the file).
+    /// The rig, loaded and validated with the configuration (not a key of the file). `None`
+    /// only in a configuration read from a record, which a replay uses without cameras (see
+    /// [`crate::config::Config::parse_recorded`]).
     #[serde(skip)]
     pub loaded_rig: Option<Rig>,
 }
@@ -214,7 +216,8 @@ impl CameraSection {
         }
     }
 
-    /// The rig, loaded at configuration load.
+    /// The rig, loaded at configuration load; `None` only in a configuration read from a
+    /// record (see [`CameraSection::loaded_rig`]).
     pub fn rig(&self) -> Option<&Rig> {
         self.loaded_rig.as_ref()
     }

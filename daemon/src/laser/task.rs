@@ -271,7 +271,9 @@ pub(crate) fn spawn(
     let mut bus_cameras = Vec::new();
     for camera in cameras {
         let Some(rig) = camera.rig() else {
-            // Loading the configuration loads the rig; a config built by code may skip it.
+            // `Config::load` loads every rig. Only a replay's configuration
+            // (`Config::parse_recorded`) has none, and a replay starts no camera: this guards
+            // a configuration handed here by mistake (or built by code), never a file's.
             tracing::error!(camera = %camera.name, "camera without a loaded rig: not started");
             continue;
         };

@@ -54,37 +54,29 @@ pub struct Array {
 }
 
 impl Array {
-    /// The array of a validated `[sonar]` section (`None` if it does not resolve).
-    pub fn new(config: &SonarConfig) -> Option<Self> {
-        let specs = match config.sensor_specs() {
-            Ok(specs) => specs,
-            Err(e) => {
-                let key = e.key_path();
-                let message = e.message;
-                tracing::error!(key = %format!("sonar.{key}"), %message, "sonar not started");
-                return None;
-            }
-        };
+    /// The array of a validated `[sonar]` section (see [`SonarConfig::validate`]), whose
+    /// sensors are resolved.
+    pub fn new(config: &SonarConfig) -> Self {
+        let specs = config.sensor_specs();
         let ports = if config.sequencing.is_chained() {
             Ports::Bridge(Box::new(BridgeDecoder::new(config.chain_models())))
         } else {
-            let decoders = config
-                .sensors
+            // Validated: every free-running sensor has its own port and a serial output.
+            let decoders = specs
                 .iter()
-                .filter(|s| s.port.is_some())
-                .filter_map(|s| SerialDecoder::new(s.id, config.model(&s.model)?).ok())
+                .filter_map(|s| SerialDecoder::new(s.id, s.model).ok())
                 .collect();
             Ports::Serial(decoders)
         };
-        Some(Self {
+        Self {
             mode: config.sequencing,
             sensor_count: specs.len(),
             ports,
             sequencer: Sequencer::new(config.sequencing, specs.len(), config.cycle_ms),
-            model: ObstacleModel::new(&specs, &config.obstacle),
+            model: ObstacleModel::new(specs, &config.obstacle),
             obstacle: config.obstacle.clone(),
             last: None,
-        })
+        }
     }
 
     /// The daemon started at `mono_ns`: a free-running array starts its cycle timer.

@@ -4,7 +4,9 @@
 //!
 //! Pure: no I/O, no clock. Paths are kept as written (the daemon's configuration resolves them
 //! against the file's directory). [`SonarConfig::validate`] names the failing key by its path
-//! within `[sonar]`, with array indices as numbers (`sensors.2.mount.x_m`).
+//! within `[sonar]`, with array indices as numbers (`sensors.2.mount.x_m`); once it has passed,
+//! the section also holds its sensors resolved ([`SonarConfig::sensor_specs`]), so that the array
+//! built from it has nothing left to look up.
 
 use std::collections::BTreeMap;
 use std::path::PathBuf;
@@ -61,6 +63,10 @@ pub struct SonarConfig {
     /// `[sonar.obstacle]`: thresholds and filters of the obstacle model.
     #[serde(default)]
     pub obstacle: ObstacleConfig,
+    /// The sensors resolved, sorted by id: filled by [`SonarConfig::validate`] (not a key of
+    /// the file).
+    #[serde(skip)]
+    specs: Vec<SensorSpec>,
 }
 
 fn default_sequencing() -> SequencingMode {
@@ -207,39 +213,28 @@ impl SonarConfig {
             .or_else(|| model::builtin(name))
     }
 
-    /// The sensors resolved (model looked up), sorted by id. Fails like
-    /// [`SonarConfig::validate`] on an unknown model; call that first for the full check.
-    pub fn sensor_specs(&self) -> Result<Vec<SensorSpec>, Invalid> {
-        let mut specs = Vec::with_capacity(self.sensors.len());
-        for (i, s) in self.sensors.iter().enumerate() {
-            let model = self
-                .model(&s.model)
-                .ok_or_else(|| unknown_model(&s.model).at_index(i).within("sensors"))?;
-            specs.push(SensorSpec {
-                id: s.id,
-                model,
-                mount: s.mount,
-                beam_width_deg: s.beam_width_deg,
-            });
-        }
-        specs.sort_by_key(|s| s.id);
-        Ok(specs)
+    /// The sensors resolved (their models looked up), sorted by id. Filled by
+    /// [`SonarConfig::validate`]: empty in a section that has not passed it.
+    pub fn sensor_specs(&self) -> &[SensorSpec] {
+        &self.specs
     }
 
     /// The bridge's model table: `[id] = model` for every sensor (for
-    /// [`super::BridgeDecoder::new`]).
+    /// [`super::BridgeDecoder::new`]). Like [`SonarConfig::sensor_specs`], filled once the
+    /// section has passed [`SonarConfig::validate`].
     pub fn chain_models(&self) -> [Option<ModelSpec>; MAX_SENSORS] {
         let mut models = [None; MAX_SENSORS];
-        for s in &self.sensors {
+        for s in &self.specs {
             if let Some(slot) = models.get_mut(usize::from(s.id)) {
-                *slot = self.model(&s.model);
+                *slot = Some(s.model);
             }
         }
         models
     }
 
-    /// Checks every value. The error names the key by its path within `[sonar]`.
-    pub fn validate(&self) -> Result<(), Invalid> {
+    /// Checks every value and, when all pass, resolves the sensors
+    /// ([`SonarConfig::sensor_specs`]). The error names the key by its path within `[sonar]`.
+    pub fn validate(&mut self) -> Result<(), Invalid> {
         for (name, m) in &self.models {
             m.validate().map_err(|e| e.within(name).within("models"))?;
         }
@@ -277,11 +272,14 @@ impl SonarConfig {
                 ),
             ));
         }
-        self.validate_sensors()?;
-        self.validate_sequencing()
+        let specs = self.validate_sensors()?;
+        self.validate_sequencing(&specs)?;
+        self.specs = specs;
+        Ok(())
     }
 
-    fn validate_sensors(&self) -> Result<(), Invalid> {
+    /// Checks the sensors; gives them resolved, sorted by id.
+    fn validate_sensors(&self) -> Result<Vec<SensorSpec>, Invalid> {
         let n = self.sensors.len();
         if n == 0 || n > MAX_SENSORS {
             return Err(invalid(
@@ -290,21 +288,25 @@ impl SonarConfig {
             ));
         }
         let mut seen = [None::<usize>; MAX_SENSORS];
+        let mut specs = Vec::with_capacity(n);
         for (i, s) in self.sensors.iter().enumerate() {
-            self.validate_sensor(i, s, &mut seen)
+            let spec = self
+                .validate_sensor(i, s, &mut seen)
                 .map_err(|e| e.at_index(i).within("sensors"))?;
+            specs.push(spec);
         }
-        Ok(())
+        specs.sort_by_key(|s| s.id);
+        Ok(specs)
     }
 
-    /// Sensor `i`, `s`, given where the ids before it were `seen`. The error names the key
-    /// within the sensor's table.
+    /// Checks sensor `i`, `s`, given where the ids before it were `seen`; gives it resolved.
+    /// The error names the key within the sensor's table.
     fn validate_sensor(
         &self,
         i: usize,
         s: &SensorConfig,
         seen: &mut [Option<usize>; MAX_SENSORS],
-    ) -> Result<(), Invalid> {
+    ) -> Result<SensorSpec, Invalid> {
         let n = self.sensors.len();
         let id = usize::from(s.id);
         if id >= n {
@@ -375,7 +377,12 @@ impl SonarConfig {
                 ));
             }
         }
-        Ok(())
+        Ok(SensorSpec {
+            id: s.id,
+            model,
+            mount: s.mount,
+            beam_width_deg: s.beam_width_deg,
+        })
     }
 
     /// A sensor's `mount` table. The error names the key within it.
@@ -415,7 +422,8 @@ impl SonarConfig {
         Ok(())
     }
 
-    fn validate_sequencing(&self) -> Result<(), Invalid> {
+    /// Checks the sequencing and the bridge against the sensors, `specs` resolved.
+    fn validate_sequencing(&self, specs: &[SensorSpec]) -> Result<(), Invalid> {
         if !self.sequencing.is_chained() {
             if self.bridge.is_some() {
                 return Err(invalid(
@@ -432,12 +440,7 @@ impl SonarConfig {
             ));
         };
         bridge.validate().map_err(|e| e.within("bridge"))?;
-        let chain_ms: u32 = self
-            .sensors
-            .iter()
-            .filter_map(|s| self.model(&s.model))
-            .map(|m| m.period_ms)
-            .sum();
+        let chain_ms: u32 = specs.iter().map(|s| s.model.period_ms).sum();
         if self.cycle_ms < chain_ms {
             return Err(invalid(
                 "cycle_ms",
@@ -496,12 +499,16 @@ mod tests {
 
     #[test]
     fn the_reference_robot_is_valid_with_defaults() {
-        let c: SonarConfig = toml::from_str(ROBOT).unwrap();
+        let mut c: SonarConfig = toml::from_str(ROBOT).unwrap();
+        // Nothing is resolved before validation...
+        assert!(c.sensor_specs().is_empty());
+        assert_eq!(c.chain_models()[0], None);
         assert_eq!(c.validate(), Ok(()));
         assert_eq!(c.cycle_ms, 250);
         assert_eq!(c.obstacle, ObstacleConfig::default());
         assert_eq!(c.bridge.as_ref().map(|b| b.baud), Some(115_200));
-        let specs = c.sensor_specs().unwrap();
+        // ...and everything after.
+        let specs = c.sensor_specs();
         assert_eq!(specs.iter().map(|s| s.id).collect::<Vec<_>>(), [0, 1, 2, 3]);
         assert_eq!(c.chain_models()[3], Some(model::LV_MAXSONAR_EZ));
         assert_eq!(c.chain_models()[4], None);
@@ -525,8 +532,8 @@ mod tests {
             "{ROBOT}\n[models.mb1010_at_3v3]\nunit = \"in\"\nserial_digits = 3\npulse_us_per_unit = 149.0\nmin_range = 6\nmax_range = 254\nmax_reading = 255\nperiod_ms = 49\n"
         );
         let text = text.replacen("model = \"lv_maxsonar_ez\"", "model = \"mb1010_at_3v3\"", 1);
-        let c: SonarConfig = toml::from_str(&text).unwrap();
+        let mut c: SonarConfig = toml::from_str(&text).unwrap();
         assert_eq!(c.validate(), Ok(()));
-        assert_eq!(c.sensor_specs().unwrap()[0].model.pulse_us_per_unit, 149.0);
+        assert_eq!(c.sensor_specs()[0].model.pulse_us_per_unit, 149.0);
     }
 }

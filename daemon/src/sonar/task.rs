@@ -35,7 +35,8 @@ use crate::device::{
 const HOUSEKEEPING: Duration = Duration::from_millis(250);
 
 /// Starts the sonar ports' tasks, with their trackers from `registry`: the bridge alone when
-/// chained, one per sensor with a port (in `sensors` order) when free-running.
+/// chained, one per sensor with a port (in `sensors` order) when free-running. `config` is
+/// validated: chained sensors have a `[sonar.bridge]`, free-running ones have none.
 pub(crate) fn spawn(
     config: &SonarConfig,
     registry: &mut DeviceRegistry,
@@ -48,11 +49,8 @@ pub(crate) fn spawn(
         Duration::from_secs_f64(config.reconnect_max_s),
     );
     let stale_ns = u64::from(config.obstacle.stale_ms) * 1_000_000;
-    if config.sequencing.is_chained() {
-        let Some(bridge) = &config.bridge else {
-            tracing::error!("chained sonars without a bridge: not started");
-            return;
-        };
+    // Chained: validation gives the chained modes a bridge, and only them.
+    if let Some(bridge) = &config.bridge {
         let tracker = registry.tracker(&bridge.name, device_kind::SONAR_BRIDGE, &bridge.port);
         let port = ReconnectingPort::new(&bridge.port, bridge.baud, "sonar bridge", backoff);
         let link = Link {
