@@ -1,10 +1,14 @@
-//! The daemon's configuration: the TOML schema, its defaults, validation, and errors that name
-//! the file, line, column and key.
+//! The daemon's configuration: the TOML file, its `[bus]`, `[log]` and `[debug]` sections, and
+//! errors that name the file, line, column and key.
+//!
+//! Each domain owns its section, its defaults and its validation (`gps/config.rs`,
+//! `sonar/config.rs`, `laser/config.rs`); this file composes them, resolves their paths, and
+//! locates the [`Invalid`] value any of them reports in the file's text.
 //!
 //! Strict by design: unknown keys are errors, every value is checked before the daemon starts,
 //! and relative paths are resolved against the configuration file's directory, never against the
 //! working directory. `config/umbrad.toml` is the reference file; a test keeps it equal to the
-//! defaults here.
+//! sections' defaults.
 
 use std::fmt;
 use std::ops::Range;
@@ -12,9 +16,15 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
-use crate::body::Mount;
-use crate::gps::gate::GateConfig;
 use crate::sonar::config::SonarConfig;
+
+mod invalid;
+pub use invalid::Invalid;
+
+// The domains' sections, also under the names they had before each domain owned its own
+// (benches, tests and clients of the library use these).
+pub use crate::gps::config::{GpsSection, GpsSource, DEFAULT_GPS_DEVICE};
+pub use crate::laser::config::{CameraSection, CameraSource, PixelFormatChoice, MAX_CAMERAS};
 
 /// The whole configuration file.
 #[derive(Debug, Clone, PartialEq, Default, Deserialize, Serialize)]
@@ -38,220 +48,6 @@ pub struct Config {
     /// `[debug]`: fault injection for testing the service supervision.
     #[serde(default)]
     pub debug: DebugSection,
-}
-
-/// Most cameras one daemon runs.
-pub const MAX_CAMERAS: usize = 4;
-
-/// One `[[camera]]`: a camera and the laser rig calibrated with it.
-#[derive(Debug, Clone, PartialEq, Deserialize, Serialize)]
-#[serde(deny_unknown_fields)]
-pub struct CameraSection {
-    /// The camera's id on the `laser` topic (`camera_id`), unique.
-    pub id: u32,
-    /// Name shown on the `devices` topic.
-    pub name: String,
-    /// The rig file (camera intrinsics and beams), resolved against the config file's directory.
-    pub rig: PathBuf,
-    /// Where frames come from.
-    pub source: CameraSource,
-    /// `source = "files"`: the image files (PGM or PNG) to replay in a loop, in this order.
-    #[serde(default, skip_serializing_if = "Vec::is_empty")]
-    pub files: Vec<PathBuf>,
-    /// `source = "files"`: a directory whose `.pgm` and `.png` files are replayed, in name
-    /// order (instead of `files`).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub dir: Option<PathBuf>,
-    /// `source = "v4l2"`: the video device node (`/dev/video0`, or a stable name such as
-    /// `/dev/v4l/by-id/...-video-index0`).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub device: Option<PathBuf>,
-    /// `source = "v4l2"`: the pixel format to capture in (default: the first of GREY, YUYV,
-    /// MJPG the device gives at the rig's size).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub pixel_format: Option<PixelFormatChoice>,
-    /// `source = "files"`: frames per second of the replay; `source = "v4l2"`: the rate asked
-    /// of the device.
-    #[serde(default = "default_camera_fps")]
-    pub fps: f64,
-    /// `source = "v4l2"` or `"files"`: the lasers are pulsed, on in every other frame; each
-    /// laser-on frame is solved with its laser-off neighbour subtracted (bus frames say which
-    /// are laser-off with their own flag).
-    #[serde(default)]
-    pub pulsed: bool,
-    /// Where the camera sits on the body. With all angles 0 it looks forward, its image's
-    /// right to body −y, down to body −z.
-    #[serde(default)]
-    pub mount: Mount,
-    /// The rig, loaded and validated with the configuration (not a key of the file).
-    #[serde(skip)]
-    pub loaded_rig: Option<crate::laser::Rig>,
-}
-
-fn default_camera_fps() -> f64 {
-    10.0
-}
-
-/// Where a camera's frames come from.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Serialize)]
-#[serde(rename_all = "lowercase")]
-pub enum CameraSource {
-    /// Image files replayed in a loop at `fps`.
-    Files,
-    /// Frames another process publishes on the `frames` topic with this camera's id.
-    Bus,
-    /// A V4L2 video device.
-    V4l2,
-}
-
-/// `pixel_format` of a V4L2 camera.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Serialize)]
-pub enum PixelFormatChoice {
-    /// The first of GREY, YUYV, MJPG the device gives at the rig's size.
-    #[serde(rename = "auto")]
-    Auto,
-    /// 8-bit grayscale.
-    #[serde(rename = "GREY")]
-    Grey,
-    /// YUYV 4:2:2; the detector reads its luma (or the rig's channel).
-    #[serde(rename = "YUYV")]
-    Yuyv,
-    /// Motion JPEG, decoded to luma.
-    #[serde(rename = "MJPG")]
-    Mjpg,
-}
-
-/// How far from the body origin a camera may be mounted, m.
-const MAX_MOUNT_OFFSET_M: f64 = 100.0;
-
-impl CameraSection {
-    fn validate(&self, i: usize) -> Result<(), Invalid> {
-        let index = i.to_string();
-        let key = |k: &str| -> Vec<String> {
-            let mut key = vec!["camera".to_string(), index.clone()];
-            key.extend(k.split('.').filter(|p| !p.is_empty()).map(str::to_string));
-            key
-        };
-        let bad = |k: &str, message: String| Invalid {
-            key: key(k),
-            message,
-        };
-        if self.name.is_empty() || self.name.len() >= umbra_msg::DEVICE_NAME_LEN {
-            return Err(bad(
-                "name",
-                format!("must be 1 to {} bytes", umbra_msg::DEVICE_NAME_LEN - 1),
-            ));
-        }
-        let paths = std::iter::once(("rig", &self.rig))
-            .chain(self.dir.iter().map(|d| ("dir", d)))
-            .chain(self.files.iter().map(|f| ("files", f)));
-        for (k, path) in paths {
-            if path.as_os_str().is_empty() {
-                return Err(bad(k, "must not be empty".to_string()));
-            }
-        }
-        let elsewhere = |k: &str, source: &str| {
-            Err(bad(
-                k,
-                format!(
-                    "only for source {source:?} (this camera's source is {:?})",
-                    self.source_name()
-                ),
-            ))
-        };
-        if self.source != CameraSource::V4l2 {
-            if self.device.is_some() {
-                return elsewhere("device", "v4l2");
-            }
-            if self.pixel_format.is_some() {
-                return elsewhere("pixel_format", "v4l2");
-            }
-        }
-        if self.source != CameraSource::Files {
-            if !self.files.is_empty() {
-                return elsewhere("files", "files");
-            }
-            if self.dir.is_some() {
-                return elsewhere("dir", "files");
-            }
-        }
-        if !(self.fps > 0.0 && self.fps <= 1000.0) {
-            return Err(bad("fps", "must be > 0 and at most 1000".to_string()));
-        }
-        if self.pulsed && self.source == CameraSource::Bus {
-            return Err(bad(
-                "pulsed",
-                "not for source \"bus\": bus frames mark laser-off frames with their own flag \
-                 (frame_flags::LASER_OFF)"
-                    .to_string(),
-            ));
-        }
-        match self.source {
-            CameraSource::Files => match (self.files.is_empty(), &self.dir) {
-                (true, None) => {
-                    return Err(bad(
-                        "",
-                        "source \"files\" needs `files` (a list of images) or `dir`".to_string(),
-                    ))
-                }
-                (false, Some(_)) => {
-                    return Err(bad(
-                        "dir",
-                        "`files` and `dir` exclude each other: set one".to_string(),
-                    ))
-                }
-                _ => {}
-            },
-            CameraSource::Bus => {}
-            CameraSource::V4l2 => match &self.device {
-                None => {
-                    return Err(bad(
-                        "",
-                        "source \"v4l2\" needs `device` (e.g. \"/dev/video0\")".to_string(),
-                    ))
-                }
-                Some(d) if d.as_os_str().is_empty() => {
-                    return Err(bad("device", "must not be empty".to_string()))
-                }
-                Some(_) => {}
-            },
-        }
-        let m = &self.mount;
-        for (k, v) in [("x_m", m.x_m), ("y_m", m.y_m), ("z_m", m.z_m)] {
-            if !(v.is_finite() && v.abs() <= MAX_MOUNT_OFFSET_M) {
-                return Err(bad(
-                    &format!("mount.{k}"),
-                    format!("must be between -{MAX_MOUNT_OFFSET_M} and {MAX_MOUNT_OFFSET_M} m"),
-                ));
-            }
-        }
-        for (k, v) in [
-            ("roll_deg", m.roll_deg),
-            ("pitch_deg", m.pitch_deg),
-            ("yaw_deg", m.yaw_deg),
-        ] {
-            if !(v.is_finite() && v.abs() <= 180.0) {
-                return Err(bad(
-                    &format!("mount.{k}"),
-                    "must be between -180 and 180 degrees".to_string(),
-                ));
-            }
-        }
-        Ok(())
-    }
-
-    fn source_name(&self) -> &'static str {
-        match self.source {
-            CameraSource::Files => "files",
-            CameraSource::Bus => "bus",
-            CameraSource::V4l2 => "v4l2",
-        }
-    }
-
-    /// The rig, loaded at configuration load.
-    pub fn rig(&self) -> Option<&crate::laser::Rig> {
-        self.loaded_rig.as_ref()
-    }
 }
 
 /// `[debug]`: fault injection, for testing that the service watchdog restarts a stuck daemon.
@@ -326,103 +122,6 @@ pub enum LogFormat {
     Json,
 }
 
-/// `[gps]`.
-#[derive(Debug, Clone, PartialEq, Deserialize, Serialize)]
-#[serde(deny_unknown_fields)]
-pub struct GpsSection {
-    /// Name shown on the `devices` topic.
-    #[serde(default = "default_gps_name")]
-    pub name: String,
-    /// Serial port of the receiver; prefer a stable path (`/dev/serial/by-id/...`, `/dev/umbra/gps`).
-    #[serde(default)]
-    pub device: Option<PathBuf>,
-    /// An NMEA log to replay instead of a receiver (demos, tests). Exclusive with `device`.
-    #[serde(default)]
-    pub replay: Option<PathBuf>,
-    /// Baud rate of the serial port (8N1).
-    #[serde(default = "default_baud")]
-    pub baud: u32,
-    /// First reconnect delay after the device fails or vanishes, s.
-    #[serde(default = "default_reconnect_min_s")]
-    pub reconnect_min_s: f64,
-    /// Longest reconnect delay (the delay doubles up to this), s.
-    #[serde(default = "default_reconnect_max_s")]
-    pub reconnect_max_s: f64,
-    /// Replay speed factor (2.0 = twice as fast as recorded).
-    #[serde(default = "default_replay_speed")]
-    pub replay_speed: f64,
-    /// Start the replay again at its end.
-    #[serde(default = "default_true")]
-    pub replay_loop: bool,
-    /// `[gps.gate]`: when a fix is usable for navigation.
-    #[serde(default)]
-    pub gate: GateConfig,
-}
-
-/// The receiver's path in the reference configuration (the udev rules shipped with umbra
-/// create it).
-pub const DEFAULT_GPS_DEVICE: &str = "/dev/umbra/gps";
-
-fn default_gps_name() -> String {
-    "gps".to_string()
-}
-fn default_baud() -> u32 {
-    4800
-}
-fn default_reconnect_min_s() -> f64 {
-    0.25
-}
-fn default_reconnect_max_s() -> f64 {
-    5.0
-}
-fn default_replay_speed() -> f64 {
-    1.0
-}
-fn default_true() -> bool {
-    true
-}
-
-/// Where GPS sentences come from.
-#[derive(Debug, Clone, PartialEq, Eq)]
-pub enum GpsSource {
-    /// A serial receiver at this path.
-    Serial(PathBuf),
-    /// A recorded NMEA log.
-    Replay(PathBuf),
-}
-
-impl GpsSection {
-    /// The source. Validation guarantees exactly one of `device` and `replay`; a replay wins
-    /// should both be set in a section built by code.
-    pub fn source(&self) -> GpsSource {
-        match (&self.replay, &self.device) {
-            (Some(file), _) => GpsSource::Replay(file.clone()),
-            (None, Some(dev)) => GpsSource::Serial(dev.clone()),
-            (None, None) => GpsSource::Serial(PathBuf::from(DEFAULT_GPS_DEVICE)),
-        }
-    }
-
-    /// A receiver on `device` with every other setting at its default.
-    pub fn with_device(device: impl Into<PathBuf>) -> Self {
-        Self {
-            name: default_gps_name(),
-            device: Some(device.into()),
-            replay: None,
-            baud: default_baud(),
-            reconnect_min_s: default_reconnect_min_s(),
-            reconnect_max_s: default_reconnect_max_s(),
-            replay_speed: default_replay_speed(),
-            replay_loop: true,
-            gate: GateConfig::default(),
-        }
-    }
-}
-
-/// Baud rates a serial GPS is run at.
-const BAUD_RATES: &[u32] = &[
-    1200, 2400, 4800, 9600, 19200, 38400, 57600, 115200, 230400, 460800, 921600,
-];
-
 /// A configuration error, located in its file.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ConfigError {
@@ -447,21 +146,11 @@ impl fmt::Display for ConfigError {
 
 impl std::error::Error for ConfigError {}
 
-/// A value that failed validation: its key path (e.g. `["gps", "gate", "max_hdop"]`) and why.
-struct Invalid {
-    key: Vec<String>,
-    message: String,
-}
-
-fn invalid(key: &[&str], message: impl Into<String>) -> Invalid {
-    Invalid {
-        key: key.iter().map(|s| s.to_string()).collect(),
-        message: message.into(),
-    }
-}
-
 impl Config {
-    /// Reads, parses and validates a configuration file.
+    /// Reads, parses and validates a configuration file. What it gives is the daemon's plan:
+    /// every value checked, every path resolved, every camera's rig loaded and the sonar's
+    /// sensors resolved, so that nothing in it needs checking again when the daemon starts its
+    /// devices.
     pub fn load(path: &Path) -> Result<Config, ConfigError> {
         let source = std::fs::read_to_string(path).map_err(|e| ConfigError {
             file: path.to_path_buf(),
@@ -474,15 +163,17 @@ impl Config {
         Self::parse(&source, path, base)
     }
 
-    /// Parses and validates configuration text; `file` names it in errors, and relative paths
-    /// in it are resolved against `base`.
+    /// Parses and validates configuration text into the same plan as [`Config::load`]; `file`
+    /// names it in errors, and relative paths in it are resolved against `base`.
     pub fn parse(source: &str, file: &Path, base: &Path) -> Result<Config, ConfigError> {
         Self::parse_with(source, file, base, true)
     }
 
     /// Parses and validates the configuration text of a record (see [`crate::record`]): like
     /// [`Config::parse`], but the rigs are not loaded, since a replay takes the laser path's
-    /// results from the record and the rig files may not be on this machine.
+    /// results from the record and the rig files may not be on this machine. Only a replay
+    /// builds such a configuration, and a replay starts no camera: its cameras'
+    /// [`CameraSection::rig`] is `None`, which is why the live camera start still checks it.
     pub fn parse_recorded(source: &str, file: &Path) -> Result<Config, ConfigError> {
         let base = file.parent().unwrap_or(Path::new("/"));
         Self::parse_with(source, file, base, false)
@@ -500,32 +191,18 @@ impl Config {
             message: e.message().trim().to_string(),
         })?;
         // An invalid value, located at its key in the file.
-        let located = |bad: Invalid| {
-            let key = bad.key.join(".");
-            ConfigError {
-                file: file.to_path_buf(),
-                position: locate(source, &bad.key).map(|span| line_col(source, span.start)),
-                message: format!("{key}: {}", bad.message),
-            }
+        let located = |bad: Invalid| ConfigError {
+            file: file.to_path_buf(),
+            position: locate(source, &bad.key).map(|span| line_col(source, span.start)),
+            message: bad.to_string(),
         };
         config.validate().map_err(located)?;
         config.resolve_paths(base);
         if load_rigs {
-            config.load_rigs().map_err(located)?;
+            crate::laser::config::load_rigs(&mut config.camera)
+                .map_err(|e| located(e.within("camera")))?;
         }
         Ok(config)
-    }
-
-    /// Loads and validates every camera's rig (after the paths are resolved).
-    fn load_rigs(&mut self) -> Result<(), Invalid> {
-        for (i, camera) in self.camera.iter_mut().enumerate() {
-            let rig = crate::laser::Rig::load(&camera.rig).map_err(|e| Invalid {
-                key: vec!["camera".to_string(), i.to_string(), "rig".to_string()],
-                message: e.to_string(),
-            })?;
-            camera.loaded_rig = Some(rig);
-        }
-        Ok(())
     }
 
     fn resolve_paths(&mut self, base: &Path) {
@@ -558,128 +235,65 @@ impl Config {
         }
     }
 
-    fn validate(&self) -> Result<(), Invalid> {
-        umbra_msg::validate_domain(&self.bus.domain).map_err(|m| invalid(&["bus", "domain"], m))?;
-        self.bus
-            .bus_config()
-            .validate()
-            .map_err(|m| invalid(&["bus", "root"], m))?;
-        if !(1..=10_000).contains(&self.bus.refresh_ms) {
-            return Err(invalid(
-                &["bus", "refresh_ms"],
-                "must be between 1 and 10000 ms",
-            ));
-        }
-        if let Err(e) = tracing_subscriber::EnvFilter::try_new(&self.log.level) {
-            return Err(invalid(
-                &["log", "level"],
-                format!("not a log filter ({e}); use error, warn, info, debug or trace"),
-            ));
-        }
+    /// Checks every section (bus, log, gps, sonar, cameras, debug: the first error found is
+    /// the one reported), resolving what the sections resolve as they pass (the sonar's
+    /// sensors). The error names the key by its full path.
+    fn validate(&mut self) -> Result<(), Invalid> {
+        self.bus.validate().map_err(|e| e.within("bus"))?;
+        self.log.validate().map_err(|e| e.within("log"))?;
         if let Some(gps) = &self.gps {
-            gps.validate()?;
+            gps.validate().map_err(|e| e.within("gps"))?;
         }
-        if let Some(sonar) = &self.sonar {
-            sonar.validate().map_err(|(key, message)| Invalid {
-                key: std::iter::once("sonar")
-                    .chain(key.split('.'))
-                    .map(str::to_string)
-                    .collect(),
-                message,
-            })?;
+        if let Some(sonar) = &mut self.sonar {
+            sonar.validate().map_err(|e| e.within("sonar"))?;
         }
-        if self.camera.len() > MAX_CAMERAS {
-            return Err(invalid(
-                &["camera"],
-                format!("at most {MAX_CAMERAS} cameras"),
-            ));
-        }
-        for (i, camera) in self.camera.iter().enumerate() {
-            camera.validate(i)?;
-            if self.camera[..i].iter().any(|c| c.id == camera.id) {
-                return Err(Invalid {
-                    key: vec!["camera".to_string(), i.to_string(), "id".to_string()],
-                    message: format!("id {} is already used", camera.id),
-                });
-            }
-        }
-        let stall = self.debug.stall_core_after_s;
-        if !(stall.is_finite() && (0.0..=86_400.0).contains(&stall)) {
-            return Err(invalid(
-                &["debug", "stall_core_after_s"],
-                "must be between 0 (off) and 86400 s",
+        crate::laser::config::validate(&self.camera).map_err(|e| e.within("camera"))?;
+        self.debug.validate().map_err(|e| e.within("debug"))
+    }
+}
+
+impl BusSection {
+    /// Checks the domain, the root and the refresh period. The error names the key within
+    /// `[bus]`.
+    fn validate(&self) -> Result<(), Invalid> {
+        umbra_msg::validate_domain(&self.domain).map_err(|m| Invalid::new(&["domain"], m))?;
+        self.bus_config()
+            .validate()
+            .map_err(|m| Invalid::new(&["root"], m))?;
+        if !(1..=10_000).contains(&self.refresh_ms) {
+            return Err(Invalid::new(
+                &["refresh_ms"],
+                "must be between 1 and 10000 ms",
             ));
         }
         Ok(())
     }
 }
 
-impl GpsSection {
+impl LogSection {
+    /// Checks the filter. The error names the key within `[log]`.
     fn validate(&self) -> Result<(), Invalid> {
-        match (&self.device, &self.replay) {
-            (None, None) => {
-                return Err(invalid(
-                    &["gps"],
-                    "missing key `device` (the receiver's serial port) or `replay` (an NMEA log)",
-                ))
-            }
-            (Some(_), Some(_)) => {
-                return Err(invalid(
-                    &["gps", "replay"],
-                    "`device` and `replay` exclude each other: set one",
-                ))
-            }
-            _ => {}
-        }
-        for (key, path) in [("device", &self.device), ("replay", &self.replay)] {
-            if let Some(p) = path {
-                if p.as_os_str().is_empty() {
-                    return Err(invalid(&["gps", key], "must not be empty"));
-                }
-                if p.as_os_str().len() > umbra_msg::DEVICE_PATH_LEN - 1 {
-                    return Err(invalid(
-                        &["gps", key],
-                        format!("longer than {} bytes", umbra_msg::DEVICE_PATH_LEN - 1),
-                    ));
-                }
-            }
-        }
-        if self.name.is_empty() || self.name.len() >= umbra_msg::DEVICE_NAME_LEN {
-            return Err(invalid(
-                &["gps", "name"],
-                format!("must be 1 to {} bytes", umbra_msg::DEVICE_NAME_LEN - 1),
+        if let Err(e) = tracing_subscriber::EnvFilter::try_new(&self.level) {
+            return Err(Invalid::new(
+                &["level"],
+                format!("not a log filter ({e}); use error, warn, info, debug or trace"),
             ));
         }
-        if !BAUD_RATES.contains(&self.baud) {
-            return Err(invalid(
-                &["gps", "baud"],
-                format!(
-                    "{} is not a serial baud rate; use one of {BAUD_RATES:?}",
-                    self.baud
-                ),
+        Ok(())
+    }
+}
+
+impl DebugSection {
+    /// Checks the fault injection. The error names the key within `[debug]`.
+    fn validate(&self) -> Result<(), Invalid> {
+        let stall = self.stall_core_after_s;
+        if !(stall.is_finite() && (0.0..=86_400.0).contains(&stall)) {
+            return Err(Invalid::new(
+                &["stall_core_after_s"],
+                "must be between 0 (off) and 86400 s",
             ));
         }
-        if !(self.reconnect_min_s > 0.0 && self.reconnect_min_s <= 60.0) {
-            return Err(invalid(
-                &["gps", "reconnect_min_s"],
-                "must be > 0 and at most 60 s",
-            ));
-        }
-        if !(self.reconnect_max_s >= self.reconnect_min_s && self.reconnect_max_s <= 600.0) {
-            return Err(invalid(
-                &["gps", "reconnect_max_s"],
-                "must be at least reconnect_min_s and at most 600 s",
-            ));
-        }
-        if !(self.replay_speed > 0.0 && self.replay_speed <= 1000.0) {
-            return Err(invalid(
-                &["gps", "replay_speed"],
-                "must be > 0 and at most 1000",
-            ));
-        }
-        self.gate
-            .validate()
-            .map_err(|(key, message)| invalid(&["gps", "gate", key], message))
+        Ok(())
     }
 }
 
@@ -737,6 +351,8 @@ fn locate(source: &str, key: &[String]) -> Option<Range<usize>> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::body::Mount;
+    use crate::laser::config::default_camera_fps;
 
     fn parse(src: &str) -> Result<Config, ConfigError> {
         Config::parse(src, Path::new("t.toml"), Path::new("/etc/umbra"))
@@ -831,6 +447,9 @@ mount = { x_m = 0.3, y_m = -0.1, yaw_deg = -45, beam_width_deg = 30 }
         let c = parse(SONAR).unwrap();
         let sonar = c.sonar.unwrap();
         assert_eq!(sonar.cycle_ms, 100);
+        // Part of the plan: the sensors come resolved.
+        let ids: Vec<u8> = sonar.sensor_specs().iter().map(|s| s.id).collect();
+        assert_eq!(ids, [0, 1]);
         let ports: Vec<_> = sonar.sensors.iter().map(|s| s.port.clone()).collect();
         assert_eq!(
             ports,
@@ -1011,6 +630,17 @@ source = "bus"
         let up = &c.camera[1];
         assert_eq!((up.id, up.source, up.fps), (7, CameraSource::Bus, 10.0));
         assert!(up.files.is_empty() && up.dir.is_none() && up.rig().is_some());
+    }
+
+    #[test]
+    fn a_recorded_config_is_validated_but_loads_no_rig() {
+        let file = laser_data().join("recorded.toml");
+        let c = Config::parse_recorded(&format!("{CAMERAS}{SONAR}"), &file).unwrap();
+        assert_eq!(c.camera[0].rig, laser_data().join("rig-640x360.toml"));
+        assert!(c.camera.iter().all(|camera| camera.rig().is_none()));
+        assert_eq!(c.sonar.unwrap().sensor_specs().len(), 2);
+        let e = Config::parse_recorded(&CAMERAS.replace("fps = 5.0", "fps = 0.0"), &file);
+        assert_eq!(e.unwrap_err().position, Some((8, 7)));
     }
 
     #[test]
