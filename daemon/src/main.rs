@@ -72,8 +72,8 @@ enum Command {
     /// record: on the bus as the live daemon published it (for `umbractl watch` and any
     /// client), or as JSON lines (`--dump`). Exit 0 when replayed (also when the record was cut
     /// short: a warning says where), 65 when the file is not an umbra record of this version,
-    /// 66 when it cannot be read, 78 when its configuration is invalid, 1 when the bus cannot
-    /// be opened.
+    /// 66 when it cannot be read, 78 when its configuration is invalid, 64 for a bad --speed,
+    /// --domain or --root, 1 when the bus cannot be opened.
     Replay {
         /// The record file.
         #[arg(value_name = "PATH")]
@@ -117,6 +117,10 @@ fn main() -> ExitCode {
         }) => {
             if let Some(dir) = frames {
                 return export_frames(path, dir);
+            }
+            if !(speed.is_finite() && *speed > 0.0 && *speed <= 1e6) {
+                eprintln!("umbrad: replay: --speed must be above 0 and at most 1e6 (got {speed})");
+                return ExitCode::from(EX_USAGE);
             }
             let pace = if *max { Pace::Max } else { Pace::Speed(*speed) };
             let target = if *dump {

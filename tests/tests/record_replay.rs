@@ -230,6 +230,10 @@ fn a_record_of_another_schema_or_no_record_is_refused_with_65() {
     let (code, _, err) = umbrad(&["replay", "/nonexistent/umbra.mcap", "--dump"]);
     assert_eq!(code, Some(66), "{err}");
     assert!(err.contains("/nonexistent/umbra.mcap"), "{err}");
+
+    let (code, _, err) = umbrad(&["replay", &path.to_string_lossy(), "--speed", "0"]);
+    assert_eq!(code, Some(64), "{err}");
+    assert!(err.contains("--speed"), "{err}");
 }
 
 #[test]
