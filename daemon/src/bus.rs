@@ -102,6 +102,11 @@ impl<T: Topic> TopicPublisher<T> {
         }
     }
 
+    /// How many publishers the topic has, this one included.
+    pub fn publishers(&self) -> usize {
+        self.service.dynamic_config().number_of_publishers()
+    }
+
     /// The sequence number of the last sample published.
     pub fn last_seq(&self) -> u64 {
         self.seq

@@ -36,6 +36,15 @@ pub enum RunError {
     /// The bus could not be opened.
     #[error("bus: {0}")]
     Bus(#[from] bus::PublishError),
+    /// A replay would publish beside another daemon on the same bus.
+    #[error(
+        "another umbrad (a live daemon or a replay) publishes in bus domain {domain:?}: replay \
+         into a domain of its own with --domain NAME"
+    )]
+    DomainTaken {
+        /// The domain.
+        domain: String,
+    },
 }
 
 /// Runs the daemon until `shutdown` completes: opens the bus, starts every configured device

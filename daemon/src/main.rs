@@ -254,16 +254,18 @@ enum ReplayTarget {
     },
 }
 
-fn replay(path: &std::path::Path, target: ReplayTarget) -> ExitCode {
+/// Reads a record, or says why not (on stderr) and with which exit code. A record cut short
+/// is read, with a warning.
+fn open_record(path: &std::path::Path) -> Result<umbrad::record::Record, ExitCode> {
     let record = match umbrad::record::read(path) {
         Ok(record) => record,
         Err(ReadError::Io(e)) => {
             eprintln!("umbrad: {}: {e}", path.display());
-            return ExitCode::from(EX_NOINPUT);
+            return Err(ExitCode::from(EX_NOINPUT));
         }
         Err(ReadError::Invalid(why)) => {
             eprintln!("umbrad: {}: {why}", path.display());
-            return ExitCode::from(EX_DATAERR);
+            return Err(ExitCode::from(EX_DATAERR));
         }
     };
     if let Some(why) = &record.truncated {
@@ -273,6 +275,14 @@ fn replay(path: &std::path::Path, target: ReplayTarget) -> ExitCode {
             record.events.len()
         );
     }
+    Ok(record)
+}
+
+fn replay(path: &std::path::Path, target: ReplayTarget) -> ExitCode {
+    let record = match open_record(path) {
+        Ok(record) => record,
+        Err(code) => return code,
+    };
     let mut config = match Config::parse_recorded(&record.header.config, &record.header.config_path)
     {
         Ok(config) => config,
@@ -341,20 +351,10 @@ fn replay(path: &std::path::Path, target: ReplayTarget) -> ExitCode {
 /// beside them.
 fn export_frames(path: &std::path::Path, dir: &std::path::Path) -> ExitCode {
     use umbrad::laser::{write_image, Image, PixelFormat};
-    let record = match umbrad::record::read(path) {
+    let record = match open_record(path) {
         Ok(record) => record,
-        Err(ReadError::Io(e)) => {
-            eprintln!("umbrad: {}: {e}", path.display());
-            return ExitCode::from(EX_NOINPUT);
-        }
-        Err(ReadError::Invalid(why)) => {
-            eprintln!("umbrad: {}: {why}", path.display());
-            return ExitCode::from(EX_DATAERR);
-        }
+        Err(code) => return code,
     };
-    if let Some(why) = &record.truncated {
-        eprintln!("umbrad: warning: {}: {why}", path.display());
-    }
     if record.frame_count() == 0 {
         eprintln!(
             "umbrad: {}: no frames in this record (record with --record-frames)",

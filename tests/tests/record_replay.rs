@@ -294,6 +294,19 @@ fn a_replay_on_the_bus_is_watched_like_a_live_daemon() {
         Some(0),
         "replay exit"
     );
+
+    // Into the domain of a running daemon: refused, so that no client sees both.
+    let live = scratch.write(
+        "live.toml",
+        &format!("{}[gps]\ndevice = \"/dev/null\"\n", scratch.bus_toml()),
+    );
+    let _daemon = start_daemon_with(&live, &[]);
+    let (code, _, err) = umbrad(&["replay", &record.to_string_lossy(), "--max"]);
+    assert_eq!(code, Some(1), "{err}");
+    assert!(
+        err.contains("another umbrad") && err.contains(&scratch.domain),
+        "{err}"
+    );
 }
 
 #[test]

@@ -63,6 +63,12 @@ pub async fn replay_on_bus(
     ready: impl FnOnce(),
 ) -> Result<ReplayStats, RunError> {
     let mut outputs = Bus::open(bus, config.sonar.is_some(), !config.camera.is_empty())?;
+    // A robot's clients must never see replayed samples mixed into the live ones.
+    if outputs.gps.publishers() > 1 || outputs.devices.publishers() > 1 {
+        return Err(RunError::DomainTaken {
+            domain: bus.domain.clone(),
+        });
+    }
     tracing::info!(domain = %bus.domain, root = %bus.root.display(), "replay bus open");
     ready();
     let mut core = Core::new(config);
