@@ -120,8 +120,12 @@ fn write_record(scratch: &Scratch, minutes: u64) -> (PathBuf, u64) {
         ("cam1", device_kind::CAMERA),
     ];
     let mut events = 0u64;
+    // What recording costs the core thread: one `Recorder::write` per event.
+    let mut costs: Vec<Duration> = Vec::new();
     let mut write = |t: u64, e: CoreEvent| {
+        let started = Instant::now();
         recorder.write(t, &e);
+        costs.push(started.elapsed());
         events += 1;
     };
     let t0 = 1000 * S;
@@ -241,6 +245,14 @@ fn write_record(scratch: &Scratch, minutes: u64) -> (PathBuf, u64) {
         }
     }
     recorder.finish().expect("finish record");
+    costs.sort();
+    println!(
+        "Recorder::write on the core thread: p50 {:.2} µs, p99 {:.2} µs, max {:.1} µs over {} events",
+        percentile(&costs, 0.5).as_secs_f64() * 1e6,
+        percentile(&costs, 0.99).as_secs_f64() * 1e6,
+        costs.last().copied().unwrap_or_default().as_secs_f64() * 1e6,
+        costs.len()
+    );
     (path, events)
 }
 
