@@ -154,8 +154,14 @@ fn a_silent_receiver_is_republished_stale_every_second() {
     core.step(&start(0), &mut out);
     core.step(&read(1000 * MS, epoch(1)), &mut out);
     core.step(&read(2000 * MS, epoch(2)), &mut out);
+    // The line goes quiet: epoch 2 goes out.
+    let quiet = core.next_deadline_ns().unwrap();
+    assert!(quiet < 2100 * MS, "{quiet}");
+    core.step(&CoreEvent::Tick { mono_ns: quiet }, &mut out);
+    assert_eq!(gps(&out).last().map(|f| f.fix_mono_ns), Some(2000 * MS));
     out.clear();
     let due = core.next_deadline_ns().unwrap();
+    assert_eq!(due, 2000 * MS + 3 * S + 1);
     // A tick before the deadline publishes nothing.
     core.step(&CoreEvent::Tick { mono_ns: due - 1 }, &mut out);
     assert!(out.is_empty());
@@ -286,4 +292,70 @@ fn the_same_events_give_the_same_samples() {
     assert!(a.len() >= 5, "{a:?}");
     // Bit for bit: NaN fields compare equal only through their bytes.
     assert_eq!(format!("{a:?}"), format!("{b:?}"));
+}
+
+/// Steps `event`, then ticks at every deadline up to `until_ns`; returns the GPS samples.
+fn step_and_tick(core: &mut Core, event: CoreEvent, until_ns: u64) -> Vec<GpsFix> {
+    let mut out = Vec::new();
+    core.step(&event, &mut out);
+    while let Some(due) = core.next_deadline_ns().filter(|&d| d <= until_ns) {
+        core.step(&CoreEvent::Tick { mono_ns: due }, &mut out);
+    }
+    gps(&out)
+}
+
+#[test]
+fn an_epoch_without_its_usual_last_sentence_goes_out_on_silence_not_with_the_next() {
+    let mut core = Core::new(&gps_config());
+    let mut out = Vec::new();
+    core.step(&start(0), &mut out);
+    // GGA + RMC each second; the receiver pauses between its two sentences for 5 ms.
+    let sentence = |n: u32, which: usize| {
+        let bytes = epoch(n);
+        let text = String::from_utf8(bytes).unwrap();
+        let line = text.split_inclusive('\n').nth(which).unwrap().to_string();
+        line.into_bytes()
+    };
+    let quiet = crate::gps::receiver::QuietRule::FLOOR_NS;
+    let mut published = Vec::new();
+    for n in 1..=4u32 {
+        let t = u64::from(n) * S;
+        published.extend(step_and_tick(&mut core, read(t, sentence(n, 0)), t));
+        published.extend(step_and_tick(
+            &mut core,
+            read(t + 5 * MS, sentence(n, 1)),
+            t + 900 * MS,
+        ));
+    }
+    // Every epoch went out within the second it was sent in, on silence or on its RMC.
+    let times: Vec<i64> = published.iter().map(|f| f.header.utc_ns).collect();
+    assert_eq!(times.len(), 4, "{published:?}");
+    assert!(
+        times.windows(2).all(|w| w[1] - w[0] == 1_000_000_000),
+        "{times:?}"
+    );
+    // The RMC is the learned ender now: epoch 4 went out on it, at once.
+    let last = published.last().unwrap();
+    assert_eq!(last.header.mono_ns, 4 * S + 5 * MS);
+    // Epoch 5 loses its RMC: it goes out once the line is quiet, not with epoch 6.
+    let t5 = 5 * S;
+    let fives = step_and_tick(&mut core, read(t5, sentence(5, 0)), t5 + 900 * MS);
+    assert_eq!(fives.len(), 1, "{fives:?}");
+    let five = fives[0];
+    assert_eq!(five.fix_mono_ns, t5);
+    let waited = five.header.mono_ns - t5;
+    let rule = core.gps.as_ref().unwrap().quiet_rule().quiet_ns();
+    assert!(
+        waited >= quiet && waited == rule,
+        "waited {waited} ns, rule {rule} ns"
+    );
+    assert!(
+        rule >= 3 * 5 * MS,
+        "the 5 ms pause inside a burst counts: {rule}"
+    );
+    assert_eq!(five.header.utc_ns - last.header.utc_ns, 1_000_000_000);
+    // Epoch 6 publishes itself only.
+    let sixes = step_and_tick(&mut core, read(6 * S, epoch(6)), 6 * S + 900 * MS);
+    assert_eq!(sixes.len(), 1);
+    assert_eq!(sixes[0].header.utc_ns - five.header.utc_ns, 1_000_000_000);
 }

@@ -362,6 +362,8 @@ enum Close {
     Ender,
     /// End of stream.
     Flush,
+    /// The line went quiet after the epoch's last sentence (the receiver's burst ended).
+    Quiet,
 }
 
 /// Satellites in view per constellation (talker), for [`Fix::sats_visible`].
@@ -401,6 +403,11 @@ pub struct EpochAssembler {
     sky: [SkySlot; SKY_SLOTS],
     epoch_seq: u64,
     last_time_of_day_ms: Option<u32>,
+    /// The time of the epoch last emitted because the line went quiet: a sentence of that
+    /// time arriving after it is late, and dropped, so that the epoch is published once.
+    quiet_time_ms: Option<u32>,
+    /// Late sentences dropped so.
+    late: u64,
 }
 
 impl Default for EpochAssembler {
@@ -434,6 +441,8 @@ impl EpochAssembler {
             sky: [SkySlot::default(); SKY_SLOTS],
             epoch_seq: 0,
             last_time_of_day_ms: None,
+            quiet_time_ms: None,
+            late: 0,
         }
     }
 
@@ -447,6 +456,14 @@ impl EpochAssembler {
             }
             return;
         };
+
+        if let (Some(t), Some(quiet)) = (time_ms, self.quiet_time_ms) {
+            if tod_diff_ms(t, quiet) <= TIME_TOLERANCE_MS {
+                self.late += 1;
+                return;
+            }
+            self.quiet_time_ms = None;
+        }
 
         if let (Some(t), Some(prev)) = (time_ms, self.emitted_at_ender.as_ref()) {
             let same_time = prev
@@ -496,6 +513,32 @@ impl EpochAssembler {
             self.close(Close::Flush, out);
         }
         self.emitted_at_ender = None;
+    }
+
+    /// CLOCK_MONOTONIC arrival time of the last sentence of the epoch under way, when one is
+    /// under way (some sentence arrived and the epoch was not emitted yet).
+    pub fn pending_since_ns(&self) -> Option<u64> {
+        self.acc.has_data.then_some(self.acc.last_mono_ns)
+    }
+
+    /// The line went quiet after the epoch under way: emits it now instead of when the next
+    /// epoch begins. Silence marks the end of a receiver's burst as a time change does, so the
+    /// cycle ender is learned from it too. A sentence of the same time that still arrives is
+    /// late: it is dropped and counted ([`EpochAssembler::late_sentences`]), never published
+    /// as a second epoch.
+    pub fn flush_quiet(&mut self, out: &mut impl FnMut(Fix)) {
+        if !self.acc.has_data {
+            return;
+        }
+        let time_ms = self.acc.time_ms;
+        self.close(Close::Quiet, out);
+        self.quiet_time_ms = time_ms;
+        self.emitted_at_ender = None;
+    }
+
+    /// Sentences dropped because they came after their epoch had been emitted on silence.
+    pub fn late_sentences(&self) -> u64 {
+        self.late
     }
 
     fn apply(&mut self, s: &Sentence<'_>, id: Ident, time_ms: Option<u32>) {
@@ -672,7 +715,7 @@ impl EpochAssembler {
         // (a receiver without fix) the true cycle boundary is unknown.
         let last = acc
             .last_ident
-            .filter(|id| acc.count(*id) == 1 && why == Close::TimeChange);
+            .filter(|id| acc.count(*id) == 1 && matches!(why, Close::TimeChange | Close::Quiet));
         if !by_ender {
             match self.ender {
                 Some(e) if acc.count(e) == 0 => {

@@ -2,6 +2,11 @@
 //! bytes ([`Decoder`]), assembles epochs ([`EpochAssembler`]), judges each one ([`Gate`]), and
 //! republishes the last fix as stale once a second while the receiver is silent.
 //!
+//! An epoch is published on its learned cycle ender, and otherwise when the line goes quiet
+//! after it ([`QuietRule`]): a receiver's last epoch before it stops, or an epoch whose usual
+//! last sentence was dropped, is published within the quiet time instead of never or one epoch
+//! late. The quiet time follows the line's speed and the receiver's own pauses inside a burst.
+//!
 //! Pure: no I/O, no clock. Time comes only from the inputs' `mono_ns` and the core's ticks,
 //! so a recorded input replays to the same samples.
 
@@ -17,6 +22,49 @@ use crate::device::{DecodeCounters, PortInput};
 /// While silent, the stale fix is republished this often so that its age is visible, ns.
 const STALE_REPEAT_NS: u64 = 1_000_000_000;
 
+/// When the line counts as quiet after an epoch's last sentence: the longest of
+/// [`QuietRule::MIN_CHARS`] character times at the port's speed, [`QuietRule::GAP_FACTOR`] times
+/// the longest pause seen between two reads inside one epoch, and [`QuietRule::FLOOR_NS`]; at
+/// most [`QuietRule::CEILING_NS`]. gpsd waits for the next epoch's first sentence instead.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct QuietRule {
+    /// One character (10 bits, 8N1) at the port's speed, ns.
+    char_ns: u64,
+    /// The longest pause seen between two reads inside one epoch, ns.
+    longest_gap_ns: u64,
+}
+
+impl QuietRule {
+    /// Character times of silence that end a burst, whatever the receiver does.
+    pub const MIN_CHARS: u64 = 32;
+    /// How much longer than its longest pause inside a burst a receiver must stay silent.
+    pub const GAP_FACTOR: u64 = 3;
+    /// The shortest quiet time: reads through USB and a loaded scheduler pause for a few ms.
+    pub const FLOOR_NS: u64 = 20_000_000;
+    /// The longest: well below the gate's staleness timeout.
+    pub const CEILING_NS: u64 = 1_000_000_000;
+
+    /// The rule for a port at `baud` that has shown no pause yet.
+    pub fn new(baud: u32) -> Self {
+        Self {
+            char_ns: 10_000_000_000 / u64::from(baud.max(1)),
+            longest_gap_ns: 0,
+        }
+    }
+
+    /// A pause of `gap_ns` between two reads of one epoch.
+    pub fn saw_pause(&mut self, gap_ns: u64) {
+        self.longest_gap_ns = self.longest_gap_ns.max(gap_ns);
+    }
+
+    /// The quiet time now, ns.
+    pub fn quiet_ns(&self) -> u64 {
+        (Self::MIN_CHARS * self.char_ns)
+            .max(Self::GAP_FACTOR.saturating_mul(self.longest_gap_ns))
+            .clamp(Self::FLOOR_NS, Self::CEILING_NS)
+    }
+}
+
 /// The GPS receiver's decoding and judging state.
 #[derive(Debug)]
 pub struct Receiver {
@@ -30,6 +78,10 @@ pub struct Receiver {
     last_fix: Option<Fix>,
     /// The last published sample, for the status line.
     last_wire: Option<GpsFix>,
+    quiet: QuietRule,
+    /// The last sentence's time of the epoch last emitted on silence, to measure how late a
+    /// late sentence was.
+    quiet_flushed_ns: Option<u64>,
 }
 
 impl Receiver {
@@ -43,6 +95,8 @@ impl Receiver {
             stale_at_ns: None,
             last_fix: None,
             last_wire: None,
+            quiet: QuietRule::new(config.baud),
+            quiet_flushed_ns: None,
         }
     }
 
@@ -66,6 +120,8 @@ impl Receiver {
             stale_at_ns,
             last_fix,
             last_wire,
+            quiet,
+            quiet_flushed_ns,
         } = self;
         let mut judge = |fix: Fix| {
             let verdict = gate.assess(&fix);
@@ -78,9 +134,27 @@ impl Receiver {
         };
         match input {
             PortInput::Read { mono_ns, bytes } => {
+                let pending_since = assembler.pending_since_ns();
+                let late_before = assembler.late_sentences();
+                let mut closed_before_this_read = false;
                 decoder.push_sentences(bytes, |sentence| {
-                    assembler.push(sentence, *mono_ns, &mut judge)
+                    assembler.push(sentence, *mono_ns, &mut |fix: Fix| {
+                        closed_before_this_read |= fix.mono_ns < *mono_ns;
+                        judge(fix);
+                    })
                 });
+                // A pause inside one epoch: the read continued the epoch under way.
+                if let Some(since) = pending_since {
+                    if !closed_before_this_read {
+                        quiet.saw_pause(mono_ns.saturating_sub(since));
+                    }
+                }
+                // The epoch went out on silence too early: wait longer from now on.
+                if assembler.late_sentences() > late_before {
+                    if let Some(flushed) = *quiet_flushed_ns {
+                        quiet.saw_pause(mono_ns.saturating_sub(flushed));
+                    }
+                }
             }
             // Whatever half-sentence was in flight belongs to a stream that no longer exists.
             PortInput::Broken { .. } => decoder.reset(),
@@ -95,6 +169,28 @@ impl Receiver {
     /// Time passed to `now_ns`: past the staleness deadline, the last fix is republished as
     /// stale (and again every second).
     pub fn tick(&mut self, now_ns: u64, out: &mut impl FnMut(GpsFix)) {
+        if let Some(due) = self.quiet_deadline_ns() {
+            if now_ns >= due {
+                self.quiet_flushed_ns = self.assembler.pending_since_ns();
+                let Self {
+                    assembler,
+                    gate,
+                    stale_timeout_ns,
+                    stale_at_ns,
+                    last_fix,
+                    last_wire,
+                    ..
+                } = self;
+                assembler.flush_quiet(&mut |fix: Fix| {
+                    let verdict = gate.assess(&fix);
+                    let wire = gps_wire(Some(&fix), verdict, now_ns);
+                    *stale_at_ns = Some(fix.mono_ns.saturating_add(*stale_timeout_ns + 1));
+                    *last_fix = Some(fix);
+                    *last_wire = Some(wire);
+                    out(wire);
+                });
+            }
+        }
         let Some(at) = self.stale_at_ns else {
             return;
         };
@@ -110,7 +206,21 @@ impl Receiver {
 
     /// When [`Receiver::tick`] next has something to do.
     pub fn next_deadline_ns(&self) -> Option<u64> {
-        self.stale_at_ns
+        match (self.stale_at_ns, self.quiet_deadline_ns()) {
+            (Some(a), Some(b)) => Some(a.min(b)),
+            (a, b) => a.or(b),
+        }
+    }
+
+    /// When the epoch under way goes out on silence, if one is under way.
+    fn quiet_deadline_ns(&self) -> Option<u64> {
+        let since = self.assembler.pending_since_ns()?;
+        Some(since.saturating_add(self.quiet.quiet_ns()))
+    }
+
+    /// The quiet rule as it stands (for logs and tests).
+    pub fn quiet_rule(&self) -> QuietRule {
+        self.quiet
     }
 
     /// The port's decoding counters, as `devices` shows them.

@@ -408,3 +408,54 @@ fn last_time_of_day_is_the_last_emitted_fix() {
     a.flush(&mut |_| {});
     assert_eq!(a.last_time_of_day_ms(), Some(hms(12, 0, 1)));
 }
+
+/// Pushes one epoch's sentences at `mono_ns`; returns the fixes they produced.
+fn push_epoch(a: &mut EpochAssembler, bodies: &[String], mono_ns: u64) -> Vec<Fix> {
+    let mut out = Vec::new();
+    for body in bodies {
+        let line = with_checksum(body);
+        let s = parse(line.as_bytes()).unwrap();
+        a.push(&s, mono_ns, &mut |f| out.push(f));
+    }
+    out
+}
+
+#[test]
+fn an_epoch_goes_out_once_when_the_line_goes_quiet() {
+    let mut a = EpochAssembler::new();
+    assert_eq!(a.pending_since_ns(), None);
+    assert!(push_epoch(&mut a, &epoch("120000", "07.038"), 1000).is_empty());
+    assert_eq!(a.pending_since_ns(), Some(1000));
+    let mut out = Vec::new();
+    a.flush_quiet(&mut |f| out.push(f));
+    assert_eq!(out.len(), 1);
+    assert_eq!(out[0].time_of_day_ms, Some(hms(12, 0, 0)));
+    assert_eq!((out[0].mono_ns, out[0].sats_used), (1000, Some(8)));
+    assert_eq!(a.pending_since_ns(), None);
+    // Nothing left to emit: a second flush emits nothing.
+    a.flush_quiet(&mut |f| out.push(f));
+    assert_eq!(out.len(), 1);
+    // A late sentence of the same time is dropped and counted, not a second epoch.
+    let late = ["$GPGGA,120000,4807.038,N,01131.000,E,1,08,0.9,545.4,M,46.9,M,,".to_string()];
+    assert!(push_epoch(&mut a, &late, 1500).is_empty());
+    assert_eq!((a.late_sentences(), a.pending_since_ns()), (1, None));
+    // The next epoch is assembled as usual.
+    assert!(push_epoch(&mut a, &epoch("120001", "07.039"), 2000).is_empty());
+    a.flush_quiet(&mut |f| out.push(f));
+    assert_eq!(out.len(), 2);
+    assert_eq!(out[1].time_of_day_ms, Some(hms(12, 0, 1)));
+}
+
+#[test]
+fn the_cycle_ender_is_learned_from_quiet_lines_too() {
+    // A 1 Hz receiver whose epochs are each followed by silence: every epoch goes out on
+    // silence until the ender (VTG) is learned; then on its VTG, at once.
+    let mut a = EpochAssembler::new();
+    let mut at_ender = Vec::new();
+    for (n, t) in ["120000", "120001", "120002", "120003"].iter().enumerate() {
+        let emitted = push_epoch(&mut a, &epoch(t, "07.038"), (n as u64 + 1) * 1000);
+        at_ender.push(emitted.len());
+        a.flush_quiet(&mut |_| {});
+    }
+    assert_eq!(at_ender, [0, 0, 1, 1]);
+}
