@@ -350,7 +350,7 @@ fn main() {
     };
     let record = path.to_string_lossy().into_owned();
     let root = iox.to_string_lossy().into_owned();
-    let domain = format!("{}b", scratch.domain);
+    let domain = scratch.other_domain("b");
     report(
         "umbrad replay --max (on a bus)",
         time(&[

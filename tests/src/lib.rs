@@ -32,12 +32,15 @@ pub fn binary(name: &str) -> PathBuf {
     path
 }
 
-/// A scratch directory removed when dropped, with a bus domain unique to it.
+/// A scratch directory removed when dropped, with a bus domain unique to it; its domains'
+/// shared memory is removed with it.
 pub struct Scratch {
     /// The directory.
     pub dir: PathBuf,
     /// The bus domain for this test.
     pub domain: String,
+    /// Further domains the test uses (under the same root), cleaned up with the first.
+    others: std::sync::Mutex<Vec<String>>,
 }
 
 impl Scratch {
@@ -49,7 +52,21 @@ impl Scratch {
         let dir = std::env::temp_dir().join(format!("umbra-{test}-{domain}"));
         let _ = std::fs::remove_dir_all(&dir);
         std::fs::create_dir_all(&dir).expect("create scratch dir");
-        Self { dir, domain }
+        Self {
+            dir,
+            domain,
+            others: std::sync::Mutex::new(Vec::new()),
+        }
+    }
+
+    /// Another domain for this test, `<domain><suffix>` under the same root, cleaned up with
+    /// the scratch directory.
+    pub fn other_domain(&self, suffix: &str) -> String {
+        let domain = format!("{}{suffix}", self.domain);
+        if let Ok(mut others) = self.others.lock() {
+            others.push(domain.clone());
+        }
+        domain
     }
 
     /// The `[bus]` section for this test's domain and root.
@@ -69,8 +86,65 @@ impl Scratch {
     }
 }
 
+impl Scratch {
+    /// This test's bus.
+    pub fn bus(&self) -> umbra_msg::BusConfig {
+        umbra_msg::BusConfig {
+            domain: self.domain.clone(),
+            root: self.dir.join("iox"),
+        }
+    }
+
+    /// The shared-memory files of this test's bus domain (`/dev/shm/<domain>_...`).
+    pub fn shm_files(&self) -> Vec<String> {
+        let prefix = format!("{}_", self.domain);
+        std::fs::read_dir("/dev/shm")
+            .map(|entries| {
+                entries
+                    .filter_map(|e| e.ok())
+                    .map(|e| e.file_name().to_string_lossy().into_owned())
+                    .filter(|name| name.starts_with(&prefix))
+                    .collect()
+            })
+            .unwrap_or_default()
+    }
+
+    /// Removes what is left of this test's bus once no process of the test uses it any more:
+    /// the resources of nodes whose process was killed (iceoryx2's own stale-node cleanup),
+    /// then the domain's node counter, which iceoryx2 keeps for the domain's lifetime.
+    pub fn clean_bus(&self) {
+        let others = self.others.lock().map(|o| o.clone()).unwrap_or_default();
+        for domain in std::iter::once(self.domain.clone()).chain(others) {
+            clean_domain(&umbra_msg::BusConfig {
+                domain,
+                root: self.dir.join("iox"),
+            });
+        }
+    }
+}
+
+/// See [`Scratch::clean_bus`].
+fn clean_domain(bus: &umbra_msg::BusConfig) {
+    {
+        use iceoryx2::prelude::*;
+        let Ok(config) = bus.iceoryx_config() else {
+            return;
+        };
+        let _ = Node::<ipc::Service>::list(&config, |state| {
+            if let NodeState::Dead(dead) = state {
+                let _ = dead.try_remove_stale_resources();
+            }
+            CallbackProgression::Continue
+        });
+        // SAFETY: only this test uses its domain, and its processes are gone (they are
+        // dropped before the scratch directory that names the domain).
+        let _ = unsafe { iceoryx2::testing::remove_global_mgmt_segment::<ipc::Service>(&config) };
+    }
+}
+
 impl Drop for Scratch {
     fn drop(&mut self) {
+        self.clean_bus();
         let _ = std::fs::remove_dir_all(&self.dir);
     }
 }
@@ -296,7 +370,16 @@ impl Proc {
 }
 
 impl Drop for Proc {
+    /// Stops the process as systemd would: SIGTERM, and SIGKILL only if it has not exited
+    /// within 3 s, so that its bus node is removed rather than left dead.
     fn drop(&mut self) {
+        if let Ok(None) = self.child.try_wait() {
+            self.signal(libc::SIGTERM);
+            let until = Instant::now() + Duration::from_secs(3);
+            while matches!(self.child.try_wait(), Ok(None)) && Instant::now() < until {
+                std::thread::sleep(Duration::from_millis(10));
+            }
+        }
         let _ = self.child.kill();
         let _ = self.child.wait();
     }

@@ -241,7 +241,7 @@ fn a_replay_on_the_bus_is_watched_like_a_live_daemon() {
     let scratch = Scratch::new("replay-bus");
     let (record, _) = record_a_run(&scratch);
     let (dumped, _) = dump(&record);
-    let replay_domain = format!("{}r", scratch.domain);
+    let replay_domain = scratch.other_domain("r");
     let config = scratch.write(
         "replay-bus.toml",
         &format!(

@@ -288,5 +288,11 @@ mod tests {
         assert_eq!(got.bytes(), &pixels[..]);
         assert!(got.data[pixels.len()..].iter().all(|&b| b == 0));
         assert!(subscriber.receive().unwrap().is_none());
+        // Leave nothing of the test's domain in /dev/shm: the ports and node first, then the
+        // node counter iceoryx2 keeps per domain.
+        drop((sample, subscriber, publisher, node));
+        let config = bus.iceoryx_config().unwrap();
+        // SAFETY: the domain is this test process's own, and its node is gone.
+        unsafe { iceoryx2::testing::remove_global_mgmt_segment::<ipc::Service>(&config) }.unwrap();
     }
 }
