@@ -36,11 +36,11 @@ JSON OUTPUT (--format json): one object per line, always with \"topic\".
     ellipsoid (hae). mono_ns: CLOCK_MONOTONIC (ns) when the daemon decided the sample.
   devices: {\"topic\":\"devices\",\"seq\",\"mono_ns\",\"devices\":[{\"name\",\"kind\",\"path\",
        \"state\",\"bytes\",\"sentences_good\",\"checksum_failures\",\"malformed\",\"ignored\",
-       \"reconnects\",\"last_rx_mono_ns\",\"state_since_mono_ns\",\"last_error\",
-       \"last_error_mono_ns\"}, ...]}
+       \"reconnects\",\"frames_dropped\",\"last_rx_mono_ns\",\"state_since_mono_ns\",
+       \"last_error\",\"last_error_mono_ns\"}, ...]}
     kind: gps, gps-replay, sonar, sonar-bridge, camera. state: absent, open, receiving,
-    stale, error. last_error: null when none. last_rx_mono_ns, last_error_mono_ns: null
-    when never.
+    stale, error. frames_dropped: frames a camera's driver dropped (0 for other devices).
+    last_error: null when none. last_rx_mono_ns, last_error_mono_ns: null when never.
   `umbractl devices --format json` prints one line per device instead:
     {\"topic\":\"devices\",\"seq\",\"mono_ns\",\"name\",\"kind\",...} (the device's fields follow
     the sample's topic, seq and mono_ns).";

@@ -220,7 +220,7 @@ pub fn render_devices_human(status: &DeviceStatus, now_mono_ns: u64) -> String {
 /// The device table: a header row, then one row per device. Text columns are left aligned,
 /// counters right aligned; an empty last error is `-`.
 pub fn render_devices_table(status: &DeviceStatus) -> String {
-    const HEAD: [&str; 11] = [
+    const HEAD: [&str; 12] = [
         "NAME",
         "KIND",
         "STATE",
@@ -231,10 +231,11 @@ pub fn render_devices_table(status: &DeviceStatus) -> String {
         "MALFORMED",
         "IGNORED",
         "RECONNECTS",
+        "DROPPED",
         "LAST-ERROR",
     ];
-    // Counters (right aligned) are columns 4..=9.
-    let right_aligned = |column: usize| (4..=9).contains(&column);
+    // Counters (right aligned) are columns 4..=10.
+    let right_aligned = |column: usize| (4..=10).contains(&column);
     let mut rows = vec![HEAD.map(String::from)];
     for e in status.entries() {
         let error = fixed_str(&e.last_error);
@@ -249,6 +250,12 @@ pub fn render_devices_table(status: &DeviceStatus) -> String {
             e.malformed.to_string(),
             e.ignored.to_string(),
             e.reconnects.to_string(),
+            // Frames the driver dropped: cameras only.
+            if e.kind == device_kind::CAMERA {
+                e.frames_dropped.to_string()
+            } else {
+                "-".to_string()
+            },
             if error.is_empty() {
                 "-".to_string()
             } else {
@@ -256,7 +263,7 @@ pub fn render_devices_table(status: &DeviceStatus) -> String {
             },
         ]);
     }
-    let mut widths = [0usize; 11];
+    let mut widths = [0usize; 12];
     for row in &rows {
         for (w, cell) in widths.iter_mut().zip(row) {
             *w = (*w).max(cell.chars().count());
@@ -576,10 +583,31 @@ mod tests {
     fn device_table() {
         assert_eq!(
             render_devices_table(&two_devices()),
-            "NAME         KIND   STATE      PATH                             BYTES  GOOD  CKSUM  MALFORMED  IGNORED  RECONNECTS  LAST-ERROR\n\
-             gps          gps    receiving  /dev/ttyUSB0                    123456  2000      3          1      250           0  -\n\
-             sonar-front  sonar  absent     /dev/serial/by-id/usb-MaxBotix       0     0      0          0        0          12  open /dev/serial/by-id/usb-MaxBotix: No such file or directory\n"
+            "NAME         KIND   STATE      PATH                             BYTES  GOOD  CKSUM  MALFORMED  IGNORED  RECONNECTS  DROPPED  LAST-ERROR\n\
+             gps          gps    receiving  /dev/ttyUSB0                    123456  2000      3          1      250           0        -  -\n\
+             sonar-front  sonar  absent     /dev/serial/by-id/usb-MaxBotix       0     0      0          0        0          12        -  open /dev/serial/by-id/usb-MaxBotix: No such file or directory\n"
         );
+    }
+
+    #[test]
+    fn device_table_shows_a_cameras_dropped_frames() {
+        let mut status = two_devices();
+        status.devices[2] = DeviceEntry {
+            frames_dropped: 17,
+            ..entry(
+                "front",
+                device_kind::CAMERA,
+                device_state::RECEIVING,
+                "/dev/video0",
+                "",
+            )
+        };
+        status.count = 3;
+        let table = render_devices_table(&status);
+        let camera = table.lines().nth(3).unwrap();
+        let cells: Vec<&str> = camera.split_whitespace().collect();
+        assert_eq!(cells[0], "front");
+        assert_eq!(cells[10], "17", "{camera}");
     }
 
     #[test]

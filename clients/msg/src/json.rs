@@ -240,6 +240,7 @@ fn device_fields(e: &DeviceEntry, mut o: Map<String, Value>) -> Map<String, Valu
     o.insert("malformed".into(), e.malformed.into());
     o.insert("ignored".into(), e.ignored.into());
     o.insert("reconnects".into(), e.reconnects.into());
+    o.insert("frames_dropped".into(), e.frames_dropped.into());
     o.insert("last_rx_mono_ns".into(), mono_or_never(e.last_rx_mono_ns));
     o.insert("state_since_mono_ns".into(), e.state_since_mono_ns.into());
     o.insert(
@@ -510,11 +511,13 @@ mod tests {
                 r#"{"topic":"devices","seq":45,"mono_ns":7000000000,"devices":["#,
                 r#"{"name":"gps","kind":"gps","path":"/dev/ttyUSB0","state":"receiving","bytes":123456,"#,
                 r#""sentences_good":2000,"checksum_failures":3,"malformed":1,"ignored":250,"reconnects":0,"#,
+                r#""frames_dropped":0,"#,
                 r#""last_rx_mono_ns":6999999000,"state_since_mono_ns":2000000000,"last_error":null,"#,
                 r#""last_error_mono_ns":null},"#,
                 r#"{"name":"sonar-front","kind":"sonar","path":"/dev/serial/by-id/usb-MaxBotix","#,
                 r#""state":"absent","bytes":0,"sentences_good":0,"checksum_failures":0,"malformed":0,"#,
-                r#""ignored":0,"reconnects":12,"last_rx_mono_ns":null,"state_since_mono_ns":6000000000,"#,
+                r#""ignored":0,"reconnects":12,"frames_dropped":0,"last_rx_mono_ns":null,"#,
+                r#""state_since_mono_ns":6000000000,"#,
                 r#""last_error":"open /dev/serial/by-id/usb-MaxBotix: No such file or directory","#,
                 r#""last_error_mono_ns":6000000000}]}"#
             )

@@ -807,7 +807,10 @@ pub struct DeviceEntry {
     /// A [`device_state`] code.
     pub state: u8,
     /// Reserved, zero.
-    pub reserved: [u8; 6],
+    pub reserved: [u8; 2],
+    /// Frames the driver dropped (gaps in a camera's V4L2 sequence numbers) since the daemon
+    /// started; 0 for other devices. In what was reserved space: the layout is unchanged.
+    pub frames_dropped: u32,
     /// Configured name (e.g. `gps`), UTF-8, NUL padded.
     pub name: [u8; DEVICE_NAME_LEN],
     /// Configured path (e.g. `/dev/serial/by-id/...`), UTF-8, NUL padded.
@@ -830,7 +833,8 @@ impl Default for DeviceEntry {
             last_error_mono_ns: 0,
             kind: 0,
             state: device_state::ABSENT,
-            reserved: [0; 6],
+            reserved: [0; 2],
+            frames_dropped: 0,
             name: [0; DEVICE_NAME_LEN],
             path: [0; DEVICE_PATH_LEN],
             last_error: [0; DEVICE_ERROR_LEN],
@@ -902,6 +906,7 @@ mod tests {
     #[test]
     fn device_layout() {
         assert_eq!(offset_of!(DeviceEntry, kind), 72);
+        assert_eq!(offset_of!(DeviceEntry, frames_dropped), 76);
         assert_eq!(offset_of!(DeviceEntry, name), 80);
         assert_eq!(offset_of!(DeviceEntry, path), 112);
         assert_eq!(offset_of!(DeviceEntry, last_error), 240);

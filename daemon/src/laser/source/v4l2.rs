@@ -208,6 +208,8 @@ fn stream<D: Driver>(
         if frame.dropped_before > 0 {
             let before = dropped;
             dropped += u64::from(frame.dropped_before);
+            let counters = tracker.counters();
+            counters.frames_dropped = counters.frames_dropped.saturating_add(frame.dropped_before);
             // Logged when the total crosses a power of two: a steady loss does not flood.
             if (before + 1).next_power_of_two() <= dropped {
                 tracing::warn!(camera = %camera.name, dropped_total = dropped, "the driver dropped frames (the daemon did not keep up, or the bus is saturated)");
@@ -411,6 +413,24 @@ mod tests {
             |_, p| p.len() >= 3,
         );
         assert_planes(&planes);
+    }
+
+    #[test]
+    fn frames_the_driver_drops_are_counted_on_devices() {
+        let rig = rig();
+        let gray = scene(&rig).data;
+        // The driver skips sequence numbers 3, 4 and 9: three frames lost.
+        let (devices, _) = run(
+            v4l2_section(None),
+            move || {
+                let mut sim = sim(&[raw::PIX_FMT_GREY], gray.clone());
+                sim.skip = vec![3, 4, 9];
+                Ok(sim)
+            },
+            |d, _| d.iter().any(|e| e.frames_dropped >= 3),
+        );
+        let dropped = devices.iter().map(|e| e.frames_dropped).max();
+        assert_eq!(dropped, Some(3), "{devices:?}");
     }
 
     #[test]
