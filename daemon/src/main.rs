@@ -45,7 +45,9 @@ struct Args {
     check: bool,
     /// Also write every input of the core (device bytes as read, commands written, camera
     /// results, device states, the passing of time) to this record file (MCAP), for
-    /// `umbrad replay`. Flushed every 0.2 s and synced to the disk every second.
+    /// `umbrad replay`. Flushed every 0.2 s and synced to the disk every second. An existing
+    /// file is kept, renamed PATH.1 (or .2, ...); a directory gets a new file named by the
+    /// start time, `umbra-<UTC>.mcap`.
     #[arg(long, value_name = "PATH")]
     record: Option<PathBuf>,
     /// With --record: also record every camera frame as captured (large: a 640x360 gray camera
@@ -166,6 +168,13 @@ fn main() -> ExitCode {
                     header.rigs.insert(camera.id, rig);
                 }
             }
+            let path = &match record_path(path) {
+                Ok(path) => path,
+                Err(e) => {
+                    eprintln!("umbrad: cannot record: {}: {e}", path.display());
+                    return ExitCode::from(EX_CANTCREAT);
+                }
+            };
             let created = Recorder::create(path, &header).map(|r| {
                 if args.record_frames {
                     r.with_frames()
@@ -240,6 +249,47 @@ fn init_logging(config: &Config) {
         LogFormat::Text => builder.init(),
         LogFormat::Json => builder.json().init(),
     }
+}
+
+/// The file `--record PATH` writes: a new file in PATH when it is a directory, named by the
+/// start time; PATH itself otherwise, after an existing file there is renamed out of the way
+/// (a service restarted after a crash must not overwrite the record of that crash).
+fn record_path(path: &std::path::Path) -> std::io::Result<PathBuf> {
+    if path.is_dir() {
+        let now = std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map(|d| i64::try_from(d.as_nanos()).unwrap_or(i64::MAX))
+            .unwrap_or(0);
+        let stamp = umbra_msg::iso8601_utc_ms(now)
+            .unwrap_or_else(|| now.to_string())
+            .replace(':', "-");
+        return Ok(free_name(&path.join(format!("umbra-{stamp}.mcap"))));
+    }
+    if path.exists() {
+        let kept = free_name(&PathBuf::from(format!("{}.1", path.display())));
+        std::fs::rename(path, &kept)?;
+        eprintln!(
+            "umbrad: {} exists: kept as {}",
+            path.display(),
+            kept.display()
+        );
+    }
+    Ok(path.to_path_buf())
+}
+
+/// `path`, or the first of `path` with its last number counted up that does not exist.
+fn free_name(path: &std::path::Path) -> PathBuf {
+    let mut candidate = path.to_path_buf();
+    let text = path.display().to_string();
+    let (stem, mut n) = match text.rsplit_once('.') {
+        Some((stem, n)) if n.parse::<u32>().is_ok() => (stem.to_string(), n.parse().unwrap_or(1)),
+        _ => (text.clone(), 0),
+    };
+    while candidate.exists() {
+        n += 1;
+        candidate = PathBuf::from(format!("{stem}.{n}"));
+    }
+    candidate
 }
 
 /// Where a replay's samples go.

@@ -420,3 +420,42 @@ fn recorded_frames_come_back_as_images_that_laser_solve_reads() {
         "only {checked} frames matched a laser sample"
     );
 }
+
+#[test]
+fn a_restarted_daemon_keeps_the_previous_record_and_a_directory_gets_a_new_file() {
+    let scratch = Scratch::new("record-keep");
+    let config = scratch.write(
+        "umbrad.toml",
+        &format!(
+            "{}[gps]\nreplay = \"{}\"\n",
+            scratch.bus_toml(),
+            repo("config/replay/ublox-neo-m9n-nmea.log").display()
+        ),
+    );
+    let record = scratch.dir.join("run.mcap");
+    let runs = scratch.dir.join("runs");
+    std::fs::create_dir_all(&runs).expect("runs dir");
+    for target in [&record, &record, &runs] {
+        let mut daemon = start_daemon_with(&config, &["--record", &target.to_string_lossy()]);
+        daemon.signal(libc::SIGTERM);
+        assert_eq!(daemon.wait_exit(Duration::from_secs(5)), Some(0));
+    }
+    // The first run's record was renamed, not overwritten; both replay.
+    for path in [scratch.dir.join("run.mcap.1"), record.clone()] {
+        let (dumped, _) = dump(&path);
+        assert!(
+            dumped.lines().any(|l| l.contains("\"topic\":\"devices\"")),
+            "{}",
+            path.display()
+        );
+    }
+    let in_dir: Vec<_> = std::fs::read_dir(&runs)
+        .expect("runs")
+        .map(|e| e.expect("entry").file_name().to_string_lossy().into_owned())
+        .collect();
+    assert_eq!(in_dir.len(), 1, "{in_dir:?}");
+    assert!(
+        in_dir[0].starts_with("umbra-20") && in_dir[0].ends_with(".mcap"),
+        "{in_dir:?}"
+    );
+}
