@@ -70,6 +70,16 @@ impl QuietRule {
 pub struct Receiver {
     decoder: Decoder,
     assembler: EpochAssembler,
+    verdicts: Verdicts,
+    quiet: QuietRule,
+    /// The last sentence's time of the epoch last emitted on silence, to measure how late a
+    /// late sentence was.
+    quiet_flushed_ns: Option<u64>,
+}
+
+/// The gate and what it last said: every epoch goes through [`Verdicts::judge`].
+#[derive(Debug)]
+struct Verdicts {
     gate: Gate,
     /// The gate's staleness timeout, ns.
     stale_timeout_ns: u64,
@@ -78,10 +88,33 @@ pub struct Receiver {
     last_fix: Option<Fix>,
     /// The last published sample, for the status line.
     last_wire: Option<GpsFix>,
-    quiet: QuietRule,
-    /// The last sentence's time of the epoch last emitted on silence, to measure how late a
-    /// late sentence was.
-    quiet_flushed_ns: Option<u64>,
+}
+
+impl Verdicts {
+    /// The sample of epoch `fix`, judged by the gate; `decided_ns` is when (the epoch's last
+    /// sentence, or the moment the line was found quiet).
+    fn judge(&mut self, fix: Fix, decided_ns: u64) -> GpsFix {
+        let verdict = self.gate.assess(&fix);
+        let wire = gps_wire(Some(&fix), verdict, decided_ns);
+        // The gate calls a fix stale once strictly more than the timeout has passed.
+        self.stale_at_ns = Some(fix.mono_ns.saturating_add(self.stale_timeout_ns + 1));
+        self.last_fix = Some(fix);
+        self.last_wire = Some(wire);
+        wire
+    }
+
+    /// Past the staleness deadline at `now_ns`: the last fix, said to be stale (again every
+    /// second).
+    fn stale(&mut self, now_ns: u64) -> Option<GpsFix> {
+        if now_ns < self.stale_at_ns? {
+            return None;
+        }
+        let verdict = self.gate.stale(now_ns);
+        let wire = gps_wire(self.last_fix.as_ref(), verdict, now_ns);
+        self.last_wire = Some(wire);
+        self.stale_at_ns = Some(now_ns.saturating_add(STALE_REPEAT_NS));
+        Some(wire)
+    }
 }
 
 impl Receiver {
@@ -90,11 +123,13 @@ impl Receiver {
         Self {
             decoder: Decoder::new(),
             assembler: EpochAssembler::new(),
-            gate: Gate::new(config.gate.clone()),
-            stale_timeout_ns: (config.gate.stale_timeout_s * 1e9) as u64,
-            stale_at_ns: None,
-            last_fix: None,
-            last_wire: None,
+            verdicts: Verdicts {
+                gate: Gate::new(config.gate.clone()),
+                stale_timeout_ns: (config.gate.stale_timeout_s * 1e9) as u64,
+                stale_at_ns: None,
+                last_fix: None,
+                last_wire: None,
+            },
             quiet: QuietRule::new(config.baud),
             quiet_flushed_ns: None,
         }
@@ -103,7 +138,8 @@ impl Receiver {
     /// The daemon started at `mono_ns`: the first sample says that nothing was heard yet, so
     /// that a client sees "no data" rather than nothing.
     pub fn start(&mut self, mono_ns: u64) -> GpsFix {
-        self.stale_at_ns = Some(mono_ns.saturating_add(self.stale_timeout_ns + 1));
+        let v = &mut self.verdicts;
+        v.stale_at_ns = Some(mono_ns.saturating_add(v.stale_timeout_ns + 1));
         let mut wire = GpsFix::default();
         wire.header.mono_ns = mono_ns;
         wire
@@ -115,23 +151,11 @@ impl Receiver {
         let Self {
             decoder,
             assembler,
-            gate,
-            stale_timeout_ns,
-            stale_at_ns,
-            last_fix,
-            last_wire,
+            verdicts,
             quiet,
             quiet_flushed_ns,
         } = self;
-        let mut judge = |fix: Fix| {
-            let verdict = gate.assess(&fix);
-            let wire = gps_wire(Some(&fix), verdict, fix.mono_ns);
-            // The gate calls a fix stale once strictly more than the timeout has passed.
-            *stale_at_ns = Some(fix.mono_ns.saturating_add(*stale_timeout_ns + 1));
-            *last_fix = Some(fix);
-            *last_wire = Some(wire);
-            out(wire);
-        };
+        let mut judge = |fix: Fix| out(verdicts.judge(fix, fix.mono_ns));
         match input {
             PortInput::Read { mono_ns, bytes } => {
                 let pending_since = assembler.pending_since_ns();
@@ -172,41 +196,18 @@ impl Receiver {
         if let Some(due) = self.quiet_deadline_ns() {
             if now_ns >= due {
                 self.quiet_flushed_ns = self.assembler.pending_since_ns();
-                let Self {
-                    assembler,
-                    gate,
-                    stale_timeout_ns,
-                    stale_at_ns,
-                    last_fix,
-                    last_wire,
-                    ..
-                } = self;
-                assembler.flush_quiet(&mut |fix: Fix| {
-                    let verdict = gate.assess(&fix);
-                    let wire = gps_wire(Some(&fix), verdict, now_ns);
-                    *stale_at_ns = Some(fix.mono_ns.saturating_add(*stale_timeout_ns + 1));
-                    *last_fix = Some(fix);
-                    *last_wire = Some(wire);
-                    out(wire);
-                });
+                let (assembler, verdicts) = (&mut self.assembler, &mut self.verdicts);
+                assembler.flush_quiet(&mut |fix: Fix| out(verdicts.judge(fix, now_ns)));
             }
         }
-        let Some(at) = self.stale_at_ns else {
-            return;
-        };
-        if now_ns < at {
-            return;
+        if let Some(wire) = self.verdicts.stale(now_ns) {
+            out(wire);
         }
-        let verdict = self.gate.stale(now_ns);
-        let wire = gps_wire(self.last_fix.as_ref(), verdict, now_ns);
-        self.last_wire = Some(wire);
-        self.stale_at_ns = Some(now_ns.saturating_add(STALE_REPEAT_NS));
-        out(wire);
     }
 
     /// When [`Receiver::tick`] next has something to do.
     pub fn next_deadline_ns(&self) -> Option<u64> {
-        match (self.stale_at_ns, self.quiet_deadline_ns()) {
+        match (self.verdicts.stale_at_ns, self.quiet_deadline_ns()) {
             (Some(a), Some(b)) => Some(a.min(b)),
             (a, b) => a.or(b),
         }
@@ -240,7 +241,7 @@ impl Receiver {
     /// This part of the status line, e.g. `gps: 3D fix, 9 sats, usable; `.
     pub fn status(&self, line: &mut String) {
         use std::fmt::Write as _;
-        let Some(gps) = &self.last_wire else {
+        let Some(gps) = &self.verdicts.last_wire else {
             line.push_str("gps: no data; ");
             return;
         };
