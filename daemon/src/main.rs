@@ -252,8 +252,8 @@ fn init_logging(config: &Config) {
 }
 
 /// The file `--record PATH` writes: a new file in PATH when it is a directory, named by the
-/// start time; PATH itself otherwise, after an existing file there is renamed out of the way
-/// (a service restarted after a crash must not overwrite the record of that crash).
+/// start time; PATH itself otherwise, after an existing regular file there is renamed out of
+/// the way (a service restarted after a crash must not overwrite the record of that crash).
 fn record_path(path: &std::path::Path) -> std::io::Result<PathBuf> {
     if path.is_dir() {
         let now = std::time::SystemTime::now()
@@ -265,7 +265,8 @@ fn record_path(path: &std::path::Path) -> std::io::Result<PathBuf> {
             .replace(':', "-");
         return Ok(free_name(&path.join(format!("umbra-{stamp}.mcap"))));
     }
-    if path.exists() {
+    // Only a regular file is moved aside: a device or a pipe given as PATH is written to.
+    if std::fs::symlink_metadata(path).is_ok_and(|m| m.file_type().is_file()) {
         let kept = free_name(&PathBuf::from(format!("{}.1", path.display())));
         std::fs::rename(path, &kept)?;
         eprintln!(

@@ -57,17 +57,42 @@ fps = 20.0
     )
 }
 
-/// `umbrad ARGS...` to completion: (exit code, stdout, stderr).
+/// `umbrad ARGS...` to completion, killed (and the test failed) after 60 s: (exit code,
+/// stdout, stderr).
 fn umbrad(args: &[&str]) -> (Option<i32>, String, String) {
-    let out = Command::new(binary("umbrad"))
+    use std::io::Read;
+    let mut child = Command::new(binary("umbrad"))
         .args(args)
         .stdin(Stdio::null())
-        .output()
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
         .expect("run umbrad");
+    let drain = |mut pipe: Box<dyn Read + Send>| {
+        std::thread::spawn(move || {
+            let mut text = Vec::new();
+            let _ = pipe.read_to_end(&mut text);
+            String::from_utf8_lossy(&text).into_owned()
+        })
+    };
+    let out = drain(Box::new(child.stdout.take().expect("stdout")));
+    let err = drain(Box::new(child.stderr.take().expect("stderr")));
+    let until = Instant::now() + Duration::from_secs(60);
+    let status = loop {
+        if let Some(status) = child.try_wait().expect("wait umbrad") {
+            break status;
+        }
+        if Instant::now() > until {
+            let _ = child.kill();
+            let _ = child.wait();
+            panic!("umbrad {args:?} did not finish within 60 s");
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    };
     (
-        out.status.code(),
-        String::from_utf8_lossy(&out.stdout).into_owned(),
-        String::from_utf8_lossy(&out.stderr).into_owned(),
+        status.code(),
+        out.join().expect("stdout reader"),
+        err.join().expect("stderr reader"),
     )
 }
 
@@ -324,6 +349,10 @@ fn a_record_that_cannot_be_written_is_refused_at_the_start_with_73() {
         assert_eq!(code, Some(73), "{path}: {err}");
         assert!(err.contains(path) && err.contains(why), "{path}: {err}");
     }
+    // A device given as PATH is written to, never moved aside like an old record.
+    use std::os::unix::fs::FileTypeExt;
+    let full = std::fs::metadata("/dev/full").expect("/dev/full");
+    assert!(full.file_type().is_char_device(), "/dev/full was replaced");
 }
 
 #[test]
