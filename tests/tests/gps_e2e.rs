@@ -47,6 +47,16 @@ fn send_epochs(pty: &mut Pty, rx: &Receiver, range: std::ops::RangeInclusive<u32
     }
 }
 
+/// Starts `umbractl watch ARGS` and waits until it shows its first gps sample (the topic's
+/// current state, from its history), so that epochs sent afterwards are all seen.
+fn start_watch(cfg: &Path, args: &[&str]) -> Proc {
+    let mut watch = start_ctl(cfg, args);
+    watch.wait_for(WAIT, "the watch's first gps sample", |l| {
+        json(l)["topic"] == "gps"
+    });
+    watch
+}
+
 /// Waits for a gps sample of epoch `n` (by latitude) on a JSON watch.
 fn wait_fix(watch: &mut Proc, n: u32) -> serde_json::Value {
     let lat = Receiver::lat_deg(n);
@@ -153,7 +163,7 @@ fn fixes_reach_a_subscriber_process_with_their_values_and_gate() {
 fn a_silent_receiver_turns_stale_and_says_how_old_its_fix_is() {
     let (_scratch, mut pty, _link, cfg) = linked_receiver("stale", 0.8);
     let _daemon = start_daemon(&cfg);
-    let mut watch = start_ctl(&cfg, &["watch", "--format", "json"]);
+    let mut watch = start_watch(&cfg, &["watch", "--format", "json"]);
     send_epochs(&mut pty, &Receiver::default(), 1..=5);
     let fix = wait_fix(&mut watch, 5);
     let stale = json(&watch.wait_for(WAIT, "a stale fix", |l| {
@@ -179,7 +189,7 @@ fn a_silent_receiver_turns_stale_and_says_how_old_its_fix_is() {
 fn unplug_and_replug_through_a_symlinked_path() {
     let (_scratch, mut pty, link, cfg) = linked_receiver("replug", 0.8);
     let _daemon = start_daemon(&cfg);
-    let mut watch = start_ctl(&cfg, &["watch", "--format", "json"]);
+    let mut watch = start_watch(&cfg, &["watch", "--format", "json"]);
     send_epochs(&mut pty, &Receiver::default(), 1..=3);
     let dev = wait_device_state(&mut watch, "receiving");
     assert_eq!(dev["devices"][0]["path"], link.to_str().unwrap());
@@ -216,7 +226,7 @@ fn unplug_and_replug_through_a_symlinked_path() {
 fn a_link_repointed_to_another_tty_is_followed() {
     let (_scratch, mut first, link, cfg) = linked_receiver("repoint", 0.8);
     let _daemon = start_daemon(&cfg);
-    let mut watch = start_ctl(&cfg, &["watch", "--format", "json"]);
+    let mut watch = start_watch(&cfg, &["watch", "--format", "json"]);
     send_epochs(&mut first, &Receiver::default(), 1..=3);
     wait_fix(&mut watch, 2);
     // The old tty stays open (no read error), but the link now names a new one.
@@ -238,7 +248,7 @@ fn a_link_repointed_to_another_tty_is_followed() {
 fn a_subscriber_keeps_receiving_across_a_daemon_restart() {
     let (_scratch, mut pty, _link, cfg) = linked_receiver("restart", 0.8);
     let mut daemon = start_daemon(&cfg);
-    let mut watch = start_ctl(&cfg, &["watch", "gps", "--format", "json"]);
+    let mut watch = start_watch(&cfg, &["watch", "gps", "--format", "json"]);
     send_epochs(&mut pty, &Receiver::default(), 1..=3);
     let before = wait_fix(&mut watch, 3);
 
@@ -315,7 +325,7 @@ fn status_shows_every_topic_at_once() {
     // Long enough that the receiver is not yet stale when status runs.
     let (_scratch, mut pty, _link, cfg) = linked_receiver("status", 30.0);
     let _daemon = start_daemon(&cfg);
-    let mut watch = start_ctl(&cfg, &["watch", "--format", "json"]);
+    let mut watch = start_watch(&cfg, &["watch", "--format", "json"]);
     send_epochs(&mut pty, &Receiver::default(), 1..=4);
     wait_fix(&mut watch, 3);
     // Counters are republished once a second: wait until they cover the epochs sent.
