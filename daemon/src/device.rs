@@ -601,6 +601,93 @@ impl ReconnectingPort {
     }
 }
 
+/// A serial device task's side of one port: its tracker, and where the port's traffic goes.
+/// What every such task does the same way: traffic to the core, `receiving` on bytes,
+/// `stale` after silence, path checks and counter reports.
+#[derive(Debug)]
+pub struct PortLink {
+    /// The device's tracker.
+    pub tracker: DeviceTracker,
+    traffic: Inbox<PortTraffic>,
+    /// The domain's number for the port ([`PortTraffic::port`]).
+    port: u8,
+    /// Silence after which a receiving port shows `stale`, ns.
+    stale_ns: u64,
+}
+
+impl PortLink {
+    /// The link of port `port` of the device `tracker` tracks, whose traffic goes to
+    /// `traffic`; it shows `stale` after `stale_ns` without bytes.
+    pub fn new(
+        tracker: DeviceTracker,
+        traffic: Inbox<PortTraffic>,
+        port: u8,
+        stale_ns: u64,
+    ) -> Self {
+        Self {
+            tracker,
+            traffic,
+            port,
+            stale_ns,
+        }
+    }
+
+    /// Tells the core what happened on the port.
+    pub fn send(&self, input: PortInput) {
+        self.traffic.send(PortTraffic {
+            device: self.tracker.index(),
+            port: self.port,
+            input,
+        });
+    }
+
+    /// Bytes that arrived at `mono_ns` go to the core; the device is receiving.
+    pub fn received(&mut self, bytes: &[u8], mono_ns: u64) {
+        self.send(PortInput::Read {
+            mono_ns,
+            bytes: bytes.to_vec(),
+        });
+        self.tracker.counters().last_rx_mono_ns = mono_ns;
+        // After sending, so that the report follows these bytes.
+        self.tracker.set_state(device_state::RECEIVING, mono_ns);
+        self.tracker.report_if_due(mono_ns);
+    }
+
+    /// The stream broke now: whatever was in flight is gone.
+    pub fn lost(&self) {
+        self.send(PortInput::Broken {
+            mono_ns: mono_now_ns(),
+        });
+    }
+
+    /// Now and then: the port's path (when there is a port; a replayed log has none), its
+    /// silence (a receiving port that delivered nothing for `stale_ns` shows `stale`; what the
+    /// data says about staleness is the domain's business), and a counter report if one is due.
+    pub fn housekeeping(&mut self, port: Option<&mut ReconnectingPort>) {
+        let now_ns = mono_now_ns();
+        if port.is_some_and(|port| port.check_path(&mut self.tracker)) {
+            self.send(PortInput::Broken { mono_ns: now_ns });
+        }
+        let last = self.tracker.entry().last_rx_mono_ns;
+        if self.tracker.state() == device_state::RECEIVING
+            && now_ns.saturating_sub(last) > self.stale_ns
+        {
+            self.tracker.set_state(device_state::STALE, now_ns);
+        }
+        self.tracker.report_if_due(now_ns);
+    }
+
+    /// Writes a command and reports it to the core whether or not the write went through (a
+    /// sonar trigger starts its cycle either way).
+    pub async fn command(&mut self, port: &mut ReconnectingPort, command: u8) {
+        port.write(&[command], &mut self.tracker).await;
+        self.send(PortInput::Wrote {
+            mono_ns: mono_now_ns(),
+            bytes: vec![command],
+        });
+    }
+}
+
 /// Why a device could not be opened.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct OpenError {

@@ -18,7 +18,7 @@ use umbra_msg::{device_kind, device_state, mono_now_ns};
 
 use super::config::{GpsSection, GpsSource};
 use crate::device::{
-    Backoff, DeviceRegistry, DeviceTracker, Inbox, PortEvent, PortInput, PortTraffic,
+    Backoff, DeviceRegistry, DeviceTracker, Inbox, PortEvent, PortInput, PortLink, PortTraffic,
     ReconnectingPort,
 };
 use crate::gps::epoch::EpochAssembler;
@@ -50,56 +50,18 @@ async fn run(
     traffic: Inbox<PortTraffic>,
     stop: watch::Receiver<bool>,
 ) {
-    let mut gps = Port {
-        tracker,
-        traffic,
-        stale_ns: (config.gate.stale_timeout_s * 1e9) as u64,
-    };
+    let stale_ns = (config.gate.stale_timeout_s * 1e9) as u64;
+    let mut gps = Port(PortLink::new(tracker, traffic, 0, stale_ns));
     match config.source() {
         GpsSource::Serial(path) => gps.run_serial(&config, &path, stop).await,
         GpsSource::Replay(file) => gps.run_replay(&config, &file, stop).await,
     }
 }
 
-/// The device's tracker and where its traffic goes.
-struct Port {
-    tracker: DeviceTracker,
-    traffic: Inbox<PortTraffic>,
-    /// Silence after which the port shows `stale`, ns.
-    stale_ns: u64,
-}
+/// The receiver's port (the GPS is port 0 of its domain).
+struct Port(PortLink);
 
 impl Port {
-    fn send(&self, input: PortInput) {
-        self.traffic.send(PortTraffic {
-            device: self.tracker.index(),
-            port: 0,
-            input,
-        });
-    }
-
-    /// Bytes that arrived at `mono_ns` go to the core.
-    fn received(&mut self, bytes: &[u8], mono_ns: u64) {
-        self.send(PortInput::Read {
-            mono_ns,
-            bytes: bytes.to_vec(),
-        });
-        self.tracker.counters().last_rx_mono_ns = mono_ns;
-        // After sending, so that the report follows these bytes.
-        self.tracker.set_state(device_state::RECEIVING, mono_ns);
-        self.tracker.report_if_due(mono_ns);
-    }
-
-    /// A receiving port that delivered nothing for the staleness timeout shows `stale`.
-    fn mark_silence(&mut self, now_ns: u64) {
-        let last = self.tracker.entry().last_rx_mono_ns;
-        if self.tracker.state() == device_state::RECEIVING
-            && now_ns.saturating_sub(last) > self.stale_ns
-        {
-            self.tracker.set_state(device_state::STALE, now_ns);
-        }
-    }
-
     async fn run_serial(
         &mut self,
         config: &GpsSection,
@@ -116,19 +78,12 @@ impl Port {
         loop {
             tokio::select! {
                 _ = stop.changed() => return,
-                event = port.next(&mut buf, &mut self.tracker) => match event {
-                    PortEvent::Bytes { n, mono_ns } => self.received(&buf[..n], mono_ns),
+                event = port.next(&mut buf, &mut self.0.tracker) => match event {
+                    PortEvent::Bytes { n, mono_ns } => self.0.received(&buf[..n], mono_ns),
                     PortEvent::Opened => {}
-                    PortEvent::Lost => self.send(PortInput::Broken { mono_ns: mono_now_ns() }),
+                    PortEvent::Lost => self.0.lost(),
                 },
-                _ = housekeeping.tick() => {
-                    let now_ns = mono_now_ns();
-                    if port.check_path(&mut self.tracker) {
-                        self.send(PortInput::Broken { mono_ns: now_ns });
-                    }
-                    self.mark_silence(now_ns);
-                    self.tracker.report_if_due(now_ns);
-                }
+                _ = housekeeping.tick() => self.0.housekeeping(Some(&mut port)),
             }
         }
     }
@@ -149,13 +104,13 @@ impl Port {
                 } else {
                     device_state::ERROR
                 };
-                self.tracker.fail(state, &message, mono_now_ns());
+                self.0.tracker.fail(state, &message, mono_now_ns());
                 Vec::new()
             }
         };
         let lines = replay_lines(&log);
         if !log.is_empty() {
-            self.tracker.set_state(device_state::OPEN, mono_now_ns());
+            self.0.tracker.set_state(device_state::OPEN, mono_now_ns());
             tracing::info!(file = %file.display(), lines = lines.len(), "gps replay");
         }
         // The log is paced by its own epochs' times: this task reads them with a decoder of
@@ -175,12 +130,12 @@ impl Port {
                 _ = stop.changed() => return,
                 _ = sleep_until(feed_at), if more => {
                     let now_ns = mono_now_ns();
-                    self.received(lines[next_line], now_ns);
+                    self.0.received(lines[next_line], now_ns);
                     feed_at = Instant::now() + pacing.delay_after(lines[next_line]);
                     next_line += 1;
                     if next_line == lines.len() {
                         passes += 1;
-                        self.send(PortInput::Ended { mono_ns: mono_now_ns() });
+                        self.0.send(PortInput::Ended { mono_ns: mono_now_ns() });
                         pacing.assembler.flush(&mut |_| {});
                         if config.replay_loop {
                             next_line = 0;
@@ -191,11 +146,7 @@ impl Port {
                         }
                     }
                 }
-                _ = housekeeping.tick() => {
-                    let now_ns = mono_now_ns();
-                    self.mark_silence(now_ns);
-                    self.tracker.report_if_due(now_ns);
-                }
+                _ = housekeeping.tick() => self.0.housekeeping(None),
             }
         }
     }

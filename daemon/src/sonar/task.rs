@@ -20,15 +20,14 @@ use std::time::Duration;
 
 use tokio::sync::watch;
 use tokio::task::JoinSet;
-use umbra_msg::{device_kind, device_state, mono_now_ns};
+use umbra_msg::device_kind;
 
 use super::bridge::{CMD_STATUS, CMD_TRIGGER};
 use super::config::SonarConfig;
 use super::maxbotix::BAUD as SERIAL_BAUD;
 use super::SequencingMode;
 use crate::device::{
-    Backoff, DeviceRegistry, DeviceTracker, Inbox, PortEvent, PortInput, PortTraffic,
-    ReconnectingPort,
+    Backoff, DeviceRegistry, Inbox, PortEvent, PortLink, PortTraffic, ReconnectingPort,
 };
 
 /// How often counters are reported, device paths checked and silence looked for.
@@ -53,12 +52,7 @@ pub(crate) fn spawn(
     if let Some(bridge) = &config.bridge {
         let tracker = registry.tracker(&bridge.name, device_kind::SONAR_BRIDGE, &bridge.port);
         let port = ReconnectingPort::new(&bridge.port, bridge.baud, "sonar bridge", backoff);
-        let link = Link {
-            tracker,
-            traffic,
-            port: 0,
-            stale_ns,
-        };
+        let link = PortLink::new(tracker, traffic, 0, stale_ns);
         tasks.spawn(run_chain(
             config.sequencing == SequencingMode::Commanded,
             Duration::from_millis(u64::from(config.cycle_ms)),
@@ -74,69 +68,9 @@ pub(crate) fn spawn(
         };
         let tracker = registry.tracker(&sensor.name, device_kind::SONAR, path);
         let port = ReconnectingPort::new(path, SERIAL_BAUD, "sonar", backoff.clone());
-        let link = Link {
-            tracker,
-            traffic: traffic.clone(),
-            port: sensor.id,
-            stale_ns,
-        };
+        // A free-running sensor is the array's port of its id.
+        let link = PortLink::new(tracker, traffic.clone(), sensor.id, stale_ns);
         tasks.spawn(run_serial_sensor(port, link, stop.clone()));
-    }
-}
-
-/// One port's tracker and where its traffic goes.
-struct Link {
-    tracker: DeviceTracker,
-    traffic: Inbox<PortTraffic>,
-    /// The array's number for the port: 0 for the bridge, the sensor's id when free-running.
-    port: u8,
-    /// Silence after which the port shows `stale`, ns.
-    stale_ns: u64,
-}
-
-impl Link {
-    fn send(&self, input: PortInput) {
-        self.traffic.send(PortTraffic {
-            device: self.tracker.index(),
-            port: self.port,
-            input,
-        });
-    }
-
-    fn received(&mut self, bytes: &[u8], mono_ns: u64) {
-        self.send(PortInput::Read {
-            mono_ns,
-            bytes: bytes.to_vec(),
-        });
-        self.tracker.set_state(device_state::RECEIVING, mono_ns);
-        self.tracker.report_if_due(mono_ns);
-    }
-
-    /// Path check, silence and counters, every [`HOUSEKEEPING`].
-    fn housekeeping(&mut self, port: &mut ReconnectingPort) {
-        let now_ns = mono_now_ns();
-        if port.check_path(&mut self.tracker) {
-            self.send(PortInput::Broken { mono_ns: now_ns });
-        }
-        // A port that delivered nothing for `stale_ns` is reported stale (the sensors' own
-        // staleness is the obstacle model's business).
-        let last = self.tracker.entry().last_rx_mono_ns;
-        if self.tracker.state() == device_state::RECEIVING
-            && now_ns.saturating_sub(last) > self.stale_ns
-        {
-            self.tracker.set_state(device_state::STALE, now_ns);
-        }
-        self.tracker.report_if_due(now_ns);
-    }
-
-    /// Writes a command and reports it (a trigger starts the cycle whether or not the write
-    /// went through).
-    async fn command(&mut self, port: &mut ReconnectingPort, command: u8) {
-        port.write(&[command], &mut self.tracker).await;
-        self.send(PortInput::Wrote {
-            mono_ns: mono_now_ns(),
-            bytes: vec![command],
-        });
     }
 }
 
@@ -145,7 +79,7 @@ async fn run_chain(
     commanded: bool,
     cycle: Duration,
     mut port: ReconnectingPort,
-    mut link: Link,
+    mut link: PortLink,
     mut stop: watch::Receiver<bool>,
 ) {
     let mut trigger = tokio::time::interval(cycle);
@@ -160,9 +94,9 @@ async fn run_chain(
                 PortEvent::Bytes { n, mono_ns } => link.received(&buf[..n], mono_ns),
                 // What the firmware runs, checked when its status line comes back.
                 PortEvent::Opened => link.command(&mut port, CMD_STATUS).await,
-                PortEvent::Lost => link.send(PortInput::Broken { mono_ns: mono_now_ns() }),
+                PortEvent::Lost => link.lost(),
             },
-            _ = housekeeping.tick() => link.housekeeping(&mut port),
+            _ = housekeeping.tick() => link.housekeeping(Some(&mut port)),
         }
     }
 }
@@ -170,7 +104,7 @@ async fn run_chain(
 /// One free-running sensor's port. Runs until `stop`.
 async fn run_serial_sensor(
     mut port: ReconnectingPort,
-    mut link: Link,
+    mut link: PortLink,
     mut stop: watch::Receiver<bool>,
 ) {
     let mut housekeeping = tokio::time::interval(HOUSEKEEPING);
@@ -181,9 +115,9 @@ async fn run_serial_sensor(
             event = port.next(&mut buf, &mut link.tracker) => match event {
                 PortEvent::Bytes { n, mono_ns } => link.received(&buf[..n], mono_ns),
                 PortEvent::Opened => {}
-                PortEvent::Lost => link.send(PortInput::Broken { mono_ns: mono_now_ns() }),
+                PortEvent::Lost => link.lost(),
             },
-            _ = housekeeping.tick() => link.housekeeping(&mut port),
+            _ = housekeeping.tick() => link.housekeeping(Some(&mut port)),
         }
     }
 }
