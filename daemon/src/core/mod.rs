@@ -91,6 +91,35 @@ fn stamp<T: Topic>(counter: &mut u64, mut sample: T) -> T {
     sample
 }
 
+/// The sink, seen through each topic: every sample is stamped with its topic's next sequence
+/// number on its way out.
+struct Stamped<'a, O> {
+    out: &'a mut O,
+    seq: &'a mut Sequence,
+}
+
+impl<O: Outputs> Stamped<'_, O> {
+    fn gps(&mut self, sample: GpsFix) {
+        self.out
+            .publish(SampleRef::Gps(&stamp(&mut self.seq.gps, sample)));
+    }
+
+    fn obstacles(&mut self, sample: ObstacleState) {
+        let sample = stamp(&mut self.seq.obstacles, sample);
+        self.out.publish(SampleRef::Obstacles(&sample));
+    }
+
+    fn laser(&mut self, sample: PlaneObservation) {
+        self.out
+            .publish(SampleRef::Laser(&stamp(&mut self.seq.laser, sample)));
+    }
+
+    fn devices(&mut self, sample: DeviceStatus) {
+        let sample = stamp(&mut self.seq.devices, sample);
+        self.out.publish(SampleRef::Devices(&sample));
+    }
+}
+
 /// The daemon's state: every domain's, and the device table.
 #[derive(Debug)]
 pub struct Core {
@@ -122,7 +151,7 @@ impl Core {
             devices,
             seq,
         } = self;
-        let mut publish_gps = |fix: GpsFix| out.publish(SampleRef::Gps(&stamp(&mut seq.gps, fix)));
+        let mut out = Stamped { out, seq };
         match event {
             CoreEvent::Start {
                 mono_ns,
@@ -130,31 +159,26 @@ impl Core {
             } => {
                 devices.start(entries);
                 if let Some(gps) = gps {
-                    publish_gps(gps.start(*mono_ns));
+                    out.gps(gps.start(*mono_ns));
                 }
                 if let Some(sonar) = sonar {
-                    sonar.start(*mono_ns, &mut |o| {
-                        out.publish(SampleRef::Obstacles(&stamp(&mut seq.obstacles, o)))
-                    });
+                    sonar.start(*mono_ns, &mut |o| out.obstacles(o));
                 }
-                let status = stamp(&mut seq.devices, devices.sample(*mono_ns));
-                out.publish(SampleRef::Devices(&status));
+                out.devices(devices.sample(*mono_ns));
             }
             CoreEvent::Tick { mono_ns } => {
                 if let Some(gps) = gps {
-                    gps.tick(*mono_ns, &mut publish_gps);
+                    gps.tick(*mono_ns, &mut |f| out.gps(f));
                 }
                 if let Some(sonar) = sonar {
-                    sonar.tick(*mono_ns, &mut |o| {
-                        out.publish(SampleRef::Obstacles(&stamp(&mut seq.obstacles, o)))
-                    });
+                    sonar.tick(*mono_ns, &mut |o| out.obstacles(o));
                 }
             }
             CoreEvent::Gps(traffic) => {
                 let Some(gps) = gps else {
                     return;
                 };
-                gps.input(&traffic.input, &mut publish_gps);
+                gps.input(&traffic.input, &mut |f| out.gps(f));
                 devices.decoded(traffic.device, gps.counters());
             }
             CoreEvent::Sonar(traffic) => {
@@ -165,26 +189,24 @@ impl Core {
                 sonar.input(
                     traffic.port,
                     &traffic.input,
-                    &mut |o| out.publish(SampleRef::Obstacles(&stamp(&mut seq.obstacles, o))),
+                    &mut |o| out.obstacles(o),
                     &mut |p| problems.push(p),
                 );
                 devices.decoded(traffic.device, sonar.counters(traffic.port));
                 for problem in problems {
                     if let Some(mono_ns) = devices.problem(traffic.device, &problem) {
-                        let status = stamp(&mut seq.devices, devices.sample(mono_ns));
-                        out.publish(SampleRef::Devices(&status));
+                        out.devices(devices.sample(mono_ns));
                     }
                 }
             }
             CoreEvent::Plane(event) => {
                 if let Some(wire) = cameras.plane(event) {
-                    out.publish(SampleRef::Laser(&stamp(&mut seq.laser, wire)));
+                    out.laser(wire);
                 }
             }
             CoreEvent::Device(report) => {
                 if let Some(mono_ns) = devices.report(report) {
-                    let status = stamp(&mut seq.devices, devices.sample(mono_ns));
-                    out.publish(SampleRef::Devices(&status));
+                    out.devices(devices.sample(mono_ns));
                 }
             }
         }
