@@ -33,14 +33,13 @@ pub enum PublishError {
     },
 }
 
-/// One topic's publisher and notifier, and its sequence counter.
+/// One topic's publisher and notifier.
 pub struct TopicPublisher<T: Topic> {
     publisher: Publisher<ipc::Service, T, ()>,
     notifier: Notifier<ipc::Service>,
     // The port factories keep the services open for as long as the ports live.
     service: publish_subscribe::PortFactory<ipc::Service, T, ()>,
     _events: event::PortFactory<ipc::Service>,
-    seq: u64,
     failures: u64,
     subscribers: usize,
 }
@@ -70,7 +69,6 @@ impl<T: Topic> TopicPublisher<T> {
             notifier,
             service,
             _events: events,
-            seq: 0,
             failures: 0,
             subscribers: 0,
         })
@@ -79,7 +77,7 @@ impl<T: Topic> TopicPublisher<T> {
     /// Publishes `value` (its header stamped by the core), then wakes the subscribers. A
     /// failure is logged and counted; it never stops the daemon.
     pub fn publish(&mut self, value: &T) {
-        self.seq = value.header().seq;
+        let seq = value.header().seq;
         let value = *value;
         let sent = self
             .publisher
@@ -93,7 +91,7 @@ impl<T: Topic> TopicPublisher<T> {
             });
         if let Err(e) = sent {
             self.failures += 1;
-            tracing::warn!(topic = T::NAME, seq = self.seq, error = %e, "publish failed");
+            tracing::warn!(topic = T::NAME, seq, error = %e, "publish failed");
             return;
         }
         if let Err(e) = self.notifier.notify() {
@@ -105,11 +103,6 @@ impl<T: Topic> TopicPublisher<T> {
     /// How many publishers the topic has, this one included.
     pub fn publishers(&self) -> usize {
         self.service.dynamic_config().number_of_publishers()
-    }
-
-    /// The sequence number of the last sample published.
-    pub fn last_seq(&self) -> u64 {
-        self.seq
     }
 
     /// Connects new subscribers, which hands them the current sample from the history, and
