@@ -235,11 +235,6 @@ impl DeviceRegistry {
         tracker
     }
 
-    /// Every device's first entry, in topic order.
-    pub fn entries(&self) -> &[DeviceEntry] {
-        &self.entries
-    }
-
     /// Consumes the registry: every device's first entry, in topic order.
     pub fn into_entries(self) -> Vec<DeviceEntry> {
         self.entries

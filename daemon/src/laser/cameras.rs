@@ -22,11 +22,6 @@ impl Cameras {
         }
     }
 
-    /// True when no camera is configured.
-    pub fn is_empty(&self) -> bool {
-        self.seeing.is_empty()
-    }
-
     /// The sample of a processed frame; `None` for a camera that is not configured.
     pub fn plane(&mut self, event: &PlaneEvent) -> Option<PlaneObservation> {
         let slot = self
