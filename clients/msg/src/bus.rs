@@ -59,6 +59,7 @@ topic!(crate::GpsFix, crate::topic::GPS);
 topic!(crate::ObstacleState, crate::topic::OBSTACLES);
 topic!(crate::PlaneObservation, crate::topic::LASER);
 topic!(crate::DeviceStatus, crate::topic::DEVICES);
+topic!(crate::Guidance, crate::topic::GUIDANCE);
 
 /// The longest path a unix socket address holds (`sun_path` less its terminating NUL).
 const MAX_SOCKET_PATH: usize = 107;

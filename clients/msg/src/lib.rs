@@ -14,6 +14,7 @@
 //! `json` holds the JSON encoding of the payloads that `umbractl --format json` prints.
 
 mod bus;
+pub mod control;
 mod frames;
 #[cfg(feature = "json")]
 pub mod json;
@@ -50,11 +51,14 @@ pub mod topic {
     pub const LASER: &str = "laser";
     /// [`crate::DeviceStatus`]: every configured device, its state and counters.
     pub const DEVICES: &str = "devices";
+    /// [`crate::Guidance`]: what the robot should do next, after every position, heading or
+    /// obstacle update.
+    pub const GUIDANCE: &str = "guidance";
     /// [`crate::CameraFrame`]: camera frames another process publishes for the daemon, the one
     /// topic the daemon subscribes to (see [`crate::FramePublisher`]). Not in [`ALL`].
     pub const FRAMES: &str = "frames";
     /// Every topic the daemon publishes, in the order `umbractl status` shows them.
-    pub const ALL: &[&str] = &[GPS, OBSTACLES, LASER, DEVICES];
+    pub const ALL: &[&str] = &[GPS, OBSTACLES, LASER, GUIDANCE, DEVICES];
 }
 
 /// The iceoryx2 service name of a topic: `umbra/v2/<topic>`.

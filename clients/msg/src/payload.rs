@@ -876,6 +876,183 @@ impl DeviceStatus {
     }
 }
 
+/// What the robot should do ([`Guidance::command`]).
+pub mod guidance_command {
+    /// Stop: position or heading unusable or stale, an obstacle inside the stop distance, or a
+    /// blind sonar array configured to stop (see [`Guidance::reason`](crate::Guidance)). Zero,
+    /// so that a zeroed sample means stop.
+    pub const STOP: u8 = 0;
+    /// Drive on: the heading error is inside the dead band.
+    pub const FORWARD: u8 = 1;
+    /// Turn left (`turn_rate_dps` < 0).
+    pub const LEFT: u8 = 2;
+    /// Turn right (`turn_rate_dps` > 0).
+    pub const RIGHT: u8 = 3;
+    /// The last waypoint of the route was reached.
+    pub const ARRIVED: u8 = 4;
+    /// Turning (or holding the turned course) left, away from an obstacle.
+    pub const AVOID_LEFT: u8 = 5;
+    /// Turning (or holding the turned course) right, away from an obstacle.
+    pub const AVOID_RIGHT: u8 = 6;
+    /// Navigation is paused (`umbractl pause`).
+    pub const PAUSED: u8 = 7;
+    /// No route is loaded.
+    pub const NO_ROUTE: u8 = 8;
+
+    /// Machine name of a command code, as `umbractl` prints it.
+    pub fn name(code: u8) -> &'static str {
+        match code {
+            STOP => "stop",
+            FORWARD => "forward",
+            LEFT => "left",
+            RIGHT => "right",
+            ARRIVED => "arrived",
+            AVOID_LEFT => "avoid_left",
+            AVOID_RIGHT => "avoid_right",
+            PAUSED => "paused",
+            NO_ROUTE => "no_route",
+            _ => "unknown",
+        }
+    }
+}
+
+/// Why the robot stops, slows or avoids ([`Guidance::reason`]).
+pub mod guidance_reason {
+    /// Nothing holds the robot back.
+    pub const NONE: u8 = 0;
+    /// No usable position: no fix, or the GPS gate refuses it.
+    pub const NO_POSITION: u8 = 1;
+    /// The last position is older than the guidance allows (or the receiver went silent).
+    pub const STALE_POSITION: u8 = 2;
+    /// No usable true heading: no compass with a known declination, and too slow for the course
+    /// over ground.
+    pub const NO_HEADING: u8 = 3;
+    /// An obstacle inside the stop distance.
+    pub const OBSTACLE_STOP: u8 = 4;
+    /// An obstacle inside the caution distance: avoiding it.
+    pub const OBSTACLE_CAUTION: u8 = 5;
+    /// The sonar array is blind or degraded (or silent): slowed or stopped as configured.
+    pub const SONAR_BLIND: u8 = 6;
+    /// Navigation is paused.
+    pub const PAUSED: u8 = 7;
+    /// The route is done.
+    pub const ROUTE_DONE: u8 = 8;
+
+    /// Machine name of a reason code, as `umbractl` prints it.
+    pub fn name(code: u8) -> &'static str {
+        match code {
+            NONE => "none",
+            NO_POSITION => "no_position",
+            STALE_POSITION => "stale_position",
+            NO_HEADING => "no_heading",
+            OBSTACLE_STOP => "obstacle_stop",
+            OBSTACLE_CAUTION => "obstacle_caution",
+            SONAR_BLIND => "sonar_blind",
+            PAUSED => "paused",
+            ROUTE_DONE => "route_done",
+            _ => "unknown",
+        }
+    }
+}
+
+/// Where the heading guidance steers by came from ([`Guidance::heading_source`]).
+pub mod heading_source {
+    /// No usable heading.
+    pub const NONE: u8 = 0;
+    /// The receiver's compass: HDT, or HDG made true with its variation (or the configured
+    /// declination).
+    pub const HDG: u8 = 1;
+    /// RMC course over ground, used while moving faster than the configured speed.
+    pub const COG: u8 = 2;
+    /// The fused heading.
+    pub const FUSED: u8 = 3;
+
+    /// Machine name of a source code, as `umbractl` prints it.
+    pub fn name(code: u8) -> &'static str {
+        match code {
+            NONE => "none",
+            HDG => "hdg",
+            COG => "cog",
+            FUSED => "fused",
+            _ => "unknown",
+        }
+    }
+}
+
+/// Bytes of a waypoint name on the bus (UTF-8, NUL-padded; longer names are cut at a character
+/// boundary).
+pub const WAYPOINT_NAME_BYTES: usize = 32;
+
+/// What the robot should do next, for the motor controller. Published on topic `guidance` after
+/// every position, heading or obstacle update and after every control request that changes the
+/// route (`header.mono_ns`: the update's time; `utc_ns`: the fix's UTC time when known).
+/// Angles are degrees, true north, clockwise; unknown numbers are NaN.
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("umbra::v2::Guidance")]
+pub struct Guidance {
+    /// Common header.
+    pub header: Header,
+    /// Turn rate to command, degrees per second, positive = turn right (clockwise seen from
+    /// above); 0 when driving straight or stopped.
+    pub turn_rate_dps: f64,
+    /// Suggested speed, m/s; 0 to stop.
+    pub speed_mps: f64,
+    /// Signed smallest angle from the heading to the course being steered, degrees in
+    /// (-180, 180], positive = turn right; NaN without heading or target.
+    pub heading_error_deg: f64,
+    /// The true heading steered by, degrees in [0, 360); NaN when none.
+    pub heading_deg: f64,
+    /// Bearing from the position to the active waypoint, degrees true in [0, 360), on WGS84
+    /// (local ENU); NaN when unknown.
+    pub bearing_deg: f64,
+    /// Distance to the active waypoint, m, on WGS84 (local ENU); NaN when unknown.
+    pub distance_m: f64,
+    /// Signed distance from the leg (from where it started to the active waypoint), m,
+    /// positive = the robot is right of it; NaN when unknown.
+    pub cross_track_m: f64,
+    /// CLOCK_MONOTONIC (ns) of the fix the position came from, 0 when none.
+    pub fix_mono_ns: u64,
+    /// Index of the active waypoint in the route (from 0), -1 when none.
+    pub waypoint_index: i32,
+    /// Waypoints in the route (when following the receiver's route: destinations seen so
+    /// far).
+    pub waypoint_count: u32,
+    /// A [`guidance_command`] code.
+    pub command: u8,
+    /// A [`heading_source`] code.
+    pub heading_source: u8,
+    /// A [`guidance_reason`] code.
+    pub reason: u8,
+    /// Reserved, zero.
+    pub reserved: [u8; 5],
+    /// The active waypoint's name ([`crate::fixed_str`]); empty when it has none.
+    pub waypoint_name: [u8; WAYPOINT_NAME_BYTES],
+}
+
+impl Default for Guidance {
+    fn default() -> Self {
+        Self {
+            header: Header::default(),
+            turn_rate_dps: 0.0,
+            speed_mps: 0.0,
+            heading_error_deg: f64::NAN,
+            heading_deg: f64::NAN,
+            bearing_deg: f64::NAN,
+            distance_m: f64::NAN,
+            cross_track_m: f64::NAN,
+            fix_mono_ns: 0,
+            waypoint_index: -1,
+            waypoint_count: 0,
+            command: guidance_command::STOP,
+            heading_source: heading_source::NONE,
+            reason: guidance_reason::NONE,
+            reserved: [0; 5],
+            waypoint_name: [0; WAYPOINT_NAME_BYTES],
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -913,6 +1090,32 @@ mod tests {
         assert_eq!(size_of::<DeviceEntry>(), 400);
         assert_eq!(offset_of!(DeviceStatus, devices), 40);
         assert_eq!(size_of::<DeviceStatus>(), 40 + 16 * 400);
+        assert_eq!(offset_of!(Guidance, turn_rate_dps), 32);
+        assert_eq!(offset_of!(Guidance, cross_track_m), 80);
+        assert_eq!(offset_of!(Guidance, fix_mono_ns), 88);
+        assert_eq!(offset_of!(Guidance, waypoint_index), 96);
+        assert_eq!(offset_of!(Guidance, command), 104);
+        assert_eq!(offset_of!(Guidance, waypoint_name), 112);
+        assert_eq!(size_of::<Guidance>(), 144);
+    }
+
+    #[test]
+    fn a_zeroed_guidance_means_stop() {
+        assert_eq!(guidance_command::STOP, 0);
+        assert_eq!(guidance_command::name(0), "stop");
+        assert_eq!(
+            guidance_command::name(guidance_command::NO_ROUTE),
+            "no_route"
+        );
+        assert_eq!(
+            guidance_reason::name(guidance_reason::ROUTE_DONE),
+            "route_done"
+        );
+        assert_eq!(heading_source::name(heading_source::COG), "cog");
+        assert_eq!(guidance_command::name(200), "unknown");
+        let g = Guidance::default();
+        assert_eq!((g.waypoint_index, g.command), (-1, guidance_command::STOP));
+        assert!(g.bearing_deg.is_nan() && g.heading_deg.is_nan());
     }
 
     #[test]
