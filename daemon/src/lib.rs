@@ -10,12 +10,16 @@
 //!
 //! The daemon publishes every topic but one: it subscribes to `frames`, camera frames from
 //! another process, on a thread of its own (`laser::source::bus`).
+//!
+//! Position geometry is [`geo`]'s: WGS84, ECEF and the local east-north-up plane, with the
+//! bearings, distances and leg offsets that navigation computes in it.
 
 pub mod body;
 pub mod bus;
 pub mod config;
 pub mod core;
 pub mod device;
+pub mod geo;
 pub mod gps;
 pub mod laser;
 pub mod record;
