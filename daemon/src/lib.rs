@@ -18,6 +18,7 @@ pub mod core;
 pub mod device;
 pub mod gps;
 pub mod laser;
+pub mod nav;
 pub mod record;
 pub mod service;
 pub mod sonar;

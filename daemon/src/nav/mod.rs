@@ -1,0 +1,3 @@
+//! Navigation: routes, guidance and obstacle avoidance.
+
+pub mod route;
