@@ -22,6 +22,7 @@ pub mod device;
 pub mod geo;
 pub mod gps;
 pub mod laser;
+pub mod nav;
 pub mod record;
 pub mod service;
 pub mod sonar;
