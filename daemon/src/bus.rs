@@ -11,9 +11,12 @@ use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::*;
 use iceoryx2::service::port_factory::{event, publish_subscribe};
 use thiserror::Error;
+use umbra_msg::control::{self, ControlReply, ControlRequest, ControlService, RouteWaypoint};
 use umbra_msg::{
-    BusConfig, BusError, DeviceStatus, GpsFix, ObstacleState, PlaneObservation, Topic,
+    BusConfig, BusError, DeviceStatus, GpsFix, Guidance, ObstacleState, PlaneObservation, Topic,
 };
+
+use crate::config::Config;
 
 /// Failures of the publishing side.
 #[derive(Debug, Error)]
@@ -132,34 +135,65 @@ pub struct Bus {
     pub obstacles: Option<TopicPublisher<ObstacleState>>,
     /// `laser`: only with cameras configured.
     pub laser: Option<TopicPublisher<PlaneObservation>>,
+    /// `guidance`: only with navigation on.
+    pub guidance: Option<TopicPublisher<Guidance>>,
     /// `devices`.
     pub devices: TopicPublisher<DeviceStatus>,
     // Dropped last: ports first, then the node (field order is drop order).
     node: Node<ipc::Service>,
 }
 
+/// The topics a daemon offers beyond `gps` and `devices`: only those that will carry samples.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Offered {
+    /// `obstacles`: a `[sonar]` array is configured.
+    pub obstacles: bool,
+    /// `laser`: cameras are configured.
+    pub laser: bool,
+    /// `guidance`: navigation is on.
+    pub guidance: bool,
+}
+
+impl Offered {
+    /// The topics `config` gives samples on.
+    pub fn of(config: &Config) -> Self {
+        Self {
+            obstacles: config.sonar.is_some(),
+            laser: !config.camera.is_empty(),
+            guidance: config.navigation().is_some(),
+        }
+    }
+}
+
 impl Bus {
-    /// Joins the bus and creates (or re-opens, after a restart) every topic. iceoryx2's own
-    /// signal handlers stay off: the daemon's shutdown path owns SIGINT and SIGTERM. The
-    /// `obstacles` topic is created only when `obstacles` is true, `laser` only when `laser`
-    /// is.
-    pub fn open(bus: &BusConfig, obstacles: bool, laser: bool) -> Result<Self, PublishError> {
+    /// Joins the bus and creates (or re-opens, after a restart) every offered topic.
+    /// iceoryx2's own signal handlers stay off: the daemon's shutdown path owns SIGINT and
+    /// SIGTERM.
+    pub fn open(bus: &BusConfig, offered: Offered) -> Result<Self, PublishError> {
         let node = umbra_msg::create_node(bus, "umbrad", false)?;
         Ok(Self {
             gps: TopicPublisher::open(&node, bus)?,
-            obstacles: if obstacles {
-                Some(TopicPublisher::open(&node, bus)?)
-            } else {
-                None
-            },
-            laser: if laser {
-                Some(TopicPublisher::open(&node, bus)?)
-            } else {
-                None
-            },
+            obstacles: offered
+                .obstacles
+                .then(|| TopicPublisher::open(&node, bus))
+                .transpose()?,
+            laser: offered
+                .laser
+                .then(|| TopicPublisher::open(&node, bus))
+                .transpose()?,
+            guidance: offered
+                .guidance
+                .then(|| TopicPublisher::open(&node, bus))
+                .transpose()?,
             devices: TopicPublisher::open(&node, bus)?,
             node,
         })
+    }
+
+    /// Creates the control service's server on this bus's node (the live daemon's; a replay
+    /// serves no requests).
+    pub fn control_server(&self, bus: &BusConfig) -> Result<ControlServer, PublishError> {
+        ControlServer::open(&self.node, bus)
     }
 
     /// Connects subscribers that appeared since the last call and hands them every topic's
@@ -171,6 +205,9 @@ impl Bus {
         }
         if let Some(laser) = &mut self.laser {
             laser.update_connections();
+        }
+        if let Some(guidance) = &mut self.guidance {
+            guidance.update_connections();
         }
         self.devices.update_connections();
     }
@@ -197,6 +234,118 @@ impl crate::core::Outputs for Bus {
                 }
             }
             SampleRef::Devices(s) => self.devices.publish(s),
+            SampleRef::Guidance(s) => {
+                if let Some(guidance) = &mut self.guidance {
+                    guidance.publish(s);
+                }
+            }
         }
     }
+}
+
+/// The server side of the control service ([`umbra_msg::control`]).
+pub struct ControlServer {
+    server: iceoryx2::port::server::Server<
+        ipc::Service,
+        [u8],
+        ControlRequest,
+        [RouteWaypoint],
+        ControlReply,
+    >,
+    _service: ControlService,
+}
+
+/// A request taken from a client: its command and payload, already checked against the
+/// schema and [`control::MAX_REQUEST_BYTES`].
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Request {
+    /// A [`control::command`] code.
+    pub command: u32,
+    /// The payload, copied out of the client's memory.
+    pub payload: Vec<u8>,
+}
+
+impl ControlServer {
+    fn open(node: &Node<ipc::Service>, bus: &BusConfig) -> Result<Self, PublishError> {
+        let service = control::open_control(node, bus, true)?;
+        let server = service
+            .server_builder()
+            .initial_max_slice_len(control::MAX_ROUTE_WAYPOINTS)
+            .create()
+            .map_err(|e| PublishError::Port {
+                what: "server",
+                topic: control::CONTROL,
+                detail: format!("{e:?}"),
+            })?;
+        Ok(Self {
+            server,
+            _service: service,
+        })
+    }
+
+    /// Serves every request waiting: each valid one is handed to `serve`, whose reply goes back
+    /// to its client; a malformed one (another schema, a payload over the bound) is answered
+    /// `bad_request` without `serve` seeing it. Never blocks.
+    pub fn serve(&self, mut serve: impl FnMut(Request) -> (ControlReply, Vec<RouteWaypoint>)) {
+        loop {
+            let active = match self.server.receive() {
+                Ok(Some(active)) => active,
+                Ok(None) => return,
+                Err(e) => {
+                    tracing::warn!(error = ?e, "control: cannot receive a request");
+                    return;
+                }
+            };
+            let header = *active.user_header();
+            let payload = active.payload();
+            let (reply, waypoints) = if header.schema_version != umbra_msg::SCHEMA_VERSION {
+                refused(format!(
+                    "request of bus schema {}, this daemon speaks {}",
+                    header.schema_version,
+                    umbra_msg::SCHEMA_VERSION
+                ))
+            } else if payload.len() > control::MAX_REQUEST_BYTES {
+                refused(format!(
+                    "request of {} bytes: at most {} are accepted",
+                    payload.len(),
+                    control::MAX_REQUEST_BYTES
+                ))
+            } else {
+                serve(Request {
+                    command: header.command,
+                    payload: payload.to_vec(),
+                })
+            };
+            tracing::info!(
+                command = control::command::name(header.command),
+                bytes = payload.len(),
+                status = control::status::name(reply.status),
+                message = %reply.message(),
+                "control request"
+            );
+            let waypoints = &waypoints[..waypoints.len().min(control::MAX_ROUTE_WAYPOINTS)];
+            let sent = active
+                .loan_slice_uninit(waypoints.len())
+                .map_err(|e| format!("loan: {e:?}"))
+                .and_then(|mut response| {
+                    *response.user_header_mut() = reply;
+                    response
+                        .write_from_slice(waypoints)
+                        .send()
+                        .map_err(|e| format!("send: {e:?}"))
+                });
+            if let Err(e) = sent {
+                tracing::warn!(error = %e, "control: cannot reply");
+            }
+        }
+    }
+}
+
+fn refused(message: String) -> (ControlReply, Vec<RouteWaypoint>) {
+    let mut reply = ControlReply {
+        status: control::status::BAD_REQUEST,
+        ..ControlReply::default()
+    };
+    umbra_msg::set_fixed_str(&mut reply.message, &message);
+    (reply, Vec::new())
 }

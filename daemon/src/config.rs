@@ -25,6 +25,7 @@ pub use invalid::Invalid;
 // (benches, tests and clients of the library use these).
 pub use crate::gps::config::{GpsSection, GpsSource, DEFAULT_GPS_DEVICE};
 pub use crate::laser::config::{CameraSection, CameraSource, PixelFormatChoice, MAX_CAMERAS};
+pub use crate::nav::config::{GuidanceSection, RouteSection, SonarFallback, WaypointEntry};
 
 /// The whole configuration file.
 #[derive(Debug, Clone, PartialEq, Default, Deserialize, Serialize)]
@@ -45,9 +46,31 @@ pub struct Config {
     /// `[[camera]]`: cameras looking at laser spots (topic `laser`). Absent: no cameras.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub camera: Vec<CameraSection>,
+    /// `[route]`: the route followed from the start, or the receiver's own. With `[guidance]`,
+    /// it switches navigation on.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub route: Option<RouteSection>,
+    /// `[guidance]`: how the robot is steered along the route and around obstacles (topic
+    /// `guidance`). Navigation is on when the file has `[route]` or `[guidance]`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub guidance: Option<GuidanceSection>,
     /// `[debug]`: fault injection for testing the service supervision.
     #[serde(default)]
     pub debug: DebugSection,
+}
+
+impl Config {
+    /// The navigation sections when navigation is on (either given: the other at its
+    /// defaults).
+    pub fn navigation(&self) -> Option<(RouteSection, GuidanceSection)> {
+        if self.route.is_none() && self.guidance.is_none() {
+            return None;
+        }
+        Some((
+            self.route.clone().unwrap_or_default(),
+            self.guidance.clone().unwrap_or_default(),
+        ))
+    }
 }
 
 /// `[debug]`: fault injection, for testing that the service watchdog restarts a stuck daemon.
@@ -235,7 +258,7 @@ impl Config {
         }
     }
 
-    /// Checks every section (bus, log, gps, sonar, cameras, debug: the first error found is
+    /// Checks every section (bus, log, gps, sonar, cameras, route, guidance, debug: the first error found is
     /// the one reported), resolving what the sections resolve as they pass (the sonar's
     /// sensors). The error names the key by its full path.
     fn validate(&mut self) -> Result<(), Invalid> {
@@ -248,6 +271,12 @@ impl Config {
             sonar.validate().map_err(|e| e.within("sonar"))?;
         }
         crate::laser::config::validate(&self.camera).map_err(|e| e.within("camera"))?;
+        if let Some(route) = &self.route {
+            route.validate().map_err(|e| e.within("route"))?;
+        }
+        if let Some(guidance) = &self.guidance {
+            guidance.validate().map_err(|e| e.within("guidance"))?;
+        }
         self.debug.validate().map_err(|e| e.within("debug"))
     }
 }

@@ -5,7 +5,7 @@
 //! Foxglove use, so `mcap info`, `mcap cat` and Foxglove open it: a header, one metadata record
 //! `umbra` (umbra's version, [`RECORD_SCHEMA`], the bus schema, the config file's path and
 //! text), then one message per core event, on a channel per kind of event (`core/start`,
-//! `core/tick`, `gps/port`, `sonar/port`, `laser/plane`, `devices/report`). A message is the
+//! `core/tick`, `gps/port`, `sonar/port`, `laser/plane`, `devices/report`, `core/control`). A message is the
 //! event in [postcard](https://docs.rs/postcard) encoding (`umbra.CoreEvent`), its `log_time`
 //! the CLOCK_MONOTONIC ns when the core stepped it, its `publish_time` the event's own time.
 //! Messages are written unchunked, so a file cut short (a crash, a power cut) is read up to
@@ -46,7 +46,7 @@ pub const DRAIN: Duration = Duration::from_millis(200);
 pub const SYNC: Duration = Duration::from_secs(1);
 
 /// The channels, in the order of [`channel_of`]'s codes.
-const CHANNELS: [&str; 7] = [
+const CHANNELS: [&str; 8] = [
     "core/start",
     "core/tick",
     "gps/port",
@@ -54,6 +54,7 @@ const CHANNELS: [&str; 7] = [
     "laser/plane",
     "devices/report",
     "laser/frame",
+    "core/control",
 ];
 /// The frames' channel, an index into [`CHANNELS`].
 const FRAME_CHANNEL: usize = 6;
@@ -69,6 +70,7 @@ fn channel_of(event: &CoreEvent) -> usize {
         CoreEvent::Sonar(_) => 3,
         CoreEvent::Plane(_) => 4,
         CoreEvent::Device(_) => 5,
+        CoreEvent::Control(_) => 7,
     }
 }
 

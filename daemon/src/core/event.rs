@@ -32,6 +32,20 @@ pub enum CoreEvent {
     Plane(Box<PlaneEvent>),
     /// A device's state or counters changed.
     Device(Box<DeviceReport>),
+    /// A client's request on the control service (the reply is not recorded: stepping the
+    /// request again gives it again).
+    Control(Box<ControlEvent>),
+}
+
+/// A control request as the core steps it.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct ControlEvent {
+    /// When the daemon took the request, CLOCK_MONOTONIC ns.
+    pub mono_ns: u64,
+    /// A [`umbra_msg::control::command`] code.
+    pub command: u32,
+    /// The request's payload (the GPX document of a route load).
+    pub payload: Vec<u8>,
 }
 
 impl CoreEvent {
@@ -47,6 +61,7 @@ impl CoreEvent {
             },
             CoreEvent::Plane(p) => p.frame_mono_ns,
             CoreEvent::Device(r) => r.entry.state_since_mono_ns.max(r.entry.last_rx_mono_ns),
+            CoreEvent::Control(c) => c.mono_ns,
         }
     }
 }

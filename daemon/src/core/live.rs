@@ -13,8 +13,8 @@ use tokio::sync::{mpsc, watch};
 use tokio::task::JoinSet;
 use umbra_msg::mono_now_ns;
 
-use super::{Core, CoreEvent};
-use crate::bus::Bus;
+use super::{ControlEvent, Core, CoreEvent};
+use crate::bus::{Bus, Offered};
 use crate::config::Config;
 use crate::device::{DeviceRegistry, DeviceReport, Inbox};
 use crate::record::Recorder;
@@ -33,11 +33,8 @@ pub(crate) async fn run(
     ready: impl FnOnce(),
     recorder: Option<Recorder>,
 ) -> Result<(), RunError> {
-    let mut bus = Bus::open(
-        &config.bus.bus_config(),
-        config.sonar.is_some(),
-        !config.camera.is_empty(),
-    )?;
+    let mut bus = Bus::open(&config.bus.bus_config(), Offered::of(&config))?;
+    let control = bus.control_server(&config.bus.bus_config())?;
     tracing::info!(
         domain = %config.bus.domain,
         root = %config.bus.root.display(),
@@ -105,6 +102,9 @@ pub(crate) async fn run(
     let mut ready = Some(ready);
     let tried_by = tokio::time::Instant::now() + FIRST_ATTEMPT_GRACE;
     let mut status = String::new();
+    let mut control_poll =
+        tokio::time::interval(Duration::from_millis(umbra_msg::control::SERVER_POLL_MS));
+    control_poll.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
     let mut refresh = tokio::time::interval(Duration::from_millis(config.bus.refresh_ms));
     refresh.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
     // Pinged from this loop and nowhere else: if the loop stops, systemd sees it.
@@ -135,6 +135,17 @@ pub(crate) async fn run(
                 }
             }
             _ = refresh.tick() => bus.update_connections(),
+            _ = control_poll.tick() => control.serve(|request| {
+                let event = ControlEvent {
+                    mono_ns: mono_now_ns(),
+                    command: request.command,
+                    payload: request.payload,
+                };
+                if let Some(recorder) = &recorder {
+                    recorder.write(mono_now_ns(), &CoreEvent::Control(Box::new(event.clone())));
+                }
+                core.request(&event, &mut bus)
+            }),
             _ = watchdog.tick(), if service.watchdog_interval().is_some() => service.watchdog(),
             _ = sleep_until_opt(stall_at) => {
                 tracing::error!("[debug] stall_core_after_s: blocking the core loop for good");
@@ -166,6 +177,7 @@ pub(crate) async fn run(
         }
     }
     // The bus is dropped here, which removes the daemon's iceoryx2 node.
+    drop(control);
     drop(bus);
     Ok(())
 }

@@ -13,13 +13,15 @@ pub mod event;
 pub(crate) mod live;
 pub mod replay;
 
-use umbra_msg::{DeviceStatus, GpsFix, ObstacleState, PlaneObservation, Topic};
+use umbra_msg::control::{ControlReply, RouteWaypoint};
+use umbra_msg::{DeviceStatus, GpsFix, Guidance, ObstacleState, PlaneObservation, Topic};
 
-pub use event::CoreEvent;
+pub use event::{ControlEvent, CoreEvent};
 
 use crate::config::Config;
 use crate::gps::Receiver;
 use crate::laser::Cameras;
+use crate::nav::{Nav, ReceiverRoute};
 use crate::sonar::Array;
 use devices::DeviceTable;
 
@@ -34,6 +36,8 @@ pub enum SampleRef<'a> {
     Laser(&'a PlaneObservation),
     /// `devices`.
     Devices(&'a DeviceStatus),
+    /// `guidance`.
+    Guidance(&'a Guidance),
 }
 
 /// One published sample, owned (a test's or a dump's copy).
@@ -47,6 +51,8 @@ pub enum Sample {
     Laser(Box<PlaneObservation>),
     /// `devices`.
     Devices(Box<DeviceStatus>),
+    /// `guidance`.
+    Guidance(Box<Guidance>),
 }
 
 impl SampleRef<'_> {
@@ -57,6 +63,7 @@ impl SampleRef<'_> {
             SampleRef::Obstacles(s) => Sample::Obstacles(Box::new(*s)),
             SampleRef::Laser(s) => Sample::Laser(Box::new(*s)),
             SampleRef::Devices(s) => Sample::Devices(Box::new(*s)),
+            SampleRef::Guidance(s) => Sample::Guidance(Box::new(*s)),
         }
     }
 }
@@ -80,6 +87,7 @@ struct Sequence {
     obstacles: u64,
     laser: u64,
     devices: u64,
+    guidance: u64,
 }
 
 /// Stamps `sample`'s header with the topic's next sequence number and the bus schema.
@@ -118,6 +126,11 @@ impl<O: Outputs> Stamped<'_, O> {
         let sample = stamp(&mut self.seq.devices, sample);
         self.out.publish(SampleRef::Devices(&sample));
     }
+
+    fn guidance(&mut self, sample: Guidance) {
+        let sample = stamp(&mut self.seq.guidance, sample);
+        self.out.publish(SampleRef::Guidance(&sample));
+    }
 }
 
 /// The daemon's state: every domain's, and the device table.
@@ -126,8 +139,12 @@ pub struct Core {
     gps: Option<Receiver>,
     sonar: Option<Array>,
     cameras: Cameras,
+    nav: Option<Nav>,
     devices: DeviceTable,
     seq: Sequence,
+    /// The `gps` samples of one input, before navigation sees them (kept to reuse its
+    /// allocation).
+    fixes: Vec<GpsFix>,
 }
 
 impl Core {
@@ -137,21 +154,40 @@ impl Core {
             gps: config.gps.as_ref().map(Receiver::new),
             sonar: config.sonar.as_ref().map(Array::new),
             cameras: Cameras::new(&config.camera),
+            nav: config
+                .navigation()
+                .map(|(route, guidance)| Nav::new(&route, &guidance, config.sonar.is_some())),
             devices: DeviceTable::default(),
             seq: Sequence::default(),
+            fixes: Vec::new(),
         }
     }
 
     /// Steps one event: every sample it gives goes to `out`.
     pub fn step(&mut self, event: &CoreEvent, out: &mut impl Outputs) {
+        if let CoreEvent::Control(request) = event {
+            self.request(request, out);
+            return;
+        }
         let Self {
             gps,
             sonar,
             cameras,
+            nav,
             devices,
             seq,
+            fixes,
         } = self;
         let mut out = Stamped { out, seq };
+        // Every obstacle picture goes on to navigation.
+        let obstacles = |out: &mut Stamped<'_, _>, nav: &mut Option<Nav>, o: ObstacleState| {
+            let guidance = nav.as_mut().map(|nav| nav.obstacles(&o));
+            out.obstacles(o);
+            if let Some(g) = guidance {
+                out.guidance(g);
+            }
+        };
+        fixes.clear();
         match event {
             CoreEvent::Start {
                 mono_ns,
@@ -162,24 +198,26 @@ impl Core {
                     out.gps(gps.start(*mono_ns));
                 }
                 if let Some(sonar) = sonar {
-                    sonar.start(*mono_ns, &mut |o| out.obstacles(o));
+                    sonar.start(*mono_ns, &mut |o| obstacles(&mut out, nav, o));
+                }
+                if let Some(nav) = nav {
+                    out.guidance(nav.start(*mono_ns));
                 }
                 out.devices(devices.sample(*mono_ns));
             }
             CoreEvent::Tick { mono_ns } => {
                 if let Some(gps) = gps {
-                    gps.tick(*mono_ns, &mut |f| out.gps(f));
+                    gps.tick(*mono_ns, &mut |f| fixes.push(f));
                 }
                 if let Some(sonar) = sonar {
-                    sonar.tick(*mono_ns, &mut |o| out.obstacles(o));
+                    sonar.tick(*mono_ns, &mut |o| obstacles(&mut out, nav, o));
                 }
             }
             CoreEvent::Gps(traffic) => {
-                let Some(gps) = gps else {
-                    return;
-                };
-                gps.input(&traffic.input, &mut |f| out.gps(f));
-                devices.decoded(traffic.device, gps.counters());
+                if let Some(gps) = gps {
+                    gps.input(&traffic.input, &mut |f| fixes.push(f));
+                    devices.decoded(traffic.device, gps.counters());
+                }
             }
             CoreEvent::Sonar(traffic) => {
                 let Some(sonar) = sonar else {
@@ -189,7 +227,7 @@ impl Core {
                 sonar.input(
                     traffic.port,
                     &traffic.input,
-                    &mut |o| out.obstacles(o),
+                    &mut |o| obstacles(&mut out, nav, o),
                     &mut |p| problems.push(p),
                 );
                 devices.decoded(traffic.device, sonar.counters(traffic.port));
@@ -209,7 +247,63 @@ impl Core {
                     out.devices(devices.sample(mono_ns));
                 }
             }
+            CoreEvent::Control(_) => unreachable!("served above"),
         }
+        // The receiver's samples, each followed by the guidance it gives. Several epochs in
+        // one read share the receiver's route as the last of them left it.
+        let route = gps
+            .as_ref()
+            .and_then(Receiver::route)
+            .map(|r| ReceiverRoute {
+                valid: r.valid,
+                destination: r.destination.as_str().to_string(),
+                lat_deg: r.dest_lat_deg.unwrap_or(f64::NAN),
+                lon_deg: r.dest_lon_deg.unwrap_or(f64::NAN),
+                arrived: r.arrived,
+            });
+        for fix in fixes.drain(..) {
+            let guidance = nav.as_mut().map(|nav| nav.gps(&fix, route.as_ref()));
+            out.gps(fix);
+            if let Some(g) = guidance {
+                out.guidance(g);
+            }
+        }
+    }
+
+    /// Serves a control request: the reply, and the waypoints it lists. Guidance it changes
+    /// goes to `out`. Without navigation every request is refused as unavailable.
+    pub fn request(
+        &mut self,
+        request: &ControlEvent,
+        out: &mut impl Outputs,
+    ) -> (ControlReply, Vec<RouteWaypoint>) {
+        let Some(nav) = &mut self.nav else {
+            let mut reply = ControlReply {
+                status: umbra_msg::control::status::UNAVAILABLE,
+                ..ControlReply::default()
+            };
+            umbra_msg::set_fixed_str(
+                &mut reply.message,
+                "navigation is switched off: the daemon's configuration has no [route] or \
+                 [guidance] section",
+            );
+            return (reply, Vec::new());
+        };
+        let (reply, waypoints, guidance) =
+            nav.request(request.command, &request.payload, request.mono_ns);
+        if let Some(g) = guidance {
+            Stamped {
+                out,
+                seq: &mut self.seq,
+            }
+            .guidance(g);
+        }
+        (reply, waypoints)
+    }
+
+    /// Whether the daemon navigates (publishes `guidance`).
+    pub fn navigates(&self) -> bool {
+        self.nav.is_some()
     }
 
     /// When the core next wants a [`CoreEvent::Tick`], CLOCK_MONOTONIC ns.
@@ -241,6 +335,9 @@ impl Core {
             sonar.status(&mut line);
         }
         self.cameras.status(&mut line);
+        if let Some(nav) = &self.nav {
+            nav.status(&mut line);
+        }
         self.devices.status(&mut line);
         line
     }

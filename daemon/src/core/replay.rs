@@ -62,7 +62,7 @@ pub async fn replay_on_bus(
     shutdown: impl Future<Output = ()>,
     ready: impl FnOnce(),
 ) -> Result<ReplayStats, RunError> {
-    let mut outputs = Bus::open(bus, config.sonar.is_some(), !config.camera.is_empty())?;
+    let mut outputs = Bus::open(bus, crate::bus::Offered::of(config))?;
     // A robot's clients must never see replayed samples mixed into the live ones.
     if outputs.gps.publishers() > 1 || outputs.devices.publishers() > 1 {
         return Err(RunError::DomainTaken {
@@ -150,6 +150,7 @@ impl<W: std::io::Write> Outputs for JsonLines<W> {
             SampleRef::Obstacles(s) => umbra_msg::json::obstacles(s),
             SampleRef::Laser(s) => umbra_msg::json::laser(s),
             SampleRef::Devices(s) => umbra_msg::json::devices(s),
+            SampleRef::Guidance(s) => umbra_msg::json::guidance(s),
         };
         if let Err(e) = writeln!(self.out, "{line}") {
             self.error = Some(e);

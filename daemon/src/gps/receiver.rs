@@ -13,7 +13,7 @@
 use umbra_msg::GpsFix;
 
 use super::config::GpsSection;
-use super::epoch::{EpochAssembler, Fix};
+use super::epoch::{EpochAssembler, Fix, RouteStatus};
 use super::gate::Gate;
 use super::nmea::{CodecStats, Decoder};
 use super::wire::gps_wire;
@@ -217,6 +217,11 @@ impl Receiver {
     fn quiet_deadline_ns(&self) -> Option<u64> {
         let since = self.assembler.pending_since_ns()?;
         Some(since.saturating_add(self.quiet.quiet_ns()))
+    }
+
+    /// The receiver's active route (RMB) as of the last epoch published.
+    pub fn route(&self) -> Option<RouteStatus> {
+        self.verdicts.last_fix.as_ref().and_then(|f| f.route)
     }
 
     /// The quiet rule as it stands (for logs and tests).
