@@ -1,5 +1,6 @@
 //! The command line: flags, subcommands and the help text, which documents the bus selection,
-//! the exit codes and the JSON shapes. Parsing only; nothing here touches the bus.
+//! the route requests, the exit codes and the JSON shapes. Parsing only; nothing here touches
+//! the bus.
 
 use std::path::PathBuf;
 
@@ -15,15 +16,27 @@ BUS SELECTION:
   /etc/umbra/umbrad.toml when it exists; --root overrides the file's root. Otherwise the
   defaults: domain \"umbra\", root /tmp/iceoryx2.
 
+ROUTE REQUESTS (route load|show|skip|clear, pause, resume):
+  Each is one request to the daemon's control service, answered within 5 s. route load sends
+  the GPX file as it is, at most 2097152 bytes (MAX_REQUEST_BYTES); the daemon takes routes of
+  at most 4096 waypoints (MAX_ROUTE_WAYPOINTS) and replaces the route whole or not at all (a
+  refused file leaves the previous route active). Waypoint indexes count from 0. route show
+  lists the waypoints, the active one marked with *, after a summary line; the others print
+  one line of text, whatever --format says.
+
 EXIT CODES:
   0   success (also: interrupted by SIGINT/SIGTERM, or stdout closed by its reader)
-  1   any other error
+  1   any other error (also: the daemon refused a malformed request, or did not answer)
   2   no umbrad running in the selected bus domain
   64  usage error (bad arguments, unknown topic, invalid --domain or --root)
+  65  route load: the file cannot be read, is too large, or is not a usable route (bad GPX,
+      no waypoint, a coordinate out of range); the message names it as FILE:LINE: when known
+  69  the daemon takes no route requests: navigation is switched off in its config, or the
+      route is the receiver's own (route.follow_receiver)
   77  permission denied on the bus (run as the daemon's user)
   78  the config file cannot be read or its [bus] table is invalid
 
-JSON OUTPUT (--format json): one object per line, always with \"topic\".
+JSON OUTPUT (--format json): one object per line, a sample's always with \"topic\".
   gps: {\"topic\":\"gps\",\"seq\",\"mono_ns\",\"time\",\"mode\",\"quality\",\"lat\",\"lon\",
        \"alt_msl_m\",\"alt_hae_m\",\"speed_mps\",\"track_deg\",\"sats_used\",\"sats_visible\",
        \"hdop\",\"vdop\",\"pdop\",\"epe_h_m\",\"heading_true_deg\",\"usable\",\"unusable_reason\"}
@@ -43,9 +56,30 @@ JSON OUTPUT (--format json): one object per line, always with \"topic\".
     last_error: null when none. last_rx_mono_ns, last_error_mono_ns: null when never.
   `umbractl devices --format json` prints one line per device instead:
     {\"topic\":\"devices\",\"seq\",\"mono_ns\",\"name\",\"kind\",...} (the device's fields follow
-    the sample's topic, seq and mono_ns).";
+    the sample's topic, seq and mono_ns).
+  guidance: {\"topic\":\"guidance\",\"seq\",\"mono_ns\",\"command\",\"turn_rate_dps\",
+       \"speed_mps\",\"heading_error_deg\",\"heading_deg\",\"heading_source\",\"bearing_deg\",
+       \"distance_m\",\"cross_track_m\",\"waypoint_index\",\"waypoint_count\",
+       \"waypoint_name\",\"reason\"}
+    command: forward, left, right, stop, arrived, avoid_left, avoid_right, paused, no_route.
+    turn_rate_dps: degrees per second, positive = turn right (clockwise), 0 straight or
+    stopped. speed_mps: m/s, 0 = stop. Angles are degrees true (clockwise from north):
+    heading_deg, the heading steered by, from heading_source (hdg: the receiver's compass,
+    cog: course over ground, fused, none); bearing_deg, from the robot to the active waypoint;
+    heading_error_deg, from the heading to the course steered, in (-180, 180], positive = turn
+    right. distance_m: to the active waypoint, m. cross_track_m: off the leg to the active
+    waypoint, m, positive = the robot is right of the leg. waypoint_index: the active
+    waypoint, from 0, null when none; waypoint_name: null when it has none. reason: none,
+    no_position, stale_position, no_heading, obstacle_stop, obstacle_caution, sonar_blind,
+    paused, route_done. Unknown numbers are null; a code this umbractl does not know is
+    unknown.
+  `umbractl route show --format json` prints one line per waypoint, without \"topic\":
+    {\"index\",\"name\",\"lat\",\"lon\",\"radius_m\",\"reached\"}
+    index: from 0. name: null when it has none. lat/lon: degrees WGS84. radius_m: the arrival
+    radius, m. reached: true once reached or skipped. An empty route prints nothing.";
 
-/// Reads umbrad's bus: GPS fixes and device status.
+/// Reads umbrad's bus (GPS fixes, obstacles, laser planes, guidance, device status) and steers
+/// its navigation (route, pause, resume).
 #[derive(Debug, Parser)]
 #[command(name = "umbractl", version, after_help = AFTER_HELP)]
 pub struct Cli {
@@ -93,6 +127,46 @@ pub enum Command {
     ///
     /// Exit codes as for status.
     Devices,
+    /// Load, show, skip or clear the daemon's route.
+    #[command(subcommand)]
+    Route(RouteCommand),
+    /// Pause navigation: guidance says stop (paused) until resumed.
+    ///
+    /// Prints the outcome. Exits 2 without a daemon, 69 when the daemon has no navigation.
+    Pause,
+    /// Resume navigation from where the robot is.
+    ///
+    /// Exit codes as for pause.
+    Resume,
+}
+
+/// `umbractl route` subcommands.
+#[derive(Debug, Subcommand)]
+pub enum RouteCommand {
+    /// Replace the route with the waypoints of a GPX file, whole or not at all.
+    ///
+    /// The file is read and size-checked first (exit 65 when it cannot be read or is too
+    /// large, whether or not a daemon runs), then sent to the daemon, which parses it: exit 65
+    /// with FILE:LINE: and its message when it is not a usable route (the previous route stays
+    /// active), 69 when the daemon takes no routes, 2 without a daemon.
+    Load {
+        /// The GPX file, sent to the daemon as it is.
+        #[arg(value_name = "FILE")]
+        file: PathBuf,
+    },
+    /// Print the route: a summary line, then its waypoints, the active one marked with *.
+    ///
+    /// With --format json: one object per waypoint, nothing else. Exits 2 without a daemon, 69
+    /// when the daemon has no navigation.
+    Show,
+    /// Count the active waypoint as reached and go on to the next.
+    ///
+    /// Exit codes as for show.
+    Skip,
+    /// Drop the route: guidance says no_route until another is loaded.
+    ///
+    /// Exit codes as for show.
+    Clear,
 }
 
 /// `umbractl watch` arguments.
@@ -174,9 +248,70 @@ mod tests {
     }
 
     #[test]
+    fn route_commands_parse() {
+        let cli = parse(&["route", "load", "walk.gpx", "--domain", "d1"]).unwrap();
+        assert_eq!(cli.bus.domain.as_deref(), Some("d1"));
+        let Command::Route(RouteCommand::Load { file }) = cli.command else {
+            panic!("not route load")
+        };
+        assert_eq!(file, PathBuf::from("walk.gpx"));
+        let cli = parse(&["--format", "json", "route", "show"]).unwrap();
+        assert!(matches!(cli.command, Command::Route(RouteCommand::Show)));
+        assert_eq!(cli.format, Format::Json);
+        let cli = parse(&["route", "show", "--format", "json"]).unwrap();
+        assert_eq!(cli.format, Format::Json);
+        assert!(matches!(
+            parse(&["route", "skip"]).unwrap().command,
+            Command::Route(RouteCommand::Skip)
+        ));
+        assert!(matches!(
+            parse(&["route", "clear"]).unwrap().command,
+            Command::Route(RouteCommand::Clear)
+        ));
+        assert!(matches!(parse(&["pause"]).unwrap().command, Command::Pause));
+        assert!(matches!(
+            parse(&["resume"]).unwrap().command,
+            Command::Resume
+        ));
+    }
+
+    #[test]
+    fn route_commands_refuse_missing_and_extra_arguments() {
+        assert_eq!(
+            parse(&["route", "load"]).unwrap_err().kind(),
+            ErrorKind::MissingRequiredArgument
+        );
+        assert!(parse(&["route", "load", "a.gpx", "b.gpx"]).is_err());
+        assert!(parse(&["route", "show", "x"]).is_err());
+        assert!(parse(&["route", "frobnicate"]).is_err());
+        assert!(parse(&["pause", "now"]).is_err());
+        // `route` alone is a usage error that lists its subcommands.
+        let e = parse(&["route"]).unwrap_err();
+        assert!(e.use_stderr());
+        let message = e.to_string();
+        for sub in ["load", "show", "skip", "clear"] {
+            assert!(message.contains(sub), "{message}");
+        }
+    }
+
+    #[test]
+    fn help_states_the_request_bounds() {
+        let help = Cli::command().render_long_help().to_string();
+        use umbra_msg::control::{MAX_REQUEST_BYTES, MAX_ROUTE_WAYPOINTS};
+        assert!(help.contains(&format!("{MAX_REQUEST_BYTES} bytes (MAX_REQUEST_BYTES)")));
+        assert!(help.contains(&format!(
+            "{MAX_ROUTE_WAYPOINTS} waypoints (MAX_ROUTE_WAYPOINTS)"
+        )));
+        assert!(help.contains(&format!(
+            "answered within {} s",
+            crate::control::REPLY_TIMEOUT.as_secs()
+        )));
+    }
+
+    #[test]
     fn help_documents_exit_codes_and_every_reason_name() {
         let help = Cli::command().render_long_help().to_string();
-        for code in ["0 ", "1 ", "2 ", "64", "77", "78"] {
+        for code in ["0 ", "1 ", "2 ", "64", "65", "69", "77", "78"] {
             assert!(help.contains(&format!("\n  {code}")), "exit code {code}");
         }
         for code in 1u16.. {
@@ -191,6 +326,42 @@ mod tests {
             let kind = umbra_msg::device_kind::name(code);
             assert!(state == "unknown" || help.contains(state), "state {state}");
             assert!(kind == "unknown" || help.contains(kind), "kind {kind}");
+            for name in [
+                umbra_msg::guidance_command::name(code),
+                umbra_msg::guidance_reason::name(code),
+                umbra_msg::heading_source::name(code),
+            ] {
+                assert!(
+                    name == "unknown" || help.contains(name),
+                    "guidance code {name}"
+                );
+            }
         }
+    }
+
+    #[test]
+    fn help_lists_the_json_fields_in_the_encoders_order() {
+        let help = Cli::command().render_long_help().to_string();
+        // Every key of a sample, in order, as the help spells it ("key",).
+        let in_order = |json: &str| {
+            let keys: Vec<String> = serde_json::from_str::<serde_json::Value>(json)
+                .unwrap()
+                .as_object()
+                .unwrap()
+                .keys()
+                .map(|k| format!("\"{k}\""))
+                .collect();
+            let flat: String = help.split_whitespace().collect();
+            let mut at = 0;
+            for key in &keys {
+                let found = flat[at..].find(key.as_str());
+                assert!(found.is_some(), "{key} missing or out of order");
+                at += found.unwrap() + key.len();
+            }
+        };
+        in_order(&umbra_msg::json::guidance(&umbra_msg::Guidance::default()));
+        in_order(&umbra_msg::json::route_waypoint(
+            &umbra_msg::control::RouteWaypoint::default(),
+        ));
     }
 }

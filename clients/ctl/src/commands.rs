@@ -4,7 +4,7 @@
 use std::io::{self, Write};
 use std::time::Instant;
 
-use umbra_msg::{topic, BusError, Client, DeviceStatus};
+use umbra_msg::{topic, BusConfig, BusError, Client, DeviceStatus};
 
 use crate::failure::Failure;
 use crate::render::{render_devices_table, Format};
@@ -93,14 +93,8 @@ pub(crate) fn unknown_topic(name: &str) -> Failure {
 /// daemon that died without removing its ports.
 fn silent_daemon(client: &Client) -> Failure {
     let bus = client.bus();
-    if let Some(owner) = foreign_owner(&bus.root) {
-        return Failure::Permission(format!(
-            "the bus in domain {:?} (root {}) belongs to user {owner}, and its daemon cannot \
-             open what a client of another user creates: run this client as that user \
-             (e.g. `sudo -u {owner} umbractl ...`)",
-            bus.domain,
-            bus.root.display()
-        ));
+    if let Some(failure) = foreign_bus(bus) {
+        return failure;
     }
     Failure::NoDaemon(format!(
         "no umbrad running in bus domain {:?} (root {}): its topics have publishers but no \
@@ -109,6 +103,19 @@ fn silent_daemon(client: &Client) -> Failure {
         bus.root.display(),
         FIRST_SAMPLE_WAIT.as_secs_f32()
     ))
+}
+
+/// [`Failure::Permission`] when the bus belongs to another user, whose daemon cannot open what
+/// a client of this user creates (iceoryx2 0.10 makes every bus file private to its creator).
+pub(crate) fn foreign_bus(bus: &BusConfig) -> Option<Failure> {
+    let owner = foreign_owner(&bus.root)?;
+    Some(Failure::Permission(format!(
+        "the bus in domain {:?} (root {}) belongs to user {owner}, and its daemon cannot \
+         open what a client of another user creates: run this client as that user \
+         (e.g. `sudo -u {owner} umbractl ...`)",
+        bus.domain,
+        bus.root.display()
+    )))
 }
 
 /// Writes `text` and a newline to `out` and flushes: the reader is often another program on a

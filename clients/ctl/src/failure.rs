@@ -15,6 +15,12 @@ pub mod exit {
     pub const NO_DAEMON: u8 = 2;
     /// EX_USAGE: bad arguments (unknown topic, invalid --domain or --root).
     pub const USAGE: u8 = 64;
+    /// EX_DATAERR: a route file that cannot be read, is too large, or that the daemon refuses
+    /// (not a usable route).
+    pub const DATA_ERROR: u8 = 65;
+    /// EX_UNAVAILABLE: the daemon refuses the request because navigation is switched off, or
+    /// because the route is the receiver's own.
+    pub const UNAVAILABLE: u8 = 69;
     /// EX_NOPERM: the bus belongs to another user.
     pub const NO_PERMISSION: u8 = 77;
     /// EX_CONFIG: the config file cannot be read or its `[bus]` table is invalid.
@@ -30,6 +36,10 @@ pub enum Failure {
     Config(String),
     /// No daemon to talk to.
     NoDaemon(String),
+    /// Bad input data (a route file): the message starts with the file's path.
+    DataError(String),
+    /// The daemon cannot do what was asked in its configuration.
+    Unavailable(String),
     /// The bus exists but this user may not open it; the message says what to do.
     Permission(String),
     /// SIGINT or SIGTERM ended the command: a clean end, not an error.
@@ -48,6 +58,8 @@ impl Failure {
             Failure::Usage(_) => exit::USAGE,
             Failure::Config(_) => exit::CONFIG,
             Failure::NoDaemon(_) => exit::NO_DAEMON,
+            Failure::DataError(_) => exit::DATA_ERROR,
+            Failure::Unavailable(_) => exit::UNAVAILABLE,
             Failure::Permission(_) => exit::NO_PERMISSION,
             Failure::Interrupted | Failure::StdoutClosed => exit::OK,
             Failure::Other(_) => exit::ERROR,
@@ -70,6 +82,8 @@ impl fmt::Display for Failure {
             Failure::Usage(m)
             | Failure::Config(m)
             | Failure::NoDaemon(m)
+            | Failure::DataError(m)
+            | Failure::Unavailable(m)
             | Failure::Permission(m) => f.write_str(m),
             Failure::Interrupted => f.write_str("interrupted"),
             Failure::StdoutClosed => f.write_str("stdout closed"),
@@ -114,6 +128,8 @@ mod tests {
             "no umbrad running in bus domain \"robot7\" (root /tmp/iceoryx2)"
         );
         assert_eq!(Failure::no_daemon(&bus).exit_code(), 2);
+        assert_eq!(Failure::DataError("f: bad".into()).exit_code(), 65);
+        assert_eq!(Failure::Unavailable("off".into()).exit_code(), 69);
         assert_eq!(Failure::StdoutClosed.exit_code(), 0);
         assert_eq!(Failure::Interrupted.exit_code(), 0);
     }

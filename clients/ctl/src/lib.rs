@@ -1,13 +1,15 @@
-//! umbractl: the command-line client of umbrad's bus. It only subscribes: it never publishes
-//! and never changes the daemon's state.
+//! umbractl: the command-line client of umbrad's bus. It subscribes to the topics and never
+//! publishes; the daemon's state changes only through its control service, by the route,
+//! pause and resume requests ([`control`]).
 //!
 //! [`run`] is the whole program after argument parsing: pick the bus ([`config`]), join it,
-//! run the subcommand ([`commands`], [`watch`]) and print through [`render`]. Every failure is
-//! a [`Failure`] that knows its exit code.
+//! run the subcommand ([`commands`], [`watch`], [`control`]) and print through [`render`].
+//! Every failure is a [`Failure`] that knows its exit code.
 
 pub mod cli;
 pub mod commands;
 pub mod config;
+pub mod control;
 pub mod failure;
 pub mod render;
 pub mod topics;
@@ -29,22 +31,34 @@ const NODE_NAME: &str = "umbractl";
 /// [`config::DEFAULT_CONFIG_PATH`]).
 pub fn run(cli: Cli, default_config: &Path, out: &mut dyn Write) -> Result<(), Failure> {
     let bus = config::select_bus(&cli.bus, default_config)?;
-    let client = Client::connect(&bus, NODE_NAME).map_err(|e| diagnose_connect(e, &bus))?;
+    let format = cli.format;
+    match cli.command {
+        Command::Status => commands::status(&connect(&bus)?, format, out),
+        Command::Devices => commands::devices(&connect(&bus)?, format, out),
+        Command::Watch(args) => {
+            watch::watch(&connect(&bus)?, &args.topics(), format, args.count, out)
+        }
+        // A request opens the control service on a node of its own.
+        Command::Route(route) => control::control(&bus, &route.into(), format, out),
+        Command::Pause => control::control(&bus, &control::Request::Pause, format, out),
+        Command::Resume => control::control(&bus, &control::Request::Resume, format, out),
+    }
+}
+
+/// Joins the bus for the commands that read topics.
+fn connect(bus: &BusConfig) -> Result<Client, Failure> {
+    let client = Client::connect(bus, NODE_NAME).map_err(|e| diagnose_connect(e, bus))?;
     // Installs iceoryx2's SIGINT/SIGTERM handlers now, so that from here on both signals end
     // every command cleanly.
     if topics::termination_requested(&client) {
         return Err(Failure::Interrupted);
     }
-    match cli.command {
-        Command::Status => commands::status(&client, cli.format, out),
-        Command::Devices => commands::devices(&client, cli.format, out),
-        Command::Watch(args) => watch::watch(&client, &args.topics(), cli.format, args.count, out),
-    }
+    Ok(client)
 }
 
 /// iceoryx2 reports a bus directory that this user may not enter as an internal error rather
 /// than as a permission problem; say what it is, so that the user learns how to fix it.
-fn diagnose_connect(e: BusError, bus: &BusConfig) -> Failure {
+pub(crate) fn diagnose_connect(e: BusError, bus: &BusConfig) -> Failure {
     let denied = |dir: &Path| {
         std::fs::read_dir(dir).is_err_and(|e| e.kind() == std::io::ErrorKind::PermissionDenied)
     };

@@ -7,9 +7,11 @@
 //! from another process: JSON escapes them, the text format shows control characters escaped so
 //! that a device path or error message can never drive the terminal.
 
+use umbra_msg::control::{ControlReply, RouteWaypoint};
 use umbra_msg::{
-    device_kind, device_state, fix_mode, fixed_str, json, obstacle_flags, obstacle_level,
-    plane_refusal, reason, sonar_validity, DeviceStatus, GpsFix, ObstacleState, PlaneObservation,
+    device_kind, device_state, fix_mode, fixed_str, guidance_command, guidance_reason,
+    heading_source, json, obstacle_flags, obstacle_level, plane_refusal, reason, sonar_validity,
+    DeviceStatus, GpsFix, Guidance, ObstacleState, PlaneObservation,
 };
 
 /// Output format (`--format`).
@@ -17,7 +19,7 @@ use umbra_msg::{
 pub enum Format {
     /// Aligned text for people.
     Human,
-    /// One JSON object per line, always with "topic".
+    /// One JSON object per line, a sample's always with "topic".
     Json,
 }
 
@@ -61,6 +63,154 @@ impl Render for PlaneObservation {
             Format::Json => json::laser(self),
         }
     }
+}
+
+impl Render for Guidance {
+    fn render(&self, format: Format, now_mono_ns: u64) -> String {
+        match format {
+            Format::Human => render_guidance_human(self, now_mono_ns),
+            Format::Json => json::guidance(self),
+        }
+    }
+}
+
+/// A `guidance` sample as one line of text, e.g.
+/// `guidance  #12  right  turn +4.5°/s  1.20 m/s  wp 2/5 "Gate"  bearing 87.1°  dist 42.3 m  xtrack -0.4 m  heading 85.0° (hdg)  err +2.1°  age 0.1 s`.
+/// The reason follows the command in parentheses when there is one (`stop (obstacle_stop)`),
+/// unless it only repeats it (`paused`). `wp K/N`: the active waypoint's index (from 0, `-`
+/// when none) of the route's N, then its name when it has one.
+pub fn render_guidance_human(g: &Guidance, now_mono_ns: u64) -> String {
+    let command = guidance_command::name(g.command);
+    let repeats = g.command == guidance_command::PAUSED && g.reason == guidance_reason::PAUSED;
+    let action = if g.reason == guidance_reason::NONE || repeats {
+        command.to_string()
+    } else {
+        format!("{command} ({})", guidance_reason::name(g.reason))
+    };
+    let name = fixed_str(&g.waypoint_name);
+    let waypoint = if name.is_empty() {
+        String::new()
+    } else {
+        format!(" \"{}\"", printable(&name))
+    };
+    format!(
+        "guidance  #{seq}  {action}  turn {turn}°/s  {speed} m/s  wp {index}/{count}{waypoint}  \
+         bearing {bearing}°  dist {dist} m  xtrack {xtrack} m  heading {heading}° ({source})  \
+         err {err}°  age {age}",
+        seq = g.header.seq,
+        turn = signed(g.turn_rate_dps, 1),
+        speed = fixed(g.speed_mps, 2),
+        index = count_text(g.waypoint_index),
+        count = g.waypoint_count,
+        bearing = fixed(g.bearing_deg, 1),
+        dist = fixed(g.distance_m, 1),
+        xtrack = signed(g.cross_track_m, 1),
+        heading = fixed(g.heading_deg, 1),
+        source = heading_source::name(g.heading_source),
+        err = signed(g.heading_error_deg, 1),
+        age = age(g.header.mono_ns, now_mono_ns),
+    )
+}
+
+/// The route as a control reply states it, in one line: `5 waypoints, active 2 (Gate)`, or
+/// `5 waypoints, done` once no waypoint is active, or `no route`; then `, following the
+/// receiver` and `, paused` when they apply. The active waypoint's name is looked up in
+/// `waypoints` (a `route show` answer; other answers carry none, and the name is left out).
+pub fn route_summary(reply: &ControlReply, waypoints: &[RouteWaypoint]) -> String {
+    let n = reply.waypoint_count;
+    let mut text = if n == 0 {
+        "no route".to_string()
+    } else {
+        let plural = if n == 1 { "" } else { "s" };
+        let active = match u32::try_from(reply.active_index) {
+            Ok(index) => {
+                let name = waypoints
+                    .iter()
+                    .find(|w| w.index == index)
+                    .map(|w| fixed_str(&w.name))
+                    .filter(|name| !name.is_empty())
+                    .map(|name| format!(" ({})", printable(&name)))
+                    .unwrap_or_default();
+                format!("active {index}{name}")
+            }
+            Err(_) => "done".to_string(),
+        };
+        format!("{n} waypoint{plural}, {active}")
+    };
+    if reply.follow_receiver != 0 {
+        text.push_str(", following the receiver");
+    }
+    if reply.paused != 0 {
+        text.push_str(", paused");
+    }
+    text
+}
+
+/// The waypoint table of `route show`: a header row, then one row per waypoint, the active one
+/// (index `active_index`) marked with `*` in the first column. Unknown numbers and empty names
+/// are `-`.
+pub fn render_route_table(waypoints: &[RouteWaypoint], active_index: i32) -> String {
+    const HEAD: [&str; 6] = ["INDEX", "NAME", "LAT", "LON", "RADIUS", "REACHED"];
+    // Numbers (right aligned) are columns 0, 2, 3 and 4.
+    let right_aligned = |column: usize| matches!(column, 0 | 2 | 3 | 4);
+    let mut rows = vec![HEAD.map(String::from)];
+    let mut marks = vec!["  "];
+    for w in waypoints {
+        let name = fixed_str(&w.name);
+        let active = i64::from(w.index) == i64::from(active_index);
+        marks.push(if active { "* " } else { "  " });
+        rows.push([
+            w.index.to_string(),
+            if name.is_empty() {
+                "-".to_string()
+            } else {
+                printable(&name)
+            },
+            fixed(w.lat_deg, 7),
+            fixed(w.lon_deg, 7),
+            format!("{} m", fixed(w.radius_m, 1)),
+            if w.reached != 0 { "yes" } else { "no" }.to_string(),
+        ]);
+    }
+    marks
+        .iter()
+        .zip(table(&rows, right_aligned))
+        .map(|(mark, line)| format!("{mark}{line}\n"))
+        .collect()
+}
+
+/// Lays `rows` out in columns two spaces apart, each as wide as its widest cell: the columns
+/// `right_aligned` says padded on the left, the others on the right. One line per row, without
+/// trailing spaces.
+fn table<const N: usize>(
+    rows: &[[String; N]],
+    right_aligned: impl Fn(usize) -> bool,
+) -> Vec<String> {
+    let mut widths = [0usize; N];
+    for row in rows {
+        for (w, cell) in widths.iter_mut().zip(row) {
+            *w = (*w).max(cell.chars().count());
+        }
+    }
+    rows.iter()
+        .map(|row| {
+            let mut line = String::new();
+            for (column, (cell, width)) in row.iter().zip(widths).enumerate() {
+                if column > 0 {
+                    line.push_str("  ");
+                }
+                let pad = " ".repeat(width - cell.chars().count());
+                if right_aligned(column) {
+                    line.push_str(&pad);
+                    line.push_str(cell);
+                } else {
+                    line.push_str(cell);
+                    line.push_str(&pad);
+                }
+            }
+            line.trim_end().to_string()
+        })
+        .collect()
 }
 
 /// A `laser` sample as one line of text, e.g.
@@ -263,38 +413,25 @@ pub fn render_devices_table(status: &DeviceStatus) -> String {
             },
         ]);
     }
-    let mut widths = [0usize; 12];
-    for row in &rows {
-        for (w, cell) in widths.iter_mut().zip(row) {
-            *w = (*w).max(cell.chars().count());
-        }
-    }
-    let mut text = String::new();
-    for row in &rows {
-        let mut line = String::new();
-        for (column, (cell, width)) in row.iter().zip(widths).enumerate() {
-            if column > 0 {
-                line.push_str("  ");
-            }
-            let pad = " ".repeat(width - cell.chars().count());
-            if right_aligned(column) {
-                line.push_str(&pad);
-                line.push_str(cell);
-            } else {
-                line.push_str(cell);
-                line.push_str(&pad);
-            }
-        }
-        text.push_str(line.trim_end());
-        text.push('\n');
-    }
-    text
+    table(&rows, right_aligned)
+        .iter()
+        .map(|line| format!("{line}\n"))
+        .collect()
 }
 
 /// A float with `decimals` digits, `-` when unknown.
 fn fixed(v: f64, decimals: usize) -> String {
     if v.is_finite() {
         format!("{v:.decimals$}")
+    } else {
+        "-".to_string()
+    }
+}
+
+/// A float with `decimals` digits and its sign always shown (`+2.1`, `-0.4`), `-` when unknown.
+fn signed(v: f64, decimals: usize) -> String {
+    if v.is_finite() {
+        format!("{v:+.decimals$}")
     } else {
         "-".to_string()
     }
@@ -318,7 +455,7 @@ fn age(then_mono_ns: u64, now_mono_ns: u64) -> String {
 }
 
 /// `s` with control characters escaped (`\n`, `\u{1b}`), for the terminal.
-fn printable(s: &str) -> String {
+pub(crate) fn printable(s: &str) -> String {
     s.chars()
         .map(|c| {
             if c.is_control() {
@@ -499,6 +636,119 @@ mod tests {
             };
         }
         obs
+    }
+
+    fn on_the_way() -> Guidance {
+        let mut g = Guidance {
+            header: Header::new(12, 5 * SEC, UTC_UNKNOWN),
+            turn_rate_dps: 0.0,
+            speed_mps: 1.2,
+            heading_error_deg: 2.1,
+            heading_deg: 85.0,
+            bearing_deg: 87.1,
+            distance_m: 42.3,
+            cross_track_m: -0.4,
+            fix_mono_ns: 5 * SEC,
+            waypoint_index: 2,
+            waypoint_count: 5,
+            command: guidance_command::FORWARD,
+            heading_source: heading_source::HDG,
+            ..Guidance::default()
+        };
+        set_fixed_str(&mut g.waypoint_name, "Gate");
+        g
+    }
+
+    #[test]
+    fn guidance_text_is_one_line() {
+        assert_eq!(
+            render_guidance_human(&on_the_way(), 5 * SEC + 100_000_000),
+            "guidance  #12  forward  turn +0.0°/s  1.20 m/s  wp 2/5 \"Gate\"  bearing 87.1°  \
+             dist 42.3 m  xtrack -0.4 m  heading 85.0° (hdg)  err +2.1°  age 0.1 s"
+        );
+        let avoiding = Guidance {
+            command: guidance_command::AVOID_LEFT,
+            reason: guidance_reason::OBSTACLE_CAUTION,
+            turn_rate_dps: -12.04,
+            speed_mps: 0.5,
+            heading_error_deg: -30.0,
+            cross_track_m: 1.25,
+            heading_source: heading_source::COG,
+            ..on_the_way()
+        };
+        assert_eq!(
+            render_guidance_human(&avoiding, 5 * SEC + 100_000_000),
+            "guidance  #12  avoid_left (obstacle_caution)  turn -12.0°/s  0.50 m/s  wp 2/5 \"Gate\"  \
+             bearing 87.1°  dist 42.3 m  xtrack +1.2 m  heading 85.0° (cog)  err -30.0°  age 0.1 s"
+        );
+    }
+
+    #[test]
+    fn guidance_text_for_nothing_known_and_for_a_pause() {
+        assert_eq!(
+            render_guidance_human(&Guidance::default(), 0),
+            "guidance  #0  stop  turn +0.0°/s  0.00 m/s  wp -/0  bearing -°  dist - m  xtrack - m  \
+             heading -° (none)  err -°  age -"
+        );
+        let stale = Guidance {
+            command: guidance_command::STOP,
+            reason: guidance_reason::STALE_POSITION,
+            speed_mps: 0.0,
+            ..on_the_way()
+        };
+        assert!(
+            render_guidance_human(&stale, 0).starts_with("guidance  #12  stop (stale_position)  ")
+        );
+        // A reason that only repeats the command is not said twice.
+        let paused = Guidance {
+            command: guidance_command::PAUSED,
+            reason: guidance_reason::PAUSED,
+            ..on_the_way()
+        };
+        assert!(render_guidance_human(&paused, 0).starts_with("guidance  #12  paused  turn"));
+        let mut odd = Guidance {
+            command: 99,
+            reason: 98,
+            heading_source: 97,
+            ..on_the_way()
+        };
+        set_fixed_str(&mut odd.waypoint_name, "a\u{1b}[2J");
+        let text = render_guidance_human(&odd, 0);
+        assert!(text.contains("#12  unknown (unknown)  "), "{text}");
+        assert!(text.contains(r#"wp 2/5 "a\u{1b}[2J""#), "{text}");
+        assert!(text.contains("(unknown)  err"), "{text}");
+        let unnamed = Guidance {
+            waypoint_name: [0; umbra_msg::WAYPOINT_NAME_BYTES],
+            ..on_the_way()
+        };
+        assert!(render_guidance_human(&unnamed, 0).contains("wp 2/5  bearing"));
+    }
+
+    #[test]
+    fn guidance_renders_as_its_json_too() {
+        let g = on_the_way();
+        assert_eq!(g.render(Format::Json, 0), json::guidance(&g));
+        assert_eq!(g.render(Format::Human, 0), render_guidance_human(&g, 0));
+    }
+
+    #[test]
+    fn route_table_marks_the_active_waypoint_and_escapes_names() {
+        let mut w = RouteWaypoint {
+            lat_deg: 1.0,
+            lon_deg: 2.0,
+            index: 0,
+            ..RouteWaypoint::default()
+        };
+        set_fixed_str(&mut w.name, "x\ty");
+        assert_eq!(
+            render_route_table(&[w], 0),
+            "  INDEX  NAME        LAT        LON  RADIUS  REACHED\n\
+             *     0  x\\ty  1.0000000  2.0000000     - m  no\n"
+        );
+        assert_eq!(
+            render_route_table(&[], -1),
+            "  INDEX  NAME  LAT  LON  RADIUS  REACHED\n"
+        );
     }
 
     #[test]

@@ -9,8 +9,8 @@ use std::time::Instant;
 use iceoryx2::port::listener::Listener;
 use iceoryx2::prelude::ipc;
 use umbra_msg::{
-    topic, BusError, Client, DeviceStatus, GpsFix, ObstacleState, PlaneObservation, Subscription,
-    Topic,
+    topic, BusError, Client, DeviceStatus, GpsFix, Guidance, ObstacleState, PlaneObservation,
+    Subscription, Topic,
 };
 
 use crate::failure::Failure;
@@ -31,6 +31,7 @@ pub fn visit_topic<V: TopicVisitor>(name: &str, visitor: V) -> Option<V::Output>
         topic::GPS => Some(visitor.visit::<GpsFix>()),
         topic::OBSTACLES => Some(visitor.visit::<ObstacleState>()),
         topic::LASER => Some(visitor.visit::<PlaneObservation>()),
+        topic::GUIDANCE => Some(visitor.visit::<Guidance>()),
         topic::DEVICES => Some(visitor.visit::<DeviceStatus>()),
         _ => None,
     }

@@ -150,11 +150,13 @@ fn note_waiting(client: &Client, subscribed: &[Watched], missing: &[Missing]) {
         );
     } else if !missing.is_empty() {
         // The daemon publishes a topic only for what it is configured with (no [sonar], no
-        // obstacles): say so, without sounding like something is wrong.
+        // obstacles; no navigation, no guidance): say so, without sounding like something is
+        // wrong.
         let names: Vec<&str> = missing.iter().map(|m| m.name).collect();
         eprintln!(
-            "umbractl: topic {} not published in domain {:?} (root {}): the daemon has no such \
-             device configured, or has not started it yet; watching the others",
+            "umbractl: topic {} not published in domain {:?} (root {}): the daemon is not \
+             configured for it (no such device, or no navigation), or has not started it yet; \
+             watching the others",
             names.join(", "),
             bus.domain,
             bus.root.display()

@@ -1,5 +1,6 @@
 //! The JSON encoding of the bus payloads: one object per sample, on one line, always with
-//! `"topic"` first (feature `json`).
+//! `"topic"` first (feature `json`); and of the waypoints the control service answers with,
+//! one object per waypoint, without `"topic"`.
 //!
 //! This is the one place the encoding lives, so that every program that prints samples as JSON
 //! (`umbractl --format json`, the daemon's replay dump) prints the same field names and values.
@@ -14,10 +15,11 @@
 
 use serde_json::{Map, Value};
 
+use crate::control::RouteWaypoint;
 use crate::{
-    device_kind, device_state, fixed_str, iso8601_utc_ms, obstacle_flags, obstacle_level,
-    plane_refusal, reason, sector, sonar_validity, topic, DeviceEntry, DeviceStatus, GpsFix,
-    ObstacleState, PlaneObservation,
+    device_kind, device_state, fixed_str, guidance_command, guidance_reason, heading_source,
+    iso8601_utc_ms, obstacle_flags, obstacle_level, plane_refusal, reason, sector, sonar_validity,
+    topic, DeviceEntry, DeviceStatus, GpsFix, Guidance, ObstacleState, PlaneObservation,
 };
 
 /// A `gps` sample as one JSON object; keys in the documented order.
@@ -215,6 +217,65 @@ pub fn laser(obs: &PlaneObservation) -> String {
         })
         .collect::<Vec<_>>();
     o.insert("spots".into(), spots.into());
+    Value::Object(o).to_string()
+}
+
+/// A `guidance` sample as one JSON object: `topic, seq, mono_ns, command, turn_rate_dps,
+/// speed_mps, heading_error_deg, heading_deg, heading_source, bearing_deg, distance_m,
+/// cross_track_m, waypoint_index` (null when none), `waypoint_count, waypoint_name` (null when
+/// empty), `reason`. Codes are their names; `reason` is `"none"` when nothing holds the robot
+/// back.
+pub fn guidance(g: &Guidance) -> String {
+    let name = fixed_str(&g.waypoint_name);
+    let mut o = Map::new();
+    o.insert("topic".into(), topic::GUIDANCE.into());
+    o.insert("seq".into(), g.header.seq.into());
+    o.insert("mono_ns".into(), g.header.mono_ns.into());
+    o.insert("command".into(), guidance_command::name(g.command).into());
+    o.insert("turn_rate_dps".into(), number(g.turn_rate_dps));
+    o.insert("speed_mps".into(), number(g.speed_mps));
+    o.insert("heading_error_deg".into(), number(g.heading_error_deg));
+    o.insert("heading_deg".into(), number(g.heading_deg));
+    o.insert(
+        "heading_source".into(),
+        heading_source::name(g.heading_source).into(),
+    );
+    o.insert("bearing_deg".into(), number(g.bearing_deg));
+    o.insert("distance_m".into(), number(g.distance_m));
+    o.insert("cross_track_m".into(), number(g.cross_track_m));
+    o.insert("waypoint_index".into(), count(g.waypoint_index));
+    o.insert("waypoint_count".into(), g.waypoint_count.into());
+    o.insert(
+        "waypoint_name".into(),
+        if name.is_empty() {
+            Value::Null
+        } else {
+            name.into()
+        },
+    );
+    o.insert("reason".into(), guidance_reason::name(g.reason).into());
+    Value::Object(o).to_string()
+}
+
+/// One waypoint of a route as one JSON object (what `umbractl route show --format json` prints
+/// per waypoint): `index, name` (null when empty), `lat, lon, radius_m, reached`. No `topic`:
+/// a route is a control service's answer, not a topic's sample.
+pub fn route_waypoint(w: &RouteWaypoint) -> String {
+    let name = fixed_str(&w.name);
+    let mut o = Map::new();
+    o.insert("index".into(), w.index.into());
+    o.insert(
+        "name".into(),
+        if name.is_empty() {
+            Value::Null
+        } else {
+            name.into()
+        },
+    );
+    o.insert("lat".into(), number(w.lat_deg));
+    o.insert("lon".into(), number(w.lon_deg));
+    o.insert("radius_m".into(), number(w.radius_m));
+    o.insert("reached".into(), (w.reached != 0).into());
     Value::Object(o).to_string()
 }
 
@@ -632,5 +693,141 @@ mod tests {
         assert_eq!(json["body_normal"], serde_json::json!([null, null, null]));
         assert_eq!(json["body_perpendicular_mm"], Value::Null);
         assert_eq!(json["spots"], serde_json::json!([]));
+    }
+
+    fn on_the_way() -> Guidance {
+        let mut g = Guidance {
+            header: Header::new(12, 5 * SEC, UTC_UNKNOWN),
+            turn_rate_dps: 4.5,
+            speed_mps: 1.2,
+            heading_error_deg: 2.1,
+            heading_deg: 85.0,
+            bearing_deg: 87.1,
+            distance_m: 42.3,
+            cross_track_m: -0.4,
+            fix_mono_ns: 5 * SEC,
+            waypoint_index: 2,
+            waypoint_count: 5,
+            command: guidance_command::RIGHT,
+            heading_source: heading_source::HDG,
+            reason: guidance_reason::NONE,
+            ..Guidance::default()
+        };
+        set_fixed_str(&mut g.waypoint_name, "Gate");
+        g
+    }
+
+    #[test]
+    fn guidance_json_has_every_field_in_order() {
+        assert_eq!(
+            guidance(&on_the_way()),
+            concat!(
+                r#"{"topic":"guidance","seq":12,"mono_ns":5000000000,"command":"right","#,
+                r#""turn_rate_dps":4.5,"speed_mps":1.2,"heading_error_deg":2.1,"heading_deg":85.0,"#,
+                r#""heading_source":"hdg","bearing_deg":87.1,"distance_m":42.3,"cross_track_m":-0.4,"#,
+                r#""waypoint_index":2,"waypoint_count":5,"waypoint_name":"Gate","reason":"none"}"#
+            )
+        );
+    }
+
+    #[test]
+    fn guidance_json_says_null_for_everything_unknown() {
+        assert_eq!(
+            guidance(&Guidance::default()),
+            concat!(
+                r#"{"topic":"guidance","seq":0,"mono_ns":0,"command":"stop","turn_rate_dps":0.0,"#,
+                r#""speed_mps":0.0,"heading_error_deg":null,"heading_deg":null,"#,
+                r#""heading_source":"none","bearing_deg":null,"distance_m":null,"#,
+                r#""cross_track_m":null,"waypoint_index":null,"waypoint_count":0,"#,
+                r#""waypoint_name":null,"reason":"none"}"#
+            )
+        );
+    }
+
+    #[test]
+    fn guidance_json_names_every_code() {
+        let names = |code: u8| {
+            let g = Guidance {
+                command: code,
+                heading_source: code,
+                reason: code,
+                ..on_the_way()
+            };
+            let v: Value = serde_json::from_str(&guidance(&g)).unwrap();
+            (
+                v["command"].as_str().unwrap().to_string(),
+                v["heading_source"].as_str().unwrap().to_string(),
+                v["reason"].as_str().unwrap().to_string(),
+            )
+        };
+        let commands: Vec<String> = (0..=8).map(|c| names(c).0).collect();
+        assert_eq!(
+            commands,
+            [
+                "stop",
+                "forward",
+                "left",
+                "right",
+                "arrived",
+                "avoid_left",
+                "avoid_right",
+                "paused",
+                "no_route"
+            ]
+        );
+        let sources: Vec<String> = (0..=3).map(|c| names(c).1).collect();
+        assert_eq!(sources, ["none", "hdg", "cog", "fused"]);
+        let reasons: Vec<String> = (0..=8).map(|c| names(c).2).collect();
+        assert_eq!(
+            reasons,
+            [
+                "none",
+                "no_position",
+                "stale_position",
+                "no_heading",
+                "obstacle_stop",
+                "obstacle_caution",
+                "sonar_blind",
+                "paused",
+                "route_done"
+            ]
+        );
+        assert_eq!(
+            names(200),
+            ("unknown".into(), "unknown".into(), "unknown".into())
+        );
+        let g = Guidance {
+            heading_deg: f64::INFINITY,
+            waypoint_index: -7,
+            ..on_the_way()
+        };
+        let v: Value = serde_json::from_str(&guidance(&g)).unwrap();
+        assert_eq!(v["heading_deg"], Value::Null);
+        assert_eq!(v["waypoint_index"], Value::Null);
+        let mut g = on_the_way();
+        set_fixed_str(&mut g.waypoint_name, "Tor \"Süd\"\n");
+        let v: Value = serde_json::from_str(&guidance(&g)).unwrap();
+        assert_eq!(v["waypoint_name"], "Tor \"Süd\"\n");
+    }
+
+    #[test]
+    fn route_waypoint_json_has_every_field_in_order() {
+        let mut w = RouteWaypoint {
+            lat_deg: 48.11731234567,
+            lon_deg: 11.5166667,
+            radius_m: 2.5,
+            index: 3,
+            reached: 1,
+            ..RouteWaypoint::default()
+        };
+        set_fixed_str(&mut w.name, "Gate");
+        assert_eq!(
+            route_waypoint(&w),
+            r#"{"index":3,"name":"Gate","lat":48.11731234567,"lon":11.5166667,"radius_m":2.5,"reached":true}"#
+        );
+        assert_eq!(
+            route_waypoint(&RouteWaypoint::default()),
+            r#"{"index":0,"name":null,"lat":null,"lon":null,"radius_m":null,"reached":false}"#
+        );
     }
 }
