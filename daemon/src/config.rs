@@ -529,8 +529,12 @@ mount = { x_m = 0.3, y_m = -0.1, yaw_deg = -45, beam_width_deg = 30 }
         assert_eq!(c.gps, Some(GpsSection::with_device(DEFAULT_GPS_DEVICE)));
         // Every key of every section is spelled out in the file (none left to a default).
         let text = std::fs::read_to_string(dir.join("umbrad.toml")).unwrap();
+        assert_eq!(c.route, Some(RouteSection::default()));
+        assert_eq!(c.guidance, Some(GuidanceSection::default()));
         let defaults = Config {
             gps: Some(GpsSection::with_device(DEFAULT_GPS_DEVICE)),
+            route: Some(RouteSection::default()),
+            guidance: Some(GuidanceSection::default()),
             ..Config::default()
         };
         let table = toml::Table::try_from(&defaults).unwrap();
@@ -564,7 +568,7 @@ mount = { x_m = 0.3, y_m = -0.1, yaw_deg = -45, beam_width_deg = 30 }
         let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../config");
         let text = std::fs::read_to_string(dir.join("umbrad.toml")).unwrap();
         let start = text.find("# [sonar]\n").expect("commented [sonar] example");
-        let end = text.find("\n[debug]").unwrap();
+        let end = text.find("\n[route]").unwrap();
         let example = uncommented(&text[start..end]);
         let sonar = parse(&example).unwrap().sonar.expect("[sonar]");
         assert_eq!(sonar.obstacle, crate::sonar::ObstacleConfig::default());

@@ -79,7 +79,7 @@ pub fn control(
         Request::Load(file) => read_route(file)?,
         _ => Vec::new(),
     };
-    let client = ControlClient::open(bus).map_err(|e| request_failure(e, bus))?;
+    let client = ControlClient::open(bus, "umbractl").map_err(|e| request_failure(e, bus))?;
     let answer = client
         .request(request.code(), &payload, REPLY_TIMEOUT)
         .map_err(|e| request_failure(e, bus))?;
@@ -153,6 +153,7 @@ pub fn request_failure(e: ControlError, bus: &BusConfig) -> Failure {
                 bus.root.display()
             ))
         }),
+        ControlError::Interrupted => Failure::Interrupted,
         ControlError::Iceoryx(m) => Failure::Other(anyhow::Error::msg(m)),
     }
 }

@@ -130,7 +130,8 @@ pub struct ControlReply {
     pub follow_receiver: u8,
     /// Reserved, zero.
     pub reserved: [u8; 2],
-    /// What happened, for people: the error without the file name, or a summary.
+    /// What happened, for people: an error without the file name, or a note on a request that
+    /// did nothing (`no waypoint to skip`); empty when the request simply succeeded.
     pub message: [u8; MESSAGE_BYTES],
 }
 
@@ -265,6 +266,9 @@ pub enum ControlError {
     TooLarge(usize),
     /// No daemon answered within the timeout.
     Timeout(Duration),
+    /// SIGINT or SIGTERM arrived while waiting for the reply (the request may still be
+    /// served).
+    Interrupted,
     /// iceoryx2 failed while sending or receiving.
     Iceoryx(String),
 }
@@ -282,6 +286,7 @@ impl fmt::Display for ControlError {
                 "the daemon did not answer within {:.1} s",
                 t.as_secs_f64()
             ),
+            ControlError::Interrupted => f.write_str("interrupted while waiting for the reply"),
             ControlError::Iceoryx(m) => f.write_str(m),
         }
     }
@@ -300,14 +305,15 @@ pub struct ControlClient {
     client: IoxClient<ipc::Service, [u8], ControlRequest, [RouteWaypoint], ControlReply>,
     // The port factory keeps the service open while the port lives; the node outlives both.
     _service: ControlService,
-    _node: Node<ipc::Service>,
+    node: Node<ipc::Service>,
 }
 
 impl ControlClient {
-    /// Opens the control service of the daemon on `bus`; [`BusError::NoDaemon`] when none
-    /// serves it.
-    pub fn open(bus: &BusConfig) -> Result<Self, ControlError> {
-        let node = crate::create_node(bus, "umbractl", true)?;
+    /// Opens the control service of the daemon on `bus` as iceoryx2 node `node_name` (with
+    /// iceoryx2's SIGINT/SIGTERM handling, see [`ControlClient::request`]);
+    /// [`BusError::NoDaemon`] when no daemon serves it.
+    pub fn open(bus: &BusConfig, node_name: &str) -> Result<Self, ControlError> {
+        let node = crate::create_node(bus, node_name, true)?;
         let service = open_control(&node, bus, false)?;
         if service.dynamic_config().number_of_servers() == 0 {
             return Err(BusError::NoDaemon {
@@ -325,11 +331,12 @@ impl ControlClient {
         Ok(Self {
             client,
             _service: service,
-            _node: node,
+            node,
         })
     }
 
-    /// Sends `command` with `payload` and waits up to `timeout` for the reply.
+    /// Sends `command` with `payload` and waits up to `timeout` for the reply; SIGINT or
+    /// SIGTERM ends the wait with [`ControlError::Interrupted`].
     pub fn request(
         &self,
         command: u32,
@@ -365,7 +372,9 @@ impl ControlClient {
             if std::time::Instant::now() >= deadline {
                 return Err(ControlError::Timeout(timeout));
             }
-            std::thread::sleep(Duration::from_millis(2));
+            if self.node.wait(Duration::from_millis(2)).is_err() {
+                return Err(ControlError::Interrupted);
+            }
         }
     }
 }

@@ -531,8 +531,6 @@ impl Nav {
                     self.route = Some(Active::new(&route, false));
                     self.avoid.reset();
                     self.steer.reset();
-                    let text = format!("loaded {} waypoints", route.len());
-                    umbra_msg::set_fixed_str(&mut reply.message, &text);
                 }
                 Err(e) => {
                     reply.status = status::DATA_ERROR;
