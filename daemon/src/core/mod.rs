@@ -179,12 +179,11 @@ impl Core {
             fixes,
         } = self;
         let mut out = Stamped { out, seq };
-        // Every obstacle picture goes on to navigation.
+        // Every obstacle picture goes on to navigation, after it is published.
         let obstacles = |out: &mut Stamped<'_, _>, nav: &mut Option<Nav>, o: ObstacleState| {
-            let guidance = nav.as_mut().map(|nav| nav.obstacles(&o));
             out.obstacles(o);
-            if let Some(g) = guidance {
-                out.guidance(g);
+            if let Some(nav) = nav {
+                out.guidance(nav.obstacles(&o));
             }
         };
         fixes.clear();
@@ -261,11 +260,11 @@ impl Core {
                 lon_deg: r.dest_lon_deg.unwrap_or(f64::NAN),
                 arrived: r.arrived,
             });
+        // The fix goes out first: guidance must not delay it.
         for fix in fixes.drain(..) {
-            let guidance = nav.as_mut().map(|nav| nav.gps(&fix, route.as_ref()));
             out.gps(fix);
-            if let Some(g) = guidance {
-                out.guidance(g);
+            if let Some(nav) = nav {
+                out.guidance(nav.gps(&fix, route.as_ref()));
             }
         }
     }

@@ -4,6 +4,7 @@
 use std::path::Path;
 
 use umbra_msg::{device_kind, device_state, fix_mode, fixed_str, reason, DeviceEntry};
+use umbra_msg::{guidance_command, guidance_reason};
 
 use super::*;
 use crate::device::{DeviceReport, PortInput, PortTraffic};
@@ -358,4 +359,166 @@ fn an_epoch_without_its_usual_last_sentence_goes_out_on_silence_not_with_the_nex
     let sixes = step_and_tick(&mut core, read(6 * S, epoch(6)), 6 * S + 900 * MS);
     assert_eq!(sixes.len(), 1);
     assert_eq!(sixes[0].header.utc_ns - five.header.utc_ns, 1_000_000_000);
+}
+
+fn guidance(samples: &[Sample]) -> Vec<Guidance> {
+    samples
+        .iter()
+        .filter_map(|s| match s {
+            Sample::Guidance(g) => Some(**g),
+            _ => None,
+        })
+        .collect()
+}
+
+/// A receiver with a compass at 48°07.038' N 11°31.000' E, and a route north of it; the gate
+/// settles at once.
+fn nav_config(route: &str) -> Config {
+    config(&format!(
+        "[gps]\ndevice = \"/dev/ttyUSB0\"\n[gps.gate]\nsettle_s = 0.0\n{route}\n[guidance]\n"
+    ))
+}
+
+/// Epoch `n` with a true heading (HDT) of `heading` degrees, and `extra` sentences.
+fn compass_epoch(n: u32, heading: f64, extra: &str) -> Vec<u8> {
+    let mut e = epoch(n);
+    e.extend(nmea(&format!("HEHDT,{heading:.1},T")).into_bytes());
+    e.extend(extra.as_bytes());
+    e
+}
+
+#[test]
+fn every_fix_is_followed_by_its_guidance_with_sequence_numbers_of_its_own() {
+    let mut core = Core::new(&nav_config(
+        "[[route.waypoint]]\nname = \"N\"\nlat = 48.2\nlon = 11.516666666666667\n",
+    ));
+    assert!(core.navigates());
+    let mut out = Vec::new();
+    core.step(&start(0), &mut out);
+    let first = guidance(&out);
+    assert_eq!(first.len(), 1);
+    assert_eq!(
+        (first[0].header.seq, first[0].command),
+        (1, guidance_command::STOP)
+    );
+    assert_eq!(first[0].reason, guidance_reason::NO_POSITION);
+    out.clear();
+    for n in 1..=3 {
+        core.step(
+            &read(u64::from(n) * S, compass_epoch(n, 350.0, "")),
+            &mut out,
+        );
+    }
+    // Each gps sample comes first, its guidance right after it.
+    let order: Vec<&str> = out
+        .iter()
+        .filter_map(|s| match s {
+            Sample::Gps(_) => Some("gps"),
+            Sample::Guidance(_) => Some("guidance"),
+            _ => None,
+        })
+        .collect();
+    assert!(
+        order.len() >= 4 && order.chunks(2).all(|p| p == ["gps", "guidance"]),
+        "{order:?}"
+    );
+    let g = *guidance(&out).last().unwrap();
+    assert_eq!(g.header.seq, 1 + (order.len() / 2) as u64);
+    // Due north from 350: right by 10 degrees.
+    assert_eq!(g.command, guidance_command::RIGHT);
+    assert!(
+        (g.heading_error_deg - 10.0).abs() < 1e-6,
+        "{}",
+        g.heading_error_deg
+    );
+    assert!((g.bearing_deg - 0.0).abs() < 1e-6 || (g.bearing_deg - 360.0).abs() < 1e-6);
+    assert!(
+        core.status_line().contains("nav: right to 1/1 N"),
+        "{}",
+        core.status_line()
+    );
+}
+
+#[test]
+fn control_events_step_like_requests_and_replay_to_the_same_samples() {
+    let gpx = br#"<gpx version="1.1" xmlns="http://www.topografix.com/GPX/1/1"><rte>
+<rtept lat="48.2" lon="11.5"><name>far</name></rtept></rte></gpx>"#;
+    let events = vec![
+        start(0),
+        read(S, compass_epoch(1, 90.0, "")),
+        read(2 * S, compass_epoch(2, 90.0, "")),
+        CoreEvent::Control(Box::new(ControlEvent {
+            mono_ns: 2 * S + 1,
+            command: umbra_msg::control::command::ROUTE_LOAD,
+            payload: gpx.to_vec(),
+        })),
+        read(3 * S, compass_epoch(3, 90.0, "")),
+    ];
+    let run = || {
+        let mut core = Core::new(&nav_config(""));
+        let mut out = Vec::new();
+        for e in &events {
+            core.step(e, &mut out);
+        }
+        out
+    };
+    let out = run();
+    let g = guidance(&out);
+    assert_eq!(g[0].command, guidance_command::NO_ROUTE);
+    let loaded = g
+        .iter()
+        .find(|g| g.header.mono_ns == 2 * S + 1)
+        .expect("the load's guidance");
+    assert_eq!(fixed_str(&loaded.waypoint_name), "far");
+    assert_eq!(g.last().unwrap().waypoint_count, 1);
+    // A record of the same events replays to the same samples (NaN fields compare through
+    // their formatting).
+    assert!(format!("{out:?}") == format!("{:?}", run()));
+}
+
+#[test]
+fn the_receivers_route_comes_from_rmb_in_its_epochs() {
+    let mut core = Core::new(&nav_config("[route]\nfollow_receiver = true\n"));
+    let mut out = Vec::new();
+    core.step(&start(0), &mut out);
+    // Destination "DOCK" at 48°08.000' N 11°31.000' E, steer right, not arrived.
+    let rmb = nmea("GPRMB,A,0.01,R,HOME,DOCK,4808.000,N,01131.000,E,0.53,0.0,1.9,V,A");
+    for n in 1..=3 {
+        core.step(
+            &read(u64::from(n) * S, compass_epoch(n, 0.0, &rmb)),
+            &mut out,
+        );
+    }
+    let g = *guidance(&out).last().unwrap();
+    assert_eq!(fixed_str(&g.waypoint_name), "DOCK");
+    assert_eq!((g.waypoint_index, g.waypoint_count), (0, 1));
+    // 0.962 arc minutes of latitude north: about 1.78 km, due north.
+    assert!((g.distance_m - 1784.0).abs() < 5.0, "{}", g.distance_m);
+    assert_eq!(g.command, guidance_command::FORWARD);
+    let arrived = nmea("GPRMB,A,0.00,R,HOME,DOCK,4808.000,N,01131.000,E,0.00,0.0,0.0,A,A");
+    core.step(&read(4 * S, compass_epoch(4, 0.0, &arrived)), &mut out);
+    core.step(&read(5 * S, compass_epoch(5, 0.0, &arrived)), &mut out);
+    let g = *guidance(&out).last().unwrap();
+    assert_eq!(
+        (g.command, g.reason),
+        (guidance_command::ARRIVED, guidance_reason::ROUTE_DONE)
+    );
+}
+
+#[test]
+fn without_navigation_route_requests_are_unavailable_and_nothing_is_published() {
+    let mut core = Core::new(&gps_config());
+    assert!(!core.navigates());
+    let mut out = Vec::new();
+    let (reply, waypoints) = core.request(
+        &ControlEvent {
+            mono_ns: 1,
+            command: umbra_msg::control::command::ROUTE_SHOW,
+            payload: Vec::new(),
+        },
+        &mut out,
+    );
+    assert_eq!(reply.status, umbra_msg::control::status::UNAVAILABLE);
+    assert!(reply.message().contains("navigation is switched off"));
+    assert!(waypoints.is_empty() && out.is_empty());
 }
