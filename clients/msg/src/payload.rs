@@ -890,9 +890,11 @@ pub mod guidance_command {
     pub const RIGHT: u8 = 3;
     /// The last waypoint of the route was reached.
     pub const ARRIVED: u8 = 4;
-    /// Turning (or holding the turned course) left, away from an obstacle.
+    /// Turning (or holding the turned course) left, away from an obstacle; at speed 0 (reason
+    /// `OBSTACLE_STOP`), turning on the spot away from one that stayed inside the stop distance.
     pub const AVOID_LEFT: u8 = 5;
-    /// Turning (or holding the turned course) right, away from an obstacle.
+    /// Turning (or holding the turned course) right, away from an obstacle; at speed 0 (reason
+    /// `OBSTACLE_STOP`), turning on the spot away from one that stayed inside the stop distance.
     pub const AVOID_RIGHT: u8 = 6;
     /// Navigation is paused (`umbractl pause`).
     pub const PAUSED: u8 = 7;

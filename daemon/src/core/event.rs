@@ -19,7 +19,7 @@ pub enum CoreEvent {
         devices: Vec<DeviceReport>,
     },
     /// Time reached `mono_ns`: a deadline the core asked for (a stale receiver, a sonar cycle
-    /// to close) has passed.
+    /// to close, a position or obstacle picture navigation can no longer trust) has passed.
     Tick {
         /// CLOCK_MONOTONIC, ns.
         mono_ns: u64,

@@ -267,6 +267,12 @@ impl Core {
                 out.guidance(nav.gps(&fix, route.as_ref()));
             }
         }
+        // What navigation knew went stale with nothing new to say so.
+        if let (CoreEvent::Tick { mono_ns }, Some(nav)) = (event, nav) {
+            if nav.next_deadline_ns().is_some_and(|due| due <= *mono_ns) {
+                out.guidance(nav.tick(*mono_ns));
+            }
+        }
     }
 
     /// Serves a control request: the reply, and the waypoints it lists. Guidance it changes
@@ -309,10 +315,8 @@ impl Core {
     pub fn next_deadline_ns(&self) -> Option<u64> {
         let gps = self.gps.as_ref().and_then(Receiver::next_deadline_ns);
         let sonar = self.sonar.as_ref().and_then(Array::next_deadline_ns);
-        match (gps, sonar) {
-            (Some(a), Some(b)) => Some(a.min(b)),
-            (a, b) => a.or(b),
-        }
+        let nav = self.nav.as_ref().and_then(Nav::next_deadline_ns);
+        [gps, sonar, nav].into_iter().flatten().min()
     }
 
     /// Whether every device has reported at least once since the start (its first open

@@ -440,6 +440,41 @@ fn every_fix_is_followed_by_its_guidance_with_sequence_numbers_of_its_own() {
 }
 
 #[test]
+fn a_silent_receiver_stops_guidance_at_max_fix_age_on_a_tick_of_its_own() {
+    let mut core = Core::new(&nav_config(
+        "[[route.waypoint]]\nname = \"N\"\nlat = 48.2\nlon = 11.516666666666667\n",
+    ));
+    let mut out = Vec::new();
+    core.step(&start(0), &mut out);
+    core.step(&read(S, compass_epoch(1, 350.0, "")), &mut out);
+    // Then nothing: the core's deadlines, as the live loop steps them, for 2.5 s.
+    while let Some(due) = core.next_deadline_ns().filter(|&d| d <= S + 2_500 * MS) {
+        core.step(&CoreEvent::Tick { mono_ns: due }, &mut out);
+    }
+    let fix = out
+        .iter()
+        .rev()
+        .find_map(|s| match s {
+            Sample::Gps(f) if f.usable == 1 => Some(**f),
+            _ => None,
+        })
+        .expect("the epoch was published");
+    let g = guidance(&out);
+    let moving = g
+        .iter()
+        .rposition(|g| g.command == guidance_command::RIGHT)
+        .expect("steered on the fix");
+    let stop = g[moving + 1];
+    // max_fix_age_s is 2 s; the gate's own stale republication would come at 3 s.
+    assert_eq!(stop.header.mono_ns, fix.fix_mono_ns + 2 * S + 1);
+    assert_eq!(
+        (stop.command, stop.reason),
+        (guidance_command::STOP, guidance_reason::STALE_POSITION)
+    );
+    assert_eq!(g.len(), moving + 2, "one sample at the deadline, no more");
+}
+
+#[test]
 fn control_events_step_like_requests_and_replay_to_the_same_samples() {
     let gpx = br#"<gpx version="1.1" xmlns="http://www.topografix.com/GPX/1/1"><rte>
 <rtept lat="48.2" lon="11.5"><name>far</name></rtept></rte></gpx>"#;

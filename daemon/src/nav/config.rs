@@ -172,6 +172,13 @@ pub struct GuidanceSection {
     /// After turning away, the path ahead must stay clear for this distance driven before the
     /// robot re-plans from where it is to the waypoint, m.
     pub avoid_clear_m: f64,
+    /// The braking the speed limit ahead of an obstacle counts on, m/s²: the robot comes down
+    /// to `avoid_speed_mps` at the caution distance, and to 0 at the stop distance. Set it
+    /// to what the robot brakes at with margin.
+    pub obstacle_decel_mps2: f64,
+    /// An obstacle that stays inside the stop distance this long is turned away from on the
+    /// spot, s; `inf`: wait for it to go, however long.
+    pub obstacle_wait_s: f64,
     /// An obstacle picture older than this counts as blind, s.
     pub max_obstacle_age_s: f64,
     /// With a blind sector (or no recent picture): `stop` or `slow`.
@@ -200,6 +207,8 @@ impl Default for GuidanceSection {
             avoid_turn_rate_dps: 30.0,
             avoid_speed_mps: 0.3,
             avoid_clear_m: 1.5,
+            obstacle_decel_mps2: 0.5,
+            obstacle_wait_s: 3.0,
             max_obstacle_age_s: 1.0,
             sonar_blind: SonarFallback::Stop,
             sonar_degraded: SonarFallback::Slow,
@@ -273,6 +282,21 @@ impl GuidanceSection {
         )?;
         positive("avoid_speed_mps", self.avoid_speed_mps, 20.0, "m/s")?;
         within("avoid_clear_m", self.avoid_clear_m, 0.0, 100.0, "m")?;
+        positive(
+            "obstacle_decel_mps2",
+            self.obstacle_decel_mps2,
+            20.0,
+            "m/s²",
+        )?;
+        if self.obstacle_wait_s.is_nan() || self.obstacle_wait_s < 0.0 {
+            return Err(Invalid::new(
+                &["obstacle_wait_s"],
+                format!(
+                    "must be 0 or more seconds (inf: wait for good), got {}",
+                    self.obstacle_wait_s
+                ),
+            ));
+        }
         positive("max_obstacle_age_s", self.max_obstacle_age_s, 60.0, "s")?;
         positive("slow_speed_mps", self.slow_speed_mps, 20.0, "m/s")?;
         Ok(())
@@ -336,6 +360,15 @@ mod tests {
             .starts_with("approach_speed_mps: must not be above cruise_speed_mps"));
         assert!(bad(|g| g.max_fix_age_s = f64::NAN).starts_with("max_fix_age_s"));
         assert!(bad(|g| g.declination_deg = Some(200.0)).starts_with("declination_deg"));
+        assert!(bad(|g| g.obstacle_decel_mps2 = 0.0).starts_with("obstacle_decel_mps2"));
+        assert!(bad(|g| g.obstacle_wait_s = -1.0).starts_with("obstacle_wait_s: must be 0"));
+        let g: GuidanceSection = toml::from_str(
+            "obstacle_wait_s = inf
+",
+        )
+        .unwrap();
+        assert_eq!(g.validate(), Ok(()));
+        assert_eq!(g.obstacle_wait_s, f64::INFINITY);
         let g: GuidanceSection =
             toml::from_str("sonar_blind = \"slow\"\ndeclination_deg = -3.5\n").unwrap();
         assert_eq!(g.sonar_blind, SonarFallback::Slow);

@@ -13,7 +13,10 @@
 //!
 //! Never steer on what is not known: no route, a pause, no usable or a stale position, no true
 //! heading, an obstacle inside the stop distance, a blind sonar array set to stop: each gives
-//! its command and reason, with speed 0.
+//! its command and reason, with speed 0. What goes stale with time alone (the position, the
+//! heading, the obstacle picture) is noticed at the instant it does: [`Nav::next_deadline_ns`]
+//! says when, and [`Nav::tick`] gives the guidance then, so a receiver that goes silent stops
+//! the robot `max_fix_age_s` after its last fix even without a sonar cycle to notice it.
 //!
 //! Pure: no I/O, no clock; time comes from the updates.
 
@@ -29,7 +32,7 @@ use umbra_msg::{heading_source, ObstacleState};
 
 use crate::geo::{along_track_m, angle_diff_deg, bearing_deg, cross_track_m, distance_m};
 use crate::geo::{EnuFrame, Geodetic};
-use avoid::{Action, Avoidance, ObstacleView, Side};
+use avoid::{Action, Avoidance, ObstacleView, Side, Tuning};
 use config::{GuidanceSection, RouteSection, SonarFallback};
 use heading::{Heading, HeadingSelector};
 use route::{Route, Waypoint};
@@ -152,9 +155,11 @@ pub struct Nav {
     headings: HeadingSelector,
     heading: Option<Heading>,
     obstacles: Option<ObstacleState>,
+    /// The measured interval between heading updates, s.
+    heading_period_s: Option<f64>,
     steer: Steer,
     avoid: Avoidance,
-    /// The last sample, for the status line.
+    /// The last sample, for the status line and the deadlines.
     last: Option<Guidance>,
 }
 
@@ -207,6 +212,7 @@ impl Nav {
             ),
             heading: None,
             obstacles: None,
+            heading_period_s: None,
             steer: Steer::default(),
             avoid: Avoidance::default(),
             last: None,
@@ -261,7 +267,14 @@ impl Nav {
         };
         // A stale republication carries the old epoch's values: they say nothing new.
         if fix.unusable_reason != reason::STALE {
-            self.heading = self.headings.update(fix);
+            let heading = self.headings.update(fix);
+            if let (Some(new), Some(old)) = (heading, self.heading) {
+                let gap_ns = new.mono_ns.saturating_sub(old.mono_ns);
+                if gap_ns > 0 && gap_ns <= self.max_fix_age_ns() {
+                    self.heading_period_s = Some(gap_ns as f64 / 1e9);
+                }
+            }
+            self.heading = heading;
             if self.follow_receiver {
                 self.follow(receiver);
             }
@@ -273,6 +286,67 @@ impl Nav {
     pub fn obstacles(&mut self, state: &ObstacleState) -> Guidance {
         self.obstacles = Some(*state);
         self.guide(state.header.mono_ns)
+    }
+
+    /// When guidance next changes with time alone, CLOCK_MONOTONIC ns: the position, the
+    /// heading or the obstacle picture goes stale, or a stop at an obstacle has been waited
+    /// out. `None` while nothing is steered (no route, paused, arrived, stopped but for an
+    /// obstacle being waited out).
+    pub fn next_deadline_ns(&self) -> Option<u64> {
+        let last = self.last.as_ref()?;
+        let route = self.route.as_ref()?;
+        if self.paused || route.done() {
+            return None;
+        }
+        let escape = if self.sonar {
+            self.avoid.escape_due_ns(self.tuning())
+        } else {
+            None
+        };
+        // Stopped, time alone can only keep the robot stopped, but for a stop at an obstacle
+        // that is waited out.
+        if matches!(last.command, cmd::STOP) {
+            return escape.filter(|&due| due > last.header.mono_ns && due < u64::MAX);
+        }
+        let fix_age = self.max_fix_age_ns();
+        let position = match self.fixed {
+            Fixed::Usable(p) => Some(p.fix_mono_ns.saturating_add(fix_age + 1)),
+            _ => None,
+        };
+        let heading = self.heading.map(|h| h.mono_ns.saturating_add(fix_age + 1));
+        let obstacles = if self.sonar {
+            let max_age = self.max_obstacle_age_ns();
+            self.obstacles
+                .map(|o| o.header.mono_ns.saturating_add(max_age + 1))
+        } else {
+            None
+        };
+        [position, heading, obstacles, escape]
+            .into_iter()
+            .flatten()
+            .filter(|&due| due > last.header.mono_ns && due < u64::MAX)
+            .min()
+    }
+
+    /// The guidance at `now_ns`, when [`Nav::next_deadline_ns`] has come.
+    pub fn tick(&mut self, now_ns: u64) -> Guidance {
+        self.guide(now_ns)
+    }
+
+    fn max_fix_age_ns(&self) -> u64 {
+        (self.config.max_fix_age_s * 1e9).round() as u64
+    }
+
+    fn max_obstacle_age_ns(&self) -> u64 {
+        (self.config.max_obstacle_age_s * 1e9).round() as u64
+    }
+
+    fn tuning(&self) -> Tuning {
+        Tuning {
+            clear_m: self.config.avoid_clear_m,
+            // Saturates: `inf` waits for good.
+            wait_ns: (self.config.obstacle_wait_s * 1e9) as u64,
+        }
     }
 
     /// Takes the receiver's route: a new destination becomes the active waypoint (the one
@@ -331,8 +405,7 @@ impl Nav {
             Fixed::Usable(p) => {
                 g.fix_mono_ns = p.fix_mono_ns;
                 g.header.utc_ns = p.utc_ns;
-                let age_s = now_ns.saturating_sub(p.fix_mono_ns) as f64 / 1e9;
-                (age_s <= self.config.max_fix_age_s).then_some(p)
+                (now_ns.saturating_sub(p.fix_mono_ns) <= self.max_fix_age_ns()).then_some(p)
             }
             _ => None,
         };
@@ -354,6 +427,11 @@ impl Nav {
 
     fn decide(&mut self, now_ns: u64, position: Option<Position>, g: &mut Guidance) -> Decision {
         let config = self.config.clone();
+        let (fix_age, obstacle_age, tuning) = (
+            self.max_fix_age_ns(),
+            self.max_obstacle_age_ns(),
+            self.tuning(),
+        );
         let Some(route) = &mut self.route else {
             return Decision::stop(cmd::NO_ROUTE, why::NONE);
         };
@@ -416,7 +494,7 @@ impl Nav {
         g.cross_track_m = leg.cross_track_m;
         let Some(heading) = self
             .heading
-            .filter(|h| now_ns.saturating_sub(h.mono_ns) as f64 / 1e9 <= config.max_fix_age_s)
+            .filter(|h| now_ns.saturating_sub(h.mono_ns) <= fix_age)
         else {
             g.heading_deg = f64::NAN;
             g.heading_source = heading_source::NONE;
@@ -428,9 +506,8 @@ impl Nav {
         // Obstacles: only with a sonar array; a blind or silent one is never clear.
         let mut limit = (f64::INFINITY, why::NONE);
         if self.sonar {
-            let max_age = (config.max_obstacle_age_s * 1e9) as u64;
             let view = self.obstacles.map_or_else(ObstacleView::blind, |s| {
-                ObstacleView::of(&s, now_ns, max_age)
+                ObstacleView::of(&s, now_ns, obstacle_age)
             });
             let fallback = if view.blind {
                 Some(config.sonar_blind)
@@ -449,13 +526,31 @@ impl Nav {
                 Some(SonarFallback::Slow) => limit = (config.slow_speed_mps, why::SONAR_BLIND),
                 None => {}
             }
+            // Slower as obstacles come nearer, whatever the state of the avoidance.
+            limit.0 = limit.0.min(avoid::speed_limit(
+                &view,
+                config.avoid_speed_mps,
+                config.obstacle_decel_mps2,
+            ));
             let toward = if error > 0.0 { Side::Right } else { Side::Left };
-            match self.avoid.step(&view, here, toward, config.avoid_clear_m) {
+            match self.avoid.step(&view, here, toward, now_ns, tuning) {
                 Action::Stop => {
                     return Decision {
                         heading_error_deg: error,
                         ..Decision::stop(cmd::STOP, why::OBSTACLE_STOP)
                     }
+                }
+                Action::Escape(side) => {
+                    // Waited out: turn away on the spot.
+                    let (command, rate) = turn_away(side, config.avoid_turn_rate_dps);
+                    self.steer.reset();
+                    return Decision {
+                        command,
+                        reason: why::OBSTACLE_STOP,
+                        turn_rate_dps: rate,
+                        speed_mps: 0.0,
+                        heading_error_deg: error,
+                    };
                 }
                 action @ (Action::Turn(side) | Action::Hold(side)) => {
                     // Turning away while something is inside the caution distance; holding
@@ -465,10 +560,7 @@ impl Nav {
                     } else {
                         0.0
                     };
-                    let (command, rate) = match side {
-                        Side::Left => (cmd::AVOID_LEFT, -rate),
-                        Side::Right => (cmd::AVOID_RIGHT, rate),
-                    };
+                    let (command, rate) = turn_away(side, rate);
                     self.steer.reset();
                     return Decision {
                         command,
@@ -492,7 +584,7 @@ impl Nav {
             }
         }
         let error = angle_diff_deg(leg.course_deg, heading.deg);
-        let steering = self.steer.steer(error, &config);
+        let steering = self.steer.steer(error, self.heading_period_s, &config);
         let speed = steer::speed(&config, error, leg.distance_m, slow_here);
         Decision {
             command: steering.command,
@@ -615,6 +707,14 @@ impl Nav {
         }
         let guidance = changed.then(|| self.guide(mono_ns));
         (reply, waypoints, guidance)
+    }
+}
+
+/// The avoidance command for `side` and its turn rate (`rate_dps` ≥ 0, signed right-positive).
+fn turn_away(side: Side, rate_dps: f64) -> (u8, f64) {
+    match side {
+        Side::Left => (cmd::AVOID_LEFT, -rate_dps),
+        Side::Right => (cmd::AVOID_RIGHT, rate_dps),
     }
 }
 

@@ -7,6 +7,16 @@
 //! leaves the dead band and ends when it is back under half of it. The speed drops as the error
 //! grows (to zero from 90° on: the robot turns on the spot rather than drive away from its
 //! course) and to the approach speed near a waypoint where the route turns or ends.
+//!
+//! The heading loop closes once per heading update: the turn rate commanded on one heading
+//! holds until the next, so over an update period `T` the robot turns `gain × error × T`.
+//! With `gain × T` above 1 every correction overshoots (a 1 Hz receiver with the default
+//! gain of 1.5 swings right, left, right after every turn; at 0.5 Hz the loop is unstable),
+//! so the gain is capped at [`LOOP_FRACTION`]` / T`, `T` the measured interval between
+//! heading updates: one period never takes out more than three quarters of the error.
+
+/// The largest share of the heading error one heading update's turn may take out.
+pub const LOOP_FRACTION: f64 = 0.75;
 
 use umbra_msg::guidance_command;
 
@@ -28,8 +38,14 @@ pub struct Steering {
 }
 
 impl Steer {
-    /// The decision for heading error `error_deg` (positive = the course is to the right).
-    pub fn steer(&mut self, error_deg: f64, config: &GuidanceSection) -> Steering {
+    /// The decision for heading error `error_deg` (positive = the course is to the right),
+    /// with headings coming every `period_s` (`None`: not known yet).
+    pub fn steer(
+        &mut self,
+        error_deg: f64,
+        period_s: Option<f64>,
+        config: &GuidanceSection,
+    ) -> Steering {
         let band = config.dead_band_deg;
         let exit = if self.turning { band / 2.0 } else { band };
         self.turning = error_deg.abs() > exit;
@@ -40,7 +56,11 @@ impl Steer {
             };
         }
         let limit = config.max_turn_rate_dps;
-        let rate = (config.turn_gain * error_deg).clamp(-limit, limit);
+        let gain = match period_s {
+            Some(t) if t > 0.0 => config.turn_gain.min(LOOP_FRACTION / t),
+            _ => config.turn_gain,
+        };
+        let rate = (gain * error_deg).clamp(-limit, limit);
         Steering {
             command: if error_deg > 0.0 {
                 guidance_command::RIGHT
@@ -86,12 +106,12 @@ mod tests {
     fn inside_the_dead_band_is_forward() {
         let mut s = Steer::default();
         let c = config();
-        let d = s.steer(4.9, &c);
+        let d = s.steer(4.9, None, &c);
         assert_eq!(
             (d.command, d.turn_rate_dps),
             (guidance_command::FORWARD, 0.0)
         );
-        let d = s.steer(-4.9, &c);
+        let d = s.steer(-4.9, None, &c);
         assert_eq!(d.command, guidance_command::FORWARD);
     }
 
@@ -99,30 +119,42 @@ mod tests {
     fn the_turn_rate_is_proportional_and_limited() {
         let mut s = Steer::default();
         let c = config();
-        let d = s.steer(20.0, &c);
+        let d = s.steer(20.0, None, &c);
         assert_eq!(
             (d.command, d.turn_rate_dps),
             (guidance_command::RIGHT, 30.0)
         );
-        let d = s.steer(-20.0, &c);
+        let d = s.steer(-20.0, None, &c);
         assert_eq!(
             (d.command, d.turn_rate_dps),
             (guidance_command::LEFT, -30.0)
         );
-        let d = s.steer(170.0, &c);
+        let d = s.steer(170.0, None, &c);
         assert_eq!(d.turn_rate_dps, c.max_turn_rate_dps);
+    }
+
+    #[test]
+    fn slow_headings_lower_the_gain() {
+        let mut s = Steer::default();
+        let c = config();
+        // 5 Hz: 0.75 / 0.2 = 3.75 is above the configured gain, which stands.
+        assert_eq!(s.steer(10.0, Some(0.2), &c).turn_rate_dps, 15.0);
+        // 1 Hz: three quarters of the error per second.
+        assert_eq!(s.steer(10.0, Some(1.0), &c).turn_rate_dps, 7.5);
+        // 0.5 Hz: three eighths.
+        assert_eq!(s.steer(-20.0, Some(2.0), &c).turn_rate_dps, -7.5);
     }
 
     #[test]
     fn the_dead_band_has_hysteresis() {
         let mut s = Steer::default();
         let c = config();
-        assert_eq!(s.steer(6.0, &c).command, guidance_command::RIGHT);
+        assert_eq!(s.steer(6.0, None, &c).command, guidance_command::RIGHT);
         // Back inside the band but above half of it: the turn goes on.
-        assert_eq!(s.steer(3.0, &c).command, guidance_command::RIGHT);
-        assert_eq!(s.steer(2.0, &c).command, guidance_command::FORWARD);
+        assert_eq!(s.steer(3.0, None, &c).command, guidance_command::RIGHT);
+        assert_eq!(s.steer(2.0, None, &c).command, guidance_command::FORWARD);
         // Not turning: 3 degrees stays forward.
-        assert_eq!(s.steer(3.0, &c).command, guidance_command::FORWARD);
+        assert_eq!(s.steer(3.0, None, &c).command, guidance_command::FORWARD);
     }
 
     #[test]

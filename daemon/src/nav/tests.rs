@@ -319,6 +319,101 @@ fn obstacles_stop_and_avoid_and_a_blind_array_is_never_clear() {
 }
 
 #[test]
+fn what_goes_stale_is_noticed_at_its_deadline() {
+    // Without sonars only fixes would re-evaluate: the deadline makes the stop come at
+    // max_fix_age_s, not at the gate's stale republication.
+    let mut n = nav(vec![waypoint("a", at(0.0, 100.0), None)], false);
+    assert_eq!(
+        n.next_deadline_ns(),
+        None,
+        "nothing known, nothing to go stale"
+    );
+    n.start(S / 2);
+    let g = n.gps(&fix(S, origin(), 0.0), None);
+    assert_eq!(g.command, cmd::FORWARD);
+    // The position and the heading both go stale 2 s (max_fix_age_s) after the fix.
+    assert_eq!(n.next_deadline_ns(), Some(3 * S + 1));
+    let g = n.tick(3 * S + 1);
+    assert_eq!(
+        (g.command, g.reason, g.speed_mps),
+        (cmd::STOP, why::STALE_POSITION, 0.0)
+    );
+    assert_eq!(n.next_deadline_ns(), None, "past every deadline");
+    // With sonars the picture's own age counts too.
+    let mut n = nav(vec![waypoint("a", at(0.0, 100.0), None)], true);
+    n.gps(&fix(S, origin(), 0.0), None);
+    n.obstacles(&clear_view(S + S / 10));
+    assert_eq!(n.next_deadline_ns(), Some(2 * S + S / 10 + 1));
+    let g = n.tick(2 * S + S / 10 + 1);
+    assert_eq!((g.command, g.reason), (cmd::STOP, why::SONAR_BLIND));
+    // Paused, nothing is steered: no deadline.
+    n.request(command::PAUSE, &[], 2 * S + S / 5);
+    assert_eq!(n.next_deadline_ns(), None);
+}
+
+#[test]
+fn an_obstacle_that_stays_in_the_way_is_turned_from_on_the_spot() {
+    let mut n = nav(vec![waypoint("a", at(0.0, 100.0), None)], true);
+    n.gps(&fix(S, origin(), 0.0), None);
+    let blocked = |t: u64| {
+        let mut v = clear_view(t);
+        v.stop_m = 0.35;
+        v.caution_m = 1.0;
+        v.sectors[1].nearest_m = 0.3;
+        v.sectors[1].level = obstacle_level::STOP;
+        v.sectors[2].nearest_m = 0.5;
+        v.sectors[2].level = obstacle_level::CAUTION;
+        v
+    };
+    let g = n.obstacles(&blocked(S));
+    assert_eq!((g.command, g.reason), (cmd::STOP, why::OBSTACLE_STOP));
+    // The wait (obstacle_wait_s, 3 s) ends at a deadline of its own; fresh fixes and
+    // pictures keep everything else current.
+    n.gps(&fix(2 * S, origin(), 0.0), None);
+    n.obstacles(&blocked(2 * S));
+    n.gps(&fix(3 * S + S / 2, origin(), 0.0), None);
+    n.obstacles(&blocked(3 * S + S / 2));
+    assert_eq!(n.next_deadline_ns(), Some(4 * S));
+    let g = n.tick(4 * S);
+    // Away from the nearer right, on the spot.
+    assert_eq!(
+        (g.command, g.reason, g.speed_mps),
+        (cmd::AVOID_LEFT, why::OBSTACLE_STOP, 0.0)
+    );
+    assert_eq!(
+        g.turn_rate_dps,
+        -GuidanceSection::default().avoid_turn_rate_dps
+    );
+    // Out of the stop distance: turning away slowly, slower the nearer the obstacle.
+    let mut v = blocked(4 * S + S / 10);
+    v.sectors[1].nearest_m = 0.675;
+    v.sectors[1].level = obstacle_level::CAUTION;
+    v.sectors[2].nearest_m = 2.0;
+    v.sectors[2].level = obstacle_level::CLEAR;
+    let g = n.obstacles(&v);
+    assert_eq!(
+        (g.command, g.reason),
+        (cmd::AVOID_LEFT, why::OBSTACLE_CAUTION)
+    );
+    assert!(close(g.speed_mps, 0.15, 1e-12), "{}", g.speed_mps);
+}
+
+#[test]
+fn a_slow_heading_lowers_the_turn_rate() {
+    // A heading every second: the 1.5 deg/s per degree gain would turn 30° for a 20° error
+    // before the next heading comes; capped at 0.75 of the error per period.
+    let mut n = nav(vec![waypoint("a", at(0.0, 100.0), None)], false);
+    let g = n.gps(&fix(S, origin(), 340.0), None);
+    assert!(
+        close(g.turn_rate_dps, 30.0, 1e-9),
+        "no period measured yet: the configured gain, not {}",
+        g.turn_rate_dps
+    );
+    let g = n.gps(&fix(2 * S, origin(), 340.0), None);
+    assert!(close(g.turn_rate_dps, 15.0, 1e-9), "{}", g.turn_rate_dps);
+}
+
+#[test]
 fn the_receivers_route_is_followed_through_rmb() {
     let route = RouteSection {
         follow_receiver: true,
