@@ -48,7 +48,8 @@ pub struct TopicPublisher<T: Topic> {
 }
 
 impl<T: Topic> TopicPublisher<T> {
-    fn open(node: &Node<ipc::Service>, bus: &BusConfig) -> Result<Self, PublishError> {
+    /// Opens (or creates) the topic and its event service, with a publisher and a notifier.
+    pub fn open(node: &Node<ipc::Service>, bus: &BusConfig) -> Result<Self, PublishError> {
         let service = umbra_msg::open_publish_subscribe::<T>(node, bus, true)?;
         let events = umbra_msg::open_event(node, bus, T::NAME, true)?;
         let publisher = service
@@ -266,7 +267,8 @@ pub struct Request {
 }
 
 impl ControlServer {
-    fn open(node: &Node<ipc::Service>, bus: &BusConfig) -> Result<Self, PublishError> {
+    /// Opens (or creates) the topic and its event service, with a publisher and a notifier.
+    pub fn open(node: &Node<ipc::Service>, bus: &BusConfig) -> Result<Self, PublishError> {
         let service = control::open_control(node, bus, true)?;
         let server = service
             .server_builder()

@@ -60,6 +60,8 @@ topic!(crate::ObstacleState, crate::topic::OBSTACLES);
 topic!(crate::PlaneObservation, crate::topic::LASER);
 topic!(crate::DeviceStatus, crate::topic::DEVICES);
 topic!(crate::Guidance, crate::topic::GUIDANCE);
+topic!(crate::Odometry, crate::topic::ODOMETRY);
+topic!(crate::SimTruth, crate::topic::SIM_TRUTH);
 
 /// The longest path a unix socket address holds (`sun_path` less its terminating NUL).
 const MAX_SOCKET_PATH: usize = 107;

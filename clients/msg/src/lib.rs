@@ -57,6 +57,12 @@ pub mod topic {
     /// [`crate::CameraFrame`]: camera frames another process publishes for the daemon, the one
     /// topic the daemon subscribes to (see [`crate::FramePublisher`]). Not in [`ALL`].
     pub const FRAMES: &str = "frames";
+    /// [`crate::Odometry`]: wheel odometry from the motor controller or the simulator, an
+    /// input topic the daemon subscribes to. Not in [`ALL`].
+    pub const ODOMETRY: &str = "odometry";
+    /// [`crate::SimTruth`]: the simulated robot's true pose, published by `umbra-sim` only.
+    /// Not in [`ALL`].
+    pub const SIM_TRUTH: &str = "sim_truth";
     /// Every topic the daemon publishes, in the order `umbractl status` shows them.
     pub const ALL: &[&str] = &[GPS, OBSTACLES, LASER, GUIDANCE, DEVICES];
 }

@@ -1055,6 +1055,104 @@ impl Default for Guidance {
     }
 }
 
+/// Wheel odometry from the motor controller (or the simulator): what the wheels say the robot
+/// did, with the errors wheels have (slip, a scale error, a slow yaw drift). An input topic:
+/// the daemon subscribes to it.
+///
+/// `header.mono_ns`: when the wheel encoders were read. The travel fields are cumulative from
+/// the publisher's start, so a lost sample loses nothing; the rates are over the last interval.
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("umbra::v2::Odometry")]
+pub struct Odometry {
+    /// Common header.
+    pub header: Header,
+    /// Distance the left wheel has rolled since the start, m (forward positive).
+    pub left_m: f64,
+    /// Distance the right wheel has rolled since the start, m (forward positive).
+    pub right_m: f64,
+    /// Forward speed over the last interval, m/s.
+    pub speed_mps: f64,
+    /// Turn rate over the last interval, degrees per second, positive = right (clockwise seen
+    /// from above).
+    pub yaw_rate_dps: f64,
+    /// The distance between the wheels the rates assume, m.
+    pub track_width_m: f64,
+}
+
+impl Default for Odometry {
+    fn default() -> Self {
+        Self {
+            header: Header::default(),
+            left_m: 0.0,
+            right_m: 0.0,
+            speed_mps: f64::NAN,
+            yaw_rate_dps: f64::NAN,
+            track_width_m: f64::NAN,
+        }
+    }
+}
+
+/// The simulator's ground truth: where the simulated robot really is, beside what the daemon
+/// publishes. Published only by `umbra-sim`, on its own topic.
+///
+/// `header.mono_ns`: the simulation time the pose is for, on the daemon's clock.
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("umbra::v2::SimTruth")]
+pub struct SimTruth {
+    /// Common header.
+    pub header: Header,
+    /// Simulated seconds since the run started.
+    pub sim_time_s: f64,
+    /// True position, degrees (WGS84).
+    pub lat_deg: f64,
+    /// True position, degrees (WGS84).
+    pub lon_deg: f64,
+    /// True position, m above the ellipsoid.
+    pub alt_hae_m: f64,
+    /// True position in the scenario's local frame, m east of its datum.
+    pub east_m: f64,
+    /// m north of the datum.
+    pub north_m: f64,
+    /// m up from the datum.
+    pub up_m: f64,
+    /// True heading, degrees true in [0, 360).
+    pub heading_deg: f64,
+    /// True forward speed, m/s.
+    pub speed_mps: f64,
+    /// True turn rate, degrees per second, positive = right.
+    pub turn_rate_dps: f64,
+    /// Distance from the robot's footprint to the nearest obstacle, m; infinite when there
+    /// is none.
+    pub clearance_m: f64,
+    /// Collisions so far.
+    pub collisions: u32,
+    /// The shadow zone the antenna is in (index in the scenario), -1 when in the open.
+    pub zone: i32,
+}
+
+impl Default for SimTruth {
+    fn default() -> Self {
+        Self {
+            header: Header::default(),
+            sim_time_s: 0.0,
+            lat_deg: f64::NAN,
+            lon_deg: f64::NAN,
+            alt_hae_m: f64::NAN,
+            east_m: f64::NAN,
+            north_m: f64::NAN,
+            up_m: f64::NAN,
+            heading_deg: f64::NAN,
+            speed_mps: f64::NAN,
+            turn_rate_dps: f64::NAN,
+            clearance_m: f64::INFINITY,
+            collisions: 0,
+            zone: -1,
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
