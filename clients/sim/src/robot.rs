@@ -126,7 +126,9 @@ impl Robot {
             return (0.0, 0.0);
         }
         let p = &self.params;
-        let rate = g.turn_rate_dps.clamp(-p.max_turn_rate_dps, p.max_turn_rate_dps);
+        let rate = g
+            .turn_rate_dps
+            .clamp(-p.max_turn_rate_dps, p.max_turn_rate_dps);
         // The outer wheel must stay within the top speed: slow down for the turn.
         let wheel_extra = rate.abs().to_radians() * p.track_width_m / 2.0;
         let speed = g

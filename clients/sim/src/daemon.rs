@@ -1,0 +1,264 @@
+//! The daemon under simulation: the configuration generated for it (its serial ports are the
+//! simulator's ptys, its bus a domain of its own) and the process itself.
+
+use std::fs::File;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use anyhow::{bail, Context, Result};
+use toml::{Table, Value};
+
+/// One waypoint of the daemon's `[[route.waypoint]]`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RouteWaypoint {
+    /// Its name (may be empty).
+    pub name: String,
+    /// Degrees.
+    pub lat_deg: f64,
+    /// Degrees.
+    pub lon_deg: f64,
+    /// Arrival radius, m; `None`: the daemon's default.
+    pub radius_m: Option<f64>,
+}
+
+/// What the generated configuration says.
+#[derive(Debug, Clone)]
+pub struct DaemonSetup {
+    /// The bus domain.
+    pub domain: String,
+    /// iceoryx2's root directory.
+    pub root: PathBuf,
+    /// The GPS receiver's port (the link to its pty) and baud rate.
+    pub gps: Option<(PathBuf, u32)>,
+    /// The `[sonar]` section's text, when the robot has sonars.
+    pub sonar_toml: Option<String>,
+    /// The route.
+    pub route: Vec<RouteWaypoint>,
+    /// The scenario's own settings for the daemon, laid over the generated ones key by key.
+    pub overrides: Table,
+}
+
+impl DaemonSetup {
+    /// The configuration file's text.
+    pub fn config_toml(&self) -> Result<String> {
+        let mut root = Table::new();
+        let mut bus = Table::new();
+        bus.insert("domain".into(), self.domain.clone().into());
+        bus.insert("root".into(), path_value(&self.root)?);
+        root.insert("bus".into(), bus.into());
+        let mut log = Table::new();
+        log.insert("level".into(), "warn".into());
+        root.insert("log".into(), log.into());
+        if let Some((device, baud)) = &self.gps {
+            let mut gps = Table::new();
+            gps.insert("device".into(), path_value(device)?);
+            gps.insert("baud".into(), i64::from(*baud).into());
+            // A pulled-out receiver comes back within a quarter second of its replugging.
+            gps.insert("reconnect_max_s".into(), 0.5.into());
+            root.insert("gps".into(), gps.into());
+        }
+        if let Some(sonar) = &self.sonar_toml {
+            let parsed: Table = toml::from_str(sonar).context("the generated [sonar] section")?;
+            for (k, v) in parsed {
+                root.insert(k, v);
+            }
+        }
+        let waypoints: Vec<Value> = self
+            .route
+            .iter()
+            .map(|w| {
+                let mut t = Table::new();
+                if !w.name.is_empty() {
+                    t.insert("name".into(), w.name.clone().into());
+                }
+                t.insert("lat".into(), w.lat_deg.into());
+                t.insert("lon".into(), w.lon_deg.into());
+                if let Some(r) = w.radius_m {
+                    t.insert("radius_m".into(), r.into());
+                }
+                Value::Table(t)
+            })
+            .collect();
+        let mut route = Table::new();
+        route.insert("waypoint".into(), Value::Array(waypoints));
+        root.insert("route".into(), route.into());
+        root.entry("guidance")
+            .or_insert_with(|| Table::new().into());
+        merge(&mut root, &self.overrides);
+        Ok(toml::to_string(&root)?)
+    }
+}
+
+fn path_value(p: &Path) -> Result<Value> {
+    match p.to_str() {
+        Some(s) => Ok(s.into()),
+        None => bail!("{} is not UTF-8", p.display()),
+    }
+}
+
+/// Lays `over` onto `base`: tables merge key by key, anything else replaces.
+pub fn merge(base: &mut Table, over: &Table) {
+    for (k, v) in over {
+        match (base.get_mut(k), v) {
+            (Some(Value::Table(b)), Value::Table(o)) => merge(b, o),
+            _ => {
+                base.insert(k.clone(), v.clone());
+            }
+        }
+    }
+}
+
+/// The running daemon.
+pub struct Daemon {
+    child: Child,
+    log: PathBuf,
+}
+
+impl Daemon {
+    /// Starts `binary --config CONFIG`, its log going to `log`.
+    pub fn start(binary: &Path, config: &Path, log: &Path) -> Result<Self> {
+        let out = File::create(log).with_context(|| format!("creating {}", log.display()))?;
+        let child = Command::new(binary)
+            .arg("--config")
+            .arg(config)
+            .stdin(Stdio::null())
+            .stdout(Stdio::null())
+            .stderr(out)
+            .spawn()
+            .with_context(|| format!("starting {}", binary.display()))?;
+        Ok(Self {
+            child,
+            log: log.to_path_buf(),
+        })
+    }
+
+    /// Whether it still runs; its exit status when it has ended.
+    pub fn exited(&mut self) -> Option<std::process::ExitStatus> {
+        self.child.try_wait().ok().flatten()
+    }
+
+    /// The last `lines` lines of its log.
+    pub fn log_tail(&self, lines: usize) -> String {
+        let text = std::fs::read_to_string(&self.log).unwrap_or_default();
+        let all: Vec<&str> = text.lines().collect();
+        all[all.len().saturating_sub(lines)..].join("\n")
+    }
+
+    /// Stops it as systemd would (SIGTERM, then SIGKILL after `grace`); its exit status.
+    pub fn stop(&mut self, grace: Duration) -> Option<std::process::ExitStatus> {
+        if let Some(status) = self.exited() {
+            return Some(status);
+        }
+        if let Ok(pid) = libc::pid_t::try_from(self.child.id()) {
+            // SAFETY: kill with a signal number on our own child's pid.
+            unsafe { libc::kill(pid, libc::SIGTERM) };
+        }
+        let until = Instant::now() + grace;
+        while Instant::now() < until {
+            if let Some(status) = self.exited() {
+                return Some(status);
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        let _ = self.child.kill();
+        self.child.wait().ok()
+    }
+}
+
+impl Drop for Daemon {
+    fn drop(&mut self) {
+        self.stop(Duration::from_secs(3));
+    }
+}
+
+/// The daemon binary to run: `explicit`, else `umbrad` beside this program, else on `PATH`.
+pub fn find_binary(explicit: Option<&Path>) -> Result<PathBuf> {
+    if let Some(p) = explicit {
+        if p.is_file() {
+            return Ok(p.to_path_buf());
+        }
+        bail!("--daemon {}: no such file", p.display());
+    }
+    if let Ok(me) = std::env::current_exe() {
+        if let Some(dir) = me.parent() {
+            for candidate in [dir.join("umbrad"), dir.join("../umbrad")] {
+                if candidate.is_file() {
+                    return Ok(candidate);
+                }
+            }
+        }
+    }
+    if let Some(paths) = std::env::var_os("PATH") {
+        for dir in std::env::split_paths(&paths) {
+            let candidate = dir.join("umbrad");
+            if candidate.is_file() {
+                return Ok(candidate);
+            }
+        }
+    }
+    bail!("no umbrad beside umbra-sim or on PATH: build it (cargo build -p umbrad) or pass --daemon PATH")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_generated_config_is_one_the_daemon_accepts() {
+        let mut overrides = Table::new();
+        let mut guidance = Table::new();
+        guidance.insert("cruise_speed_mps".into(), 1.2.into());
+        overrides.insert("guidance".into(), guidance.into());
+        let mut gate = Table::new();
+        gate.insert("settle_s".into(), 2.0.into());
+        let mut gps = Table::new();
+        gps.insert("gate".into(), gate.into());
+        overrides.insert("gps".into(), gps.into());
+        let setup = DaemonSetup {
+            domain: "umbra-sim-test".into(),
+            root: PathBuf::from("/tmp/iceoryx2"),
+            gps: Some((PathBuf::from("/tmp/umbra-sim/gps.tty"), 38400)),
+            sonar_toml: None,
+            route: vec![
+                RouteWaypoint {
+                    name: "A".into(),
+                    lat_deg: 52.0,
+                    lon_deg: 4.0,
+                    radius_m: Some(3.0),
+                },
+                RouteWaypoint {
+                    name: String::new(),
+                    lat_deg: 52.001,
+                    lon_deg: 4.0,
+                    radius_m: None,
+                },
+            ],
+            overrides,
+        };
+        let text = setup.config_toml().unwrap();
+        let config =
+            umbrad::config::Config::parse(&text, Path::new("/tmp/sim.toml"), Path::new("/tmp"))
+                .unwrap_or_else(|e| panic!("{e}\n{text}"));
+        let gps = config.gps.as_ref().unwrap();
+        assert_eq!(gps.baud, 38400);
+        assert_eq!(gps.gate.settle_s, 2.0);
+        assert_eq!(gps.reconnect_max_s, 0.5);
+        let (route, guidance) = config.navigation().unwrap();
+        assert_eq!(route.waypoint.len(), 2);
+        assert_eq!(route.waypoint[0].radius_m, Some(3.0));
+        assert_eq!(guidance.cruise_speed_mps, 1.2);
+        assert_eq!(config.bus.domain, "umbra-sim-test");
+    }
+
+    #[test]
+    fn overrides_merge_tables_and_replace_values() {
+        let mut base: Table = toml::from_str("[a]\nx = 1\ny = 2\n[b]\nz = [1]\n").unwrap();
+        let over: Table = toml::from_str("[a]\ny = 3\n[b]\nz = [2, 3]\n[c]\nw = true\n").unwrap();
+        merge(&mut base, &over);
+        assert_eq!(
+            toml::to_string(&base).unwrap(),
+            "[a]\nx = 1\ny = 3\n\n[b]\nz = [2, 3]\n\n[c]\nw = true\n"
+        );
+    }
+}

@@ -1,0 +1,184 @@
+//! A simulated serial device: a pseudo-terminal whose slave the daemon opens through a stable
+//! link, as it would open `/dev/serial/by-id/...`. Unplugging closes the pair and removes the
+//! link (the daemon's read fails and the path vanishes, as with a USB receiver pulled out);
+//! plugging in again makes a new pair behind the same link.
+
+use std::ffi::CStr;
+use std::fs::File;
+use std::io::Write;
+use std::os::fd::{AsRawFd, FromRawFd, OwnedFd};
+use std::path::{Path, PathBuf};
+
+use anyhow::{bail, Context, Result};
+
+/// One pty pair.
+struct Pair {
+    master: File,
+    // Held open so that the slave keeps its raw settings between the daemon's opens.
+    _slave: OwnedFd,
+}
+
+impl Pair {
+    fn open() -> Result<(Pair, PathBuf)> {
+        let mut master: libc::c_int = -1;
+        let mut slave: libc::c_int = -1;
+        let mut name = [0 as libc::c_char; 128];
+        // SAFETY: openpty writes two fds and a NUL-terminated name into buffers we own; the
+        // name buffer is larger than any pts path.
+        let rc = unsafe {
+            libc::openpty(
+                &mut master,
+                &mut slave,
+                name.as_mut_ptr(),
+                std::ptr::null(),
+                std::ptr::null(),
+            )
+        };
+        if rc != 0 {
+            bail!("openpty: {}", std::io::Error::last_os_error());
+        }
+        // SAFETY: both fds were just returned by openpty and are owned by nobody else.
+        let (master, slave) = unsafe { (File::from_raw_fd(master), OwnedFd::from_raw_fd(slave)) };
+        // SAFETY: termios is plain data; tcgetattr fills it from a valid fd, and cfmakeraw and
+        // tcsetattr only read and write it.
+        unsafe {
+            let mut t: libc::termios = std::mem::zeroed();
+            if libc::tcgetattr(slave.as_raw_fd(), &mut t) != 0 {
+                bail!("tcgetattr: {}", std::io::Error::last_os_error());
+            }
+            libc::cfmakeraw(&mut t);
+            if libc::tcsetattr(slave.as_raw_fd(), libc::TCSANOW, &t) != 0 {
+                bail!("tcsetattr: {}", std::io::Error::last_os_error());
+            }
+        }
+        // The simulator never waits for the daemon: what does not fit is lost, as on a
+        // serial line nobody reads.
+        // SAFETY: fcntl on a fd we own; only O_NONBLOCK changes.
+        unsafe {
+            let fd = master.as_raw_fd();
+            let flags = libc::fcntl(fd, libc::F_GETFL);
+            libc::fcntl(fd, libc::F_SETFL, flags | libc::O_NONBLOCK);
+        }
+        // SAFETY: openpty NUL-terminated the name.
+        let path = unsafe { CStr::from_ptr(name.as_ptr()) }
+            .to_string_lossy()
+            .into_owned();
+        Ok((
+            Pair {
+                master,
+                _slave: slave,
+            },
+            PathBuf::from(path),
+        ))
+    }
+}
+
+/// A serial device behind a link.
+pub struct SerialDevice {
+    link: PathBuf,
+    pair: Option<Pair>,
+    written: u64,
+    dropped: u64,
+}
+
+impl SerialDevice {
+    /// A device plugged in behind `link` (created, or replaced when it exists).
+    pub fn new(link: &Path) -> Result<Self> {
+        let mut device = Self {
+            link: link.to_path_buf(),
+            pair: None,
+            written: 0,
+            dropped: 0,
+        };
+        device.plug()?;
+        Ok(device)
+    }
+
+    /// The path the daemon opens.
+    pub fn link(&self) -> &Path {
+        &self.link
+    }
+
+    /// Whether the device is plugged in.
+    pub fn plugged(&self) -> bool {
+        self.pair.is_some()
+    }
+
+    /// Plugs the device in: a new pty behind the link.
+    pub fn plug(&mut self) -> Result<()> {
+        if self.pair.is_some() {
+            return Ok(());
+        }
+        let (pair, path) = Pair::open()?;
+        let _ = std::fs::remove_file(&self.link);
+        std::os::unix::fs::symlink(&path, &self.link)
+            .with_context(|| format!("linking {} to {}", self.link.display(), path.display()))?;
+        self.pair = Some(pair);
+        Ok(())
+    }
+
+    /// Pulls the device out: the pty closes and the link goes.
+    pub fn unplug(&mut self) {
+        self.pair = None;
+        let _ = std::fs::remove_file(&self.link);
+    }
+
+    /// Writes `bytes` as the device sends them; while unplugged, or when the daemon does not
+    /// read, they are lost (and counted).
+    pub fn send(&mut self, bytes: &[u8]) {
+        let Some(pair) = &mut self.pair else {
+            self.dropped += bytes.len() as u64;
+            return;
+        };
+        match pair.master.write(bytes) {
+            Ok(n) => {
+                self.written += n as u64;
+                self.dropped += (bytes.len() - n) as u64;
+            }
+            Err(_) => self.dropped += bytes.len() as u64,
+        }
+    }
+
+    /// Bytes written and bytes lost so far.
+    pub fn counts(&self) -> (u64, u64) {
+        (self.written, self.dropped)
+    }
+}
+
+impl Drop for SerialDevice {
+    fn drop(&mut self) {
+        self.unplug();
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::io::Read;
+
+    #[test]
+    fn bytes_reach_the_slave_through_the_link_and_unplugging_removes_it() {
+        let dir = std::env::temp_dir().join(format!("umbra-sim-pty-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let link = dir.join("gps.tty");
+        let mut device = SerialDevice::new(&link).unwrap();
+        let mut port = File::open(&link).unwrap();
+        device.send(b"$GPGGA\r\n");
+        let mut buf = [0u8; 16];
+        let n = port.read(&mut buf).unwrap();
+        assert_eq!(&buf[..n], b"$GPGGA\r\n");
+        assert_eq!(device.counts(), (8, 0));
+        device.unplug();
+        assert!(!link.exists() && std::fs::symlink_metadata(&link).is_err());
+        // The daemon's open port reads the end of the device.
+        let mut rest = Vec::new();
+        assert!(port.read_to_end(&mut rest).is_err() || rest.is_empty());
+        device.send(b"lost");
+        assert_eq!(device.counts(), (8, 4));
+        device.plug().unwrap();
+        assert!(std::fs::read_link(&link).is_ok());
+        drop(device);
+        assert!(std::fs::symlink_metadata(&link).is_err());
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+}
