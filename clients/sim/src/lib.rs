@@ -2,4 +2,5 @@
 //! real device paths (NMEA on a pty, sonar streams on ptys) and the bus.
 pub mod daemon;
 pub mod pty;
+pub mod report;
 pub mod robot;
