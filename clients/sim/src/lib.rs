@@ -4,3 +4,5 @@ pub mod daemon;
 pub mod pty;
 pub mod report;
 pub mod robot;
+pub mod sonar;
+pub mod world;
