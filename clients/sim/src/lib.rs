@@ -1,2 +1,4 @@
 //! umbra-sim: a simulated robot and world that drive the real daemon closed-loop through its
 //! real device paths (NMEA on a pty, sonar streams on ptys) and the bus.
+
+pub mod scenario;
