@@ -5,5 +5,6 @@ pub mod gps;
 pub mod pty;
 pub mod report;
 pub mod robot;
+pub mod scenario;
 pub mod sonar;
 pub mod world;
