@@ -5,6 +5,8 @@ pub mod gps;
 pub mod pty;
 pub mod report;
 pub mod robot;
+pub mod run;
 pub mod scenario;
+pub mod setup;
 pub mod sonar;
 pub mod world;

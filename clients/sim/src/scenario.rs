@@ -97,6 +97,11 @@ pub struct Scenario {
     /// `[expect]`: what the run must achieve to pass; empty: nothing is checked.
     #[serde(default)]
     pub expect: Expect,
+    /// `[daemon]`: settings laid over the configuration generated for the daemon, table by
+    /// table (`[daemon.guidance] cruise_speed_mps = 1.2`, `[daemon.gps.gate] settle_s = 2.0`);
+    /// the daemon's own keys and checks apply.
+    #[serde(default)]
+    pub daemon: toml::Table,
 }
 
 /// `[datum]`: the ENU frame's origin on WGS84.

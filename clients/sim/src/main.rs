@@ -1,0 +1,128 @@
+//! `umbra-sim run SCENARIO.toml`: drives the real daemon through a simulated world.
+//!
+//! Exit codes: 0 every expectation holds; 1 one fails (each failing one is named); 2 the
+//! scenario is bad (`FILE:LINE:COL: key: message`); 3 the run could not happen (no daemon
+//! binary, a daemon that would not start or ended during the run).
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+use umbra_sim::report;
+use umbra_sim::run::{self, Options};
+use umbra_sim::scenario::Scenario;
+
+#[derive(Debug, Parser)]
+#[command(
+    name = "umbra-sim",
+    version,
+    about = "umbra's simulated robot and world"
+)]
+struct Args {
+    #[command(subcommand)]
+    command: Cmd,
+}
+
+#[derive(Debug, Subcommand)]
+enum Cmd {
+    /// Runs a scenario: starts the daemon on the simulator's ptys, drives the robot by its
+    /// guidance in real time, prints the summary and checks the scenario's expectations.
+    Run {
+        /// The scenario file (see config/scenarios/README.md).
+        #[arg(value_name = "SCENARIO.toml")]
+        scenario: PathBuf,
+        /// The seed of every random draw (noise, biases, odometry errors); default: the
+        /// scenario's `seed`, else 1.
+        #[arg(long, value_name = "N")]
+        seed: Option<u64>,
+        /// Write the summary as JSON.
+        #[arg(long, value_name = "FILE")]
+        summary_json: Option<PathBuf>,
+        /// Draw the run as an SVG picture.
+        #[arg(long, value_name = "FILE.svg")]
+        plot: Option<PathBuf>,
+        /// Export the driven (true) track as GPX.
+        #[arg(long, value_name = "FILE.gpx")]
+        gpx: Option<PathBuf>,
+        /// The daemon binary (default: umbrad beside umbra-sim, else on PATH).
+        #[arg(long, value_name = "PATH")]
+        daemon: Option<PathBuf>,
+        /// The bus domain of the run (default: umbra-sim-PID), for `umbractl --domain`.
+        #[arg(long, value_name = "NAME")]
+        domain: Option<String>,
+        /// iceoryx2's root directory of the run's bus (default: iceoryx2's, /tmp/iceoryx2).
+        #[arg(long, value_name = "DIR")]
+        bus_root: Option<PathBuf>,
+        /// No live status line.
+        #[arg(long)]
+        quiet: bool,
+    },
+}
+
+fn main() -> ExitCode {
+    let Cmd::Run {
+        scenario: path,
+        seed,
+        summary_json,
+        plot,
+        gpx,
+        daemon,
+        domain,
+        bus_root,
+        quiet,
+    } = Args::parse().command;
+    let scenario = match Scenario::from_file(&path) {
+        Ok(s) => s,
+        Err(e) => {
+            eprintln!("{e}");
+            return ExitCode::from(2);
+        }
+    };
+    let options = Options {
+        seed,
+        daemon,
+        domain,
+        root: bus_root,
+        status: !quiet,
+    };
+    let outcome = match run::run(&scenario, &path, &options) {
+        Ok(o) => o,
+        Err(run::RunError::Scenario(e)) => {
+            eprintln!("{e}");
+            return ExitCode::from(2);
+        }
+        Err(run::RunError::Run(e)) => {
+            eprintln!("umbra-sim: {e:#}");
+            return ExitCode::from(3);
+        }
+    };
+    let summary = &outcome.summary;
+    print!("{}", report::human(summary));
+    let written = (|| -> anyhow::Result<()> {
+        if let Some(file) = &summary_json {
+            std::fs::write(file, summary.to_json())?;
+        }
+        if let Some(file) = &plot {
+            std::fs::write(file, run::plot(&scenario, &outcome))?;
+        }
+        if let Some(file) = &gpx {
+            std::fs::write(file, run::gpx(&scenario, &outcome))?;
+        }
+        Ok(())
+    })();
+    if let Err(e) = written {
+        eprintln!("umbra-sim: {e:#}");
+        return ExitCode::from(3);
+    }
+    if summary.all_hold() {
+        ExitCode::SUCCESS
+    } else {
+        for e in summary.expectations.iter().filter(|e| !e.holds) {
+            eprintln!(
+                "umbra-sim: expectation {} fails: {} against {}",
+                e.name, e.value, e.bound
+            );
+        }
+        ExitCode::from(1)
+    }
+}

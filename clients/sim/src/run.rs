@@ -1,0 +1,476 @@
+//! One simulated run: the daemon started on the simulator's ptys, the world stepped in real
+//! time, the robot driven by the daemon's `guidance`, the sensors written through the real
+//! device paths, and the run measured against the scenario's expectations.
+
+use std::collections::BTreeMap;
+use std::io::{IsTerminal, Write};
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, Result};
+use umbra_msg::{guidance_command as cmd, BusConfig, Client, GpsFix, Guidance, SimTruth};
+use umbrad::bus::TopicPublisher;
+use umbrad::geo::{EnuFrame, Geodetic};
+
+use crate::daemon::{find_binary, Daemon, DaemonSetup};
+use crate::gps::{GpsSim, Truth};
+use crate::pty::SerialDevice;
+use crate::report::{self, Published, RunInfo, Source, Track, TrackSample};
+use crate::robot::{Command, Encoders, Robot};
+use crate::scenario::{FaultKind, Scenario};
+use crate::setup::{self, UTC_START, UTC_START_UNIX_S};
+use crate::sonar::{SonarFault, SonarParams, SonarSim};
+use crate::world::Pose;
+
+/// The world's step, s.
+pub const STEP_S: f64 = 0.01;
+/// How often the ground truth goes out on `sim_truth`, and the track is sampled, s.
+pub const TRUTH_PERIOD_S: f64 = 0.1;
+/// After the route is done, the run goes on this long (the robot comes to rest), s.
+pub const AFTER_DONE_S: f64 = 2.0;
+/// How long the daemon has to create its topics, s.
+const DAEMON_START_S: u64 = 10;
+
+/// What a run is asked to do.
+#[derive(Debug, Clone, Default)]
+pub struct Options {
+    /// The seed; `None`: the scenario's, else 1.
+    pub seed: Option<u64>,
+    /// The daemon binary; `None`: beside this program or on `PATH`.
+    pub daemon: Option<PathBuf>,
+    /// The bus domain; `None`: one of the run's own.
+    pub domain: Option<String>,
+    /// iceoryx2's root directory; `None`: iceoryx2's default.
+    pub root: Option<PathBuf>,
+    /// Show a live status line on stderr.
+    pub status: bool,
+}
+
+/// What a run gives.
+#[derive(Debug)]
+pub struct Outcome {
+    /// The summary.
+    pub summary: report::Summary,
+    /// The track, for the plot and the GPX file.
+    pub track: Track,
+}
+
+/// A sonar of the robot and its port.
+struct Sonar {
+    sim: SonarSim,
+    port: SerialDevice,
+    next_s: f64,
+}
+
+/// Why a run did not happen.
+#[derive(Debug, thiserror::Error)]
+pub enum RunError {
+    /// The scenario asks the daemon for something it refuses (`[daemon]` settings).
+    #[error("{0}")]
+    Scenario(String),
+    /// Anything else: no daemon binary, a daemon that would not start or ended, the bus.
+    #[error(transparent)]
+    Run(#[from] anyhow::Error),
+}
+
+/// Runs `scenario` (read from `path`) to its end.
+pub fn run(scenario: &Scenario, path: &Path, options: &Options) -> Result<Outcome, RunError> {
+    let seed = options.seed.or(scenario.seed).unwrap_or(1);
+    let dir = run_dir()?;
+    let result = run_in(scenario, path, options, seed, &dir);
+    let _ = std::fs::remove_dir_all(&dir);
+    result
+}
+
+fn run_dir() -> Result<PathBuf> {
+    let base = std::env::temp_dir();
+    for n in 0..1000 {
+        let dir = base.join(format!("umbra-sim-{}-{n}", std::process::id()));
+        if std::fs::create_dir(&dir).is_ok() {
+            return Ok(dir);
+        }
+    }
+    anyhow::bail!("cannot make a run directory in {}", base.display())
+}
+
+fn run_in(
+    scenario: &Scenario,
+    path: &Path,
+    options: &Options,
+    seed: u64,
+    dir: &Path,
+) -> Result<Outcome, RunError> {
+    let frame: EnuFrame = scenario.frame();
+    let datum_h_m = scenario.datum.alt_m;
+    let world = setup::world(scenario);
+    let footprint = setup::footprint(scenario);
+    let height_m = scenario.robot.height_m;
+
+    // The devices.
+    let mut gps_port = SerialDevice::new(&dir.join("gps.tty"))?;
+    let mut gps = GpsSim::new(setup::gps(scenario), seed, UTC_START)
+        .map_err(|e| RunError::Scenario(format!("{}: gps.{e}", path.display())))?;
+    let params: Vec<SonarParams> = scenario.sonar.iter().map(setup::sonar).collect();
+    let mut sonars: Vec<(String, Sonar)> = Vec::new();
+    for (i, (s, p)) in scenario.sonar.iter().zip(&params).enumerate() {
+        let port = SerialDevice::new(&dir.join(format!("sonar-{i}.tty")))?;
+        sonars.push((
+            s.name.clone(),
+            Sonar {
+                sim: SonarSim::new(p.clone(), seed.wrapping_add(100 + i as u64)),
+                port,
+                next_s: 0.0,
+            },
+        ));
+    }
+
+    // The daemon.
+    let domain = options
+        .domain
+        .clone()
+        .unwrap_or_else(|| format!("umbra-sim-{}", std::process::id()));
+    let mut bus = BusConfig::with_domain(&domain);
+    if let Some(root) = &options.root {
+        bus.root = root.clone();
+    }
+    let ports: Vec<&Path> = sonars.iter().map(|(_, s)| s.port.link()).collect();
+    let daemon_setup = DaemonSetup {
+        domain: domain.clone(),
+        root: bus.root.clone(),
+        gps: Some((gps_port.link().to_path_buf(), scenario.gps.baud)),
+        sonar_toml: setup::daemon_sonar(scenario, &params, &ports),
+        route: setup::route(scenario),
+        overrides: scenario.daemon.clone(),
+    };
+    let config_path = dir.join("umbrad.toml");
+    let text = daemon_setup.config_toml()?;
+    // The daemon's own checks, before it starts: a bad `[daemon]` table is the scenario's.
+    umbrad::config::Config::parse(&text, &config_path, dir).map_err(|e| {
+        RunError::Scenario(format!(
+            "{}: daemon: the daemon refuses the configuration generated for it: {e}",
+            path.display()
+        ))
+    })?;
+    std::fs::write(&config_path, text)
+        .with_context(|| format!("writing {}", config_path.display()))?;
+    let binary = find_binary(options.daemon.as_deref())?;
+    let mut daemon = Daemon::start(&binary, &config_path, &dir.join("umbrad.log"))?;
+
+    let client = Client::connect(&bus, "umbra-sim").context("connecting to the bus")?;
+    let guidance = client
+        .subscribe_when_available::<Guidance>(Duration::from_secs(DAEMON_START_S))
+        .with_context(|| {
+            format!(
+                "the daemon did not start its guidance topic:\n{}",
+                daemon.log_tail(20)
+            )
+        })?;
+    let fixes = client
+        .subscribe_when_available::<GpsFix>(Duration::from_secs(DAEMON_START_S))
+        .context("the daemon did not start its gps topic")?;
+    let mut truth_out =
+        TopicPublisher::<SimTruth>::open(client.node(), &bus).context("opening sim_truth")?;
+    let mut odometry_out = TopicPublisher::<umbra_msg::Odometry>::open(client.node(), &bus)
+        .context("opening odometry")?;
+
+    let start = &scenario.robot.start;
+    let mut robot = Robot::new(
+        setup::robot(scenario),
+        start.east_m,
+        start.north_m,
+        start.heading_deg,
+    );
+    let mut encoders = Encoders::new(
+        setup::odometry(scenario),
+        scenario.robot.track_width_m,
+        seed.wrapping_add(7),
+    );
+    let odometry_period = 1.0 / scenario.robot.odometry.rate_hz;
+
+    let wall0 = Instant::now();
+    let mono0 = umbra_msg::mono_now_ns();
+    let utc0_ns = UTC_START_UNIX_S * 1_000_000_000;
+    let mut command: Option<Command> = None;
+    let mut truth_at_epoch: BTreeMap<i64, [f64; 2]> = BTreeMap::new();
+    let mut track = Track {
+        samples: Vec::new(),
+    };
+    let mut collisions = 0u32;
+    let mut colliding = false;
+    let (mut next_epoch_s, mut next_truth_s, mut next_odometry_s) = (0.0, 0.0, 0.0);
+    let mut reached = 0usize;
+    let mut done_at: Option<f64> = None;
+    let mut last_error_m = f64::NAN;
+    let mut next_status = Instant::now();
+    let mut truth_seq = 0u64;
+    let mut odometry_seq = 0u64;
+    let total = scenario.route.waypoint.len();
+    let stderr_tty = std::io::stderr().is_terminal();
+    let mut t = 0.0f64;
+    let mut ended = None;
+    while t < scenario.duration_s {
+        // Real time: the step at t happens at wall0 + t.
+        let due = wall0 + Duration::from_secs_f64(t);
+        if let Some(wait) = due.checked_duration_since(Instant::now()) {
+            std::thread::sleep(wait);
+        }
+        if let Some(status) = daemon.exited() {
+            ended = Some(status);
+            break;
+        }
+        // What the daemon said.
+        while let Some(g) = guidance.try_next().context("reading guidance")? {
+            if g.command == cmd::ARRIVED {
+                reached = total;
+                done_at.get_or_insert(t);
+            } else if g.waypoint_index >= 0 {
+                reached = reached.max(g.waypoint_index as usize);
+            }
+            command = Some(Command {
+                guidance: g,
+                at_s: t,
+            });
+        }
+        let state = robot.state();
+        let pose = Pose {
+            e: state.e,
+            n: state.n,
+            heading_deg: state.heading_deg,
+        };
+        let clearance = world.clearance_m(&pose, &footprint, height_m);
+        let collision = world.collides(&pose, &footprint, height_m);
+        if collision && !colliding {
+            collisions += 1;
+        }
+        colliding = collision;
+        let zone = setup::zone_at(scenario, [state.e, state.n]);
+        while let Some(f) = fixes.try_next().context("reading gps")? {
+            if f.usable != 1 || !f.lat_deg.is_finite() {
+                continue;
+            }
+            let Some(&truth) = truth_at_epoch.get(&f.header.utc_ns) else {
+                continue;
+            };
+            let p = frame.to_enu(&Geodetic {
+                lat_deg: f.lat_deg,
+                lon_deg: f.lon_deg,
+                h_m: datum_h_m,
+            });
+            last_error_m = (p.e - truth[0]).hypot(p.n - truth[1]);
+            track.samples.push(TrackSample {
+                t_s: t,
+                truth,
+                heading_deg: state.heading_deg,
+                published: Some(Published {
+                    e: p.e,
+                    n: p.n,
+                    source: Source::Gps,
+                }),
+                clearance_m: clearance,
+                collision,
+                zone: setup::zone_at(scenario, truth),
+            });
+        }
+
+        // Faults.
+        for f in &scenario.fault {
+            let active = t >= f.at_s && t < f.at_s + f.duration_s;
+            match f.kind {
+                FaultKind::GpsUnplugged => {
+                    if active && gps_port.plugged() {
+                        gps_port.unplug();
+                    } else if !active && t >= f.at_s + f.duration_s && !gps_port.plugged() {
+                        gps_port.plug()?;
+                    }
+                }
+                FaultKind::SonarStuck | FaultKind::SonarSilent => {
+                    let Some((_, s)) = sonars
+                        .iter_mut()
+                        .find(|(name, _)| Some(name.as_str()) == f.device.as_deref())
+                    else {
+                        continue;
+                    };
+                    let fault = match f.kind {
+                        FaultKind::SonarStuck => SonarFault::Stuck,
+                        _ => SonarFault::Silent,
+                    };
+                    if active {
+                        s.sim.set_fault(Some(fault));
+                    } else if t >= f.at_s + f.duration_s && t < f.at_s + f.duration_s + STEP_S {
+                        s.sim.set_fault(None);
+                    }
+                }
+            }
+        }
+
+        // The sensors.
+        if t >= next_epoch_s - 1e-9 {
+            let g = frame.to_geodetic(umbrad::geo::Enu {
+                e: state.e,
+                n: state.n,
+                u: 0.0,
+            });
+            let truth = Truth {
+                lat_deg: g.lat_deg,
+                lon_deg: g.lon_deg,
+                alt_m: g.h_m,
+                speed_mps: state.speed_mps,
+                course_deg: state.heading_deg,
+                heading_deg: state.heading_deg,
+            };
+            let shadow = setup::shadow_at(scenario, [state.e, state.n]);
+            let epoch = gps.epoch(next_epoch_s, &truth, shadow.as_ref(), None);
+            let utc = utc0_ns + (next_epoch_s * 1e9).round() as i64;
+            truth_at_epoch.insert(utc, [state.e, state.n]);
+            while truth_at_epoch.len() > 64 {
+                truth_at_epoch.pop_first();
+            }
+            gps_port.send(&epoch.bytes);
+            next_epoch_s += gps.period_s();
+        }
+        for (_, s) in &mut sonars {
+            if t >= s.next_s - 1e-9 {
+                let (bytes, _) = s.sim.reading(&world, &pose);
+                s.port.send(&bytes);
+                s.next_s += s.sim.period_s();
+            }
+        }
+        let mono_ns = mono0 + (t * 1e9) as u64;
+        if t >= next_odometry_s - 1e-9 {
+            let mut o = encoders.read(robot.wheels_m(), t);
+            odometry_seq += 1;
+            o.header = umbra_msg::Header::new(odometry_seq, mono_ns, umbra_msg::UTC_UNKNOWN);
+            odometry_out.publish(&o);
+            next_odometry_s += odometry_period;
+        }
+        if t >= next_truth_s - 1e-9 {
+            let g = frame.to_geodetic(umbrad::geo::Enu {
+                e: state.e,
+                n: state.n,
+                u: 0.0,
+            });
+            truth_seq += 1;
+            let truth = SimTruth {
+                header: umbra_msg::Header::new(
+                    truth_seq,
+                    mono_ns,
+                    utc0_ns + (t * 1e9).round() as i64,
+                ),
+                sim_time_s: t,
+                lat_deg: g.lat_deg,
+                lon_deg: g.lon_deg,
+                alt_hae_m: g.h_m,
+                east_m: state.e,
+                north_m: state.n,
+                up_m: 0.0,
+                heading_deg: state.heading_deg,
+                speed_mps: state.speed_mps,
+                turn_rate_dps: state.turn_rate_dps,
+                clearance_m: clearance,
+                collisions,
+                zone: zone.map_or(-1, |z| z as i32),
+            };
+            truth_out.publish(&truth);
+            track.samples.push(TrackSample {
+                t_s: t,
+                truth: [state.e, state.n],
+                heading_deg: state.heading_deg,
+                published: None,
+                clearance_m: clearance,
+                collision,
+                zone,
+            });
+            next_truth_s += TRUTH_PERIOD_S;
+        }
+        if options.status && Instant::now() >= next_status {
+            let line = status_line(t, reached, total, command.as_ref(), last_error_m, clearance);
+            let mut err = std::io::stderr();
+            if stderr_tty {
+                let _ = write!(err, "\r{line}\x1b[K");
+            } else {
+                let _ = writeln!(err, "{line}");
+            }
+            next_status =
+                Instant::now() + Duration::from_millis(if stderr_tty { 200 } else { 5000 });
+        }
+
+        robot.step(command.as_ref(), t + STEP_S, STEP_S);
+        t += STEP_S;
+        if done_at.is_some_and(|d| t >= d + AFTER_DONE_S) {
+            break;
+        }
+    }
+    if options.status && stderr_tty {
+        let _ = writeln!(std::io::stderr());
+    }
+    let wall = wall0.elapsed().as_secs_f64();
+    let exit = daemon.stop(Duration::from_secs(5));
+    if let Some(status) = ended {
+        return Err(anyhow::anyhow!(
+            "the daemon ended during the run ({status}):\n{}",
+            daemon.log_tail(20)
+        )
+        .into());
+    }
+    let _ = exit;
+
+    let info = RunInfo {
+        scenario: scenario.name.clone(),
+        seed,
+        sim_time_s: t,
+        wall_time_s: wall,
+        waypoints_total: total,
+        waypoints_reached: reached,
+        route_done: done_at.is_some(),
+    };
+    let zones = setup::zones(scenario);
+    let mut summary = report::summarize(&info, &track, &zones, Vec::new());
+    summary.expectations = setup::expectations(scenario, &summary);
+    Ok(Outcome { summary, track })
+}
+
+/// The run drawn as SVG.
+pub fn plot(scenario: &Scenario, outcome: &Outcome) -> String {
+    report::plot_svg(&setup::plot_scene(scenario), &outcome.track)
+}
+
+/// The driven (true) track as GPX.
+pub fn gpx(scenario: &Scenario, outcome: &Outcome) -> String {
+    let d = scenario.datum;
+    report::gpx(
+        umbrad::geo::Geodetic {
+            lat_deg: d.lat,
+            lon_deg: d.lon,
+            h_m: d.alt_m,
+        },
+        &outcome.track,
+        &scenario.name,
+        UTC_START_UNIX_S,
+    )
+}
+
+/// The live status line.
+fn status_line(
+    t: f64,
+    reached: usize,
+    total: usize,
+    command: Option<&Command>,
+    error_m: f64,
+    clearance_m: f64,
+) -> String {
+    let what = command.map_or("-", |c| cmd::name(c.guidance.command));
+    let error = if error_m.is_finite() {
+        format!("{error_m:.1} m")
+    } else {
+        "-".into()
+    };
+    let clearance = if clearance_m.is_finite() {
+        format!("{clearance_m:.1} m")
+    } else {
+        "-".into()
+    };
+    format!(
+        "sim {t:7.1} s  waypoint {}/{total}  {what:11}  source gps  error {error}  clearance {clearance}",
+        (reached + 1).min(total)
+    )
+}

@@ -1,0 +1,335 @@
+//! The simulator end to end: the real `umbra-sim` running the real `umbrad` on its ptys, in
+//! real time, in a bus domain of the test's own, with a real subscriber in the test process
+//! watching the daemon's topics while the simulated robot drives.
+//!
+//! The scenarios are short (tens of metres) so that a run takes well under a minute of wall
+//! time; the shipped scenarios in `config/scenarios/` are checked to parse by the simulator's
+//! own tests.
+
+use std::time::{Duration, Instant};
+
+use serde_json::Value;
+use umbra_msg::{
+    device_state, fixed_str, guidance_command as cmd, guidance_reason as why, Client, DeviceStatus,
+    Guidance, ObstacleState, SimTruth,
+};
+use umbra_tests::{binary, Proc, Scratch};
+
+/// The longest a run may take, wall time.
+const RUN_LIMIT: Duration = Duration::from_secs(120);
+
+/// Common to every test scenario: a datum, a robot with one front sonar, a quick gate.
+const BASE: &str = r#"
+[datum]
+lat = 47.3980
+lon = 8.5460
+alt_m = 410.0
+
+[robot]
+start = { east_m = 0.0, north_m = 0.0, heading_deg = 0.0 }
+
+[[sonar]]
+name = "front"
+model = "lv_maxsonar_ez"
+mount = { x_m = 0.35, y_m = 0.0, z_m = 0.3, yaw_deg = 0.0 }
+
+[daemon.gps.gate]
+settle_s = 1.0
+
+[daemon.guidance]
+cruise_speed_mps = 1.5
+"#;
+
+/// Starts `umbra-sim run` on `scenario` (text) in `scratch`'s domain, with the summary, plot
+/// and GPX written there.
+fn start_sim(scratch: &Scratch, name: &str, scenario: &str, extra: &[&str]) -> Proc {
+    let path = scratch.write(&format!("{name}.toml"), scenario);
+    let dir = &scratch.dir;
+    let daemon = binary("umbrad");
+    let root = dir.join("iox");
+    let summary = dir.join("summary.json");
+    let plot = dir.join("run.svg");
+    let gpx = dir.join("run.gpx");
+    let mut args: Vec<String> = vec![
+        "run".into(),
+        path.display().to_string(),
+        "--daemon".into(),
+        daemon.display().to_string(),
+        "--domain".into(),
+        scratch.domain.clone(),
+        "--bus-root".into(),
+        root.display().to_string(),
+        "--summary-json".into(),
+        summary.display().to_string(),
+        "--plot".into(),
+        plot.display().to_string(),
+        "--gpx".into(),
+        gpx.display().to_string(),
+        "--quiet".into(),
+    ];
+    args.extend(extra.iter().map(|s| s.to_string()));
+    let args: Vec<&str> = args.iter().map(String::as_str).collect();
+    Proc::spawn(&binary("umbra-sim"), &args, true)
+}
+
+/// Waits for the run to end: its exit code and its summary.
+fn finish(scratch: &Scratch, sim: &mut Proc) -> (Option<i32>, Value) {
+    let code = sim.wait_exit(RUN_LIMIT);
+    let text = std::fs::read_to_string(scratch.dir.join("summary.json"))
+        .unwrap_or_else(|e| panic!("no summary ({e}); output:\n{}", sim.seen.join("\n")));
+    (code, serde_json::from_str(&text).expect("summary JSON"))
+}
+
+fn expectation<'a>(summary: &'a Value, name: &str) -> &'a Value {
+    summary["expectations"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|e| e["name"] == name)
+        .unwrap_or_else(|| panic!("no expectation {name}: {summary}"))
+}
+
+#[test]
+fn a_short_route_is_driven_to_its_end_with_every_output_written() {
+    let scratch = Scratch::new("sim-route");
+    let scenario = format!(
+        "description = \"two legs\"\nduration_s = 90.0\nseed = 4\n{BASE}\n\
+         [[route.waypoint]]\nname = \"north\"\neast_m = 0.0\nnorth_m = 20.0\n\n\
+         [[route.waypoint]]\nname = \"east\"\neast_m = 15.0\nnorth_m = 20.0\n\n\
+         [expect]\nwaypoints_reached = \"all\"\nroute_done = true\ngps_error_p95_m = 3.0\n"
+    );
+    let mut sim = start_sim(&scratch, "route", &scenario, &[]);
+    // While it runs: the ground truth is on the bus beside the daemon's topics.
+    let client = Client::connect(&scratch.bus(), "sim-e2e").unwrap();
+    let truth = client
+        .subscribe_when_available::<SimTruth>(Duration::from_secs(20))
+        .expect("sim_truth");
+    let first = truth
+        .next(Duration::from_secs(20))
+        .unwrap()
+        .expect("a truth sample");
+    assert!((first.lat_deg - 47.398).abs() < 1e-4 && (first.lon_deg - 8.546).abs() < 1e-4);
+    assert!(first.east_m.abs() < 1.0 && first.north_m.abs() < 1.0);
+
+    let (code, summary) = finish(&scratch, &mut sim);
+    assert_eq!(code, Some(0), "{summary}");
+    let keys: Vec<&str> = summary
+        .as_object()
+        .unwrap()
+        .keys()
+        .map(String::as_str)
+        .collect();
+    assert_eq!(
+        keys,
+        [
+            "scenario",
+            "seed",
+            "sim_time_s",
+            "wall_time_s",
+            "waypoints_total",
+            "waypoints_reached",
+            "route_done",
+            "min_clearance_m",
+            "collisions",
+            "position_error_m",
+            "zones",
+            "transitions",
+            "expectations"
+        ]
+    );
+    assert_eq!(summary["scenario"], "route");
+    assert_eq!(summary["seed"], 4);
+    assert_eq!(
+        (&summary["waypoints_total"], &summary["waypoints_reached"]),
+        (&Value::from(2), &Value::from(2))
+    );
+    assert_eq!(summary["route_done"], true);
+    let gps = &summary["position_error_m"]["gps"];
+    assert!(gps["samples"].as_u64().unwrap() > 50, "{gps}");
+    assert!(gps["p95"].as_f64().unwrap() < 3.0, "{gps}");
+    for source in ["laser_visual", "dead_reckoning", "none"] {
+        assert_eq!(summary["position_error_m"][source]["samples"], 0);
+    }
+    assert_eq!(expectation(&summary, "route_done")["holds"], true);
+    // Real time: the simulated time is the wall time, give or take the start.
+    let sim_s = summary["sim_time_s"].as_f64().unwrap();
+    let wall_s = summary["wall_time_s"].as_f64().unwrap();
+    assert!(
+        sim_s > 20.0 && (wall_s - sim_s).abs() < 2.0,
+        "{sim_s} {wall_s}"
+    );
+
+    // The driven track as GPX, read back by the daemon's own reader: it ends at the last
+    // waypoint (inside its 2 m radius, or past its line).
+    let gpx = std::fs::read(scratch.dir.join("run.gpx")).unwrap();
+    let route = umbrad::nav::route::Route::from_gpx(&gpx).expect("the GPX reads back");
+    let last = route.waypoints().last().unwrap();
+    let frame = umbrad::geo::EnuFrame::new(umbrad::geo::Geodetic {
+        lat_deg: 47.398,
+        lon_deg: 8.546,
+        h_m: 410.0,
+    });
+    let end = frame.to_enu(&umbrad::geo::Geodetic {
+        lat_deg: last.lat_deg,
+        lon_deg: last.lon_deg,
+        h_m: 410.0,
+    });
+    assert!(end.e > 12.0 && (end.n - 20.0).abs() < 4.0, "{end:?}");
+    let svg = std::fs::read_to_string(scratch.dir.join("run.svg")).unwrap();
+    assert!(svg.starts_with("<?xml") || svg.starts_with("<svg"));
+    assert!(svg.contains("class=\"truth\"") && svg.contains("class=\"waypoint\""));
+}
+
+#[test]
+fn an_obstacle_on_the_leg_is_gone_round_without_touching_it() {
+    let scratch = Scratch::new("sim-obstacle");
+    let scenario = format!(
+        "duration_s = 100.0\n{BASE}\n\
+         [[route.waypoint]]\nname = \"far\"\neast_m = 0.0\nnorth_m = 26.0\n\n\
+         [[obstacle]]\nname = \"post\"\nkind = \"cylinder\"\ncenter = [0.0, 13.0]\n\
+         radius_m = 0.4\nheight_m = 1.5\n\n\
+         [expect]\nroute_done = true\nmin_clearance_m = 0.3\nmax_collisions = 0\n"
+    );
+    let mut sim = start_sim(&scratch, "obstacle", &scenario, &[]);
+    let client = Client::connect(&scratch.bus(), "sim-e2e").unwrap();
+    let guidance = client
+        .subscribe_when_available::<Guidance>(Duration::from_secs(20))
+        .expect("guidance");
+    let obstacles = client
+        .subscribe_when_available::<ObstacleState>(Duration::from_secs(20))
+        .expect("obstacles");
+    // The sonar sees the post, and guidance turns away from it.
+    let (mut avoided, mut seen) = (false, false);
+    let until = Instant::now() + RUN_LIMIT;
+    while Instant::now() < until && sim.child.try_wait().unwrap().is_none() {
+        while let Some(g) = guidance.try_next().unwrap() {
+            avoided |= matches!(g.command, cmd::AVOID_LEFT | cmd::AVOID_RIGHT);
+        }
+        while let Some(o) = obstacles.try_next().unwrap() {
+            seen |= o.nearest_range_m < 3.0;
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    assert!(seen, "the sonar never saw the post");
+    assert!(avoided, "guidance never avoided the post");
+    let (code, summary) = finish(&scratch, &mut sim);
+    assert_eq!(code, Some(0), "{summary}");
+    assert_eq!(summary["collisions"], 0);
+    assert!(
+        summary["min_clearance_m"].as_f64().unwrap() >= 0.3,
+        "{summary}"
+    );
+}
+
+#[test]
+fn an_unplugged_receiver_stops_the_robot_until_it_is_back() {
+    let scratch = Scratch::new("sim-unplug");
+    let scenario = format!(
+        "duration_s = 100.0\n{BASE}\n\
+         [[route.waypoint]]\nname = \"far\"\neast_m = 0.0\nnorth_m = 30.0\n\n\
+         [[fault]]\nkind = \"gps_unplugged\"\nat_s = 8.0\nduration_s = 8.0\n\n\
+         [[fault]]\nkind = \"sonar_stuck\"\ndevice = \"front\"\nat_s = 20.0\nduration_s = 3.0\n\n\
+         [expect]\nroute_done = true\n"
+    );
+    let mut sim = start_sim(&scratch, "unplug", &scenario, &[]);
+    let client = Client::connect(&scratch.bus(), "sim-e2e").unwrap();
+    let devices = client
+        .subscribe_when_available::<DeviceStatus>(Duration::from_secs(20))
+        .expect("devices");
+    let guidance = client
+        .subscribe_when_available::<Guidance>(Duration::from_secs(20))
+        .expect("guidance");
+    let truth = client
+        .subscribe_when_available::<SimTruth>(Duration::from_secs(20))
+        .expect("sim_truth");
+    let obstacles = client
+        .subscribe_when_available::<ObstacleState>(Duration::from_secs(20))
+        .expect("obstacles");
+    let (mut absent_at, mut back_at, mut stale_stop_at, mut stuck_at) = (None, None, None, None);
+    let mut sim_s = 0.0;
+    let until = Instant::now() + RUN_LIMIT;
+    while Instant::now() < until && sim.child.try_wait().unwrap().is_none() {
+        if let Some(t) = truth.latest().unwrap() {
+            sim_s = t.sim_time_s;
+        }
+        while let Some(d) = devices.try_next().unwrap() {
+            let gps = d.entries().iter().find(|e| fixed_str(&e.name) == "gps");
+            let Some(gps) = gps else { continue };
+            if gps.state == device_state::ABSENT && absent_at.is_none() && sim_s > 1.0 {
+                absent_at = Some(sim_s);
+            }
+            if absent_at.is_some() && gps.state == device_state::RECEIVING && back_at.is_none() {
+                back_at = Some(sim_s);
+            }
+        }
+        while let Some(g) = guidance.try_next().unwrap() {
+            if absent_at.is_some() && g.command == cmd::STOP && stale_stop_at.is_none() {
+                assert!(
+                    matches!(g.reason, why::STALE_POSITION | why::NO_POSITION),
+                    "{g:?}"
+                );
+                stale_stop_at = Some(sim_s);
+            }
+        }
+        while let Some(o) = obstacles.try_next().unwrap() {
+            if o.entries().iter().any(|s| s.stuck != 0) && stuck_at.is_none() {
+                stuck_at = Some(sim_s);
+            }
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let (code, summary) = finish(&scratch, &mut sim);
+    let absent = absent_at.expect("devices never showed the receiver absent");
+    assert!((8.0..9.5).contains(&absent), "absent at {absent} s");
+    let stopped = stale_stop_at.expect("guidance never stopped while the receiver was out");
+    assert!((8.0..11.5).contains(&stopped), "stopped at {stopped} s");
+    let back = back_at.expect("the receiver never came back");
+    assert!((16.0..18.0).contains(&back), "back at {back} s");
+    let stuck = stuck_at.expect("the stuck sonar was never flagged");
+    assert!((20.0..23.5).contains(&stuck), "stuck at {stuck} s");
+    assert_eq!(code, Some(0), "{summary}");
+    assert_eq!(summary["route_done"], true);
+}
+
+#[test]
+fn a_bad_scenario_exits_2_naming_the_place() {
+    let scratch = Scratch::new("sim-bad");
+    let scenario = format!(
+        "duration_s = 10.0\n{BASE}\n[[route.waypoint]]\neast_m = 0.0\nnorth_m = 5.0\n\n\
+         [[zone]]\nname = \"thin\"\npolygon = [[0.0, 0.0], [1.0, 1.0]]\n"
+    );
+    let path = scratch.write("bad.toml", &scenario);
+    let out = std::process::Command::new(binary("umbra-sim"))
+        .args(["run", path.to_str().unwrap(), "--quiet"])
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    let line = scenario
+        .lines()
+        .position(|l| l.starts_with("polygon"))
+        .unwrap()
+        + 1;
+    let want = format!("{}:{line}:11: zone.0.polygon: ", path.display());
+    assert!(
+        stderr.starts_with(&want),
+        "{stderr:?} does not start with {want:?}"
+    );
+    // A [daemon] setting the daemon refuses is the scenario's error too.
+    let scenario = format!(
+        "duration_s = 10.0\n{BASE}\n[[route.waypoint]]\neast_m = 0.0\nnorth_m = 5.0\n\n\
+         [daemon.bus]\nrefresh_ms = -3\n"
+    );
+    let path = scratch.write("bad-daemon.toml", &scenario);
+    let out = std::process::Command::new(binary("umbra-sim"))
+        .args(["run", path.to_str().unwrap(), "--quiet"])
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        stderr.starts_with(&format!("{}: daemon: ", path.display()))
+            && stderr.contains("refresh_ms"),
+        "{stderr}"
+    );
+}
