@@ -18,7 +18,7 @@ use umbra_tests::{binary, Proc, Scratch};
 /// The longest a run may take, wall time.
 const RUN_LIMIT: Duration = Duration::from_secs(120);
 
-/// Common to every test scenario: a datum, a robot with one front sonar, a quick gate.
+/// Common to every test scenario: a datum, a robot with three front sonars, a quick gate.
 const BASE: &str = r#"
 [datum]
 lat = 47.3980
@@ -29,9 +29,19 @@ alt_m = 410.0
 start = { east_m = 0.0, north_m = 0.0, heading_deg = 0.0 }
 
 [[sonar]]
+name = "left"
+model = "lv_maxsonar_ez"
+mount = { x_m = 0.33, y_m = 0.15, z_m = 0.3, yaw_deg = 30.0 }
+
+[[sonar]]
 name = "front"
 model = "lv_maxsonar_ez"
 mount = { x_m = 0.35, y_m = 0.0, z_m = 0.3, yaw_deg = 0.0 }
+
+[[sonar]]
+name = "right"
+model = "lv_maxsonar_ez"
+mount = { x_m = 0.33, y_m = -0.15, z_m = 0.3, yaw_deg = -30.0 }
 
 [daemon.gps.gate]
 settle_s = 1.0
@@ -159,8 +169,9 @@ fn a_short_route_is_driven_to_its_end_with_every_output_written() {
         "{sim_s} {wall_s}"
     );
 
-    // The driven track as GPX, read back by the daemon's own reader: it ends at the last
-    // waypoint (inside its 2 m radius, or past its line).
+    // The driven track as GPX, read back by the daemon's own reader: it ends near the last
+    // waypoint (inside its 2 m radius or past its line as the daemon saw it, with the GPS
+    // error on top).
     let gpx = std::fs::read(scratch.dir.join("run.gpx")).unwrap();
     let route = umbrad::nav::route::Route::from_gpx(&gpx).expect("the GPX reads back");
     let last = route.waypoints().last().unwrap();
@@ -174,7 +185,7 @@ fn a_short_route_is_driven_to_its_end_with_every_output_written() {
         lon_deg: last.lon_deg,
         h_m: 410.0,
     });
-    assert!(end.e > 12.0 && (end.n - 20.0).abs() < 4.0, "{end:?}");
+    assert!(end.e > 9.0 && (end.n - 20.0).abs() < 5.0, "{end:?}");
     let svg = std::fs::read_to_string(scratch.dir.join("run.svg")).unwrap();
     assert!(svg.starts_with("<?xml") || svg.starts_with("<svg"));
     assert!(svg.contains("class=\"truth\"") && svg.contains("class=\"waypoint\""));
@@ -186,8 +197,8 @@ fn an_obstacle_on_the_leg_is_gone_round_without_touching_it() {
     let scenario = format!(
         "duration_s = 100.0\n{BASE}\n\
          [[route.waypoint]]\nname = \"far\"\neast_m = 0.0\nnorth_m = 26.0\n\n\
-         [[obstacle]]\nname = \"post\"\nkind = \"cylinder\"\ncenter = [0.0, 13.0]\n\
-         radius_m = 0.4\nheight_m = 1.5\n\n\
+         [[obstacle]]\nname = \"fence\"\nkind = \"box\"\ncenter = [0.0, 13.0]\n\
+         size = [0.4, 3.0]\nheight_m = 1.2\n\n\
          [expect]\nroute_done = true\nmin_clearance_m = 0.3\nmax_collisions = 0\n"
     );
     let mut sim = start_sim(&scratch, "obstacle", &scenario, &[]);
@@ -198,7 +209,7 @@ fn an_obstacle_on_the_leg_is_gone_round_without_touching_it() {
     let obstacles = client
         .subscribe_when_available::<ObstacleState>(Duration::from_secs(20))
         .expect("obstacles");
-    // The sonar sees the post, and guidance turns away from it.
+    // The sonars see the fence across the leg, and guidance turns away from it.
     let (mut avoided, mut seen) = (false, false);
     let until = Instant::now() + RUN_LIMIT;
     while Instant::now() < until && sim.child.try_wait().unwrap().is_none() {
@@ -210,8 +221,8 @@ fn an_obstacle_on_the_leg_is_gone_round_without_touching_it() {
         }
         std::thread::sleep(Duration::from_millis(20));
     }
-    assert!(seen, "the sonar never saw the post");
-    assert!(avoided, "guidance never avoided the post");
+    assert!(seen, "the sonars never saw the fence");
+    assert!(avoided, "guidance never avoided the fence");
     let (code, summary) = finish(&scratch, &mut sim);
     assert_eq!(code, Some(0), "{summary}");
     assert_eq!(summary["collisions"], 0);
@@ -222,13 +233,13 @@ fn an_obstacle_on_the_leg_is_gone_round_without_touching_it() {
 }
 
 #[test]
-fn an_unplugged_receiver_stops_the_robot_until_it_is_back() {
+fn an_unplugged_receiver_and_a_silent_sonar_stop_the_robot_until_they_are_back() {
     let scratch = Scratch::new("sim-unplug");
     let scenario = format!(
         "duration_s = 100.0\n{BASE}\n\
          [[route.waypoint]]\nname = \"far\"\neast_m = 0.0\nnorth_m = 30.0\n\n\
          [[fault]]\nkind = \"gps_unplugged\"\nat_s = 8.0\nduration_s = 8.0\n\n\
-         [[fault]]\nkind = \"sonar_stuck\"\ndevice = \"front\"\nat_s = 20.0\nduration_s = 3.0\n\n\
+         [[fault]]\nkind = \"sonar_silent\"\ndevice = \"front\"\nat_s = 22.0\nduration_s = 3.0\n\n\
          [expect]\nroute_done = true\n"
     );
     let mut sim = start_sim(&scratch, "unplug", &scenario, &[]);
@@ -242,10 +253,7 @@ fn an_unplugged_receiver_stops_the_robot_until_it_is_back() {
     let truth = client
         .subscribe_when_available::<SimTruth>(Duration::from_secs(20))
         .expect("sim_truth");
-    let obstacles = client
-        .subscribe_when_available::<ObstacleState>(Duration::from_secs(20))
-        .expect("obstacles");
-    let (mut absent_at, mut back_at, mut stale_stop_at, mut stuck_at) = (None, None, None, None);
+    let (mut absent_at, mut back_at, mut stale_stop_at, mut blind_at) = (None, None, None, None);
     let mut sim_s = 0.0;
     let until = Instant::now() + RUN_LIMIT;
     while Instant::now() < until && sim.child.try_wait().unwrap().is_none() {
@@ -270,10 +278,9 @@ fn an_unplugged_receiver_stops_the_robot_until_it_is_back() {
                 );
                 stale_stop_at = Some(sim_s);
             }
-        }
-        while let Some(o) = obstacles.try_next().unwrap() {
-            if o.entries().iter().any(|s| s.stuck != 0) && stuck_at.is_none() {
-                stuck_at = Some(sim_s);
+            if g.reason == why::SONAR_BLIND && sim_s > 20.0 && blind_at.is_none() {
+                assert_eq!(g.command, cmd::STOP, "{g:?}");
+                blind_at = Some(sim_s);
             }
         }
         std::thread::sleep(Duration::from_millis(20));
@@ -285,8 +292,9 @@ fn an_unplugged_receiver_stops_the_robot_until_it_is_back() {
     assert!((8.0..11.5).contains(&stopped), "stopped at {stopped} s");
     let back = back_at.expect("the receiver never came back");
     assert!((16.0..18.0).contains(&back), "back at {back} s");
-    let stuck = stuck_at.expect("the stuck sonar was never flagged");
-    assert!((20.0..23.5).contains(&stuck), "stuck at {stuck} s");
+    // The silent sonar leaves its sector blind: the robot stops (`sonar_blind = "stop"`).
+    let blind = blind_at.expect("guidance never said the silent sonar left it blind");
+    assert!((22.0..24.0).contains(&blind), "blind at {blind} s");
     assert_eq!(code, Some(0), "{summary}");
     assert_eq!(summary["route_done"], true);
 }

@@ -146,9 +146,15 @@ fn run_in(
     let text = daemon_setup.config_toml()?;
     // The daemon's own checks, before it starts: a bad `[daemon]` table is the scenario's.
     umbrad::config::Config::parse(&text, &config_path, dir).map_err(|e| {
+        let line = e
+            .position
+            .and_then(|(line, _)| text.lines().nth(line.saturating_sub(1)))
+            .map(|l| format!(" (its line `{}`)", l.trim()))
+            .unwrap_or_default();
         RunError::Scenario(format!(
-            "{}: daemon: the daemon refuses the configuration generated for it: {e}",
-            path.display()
+            "{}: daemon: the daemon refuses the configuration generated for it: {}{line}",
+            path.display(),
+            e.message
         ))
     })?;
     std::fs::write(&config_path, text)

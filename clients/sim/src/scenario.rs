@@ -2131,16 +2131,22 @@ name = \"z\"
             .collect();
         assert_eq!(
             blocks.len(),
-            3,
-            "the minimal scenario, obstacles, structures"
+            4,
+            "the minimal scenario, obstacles, structures, daemon settings"
         );
         let minimal = parse(blocks[0]).unwrap();
         assert_eq!(
             minimal.waypoints_enu(),
             vec![(String::new(), [0.0, 50.0], None)]
         );
-        let all = parse(&format!("{}{}{}", blocks[0], blocks[1], blocks[2])).unwrap();
+        let all = parse(&format!(
+            "{}{}{}{}",
+            blocks[0], blocks[1], blocks[2], blocks[3]
+        ))
+        .unwrap();
         assert_eq!((all.obstacle.len(), all.structure.len()), (2, 2));
+        let gate = all.daemon["gps"]["gate"]["settle_s"].as_float();
+        assert_eq!(gate, Some(2.0));
     }
 
     #[test]
