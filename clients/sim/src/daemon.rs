@@ -119,7 +119,11 @@ impl Daemon {
     /// Starts `binary --config CONFIG`, its log going to `log`.
     pub fn start(binary: &Path, config: &Path, log: &Path) -> Result<Self> {
         let out = File::create(log).with_context(|| format!("creating {}", log.display()))?;
+        use std::os::unix::process::CommandExt;
         let child = Command::new(binary)
+            // Its own process group: a Ctrl-C at the terminal reaches the simulator, which
+            // ends the run and stops the daemon itself.
+            .process_group(0)
             .arg("--config")
             .arg(config)
             .stdin(Stdio::null())

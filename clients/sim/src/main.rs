@@ -98,6 +98,12 @@ fn main() -> ExitCode {
     };
     let summary = &outcome.summary;
     print!("{}", report::human(summary));
+    if run::interrupted() {
+        eprintln!(
+            "umbra-sim: interrupted at {:.1} s of simulated time: the summary is of the run so far",
+            summary.sim_time_s
+        );
+    }
     let written = (|| -> anyhow::Result<()> {
         if let Some(file) = &summary_json {
             std::fs::write(file, summary.to_json())?;

@@ -5,6 +5,7 @@
 use std::collections::BTreeMap;
 use std::io::{IsTerminal, Write};
 use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result};
@@ -62,6 +63,28 @@ struct Sonar {
     next_s: f64,
 }
 
+/// Set by SIGINT or SIGTERM: the run ends at the next step, with its summary so far.
+static INTERRUPTED: AtomicBool = AtomicBool::new(false);
+
+extern "C" fn on_signal(_: libc::c_int) {
+    INTERRUPTED.store(true, Ordering::Relaxed);
+}
+
+/// Whether a signal ended the run early.
+pub fn interrupted() -> bool {
+    INTERRUPTED.load(Ordering::Relaxed)
+}
+
+/// Makes SIGINT and SIGTERM end the run early instead of killing the simulator.
+fn catch_signals() {
+    let handler = on_signal as extern "C" fn(libc::c_int) as libc::sighandler_t;
+    // SAFETY: the handler only stores to an atomic, which is async-signal-safe.
+    unsafe {
+        libc::signal(libc::SIGINT, handler);
+        libc::signal(libc::SIGTERM, handler);
+    }
+}
+
 /// Why a run did not happen.
 #[derive(Debug, thiserror::Error)]
 pub enum RunError {
@@ -76,6 +99,7 @@ pub enum RunError {
 /// Runs `scenario` (read from `path`) to its end.
 pub fn run(scenario: &Scenario, path: &Path, options: &Options) -> Result<Outcome, RunError> {
     let seed = options.seed.or(scenario.seed).unwrap_or(1);
+    catch_signals();
     let dir = run_dir()?;
     let result = run_in(scenario, path, options, seed, &dir);
     let _ = std::fs::remove_dir_all(&dir);
@@ -162,6 +186,13 @@ fn run_in(
     let binary = find_binary(options.daemon.as_deref())?;
     let mut daemon = Daemon::start(&binary, &config_path, &dir.join("umbrad.log"))?;
 
+    if options.status {
+        eprintln!(
+            "umbra-sim: {} (seed {seed}) on bus domain {domain}: `umbractl --domain {domain} watch` \
+             shows the daemon's topics",
+            scenario.name
+        );
+    }
     let client = Client::connect(&bus, "umbra-sim").context("connecting to the bus")?;
     let guidance = client
         .subscribe_when_available::<Guidance>(Duration::from_secs(DAEMON_START_S))
@@ -219,6 +250,9 @@ fn run_in(
         let due = wall0 + Duration::from_secs_f64(t);
         if let Some(wait) = due.checked_duration_since(Instant::now()) {
             std::thread::sleep(wait);
+        }
+        if INTERRUPTED.load(Ordering::Relaxed) {
+            break;
         }
         if let Some(status) = daemon.exited() {
             ended = Some(status);
