@@ -23,6 +23,7 @@ pub use invalid::Invalid;
 
 // The domains' sections, also under the names they had before each domain owned its own
 // (benches, tests and clients of the library use these).
+pub use crate::clock::ClockSection;
 pub use crate::gps::config::{GpsSection, GpsSource, DEFAULT_GPS_DEVICE};
 pub use crate::laser::config::{CameraSection, CameraSource, PixelFormatChoice, MAX_CAMERAS};
 pub use crate::nav::config::{GuidanceSection, RouteSection, SonarFallback, WaypointEntry};
@@ -54,6 +55,9 @@ pub struct Config {
     /// `guidance`). Navigation is on when the file has `[route]` or `[guidance]`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub guidance: Option<GuidanceSection>,
+    /// `[clock]`: the daemon's time, faster than real time under a simulator.
+    #[serde(default)]
+    pub clock: ClockSection,
     /// `[debug]`: fault injection for testing the service supervision.
     #[serde(default)]
     pub debug: DebugSection,
@@ -258,7 +262,7 @@ impl Config {
         }
     }
 
-    /// Checks every section (bus, log, gps, sonar, cameras, route, guidance, debug: the first error found is
+    /// Checks every section (bus, log, gps, sonar, cameras, route, guidance, clock, debug: the first error found is
     /// the one reported), resolving what the sections resolve as they pass (the sonar's
     /// sensors). The error names the key by its full path.
     fn validate(&mut self) -> Result<(), Invalid> {
@@ -277,6 +281,7 @@ impl Config {
         if let Some(guidance) = &self.guidance {
             guidance.validate().map_err(|e| e.within("guidance"))?;
         }
+        self.clock.validate().map_err(|e| e.within("clock"))?;
         self.debug.validate().map_err(|e| e.within("debug"))
     }
 }

@@ -12,11 +12,12 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::time::Duration;
 
+use crate::clock;
 use serde::{Deserialize, Serialize};
 use tokio::io::{AsyncReadExt, AsyncWriteExt};
 use tokio::time::{sleep_until, Instant};
 use tokio_serial::{DataBits, FlowControl, Parity, SerialPortBuilderExt, SerialStream, StopBits};
-use umbra_msg::{device_state, fixed_str, mono_now_ns, set_fixed_str, DeviceEntry};
+use umbra_msg::{device_state, fixed_str, set_fixed_str, DeviceEntry};
 
 /// Counter-only reports are sent at most this often; state changes go out at once.
 const REPORT_INTERVAL_NS: u64 = 1_000_000_000;
@@ -493,7 +494,7 @@ impl ReconnectingPort {
         loop {
             if let Some(open) = &mut self.port {
                 let read = open.stream.read(buf).await;
-                let now_ns = mono_now_ns();
+                let now_ns = clock::now_ns();
                 return match read {
                     Ok(0) => {
                         self.lose(tracker, "end of file on the device (unplugged?)", now_ns);
@@ -529,12 +530,12 @@ impl ReconnectingPort {
             Ok(Ok(())) => true,
             Ok(Err(e)) => {
                 let message = format!("write {}: {e}", self.path.display());
-                self.lose(tracker, &message, mono_now_ns());
+                self.lose(tracker, &message, clock::now_ns());
                 false
             }
             Err(_) => {
                 let message = format!("write {}: timed out", self.path.display());
-                self.lose(tracker, &message, mono_now_ns());
+                self.lose(tracker, &message, clock::now_ns());
                 false
             }
         }
@@ -546,13 +547,13 @@ impl ReconnectingPort {
         let Some(why) = self.port.as_ref().and_then(path_changed) else {
             return false;
         };
-        self.lose(tracker, &why, mono_now_ns());
+        self.lose(tracker, &why, clock::now_ns());
         self.retry_at = Instant::now();
         true
     }
 
     fn try_open(&mut self, tracker: &mut DeviceTracker) -> bool {
-        let now_ns = mono_now_ns();
+        let now_ns = clock::now_ns();
         match open_serial(&self.path, self.baud) {
             Ok(opened) => {
                 if self.opened_once {
@@ -582,7 +583,7 @@ impl ReconnectingPort {
                     );
                 }
                 tracker.fail(e.state, &e.message, now_ns);
-                self.retry_at = Instant::now() + self.backoff.next_delay();
+                self.retry_at = Instant::now() + clock::wall(self.backoff.next_delay());
                 false
             }
         }
@@ -592,7 +593,7 @@ impl ReconnectingPort {
         self.port = None;
         tracing::warn!(device = %self.path.display(), error = %why, "{} lost", self.what);
         tracker.fail(device_state::ABSENT, why, now_ns);
-        self.retry_at = Instant::now() + self.backoff.next_delay();
+        self.retry_at = Instant::now() + clock::wall(self.backoff.next_delay());
     }
 }
 
@@ -651,7 +652,7 @@ impl PortLink {
     /// The stream broke now: whatever was in flight is gone.
     pub fn lost(&self) {
         self.send(PortInput::Broken {
-            mono_ns: mono_now_ns(),
+            mono_ns: clock::now_ns(),
         });
     }
 
@@ -659,7 +660,7 @@ impl PortLink {
     /// silence (a receiving port that delivered nothing for `stale_ns` shows `stale`; what the
     /// data says about staleness is the domain's business), and a counter report if one is due.
     pub fn housekeeping(&mut self, port: Option<&mut ReconnectingPort>) {
-        let now_ns = mono_now_ns();
+        let now_ns = clock::now_ns();
         if port.is_some_and(|port| port.check_path(&mut self.tracker)) {
             self.send(PortInput::Broken { mono_ns: now_ns });
         }
@@ -677,7 +678,7 @@ impl PortLink {
     pub async fn command(&mut self, port: &mut ReconnectingPort, command: u8) {
         port.write(&[command], &mut self.tracker).await;
         self.send(PortInput::Wrote {
-            mono_ns: mono_now_ns(),
+            mono_ns: clock::now_ns(),
             bytes: vec![command],
         });
     }

@@ -1,6 +1,7 @@
-//! The simulator end to end: the real `umbra-sim` running the real `umbrad` on its ptys, in
-//! real time, in a bus domain of the test's own, with a real subscriber in the test process
-//! watching the daemon's topics while the simulated robot drives.
+//! The simulator end to end: the real `umbra-sim` running the real `umbrad` on its ptys, in a
+//! bus domain of the test's own, with a real subscriber in the test process watching the
+//! daemon's topics while the simulated robot drives: one run in real time, the others at
+//! four times real time (`--speed 4`, the daemon's clock running as fast).
 //!
 //! The scenarios are short (tens of metres) so that a run takes well under a minute of wall
 //! time; the shipped scenarios in `config/scenarios/` are checked to parse by the simulator's
@@ -201,7 +202,7 @@ fn an_obstacle_on_the_leg_is_gone_round_without_touching_it() {
          size = [0.4, 3.0]\nheight_m = 1.2\n\n\
          [expect]\nroute_done = true\nmin_clearance_m = 0.3\nmax_collisions = 0\n"
     );
-    let mut sim = start_sim(&scratch, "obstacle", &scenario, &[]);
+    let mut sim = start_sim(&scratch, "obstacle", &scenario, &["--speed", "4"]);
     let client = Client::connect(&scratch.bus(), "sim-e2e").unwrap();
     let guidance = client
         .subscribe_when_available::<Guidance>(Duration::from_secs(20))
@@ -226,6 +227,9 @@ fn an_obstacle_on_the_leg_is_gone_round_without_touching_it() {
     let (code, summary) = finish(&scratch, &mut sim);
     assert_eq!(code, Some(0), "{summary}");
     assert_eq!(summary["collisions"], 0);
+    // Four simulated seconds to the wall second.
+    let ratio = summary["sim_time_s"].as_f64().unwrap() / summary["wall_time_s"].as_f64().unwrap();
+    assert!((3.4..=4.1).contains(&ratio), "{ratio}");
     assert!(
         summary["min_clearance_m"].as_f64().unwrap() >= 0.3,
         "{summary}"
@@ -242,7 +246,7 @@ fn an_unplugged_receiver_and_a_silent_sonar_stop_the_robot_until_they_are_back()
          [[fault]]\nkind = \"sonar_silent\"\ndevice = \"front\"\nat_s = 22.0\nduration_s = 3.0\n\n\
          [expect]\nroute_done = true\n"
     );
-    let mut sim = start_sim(&scratch, "unplug", &scenario, &[]);
+    let mut sim = start_sim(&scratch, "unplug", &scenario, &["--speed", "4"]);
     let client = Client::connect(&scratch.bus(), "sim-e2e").unwrap();
     let devices = client
         .subscribe_when_available::<DeviceStatus>(Duration::from_secs(20))

@@ -53,6 +53,9 @@ enum Cmd {
         /// iceoryx2's root directory of the run's bus (default: iceoryx2's, /tmp/iceoryx2).
         #[arg(long, value_name = "DIR")]
         bus_root: Option<PathBuf>,
+        /// Simulated seconds per wall second: the daemon's clock runs as fast ([clock] rate).
+        #[arg(long, value_name = "X", default_value_t = 1.0, value_parser = parse_speed)]
+        speed: f64,
         /// No live status line.
         #[arg(long)]
         quiet: bool,
@@ -69,6 +72,7 @@ fn main() -> ExitCode {
         daemon,
         domain,
         bus_root,
+        speed,
         quiet,
     } = Args::parse().command;
     let scenario = match Scenario::from_file(&path) {
@@ -84,6 +88,7 @@ fn main() -> ExitCode {
         domain,
         root: bus_root,
         status: !quiet,
+        speed,
     };
     let outcome = match run::run(&scenario, &path, &options) {
         Ok(o) => o,
@@ -130,5 +135,14 @@ fn main() -> ExitCode {
             );
         }
         ExitCode::from(1)
+    }
+}
+
+/// `--speed`: 1 (real time) to the daemon's fastest clock.
+fn parse_speed(text: &str) -> Result<f64, String> {
+    let max = umbrad::clock::MAX_RATE;
+    match text.parse::<f64>() {
+        Ok(x) if x.is_finite() && (1.0..=max).contains(&x) => Ok(x),
+        _ => Err(format!("must be a number from 1 to {max}, got {text:?}")),
     }
 }

@@ -29,11 +29,13 @@ pub const STEP_S: f64 = 0.01;
 pub const TRUTH_PERIOD_S: f64 = 0.1;
 /// After the route is done, the run goes on this long (the robot comes to rest), s.
 pub const AFTER_DONE_S: f64 = 2.0;
+/// The simulation falling further behind the daemon's clock than this is reported, s.
+const LAG_WARNING_S: f64 = 0.1;
 /// How long the daemon has to create its topics, s.
 const DAEMON_START_S: u64 = 10;
 
 /// What a run is asked to do.
-#[derive(Debug, Clone, Default)]
+#[derive(Debug, Clone)]
 pub struct Options {
     /// The seed; `None`: the scenario's, else 1.
     pub seed: Option<u64>,
@@ -45,6 +47,8 @@ pub struct Options {
     pub root: Option<PathBuf>,
     /// Show a live status line on stderr.
     pub status: bool,
+    /// Simulated seconds per wall second (the daemon's clock runs as fast: `[clock] rate`).
+    pub speed: f64,
 }
 
 /// What a run gives.
@@ -166,6 +170,22 @@ fn run_in(
         route: setup::route(scenario),
         overrides: scenario.daemon.clone(),
     };
+    // The daemon's clock and the simulation's agree from here: simulated time t is the
+    // daemon's `origin + t`, reached at wall time `wall0 + t / speed`.
+    let speed = options.speed;
+    let origin_ns = umbra_msg::mono_now_ns();
+    let wall0 = Instant::now();
+    let mut overrides = daemon_setup.overrides.clone();
+    if speed != 1.0 {
+        let mut clock = toml::Table::new();
+        clock.insert("rate".into(), speed.into());
+        clock.insert("origin_mono_ns".into(), (origin_ns as i64).into());
+        overrides.insert("clock".into(), clock.into());
+    }
+    let daemon_setup = DaemonSetup {
+        overrides,
+        ..daemon_setup
+    };
     let config_path = dir.join("umbrad.toml");
     let text = daemon_setup.config_toml()?;
     // The daemon's own checks, before it starts: a bad `[daemon]` table is the scenario's.
@@ -224,8 +244,11 @@ fn run_in(
     );
     let odometry_period = 1.0 / scenario.robot.odometry.rate_hz;
 
-    let wall0 = Instant::now();
-    let mono0 = umbra_msg::mono_now_ns();
+    // The daemon took a moment to start: the simulation begins where the clock is now, the
+    // robot at rest until then.
+    let t_start = ((wall0.elapsed().as_secs_f64() * speed) / STEP_S).ceil() * STEP_S;
+    let gps_period = gps.period_s();
+    let first_epoch_s = (t_start / gps_period).ceil() * gps_period;
     let utc0_ns = UTC_START_UNIX_S * 1_000_000_000;
     let mut command: Option<Command> = None;
     let mut truth_at_epoch: BTreeMap<i64, [f64; 2]> = BTreeMap::new();
@@ -234,7 +257,12 @@ fn run_in(
     };
     let mut collisions = 0u32;
     let mut colliding = false;
-    let (mut next_epoch_s, mut next_truth_s, mut next_odometry_s) = (0.0, 0.0, 0.0);
+    let (mut next_epoch_s, mut next_truth_s, mut next_odometry_s) =
+        (first_epoch_s, t_start, t_start);
+    for (_, s) in &mut sonars {
+        s.next_s = t_start;
+    }
+    let mut max_lag_s = 0.0f64;
     let mut reached = 0usize;
     let mut done_at: Option<f64> = None;
     let mut last_error_m = f64::NAN;
@@ -243,13 +271,16 @@ fn run_in(
     let mut odometry_seq = 0u64;
     let total = scenario.route.waypoint.len();
     let stderr_tty = std::io::stderr().is_terminal();
-    let mut t = 0.0f64;
+    let mut t = t_start;
     let mut ended = None;
     while t < scenario.duration_s {
-        // Real time: the step at t happens at wall0 + t.
-        let due = wall0 + Duration::from_secs_f64(t);
-        if let Some(wait) = due.checked_duration_since(Instant::now()) {
-            std::thread::sleep(wait);
+        // The step at t happens at wall0 + t / speed.
+        let due = wall0 + Duration::from_secs_f64(t / speed);
+        match due.checked_duration_since(Instant::now()) {
+            Some(wait) => std::thread::sleep(wait),
+            None => {
+                max_lag_s = max_lag_s.max(Instant::now().duration_since(due).as_secs_f64() * speed)
+            }
         }
         if INTERRUPTED.load(Ordering::Relaxed) {
             break;
@@ -375,7 +406,7 @@ fn run_in(
                 s.next_s += s.sim.period_s();
             }
         }
-        let mono_ns = mono0 + (t * 1e9) as u64;
+        let mono_ns = origin_ns + (t * 1e9) as u64;
         if t >= next_odometry_s - 1e-9 {
             let mut o = encoders.read(robot.wheels_m(), t);
             odometry_seq += 1;
@@ -444,6 +475,12 @@ fn run_in(
         let _ = writeln!(std::io::stderr());
     }
     let wall = wall0.elapsed().as_secs_f64();
+    if max_lag_s > LAG_WARNING_S {
+        eprintln!(
+            "umbra-sim: the simulation fell up to {max_lag_s:.2} s of simulated time behind the \
+             daemon's clock: the machine could not keep up with --speed {speed}"
+        );
+    }
     let exit = daemon.stop(Duration::from_secs(5));
     if let Some(status) = ended {
         return Err(anyhow::anyhow!(

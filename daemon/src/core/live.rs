@@ -9,9 +9,9 @@
 use std::future::Future;
 use std::time::Duration;
 
+use crate::clock;
 use tokio::sync::{mpsc, watch};
 use tokio::task::JoinSet;
-use umbra_msg::mono_now_ns;
 
 use super::{ControlEvent, Core, CoreEvent};
 use crate::bus::{Bus, Offered};
@@ -33,6 +33,13 @@ pub(crate) async fn run(
     ready: impl FnOnce(),
     recorder: Option<Recorder>,
 ) -> Result<(), RunError> {
+    clock::init(&config.clock);
+    if config.clock.rate != 1.0 {
+        tracing::warn!(
+            rate = config.clock.rate,
+            "the daemon's clock runs faster than real time ([clock] rate): a simulator's setting"
+        );
+    }
     let mut bus = Bus::open(&config.bus.bus_config(), Offered::of(&config))?;
     let control = bus.control_server(&config.bus.bus_config())?;
     tracing::info!(
@@ -85,7 +92,7 @@ pub(crate) async fn run(
     let mut core = Core::new(&config);
     let step = |core: &mut Core, bus: &mut Bus, event: CoreEvent| {
         if let Some(recorder) = &recorder {
-            recorder.write(mono_now_ns(), &event);
+            recorder.write(clock::now_ns(), &event);
         }
         core.step(&event, bus);
     };
@@ -93,7 +100,7 @@ pub(crate) async fn run(
         &mut core,
         &mut bus,
         CoreEvent::Start {
-            mono_ns: mono_now_ns(),
+            mono_ns: clock::now_ns(),
             devices,
         },
     );
@@ -126,7 +133,7 @@ pub(crate) async fn run(
                 None => break,
             },
             _ = sleep_until_opt(deadline) => {
-                step(&mut core, &mut bus, CoreEvent::Tick { mono_ns: mono_now_ns() });
+                step(&mut core, &mut bus, CoreEvent::Tick { mono_ns: clock::now_ns() });
             }
             _ = tokio::time::sleep_until(tried_by), if ready.is_some() => {
                 tracing::warn!("not every device reported its first open attempt in time");
@@ -137,12 +144,12 @@ pub(crate) async fn run(
             _ = refresh.tick() => bus.update_connections(),
             _ = control_poll.tick() => control.serve(|request| {
                 let event = ControlEvent {
-                    mono_ns: mono_now_ns(),
+                    mono_ns: clock::now_ns(),
                     command: request.command,
                     payload: request.payload,
                 };
                 if let Some(recorder) = &recorder {
-                    recorder.write(mono_now_ns(), &CoreEvent::Control(Box::new(event.clone())));
+                    recorder.write(clock::now_ns(), &CoreEvent::Control(Box::new(event.clone())));
                 }
                 core.request(&event, &mut bus)
             }),
@@ -199,10 +206,9 @@ fn become_ready(ready: impl FnOnce(), service: &mut ServiceManager) {
     service.ready();
 }
 
-/// The tokio instant of CLOCK_MONOTONIC time `mono_ns`.
+/// The tokio instant of the daemon's time `mono_ns`.
 fn instant_of(mono_ns: u64) -> tokio::time::Instant {
-    let wait = mono_ns.saturating_sub(mono_now_ns());
-    tokio::time::Instant::now() + Duration::from_nanos(wait)
+    clock::instant_at(mono_ns)
 }
 
 /// Sleeps until `at`, or forever when `None`.

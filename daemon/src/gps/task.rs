@@ -11,10 +11,11 @@
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
+use crate::clock;
 use tokio::sync::watch;
 use tokio::task::JoinSet;
 use tokio::time::{sleep_until, Instant};
-use umbra_msg::{device_kind, device_state, mono_now_ns};
+use umbra_msg::{device_kind, device_state};
 
 use super::config::{GpsSection, GpsSource};
 use crate::device::{
@@ -73,7 +74,7 @@ impl Port {
             Duration::from_secs_f64(config.reconnect_max_s),
         );
         let mut port = ReconnectingPort::new(path, config.baud, "gps", backoff);
-        let mut housekeeping = tokio::time::interval(HOUSEKEEPING);
+        let mut housekeeping = clock::interval(HOUSEKEEPING);
         let mut buf = [0u8; 1024];
         loop {
             tokio::select! {
@@ -104,13 +105,15 @@ impl Port {
                 } else {
                     device_state::ERROR
                 };
-                self.0.tracker.fail(state, &message, mono_now_ns());
+                self.0.tracker.fail(state, &message, clock::now_ns());
                 Vec::new()
             }
         };
         let lines = replay_lines(&log);
         if !log.is_empty() {
-            self.0.tracker.set_state(device_state::OPEN, mono_now_ns());
+            self.0
+                .tracker
+                .set_state(device_state::OPEN, clock::now_ns());
             tracing::info!(file = %file.display(), lines = lines.len(), "gps replay");
         }
         // The log is paced by its own epochs' times: this task reads them with a decoder of
@@ -122,24 +125,24 @@ impl Port {
         };
         let mut next_line = 0usize;
         let mut feed_at = Instant::now();
-        let mut housekeeping = tokio::time::interval(HOUSEKEEPING);
+        let mut housekeeping = clock::interval(HOUSEKEEPING);
         let mut passes = 0u64;
         loop {
             let more = next_line < lines.len();
             tokio::select! {
                 _ = stop.changed() => return,
                 _ = sleep_until(feed_at), if more => {
-                    let now_ns = mono_now_ns();
+                    let now_ns = clock::now_ns();
                     self.0.received(lines[next_line], now_ns);
-                    feed_at = Instant::now() + pacing.delay_after(lines[next_line]);
+                    feed_at = Instant::now() + clock::wall(pacing.delay_after(lines[next_line]));
                     next_line += 1;
                     if next_line == lines.len() {
                         passes += 1;
-                        self.0.send(PortInput::Ended { mono_ns: mono_now_ns() });
+                        self.0.send(PortInput::Ended { mono_ns: clock::now_ns() });
                         pacing.assembler.flush(&mut |_| {});
                         if config.replay_loop {
                             next_line = 0;
-                            feed_at = Instant::now() + pacing.pacer.nominal();
+                            feed_at = Instant::now() + clock::wall(pacing.pacer.nominal());
                             tracing::debug!(passes, "gps replay looping");
                         } else {
                             tracing::info!("gps replay finished");

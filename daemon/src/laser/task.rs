@@ -11,9 +11,10 @@
 
 use std::time::Instant;
 
+use crate::clock;
 use tokio::sync::watch;
 use tokio::task::JoinSet;
-use umbra_msg::{device_kind, device_state, mono_now_ns};
+use umbra_msg::{device_kind, device_state};
 
 use super::config::{CameraSection, CameraSource};
 use super::source::bus::{spawn_bus, BusCamera};
@@ -221,7 +222,7 @@ fn deliver(
     event: PlaneEvent,
     bytes: usize,
 ) {
-    let now = mono_now_ns();
+    let now = clock::now_ns();
     let counters = tracker.counters();
     counters.bytes += bytes as u64;
     counters.last_rx_mono_ns = now;
@@ -247,7 +248,7 @@ pub(crate) fn deliver_or_hold(
     match event {
         Some(event) => deliver(tracker, planes, event, bytes),
         None => {
-            let now = mono_now_ns();
+            let now = clock::now_ns();
             let counters = tracker.counters();
             counters.bytes += bytes as u64;
             counters.last_rx_mono_ns = now;

@@ -22,6 +22,8 @@ use tokio::sync::watch;
 use tokio::task::JoinSet;
 use umbra_msg::device_kind;
 
+use crate::clock;
+
 use super::bridge::{CMD_STATUS, CMD_TRIGGER};
 use super::config::SonarConfig;
 use super::maxbotix::BAUD as SERIAL_BAUD;
@@ -82,9 +84,9 @@ async fn run_chain(
     mut link: PortLink,
     mut stop: watch::Receiver<bool>,
 ) {
-    let mut trigger = tokio::time::interval(cycle);
+    let mut trigger = clock::interval(cycle);
     trigger.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
-    let mut housekeeping = tokio::time::interval(HOUSEKEEPING);
+    let mut housekeeping = clock::interval(HOUSEKEEPING);
     let mut buf = [0u8; 1024];
     loop {
         tokio::select! {
@@ -107,7 +109,7 @@ async fn run_serial_sensor(
     mut link: PortLink,
     mut stop: watch::Receiver<bool>,
 ) {
-    let mut housekeeping = tokio::time::interval(HOUSEKEEPING);
+    let mut housekeeping = clock::interval(HOUSEKEEPING);
     let mut buf = [0u8; 256];
     loop {
         tokio::select! {

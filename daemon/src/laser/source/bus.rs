@@ -5,8 +5,9 @@
 //! partner subtracted. iceoryx2 ports are not `Send` and its waits block: everything bus-side
 //! lives on this thread, never on a tokio worker.
 
+use crate::clock;
 use tokio::sync::watch;
-use umbra_msg::{device_state, frame_flags, frame_format, mono_now_ns, BusConfig, CameraFrame};
+use umbra_msg::{device_state, frame_flags, frame_format, BusConfig, CameraFrame};
 
 use super::{stopped, STOP_POLL};
 use crate::body::BodyPose;
@@ -55,7 +56,7 @@ fn run_bus(
         for camera in cameras.iter_mut() {
             camera
                 .tracker
-                .fail(device_state::ERROR, error, mono_now_ns());
+                .fail(device_state::ERROR, error, clock::now_ns());
         }
     };
     // iceoryx2 ports are not Send: everything is made on this thread.
@@ -82,7 +83,7 @@ fn run_bus(
             return;
         }
     };
-    let now = mono_now_ns();
+    let now = clock::now_ns();
     for camera in &mut cameras {
         camera.tracker.set_state(device_state::OPEN, now);
     }
@@ -116,7 +117,7 @@ fn run_bus(
                 }
             }
         }
-        let now = mono_now_ns();
+        let now = clock::now_ns();
         for camera in &mut cameras {
             camera.tracker.report_if_due(now);
         }
@@ -125,7 +126,7 @@ fn run_bus(
 
 /// Checks a frame from the bus and, when it is one, processes it in place.
 fn handle_frame(camera: &mut BusCamera, frame: &CameraFrame, planes: &Inbox<PlaneEvent>) {
-    let arrived = mono_now_ns();
+    let arrived = clock::now_ns();
     match frame_view(frame) {
         Ok(view) => {
             let taken = if frame.header.mono_ns != 0 {

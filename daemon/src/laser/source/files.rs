@@ -5,8 +5,9 @@
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
+use crate::clock;
 use tokio::sync::watch;
-use umbra_msg::{device_state, mono_now_ns};
+use umbra_msg::device_state;
 
 use crate::body::BodyPose;
 use crate::device::{DeviceTracker, Inbox};
@@ -69,7 +70,7 @@ pub(crate) async fn run_files(
         }
         Err(e) => last_error = Some(e),
     }
-    let now = mono_now_ns();
+    let now = clock::now_ns();
     if images.is_empty() {
         let error = last_error.unwrap_or_else(|| "no images to replay".to_string());
         tracing::error!(camera = %camera.name, %error, "camera has nothing to replay");
@@ -84,7 +85,7 @@ pub(crate) async fn run_files(
     let mut detector = Detector::new(&rig);
     let body = BodyPose::from_mount(&camera.mount);
     let mut pairs = PulsePairs::default();
-    let mut tick = tokio::time::interval(Duration::from_secs_f64(1.0 / camera.fps));
+    let mut tick = clock::interval(Duration::from_secs_f64(1.0 / camera.fps));
     tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
     for image in images.iter().cycle() {
         tokio::select! {
@@ -93,7 +94,7 @@ pub(crate) async fn run_files(
             _ = tick.tick() => {}
         }
         let frame = image.as_frame();
-        let now = mono_now_ns();
+        let now = clock::now_ns();
         if let Some(frames) = &frames {
             frames.write(camera.id, now, None, &frame);
         }
