@@ -272,6 +272,7 @@ fn run_in(
     let total = scenario.route.waypoint.len();
     let stderr_tty = std::io::stderr().is_terminal();
     let mut t = t_start;
+    let mut fault_active = vec![false; scenario.fault.len()];
     let mut ended = None;
     while t < scenario.duration_s {
         // The step at t happens at wall0 + t / speed.
@@ -343,17 +344,16 @@ fn run_in(
             });
         }
 
-        // Faults.
-        for f in &scenario.fault {
-            let active = t >= f.at_s && t < f.at_s + f.duration_s;
+        // Faults, as they begin and end.
+        for (f, was) in scenario.fault.iter().zip(&mut fault_active) {
+            let active = t >= f.at_s && t < f.end_s();
+            if active == *was {
+                continue;
+            }
+            *was = active;
             match f.kind {
-                FaultKind::GpsUnplugged => {
-                    if active && gps_port.plugged() {
-                        gps_port.unplug();
-                    } else if !active && t >= f.at_s + f.duration_s && !gps_port.plugged() {
-                        gps_port.plug()?;
-                    }
-                }
+                FaultKind::GpsUnplugged if active => gps_port.unplug(),
+                FaultKind::GpsUnplugged => gps_port.plug()?,
                 FaultKind::SonarStuck | FaultKind::SonarSilent => {
                     let Some((_, s)) = sonars
                         .iter_mut()
@@ -365,11 +365,7 @@ fn run_in(
                         FaultKind::SonarStuck => SonarFault::Stuck,
                         _ => SonarFault::Silent,
                     };
-                    if active {
-                        s.sim.set_fault(Some(fault));
-                    } else if t >= f.at_s + f.duration_s && t < f.at_s + f.duration_s + STEP_S {
-                        s.sim.set_fault(None);
-                    }
+                    s.sim.set_fault(active.then_some(fault));
                 }
             }
         }
