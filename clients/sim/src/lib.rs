@@ -1,0 +1,12 @@
+//! umbra-sim: a simulated robot and world that drive the real daemon closed-loop through its
+//! real device paths (NMEA on a pty, sonar streams on ptys) and the bus.
+pub mod daemon;
+pub mod gps;
+pub mod pty;
+pub mod report;
+pub mod robot;
+pub mod run;
+pub mod scenario;
+pub mod setup;
+pub mod sonar;
+pub mod world;
