@@ -73,6 +73,17 @@ JSON OUTPUT (--format json): one object per line, a sample's always with \"topic
     no_position, stale_position, no_heading, obstacle_stop, obstacle_caution, sonar_blind,
     paused, route_done. Unknown numbers are null; a code this umbractl does not know is
     unknown.
+  odometry (published by a motor controller or umbra-sim; watched when named):
+       {\"topic\":\"odometry\",\"seq\",\"mono_ns\",\"left_m\",\"right_m\",\"speed_mps\",
+       \"yaw_rate_dps\",\"track_width_m\"}
+    left_m/right_m: each wheel's travel since the publisher started, m, forward positive.
+    speed_mps, yaw_rate_dps (positive = right): over the last interval.
+  sim_truth (published by umbra-sim; watched when named): {\"topic\":\"sim_truth\",\"seq\",
+       \"mono_ns\",\"time\",\"sim_time_s\",\"lat\",\"lon\",\"alt_hae_m\",\"east_m\",
+       \"north_m\",\"up_m\",\"heading_deg\",\"speed_mps\",\"turn_rate_dps\",
+       \"clearance_m\",\"collisions\",\"zone\"}
+    The simulated robot's true pose; east/north/up in the scenario's frame, m. clearance_m:
+    null without obstacles. zone: the shadow zone's index, null in the open.
   `umbractl route show --format json` prints one line per waypoint, without \"topic\":
     {\"index\",\"name\",\"lat\",\"lon\",\"radius_m\",\"reached\"}
     index: from 0. name: null when it has none. lat/lon: degrees WGS84. radius_m: the arrival
@@ -172,8 +183,9 @@ pub enum RouteCommand {
 /// `umbractl watch` arguments.
 #[derive(Debug, Args)]
 pub struct WatchArgs {
-    /// Topics to watch [default: all].
-    #[arg(value_name = "TOPIC", value_parser = PossibleValuesParser::new(umbra_msg::topic::ALL.iter().copied()))]
+    /// Topics to watch [default: all the daemon's; odometry and sim_truth, which other
+    /// processes publish, when named].
+    #[arg(value_name = "TOPIC", value_parser = PossibleValuesParser::new(umbra_msg::topic::WATCHABLE.iter().copied()))]
     pub topics: Vec<String>,
     /// Exit 0 after N samples in total.
     #[arg(long, value_name = "N", value_parser = clap::value_parser!(u64).range(1..))]
@@ -181,13 +193,16 @@ pub struct WatchArgs {
 }
 
 impl WatchArgs {
-    /// The chosen topics, each once, in the order of [`umbra_msg::topic::ALL`]; all when none
-    /// was named.
+    /// The chosen topics, each once, in the order of [`umbra_msg::topic::WATCHABLE`]; the
+    /// daemon's ([`umbra_msg::topic::ALL`]) when none was named.
     pub fn topics(&self) -> Vec<&'static str> {
-        umbra_msg::topic::ALL
+        if self.topics.is_empty() {
+            return umbra_msg::topic::ALL.to_vec();
+        }
+        umbra_msg::topic::WATCHABLE
             .iter()
             .copied()
-            .filter(|t| self.topics.is_empty() || self.topics.iter().any(|n| n == t))
+            .filter(|t| self.topics.iter().any(|n| n == t))
             .collect()
     }
 }
@@ -233,6 +248,20 @@ mod tests {
         };
         assert_eq!(args.topics(), ["gps", "devices"]);
         assert_eq!(args.count, Some(3));
+    }
+
+    #[test]
+    fn other_processes_topics_are_watched_when_named() {
+        let cli = parse(&["watch", "sim_truth", "gps", "odometry"]).unwrap();
+        let Command::Watch(args) = cli.command else {
+            panic!("not watch")
+        };
+        assert_eq!(args.topics(), ["gps", "odometry", "sim_truth"]);
+        let cli = parse(&["watch"]).unwrap();
+        let Command::Watch(args) = cli.command else {
+            panic!("not watch")
+        };
+        assert_eq!(args.topics(), umbra_msg::topic::ALL);
     }
 
     #[test]

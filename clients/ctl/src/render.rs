@@ -11,7 +11,7 @@ use umbra_msg::control::{ControlReply, RouteWaypoint};
 use umbra_msg::{
     device_kind, device_state, fix_mode, fixed_str, guidance_command, guidance_reason,
     heading_source, json, obstacle_flags, obstacle_level, plane_refusal, reason, sonar_validity,
-    DeviceStatus, GpsFix, Guidance, ObstacleState, PlaneObservation,
+    DeviceStatus, GpsFix, Guidance, ObstacleState, Odometry, PlaneObservation, SimTruth,
 };
 
 /// Output format (`--format`).
@@ -62,6 +62,76 @@ impl Render for PlaneObservation {
             Format::Human => render_laser_human(self, now_mono_ns),
             Format::Json => json::laser(self),
         }
+    }
+}
+
+impl Render for Odometry {
+    fn render(&self, format: Format, now_mono_ns: u64) -> String {
+        match format {
+            Format::Human => render_odometry_human(self, now_mono_ns),
+            Format::Json => json::odometry(self),
+        }
+    }
+}
+
+impl Render for SimTruth {
+    fn render(&self, format: Format, now_mono_ns: u64) -> String {
+        match format {
+            Format::Human => render_sim_truth_human(self, now_mono_ns),
+            Format::Json => json::sim_truth(self),
+        }
+    }
+}
+
+/// An `odometry` sample as one line of text, e.g.
+/// `odometry  #40  left 12.345 m  right 12.301 m  1.02 m/s  yaw +3.1°/s  age 0.0 s`.
+pub fn render_odometry_human(o: &Odometry, now_mono_ns: u64) -> String {
+    format!(
+        "odometry  #{}  left {:.3} m  right {:.3} m  {} m/s  yaw {}°/s  age {}",
+        o.header.seq,
+        o.left_m,
+        o.right_m,
+        fixed_or_dash(o.speed_mps, 2),
+        signed_or_dash(o.yaw_rate_dps, 1),
+        age(o.header.mono_ns, now_mono_ns)
+    )
+}
+
+/// A `sim_truth` sample as one line of text, e.g.
+/// `sim_truth  #12  t 1.2 s  52.0000100 4.0000200  e 1.36 n 1.11 m  heading 45.0°  1.00 m/s  clearance 3.20 m  zone -  age 0.0 s`.
+pub fn render_sim_truth_human(t: &SimTruth, now_mono_ns: u64) -> String {
+    format!(
+        "sim_truth  #{}  t {:.1} s  {:.7} {:.7}  e {:.2} n {:.2} m  heading {:.1}°  {:.2} m/s  \
+         clearance {} m  zone {}  age {}",
+        t.header.seq,
+        t.sim_time_s,
+        t.lat_deg,
+        t.lon_deg,
+        t.east_m,
+        t.north_m,
+        t.heading_deg,
+        t.speed_mps,
+        fixed_or_dash(t.clearance_m, 2),
+        count_text(t.zone),
+        age(t.header.mono_ns, now_mono_ns)
+    )
+}
+
+/// `v` with `digits` decimals, `-` when not finite.
+fn fixed_or_dash(v: f64, digits: usize) -> String {
+    if v.is_finite() {
+        format!("{v:.digits$}")
+    } else {
+        "-".to_string()
+    }
+}
+
+/// `v` signed with `digits` decimals, `-` when not finite.
+fn signed_or_dash(v: f64, digits: usize) -> String {
+    if v.is_finite() {
+        format!("{v:+.digits$}")
+    } else {
+        "-".to_string()
     }
 }
 
@@ -657,6 +727,40 @@ mod tests {
         };
         set_fixed_str(&mut g.waypoint_name, "Gate");
         g
+    }
+
+    #[test]
+    fn odometry_and_ground_truth_lines() {
+        let o = Odometry {
+            header: umbra_msg::Header::new(40, 10_000_000_000, umbra_msg::UTC_UNKNOWN),
+            left_m: 12.345,
+            right_m: 12.301,
+            speed_mps: 1.02,
+            yaw_rate_dps: 3.08,
+            track_width_m: 0.5,
+        };
+        assert_eq!(
+            render_odometry_human(&o, 10_000_000_000),
+            "odometry  #40  left 12.345 m  right 12.301 m  1.02 m/s  yaw +3.1°/s  age 0.0 s"
+        );
+        let t = SimTruth {
+            header: umbra_msg::Header::new(12, 10_000_000_000, umbra_msg::UTC_UNKNOWN),
+            sim_time_s: 1.2,
+            lat_deg: 52.00001,
+            lon_deg: 4.00002,
+            east_m: 1.36,
+            north_m: 1.11,
+            heading_deg: 45.0,
+            speed_mps: 1.0,
+            clearance_m: 3.2,
+            zone: -1,
+            ..SimTruth::default()
+        };
+        assert_eq!(
+            render_sim_truth_human(&t, 10_300_000_000),
+            "sim_truth  #12  t 1.2 s  52.0000100 4.0000200  e 1.36 n 1.11 m  heading 45.0°  \
+             1.00 m/s  clearance 3.20 m  zone -  age 0.3 s"
+        );
     }
 
     #[test]

@@ -9,8 +9,8 @@ use std::time::Instant;
 use iceoryx2::port::listener::Listener;
 use iceoryx2::prelude::ipc;
 use umbra_msg::{
-    topic, BusError, Client, DeviceStatus, GpsFix, Guidance, ObstacleState, PlaneObservation,
-    Subscription, Topic,
+    topic, BusError, Client, DeviceStatus, GpsFix, Guidance, ObstacleState, Odometry,
+    PlaneObservation, SimTruth, Subscription, Topic,
 };
 
 use crate::failure::Failure;
@@ -33,6 +33,8 @@ pub fn visit_topic<V: TopicVisitor>(name: &str, visitor: V) -> Option<V::Output>
         topic::LASER => Some(visitor.visit::<PlaneObservation>()),
         topic::GUIDANCE => Some(visitor.visit::<Guidance>()),
         topic::DEVICES => Some(visitor.visit::<DeviceStatus>()),
+        topic::ODOMETRY => Some(visitor.visit::<Odometry>()),
+        topic::SIM_TRUTH => Some(visitor.visit::<SimTruth>()),
         _ => None,
     }
 }
@@ -155,7 +157,7 @@ mod tests {
                 T::NAME
             }
         }
-        for name in topic::ALL {
+        for name in topic::WATCHABLE {
             assert_eq!(visit_topic(name, NameOf), Some(*name), "topic {name}");
         }
         assert_eq!(visit_topic("no-such-topic", NameOf), None);

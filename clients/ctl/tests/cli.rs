@@ -90,7 +90,9 @@ fn usage_errors_exit_64() {
     let out = umbractl(&["watch", "gps", "sonar"]);
     assert_eq!(out.status.code(), Some(64));
     assert!(
-        stderr(&out).contains("[possible values: gps, obstacles, laser, guidance, devices]"),
+        stderr(&out).contains(
+            "[possible values: gps, obstacles, laser, guidance, devices, odometry, sim_truth]"
+        ),
         "{}",
         stderr(&out)
     );

@@ -19,8 +19,52 @@ use crate::control::RouteWaypoint;
 use crate::{
     device_kind, device_state, fixed_str, guidance_command, guidance_reason, heading_source,
     iso8601_utc_ms, obstacle_flags, obstacle_level, plane_refusal, reason, sector, sonar_validity,
-    topic, DeviceEntry, DeviceStatus, GpsFix, Guidance, ObstacleState, PlaneObservation,
+    topic, DeviceEntry, DeviceStatus, GpsFix, Guidance, ObstacleState, Odometry, PlaneObservation,
+    SimTruth,
 };
+
+/// An `odometry` sample as one JSON object: `topic, seq, mono_ns, left_m, right_m, speed_mps,
+/// yaw_rate_dps, track_width_m`.
+pub fn odometry(o: &Odometry) -> String {
+    let mut m = Map::new();
+    m.insert("topic".into(), topic::ODOMETRY.into());
+    m.insert("seq".into(), o.header.seq.into());
+    m.insert("mono_ns".into(), o.header.mono_ns.into());
+    m.insert("left_m".into(), number(o.left_m));
+    m.insert("right_m".into(), number(o.right_m));
+    m.insert("speed_mps".into(), number(o.speed_mps));
+    m.insert("yaw_rate_dps".into(), number(o.yaw_rate_dps));
+    m.insert("track_width_m".into(), number(o.track_width_m));
+    Value::Object(m).to_string()
+}
+
+/// A `sim_truth` sample as one JSON object: `topic, seq, mono_ns, time, sim_time_s, lat, lon,
+/// alt_hae_m, east_m, north_m, up_m, heading_deg, speed_mps, turn_rate_dps, clearance_m`
+/// (null without obstacles), `collisions, zone` (null when in the open).
+pub fn sim_truth(t: &SimTruth) -> String {
+    let mut m = Map::new();
+    m.insert("topic".into(), topic::SIM_TRUTH.into());
+    m.insert("seq".into(), t.header.seq.into());
+    m.insert("mono_ns".into(), t.header.mono_ns.into());
+    m.insert(
+        "time".into(),
+        iso8601_utc_ms(t.header.utc_ns).map_or(Value::Null, Value::String),
+    );
+    m.insert("sim_time_s".into(), number(t.sim_time_s));
+    m.insert("lat".into(), number(t.lat_deg));
+    m.insert("lon".into(), number(t.lon_deg));
+    m.insert("alt_hae_m".into(), number(t.alt_hae_m));
+    m.insert("east_m".into(), number(t.east_m));
+    m.insert("north_m".into(), number(t.north_m));
+    m.insert("up_m".into(), number(t.up_m));
+    m.insert("heading_deg".into(), number(t.heading_deg));
+    m.insert("speed_mps".into(), number(t.speed_mps));
+    m.insert("turn_rate_dps".into(), number(t.turn_rate_dps));
+    m.insert("clearance_m".into(), number(t.clearance_m));
+    m.insert("collisions".into(), t.collisions.into());
+    m.insert("zone".into(), count(t.zone));
+    Value::Object(m).to_string()
+}
 
 /// A `gps` sample as one JSON object; keys in the documented order.
 pub fn gps(fix: &GpsFix) -> String {
@@ -829,5 +873,65 @@ mod tests {
             route_waypoint(&RouteWaypoint::default()),
             r#"{"index":0,"name":null,"lat":null,"lon":null,"radius_m":null,"reached":false}"#
         );
+    }
+
+    #[test]
+    fn odometry_and_ground_truth_keys_and_nulls() {
+        let o = Odometry {
+            header: Header::new(7, 2 * SEC, UTC_UNKNOWN),
+            left_m: 12.5,
+            right_m: 12.25,
+            speed_mps: 1.0,
+            yaw_rate_dps: f64::NAN,
+            track_width_m: 0.5,
+        };
+        assert_eq!(
+            odometry(&o),
+            "{\"topic\":\"odometry\",\"seq\":7,\"mono_ns\":2000000000,\"left_m\":12.5,\
+             \"right_m\":12.25,\"speed_mps\":1.0,\"yaw_rate_dps\":null,\"track_width_m\":0.5}"
+        );
+        let t = SimTruth {
+            header: Header::new(3, 5 * SEC, 1_594_507_065_000_000_000),
+            sim_time_s: 1.5,
+            lat_deg: 52.0,
+            lon_deg: 4.0,
+            alt_hae_m: 10.0,
+            east_m: 1.0,
+            north_m: 2.0,
+            up_m: 0.0,
+            heading_deg: 90.0,
+            speed_mps: 0.5,
+            turn_rate_dps: -2.0,
+            clearance_m: f64::INFINITY,
+            collisions: 0,
+            zone: -1,
+        };
+        let v: Value = serde_json::from_str(&sim_truth(&t)).unwrap();
+        let keys: Vec<&str> = v.as_object().unwrap().keys().map(String::as_str).collect();
+        assert_eq!(
+            keys,
+            [
+                "topic",
+                "seq",
+                "mono_ns",
+                "time",
+                "sim_time_s",
+                "lat",
+                "lon",
+                "alt_hae_m",
+                "east_m",
+                "north_m",
+                "up_m",
+                "heading_deg",
+                "speed_mps",
+                "turn_rate_dps",
+                "clearance_m",
+                "collisions",
+                "zone"
+            ]
+        );
+        assert_eq!(v["time"], "2020-07-11T22:37:45.000Z");
+        assert!(v["clearance_m"].is_null() && v["zone"].is_null());
+        assert_eq!(v["turn_rate_dps"], -2.0);
     }
 }

@@ -65,6 +65,11 @@ pub mod topic {
     pub const SIM_TRUTH: &str = "sim_truth";
     /// Every topic the daemon publishes, in the order `umbractl status` shows them.
     pub const ALL: &[&str] = &[GPS, OBSTACLES, LASER, GUIDANCE, DEVICES];
+    /// Every topic `umbractl watch` can follow: the daemon's, then those other processes
+    /// publish (a motor controller's odometry, a simulator's ground truth).
+    pub const WATCHABLE: &[&str] = &[
+        GPS, OBSTACLES, LASER, GUIDANCE, DEVICES, ODOMETRY, SIM_TRUTH,
+    ];
 }
 
 /// The iceoryx2 service name of a topic: `umbra/v2/<topic>`.
