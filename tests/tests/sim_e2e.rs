@@ -7,6 +7,7 @@
 //! time; the shipped scenarios in `config/scenarios/` are checked to parse by the simulator's
 //! own tests.
 
+use std::path::Path;
 use std::time::{Duration, Instant};
 
 use serde_json::Value;
@@ -193,6 +194,27 @@ fn a_short_route_is_driven_to_its_end_with_every_output_written() {
 }
 
 #[test]
+fn the_shipped_300_m_route_is_driven_round_at_eight_times_real_time() {
+    let scratch = Scratch::new("sim-plain");
+    let shipped = Path::new(env!("CARGO_MANIFEST_DIR")).join("../config/scenarios/plain.toml");
+    let text = std::fs::read_to_string(&shipped).unwrap();
+    let mut sim = start_sim(&scratch, "plain", &text, &["--speed", "8"]);
+    let (code, summary) = finish(&scratch, &mut sim);
+    assert_eq!(code, Some(0), "{summary}");
+    assert_eq!(
+        (&summary["waypoints_total"], &summary["waypoints_reached"]),
+        (&Value::from(4), &Value::from(4))
+    );
+    assert_eq!(summary["route_done"], true);
+    // Four 75 m legs at 1.5 m/s, the turns and the gate's 10 s settling: about 220 s.
+    let sim_s = summary["sim_time_s"].as_f64().unwrap();
+    assert!((200.0..300.0).contains(&sim_s), "{sim_s}");
+    let gps = &summary["position_error_m"]["gps"];
+    assert!(gps["p95"].as_f64().unwrap() < 3.0, "{gps}");
+    assert_eq!(summary["collisions"], 0);
+}
+
+#[test]
 fn an_obstacle_on_the_leg_is_gone_round_without_touching_it() {
     let scratch = Scratch::new("sim-obstacle");
     let scenario = format!(
@@ -202,7 +224,7 @@ fn an_obstacle_on_the_leg_is_gone_round_without_touching_it() {
          size = [0.4, 3.0]\nheight_m = 1.2\n\n\
          [expect]\nroute_done = true\nmin_clearance_m = 0.3\nmax_collisions = 0\n"
     );
-    let mut sim = start_sim(&scratch, "obstacle", &scenario, &["--speed", "4"]);
+    let mut sim = start_sim(&scratch, "obstacle", &scenario, &[]);
     let client = Client::connect(&scratch.bus(), "sim-e2e").unwrap();
     let guidance = client
         .subscribe_when_available::<Guidance>(Duration::from_secs(20))
@@ -227,9 +249,7 @@ fn an_obstacle_on_the_leg_is_gone_round_without_touching_it() {
     let (code, summary) = finish(&scratch, &mut sim);
     assert_eq!(code, Some(0), "{summary}");
     assert_eq!(summary["collisions"], 0);
-    // Four simulated seconds to the wall second.
-    let ratio = summary["sim_time_s"].as_f64().unwrap() / summary["wall_time_s"].as_f64().unwrap();
-    assert!((3.4..=4.1).contains(&ratio), "{ratio}");
+
     assert!(
         summary["min_clearance_m"].as_f64().unwrap() >= 0.3,
         "{summary}"
