@@ -477,7 +477,7 @@ fn run_in(
              daemon's clock: the machine could not keep up with --speed {speed}"
         );
     }
-    let exit = daemon.stop(Duration::from_secs(5));
+    daemon.stop(Duration::from_secs(5));
     if let Some(status) = ended {
         return Err(anyhow::anyhow!(
             "the daemon ended during the run ({status}):\n{}",
@@ -485,7 +485,6 @@ fn run_in(
         )
         .into());
     }
-    let _ = exit;
 
     let info = RunInfo {
         scenario: scenario.name.clone(),
