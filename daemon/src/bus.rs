@@ -140,6 +140,8 @@ pub struct Bus {
     pub guidance: Option<TopicPublisher<Guidance>>,
     /// `devices`.
     pub devices: TopicPublisher<DeviceStatus>,
+    /// `sim_ack`: only in lockstep with a simulator.
+    pub sim_ack: Option<TopicPublisher<umbra_msg::SimAck>>,
     // Dropped last: ports first, then the node (field order is drop order).
     node: Node<ipc::Service>,
 }
@@ -153,6 +155,8 @@ pub struct Offered {
     pub laser: bool,
     /// `guidance`: navigation is on.
     pub guidance: bool,
+    /// `sim_ack`: the daemon runs in lockstep with a simulator.
+    pub sim_ack: bool,
 }
 
 impl Offered {
@@ -162,6 +166,7 @@ impl Offered {
             obstacles: config.sonar.is_some(),
             laser: !config.camera.is_empty(),
             guidance: config.navigation().is_some(),
+            sim_ack: config.clock.lockstep,
         }
     }
 }
@@ -187,6 +192,10 @@ impl Bus {
                 .then(|| TopicPublisher::open(&node, bus))
                 .transpose()?,
             devices: TopicPublisher::open(&node, bus)?,
+            sim_ack: offered
+                .sim_ack
+                .then(|| TopicPublisher::open(&node, bus))
+                .transpose()?,
             node,
         })
     }
@@ -211,6 +220,9 @@ impl Bus {
             guidance.update_connections();
         }
         self.devices.update_connections();
+        if let Some(ack) = &mut self.sim_ack {
+            ack.update_connections();
+        }
     }
 
     /// The iceoryx2 node name, for logs.

@@ -1,6 +1,7 @@
 //! The daemon's clock: `CLOCK_MONOTONIC`, or, under a simulator, a clock running `rate` times
-//! faster than it from an origin the simulator gives (`[clock]`), as ROS's `use_sim_time`
-//! hands a robot's nodes the simulator's time.
+//! faster than it from an origin the simulator gives, or the simulator's own clock, moving
+//! only when the simulator says (`[clock] lockstep`, the `sim_clock` topic), as ROS's
+//! `use_sim_time` hands a robot's nodes the simulator's `/clock`.
 //!
 //! Every `mono_ns` the daemon stamps and every timer its tasks wait on comes from here: the
 //! staleness checks, the gate's settling, the quiet rule, reconnect backoff and the core's
@@ -31,6 +32,10 @@ pub struct ClockSection {
     /// clock runs from there. 0: the daemon's start. A simulator gives its own start here, so
     /// that the daemon's clock and the simulator's agree.
     pub origin_mono_ns: u64,
+    /// Take the time from the simulator's `sim_clock` topic, and answer each step on
+    /// `sim_ack`: the daemon's time stands still between the simulator's steps (`rate` and
+    /// `origin_mono_ns` do not apply).
+    pub lockstep: bool,
 }
 
 impl Default for ClockSection {
@@ -38,6 +43,7 @@ impl Default for ClockSection {
         Self {
             rate: 1.0,
             origin_mono_ns: 0,
+            lockstep: false,
         }
     }
 }
@@ -74,9 +80,23 @@ impl Scaled {
 
 static SCALED: OnceLock<Scaled> = OnceLock::new();
 
+/// A clock the simulator moves.
+struct Driven {
+    tx: tokio::sync::watch::Sender<u64>,
+    // Held so that the channel always has a receiver and every move is kept.
+    _rx: tokio::sync::watch::Receiver<u64>,
+}
+
+static DRIVEN: OnceLock<Driven> = OnceLock::new();
+
 /// Sets the clock from `[clock]`, once, before any task starts. A rate of 1 leaves the daemon
-/// on `CLOCK_MONOTONIC` itself.
+/// on `CLOCK_MONOTONIC` itself; in lockstep the time is 0 until [`drive`] first moves it.
 pub fn init(section: &ClockSection) {
+    if section.lockstep {
+        let (tx, rx) = tokio::sync::watch::channel(0);
+        let _ = DRIVEN.set(Driven { tx, _rx: rx });
+        return;
+    }
     if section.rate == 1.0 {
         return;
     }
@@ -91,8 +111,34 @@ pub fn init(section: &ClockSection) {
     });
 }
 
-/// The daemon's time now, ns: `CLOCK_MONOTONIC`, or the simulated clock.
+/// Whether the daemon's time is the simulator's (lockstep).
+pub fn lockstep() -> bool {
+    DRIVEN.get().is_some()
+}
+
+/// In lockstep: the simulator's clock reads `ns` (never backwards).
+pub fn drive(ns: u64) {
+    if let Some(d) = DRIVEN.get() {
+        d.tx.send_if_modified(|now| {
+            let moved = ns > *now;
+            if moved {
+                *now = ns;
+            }
+            moved
+        });
+    }
+}
+
+/// In lockstep, a receiver of the clock's moves (for the core loop to step its deadlines).
+pub fn moves() -> Option<tokio::sync::watch::Receiver<u64>> {
+    DRIVEN.get().map(|d| d.tx.subscribe())
+}
+
+/// The daemon's time now, ns: `CLOCK_MONOTONIC`, the scaled clock, or the simulator's.
 pub fn now_ns() -> u64 {
+    if let Some(d) = DRIVEN.get() {
+        return *d.tx.borrow();
+    }
     let mono = umbra_msg::mono_now_ns();
     match SCALED.get() {
         Some(s) => s.at(mono),
@@ -114,9 +160,48 @@ pub fn instant_at(ns: u64) -> tokio::time::Instant {
     tokio::time::Instant::now() + wall(wait)
 }
 
-/// A tokio interval of `period` on the daemon's clock.
-pub fn interval(period: Duration) -> tokio::time::Interval {
-    tokio::time::interval(wall(period))
+/// Waits until the daemon's clock reads `ns`.
+pub async fn sleep_until(ns: u64) {
+    if let Some(d) = DRIVEN.get() {
+        let mut rx = d.tx.subscribe();
+        loop {
+            if *rx.borrow_and_update() >= ns {
+                return;
+            }
+            if rx.changed().await.is_err() {
+                return std::future::pending().await;
+            }
+        }
+    }
+    tokio::time::sleep_until(instant_at(ns)).await;
+}
+
+/// Ticks every `period` of the daemon's clock, the first at once; a tick missed (the task was
+/// busy, or the simulator stepped past several) is skipped, not made up.
+#[derive(Debug)]
+pub struct Ticker {
+    period_ns: u64,
+    next_ns: u64,
+}
+
+impl Ticker {
+    /// A ticker of `period` whose first tick is now.
+    pub fn new(period: Duration) -> Self {
+        Self {
+            period_ns: (period.as_nanos() as u64).max(1),
+            next_ns: now_ns(),
+        }
+    }
+
+    /// Waits for the next tick.
+    pub async fn tick(&mut self) {
+        sleep_until(self.next_ns).await;
+        let now = now_ns();
+        self.next_ns += self.period_ns;
+        if self.next_ns <= now {
+            self.next_ns = now + self.period_ns;
+        }
+    }
 }
 
 #[cfg(test)]
@@ -141,7 +226,7 @@ mod tests {
         let bad = |rate: f64| {
             ClockSection {
                 rate,
-                origin_mono_ns: 0,
+                ..ClockSection::default()
             }
             .validate()
             .unwrap_err()

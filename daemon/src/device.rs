@@ -15,7 +15,6 @@ use std::time::Duration;
 use crate::clock;
 use serde::{Deserialize, Serialize};
 use tokio::io::{AsyncReadExt, AsyncWriteExt};
-use tokio::time::{sleep_until, Instant};
 use tokio_serial::{DataBits, FlowControl, Parity, SerialPortBuilderExt, SerialStream, StopBits};
 use umbra_msg::{device_state, fixed_str, set_fixed_str, DeviceEntry};
 
@@ -461,7 +460,8 @@ pub struct ReconnectingPort {
     backoff: Backoff,
     port: Option<OpenPort>,
     opened_once: bool,
-    retry_at: Instant,
+    /// When to try opening again, on the daemon's clock, ns.
+    retry_at_ns: u64,
 }
 
 impl ReconnectingPort {
@@ -474,7 +474,7 @@ impl ReconnectingPort {
             backoff,
             port: None,
             opened_once: false,
-            retry_at: Instant::now(),
+            retry_at_ns: 0,
         }
     }
 
@@ -511,7 +511,7 @@ impl ReconnectingPort {
                     }
                 };
             }
-            sleep_until(self.retry_at).await;
+            clock::sleep_until(self.retry_at_ns).await;
             if self.try_open(tracker) {
                 return PortEvent::Opened;
             }
@@ -548,7 +548,7 @@ impl ReconnectingPort {
             return false;
         };
         self.lose(tracker, &why, clock::now_ns());
-        self.retry_at = Instant::now();
+        self.retry_at_ns = clock::now_ns();
         true
     }
 
@@ -583,7 +583,7 @@ impl ReconnectingPort {
                     );
                 }
                 tracker.fail(e.state, &e.message, now_ns);
-                self.retry_at = Instant::now() + clock::wall(self.backoff.next_delay());
+                self.retry_at_ns = clock::now_ns() + self.backoff.next_delay().as_nanos() as u64;
                 false
             }
         }
@@ -593,7 +593,7 @@ impl ReconnectingPort {
         self.port = None;
         tracing::warn!(device = %self.path.display(), error = %why, "{} lost", self.what);
         tracker.fail(device_state::ABSENT, why, now_ns);
-        self.retry_at = Instant::now() + clock::wall(self.backoff.next_delay());
+        self.retry_at_ns = clock::now_ns() + self.backoff.next_delay().as_nanos() as u64;
     }
 }
 

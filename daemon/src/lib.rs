@@ -51,6 +51,14 @@ pub enum RunError {
         /// The domain.
         domain: String,
     },
+    /// In lockstep (`[clock] lockstep`), no simulator's clock came.
+    #[error(
+        "[clock] lockstep: no simulator publishes sim_clock in bus domain {domain:?} (waited 30 s)"
+    )]
+    NoSimClock {
+        /// The domain.
+        domain: String,
+    },
 }
 
 /// Runs the daemon until `shutdown` completes: opens the bus, starts every configured device

@@ -163,8 +163,9 @@ fn a_short_route_is_driven_to_its_end_with_every_output_written() {
         assert_eq!(summary["position_error_m"][source]["samples"], 0);
     }
     assert_eq!(expectation(&summary, "route_done")["holds"], true);
-    // Real time: the simulated time is the wall time, give or take the start.
+    // Two legs of 20 m and 15 m at 1.5 m/s after the gate's 1 s: well under a minute.
     let sim_s = summary["sim_time_s"].as_f64().unwrap();
+    assert!((20.0..60.0).contains(&sim_s), "{sim_s}");
     let wall_s = summary["wall_time_s"].as_f64().unwrap();
     assert!(
         sim_s > 20.0 && (wall_s - sim_s).abs() < 2.0,
@@ -212,6 +213,48 @@ fn the_shipped_300_m_route_is_driven_round_at_eight_times_real_time() {
     let gps = &summary["position_error_m"]["gps"];
     assert!(gps["p95"].as_f64().unwrap() < 3.0, "{gps}");
     assert_eq!(summary["collisions"], 0);
+}
+
+#[test]
+fn in_lockstep_the_daemon_follows_the_simulators_clock() {
+    let scratch = Scratch::new("sim-max");
+    let scenario = format!(
+        "duration_s = 60.0\nseed = 9\n{BASE}\n\
+         [[route.waypoint]]\nname = \"far\"\neast_m = 10.0\nnorth_m = 20.0\n\n\
+         [expect]\nroute_done = true\ngps_error_p95_m = 3.0\n"
+    );
+    let mut sim = start_sim(&scratch, "lockstep", &scenario, &["--max"]);
+    // The daemon's samples are stamped with the simulator's time: the ground truth and the
+    // guidance share one clock.
+    let client = Client::connect(&scratch.bus(), "sim-e2e").unwrap();
+    let truth = client
+        .subscribe_when_available::<SimTruth>(Duration::from_secs(20))
+        .expect("sim_truth");
+    let guidance = client
+        .subscribe_when_available::<Guidance>(Duration::from_secs(20))
+        .expect("guidance");
+    let mut pairs = Vec::new();
+    let until = Instant::now() + RUN_LIMIT;
+    while Instant::now() < until && sim.child.try_wait().unwrap().is_none() && pairs.len() < 20 {
+        if let (Some(t), Some(g)) = (truth.latest().unwrap(), guidance.latest().unwrap()) {
+            pairs.push((t, g));
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    assert!(!pairs.is_empty(), "no samples seen while the run went on");
+    for (t, g) in &pairs {
+        // Guidance is stamped on the simulator's clock: it is never from the machine's own
+        // (far from the simulated time), and never ahead of the latest truth by more than the
+        // truth's period (0.1 s) and a step.
+        assert!(
+            g.header.mono_ns <= t.header.mono_ns + 110_000_000
+                && t.header.mono_ns.saturating_sub(g.header.mono_ns) < 2_000_000_000,
+            "{g:?} {t:?}"
+        );
+    }
+    let (code, summary) = finish(&scratch, &mut sim);
+    assert_eq!(code, Some(0), "{summary}");
+    assert_eq!(summary["route_done"], true);
 }
 
 #[test]

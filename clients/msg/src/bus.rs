@@ -62,6 +62,8 @@ topic!(crate::DeviceStatus, crate::topic::DEVICES);
 topic!(crate::Guidance, crate::topic::GUIDANCE);
 topic!(crate::Odometry, crate::topic::ODOMETRY);
 topic!(crate::SimTruth, crate::topic::SIM_TRUTH);
+topic!(crate::SimClock, crate::topic::SIM_CLOCK);
+topic!(crate::SimAck, crate::topic::SIM_ACK);
 
 /// The longest path a unix socket address holds (`sun_path` less its terminating NUL).
 const MAX_SOCKET_PATH: usize = 107;

@@ -63,6 +63,11 @@ pub mod topic {
     /// [`crate::SimTruth`]: the simulated robot's true pose, published by `umbra-sim` only.
     /// Not in [`ALL`].
     pub const SIM_TRUTH: &str = "sim_truth";
+    /// [`crate::SimClock`]: a simulator's clock, which a lockstep daemon follows. Not in
+    /// [`ALL`].
+    pub const SIM_CLOCK: &str = "sim_clock";
+    /// [`crate::SimAck`]: a lockstep daemon's answer to the simulator's clock. Not in [`ALL`].
+    pub const SIM_ACK: &str = "sim_ack";
     /// Every topic the daemon publishes, in the order `umbractl status` shows them.
     pub const ALL: &[&str] = &[GPS, OBSTACLES, LASER, GUIDANCE, DEVICES];
     /// Every topic `umbractl watch` can follow: the daemon's, then those other processes

@@ -1153,6 +1153,34 @@ impl Default for SimTruth {
     }
 }
 
+/// A simulator's clock, for a daemon run in lockstep with it (`[clock] lockstep = true`): the
+/// daemon's time is `now_ns`, and it moves only when the simulator publishes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, ZeroCopySend)]
+#[repr(C)]
+#[type_name("umbra::v2::SimClock")]
+pub struct SimClock {
+    /// Common header (`mono_ns` = `now_ns`).
+    pub header: Header,
+    /// The simulated time, ns, on the daemon's time base.
+    pub now_ns: u64,
+}
+
+/// A lockstep daemon's answer to the simulator's clock: everything up to `now_ns` is done.
+/// Published after every step of the daemon's core, only in lockstep.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, ZeroCopySend)]
+#[repr(C)]
+#[type_name("umbra::v2::SimAck")]
+pub struct SimAck {
+    /// Common header.
+    pub header: Header,
+    /// The clock the core has stepped its deadlines to, ns.
+    pub now_ns: u64,
+    /// Bytes read from every serial device and stepped by the core, in all.
+    pub serial_bytes: u64,
+    /// Camera frames the core has stepped, in all.
+    pub frames: u64,
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

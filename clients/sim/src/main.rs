@@ -54,8 +54,12 @@ enum Cmd {
         #[arg(long, value_name = "DIR")]
         bus_root: Option<PathBuf>,
         /// Simulated seconds per wall second: the daemon's clock runs as fast ([clock] rate).
-        #[arg(long, value_name = "X", default_value_t = 1.0, value_parser = parse_speed)]
+        #[arg(long, value_name = "X", default_value_t = 1.0, value_parser = parse_speed, conflicts_with = "max")]
         speed: f64,
+        /// Step the world in lockstep with the daemon, as fast as it answers: the daemon's
+        /// clock is the simulator's ([clock] lockstep), and a seed gives the same run twice.
+        #[arg(long)]
+        max: bool,
         /// No live status line.
         #[arg(long)]
         quiet: bool,
@@ -73,6 +77,7 @@ fn main() -> ExitCode {
         domain,
         bus_root,
         speed,
+        max,
         quiet,
     } = Args::parse().command;
     let scenario = match Scenario::from_file(&path) {
@@ -89,6 +94,7 @@ fn main() -> ExitCode {
         root: bus_root,
         status: !quiet,
         speed,
+        max,
     };
     let outcome = match run::run(&scenario, &path, &options) {
         Ok(o) => o,

@@ -14,8 +14,9 @@ use anyhow::{bail, Context, Result};
 /// One pty pair.
 struct Pair {
     master: File,
-    // Held open so that the slave keeps its raw settings between the daemon's opens.
-    _slave: OwnedFd,
+    // Held open so that the slave keeps its raw settings between the daemon's opens, and to
+    // see how much the daemon has not read yet.
+    slave: OwnedFd,
 }
 
 impl Pair {
@@ -63,13 +64,7 @@ impl Pair {
         let path = unsafe { CStr::from_ptr(name.as_ptr()) }
             .to_string_lossy()
             .into_owned();
-        Ok((
-            Pair {
-                master,
-                _slave: slave,
-            },
-            PathBuf::from(path),
-        ))
+        Ok((Pair { master, slave }, PathBuf::from(path)))
     }
 }
 
@@ -117,8 +112,12 @@ impl SerialDevice {
         Ok(())
     }
 
-    /// Pulls the device out: the pty closes and the link goes.
+    /// Pulls the device out: the pty closes and the link goes, with what the daemon had not
+    /// read yet.
     pub fn unplug(&mut self) {
+        let unread = self.unread();
+        self.written -= unread;
+        self.dropped += unread;
         self.pair = None;
         let _ = std::fs::remove_file(&self.link);
     }
@@ -136,6 +135,21 @@ impl SerialDevice {
                 self.dropped += (bytes.len() - n) as u64;
             }
             Err(_) => self.dropped += bytes.len() as u64,
+        }
+    }
+
+    /// Bytes written that the daemon has not read yet (0 while unplugged).
+    pub fn unread(&self) -> u64 {
+        let Some(pair) = &self.pair else {
+            return 0;
+        };
+        let mut n: libc::c_int = 0;
+        // SAFETY: FIONREAD writes one int into `n`, on a fd we own.
+        let rc = unsafe { libc::ioctl(pair.slave.as_raw_fd(), libc::FIONREAD, &mut n) };
+        if rc == 0 {
+            n.max(0) as u64
+        } else {
+            0
         }
     }
 

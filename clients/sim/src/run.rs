@@ -9,7 +9,9 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result};
-use umbra_msg::{guidance_command as cmd, BusConfig, Client, GpsFix, Guidance, SimTruth};
+use umbra_msg::{
+    guidance_command as cmd, BusConfig, Client, GpsFix, Guidance, SimAck, SimClock, SimTruth,
+};
 use umbrad::bus::TopicPublisher;
 use umbrad::geo::{EnuFrame, Geodetic};
 
@@ -49,6 +51,9 @@ pub struct Options {
     pub status: bool,
     /// Simulated seconds per wall second (the daemon's clock runs as fast: `[clock] rate`).
     pub speed: f64,
+    /// Lockstep: the daemon's clock is the simulator's, stepped as fast as the daemon answers
+    /// (`[clock] lockstep`); `speed` does not apply.
+    pub max: bool,
 }
 
 /// What a run gives.
@@ -176,7 +181,11 @@ fn run_in(
     let origin_ns = umbra_msg::mono_now_ns();
     let wall0 = Instant::now();
     let mut overrides = daemon_setup.overrides.clone();
-    if speed != 1.0 {
+    if options.max {
+        let mut clock = toml::Table::new();
+        clock.insert("lockstep".into(), true.into());
+        overrides.insert("clock".into(), clock.into());
+    } else if speed != 1.0 {
         let mut clock = toml::Table::new();
         clock.insert("rate".into(), speed.into());
         clock.insert("origin_mono_ns".into(), (origin_ns as i64).into());
@@ -204,7 +213,17 @@ fn run_in(
     std::fs::write(&config_path, text)
         .with_context(|| format!("writing {}", config_path.display()))?;
     let binary = find_binary(options.daemon.as_deref())?;
+    let client = Client::connect(&bus, "umbra-sim").context("connecting to the bus")?;
+    let mut lockstep = if options.max {
+        Some(Lockstep::open(&client, &bus, origin_ns)?)
+    } else {
+        None
+    };
     let mut daemon = Daemon::start(&binary, &config_path, &dir.join("umbrad.log"))?;
+    if let Some(l) = &mut lockstep {
+        l.start(&client, &mut daemon)?;
+        l.wait_for_ports(&client, 1 + sonars.len(), &mut daemon)?;
+    }
 
     if options.status {
         eprintln!(
@@ -213,7 +232,6 @@ fn run_in(
             scenario.name
         );
     }
-    let client = Client::connect(&bus, "umbra-sim").context("connecting to the bus")?;
     let guidance = client
         .subscribe_when_available::<Guidance>(Duration::from_secs(DAEMON_START_S))
         .with_context(|| {
@@ -246,7 +264,11 @@ fn run_in(
 
     // The daemon took a moment to start: the simulation begins where the clock is now, the
     // robot at rest until then.
-    let t_start = ((wall0.elapsed().as_secs_f64() * speed) / STEP_S).ceil() * STEP_S;
+    let t_start = if lockstep.is_some() {
+        0.0
+    } else {
+        ((wall0.elapsed().as_secs_f64() * speed) / STEP_S).ceil() * STEP_S
+    };
     let gps_period = gps.period_s();
     let first_epoch_s = (t_start / gps_period).ceil() * gps_period;
     let utc0_ns = UTC_START_UNIX_S * 1_000_000_000;
@@ -275,12 +297,18 @@ fn run_in(
     let mut fault_active = vec![false; scenario.fault.len()];
     let mut ended = None;
     while t < scenario.duration_s {
-        // The step at t happens at wall0 + t / speed.
-        let due = wall0 + Duration::from_secs_f64(t / speed);
-        match due.checked_duration_since(Instant::now()) {
-            Some(wait) => std::thread::sleep(wait),
-            None => {
-                max_lag_s = max_lag_s.max(Instant::now().duration_since(due).as_secs_f64() * speed)
+        if let Some(l) = &mut lockstep {
+            // The daemon's clock moves to t, and its deadlines up to t are stepped.
+            l.advance(origin_ns + (t * 1e9).round() as u64, &mut daemon)?;
+        } else {
+            // The step at t happens at wall0 + t / speed.
+            let due = wall0 + Duration::from_secs_f64(t / speed);
+            match due.checked_duration_since(Instant::now()) {
+                Some(wait) => std::thread::sleep(wait),
+                None => {
+                    max_lag_s =
+                        max_lag_s.max(Instant::now().duration_since(due).as_secs_f64() * speed)
+                }
             }
         }
         if INTERRUPTED.load(Ordering::Relaxed) {
@@ -394,12 +422,21 @@ fn run_in(
             }
             gps_port.send(&epoch.bytes);
             next_epoch_s += gps.period_s();
+            // One device at a time in lockstep: the daemon steps what each sends in the order
+            // it was sent, the same in every run.
+            if let Some(l) = &mut lockstep {
+                l.settle(&gps_port, &sonars, &mut daemon)?;
+            }
         }
-        for (_, s) in &mut sonars {
+        for i in 0..sonars.len() {
+            let s = &mut sonars[i].1;
             if t >= s.next_s - 1e-9 {
                 let (bytes, _) = s.sim.reading(&world, &pose);
                 s.port.send(&bytes);
                 s.next_s += s.sim.period_s();
+                if let Some(l) = &mut lockstep {
+                    l.settle(&gps_port, &sonars, &mut daemon)?;
+                }
             }
         }
         let mono_ns = origin_ns + (t * 1e9) as u64;
@@ -545,4 +582,149 @@ fn status_line(
         "sim {t:7.1} s  waypoint {}/{total}  {what:11}  source gps  error {error}  clearance {clearance}",
         (reached + 1).min(total)
     )
+}
+
+/// How long a lockstep daemon may take to answer one step.
+const LOCKSTEP_ANSWER: Duration = Duration::from_secs(10);
+
+/// Lockstep: the simulator's clock on `sim_clock`, the daemon's answers on `sim_ack`.
+struct Lockstep {
+    clock: TopicPublisher<SimClock>,
+    acks: Option<umbra_msg::Subscription<SimAck>>,
+    last: SimAck,
+    seq: u64,
+    now_ns: u64,
+}
+
+impl Lockstep {
+    fn open(client: &Client, bus: &BusConfig, origin_ns: u64) -> Result<Self> {
+        let clock =
+            TopicPublisher::<SimClock>::open(client.node(), bus).context("opening sim_clock")?;
+        Ok(Self {
+            clock,
+            acks: None,
+            last: SimAck::default(),
+            seq: 0,
+            now_ns: origin_ns,
+        })
+    }
+
+    fn publish(&mut self) {
+        self.seq += 1;
+        self.clock.publish(&SimClock {
+            header: umbra_msg::Header::new(self.seq, self.now_ns, umbra_msg::UTC_UNKNOWN),
+            now_ns: self.now_ns,
+        });
+    }
+
+    /// Gives the starting daemon its first time until it answers.
+    fn start(&mut self, client: &Client, daemon: &mut Daemon) -> Result<()> {
+        let until = Instant::now() + Duration::from_secs(DAEMON_START_S);
+        while Instant::now() < until {
+            self.publish();
+            if self.acks.is_none() {
+                self.acks = client.subscribe::<SimAck>().ok();
+            }
+            match &self.acks {
+                Some(acks) => {
+                    if let Some(a) = acks
+                        .next(Duration::from_millis(20))
+                        .context("reading sim_ack")?
+                    {
+                        self.last = a;
+                        return Ok(());
+                    }
+                }
+                None => std::thread::sleep(Duration::from_millis(20)),
+            }
+            if daemon.exited().is_some() {
+                break;
+            }
+        }
+        anyhow::bail!(
+            "the daemon did not answer the simulator's clock (lockstep):\n{}",
+            daemon.log_tail(20)
+        )
+    }
+
+    /// Waits until the daemon has every one of its `count` devices open: a port it opens
+    /// while the world already moves would read the bytes waiting there at a time that
+    /// depends on the machine.
+    fn wait_for_ports(&mut self, client: &Client, count: usize, daemon: &mut Daemon) -> Result<()> {
+        use umbra_msg::{device_state, DeviceStatus};
+        let devices = client
+            .subscribe_when_available::<DeviceStatus>(Duration::from_secs(DAEMON_START_S))
+            .context("the daemon did not start its devices topic")?;
+        let until = Instant::now() + Duration::from_secs(DAEMON_START_S);
+        while Instant::now() < until && daemon.exited().is_none() {
+            if let Some(d) = devices.latest().context("reading devices")? {
+                let open = d
+                    .entries()
+                    .iter()
+                    .filter(|e| matches!(e.state, device_state::OPEN | device_state::RECEIVING))
+                    .count();
+                if open >= count {
+                    return Ok(());
+                }
+            }
+            // The daemon's device tasks open their ports in wall time, its clock standing.
+            self.publish();
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        anyhow::bail!(
+            "the daemon did not open its {count} ports (lockstep):\n{}",
+            daemon.log_tail(20)
+        )
+    }
+
+    /// Waits for an answer that satisfies `done`.
+    fn wait(&mut self, daemon: &mut Daemon, done: impl Fn(&SimAck) -> bool) -> Result<()> {
+        let until = Instant::now() + LOCKSTEP_ANSWER;
+        let Some(acks) = &self.acks else {
+            anyhow::bail!("lockstep: not started");
+        };
+        loop {
+            while let Some(a) = acks.try_next().context("reading sim_ack")? {
+                self.last = a;
+            }
+            if done(&self.last) {
+                return Ok(());
+            }
+            if Instant::now() > until || daemon.exited().is_some() {
+                anyhow::bail!(
+                    "the daemon stopped answering the simulator's clock at {} ns (lockstep):\n{}",
+                    self.now_ns,
+                    daemon.log_tail(20)
+                );
+            }
+            if let Some(a) = acks
+                .next(Duration::from_millis(50))
+                .context("reading sim_ack")?
+            {
+                self.last = a;
+            }
+        }
+    }
+
+    /// Moves the daemon's clock to `now_ns` and waits until its deadlines are stepped there.
+    fn advance(&mut self, now_ns: u64, daemon: &mut Daemon) -> Result<()> {
+        self.now_ns = now_ns;
+        self.publish();
+        self.wait(daemon, |a| a.now_ns >= now_ns)
+    }
+
+    /// Waits until the daemon has read and stepped everything written to the receiver's and
+    /// the sonars' ports (what waits unread on a port the daemon has not opened does not count).
+    fn settle(
+        &mut self,
+        gps: &SerialDevice,
+        sonars: &[(String, Sonar)],
+        daemon: &mut Daemon,
+    ) -> Result<()> {
+        let read: u64 = std::iter::once(gps)
+            .chain(sonars.iter().map(|(_, s)| &s.port))
+            .map(|p| p.counts().0 - p.unread())
+            .sum();
+        self.wait(daemon, |a| a.serial_bytes >= read)
+    }
 }

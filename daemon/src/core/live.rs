@@ -41,6 +41,21 @@ pub(crate) async fn run(
         );
     }
     let mut bus = Bus::open(&config.bus.bus_config(), Offered::of(&config))?;
+    // In lockstep the daemon's time is the simulator's: follow it, and start once it ticks.
+    let clock_follower = if config.clock.lockstep {
+        let follower = SimClockFollower::start(config.bus.bus_config());
+        if tokio::time::timeout(SIM_CLOCK_WAIT, clock::sleep_until(1))
+            .await
+            .is_err()
+        {
+            return Err(RunError::NoSimClock {
+                domain: config.bus.domain.clone(),
+            });
+        }
+        Some(follower)
+    } else {
+        None
+    };
     let control = bus.control_server(&config.bus.bus_config())?;
     tracing::info!(
         domain = %config.bus.domain,
@@ -90,11 +105,17 @@ pub(crate) async fn run(
 
     let mut service = ServiceManager::from_env();
     let mut core = Core::new(&config);
+    // In lockstep the clock stands at the simulator's first time now.
+    let acks = std::cell::RefCell::new(Acks {
+        now_ns: clock::now_ns(),
+        ..Acks::default()
+    });
     let step = |core: &mut Core, bus: &mut Bus, event: CoreEvent| {
         if let Some(recorder) = &recorder {
             recorder.write(clock::now_ns(), &event);
         }
         core.step(&event, bus);
+        acks.borrow_mut().stepped(&event, bus);
     };
     step(
         &mut core,
@@ -122,8 +143,13 @@ pub(crate) async fn run(
     let stall_at = (config.debug.stall_core_after_s > 0.0).then(|| {
         tokio::time::Instant::now() + Duration::from_secs_f64(config.debug.stall_core_after_s)
     });
+    let mut moves = clock::moves();
     loop {
-        let deadline = core.next_deadline_ns().map(instant_of);
+        // In lockstep the deadlines are stepped as the simulator's clock reaches them.
+        let deadline = core
+            .next_deadline_ns()
+            .filter(|_| moves.is_none())
+            .map(instant_of);
         tokio::select! {
             biased;
             _ = &mut shutdown => break,
@@ -134,6 +160,13 @@ pub(crate) async fn run(
             },
             _ = sleep_until_opt(deadline) => {
                 step(&mut core, &mut bus, CoreEvent::Tick { mono_ns: clock::now_ns() });
+            }
+            _ = clock_moved(&mut moves) => {
+                let now = clock::now_ns();
+                while core.next_deadline_ns().is_some_and(|due| due <= now) {
+                    step(&mut core, &mut bus, CoreEvent::Tick { mono_ns: now });
+                }
+                acks.borrow_mut().reached(now, &mut bus);
             }
             _ = tokio::time::sleep_until(tried_by), if ready.is_some() => {
                 tracing::warn!("not every device reported its first open attempt in time");
@@ -183,6 +216,7 @@ pub(crate) async fn run(
             Err(e) => tracing::error!(error = %e, "the record could not be closed"),
         }
     }
+    drop(clock_follower);
     // The bus is dropped here, which removes the daemon's iceoryx2 node.
     drop(control);
     drop(bus);
@@ -204,6 +238,128 @@ fn inbox<T: 'static>(
 fn become_ready(ready: impl FnOnce(), service: &mut ServiceManager) {
     ready();
     service.ready();
+}
+
+/// How long a lockstep daemon waits for the simulator's first clock.
+const SIM_CLOCK_WAIT: Duration = Duration::from_secs(30);
+
+/// A thread that follows the simulator's `sim_clock` topic into the daemon's clock.
+struct SimClockFollower {
+    stop: std::sync::Arc<std::sync::atomic::AtomicBool>,
+    thread: Option<std::thread::JoinHandle<()>>,
+}
+
+impl SimClockFollower {
+    fn start(bus: umbra_msg::BusConfig) -> Self {
+        use std::sync::atomic::{AtomicBool, Ordering};
+        let stop = std::sync::Arc::new(AtomicBool::new(false));
+        let stopped = stop.clone();
+        let thread = std::thread::Builder::new()
+            .name("umbrad-sim-clock".into())
+            .spawn(move || {
+                let client = match umbra_msg::Client::connect(&bus, "umbrad-clock") {
+                    Ok(c) => c,
+                    Err(e) => {
+                        tracing::error!(error = %e, "lockstep: cannot join the bus");
+                        return;
+                    }
+                };
+                let mut clock = None;
+                while !stopped.load(Ordering::Relaxed) {
+                    let Some(sub) = &clock else {
+                        clock = client
+                            .subscribe_when_available::<umbra_msg::SimClock>(Duration::from_millis(
+                                200,
+                            ))
+                            .ok();
+                        continue;
+                    };
+                    match sub.next(Duration::from_millis(100)) {
+                        Ok(Some(c)) => {
+                            // Every queued move, the latest last.
+                            let mut latest = c.now_ns;
+                            while let Ok(Some(c)) = sub.try_next() {
+                                latest = latest.max(c.now_ns);
+                            }
+                            clock::drive(latest);
+                        }
+                        Ok(None) => {}
+                        Err(e) => {
+                            tracing::error!(error = %e, "lockstep: sim_clock");
+                            std::thread::sleep(Duration::from_millis(100));
+                        }
+                    }
+                }
+            })
+            .ok();
+        Self { stop, thread }
+    }
+}
+
+impl Drop for SimClockFollower {
+    fn drop(&mut self) {
+        self.stop.store(true, std::sync::atomic::Ordering::Relaxed);
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+    }
+}
+
+/// In lockstep, what the core has done, told to the simulator on `sim_ack` after every step.
+#[derive(Debug, Default)]
+struct Acks {
+    /// The clock the core's deadlines have been stepped to.
+    now_ns: u64,
+    serial_bytes: u64,
+    frames: u64,
+    seq: u64,
+}
+
+impl Acks {
+    /// Counts what `event` brought in, and acknowledges.
+    fn stepped(&mut self, event: &CoreEvent, bus: &mut Bus) {
+        match event {
+            CoreEvent::Gps(t) | CoreEvent::Sonar(t) => {
+                if let crate::device::PortInput::Read { bytes, .. } = &t.input {
+                    self.serial_bytes += bytes.len() as u64;
+                }
+            }
+            CoreEvent::Plane(_) => self.frames += 1,
+            _ => {}
+        }
+        self.publish(bus);
+    }
+
+    /// The core's deadlines are stepped to `now_ns`: acknowledges.
+    fn reached(&mut self, now_ns: u64, bus: &mut Bus) {
+        self.now_ns = now_ns;
+        self.publish(bus);
+    }
+
+    fn publish(&mut self, bus: &mut Bus) {
+        let Some(ack) = &mut bus.sim_ack else {
+            return;
+        };
+        self.seq += 1;
+        ack.publish(&umbra_msg::SimAck {
+            header: umbra_msg::Header::new(self.seq, self.now_ns, umbra_msg::UTC_UNKNOWN),
+            now_ns: self.now_ns,
+            serial_bytes: self.serial_bytes,
+            frames: self.frames,
+        });
+    }
+}
+
+/// In lockstep, waits for the simulator's clock to move; otherwise forever.
+async fn clock_moved(moves: &mut Option<watch::Receiver<u64>>) {
+    match moves {
+        Some(rx) => {
+            if rx.changed().await.is_err() {
+                std::future::pending::<()>().await;
+            }
+        }
+        None => std::future::pending().await,
+    }
 }
 
 /// The tokio instant of the daemon's time `mono_ns`.

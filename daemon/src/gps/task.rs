@@ -14,7 +14,6 @@ use std::time::Duration;
 use crate::clock;
 use tokio::sync::watch;
 use tokio::task::JoinSet;
-use tokio::time::{sleep_until, Instant};
 use umbra_msg::{device_kind, device_state};
 
 use super::config::{GpsSection, GpsSource};
@@ -74,7 +73,7 @@ impl Port {
             Duration::from_secs_f64(config.reconnect_max_s),
         );
         let mut port = ReconnectingPort::new(path, config.baud, "gps", backoff);
-        let mut housekeeping = clock::interval(HOUSEKEEPING);
+        let mut housekeeping = clock::Ticker::new(HOUSEKEEPING);
         let mut buf = [0u8; 1024];
         loop {
             tokio::select! {
@@ -124,17 +123,17 @@ impl Port {
             pacer: ReplayPacer::new(config.replay_speed),
         };
         let mut next_line = 0usize;
-        let mut feed_at = Instant::now();
-        let mut housekeeping = clock::interval(HOUSEKEEPING);
+        let mut feed_at_ns = clock::now_ns();
+        let mut housekeeping = clock::Ticker::new(HOUSEKEEPING);
         let mut passes = 0u64;
         loop {
             let more = next_line < lines.len();
             tokio::select! {
                 _ = stop.changed() => return,
-                _ = sleep_until(feed_at), if more => {
+                _ = clock::sleep_until(feed_at_ns), if more => {
                     let now_ns = clock::now_ns();
                     self.0.received(lines[next_line], now_ns);
-                    feed_at = Instant::now() + clock::wall(pacing.delay_after(lines[next_line]));
+                    feed_at_ns = clock::now_ns() + pacing.delay_after(lines[next_line]).as_nanos() as u64;
                     next_line += 1;
                     if next_line == lines.len() {
                         passes += 1;
@@ -142,7 +141,7 @@ impl Port {
                         pacing.assembler.flush(&mut |_| {});
                         if config.replay_loop {
                             next_line = 0;
-                            feed_at = Instant::now() + clock::wall(pacing.pacer.nominal());
+                            feed_at_ns = clock::now_ns() + pacing.pacer.nominal().as_nanos() as u64;
                             tracing::debug!(passes, "gps replay looping");
                         } else {
                             tracing::info!("gps replay finished");

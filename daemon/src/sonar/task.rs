@@ -84,9 +84,8 @@ async fn run_chain(
     mut link: PortLink,
     mut stop: watch::Receiver<bool>,
 ) {
-    let mut trigger = clock::interval(cycle);
-    trigger.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
-    let mut housekeeping = clock::interval(HOUSEKEEPING);
+    let mut trigger = clock::Ticker::new(cycle);
+    let mut housekeeping = clock::Ticker::new(HOUSEKEEPING);
     let mut buf = [0u8; 1024];
     loop {
         tokio::select! {
@@ -109,7 +108,7 @@ async fn run_serial_sensor(
     mut link: PortLink,
     mut stop: watch::Receiver<bool>,
 ) {
-    let mut housekeeping = clock::interval(HOUSEKEEPING);
+    let mut housekeeping = clock::Ticker::new(HOUSEKEEPING);
     let mut buf = [0u8; 256];
     loop {
         tokio::select! {

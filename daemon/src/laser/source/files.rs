@@ -85,8 +85,7 @@ pub(crate) async fn run_files(
     let mut detector = Detector::new(&rig);
     let body = BodyPose::from_mount(&camera.mount);
     let mut pairs = PulsePairs::default();
-    let mut tick = clock::interval(Duration::from_secs_f64(1.0 / camera.fps));
-    tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+    let mut tick = clock::Ticker::new(Duration::from_secs_f64(1.0 / camera.fps));
     for image in images.iter().cycle() {
         tokio::select! {
             biased;
