@@ -260,8 +260,14 @@ fn in_lockstep_the_daemon_follows_the_simulators_clock() {
 #[test]
 fn an_obstacle_on_the_leg_is_gone_round_without_touching_it() {
     let scratch = Scratch::new("sim-obstacle");
+    // Sonars on both sides too, so that the fence's end is seen as it goes by, not only
+    // ahead: the clearance the daemon keeps is the clearance its sonars see.
+    let sides = "[[sonar]]\nname = \"left_side\"\nmodel = \"lv_maxsonar_ez\"\n\
+                 mount = { x_m = 0.0, y_m = 0.3, z_m = 0.3, yaw_deg = 90.0 }\n\n\
+                 [[sonar]]\nname = \"right_side\"\nmodel = \"lv_maxsonar_ez\"\n\
+                 mount = { x_m = 0.0, y_m = -0.3, z_m = 0.3, yaw_deg = -90.0 }\n";
     let scenario = format!(
-        "duration_s = 100.0\n{BASE}\n\
+        "duration_s = 100.0\n{BASE}\n{sides}\n\
          [[route.waypoint]]\nname = \"far\"\neast_m = 0.0\nnorth_m = 26.0\n\n\
          [[obstacle]]\nname = \"fence\"\nkind = \"box\"\ncenter = [0.0, 13.0]\n\
          size = [0.4, 3.0]\nheight_m = 1.2\n\n\
