@@ -15,6 +15,10 @@
 //!   60–250 counts) and large soft disks (radius 8–25 px, 80–200 counts).
 //! - Sensor: Gaussian read noise (2 counts) plus shot noise (variance 0.05·signal), rounded and
 //!   clipped to 0..=255.
+//!
+//! [`render`] draws a whole scene anew. A [`Renderer`] draws a camera's background once and then
+//! renders frame after frame of moving planes cheaply, drawing the spots of chosen beams only
+//! (a simulator's beams that miss the surface, or the lasers off).
 
 use super::frame::{Image, PixelFormat};
 use super::rig::{Beam, Rig};
@@ -233,9 +237,25 @@ pub fn render_pair(
     add_clutter(rig, &mut signal, settings, &mut rng);
     let off_signal = signal.clone();
 
-    let n = pose.normal();
     let mut spots = true_spots(rig, pose);
-    for spot in &mut spots {
+    add_spots(rig, pose, settings, &mut spots, &mut signal);
+    let image = expose(&signal, w, h, settings, &mut rng);
+    let off = expose(&off_signal, w, h, settings, &mut rng);
+    (Scene { image, spots }, off)
+}
+
+/// Sets each spot's width and signal (see the module) and adds it to `signal`.
+fn add_spots(
+    rig: &Rig,
+    pose: &PlanePose,
+    settings: &SceneSettings,
+    spots: &mut [TrueSpot],
+    signal: &mut [f32],
+) {
+    let cam = &rig.camera;
+    let (w, h) = (cam.width as usize, cam.height as usize);
+    let n = pose.normal();
+    for spot in spots {
         let Some(beam) = rig.beam(spot.laser) else {
             continue;
         };
@@ -246,11 +266,94 @@ pub fn render_pair(
         let f = cam.fx.max(cam.fy);
         spot.sigma_px = settings.psf_sigma_px.hypot(f * sigma_mm / z);
         spot.flux = settings.spot_flux_at_1m * (1000.0 / z).powi(2) * cos_incidence;
-        add_gaussian(&mut signal, w, h, spot.u, spot.v, spot.sigma_px, spot.flux);
+        add_gaussian(signal, w, h, spot.u, spot.v, spot.sigma_px, spot.flux);
     }
-    let image = expose(&signal, w, h, settings, &mut rng);
-    let off = expose(&off_signal, w, h, settings, &mut rng);
-    (Scene { image, spots }, off)
+}
+
+/// Standard normal deviates a [`Renderer`] draws once.
+const NOISE_TABLE_LEN: usize = 1 << 18;
+/// Pixels that take their sensor noise from one stretch of the table.
+const NOISE_RUN_PX: usize = 256;
+
+/// One camera's scenes prepared for many frames, as a simulator renders them: the background
+/// and clutter of [`render`] depend on the rig, the settings and the seed but not on the
+/// plane, so they are drawn once, and so is a table of Gaussian deviates that each frame's
+/// sensor noise is read from (every run of [`NOISE_RUN_PX`] pixels at an offset of its own
+/// drawn from the frame's seed). A frame then costs a copy of the background, its spots and
+/// one pass of exposure: far less than [`render`], which draws everything anew. The spots
+/// are those of [`render`] (same placement, width and signal); the background does not move
+/// with the plane, and the noise is the same model but not the same numbers.
+#[derive(Debug, Clone)]
+pub struct Renderer {
+    rig: Rig,
+    settings: SceneSettings,
+    signal: Vec<f32>,
+    noise: Vec<f32>,
+}
+
+impl Renderer {
+    /// Draws the background and clutter of `rig`'s frames for `seed`, and the noise table.
+    pub fn new(rig: &Rig, settings: &SceneSettings, seed: u64) -> Self {
+        let (w, h) = (rig.camera.width as usize, rig.camera.height as usize);
+        let mut rng = Rng::new(seed);
+        let mut signal = background(w, h, settings, &mut rng);
+        add_clutter(rig, &mut signal, settings, &mut rng);
+        let noise = (0..NOISE_TABLE_LEN)
+            .map(|_| rng.gaussian() as f32)
+            .collect();
+        Self {
+            rig: rig.clone(),
+            settings: settings.clone(),
+            signal,
+            noise,
+        }
+    }
+
+    /// The rig it renders for.
+    pub fn rig(&self) -> &Rig {
+        &self.rig
+    }
+
+    /// Renders one frame: the spots of the beams listed in `beams` on the plane at `pose`
+    /// (those off the image, behind the camera or parallel to the plane left out, as in
+    /// [`render`]); the other beams draw none. No pose or no beams: a frame with the lasers
+    /// off. `seed` draws the frame's sensor noise.
+    pub fn render(&self, pose: Option<&PlanePose>, beams: &[u32], seed: u64) -> Scene {
+        let cam = &self.rig.camera;
+        let (w, h) = (cam.width as usize, cam.height as usize);
+        let mut signal = self.signal.clone();
+        let mut spots = Vec::new();
+        if let Some(pose) = pose {
+            spots = true_spots(&self.rig, pose);
+            spots.retain(|s| beams.contains(&s.laser));
+            add_spots(&self.rig, pose, &self.settings, &mut spots, &mut signal);
+        }
+        let mut rng = Rng::new(seed);
+        let read = (self.settings.read_noise * self.settings.read_noise) as f32;
+        let gain = self.settings.shot_noise_gain as f32;
+        let mut data = vec![0u8; w * h];
+        let last_offset = (self.noise.len() - NOISE_RUN_PX) as u64;
+        for (out, e) in data
+            .chunks_mut(NOISE_RUN_PX)
+            .zip(signal.chunks(NOISE_RUN_PX))
+        {
+            let offset = (rng.next_u64() % (last_offset + 1)) as usize;
+            let noise = &self.noise[offset..offset + out.len()];
+            for ((o, &e), &z) in out.iter_mut().zip(e).zip(noise) {
+                let e = e.max(0.0);
+                let v = e + (read + gain * e).sqrt() * z;
+                // Rounded to the nearest count (v is at least 0 after the clamp).
+                *o = (v.clamp(0.0, 255.0) + 0.5) as u8;
+            }
+        }
+        let image = Image {
+            width: w as u32,
+            height: h as u32,
+            format: PixelFormat::Gray8,
+            data,
+        };
+        Scene { image, spots }
+    }
 }
 
 /// Converts a Gray8 image to YUYV (Y = gray, neutral chroma), as a YUYV camera would send it.
@@ -484,6 +587,125 @@ mod tests {
             mean.abs() < 0.03 && (var - 1.0).abs() < 0.05,
             "{mean} {var}"
         );
+    }
+
+    fn example_rig() -> Rig {
+        Rig::parse(
+            include_str!("../../../config/rigs/example-5beam.toml"),
+            "example-5beam.toml",
+        )
+        .unwrap()
+    }
+
+    /// The brightest pixel within `r` px of `(u, v)`.
+    fn peak_near(image: &Image, u: f64, v: f64, r: i64) -> u8 {
+        let (w, h) = (image.width as i64, image.height as i64);
+        let (cu, cv) = (u.round() as i64, v.round() as i64);
+        let mut best = 0;
+        for y in (cv - r).max(0)..=(cv + r).min(h - 1) {
+            for x in (cu - r).max(0)..=(cu + r).min(w - 1) {
+                best = best.max(image.data[(y * w + x) as usize]);
+            }
+        }
+        best
+    }
+
+    #[test]
+    fn a_renderer_places_the_spots_of_render_and_only_those_asked_for() {
+        let rig = example_rig();
+        let pose = PlanePose {
+            distance_mm: 3000.0,
+            theta_x_deg: 10.0,
+            theta_y_deg: -5.0,
+        };
+        let settings = SceneSettings::default();
+        let renderer = Renderer::new(&rig, &settings, 3);
+        let all: Vec<u32> = rig.beams.iter().map(|b| b.id).collect();
+        let full = renderer.render(Some(&pose), &all, 10);
+        assert_eq!(full.spots, render(&rig, &pose, &settings, 3).spots);
+        assert_eq!(full.spots.len(), 5);
+        assert_eq!(
+            (full.image.width, full.image.height, full.image.data.len()),
+            (1280, 720, 1280 * 720)
+        );
+
+        // Beams 1 and 3 left out: their spots are neither listed nor drawn.
+        let some = renderer.render(Some(&pose), &[0, 2, 4], 10);
+        let ids: Vec<u32> = some.spots.iter().map(|s| s.laser).collect();
+        assert_eq!(ids, [0, 2, 4]);
+        for spot in &full.spots {
+            let drawn = peak_near(&some.image, spot.u, spot.v, 2);
+            let lit = peak_near(&full.image, spot.u, spot.v, 2);
+            if ids.contains(&spot.laser) {
+                assert_eq!(drawn, lit, "beam {}", spot.laser);
+            } else {
+                assert!(
+                    f64::from(lit) > f64::from(drawn) + 60.0,
+                    "beam {}: {lit} lit, {drawn} left out",
+                    spot.laser
+                );
+            }
+        }
+
+        // The lasers off: the same background, no spot.
+        let off = renderer.render(None, &all, 10);
+        assert!(off.spots.is_empty());
+        for spot in &full.spots {
+            assert!(peak_near(&off.image, spot.u, spot.v, 2) < 120, "{spot:?}");
+        }
+        let mean = |i: &Image| i.data.iter().map(|&p| f64::from(p)).sum::<f64>() / 921_600.0;
+        assert!(
+            (mean(&off.image) - 40.0).abs() < 5.0,
+            "{}",
+            mean(&off.image)
+        );
+        // The same seed gives the same frame; another seed other noise.
+        assert_eq!(renderer.render(Some(&pose), &all, 10), full);
+        assert_ne!(renderer.render(Some(&pose), &all, 11).image, full.image);
+    }
+
+    #[test]
+    fn a_renderers_frames_solve_like_renders() {
+        let rig = example_rig();
+        let renderer = Renderer::new(&rig, &SceneSettings::default(), 8);
+        let mut detector = crate::laser::Detector::new(&rig);
+        for (i, &(d, tx, ty)) in [
+            (1500.0, 0.0, 0.0),
+            (4000.0, 20.0, -10.0),
+            (6500.0, -8.0, 15.0),
+        ]
+        .iter()
+        .enumerate()
+        {
+            let pose = PlanePose {
+                distance_mm: d,
+                theta_x_deg: tx,
+                theta_y_deg: ty,
+            };
+            let frame = renderer.render(Some(&pose), &[0, 1, 2, 3, 4], i as u64);
+            detector.reset_tracking();
+            let sol = detector.solve(&frame.image.as_frame()).unwrap();
+            assert_eq!(sol.spots.len(), 5, "{pose:?}");
+            let dz = (sol.distance_mm - d).abs();
+            assert!(
+                dz < 6.0 * sol.sigma_distance_mm + 0.5,
+                "{pose:?}: {dz:.2} mm off (σ {:.2})",
+                sol.sigma_distance_mm
+            );
+            assert!((sol.theta_x_deg - tx).abs() < 6.0 * sol.sigma_theta_x_deg + 0.05);
+            assert!((sol.theta_y_deg - ty).abs() < 6.0 * sol.sigma_theta_y_deg + 0.05);
+            // Three beams left: still a plane, from those three.
+            detector.reset_tracking();
+            let three = renderer.render(Some(&pose), &[0, 2, 3], i as u64);
+            let sol = detector.solve(&three.image.as_frame()).unwrap();
+            let ids: Vec<u32> = sol.spots.iter().map(|s| s.laser).collect();
+            assert_eq!(ids, [0, 2, 3], "{pose:?}");
+            // Two: refused.
+            detector.reset_tracking();
+            let two = renderer.render(Some(&pose), &[1, 4], i as u64);
+            let refusal = detector.solve(&two.image.as_frame()).unwrap_err();
+            assert_eq!(refusal.reason, crate::laser::RefusalReason::TooFewSpots);
+        }
     }
 
     #[test]
