@@ -5,19 +5,30 @@
 //!
 //! The scenarios are short (tens of metres) so that a run takes well under a minute of wall
 //! time; the shipped scenarios in `config/scenarios/` are checked to parse by the simulator's
-//! own tests.
+//! own tests. The camera test uses the half-resolution rig of the daemon's laser test data, so
+//! that a debug build renders its frames in time.
 
 use std::time::{Duration, Instant};
 
 use serde_json::Value;
 use umbra_msg::{
-    device_state, fixed_str, guidance_command as cmd, guidance_reason as why, Client, DeviceStatus,
-    Guidance, ObstacleState, SimTruth,
+    device_kind, device_state, fixed_str, guidance_command as cmd, guidance_reason as why,
+    plane_refusal, Client, DeviceStatus, Guidance, ObstacleState, PlaneObservation, SimTruth,
 };
 use umbra_tests::{binary, Proc, Scratch};
 
 /// The longest a run may take, wall time.
 const RUN_LIMIT: Duration = Duration::from_secs(120);
+
+/// The runs at four times real time take turns: side by side on a 2-core machine they starve
+/// each other's loops, and what they measure (the least clearance of the obstacle run, the
+/// unplug run's times) follows the loop's timing.
+static FAST_RUNS: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+/// This test's turn among the fast runs (a run that failed does not take the others' turns).
+fn fast_run_turn() -> std::sync::MutexGuard<'static, ()> {
+    FAST_RUNS.lock().unwrap_or_else(|e| e.into_inner())
+}
 
 /// Common to every test scenario: a datum, a robot with three front sonars, a quick gate.
 const BASE: &str = r#"
@@ -194,6 +205,7 @@ fn a_short_route_is_driven_to_its_end_with_every_output_written() {
 
 #[test]
 fn an_obstacle_on_the_leg_is_gone_round_without_touching_it() {
+    let _turn = fast_run_turn();
     let scratch = Scratch::new("sim-obstacle");
     let scenario = format!(
         "duration_s = 100.0\n{BASE}\n\
@@ -238,6 +250,7 @@ fn an_obstacle_on_the_leg_is_gone_round_without_touching_it() {
 
 #[test]
 fn an_unplugged_receiver_and_a_silent_sonar_stop_the_robot_until_they_are_back() {
+    let _turn = fast_run_turn();
     let scratch = Scratch::new("sim-unplug");
     let scenario = format!(
         "duration_s = 100.0\n{BASE}\n\
@@ -301,6 +314,114 @@ fn an_unplugged_receiver_and_a_silent_sonar_stop_the_robot_until_they_are_back()
     assert!((22.0..24.0).contains(&blind), "blind at {blind} s");
     assert_eq!(code, Some(0), "{summary}");
     assert_eq!(summary["route_done"], true);
+}
+
+/// One camera looking straight up from 0.4 m, under a deck 2.5 m up that covers the whole
+/// route: the daemon measures the deck 2.1 m above the camera from the frames the simulator
+/// renders and publishes on `frames`, each at its simulated time; while the camera is dark
+/// (5 to 8 s) the daemon refuses its frames, as it refuses a real camera's that show no spot.
+#[test]
+fn a_camera_under_a_deck_measures_its_height_and_a_dark_camera_is_refused() {
+    let _turn = fast_run_turn();
+    let scratch = Scratch::new("sim-camera");
+    let rig = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../daemon/tests/data/laser/rig-640x360.toml");
+    let scenario = format!(
+        "duration_s = 60.0\n{BASE}\n\
+         [[route.waypoint]]\nname = \"far\"\neast_m = 0.0\nnorth_m = 15.0\n\n\
+         [[structure]]\nname = \"deck\"\n\
+         polygon = [[-4.0, -3.0, 2.5], [4.0, -3.0, 2.5], [4.0, 20.0, 2.5], [-4.0, 20.0, 2.5]]\n\n\
+         [[camera]]\nname = \"up\"\nrig = \"{}\"\n\
+         mount = {{ x_m = 0.1, z_m = 0.4, pitch_deg = -90.0 }}\nfps = 10.0\n\n\
+         [[fault]]\nkind = \"camera_dark\"\ndevice = \"up\"\nat_s = 5.0\nduration_s = 3.0\n\n\
+         [expect]\nroute_done = true\nmax_collisions = 0\n",
+        rig.display()
+    );
+    let mut sim = start_sim(&scratch, "camera", &scenario, &["--speed", "4"]);
+    let client = Client::connect(&scratch.bus(), "sim-e2e").unwrap();
+    let planes = client
+        .subscribe_when_available::<PlaneObservation>(Duration::from_secs(20))
+        .expect("laser");
+    let truth = client
+        .subscribe_when_available::<SimTruth>(Duration::from_secs(20))
+        .expect("sim_truth");
+    let devices = client
+        .subscribe_when_available::<DeviceStatus>(Duration::from_secs(20))
+        .expect("devices");
+    // Each plane at the simulated time of its frame: the frame's time is the daemon's clock
+    // at that simulated time, as every truth sample's is.
+    let mut clock: Option<(f64, u64)> = None;
+    let mut seen: Vec<(u64, PlaneObservation)> = Vec::new();
+    let mut camera = None;
+    let until = Instant::now() + RUN_LIMIT;
+    while Instant::now() < until && sim.child.try_wait().unwrap().is_none() {
+        if let Some(t) = truth.latest().unwrap() {
+            clock.get_or_insert((t.sim_time_s, t.header.mono_ns));
+        }
+        while let Some(p) = planes.try_next().unwrap() {
+            seen.push((p.frame_mono_ns, p));
+        }
+        while let Some(d) = devices.try_next().unwrap() {
+            if let Some(e) = d.entries().iter().find(|e| fixed_str(&e.name) == "up") {
+                camera = Some(*e);
+            }
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let (code, summary) = finish(&scratch, &mut sim);
+    assert_eq!(code, Some(0), "{summary}");
+    let (t0, mono0) = clock.expect("no truth sample");
+    let at = |mono_ns: u64| t0 + (mono_ns as f64 - mono0 as f64) / 1e9;
+    let times: Vec<f64> = seen.iter().map(|(m, _)| at(*m)).collect();
+    // Frames every 0.1 s of simulated time, each plane stamped with its frame's time.
+    let mut gaps: Vec<f64> = times.windows(2).map(|w| w[1] - w[0]).collect();
+    gaps.sort_by(f64::total_cmp);
+    assert!(gaps.len() > 50, "{} planes", seen.len());
+    assert!((gaps[gaps.len() / 2] - 0.1).abs() < 1e-6, "{gaps:?}");
+
+    let dark = |t: f64| (4.95..8.05).contains(&t);
+    let (mut lit, mut refused) = (Vec::new(), 0);
+    for (&t, (_, p)) in times.iter().zip(&seen) {
+        assert_eq!(p.camera_id, 0);
+        if dark(t) {
+            if (5.05..7.95).contains(&t) {
+                assert_eq!(p.ok, 0, "a dark frame at {t:.2} s gave a plane: {p:?}");
+                assert_eq!(p.refusal_reason, plane_refusal::TOO_FEW_SPOTS, "{p:?}");
+                assert_eq!(p.spot_count, 0, "{p:?}");
+                refused += 1;
+            }
+            continue;
+        }
+        assert_eq!(p.ok, 1, "no plane at {t:.2} s: {p:?}");
+        assert_eq!(p.spot_count, 5, "{p:?}");
+        lit.push(p.distance_mm);
+        // The deck in the body frame, through the daemon's mount: 2.5 m up, facing down.
+        assert!(
+            (p.body_perpendicular_mm - 2500.0).abs() < 50.0 && p.body_normal[2] > 0.99,
+            "{p:?}"
+        );
+    }
+    assert!(refused >= 25, "{refused} dark frames refused");
+    assert!(lit.len() >= 50, "{} planes", lit.len());
+    // 2.1 m from the camera, within a few centimetres every frame, a few millimetres typically.
+    let worst = lit.iter().map(|d| (d - 2100.0).abs()).fold(0.0, f64::max);
+    lit.sort_by(f64::total_cmp);
+    let median = lit[lit.len() / 2];
+    assert!(worst < 40.0, "{worst:.1} mm off at worst");
+    assert!((median - 2100.0).abs() < 10.0, "median {median:.1} mm");
+
+    // On `devices`: a camera, the rig as its path, its planes and refusals counted.
+    let camera = camera.expect("the camera never showed on devices");
+    assert_eq!(camera.kind, device_kind::CAMERA);
+    assert_eq!(
+        fixed_str(&camera.path),
+        std::fs::canonicalize(&rig).unwrap().display().to_string()
+    );
+    assert!(
+        camera.sentences_good > 0 && camera.ignored > 0,
+        "{camera:?}"
+    );
+    assert_eq!(camera.malformed, 0, "{camera:?}");
 }
 
 #[test]

@@ -33,6 +33,8 @@ pub struct DaemonSetup {
     pub gps: Option<(PathBuf, u32)>,
     /// The `[sonar]` section's text, when the robot has sonars.
     pub sonar_toml: Option<String>,
+    /// The `[[camera]]` sections: the simulator's cameras, each publishing on `frames`.
+    pub cameras: Vec<umbrad::config::CameraSection>,
     /// The route.
     pub route: Vec<RouteWaypoint>,
     /// The scenario's own settings for the daemon, laid over the generated ones key by key.
@@ -63,6 +65,15 @@ impl DaemonSetup {
             for (k, v) in parsed {
                 root.insert(k, v);
             }
+        }
+        if !self.cameras.is_empty() {
+            let cameras = self
+                .cameras
+                .iter()
+                .map(Value::try_from)
+                .collect::<Result<Vec<Value>, _>>()
+                .context("the generated [[camera]] sections")?;
+            root.insert("camera".into(), Value::Array(cameras));
         }
         let waypoints: Vec<Value> = self
             .route
@@ -224,6 +235,25 @@ mod tests {
             root: PathBuf::from("/tmp/iceoryx2"),
             gps: Some((PathBuf::from("/tmp/umbra-sim/gps.tty"), 38400)),
             sonar_toml: None,
+            cameras: vec![umbrad::config::CameraSection {
+                id: 0,
+                name: "up".into(),
+                rig: Path::new(env!("CARGO_MANIFEST_DIR"))
+                    .join("../../config/rigs/example-5beam.toml"),
+                source: umbrad::config::CameraSource::Bus,
+                files: Vec::new(),
+                dir: None,
+                device: None,
+                pixel_format: None,
+                fps: 10.0,
+                pulsed: false,
+                mount: umbrad::body::Mount {
+                    z_m: 0.4,
+                    pitch_deg: -90.0,
+                    ..Default::default()
+                },
+                loaded_rig: None,
+            }],
             route: vec![
                 RouteWaypoint {
                     name: "A".into(),
@@ -253,6 +283,11 @@ mod tests {
         assert_eq!(route.waypoint[0].radius_m, Some(3.0));
         assert_eq!(guidance.cruise_speed_mps, 1.2);
         assert_eq!(config.bus.domain, "umbra-sim-test");
+        let camera = &config.camera[0];
+        assert_eq!((camera.id, camera.name.as_str()), (0, "up"));
+        assert_eq!(camera.source, umbrad::config::CameraSource::Bus);
+        assert_eq!((camera.mount.z_m, camera.mount.pitch_deg), (0.4, -90.0));
+        assert_eq!(camera.rig().map(|r| r.beams.len()), Some(5));
     }
 
     #[test]

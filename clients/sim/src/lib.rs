@@ -1,6 +1,9 @@
 //! umbra-sim: a simulated robot and world that drive the real daemon closed-loop through its
-//! real device paths (NMEA on a pty, sonar streams on ptys) and the bus.
+//! real device paths (NMEA on a pty, sonar streams on ptys) and the bus (camera frames on
+//! `frames`).
+pub mod camera;
 pub mod daemon;
+pub mod frames;
 pub mod gps;
 pub mod pty;
 pub mod report;

@@ -1,6 +1,7 @@
 //! One simulated run: the daemon started on the simulator's ptys, the world stepped in real
 //! time, the robot driven by the daemon's `guidance`, the sensors written through the real
-//! device paths, and the run measured against the scenario's expectations.
+//! device paths (the cameras' frames published on `frames`, each stamped with the daemon-clock
+//! time of its simulated instant), and the run measured against the scenario's expectations.
 
 use std::collections::BTreeMap;
 use std::io::{IsTerminal, Write};
@@ -13,7 +14,9 @@ use umbra_msg::{guidance_command as cmd, BusConfig, Client, GpsFix, Guidance, Si
 use umbrad::bus::TopicPublisher;
 use umbrad::geo::{EnuFrame, Geodetic};
 
+use crate::camera::{CameraFault, CameraSim};
 use crate::daemon::{find_binary, Daemon, DaemonSetup};
+use crate::frames::FrameThread;
 use crate::gps::{GpsSim, Truth};
 use crate::pty::SerialDevice;
 use crate::report::{self, Published, RunInfo, Source, Track, TrackSample};
@@ -65,6 +68,14 @@ struct Sonar {
     sim: SonarSim,
     port: SerialDevice,
     next_s: f64,
+}
+
+/// A camera of the robot: when it takes its next frame, and its fault.
+struct Camera {
+    name: String,
+    period_s: f64,
+    next_s: f64,
+    fault: Option<CameraFault>,
 }
 
 /// Set by SIGINT or SIGTERM: the run ends at the next step, with its summary so far.
@@ -152,6 +163,30 @@ fn run_in(
         ));
     }
 
+    // The cameras: their frames are rendered on a thread of their own (see `frames`).
+    let camera_sims: Vec<CameraSim> = scenario
+        .camera
+        .iter()
+        .enumerate()
+        .map(|(i, c)| {
+            let rig = c
+                .loaded_rig
+                .as_ref()
+                .expect("a scenario read from its file has its rigs loaded");
+            CameraSim::new(rig, &c.mount, c.pulsed, seed.wrapping_add(200 + i as u64))
+        })
+        .collect();
+    let mut cameras: Vec<Camera> = scenario
+        .camera
+        .iter()
+        .map(|c| Camera {
+            name: c.name.clone(),
+            period_s: 1.0 / c.fps,
+            next_s: 0.0,
+            fault: None,
+        })
+        .collect();
+
     // The daemon.
     let domain = options
         .domain
@@ -167,6 +202,7 @@ fn run_in(
         root: bus.root.clone(),
         gps: Some((gps_port.link().to_path_buf(), scenario.gps.baud)),
         sonar_toml: setup::daemon_sonar(scenario, &params, &ports),
+        cameras: setup::daemon_cameras(scenario),
         route: setup::route(scenario),
         overrides: scenario.daemon.clone(),
     };
@@ -229,6 +265,11 @@ fn run_in(
         TopicPublisher::<SimTruth>::open(client.node(), &bus).context("opening sim_truth")?;
     let mut odometry_out = TopicPublisher::<umbra_msg::Odometry>::open(client.node(), &bus)
         .context("opening odometry")?;
+    let frames_out = if cameras.is_empty() {
+        None
+    } else {
+        Some(FrameThread::start(&bus, world.clone(), camera_sims)?)
+    };
 
     let start = &scenario.robot.start;
     let mut robot = Robot::new(
@@ -261,6 +302,11 @@ fn run_in(
         (first_epoch_s, t_start, t_start);
     for (_, s) in &mut sonars {
         s.next_s = t_start;
+    }
+    // Cameras with the same rate take their frames in turn, not in the same step.
+    let n_cameras = cameras.len().max(1) as f64;
+    for (i, c) in cameras.iter_mut().enumerate() {
+        c.next_s = t_start + c.period_s * i as f64 / n_cameras;
     }
     let mut max_lag_s = 0.0f64;
     let mut reached = 0usize;
@@ -367,6 +413,19 @@ fn run_in(
                     };
                     s.sim.set_fault(active.then_some(fault));
                 }
+                FaultKind::CameraDark | FaultKind::LasersOff => {
+                    let Some(c) = cameras
+                        .iter_mut()
+                        .find(|c| Some(c.name.as_str()) == f.device.as_deref())
+                    else {
+                        continue;
+                    };
+                    let fault = match f.kind {
+                        FaultKind::CameraDark => CameraFault::Dark,
+                        _ => CameraFault::LasersOff,
+                    };
+                    c.fault = active.then_some(fault);
+                }
             }
         }
 
@@ -403,6 +462,14 @@ fn run_in(
             }
         }
         let mono_ns = origin_ns + (t * 1e9) as u64;
+        if let Some(out) = &frames_out {
+            for (i, c) in cameras.iter_mut().enumerate() {
+                if t >= c.next_s - 1e-9 {
+                    out.take(i, pose, mono_ns, c.fault);
+                    c.next_s += c.period_s;
+                }
+            }
+        }
         if t >= next_odometry_s - 1e-9 {
             let mut o = encoders.read(robot.wheels_m(), t);
             odometry_seq += 1;
@@ -471,6 +538,17 @@ fn run_in(
         let _ = writeln!(std::io::stderr());
     }
     let wall = wall0.elapsed().as_secs_f64();
+    let frames = frames_out.map(FrameThread::finish).unwrap_or_default();
+    if options.status {
+        if let Some(line) = frames.summary() {
+            eprintln!("umbra-sim: {line}");
+        }
+    } else if let Some(e) = &frames.first_error {
+        eprintln!(
+            "umbra-sim: {} camera frames not published: {e}",
+            frames.errors
+        );
+    }
     if max_lag_s > LAG_WARNING_S {
         eprintln!(
             "umbra-sim: the simulation fell up to {max_lag_s:.2} s of simulated time behind the \

@@ -17,13 +17,15 @@
 
 use std::fmt;
 use std::ops::Range;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use serde::de::{self, Unexpected, Visitor};
 use serde::{Deserialize, Deserializer};
 use toml::de::{DeArray, DeTable, DeValue};
 use toml::Spanned;
+use umbrad::body::Mount;
 use umbrad::geo::{Enu, EnuFrame, Geodetic};
+use umbrad::laser::Rig;
 use umbrad::sonar::model::{self, ModelSpec};
 
 /// Most sonars a scenario can have: the daemon's array limit.
@@ -38,6 +40,18 @@ pub const MAX_WAYPOINT_NAME_LEN: usize = umbra_msg::WAYPOINT_NAME_BYTES;
 /// Farthest a waypoint may be from the datum, m: a scenario is a local world, and a waypoint
 /// farther than this is nearly always a mistyped coordinate.
 pub const MAX_WAYPOINT_DISTANCE_M: f64 = 10_000.0;
+
+/// Most cameras a scenario can have: the daemon's limit.
+pub const MAX_CAMERAS: usize = umbrad::config::MAX_CAMERAS;
+
+/// Longest camera name, bytes: the `devices` topic's fixed name field, as the daemon has it.
+pub const MAX_CAMERA_NAME_LEN: usize = umbra_msg::DEVICE_NAME_LEN - 1;
+
+/// Highest camera frame rate, frames per second: one frame per step of the world.
+pub const MAX_CAMERA_FPS: f64 = 100.0;
+
+/// How far from the robot's reference point a camera may be mounted, m (the daemon's limit).
+pub const MAX_CAMERA_OFFSET_M: f64 = 100.0;
 
 /// How far a sonar mount may lie outside the footprint, m.
 pub const MOUNT_TOLERANCE_M: f64 = 0.005;
@@ -82,6 +96,10 @@ pub struct Scenario {
     /// `[[sonar]]`: the range sensors, at most [`MAX_SONARS`].
     #[serde(default)]
     pub sonar: Vec<Sonar>,
+    /// `[[camera]]`: the laser-pointer cameras, at most [`MAX_CAMERAS`]; the daemon knows each
+    /// by its index here as its camera id.
+    #[serde(default)]
+    pub camera: Vec<Camera>,
     /// `[[obstacle]]`: solid things on the ground the robot can hit and the sonars see.
     #[serde(default)]
     pub obstacle: Vec<Obstacle>,
@@ -356,6 +374,37 @@ pub struct SonarMount {
     pub yaw_deg: f64,
 }
 
+/// `[[camera]]`: a camera with laser pointers beside it (a rig), whose frames the simulator
+/// renders and publishes on the daemon's `frames` topic.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Camera {
+    /// A unique name (among cameras and sonars), 1 to [`MAX_CAMERA_NAME_LEN`] bytes; faults
+    /// name the camera by it, and the daemon shows it on `devices`.
+    pub name: String,
+    /// The rig file (intrinsics and calibrated beams) as the scenario gives it, relative to
+    /// the scenario file's directory ([`Camera::rig_path`] is the resolved path).
+    pub rig: PathBuf,
+    /// Where it sits in the body frame: the daemon's `[[camera]] mount` (x forward, y left, z
+    /// up from the ground at the reference point, m; roll, pitch looking down and yaw left,
+    /// degrees; every key 0 when left out).
+    #[serde(default)]
+    pub mount: Mount,
+    /// Frames per second, > 0 and at most [`MAX_CAMERA_FPS`].
+    #[serde(default = "default_camera_fps")]
+    pub fps: f64,
+    /// The lasers are pulsed: every other frame is taken with them off (and flagged so, for the
+    /// daemon to subtract it from the next).
+    #[serde(default)]
+    pub pulsed: bool,
+    /// The rig file, resolved against the scenario file's directory.
+    #[serde(skip)]
+    pub rig_path: PathBuf,
+    /// The rig, loaded and checked with the scenario.
+    #[serde(skip)]
+    pub loaded_rig: Option<Rig>,
+}
+
 /// `[[obstacle]]`: a solid on the ground, standing from it to its height.
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
@@ -493,7 +542,8 @@ pub struct Fault {
     pub duration_s: f64,
     /// What goes wrong.
     pub kind: FaultKind,
-    /// The sonar it happens to (its name): required for sonar faults, absent for GPS faults.
+    /// The sonar or camera it happens to (its name): required for sonar and camera faults,
+    /// absent for GPS faults.
     #[serde(default)]
     pub device: Option<String>,
 }
@@ -504,11 +554,11 @@ impl Fault {
         self.at_s + self.duration_s
     }
 
-    /// The device it happens to: the sonar's name, or `"gps"`.
+    /// The device it happens to: the sonar's or camera's name, or `"gps"`.
     pub fn device_name(&self) -> &str {
         match self.kind {
             FaultKind::GpsUnplugged => "gps",
-            FaultKind::SonarStuck | FaultKind::SonarSilent => self.device.as_deref().unwrap_or(""),
+            _ => self.device.as_deref().unwrap_or(""),
         }
     }
 }
@@ -523,6 +573,10 @@ pub enum FaultKind {
     SonarStuck,
     /// The sonar sends nothing.
     SonarSilent,
+    /// The camera's frames go black: it sees nothing (a covered lens, a dead sensor).
+    CameraDark,
+    /// The camera's frames show no laser spot (the lasers' supply is off).
+    LasersOff,
 }
 
 impl FaultKind {
@@ -532,6 +586,17 @@ impl FaultKind {
             FaultKind::GpsUnplugged => "gps_unplugged",
             FaultKind::SonarStuck => "sonar_stuck",
             FaultKind::SonarSilent => "sonar_silent",
+            FaultKind::CameraDark => "camera_dark",
+            FaultKind::LasersOff => "lasers_off",
+        }
+    }
+
+    /// The kind of device it happens to: `"sonar"`, `"camera"`, or `None` for the receiver.
+    pub fn device_kind(self) -> Option<&'static str> {
+        match self {
+            FaultKind::GpsUnplugged => None,
+            FaultKind::SonarStuck | FaultKind::SonarSilent => Some("sonar"),
+            FaultKind::CameraDark | FaultKind::LasersOff => Some("camera"),
         }
     }
 }
@@ -634,6 +699,9 @@ fn default_sonar_sigma_m() -> f64 {
 fn default_beam_half_angle_deg() -> f64 {
     15.0
 }
+fn default_camera_fps() -> f64 {
+    10.0
+}
 fn default_obstacle_height_m() -> f64 {
     1.0
 }
@@ -702,8 +770,9 @@ impl Scenario {
         Self::from_str(&text, &file)
     }
 
-    /// Parses and validates scenario text; `file` names it in errors, and its stem is the
-    /// scenario's name when the text gives none.
+    /// Parses and validates scenario text; `file` names it in errors, its stem is the
+    /// scenario's name when the text gives none, and cameras' rig files are read relative to
+    /// its directory.
     pub fn from_str(text: &str, file: &str) -> Result<Scenario, ScenarioError> {
         let error = |span: Range<usize>, key: String, message: String| {
             let (line, col) = line_col(text, span.start);
@@ -738,6 +807,8 @@ impl Scenario {
                 .unwrap_or_default();
         }
         scenario.validate().map_err(located)?;
+        let dir = Path::new(file).parent().unwrap_or(Path::new(""));
+        scenario.load_rigs(dir).map_err(located)?;
         Ok(scenario)
     }
 
@@ -815,9 +886,44 @@ impl Scenario {
         self.zone.iter().find(|z| z.name == name)
     }
 
+    /// The camera called `name`.
+    pub fn camera(&self, name: &str) -> Option<&Camera> {
+        self.camera.iter().find(|c| c.name == name)
+    }
+
+    /// Resolves every camera's rig against `dir` and loads it; a rig that does not load is the
+    /// `rig` key's error.
+    fn load_rigs(&mut self, dir: &Path) -> Result<(), Invalid> {
+        for (i, c) in self.camera.iter_mut().enumerate() {
+            let key = format!("camera.{i}.rig");
+            // Absolute: the daemon reads it from a configuration file elsewhere.
+            let joined = dir.join(&c.rig);
+            c.rig_path = std::fs::canonicalize(&joined)
+                .or_else(|_| std::path::absolute(&joined))
+                .unwrap_or(joined);
+            let rig = Rig::load(&c.rig_path)
+                .map_err(|e| Invalid::new(&key, format!("the rig does not load: {e}")))?;
+            let (w, h) = (rig.camera.width as usize, rig.camera.height as usize);
+            if w * h > umbra_msg::MAX_FRAME_BYTES {
+                return Err(Invalid::new(
+                    &key,
+                    format!(
+                        "its {w}x{h} frames ({} bytes in Gray8) are larger than a `frames` sample \
+                         carries ({} bytes)",
+                        w * h,
+                        umbra_msg::MAX_FRAME_BYTES
+                    ),
+                ));
+            }
+            c.loaded_rig = Some(rig);
+        }
+        Ok(())
+    }
+
     /// Checks every section in file order of the format (top level, datum, route, robot, gps,
-    /// sonars, obstacles, structures, zones, faults, expect): the first error found is the
-    /// one reported, naming its key by its full path.
+    /// sonars, cameras, obstacles, structures, zones, faults, expect): the first error found
+    /// is the one reported, naming its key by its full path. The cameras' rigs are loaded
+    /// after (`load_rigs`).
     fn validate(&self) -> Result<(), Invalid> {
         positive("duration_s", self.duration_s)?;
         self.validate_datum()?;
@@ -825,6 +931,7 @@ impl Scenario {
         self.validate_robot()?;
         self.validate_gps()?;
         self.validate_sonars()?;
+        self.validate_cameras()?;
         self.validate_obstacles()?;
         self.validate_structures()?;
         self.validate_zones()?;
@@ -1093,6 +1200,83 @@ impl Scenario {
         Ok(())
     }
 
+    fn validate_cameras(&self) -> Result<(), Invalid> {
+        if self.camera.len() > MAX_CAMERAS {
+            return Err(Invalid::new(
+                format!("camera.{MAX_CAMERAS}"),
+                format!(
+                    "at most {MAX_CAMERAS} cameras (the daemon's limit), got {}",
+                    self.camera.len()
+                ),
+            ));
+        }
+        for (i, c) in self.camera.iter().enumerate() {
+            let p = format!("camera.{i}");
+            if c.name.is_empty() || c.name.len() > MAX_CAMERA_NAME_LEN {
+                return Err(Invalid::new(
+                    format!("{p}.name"),
+                    format!(
+                        "must be 1 to {MAX_CAMERA_NAME_LEN} bytes, got {}",
+                        c.name.len()
+                    ),
+                ));
+            }
+            if let Some(j) = self.camera[..i].iter().position(|o| o.name == c.name) {
+                return Err(Invalid::new(
+                    format!("{p}.name"),
+                    format!("`{}` is already the name of camera.{j}", c.name),
+                ));
+            }
+            if let Some(j) = self.sonar.iter().position(|s| s.name == c.name) {
+                return Err(Invalid::new(
+                    format!("{p}.name"),
+                    format!(
+                        "`{}` is already the name of sonar.{j}; devices need names of their own",
+                        c.name
+                    ),
+                ));
+            }
+            if c.rig.as_os_str().is_empty() {
+                return Err(Invalid::new(format!("{p}.rig"), "must not be empty"));
+            }
+            let m = &c.mount;
+            let mp = format!("{p}.mount");
+            for (k, v) in [("x_m", m.x_m), ("y_m", m.y_m), ("z_m", m.z_m)] {
+                within(
+                    &format!("{mp}.{k}"),
+                    v,
+                    -MAX_CAMERA_OFFSET_M,
+                    MAX_CAMERA_OFFSET_M,
+                    "m",
+                )?;
+            }
+            if m.z_m < 0.0 {
+                return Err(Invalid::new(
+                    format!("{mp}.z_m"),
+                    format!("{} m is below the ground", m.z_m),
+                ));
+            }
+            for (k, v) in [
+                ("roll_deg", m.roll_deg),
+                ("pitch_deg", m.pitch_deg),
+                ("yaw_deg", m.yaw_deg),
+            ] {
+                within(&format!("{mp}.{k}"), v, -180.0, 180.0, "degrees")?;
+            }
+            positive(&format!("{p}.fps"), c.fps)?;
+            if c.fps > MAX_CAMERA_FPS {
+                return Err(Invalid::new(
+                    format!("{p}.fps"),
+                    format!(
+                        "must be at most {MAX_CAMERA_FPS} (one frame per 10 ms step of the world), got {}",
+                        c.fps
+                    ),
+                ));
+            }
+        }
+        Ok(())
+    }
+
     fn validate_obstacles(&self) -> Result<(), Invalid> {
         for (i, o) in self.obstacle.iter().enumerate() {
             let p = format!("obstacle.{i}");
@@ -1184,31 +1368,35 @@ impl Scenario {
             }
             positive(&format!("{p}.duration_s"), f.duration_s)?;
             let kind = f.kind.as_str();
-            match (f.kind, &f.device) {
-                (FaultKind::GpsUnplugged, Some(_)) => {
+            match (f.kind.device_kind(), &f.device) {
+                (None, Some(_)) => {
                     return Err(Invalid::new(
                         format!("{p}.device"),
                         format!("a {kind} fault takes no device (there is one receiver)"),
                     ))
                 }
-                (FaultKind::GpsUnplugged, None) => {}
-                (_, None) => {
+                (None, None) => {}
+                (Some(what), None) => {
                     return Err(Invalid::new(
                         format!("{p}.device"),
-                        format!("a {kind} fault needs `device`, the name of a sonar"),
+                        format!("a {kind} fault needs `device`, the name of a {what}"),
                     ))
                 }
-                (_, Some(device)) => {
-                    if self.sonar(device).is_none() {
-                        let names: Vec<&str> = self.sonar.iter().map(|s| s.name.as_str()).collect();
+                (Some(what), Some(device)) => {
+                    let names: Vec<&str> = if what == "sonar" {
+                        self.sonar.iter().map(|s| s.name.as_str()).collect()
+                    } else {
+                        self.camera.iter().map(|c| c.name.as_str()).collect()
+                    };
+                    if !names.contains(&device.as_str()) {
                         let known = if names.is_empty() {
-                            "the scenario has no sonars".to_string()
+                            format!("the scenario has no {what}s")
                         } else {
-                            format!("sonars are {names:?}")
+                            format!("{what}s are {names:?}")
                         };
                         return Err(Invalid::new(
                             format!("{p}.device"),
-                            format!("`{device}` names no sonar; {known}"),
+                            format!("`{device}` names no {what}; {known}"),
                         ));
                     }
                 }
@@ -2119,6 +2307,20 @@ name = \"z\"
         assert_eq!(s.zone[0].recovery_s, 8.0);
         assert!(s.expect.zone.is_empty() && s.expect.gps_error_p95_m.is_none());
         assert_eq!(s.expect.waypoints_reached, Some(WaypointsReached::All));
+        // The cameras: up at the deck, left at the west piers, with the shipped rig.
+        let mounts: Vec<_> = s
+            .camera
+            .iter()
+            .map(|c| (c.name.as_str(), c.mount.pitch_deg, c.mount.yaw_deg, c.fps))
+            .collect();
+        assert_eq!(
+            mounts,
+            [("up", -90.0, 0.0, 10.0), ("left", 0.0, 90.0, 10.0)]
+        );
+        for c in &s.camera {
+            assert!(c.rig_path.ends_with("config/rigs/example-5beam.toml"));
+            assert!(c.loaded_rig.is_some() && !c.pulsed);
+        }
     }
 
     #[test]
@@ -2131,20 +2333,18 @@ name = \"z\"
             .collect();
         assert_eq!(
             blocks.len(),
-            4,
-            "the minimal scenario, obstacles, structures, daemon settings"
+            5,
+            "the minimal scenario, cameras, obstacles, structures, daemon settings"
         );
         let minimal = parse(blocks[0]).unwrap();
         assert_eq!(
             minimal.waypoints_enu(),
             vec![(String::new(), [0.0, 50.0], None)]
         );
-        let all = parse(&format!(
-            "{}{}{}{}",
-            blocks[0], blocks[1], blocks[2], blocks[3]
-        ))
-        .unwrap();
+        // The cameras' rigs are beside the scenarios, in config/rigs.
+        let all = Scenario::from_str(&blocks.concat(), &format!("{SHIPPED}readme.toml")).unwrap();
         assert_eq!((all.obstacle.len(), all.structure.len()), (2, 2));
+        assert_eq!(all.camera.len(), 2);
         let gate = all.daemon["gps"]["gate"]["settle_s"].as_float();
         assert_eq!(gate, Some(2.0));
     }
@@ -2415,6 +2615,165 @@ duration_s = 5.0
         );
         // End to start is no overlap.
         parse(&format!("{BASE}{SONAR}{}", faults.replace("14.5", "15.0"))).unwrap();
+    }
+
+    /// A camera looking up, with the shipped 5-beam rig (absolute path); lines 10 to 13 after
+    /// BASE.
+    fn camera(name: &str) -> String {
+        format!(
+            "[[camera]]\nname = \"{name}\"\nrig = \"{SHIPPED}../rigs/example-5beam.toml\"\n\
+             mount = {{ z_m = 0.4, pitch_deg = -90.0 }}\n"
+        )
+    }
+
+    #[test]
+    fn cameras_parse_with_their_rigs_and_defaults() {
+        let s = parse(&format!(
+            "{BASE}{}{}fps = 5\npulsed = true\n",
+            camera("up"),
+            camera("side")
+        ))
+        .unwrap();
+        let (up, side) = (&s.camera[0], &s.camera[1]);
+        assert_eq!((up.name.as_str(), up.fps, up.pulsed), ("up", 10.0, false));
+        assert_eq!((side.fps, side.pulsed), (5.0, true));
+        assert_eq!(
+            up.mount,
+            Mount {
+                z_m: 0.4,
+                pitch_deg: -90.0,
+                ..Mount::default()
+            }
+        );
+        assert!(up.rig_path.is_absolute() && up.rig_path.ends_with("example-5beam.toml"));
+        assert_eq!(up.loaded_rig.as_ref().map(|r| r.beams.len()), Some(5));
+        assert_eq!(s.camera("side").map(|c| c.fps), Some(5.0));
+    }
+
+    #[test]
+    fn a_rig_is_found_beside_the_scenario() {
+        let text =
+            format!("{BASE}[[camera]]\nname = \"up\"\nrig = \"../rigs/example-3beam.toml\"\n");
+        let file = format!("{SHIPPED}t.toml");
+        let s = Scenario::from_str(&text, &file).unwrap();
+        let rig = s.camera[0].loaded_rig.as_ref().unwrap();
+        assert_eq!(rig.beams.len(), 3);
+        assert!(s.camera[0].rig_path.is_absolute());
+        // From elsewhere, the same text finds no rig: the error is at the rig's value.
+        let e = Scenario::from_str(&text, "/nonexistent/t.toml").unwrap_err();
+        assert_eq!((e.line, e.col, e.key.as_str()), (12, 7, "camera.0.rig"));
+        assert!(
+            e.message
+                .starts_with("the rig does not load: /nonexistent/../rigs/example-3beam.toml: "),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn a_rig_that_does_not_load_is_the_rig_keys_error() {
+        let dir = std::env::temp_dir().join(format!("umbra-sim-rig-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        // Two beams cannot measure a plane: the daemon's rig check refuses it.
+        let three =
+            std::fs::read_to_string(format!("{SHIPPED}../rigs/example-3beam.toml")).unwrap();
+        let two = three.rsplit_once("[[laser]]").unwrap().0;
+        std::fs::write(dir.join("two.toml"), two).unwrap();
+        let text = format!("{BASE}[[camera]]\nname = \"up\"\nrig = \"two.toml\"\n");
+        let e = Scenario::from_str(&text, dir.join("t.toml").to_str().unwrap()).unwrap_err();
+        let _ = std::fs::remove_dir_all(&dir);
+        assert_eq!((e.line, e.col, e.key.as_str()), (12, 7, "camera.0.rig"));
+        assert!(e.message.contains("two.toml"), "{e}");
+        assert!(e.message.contains("at least 3"), "{e}");
+    }
+
+    #[test]
+    fn camera_errors_are_located() {
+        assert_eq!(
+            error_with(&camera("up").replace("pitch_deg", "pitch")),
+            "t.toml:13:22: camera.0.mount.pitch: unknown field `pitch`, expected one of `x_m`, \
+             `y_m`, `z_m`, `roll_deg`, `pitch_deg`, `yaw_deg`"
+        );
+        assert_eq!(
+            error_with(&camera("up").replace("-90.0", "-200.0")),
+            "t.toml:13:34: camera.0.mount.pitch_deg: must be between -180 and 180 degrees, got -200"
+        );
+        assert_eq!(
+            error_with(&camera("up").replace("z_m = 0.4", "z_m = -0.1")),
+            "t.toml:13:17: camera.0.mount.z_m: -0.1 m is below the ground"
+        );
+        assert_eq!(
+            error_with(&format!("{}fps = 0\n", camera("up"))),
+            "t.toml:14:7: camera.0.fps: must be more than 0, got 0"
+        );
+        assert_eq!(
+            error_with(&format!("{}fps = 200.0\n", camera("up"))),
+            "t.toml:14:7: camera.0.fps: must be at most 100 (one frame per 10 ms step of the \
+             world), got 200"
+        );
+        assert_eq!(
+            error_with(&format!("{}{}", camera("up"), camera("up"))),
+            "t.toml:15:8: camera.1.name: `up` is already the name of camera.0"
+        );
+        assert_eq!(
+            error_with(&format!("{SONAR}{}", camera("front"))),
+            "t.toml:15:8: camera.0.name: `front` is already the name of sonar.0; devices need \
+             names of their own"
+        );
+        assert_eq!(
+            error_with(&camera("up").replace("name = \"up\"\n", "")),
+            "t.toml:10:1: camera.0.name: missing field `name`"
+        );
+        let five: String = (0..5).map(|i| camera(&format!("c{i}"))).collect();
+        assert_eq!(
+            error_with(&five),
+            "t.toml:26:1: camera.4: at most 4 cameras (the daemon's limit), got 5"
+        );
+    }
+
+    #[test]
+    fn camera_faults_name_a_camera() {
+        let fault = |kind: &str, device: &str, at: f64| {
+            format!("[[fault]]\nkind = \"{kind}\"\n{device}at_s = {at}\nduration_s = 5.0\n")
+        };
+        let up = camera("up");
+        let s = parse(&format!(
+            "{BASE}{up}{}{}",
+            fault("camera_dark", "device = \"up\"\n", 10.0),
+            fault("lasers_off", "device = \"up\"\n", 15.0)
+        ))
+        .unwrap();
+        let kinds: Vec<_> = s.fault.iter().map(|f| (f.kind, f.device_name())).collect();
+        assert_eq!(
+            kinds,
+            [(FaultKind::CameraDark, "up"), (FaultKind::LasersOff, "up")]
+        );
+        assert_eq!(
+            error_with(&format!(
+                "{up}{}",
+                fault("camera_dark", "device = \"down\"\n", 1.0)
+            )),
+            "t.toml:16:10: fault.0.device: `down` names no camera; cameras are [\"up\"]"
+        );
+        assert_eq!(
+            error_with(&format!(
+                "{SONAR}{}",
+                fault("lasers_off", "device = \"front\"\n", 1.0)
+            )),
+            "t.toml:16:10: fault.0.device: `front` names no camera; the scenario has no cameras"
+        );
+        assert_eq!(
+            error_with(&format!("{up}{}", fault("lasers_off", "", 1.0))),
+            "t.toml:14:1: fault.0.device: a lasers_off fault needs `device`, the name of a camera"
+        );
+        assert_eq!(
+            error_with(&format!(
+                "{up}{}{}",
+                fault("camera_dark", "device = \"up\"\n", 10.0),
+                fault("lasers_off", "device = \"up\"\n", 12.0)
+            )),
+            "t.toml:22:8: fault.1.at_s: 12 to 17 s overlaps fault.0 (camera_dark of up, 10 to \
+             15 s); faults of one device must not overlap"
+        );
     }
 
     #[test]

@@ -3,6 +3,8 @@
 
 use std::path::Path;
 
+use umbrad::config::{CameraSection, CameraSource};
+
 use crate::daemon::RouteWaypoint;
 use crate::gps::{GpsParams, Shadow, UtcTime};
 use crate::report::{self, Expectation, PlotScene, Summary};
@@ -145,6 +147,30 @@ pub fn daemon_sonar(s: &Scenario, params: &[SonarParams], ports: &[&Path]) -> Op
         })
         .collect();
     Some(crate::sonar::daemon_sonar_toml(&sensors, &footprint(s)))
+}
+
+/// The daemon's `[[camera]]` sections for the scenario's cameras: each a bus camera (the
+/// simulator publishes its frames) with the scenario's rig, mount and rate; its id is its index
+/// in the scenario. Laser-off frames are flagged on the bus, so `pulsed` is not the daemon's.
+pub fn daemon_cameras(s: &Scenario) -> Vec<CameraSection> {
+    s.camera
+        .iter()
+        .enumerate()
+        .map(|(i, c)| CameraSection {
+            id: i as u32,
+            name: c.name.clone(),
+            rig: c.rig_path.clone(),
+            source: CameraSource::Bus,
+            files: Vec::new(),
+            dir: None,
+            device: None,
+            pixel_format: None,
+            fps: c.fps,
+            pulsed: false,
+            mount: c.mount,
+            loaded_rig: None,
+        })
+        .collect()
 }
 
 /// The daemon's route.
@@ -318,6 +344,7 @@ mod tests {
                 root: "/tmp/iceoryx2".into(),
                 gps: Some(("/tmp/gps".into(), s.gps.baud)),
                 sonar_toml: daemon_sonar(&s, &params, &port_refs),
+                cameras: daemon_cameras(&s),
                 route: route(&s),
                 overrides: s.daemon.clone(),
             };
@@ -332,6 +359,14 @@ mod tests {
                 s.sonar.len(),
                 "{name}"
             );
+            // Each camera a bus camera with its index as its id, its rig loaded by the daemon.
+            assert_eq!(config.camera.len(), s.camera.len(), "{name}");
+            for (i, (c, sc)) in config.camera.iter().zip(&s.camera).enumerate() {
+                assert_eq!((c.id, c.name.as_str()), (i as u32, sc.name.as_str()));
+                assert_eq!(c.source, CameraSource::Bus);
+                assert_eq!((c.mount, c.fps, c.pulsed), (sc.mount, sc.fps, false));
+                assert_eq!(c.rig(), sc.loaded_rig.as_ref());
+            }
         }
     }
 
