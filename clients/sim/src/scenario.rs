@@ -2307,7 +2307,7 @@ name = \"z\"
         assert_eq!(s.zone[0].recovery_s, 8.0);
         assert!(s.expect.zone.is_empty() && s.expect.gps_error_p95_m.is_none());
         assert_eq!(s.expect.waypoints_reached, Some(WaypointsReached::All));
-        // The cameras: up at the deck, left at the west piers, with the shipped rig.
+        // The cameras: up and ahead at the deck, left at the west piers, with the shipped rig.
         let mounts: Vec<_> = s
             .camera
             .iter()
@@ -2315,7 +2315,7 @@ name = \"z\"
             .collect();
         assert_eq!(
             mounts,
-            [("up", -90.0, 0.0, 10.0), ("left", 0.0, 90.0, 10.0)]
+            [("up", -45.0, 0.0, 10.0), ("left", 0.0, 90.0, 10.0)]
         );
         for c in &s.camera {
             assert!(c.rig_path.ends_with("config/rigs/example-5beam.toml"));
