@@ -21,6 +21,10 @@
 //!   z up from the ground at the robot's reference point, m;
 //! - the body on the world: [`crate::world`]'s ENU and heading.
 //!
+//! The renderer's background texture slides across the frame as the camera moves over the
+//! surface (translation only: it does not turn or scale with the camera), so that the bias the
+//! texture under a spot gives it varies as it would over a real surface.
+//!
 //! Deterministic: a camera's background is drawn once from its seed, each frame's sensor noise
 //! from the seed and the frame's number. Pure: no I/O, no clock.
 
@@ -290,6 +294,7 @@ impl CameraSim {
         // Pulsed lasers: off first, then on, so that each laser-on frame follows its partner.
         let laser_off = self.pulsed && index & 1 == 0;
         let view = self.view(world, robot);
+        let shift = self.texture_shift(robot, view.plane.as_ref());
         let frame_seed = self.seed ^ index.wrapping_mul(0x9E37_79B9_7F4A_7C15);
         let scene = match self.fault {
             Some(CameraFault::Dark) => {
@@ -307,11 +312,11 @@ impl CameraSim {
                     view,
                 };
             }
-            Some(CameraFault::LasersOff) => self.renderer.render(None, &[], frame_seed),
-            None if laser_off => self.renderer.render(None, &[], frame_seed),
+            Some(CameraFault::LasersOff) => self.renderer.render(None, &[], shift, frame_seed),
+            None if laser_off => self.renderer.render(None, &[], shift, frame_seed),
             None => self
                 .renderer
-                .render(view.plane.as_ref(), &view.drawn(), frame_seed),
+                .render(view.plane.as_ref(), &view.drawn(), shift, frame_seed),
         };
         Shot {
             image: scene.image,
@@ -319,6 +324,27 @@ impl CameraSim {
             spots: scene.spots,
             view,
         }
+    }
+}
+
+impl CameraSim {
+    /// How far the surface in view has slid past the camera, in pixels: where the optical axis
+    /// meets it (with none, a point at the rig's far limit along the axis), in the camera's x
+    /// and y directions, scaled to pixels at that distance. The renderer's texture is shown
+    /// shifted by it, so that it moves across the frame as the camera moves over the surface.
+    fn texture_shift(&self, robot: &Pose, plane: Option<&PlanePose>) -> [i64; 2] {
+        let rig = self.rig();
+        let camera = self.pose(robot);
+        let distance_m = plane.map_or(rig.detect.far_mm, |p| p.distance_mm) / 1000.0;
+        let axis = camera.direction_to_world([0.0, 0.0, 1.0]);
+        let p = [0, 1, 2].map(|i| camera.origin[i] + axis[i] * distance_m);
+        let along = |d: [f64; 3], f: f64| {
+            (dot(p, camera.direction_to_world(d)) * f / distance_m).round() as i64
+        };
+        [
+            along([1.0, 0.0, 0.0], rig.camera.fx),
+            along([0.0, 1.0, 0.0], rig.camera.fy),
+        ]
     }
 }
 
@@ -500,7 +526,7 @@ mod tests {
         assert_eq!(view.drawn().len(), 5);
         let scene = camera
             .renderer
-            .render(view.plane.as_ref(), &view.drawn(), 1);
+            .render(view.plane.as_ref(), &view.drawn(), [0, 0], 1);
         assert_eq!(scene.spots.len(), 5);
         for (spot, beam) in scene.spots.iter().zip(&view.beams) {
             assert_eq!(spot.laser, beam.laser);
@@ -686,6 +712,30 @@ mod tests {
             .solve_with_laser_off(&shots[1].image.as_frame(), &shots[0].image.as_frame())
             .unwrap();
         assert!((sol.distance_mm - 5100.0).abs() < 25.0, "{sol:?}");
+    }
+
+    #[test]
+    fn the_texture_slides_as_the_camera_moves_over_the_deck() {
+        let w = world(vec![deck("deck", 5.5, [-10.0, 10.0], [-10.0, 10.0])]);
+        let camera = CameraSim::new(&rig(), &UP, false, 10);
+        let at = |e: f64, n: f64| {
+            let robot = Pose {
+                e,
+                n,
+                heading_deg: 0.0,
+            };
+            let view = camera.view(&w, &robot);
+            camera.texture_shift(&robot, view.plane.as_ref())
+        };
+        let base = at(0.0, 0.0);
+        // Looking up with the robot facing north, the image's right is east and its down is
+        // north: 0.5 m at 5.1 m is 137 px at f = 1400 px.
+        let moved = |to: [i64; 2]| [to[0] - base[0], to[1] - base[1]];
+        let near = |got: [i64; 2], want: [i64; 2]| (0..2).all(|i| (got[i] - want[i]).abs() <= 1);
+        let (east, north) = (moved(at(0.5, 0.0)), moved(at(0.0, 0.5)));
+        assert!(near(east, [137, 0]), "{east:?}");
+        assert!(near(north, [0, 137]), "{north:?}");
+        assert_eq!(at(0.0, 0.0), base);
     }
 
     #[test]

@@ -17,8 +17,9 @@
 //!   clipped to 0..=255.
 //!
 //! [`render`] draws a whole scene anew. A [`Renderer`] draws a camera's background once and then
-//! renders frame after frame of moving planes cheaply, drawing the spots of chosen beams only
-//! (a simulator's beams that miss the surface, or the lasers off).
+//! renders frame after frame of moving planes cheaply, its texture shifted as the surface moves,
+//! drawing the spots of chosen beams only (a simulator's beams that miss the surface, or the
+//! lasers off).
 
 use super::frame::{Image, PixelFormat};
 use super::rig::{Beam, Rig};
@@ -275,36 +276,53 @@ const NOISE_TABLE_LEN: usize = 1 << 18;
 /// Pixels that take their sensor noise from one stretch of the table.
 const NOISE_RUN_PX: usize = 256;
 
-/// One camera's scenes prepared for many frames, as a simulator renders them: the background
-/// and clutter of [`render`] depend on the rig, the settings and the seed but not on the
-/// plane, so they are drawn once, and so is a table of Gaussian deviates that each frame's
-/// sensor noise is read from (every run of [`NOISE_RUN_PX`] pixels at an offset of its own
-/// drawn from the frame's seed). A frame then costs a copy of the background, its spots and
-/// one pass of exposure: far less than [`render`], which draws everything anew. The spots
-/// are those of [`render`] (same placement, width and signal); the background does not move
-/// with the plane, and the noise is the same model but not the same numbers.
+/// One camera's scenes prepared for many frames, as a simulator renders them. The background
+/// texture and the clutter of [`render`] do not depend on the plane, so they are drawn once:
+/// the texture periodic across the frame (it wraps around at the edges without a seam), so that
+/// a frame can show it shifted, as a surface slides past a moving camera; the clutter fixed in
+/// the image. So is a table of Gaussian deviates that each frame's sensor noise is read from
+/// (every run of [`NOISE_RUN_PX`] pixels at an offset of its own drawn from the frame's seed).
+/// A frame then costs a shifted copy of the texture, its clutter and spots and one pass of
+/// exposure: far less than [`render`], which draws everything anew. The spots are those of
+/// [`render`] (same placement, width and signal); the texture and the noise are the same
+/// models but not the same numbers.
+///
+/// The texture under a spot biases its centre a little (see the accuracy figures): a texture
+/// that never moved would bias every frame of a camera moving over a flat surface the same
+/// way, where a real surface sliding past averages it out. Shift it with the camera's motion.
 #[derive(Debug, Clone)]
 pub struct Renderer {
     rig: Rig,
     settings: SceneSettings,
-    signal: Vec<f32>,
+    /// The background texture, periodic in both directions, the frame's size.
+    texture: Vec<f32>,
+    /// The clutter, `(pixel index, counts)` of the pixels it lights.
+    clutter: Vec<(usize, f32)>,
     noise: Vec<f32>,
 }
 
 impl Renderer {
-    /// Draws the background and clutter of `rig`'s frames for `seed`, and the noise table.
+    /// Draws the background texture and clutter of `rig`'s frames for `seed`, and the noise
+    /// table.
     pub fn new(rig: &Rig, settings: &SceneSettings, seed: u64) -> Self {
         let (w, h) = (rig.camera.width as usize, rig.camera.height as usize);
         let mut rng = Rng::new(seed);
-        let mut signal = background(w, h, settings, &mut rng);
-        add_clutter(rig, &mut signal, settings, &mut rng);
+        let texture = periodic_background(w, h, settings, &mut rng);
+        let mut lit = vec![0.0f32; w * h];
+        add_clutter(rig, &mut lit, settings, &mut rng);
+        let clutter = lit
+            .into_iter()
+            .enumerate()
+            .filter(|&(_, c)| c != 0.0)
+            .collect();
         let noise = (0..NOISE_TABLE_LEN)
             .map(|_| rng.gaussian() as f32)
             .collect();
         Self {
             rig: rig.clone(),
             settings: settings.clone(),
-            signal,
+            texture,
+            clutter,
             noise,
         }
     }
@@ -317,11 +335,29 @@ impl Renderer {
     /// Renders one frame: the spots of the beams listed in `beams` on the plane at `pose`
     /// (those off the image, behind the camera or parallel to the plane left out, as in
     /// [`render`]); the other beams draw none. No pose or no beams: a frame with the lasers
-    /// off. `seed` draws the frame's sensor noise.
-    pub fn render(&self, pose: Option<&PlanePose>, beams: &[u32], seed: u64) -> Scene {
+    /// off. The texture is shown shifted by `shift_px` (the frame's pixel `(x, y)` shows the
+    /// texture at `(x + shift_px[0], y + shift_px[1])`, wrapping around). `seed` draws the
+    /// frame's sensor noise.
+    pub fn render(
+        &self,
+        pose: Option<&PlanePose>,
+        beams: &[u32],
+        shift_px: [i64; 2],
+        seed: u64,
+    ) -> Scene {
         let cam = &self.rig.camera;
         let (w, h) = (cam.width as usize, cam.height as usize);
-        let mut signal = self.signal.clone();
+        let mut signal = Vec::with_capacity(w * h);
+        let sx = shift_px[0].rem_euclid(w as i64) as usize;
+        let sy = shift_px[1].rem_euclid(h as i64) as usize;
+        for y in 0..h {
+            let row = &self.texture[((y + sy) % h) * w..][..w];
+            signal.extend_from_slice(&row[sx..]);
+            signal.extend_from_slice(&row[..sx]);
+        }
+        for &(i, c) in &self.clutter {
+            signal[i] += c;
+        }
         let mut spots = Vec::new();
         if let Some(pose) = pose {
             spots = true_spots(&self.rig, pose);
@@ -415,6 +451,59 @@ impl ValueNoise {
         let bottom = c + (d - c) * tx;
         top + (bottom - top) * ty
     }
+}
+
+/// [`ValueNoise`] that repeats itself every `w` × `h` pixels: a whole number of cells of about
+/// `cell` pixels across each, the grid wrapping around.
+struct PeriodicNoise {
+    cell: [f64; 2],
+    cols: usize,
+    rows: usize,
+    values: Vec<f32>,
+}
+
+impl PeriodicNoise {
+    fn new(w: usize, h: usize, cell: f64, rng: &mut Rng) -> Self {
+        let cols = ((w as f64 / cell).round() as usize).max(1);
+        let rows = ((h as f64 / cell).round() as usize).max(1);
+        let values = (0..cols * rows)
+            .map(|_| (rng.uniform() * 2.0 - 1.0) as f32)
+            .collect();
+        Self {
+            cell: [w as f64 / cols as f64, h as f64 / rows as f64],
+            cols,
+            rows,
+            values,
+        }
+    }
+
+    fn at(&self, x: usize, y: usize) -> f32 {
+        let (fx, fy) = (x as f64 / self.cell[0], y as f64 / self.cell[1]);
+        let (ix, iy) = (fx as usize % self.cols, fy as usize % self.rows);
+        let (tx, ty) = (fx.fract() as f32, fy.fract() as f32);
+        let (jx, jy) = ((ix + 1) % self.cols, (iy + 1) % self.rows);
+        let v = |i: usize, j: usize| self.values[j * self.cols + i];
+        let top = v(ix, iy) + (v(jx, iy) - v(ix, iy)) * tx;
+        let bottom = v(ix, jy) + (v(jx, jy) - v(ix, jy)) * tx;
+        top + (bottom - top) * ty
+    }
+}
+
+/// [`background`], periodic across the `w` × `h` frame.
+fn periodic_background(w: usize, h: usize, s: &SceneSettings, rng: &mut Rng) -> Vec<f32> {
+    let smooth = PeriodicNoise::new(w, h, 80.0, rng);
+    let fine = PeriodicNoise::new(w, h, 3.0, rng);
+    let mut out = Vec::with_capacity(w * h);
+    for y in 0..h {
+        for x in 0..w {
+            out.push(
+                s.background as f32
+                    + s.smooth_texture as f32 * smooth.at(x, y)
+                    + s.fine_texture as f32 * fine.at(x, y),
+            );
+        }
+    }
+    out
 }
 
 fn background(w: usize, h: usize, s: &SceneSettings, rng: &mut Rng) -> Vec<f32> {
@@ -621,7 +710,7 @@ mod tests {
         let settings = SceneSettings::default();
         let renderer = Renderer::new(&rig, &settings, 3);
         let all: Vec<u32> = rig.beams.iter().map(|b| b.id).collect();
-        let full = renderer.render(Some(&pose), &all, 10);
+        let full = renderer.render(Some(&pose), &all, [0, 0], 10);
         assert_eq!(full.spots, render(&rig, &pose, &settings, 3).spots);
         assert_eq!(full.spots.len(), 5);
         assert_eq!(
@@ -630,7 +719,7 @@ mod tests {
         );
 
         // Beams 1 and 3 left out: their spots are neither listed nor drawn.
-        let some = renderer.render(Some(&pose), &[0, 2, 4], 10);
+        let some = renderer.render(Some(&pose), &[0, 2, 4], [0, 0], 10);
         let ids: Vec<u32> = some.spots.iter().map(|s| s.laser).collect();
         assert_eq!(ids, [0, 2, 4]);
         for spot in &full.spots {
@@ -648,7 +737,7 @@ mod tests {
         }
 
         // The lasers off: the same background, no spot.
-        let off = renderer.render(None, &all, 10);
+        let off = renderer.render(None, &all, [0, 0], 10);
         assert!(off.spots.is_empty());
         for spot in &full.spots {
             assert!(peak_near(&off.image, spot.u, spot.v, 2) < 120, "{spot:?}");
@@ -660,8 +749,11 @@ mod tests {
             mean(&off.image)
         );
         // The same seed gives the same frame; another seed other noise.
-        assert_eq!(renderer.render(Some(&pose), &all, 10), full);
-        assert_ne!(renderer.render(Some(&pose), &all, 11).image, full.image);
+        assert_eq!(renderer.render(Some(&pose), &all, [0, 0], 10), full);
+        assert_ne!(
+            renderer.render(Some(&pose), &all, [0, 0], 11).image,
+            full.image
+        );
     }
 
     #[test]
@@ -682,7 +774,7 @@ mod tests {
                 theta_x_deg: tx,
                 theta_y_deg: ty,
             };
-            let frame = renderer.render(Some(&pose), &[0, 1, 2, 3, 4], i as u64);
+            let frame = renderer.render(Some(&pose), &[0, 1, 2, 3, 4], [0, 0], i as u64);
             detector.reset_tracking();
             let sol = detector.solve(&frame.image.as_frame()).unwrap();
             assert_eq!(sol.spots.len(), 5, "{pose:?}");
@@ -696,16 +788,105 @@ mod tests {
             assert!((sol.theta_y_deg - ty).abs() < 6.0 * sol.sigma_theta_y_deg + 0.05);
             // Three beams left: still a plane, from those three.
             detector.reset_tracking();
-            let three = renderer.render(Some(&pose), &[0, 2, 3], i as u64);
+            let three = renderer.render(Some(&pose), &[0, 2, 3], [0, 0], i as u64);
             let sol = detector.solve(&three.image.as_frame()).unwrap();
             let ids: Vec<u32> = sol.spots.iter().map(|s| s.laser).collect();
             assert_eq!(ids, [0, 2, 3], "{pose:?}");
             // Two: refused.
             detector.reset_tracking();
-            let two = renderer.render(Some(&pose), &[1, 4], i as u64);
+            let two = renderer.render(Some(&pose), &[1, 4], [0, 0], i as u64);
             let refusal = detector.solve(&two.image.as_frame()).unwrap_err();
             assert_eq!(refusal.reason, crate::laser::RefusalReason::TooFewSpots);
         }
+    }
+
+    #[test]
+    fn a_renderers_texture_shifts_without_a_seam_and_its_clutter_stays() {
+        let rig = example_rig();
+        let quiet = SceneSettings {
+            read_noise: 0.0,
+            shot_noise_gain: 0.0,
+            ..SceneSettings::default()
+        };
+        let (w, h) = (1280usize, 720usize);
+        let bare = Renderer::new(
+            &rig,
+            &SceneSettings {
+                clutter_spots: 0,
+                clutter_disks: 0,
+                ..quiet.clone()
+            },
+            4,
+        );
+        let at = |i: &Image, x: usize, y: usize| i32::from(i.data[y * w + x]);
+        let still = bare.render(None, &[], [0, 0], 1).image;
+        let moved = bare.render(None, &[], [700, -30], 2).image;
+        for (x, y) in [(0, 0), (579, 29), (580, 30), (1279, 719), (100, 500)] {
+            let (tx, ty) = ((x + 700) % w, (y + h - 30) % h);
+            assert_eq!(at(&moved, x, y), at(&still, tx, ty), "({x}, {y})");
+        }
+        // No seam: across the wrap the texture steps no more than within the frame.
+        let step = |i: &Image, x0: usize, x1: usize, y: usize| (at(i, x0, y) - at(i, x1, y)).abs();
+        let inside = (0..h).map(|y| step(&still, 640, 641, y)).max().unwrap();
+        let across = (0..h).map(|y| step(&still, w - 1, 0, y)).max().unwrap();
+        let down = (0..w)
+            .map(|x| (at(&still, x, h - 1) - at(&still, x, 0)).abs())
+            .max()
+            .unwrap();
+        assert!(
+            across <= inside + 2 && down <= inside + 2,
+            "{inside} {across} {down}"
+        );
+
+        // The clutter stays where it was drawn, off the beams' lines.
+        let cluttered = Renderer::new(&rig, &quiet, 4);
+        let a = cluttered.render(None, &[], [0, 0], 1).image;
+        let b = cluttered.render(None, &[], [333, 77], 1).image;
+        let (i, _) = cluttered
+            .clutter
+            .iter()
+            .copied()
+            .max_by(|x, y| x.1.total_cmp(&y.1))
+            .unwrap();
+        assert!(
+            a.data[i] > 120 && b.data[i] > 120,
+            "{} {}",
+            a.data[i],
+            b.data[i]
+        );
+    }
+
+    /// The texture under a spot biases its centre: the same texture under every frame biases
+    /// every plane alike (with this seed θx by about 8°, the distance by about 44 mm at 7 m);
+    /// shifted from frame to frame it averages out, as over fresh scenes.
+    #[test]
+    fn a_shifting_texture_leaves_no_bias_in_the_planes() {
+        let rig = example_rig();
+        let pose = PlanePose {
+            distance_mm: 7000.0,
+            theta_x_deg: 45.0,
+            theta_y_deg: 0.0,
+        };
+        let renderer = Renderer::new(&rig, &SceneSettings::default(), 6);
+        let mut detector = crate::laser::Detector::new(&rig);
+        let (mut theta, mut distance) = (Vec::new(), Vec::new());
+        for i in 0..40i64 {
+            let shift = [i * 37, i * 23];
+            let frame = renderer.render(Some(&pose), &[0, 1, 2, 3, 4], shift, i as u64);
+            detector.reset_tracking();
+            if let Ok(sol) = detector.solve(&frame.image.as_frame()) {
+                theta.push(sol.theta_x_deg);
+                distance.push(sol.distance_mm);
+            }
+        }
+        assert!(theta.len() >= 36, "{} planes", theta.len());
+        let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
+        let (t, d) = (mean(&theta), mean(&distance));
+        assert!((t - 45.0).abs() < 2.5, "mean θx {t:.1}°: {theta:?}");
+        assert!(
+            (d - 7000.0).abs() < 15.0,
+            "mean distance {d:.1} mm: {distance:?}"
+        );
     }
 
     #[test]
