@@ -269,6 +269,35 @@ fn in_lockstep_the_daemon_follows_the_simulators_clock() {
 }
 
 #[test]
+fn in_lockstep_a_seed_gives_the_same_summary_twice() {
+    let scenario = format!(
+        "duration_s = 60.0\nseed = 5\n{BASE}\n\
+         [[route.waypoint]]\nname = \"a\"\neast_m = 0.0\nnorth_m = 15.0\n\n\
+         [[route.waypoint]]\nname = \"b\"\neast_m = 12.0\nnorth_m = 15.0\n\n\
+         [[obstacle]]\nname = \"box\"\nkind = \"box\"\ncenter = [0.0, 8.0]\n\
+         size = [0.4, 2.0]\nheight_m = 1.0\n"
+    );
+    let run = |n: u32| {
+        let scratch = Scratch::new(&format!("sim-repeat-{n}"));
+        let mut sim = start_sim(&scratch, "repeat", &scenario, &["--max"]);
+        let (code, mut summary) = finish(&scratch, &mut sim);
+        assert_eq!(code, Some(0), "{summary}");
+        // Everything but the wall time.
+        summary.as_object_mut().unwrap().remove("wall_time_s");
+        summary
+    };
+    let first = run(1);
+    assert_eq!(first["route_done"], true);
+    assert!(
+        first["position_error_m"]["gps"]["samples"]
+            .as_u64()
+            .unwrap()
+            > 50
+    );
+    assert_eq!(run(2), first);
+}
+
+#[test]
 fn an_obstacle_on_the_leg_is_gone_round_without_touching_it() {
     let _turn = fast_run_turn();
     let scratch = Scratch::new("sim-obstacle");

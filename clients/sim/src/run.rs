@@ -662,6 +662,8 @@ fn status_line(
     )
 }
 
+/// How long bytes may wait unread on a port before it counts as one the daemon has closed.
+const UNREAD_GRACE: Duration = Duration::from_millis(50);
 /// How long a lockstep daemon may take to answer one step.
 const LOCKSTEP_ANSWER: Duration = Duration::from_secs(10);
 
@@ -792,17 +794,22 @@ impl Lockstep {
     }
 
     /// Waits until the daemon has read and stepped everything written to the receiver's and
-    /// the sonars' ports (what waits unread on a port the daemon has not opened does not count).
+    /// the sonars' ports. Bytes still unread after [`UNREAD_GRACE`] wait on a port the daemon
+    /// does not have open (it is reopening it): they do not count.
     fn settle(
         &mut self,
         gps: &SerialDevice,
         sonars: &[(String, Sonar)],
         daemon: &mut Daemon,
     ) -> Result<()> {
-        let read: u64 = std::iter::once(gps)
+        let ports: Vec<&SerialDevice> = std::iter::once(gps)
             .chain(sonars.iter().map(|(_, s)| &s.port))
-            .map(|p| p.counts().0 - p.unread())
-            .sum();
+            .collect();
+        let since = Instant::now();
+        while ports.iter().any(|p| p.unread() > 0) && since.elapsed() < UNREAD_GRACE {
+            std::thread::yield_now();
+        }
+        let read: u64 = ports.iter().map(|p| p.counts().0 - p.unread()).sum();
         self.wait(daemon, |a| a.serial_bytes >= read)
     }
 }
