@@ -149,7 +149,7 @@ pub(crate) async fn run(
         let deadline = core
             .next_deadline_ns()
             .filter(|_| moves.is_none())
-            .map(instant_of);
+            .map(clock::instant_at);
         tokio::select! {
             biased;
             _ = &mut shutdown => break,
@@ -360,11 +360,6 @@ async fn clock_moved(moves: &mut Option<watch::Receiver<u64>>) {
         }
         None => std::future::pending().await,
     }
-}
-
-/// The tokio instant of the daemon's time `mono_ns`.
-fn instant_of(mono_ns: u64) -> tokio::time::Instant {
-    clock::instant_at(mono_ns)
 }
 
 /// Sleeps until `at`, or forever when `None`.

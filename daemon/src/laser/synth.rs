@@ -493,29 +493,30 @@ impl PeriodicNoise {
 fn periodic_background(w: usize, h: usize, s: &SceneSettings, rng: &mut Rng) -> Vec<f32> {
     let smooth = PeriodicNoise::new(w, h, 80.0, rng);
     let fine = PeriodicNoise::new(w, h, 3.0, rng);
-    let mut out = Vec::with_capacity(w * h);
-    for y in 0..h {
-        for x in 0..w {
-            out.push(
-                s.background as f32
-                    + s.smooth_texture as f32 * smooth.at(x, y)
-                    + s.fine_texture as f32 * fine.at(x, y),
-            );
-        }
-    }
-    out
+    layered(w, h, s, |x, y| smooth.at(x, y), |x, y| fine.at(x, y))
 }
 
 fn background(w: usize, h: usize, s: &SceneSettings, rng: &mut Rng) -> Vec<f32> {
     let smooth = ValueNoise::new(w, h, 80.0, rng);
     let fine = ValueNoise::new(w, h, 3.0, rng);
+    layered(w, h, s, |x, y| smooth.at(x, y), |x, y| fine.at(x, y))
+}
+
+/// The background level with the smooth and the fine texture laid over it, row by row.
+fn layered(
+    w: usize,
+    h: usize,
+    s: &SceneSettings,
+    smooth: impl Fn(usize, usize) -> f32,
+    fine: impl Fn(usize, usize) -> f32,
+) -> Vec<f32> {
     let mut out = Vec::with_capacity(w * h);
     for y in 0..h {
         for x in 0..w {
             out.push(
                 s.background as f32
-                    + s.smooth_texture as f32 * smooth.at(x, y)
-                    + s.fine_texture as f32 * fine.at(x, y),
+                    + s.smooth_texture as f32 * smooth(x, y)
+                    + s.fine_texture as f32 * fine(x, y),
             );
         }
     }
