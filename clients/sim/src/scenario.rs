@@ -1134,12 +1134,8 @@ impl Scenario {
                     ),
                 ));
             }
-            if let Some(j) = self.sonar[..i].iter().position(|o| o.name == s.name) {
-                return Err(Invalid::new(
-                    format!("{p}.name"),
-                    format!("`{}` is already the name of sonar.{j}", s.name),
-                ));
-            }
+            let names = self.sonar.iter().map(|o| Some(o.name.as_str()));
+            unique_name(&p, &s.name, i, names, "sonar")?;
             let serial: Vec<&str> = model::BUILTIN_MODELS
                 .iter()
                 .filter(|(_, m)| m.serial_digits > 0)
@@ -1221,12 +1217,8 @@ impl Scenario {
                     ),
                 ));
             }
-            if let Some(j) = self.camera[..i].iter().position(|o| o.name == c.name) {
-                return Err(Invalid::new(
-                    format!("{p}.name"),
-                    format!("`{}` is already the name of camera.{j}", c.name),
-                ));
-            }
+            let names = self.camera.iter().map(|o| Some(o.name.as_str()));
+            unique_name(&p, &c.name, i, names, "camera")?;
             if let Some(j) = self.sonar.iter().position(|s| s.name == c.name) {
                 return Err(Invalid::new(
                     format!("{p}.name"),
