@@ -56,6 +56,7 @@ macro_rules! topic {
 }
 
 topic!(crate::GpsFix, crate::topic::GPS);
+topic!(crate::Position, crate::topic::POSITION);
 topic!(crate::ObstacleState, crate::topic::OBSTACLES);
 topic!(crate::PlaneObservation, crate::topic::LASER);
 topic!(crate::DeviceStatus, crate::topic::DEVICES);

@@ -54,6 +54,9 @@ pub mod topic {
     /// [`crate::Guidance`]: what the robot should do next, after every position, heading or
     /// obstacle update.
     pub const GUIDANCE: &str = "guidance";
+    /// [`crate::Position`]: the fused position, after every update and at a steady rate in
+    /// between.
+    pub const POSITION: &str = "position";
     /// [`crate::CameraFrame`]: camera frames another process publishes for the daemon, the one
     /// topic the daemon subscribes to (see [`crate::FramePublisher`]). Not in [`ALL`].
     pub const FRAMES: &str = "frames";
@@ -69,11 +72,11 @@ pub mod topic {
     /// [`crate::SimAck`]: a lockstep daemon's answer to the simulator's clock. Not in [`ALL`].
     pub const SIM_ACK: &str = "sim_ack";
     /// Every topic the daemon publishes, in the order `umbractl status` shows them.
-    pub const ALL: &[&str] = &[GPS, OBSTACLES, LASER, GUIDANCE, DEVICES];
+    pub const ALL: &[&str] = &[GPS, POSITION, OBSTACLES, LASER, GUIDANCE, DEVICES];
     /// Every topic `umbractl watch` can follow: the daemon's, then those other processes
     /// publish (a motor controller's odometry, a simulator's ground truth).
     pub const WATCHABLE: &[&str] = &[
-        GPS, OBSTACLES, LASER, GUIDANCE, DEVICES, ODOMETRY, SIM_TRUTH,
+        GPS, POSITION, OBSTACLES, LASER, GUIDANCE, DEVICES, ODOMETRY, SIM_TRUTH,
     ];
 }
 

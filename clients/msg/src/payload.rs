@@ -1153,6 +1153,143 @@ impl Default for SimTruth {
     }
 }
 
+/// Where [`Position`] comes from.
+pub mod position_source {
+    /// No usable position: guidance stops.
+    pub const NONE: u8 = 0;
+    /// The GPS receiver, usable per the quality gate, fused with everything else.
+    pub const GPS: u8 = 1;
+    /// GPS unusable; at least one laser-visual plane matched to a known surface in the last
+    /// 0.5 s corrects the position.
+    pub const LASER_VISUAL: u8 = 2;
+    /// Neither: the motion model and the wheel odometry carry the position, within the
+    /// configured time and covariance bounds.
+    pub const DEAD_RECKONING: u8 = 3;
+
+    /// Machine name of a source code, as `umbractl` prints it.
+    pub fn name(code: u8) -> &'static str {
+        match code {
+            NONE => "none",
+            GPS => "gps",
+            LASER_VISUAL => "laser_visual",
+            DEAD_RECKONING => "dead_reckoning",
+            _ => "unknown",
+        }
+    }
+}
+
+/// The fused position: one estimate from GPS, laser-visual planes, wheel odometry and a motion
+/// model, published on topic `position` after every update and at a steady rate in between.
+///
+/// `header.mono_ns`: the time the estimate is for; `utc_ns`: that time in UTC once a GPS fix
+/// has tied the two clocks, else [`crate::UTC_UNKNOWN`]. The local frame is east-north-up on
+/// WGS84 around the datum (`datum_*`): configured, or the first usable fix. Angles are
+/// degrees; heading is true, clockwise from north; roll right side down, pitch nose up
+/// positive. Covariances are ENU, m² (ROS convention). Unknown numbers are NaN: before the
+/// first usable fix everything but the header and the counters is.
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("umbra::v2::Position")]
+pub struct Position {
+    /// Common header.
+    pub header: Header,
+    /// Degrees (WGS84).
+    pub lat_deg: f64,
+    /// Degrees (WGS84).
+    pub lon_deg: f64,
+    /// Metres above the WGS84 ellipsoid.
+    pub alt_hae_m: f64,
+    /// Metres east of the datum.
+    pub east_m: f64,
+    /// Metres north of the datum.
+    pub north_m: f64,
+    /// Metres up from the datum.
+    pub up_m: f64,
+    /// Velocity east, m/s.
+    pub vel_east_mps: f64,
+    /// Velocity north, m/s.
+    pub vel_north_mps: f64,
+    /// Heading, degrees true in [0, 360).
+    pub heading_deg: f64,
+    /// Roll, degrees, right side down positive.
+    pub roll_deg: f64,
+    /// Pitch, degrees, nose up positive.
+    pub pitch_deg: f64,
+    /// Horizontal position covariance `[ee, en, nn]`, m².
+    pub cov_en_m2: [f64; 3],
+    /// Variance of `up_m`, m².
+    pub var_up_m2: f64,
+    /// Variance of `heading_deg`, deg².
+    pub var_heading_deg2: f64,
+    /// Seconds since the last GPS fix the filter took (NaN: none yet).
+    pub age_gps_s: f64,
+    /// Seconds since the last laser-visual plane the filter took (NaN: none yet).
+    pub age_laser_s: f64,
+    /// Seconds since the last odometry sample the filter took (NaN: none yet).
+    pub age_odometry_s: f64,
+    /// The datum of the local frame, degrees (NaN until it is set).
+    pub datum_lat_deg: f64,
+    /// The datum, degrees.
+    pub datum_lon_deg: f64,
+    /// The datum, m above the ellipsoid.
+    pub datum_alt_hae_m: f64,
+    /// The part of the GPS offset still being blended out after GPS returned, m (0 when none).
+    pub gps_blend_m: f64,
+    /// Plane observations matched to a surface and taken, since the start.
+    pub planes_matched: u32,
+    /// Plane observations refused: no surface, an ambiguous match, or the innovation gate.
+    pub planes_rejected: u32,
+    /// GPS fixes the innovation gate refused, since the start.
+    pub gps_rejected: u32,
+    /// Source changes since the start.
+    pub transitions: u32,
+    /// Surfaces registered from the robot's own pose (not in the configured map).
+    pub surfaces_registered: u32,
+    /// A [`position_source`] code.
+    pub source: u8,
+    /// 1 when the position may be steered by (`source` is not `none`).
+    pub usable: u8,
+    /// Reserved, 0.
+    pub reserved: [u8; 2],
+}
+
+impl Default for Position {
+    fn default() -> Self {
+        Self {
+            header: Header::default(),
+            lat_deg: f64::NAN,
+            lon_deg: f64::NAN,
+            alt_hae_m: f64::NAN,
+            east_m: f64::NAN,
+            north_m: f64::NAN,
+            up_m: f64::NAN,
+            vel_east_mps: f64::NAN,
+            vel_north_mps: f64::NAN,
+            heading_deg: f64::NAN,
+            roll_deg: f64::NAN,
+            pitch_deg: f64::NAN,
+            cov_en_m2: [f64::NAN; 3],
+            var_up_m2: f64::NAN,
+            var_heading_deg2: f64::NAN,
+            age_gps_s: f64::NAN,
+            age_laser_s: f64::NAN,
+            age_odometry_s: f64::NAN,
+            datum_lat_deg: f64::NAN,
+            datum_lon_deg: f64::NAN,
+            datum_alt_hae_m: f64::NAN,
+            gps_blend_m: 0.0,
+            planes_matched: 0,
+            planes_rejected: 0,
+            gps_rejected: 0,
+            transitions: 0,
+            surfaces_registered: 0,
+            source: position_source::NONE,
+            usable: 0,
+            reserved: [0; 2],
+        }
+    }
+}
+
 /// A simulator's clock, for a daemon run in lockstep with it (`[clock] lockstep = true`): the
 /// daemon's time is `now_ns`, and it moves only when the simulator publishes.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, ZeroCopySend)]
@@ -1179,6 +1316,8 @@ pub struct SimAck {
     pub serial_bytes: u64,
     /// Camera frames the core has stepped, in all.
     pub frames: u64,
+    /// Odometry samples the core has stepped, in all.
+    pub odometry: u64,
 }
 
 #[cfg(test)]
