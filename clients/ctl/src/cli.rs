@@ -47,6 +47,22 @@ JSON OUTPUT (--format json): one object per line, a sample's always with \"topic
     frozen, settling (unknown for a code this umbractl does not know).
     lat/lon: degrees WGS84, full precision; altitudes above mean sea level (msl) and the
     ellipsoid (hae). mono_ns: CLOCK_MONOTONIC (ns) when the daemon decided the sample.
+  position: {\"topic\":\"position\",\"seq\",\"mono_ns\",\"time\",\"source\",\"usable\",\"lat\",
+       \"lon\",\"alt_hae_m\",\"east_m\",\"north_m\",\"up_m\",\"vel_east_mps\",\"vel_north_mps\",
+       \"heading_deg\",\"roll_deg\",\"pitch_deg\",\"cov_en_m2\",\"var_up_m2\",
+       \"var_heading_deg2\",\"age_gps_s\",\"age_laser_s\",\"age_odometry_s\",
+       \"planes_matched\",\"transitions\"}
+    The fused position. source: gps (the receiver, usable per the quality gate), laser_visual
+    (GPS unusable; a laser-visual plane matched to a known surface within 0.5 s),
+    dead_reckoning (the motion model and wheel odometry), none. usable: true when the position
+    may be steered by (source is not none). time: as for gps, null until a fix ties the
+    clocks. east_m/north_m/up_m: m from the datum of the local ENU frame; vel_*_mps: m/s.
+    heading_deg: degrees true; roll_deg right side down, pitch_deg nose up positive.
+    cov_en_m2: the horizontal covariance [ee, en, nn], m^2; var_up_m2, var_heading_deg2: the
+    variances of up_m and heading_deg. age_gps_s, age_laser_s, age_odometry_s: seconds since
+    the estimate last took a fix, a plane, an odometry sample (null: none yet).
+    planes_matched: plane observations taken; transitions: source changes; both since the
+    daemon started. Unknown numbers are null.
   devices: {\"topic\":\"devices\",\"seq\",\"mono_ns\",\"devices\":[{\"name\",\"kind\",\"path\",
        \"state\",\"bytes\",\"sentences_good\",\"checksum_failures\",\"malformed\",\"ignored\",
        \"reconnects\",\"frames_dropped\",\"last_rx_mono_ns\",\"state_since_mono_ns\",
@@ -89,7 +105,8 @@ JSON OUTPUT (--format json): one object per line, a sample's always with \"topic
     index: from 0. name: null when it has none. lat/lon: degrees WGS84. radius_m: the arrival
     radius, m. reached: true once reached or skipped. An empty route prints nothing.";
 
-/// Reads umbrad's bus (GPS fixes, obstacles, laser planes, guidance, device status) and steers
+/// Reads umbrad's bus (GPS fixes, the fused position, obstacles, laser planes, guidance, device
+/// status) and steers
 /// its navigation (route, pause, resume).
 #[derive(Debug, Parser)]
 #[command(name = "umbractl", version, after_help = AFTER_HELP)]
@@ -359,10 +376,11 @@ mod tests {
                 umbra_msg::guidance_command::name(code),
                 umbra_msg::guidance_reason::name(code),
                 umbra_msg::heading_source::name(code),
+                umbra_msg::position_source::name(code),
             ] {
                 assert!(
                     name == "unknown" || help.contains(name),
-                    "guidance code {name}"
+                    "guidance or position code {name}"
                 );
             }
         }
@@ -371,23 +389,31 @@ mod tests {
     #[test]
     fn help_lists_the_json_fields_in_the_encoders_order() {
         let help = Cli::command().render_long_help().to_string();
-        // Every key of a sample, in order, as the help spells it ("key",).
+        // Every key of a sample, in order, as the help spells it ("key",), from where the
+        // help starts its topic's shape ({"topic":"name"), if it has one.
         let in_order = |json: &str| {
-            let keys: Vec<String> = serde_json::from_str::<serde_json::Value>(json)
-                .unwrap()
+            let sample: serde_json::Value = serde_json::from_str(json).unwrap();
+            let keys: Vec<String> = sample
                 .as_object()
                 .unwrap()
                 .keys()
                 .map(|k| format!("\"{k}\""))
                 .collect();
             let flat: String = help.split_whitespace().collect();
-            let mut at = 0;
+            let mut at = match sample["topic"].as_str() {
+                Some(name) => flat
+                    .find(&format!("{{\"topic\":\"{name}\""))
+                    .unwrap_or_else(|| panic!("no shape for topic {name}")),
+                None => 0,
+            };
             for key in &keys {
                 let found = flat[at..].find(key.as_str());
                 assert!(found.is_some(), "{key} missing or out of order");
                 at += found.unwrap() + key.len();
             }
         };
+        in_order(&umbra_msg::json::gps(&umbra_msg::GpsFix::default()));
+        in_order(&umbra_msg::json::position(&umbra_msg::Position::default()));
         in_order(&umbra_msg::json::guidance(&umbra_msg::Guidance::default()));
         in_order(&umbra_msg::json::route_waypoint(
             &umbra_msg::control::RouteWaypoint::default(),

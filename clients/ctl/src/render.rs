@@ -10,8 +10,9 @@
 use umbra_msg::control::{ControlReply, RouteWaypoint};
 use umbra_msg::{
     device_kind, device_state, fix_mode, fixed_str, guidance_command, guidance_reason,
-    heading_source, json, obstacle_flags, obstacle_level, plane_refusal, reason, sonar_validity,
-    DeviceStatus, GpsFix, Guidance, ObstacleState, Odometry, PlaneObservation, SimTruth,
+    heading_source, json, obstacle_flags, obstacle_level, plane_refusal, position_source, reason,
+    sonar_validity, DeviceStatus, GpsFix, Guidance, ObstacleState, Odometry, PlaneObservation,
+    Position, SimTruth,
 };
 
 /// Output format (`--format`).
@@ -34,6 +35,15 @@ impl Render for GpsFix {
         match format {
             Format::Human => render_gps_human(self, now_mono_ns),
             Format::Json => json::gps(self),
+        }
+    }
+}
+
+impl Render for Position {
+    fn render(&self, format: Format, now_mono_ns: u64) -> String {
+        match format {
+            Format::Human => render_position_human(self, now_mono_ns),
+            Format::Json => json::position(self),
         }
     }
 }
@@ -419,6 +429,44 @@ pub fn render_gps_human(fix: &GpsFix, now_mono_ns: u64) -> String {
         epe = fixed(fix.epe_h_m, 1),
         age = age(fix.header.mono_ns, now_mono_ns),
     )
+}
+
+/// A `position` sample as one line of text, e.g.
+/// `position  #12  gps  52.0000100 4.0000200  e 1.36 n 1.11 m  σ 0.80 m  heading 45.0° ±2.0°  planes 3  age 0.1 s`.
+/// σ: the horizontal standard deviation along the worst direction, the square root of the
+/// covariance's largest eigenvalue; ±: the heading's standard deviation. A position that may
+/// not be steered by says `UNUSABLE` after its source. `planes`: plane observations taken since
+/// the daemon started.
+pub fn render_position_human(p: &Position, now_mono_ns: u64) -> String {
+    let source = position_source::name(p.source);
+    let verdict = if p.usable != 0 {
+        source.to_string()
+    } else {
+        format!("{source}  UNUSABLE")
+    };
+    format!(
+        "position  #{seq}  {verdict}  {lat} {lon}  e {east} n {north} m  σ {sigma} m  \
+         heading {heading}° ±{heading_sigma}°  planes {planes}  age {age}",
+        seq = p.header.seq,
+        lat = fixed(p.lat_deg, 7),
+        lon = fixed(p.lon_deg, 7),
+        east = fixed(p.east_m, 2),
+        north = fixed(p.north_m, 2),
+        sigma = fixed(horizontal_sigma_m(p.cov_en_m2), 2),
+        heading = fixed(p.heading_deg, 1),
+        heading_sigma = fixed(p.var_heading_deg2.sqrt(), 1),
+        planes = p.planes_matched,
+        age = age(p.header.mono_ns, now_mono_ns),
+    )
+}
+
+/// The square root of the largest eigenvalue of the horizontal covariance `[ee, en, nn]`, m:
+/// the standard deviation along the direction the position is least sure of. NaN when any
+/// element is unknown.
+fn horizontal_sigma_m([ee, en, nn]: [f64; 3]) -> f64 {
+    let mean = (ee + nn) / 2.0;
+    let half_diff = (ee - nn) / 2.0;
+    (mean + half_diff.hypot(en)).sqrt()
 }
 
 /// A `devices` sample as text: a summary line, then the device table indented by two spaces.
@@ -833,6 +881,74 @@ mod tests {
         let g = on_the_way();
         assert_eq!(g.render(Format::Json, 0), json::guidance(&g));
         assert_eq!(g.render(Format::Human, 0), render_guidance_human(&g, 0));
+    }
+
+    fn fused() -> Position {
+        Position {
+            header: Header::new(12, 5 * SEC, UTC_UNKNOWN),
+            lat_deg: 52.00001,
+            lon_deg: 4.00002,
+            east_m: 1.36,
+            north_m: 1.11,
+            heading_deg: 45.0,
+            // Eigenvalues 0.64 and 0.36: σ 0.80 m, more than either diagonal's 0.71 m.
+            cov_en_m2: [0.5, 0.14, 0.5],
+            var_heading_deg2: 4.0,
+            planes_matched: 3,
+            source: position_source::GPS,
+            usable: 1,
+            ..Position::default()
+        }
+    }
+
+    #[test]
+    fn position_text_is_one_line() {
+        assert_eq!(
+            render_position_human(&fused(), 5 * SEC + 100_000_000),
+            "position  #12  gps  52.0000100 4.0000200  e 1.36 n 1.11 m  σ 0.80 m  \
+             heading 45.0° ±2.0°  planes 3  age 0.1 s"
+        );
+        let reckoning = Position {
+            cov_en_m2: [0.25, 0.0, 2.25],
+            source: position_source::DEAD_RECKONING,
+            ..fused()
+        };
+        assert_eq!(
+            render_position_human(&reckoning, 5 * SEC),
+            "position  #12  dead_reckoning  52.0000100 4.0000200  e 1.36 n 1.11 m  σ 1.50 m  \
+             heading 45.0° ±2.0°  planes 3  age 0.0 s"
+        );
+    }
+
+    #[test]
+    fn position_text_says_when_it_may_not_be_steered_by() {
+        assert_eq!(
+            render_position_human(&Position::default(), 0),
+            "position  #0  none  UNUSABLE  - -  e - n - m  σ - m  heading -° ±-°  planes 0  age -"
+        );
+        let lost = Position {
+            source: position_source::NONE,
+            usable: 0,
+            cov_en_m2: [0.5, f64::NAN, 0.5],
+            ..fused()
+        };
+        assert_eq!(
+            render_position_human(&lost, 5 * SEC + 100_000_000),
+            "position  #12  none  UNUSABLE  52.0000100 4.0000200  e 1.36 n 1.11 m  σ - m  \
+             heading 45.0° ±2.0°  planes 3  age 0.1 s"
+        );
+        let odd = Position {
+            source: 99,
+            ..fused()
+        };
+        assert!(render_position_human(&odd, 0).starts_with("position  #12  unknown  52."));
+    }
+
+    #[test]
+    fn position_renders_as_its_json_too() {
+        let p = fused();
+        assert_eq!(p.render(Format::Json, 0), json::position(&p));
+        assert_eq!(p.render(Format::Human, 0), render_position_human(&p, 0));
     }
 
     #[test]

@@ -10,7 +10,7 @@ use iceoryx2::port::listener::Listener;
 use iceoryx2::prelude::ipc;
 use umbra_msg::{
     topic, BusError, Client, DeviceStatus, GpsFix, Guidance, ObstacleState, Odometry,
-    PlaneObservation, SimTruth, Subscription, Topic,
+    PlaneObservation, Position, SimTruth, Subscription, Topic,
 };
 
 use crate::failure::Failure;
@@ -29,6 +29,7 @@ pub trait TopicVisitor {
 pub fn visit_topic<V: TopicVisitor>(name: &str, visitor: V) -> Option<V::Output> {
     match name {
         topic::GPS => Some(visitor.visit::<GpsFix>()),
+        topic::POSITION => Some(visitor.visit::<Position>()),
         topic::OBSTACLES => Some(visitor.visit::<ObstacleState>()),
         topic::LASER => Some(visitor.visit::<PlaneObservation>()),
         topic::GUIDANCE => Some(visitor.visit::<Guidance>()),

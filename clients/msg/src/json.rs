@@ -18,9 +18,9 @@ use serde_json::{Map, Value};
 use crate::control::RouteWaypoint;
 use crate::{
     device_kind, device_state, fixed_str, guidance_command, guidance_reason, heading_source,
-    iso8601_utc_ms, obstacle_flags, obstacle_level, plane_refusal, reason, sector, sonar_validity,
-    topic, DeviceEntry, DeviceStatus, GpsFix, Guidance, ObstacleState, Odometry, PlaneObservation,
-    SimTruth,
+    iso8601_utc_ms, obstacle_flags, obstacle_level, plane_refusal, position_source, reason, sector,
+    sonar_validity, topic, DeviceEntry, DeviceStatus, GpsFix, Guidance, ObstacleState, Odometry,
+    PlaneObservation, Position, SimTruth,
 };
 
 /// An `odometry` sample as one JSON object: `topic, seq, mono_ns, left_m, right_m, speed_mps,
@@ -99,6 +99,44 @@ pub fn gps(fix: &GpsFix) -> String {
             code => reason::name(code).into(),
         },
     );
+    Value::Object(o).to_string()
+}
+
+/// A `position` sample as one JSON object: `topic, seq, mono_ns, time` (null until a GPS fix
+/// has tied the clocks), `source` (its name), `usable, lat, lon, alt_hae_m, east_m, north_m,
+/// up_m, vel_east_mps, vel_north_mps, heading_deg, roll_deg, pitch_deg, cov_en_m2` (`[ee, en,
+/// nn]`), `var_up_m2, var_heading_deg2, age_gps_s, age_laser_s, age_odometry_s,
+/// planes_matched, transitions`.
+pub fn position(p: &Position) -> String {
+    let mut o = Map::new();
+    o.insert("topic".into(), topic::POSITION.into());
+    o.insert("seq".into(), p.header.seq.into());
+    o.insert("mono_ns".into(), p.header.mono_ns.into());
+    o.insert(
+        "time".into(),
+        iso8601_utc_ms(p.header.utc_ns).map_or(Value::Null, Value::String),
+    );
+    o.insert("source".into(), position_source::name(p.source).into());
+    o.insert("usable".into(), (p.usable != 0).into());
+    o.insert("lat".into(), number(p.lat_deg));
+    o.insert("lon".into(), number(p.lon_deg));
+    o.insert("alt_hae_m".into(), number(p.alt_hae_m));
+    o.insert("east_m".into(), number(p.east_m));
+    o.insert("north_m".into(), number(p.north_m));
+    o.insert("up_m".into(), number(p.up_m));
+    o.insert("vel_east_mps".into(), number(p.vel_east_mps));
+    o.insert("vel_north_mps".into(), number(p.vel_north_mps));
+    o.insert("heading_deg".into(), number(p.heading_deg));
+    o.insert("roll_deg".into(), number(p.roll_deg));
+    o.insert("pitch_deg".into(), number(p.pitch_deg));
+    o.insert("cov_en_m2".into(), numbers(&p.cov_en_m2));
+    o.insert("var_up_m2".into(), number(p.var_up_m2));
+    o.insert("var_heading_deg2".into(), number(p.var_heading_deg2));
+    o.insert("age_gps_s".into(), number(p.age_gps_s));
+    o.insert("age_laser_s".into(), number(p.age_laser_s));
+    o.insert("age_odometry_s".into(), number(p.age_odometry_s));
+    o.insert("planes_matched".into(), p.planes_matched.into());
+    o.insert("transitions".into(), p.transitions.into());
     Value::Object(o).to_string()
 }
 
@@ -608,6 +646,96 @@ mod tests {
         let v: Value = serde_json::from_str(&gps(&unknown)).unwrap();
         assert_eq!(v["unusable_reason"], "unknown");
     }
+    fn fused() -> Position {
+        Position {
+            header: Header::new(12, 5 * SEC, 1_594_507_065_000_000_000),
+            lat_deg: 52.00001,
+            lon_deg: 4.00002,
+            alt_hae_m: 10.5,
+            east_m: 1.36,
+            north_m: 1.11,
+            up_m: 0.25,
+            vel_east_mps: 0.5,
+            vel_north_mps: -0.25,
+            heading_deg: 45.0,
+            roll_deg: 1.5,
+            pitch_deg: -0.5,
+            cov_en_m2: [0.5, 0.14, 0.5],
+            var_up_m2: 0.09,
+            var_heading_deg2: 4.0,
+            age_gps_s: 0.1,
+            age_odometry_s: 0.02,
+            datum_lat_deg: 52.0,
+            datum_lon_deg: 4.0,
+            datum_alt_hae_m: 10.0,
+            planes_matched: 3,
+            planes_rejected: 2,
+            gps_rejected: 1,
+            transitions: 4,
+            surfaces_registered: 1,
+            source: position_source::GPS,
+            usable: 1,
+            ..Position::default()
+        }
+    }
+
+    #[test]
+    fn position_json_has_every_field_in_order() {
+        assert_eq!(
+            position(&fused()),
+            concat!(
+                r#"{"topic":"position","seq":12,"mono_ns":5000000000,"#,
+                r#""time":"2020-07-11T22:37:45.000Z","source":"gps","usable":true,"#,
+                r#""lat":52.00001,"lon":4.00002,"alt_hae_m":10.5,"east_m":1.36,"north_m":1.11,"#,
+                r#""up_m":0.25,"vel_east_mps":0.5,"vel_north_mps":-0.25,"heading_deg":45.0,"#,
+                r#""roll_deg":1.5,"pitch_deg":-0.5,"cov_en_m2":[0.5,0.14,0.5],"var_up_m2":0.09,"#,
+                r#""var_heading_deg2":4.0,"age_gps_s":0.1,"age_laser_s":null,"#,
+                r#""age_odometry_s":0.02,"planes_matched":3,"transitions":4}"#
+            )
+        );
+    }
+
+    #[test]
+    fn position_json_says_null_for_everything_unknown() {
+        assert_eq!(
+            position(&Position::default()),
+            concat!(
+                r#"{"topic":"position","seq":0,"mono_ns":0,"time":null,"source":"none","#,
+                r#""usable":false,"lat":null,"lon":null,"alt_hae_m":null,"east_m":null,"#,
+                r#""north_m":null,"up_m":null,"vel_east_mps":null,"vel_north_mps":null,"#,
+                r#""heading_deg":null,"roll_deg":null,"pitch_deg":null,"#,
+                r#""cov_en_m2":[null,null,null],"var_up_m2":null,"var_heading_deg2":null,"#,
+                r#""age_gps_s":null,"age_laser_s":null,"age_odometry_s":null,"#,
+                r#""planes_matched":0,"transitions":0}"#
+            )
+        );
+    }
+
+    #[test]
+    fn position_json_names_every_source() {
+        let source = |code: u8| {
+            let p = Position {
+                source: code,
+                ..fused()
+            };
+            let v: Value = serde_json::from_str(&position(&p)).unwrap();
+            v["source"].as_str().unwrap().to_string()
+        };
+        let names: Vec<String> = (0..=4).map(source).collect();
+        assert_eq!(
+            names,
+            ["none", "gps", "laser_visual", "dead_reckoning", "unknown"]
+        );
+        let p = Position {
+            cov_en_m2: [0.5, f64::NAN, f64::INFINITY],
+            heading_deg: f64::INFINITY,
+            ..fused()
+        };
+        let v: Value = serde_json::from_str(&position(&p)).unwrap();
+        assert_eq!(v["cov_en_m2"], serde_json::json!([0.5, null, null]));
+        assert_eq!(v["heading_deg"], Value::Null);
+    }
+
     #[test]
     fn devices_json_with_all_devices_in_one_object() {
         assert_eq!(

@@ -1367,6 +1367,62 @@ mod tests {
     }
 
     #[test]
+    fn position_layout() {
+        assert_eq!(align_of::<Position>(), 8);
+        assert_eq!(offset_of!(Position, lat_deg), 32);
+        assert_eq!(offset_of!(Position, east_m), 56);
+        assert_eq!(offset_of!(Position, vel_east_mps), 80);
+        assert_eq!(offset_of!(Position, heading_deg), 96);
+        assert_eq!(offset_of!(Position, pitch_deg), 112);
+        assert_eq!(offset_of!(Position, cov_en_m2), 120);
+        assert_eq!(offset_of!(Position, var_up_m2), 144);
+        assert_eq!(offset_of!(Position, var_heading_deg2), 152);
+        assert_eq!(offset_of!(Position, age_gps_s), 160);
+        assert_eq!(offset_of!(Position, age_odometry_s), 176);
+        assert_eq!(offset_of!(Position, datum_lat_deg), 184);
+        assert_eq!(offset_of!(Position, datum_alt_hae_m), 200);
+        assert_eq!(offset_of!(Position, gps_blend_m), 208);
+        assert_eq!(offset_of!(Position, planes_matched), 216);
+        assert_eq!(offset_of!(Position, planes_rejected), 220);
+        assert_eq!(offset_of!(Position, gps_rejected), 224);
+        assert_eq!(offset_of!(Position, transitions), 228);
+        assert_eq!(offset_of!(Position, surfaces_registered), 232);
+        assert_eq!(offset_of!(Position, source), 236);
+        assert_eq!(offset_of!(Position, usable), 237);
+        assert_eq!(offset_of!(Position, reserved), 238);
+        assert_eq!(size_of::<Position>(), 240);
+    }
+
+    #[test]
+    fn position_source_names_every_code() {
+        let named: Vec<(u8, &str)> = (0..=u8::MAX)
+            .map(|code| (code, position_source::name(code)))
+            .filter(|&(_, name)| name != "unknown")
+            .collect();
+        assert_eq!(
+            named,
+            [
+                (position_source::NONE, "none"),
+                (position_source::GPS, "gps"),
+                (position_source::LASER_VISUAL, "laser_visual"),
+                (position_source::DEAD_RECKONING, "dead_reckoning"),
+            ]
+        );
+    }
+
+    #[test]
+    fn position_defaults_say_nothing_is_known() {
+        // A zeroed source is `none`: a zeroed sample is not steered by.
+        assert_eq!(position_source::NONE, 0);
+        let p = Position::default();
+        assert_eq!((p.source, p.usable), (position_source::NONE, 0));
+        assert_eq!(p.header.utc_ns, UTC_UNKNOWN);
+        assert!(p.lat_deg.is_nan() && p.heading_deg.is_nan() && p.age_gps_s.is_nan());
+        assert!(p.cov_en_m2.iter().all(|v| v.is_nan()));
+        assert_eq!((p.planes_matched, p.transitions), (0, 0));
+    }
+
+    #[test]
     fn a_zeroed_guidance_means_stop() {
         assert_eq!(guidance_command::STOP, 0);
         assert_eq!(guidance_command::name(0), "stop");
