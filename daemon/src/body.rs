@@ -81,6 +81,11 @@ impl BodyPose {
         let n = self.rotation * Vector3::from(normal);
         (n.into(), perpendicular_mm + n.dot(&self.origin_mm))
     }
+
+    /// A point of the camera frame in the body frame, mm.
+    pub fn point(&self, camera_mm: [f64; 3]) -> [f64; 3] {
+        (self.rotation * Vector3::from(camera_mm) + self.origin_mm).into()
+    }
 }
 
 #[cfg(test)]

@@ -13,7 +13,8 @@ use iceoryx2::service::port_factory::{event, publish_subscribe};
 use thiserror::Error;
 use umbra_msg::control::{self, ControlReply, ControlRequest, ControlService, RouteWaypoint};
 use umbra_msg::{
-    BusConfig, BusError, DeviceStatus, GpsFix, Guidance, ObstacleState, PlaneObservation, Topic,
+    BusConfig, BusError, DeviceStatus, GpsFix, Guidance, ObstacleState, PlaneObservation, Position,
+    Topic,
 };
 
 use crate::config::Config;
@@ -131,6 +132,8 @@ impl<T: Topic> TopicPublisher<T> {
 pub struct Bus {
     /// `gps`.
     pub gps: TopicPublisher<GpsFix>,
+    /// `position`: only with a GPS receiver (fusion starts from its first usable fix).
+    pub position: Option<TopicPublisher<Position>>,
     /// `obstacles`: only with a `[sonar]` array configured, so that a daemon without sonars
     /// offers no topic that would never carry a sample.
     pub obstacles: Option<TopicPublisher<ObstacleState>>,
@@ -149,6 +152,8 @@ pub struct Bus {
 /// The topics a daemon offers beyond `gps` and `devices`: only those that will carry samples.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Offered {
+    /// `position`: a GPS receiver is configured.
+    pub position: bool,
     /// `obstacles`: a `[sonar]` array is configured.
     pub obstacles: bool,
     /// `laser`: cameras are configured.
@@ -163,6 +168,7 @@ impl Offered {
     /// The topics `config` gives samples on.
     pub fn of(config: &Config) -> Self {
         Self {
+            position: config.gps.is_some(),
             obstacles: config.sonar.is_some(),
             laser: !config.camera.is_empty(),
             guidance: config.navigation().is_some(),
@@ -179,6 +185,10 @@ impl Bus {
         let node = umbra_msg::create_node(bus, "umbrad", false)?;
         Ok(Self {
             gps: TopicPublisher::open(&node, bus)?,
+            position: offered
+                .position
+                .then(|| TopicPublisher::open(&node, bus))
+                .transpose()?,
             obstacles: offered
                 .obstacles
                 .then(|| TopicPublisher::open(&node, bus))
@@ -210,6 +220,9 @@ impl Bus {
     /// current sample (iceoryx2 delivers history from the publisher's side).
     pub fn update_connections(&mut self) {
         self.gps.update_connections();
+        if let Some(position) = &mut self.position {
+            position.update_connections();
+        }
         if let Some(obstacles) = &mut self.obstacles {
             obstacles.update_connections();
         }
@@ -236,6 +249,11 @@ impl crate::core::Outputs for Bus {
         use crate::core::SampleRef;
         match sample {
             SampleRef::Gps(s) => self.gps.publish(s),
+            SampleRef::Position(s) => {
+                if let Some(position) = &mut self.position {
+                    position.publish(s);
+                }
+            }
             SampleRef::Obstacles(s) => {
                 if let Some(obstacles) = &mut self.obstacles {
                     obstacles.publish(s);

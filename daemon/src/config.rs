@@ -55,6 +55,10 @@ pub struct Config {
     /// `guidance`). Navigation is on when the file has `[route]` or `[guidance]`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub guidance: Option<GuidanceSection>,
+    /// `[fusion]`: the fused position (topic `position`), its local frame and structure map.
+    /// On whenever a GPS receiver is configured; every key has a default.
+    #[serde(default)]
+    pub fusion: crate::fusion::config::FusionSection,
     /// `[clock]`: the daemon's time, faster than real time under a simulator.
     #[serde(default)]
     pub clock: ClockSection,
@@ -281,6 +285,7 @@ impl Config {
         if let Some(guidance) = &self.guidance {
             guidance.validate().map_err(|e| e.within("guidance"))?;
         }
+        self.fusion.validate().map_err(|e| e.within("fusion"))?;
         self.clock.validate().map_err(|e| e.within("clock"))?;
         self.debug.validate().map_err(|e| e.within("debug"))
     }

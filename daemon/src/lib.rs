@@ -20,6 +20,7 @@ pub mod clock;
 pub mod config;
 pub mod core;
 pub mod device;
+pub mod fusion;
 pub mod geo;
 pub mod gps;
 pub mod laser;

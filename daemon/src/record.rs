@@ -46,7 +46,7 @@ pub const DRAIN: Duration = Duration::from_millis(200);
 pub const SYNC: Duration = Duration::from_secs(1);
 
 /// The channels, in the order of [`channel_of`]'s codes.
-const CHANNELS: [&str; 8] = [
+const CHANNELS: [&str; 9] = [
     "core/start",
     "core/tick",
     "gps/port",
@@ -55,6 +55,7 @@ const CHANNELS: [&str; 8] = [
     "devices/report",
     "laser/frame",
     "core/control",
+    "fusion/odometry",
 ];
 /// The frames' channel, an index into [`CHANNELS`].
 const FRAME_CHANNEL: usize = 6;
@@ -71,6 +72,7 @@ fn channel_of(event: &CoreEvent) -> usize {
         CoreEvent::Plane(_) => 4,
         CoreEvent::Device(_) => 5,
         CoreEvent::Control(_) => 7,
+        CoreEvent::Odometry(_) => 8,
     }
 }
 

@@ -5,6 +5,7 @@
 use serde::{Deserialize, Serialize};
 
 use crate::device::{DeviceReport, PortInput, PortTraffic};
+use crate::fusion::OdometryInput;
 use crate::laser::PlaneEvent;
 
 /// One input of the core.
@@ -30,6 +31,8 @@ pub enum CoreEvent {
     Sonar(PortTraffic),
     /// A camera frame was processed.
     Plane(Box<PlaneEvent>),
+    /// A wheel odometry sample arrived on the `odometry` topic.
+    Odometry(OdometryInput),
     /// A device's state or counters changed.
     Device(Box<DeviceReport>),
     /// A client's request on the control service (the reply is not recorded: stepping the
@@ -60,6 +63,7 @@ impl CoreEvent {
                 | PortInput::Ended { mono_ns } => *mono_ns,
             },
             CoreEvent::Plane(p) => p.frame_mono_ns,
+            CoreEvent::Odometry(o) => o.mono_ns,
             CoreEvent::Device(r) => r.entry.state_since_mono_ns.max(r.entry.last_rx_mono_ns),
             CoreEvent::Control(c) => c.mono_ns,
         }

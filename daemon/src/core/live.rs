@@ -95,6 +95,13 @@ pub(crate) async fn run(
         &stop_rx,
         &mut tasks,
     );
+    // Wheel odometry from the motor controller (or a simulator), for fusion.
+    let odometry = config.gps.is_some().then(|| {
+        OdometryFollower::start(
+            config.bus.bus_config(),
+            inbox(&events_tx, CoreEvent::Odometry),
+        )
+    });
     let devices = registry
         .into_entries()
         .into_iter()
@@ -217,6 +224,7 @@ pub(crate) async fn run(
         }
     }
     drop(clock_follower);
+    drop(odometry);
     // The bus is dropped here, which removes the daemon's iceoryx2 node.
     drop(control);
     drop(bus);
@@ -305,6 +313,91 @@ impl Drop for SimClockFollower {
     }
 }
 
+/// A thread that takes the `odometry` topic to the core, whenever a publisher offers it.
+struct OdometryFollower {
+    stop: std::sync::Arc<std::sync::atomic::AtomicBool>,
+    thread: Option<std::thread::JoinHandle<()>>,
+}
+
+impl OdometryFollower {
+    fn start(bus: umbra_msg::BusConfig, inbox: Inbox<crate::fusion::OdometryInput>) -> Self {
+        use std::sync::atomic::{AtomicBool, Ordering};
+        let stop = std::sync::Arc::new(AtomicBool::new(false));
+        let stopped = stop.clone();
+        let thread = std::thread::Builder::new()
+            .name("umbrad-odometry".into())
+            .spawn(move || {
+                let client = match umbra_msg::Client::connect(&bus, "umbrad-odometry") {
+                    Ok(c) => c,
+                    Err(e) => {
+                        tracing::error!(error = %e, "odometry: cannot join the bus");
+                        return;
+                    }
+                };
+                let mut subscription = None;
+                let mut last_seq = 0;
+                while !stopped.load(Ordering::Relaxed) {
+                    let Some(sub) = &subscription else {
+                        subscription = client
+                            .subscribe_when_available::<umbra_msg::Odometry>(Duration::from_millis(
+                                200,
+                            ))
+                            .ok();
+                        if subscription.is_some() {
+                            tracing::info!("odometry: subscribed");
+                        }
+                        continue;
+                    };
+                    match sub.next(Duration::from_millis(100)) {
+                        Ok(Some(o)) => {
+                            let mut take = |o: umbra_msg::Odometry| {
+                                // History replays the last sample to a new subscriber; a
+                                // restarted publisher starts its count again.
+                                if o.header.seq == last_seq {
+                                    return;
+                                }
+                                last_seq = o.header.seq;
+                                // The publisher stamps the wheels' time on the same
+                                // CLOCK_MONOTONIC; one that does not is taken at arrival.
+                                let now = clock::now_ns();
+                                let mono_ns = if o.header.mono_ns > 0 && o.header.mono_ns <= now {
+                                    o.header.mono_ns
+                                } else {
+                                    now
+                                };
+                                inbox.send(crate::fusion::OdometryInput {
+                                    mono_ns,
+                                    speed_mps: o.speed_mps,
+                                    yaw_rate_dps: o.yaw_rate_dps,
+                                });
+                            };
+                            take(o);
+                            while let Ok(Some(o)) = sub.try_next() {
+                                take(o);
+                            }
+                        }
+                        Ok(None) => {}
+                        Err(e) => {
+                            tracing::error!(error = %e, "odometry: reading the topic");
+                            std::thread::sleep(Duration::from_millis(100));
+                        }
+                    }
+                }
+            })
+            .ok();
+        Self { stop, thread }
+    }
+}
+
+impl Drop for OdometryFollower {
+    fn drop(&mut self) {
+        self.stop.store(true, std::sync::atomic::Ordering::Relaxed);
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+    }
+}
+
 /// In lockstep, what the core has done, told to the simulator on `sim_ack` after every step.
 #[derive(Debug, Default)]
 struct Acks {
@@ -312,6 +405,7 @@ struct Acks {
     now_ns: u64,
     serial_bytes: u64,
     frames: u64,
+    odometry: u64,
     seq: u64,
 }
 
@@ -325,6 +419,7 @@ impl Acks {
                 }
             }
             CoreEvent::Plane(_) => self.frames += 1,
+            CoreEvent::Odometry(_) => self.odometry += 1,
             _ => {}
         }
         self.publish(bus);
@@ -346,6 +441,7 @@ impl Acks {
             now_ns: self.now_ns,
             serial_bytes: self.serial_bytes,
             frames: self.frames,
+            odometry: self.odometry,
         });
     }
 }

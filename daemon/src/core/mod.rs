@@ -14,11 +14,12 @@ pub(crate) mod live;
 pub mod replay;
 
 use umbra_msg::control::{ControlReply, RouteWaypoint};
-use umbra_msg::{DeviceStatus, GpsFix, Guidance, ObstacleState, PlaneObservation, Topic};
+use umbra_msg::{DeviceStatus, GpsFix, Guidance, ObstacleState, PlaneObservation, Position, Topic};
 
 pub use event::{ControlEvent, CoreEvent};
 
 use crate::config::Config;
+use crate::fusion::Fusion;
 use crate::gps::Receiver;
 use crate::laser::Cameras;
 use crate::nav::{Nav, ReceiverRoute};
@@ -30,6 +31,8 @@ use devices::DeviceTable;
 pub enum SampleRef<'a> {
     /// `gps`.
     Gps(&'a GpsFix),
+    /// `position`.
+    Position(&'a Position),
     /// `obstacles`.
     Obstacles(&'a ObstacleState),
     /// `laser`.
@@ -45,6 +48,8 @@ pub enum SampleRef<'a> {
 pub enum Sample {
     /// `gps`.
     Gps(Box<GpsFix>),
+    /// `position`.
+    Position(Box<Position>),
     /// `obstacles`.
     Obstacles(Box<ObstacleState>),
     /// `laser`.
@@ -60,6 +65,7 @@ impl SampleRef<'_> {
     pub fn to_owned(self) -> Sample {
         match self {
             SampleRef::Gps(s) => Sample::Gps(Box::new(*s)),
+            SampleRef::Position(s) => Sample::Position(Box::new(*s)),
             SampleRef::Obstacles(s) => Sample::Obstacles(Box::new(*s)),
             SampleRef::Laser(s) => Sample::Laser(Box::new(*s)),
             SampleRef::Devices(s) => Sample::Devices(Box::new(*s)),
@@ -84,6 +90,7 @@ impl Outputs for Vec<Sample> {
 #[derive(Debug, Default)]
 struct Sequence {
     gps: u64,
+    position: u64,
     obstacles: u64,
     laser: u64,
     devices: u64,
@@ -110,6 +117,11 @@ impl<O: Outputs> Stamped<'_, O> {
     fn gps(&mut self, sample: GpsFix) {
         self.out
             .publish(SampleRef::Gps(&stamp(&mut self.seq.gps, sample)));
+    }
+
+    fn position(&mut self, sample: Position) {
+        let sample = stamp(&mut self.seq.position, sample);
+        self.out.publish(SampleRef::Position(&sample));
     }
 
     fn obstacles(&mut self, sample: ObstacleState) {
@@ -139,12 +151,13 @@ pub struct Core {
     gps: Option<Receiver>,
     sonar: Option<Array>,
     cameras: Cameras,
+    fusion: Option<Fusion>,
     nav: Option<Nav>,
     devices: DeviceTable,
     seq: Sequence,
-    /// The `gps` samples of one input, before navigation sees them (kept to reuse its
-    /// allocation).
-    fixes: Vec<GpsFix>,
+    /// The `gps` samples of one input with their epochs' first arrival, before fusion and
+    /// navigation see them (kept to reuse its allocation).
+    fixes: Vec<(GpsFix, u64)>,
 }
 
 impl Core {
@@ -154,6 +167,10 @@ impl Core {
             gps: config.gps.as_ref().map(Receiver::new),
             sonar: config.sonar.as_ref().map(Array::new),
             cameras: Cameras::new(&config.camera),
+            fusion: config.gps.as_ref().map(|_| {
+                let declination = config.guidance.as_ref().and_then(|g| g.declination_deg);
+                Fusion::new(&config.fusion, declination)
+            }),
             nav: config
                 .navigation()
                 .map(|(route, guidance)| Nav::new(&route, &guidance, config.sonar.is_some())),
@@ -173,6 +190,7 @@ impl Core {
             gps,
             sonar,
             cameras,
+            fusion,
             nav,
             devices,
             seq,
@@ -196,6 +214,9 @@ impl Core {
                 if let Some(gps) = gps {
                     out.gps(gps.start(*mono_ns));
                 }
+                if let Some(fusion) = fusion {
+                    out.position(fusion.start(*mono_ns));
+                }
                 if let Some(sonar) = sonar {
                     sonar.start(*mono_ns, &mut |o| obstacles(&mut out, nav, o));
                 }
@@ -206,7 +227,7 @@ impl Core {
             }
             CoreEvent::Tick { mono_ns } => {
                 if let Some(gps) = gps {
-                    gps.tick(*mono_ns, &mut |f| fixes.push(f));
+                    gps.tick(*mono_ns, &mut |f, first| fixes.push((f, first)));
                 }
                 if let Some(sonar) = sonar {
                     sonar.tick(*mono_ns, &mut |o| obstacles(&mut out, nav, o));
@@ -214,7 +235,7 @@ impl Core {
             }
             CoreEvent::Gps(traffic) => {
                 if let Some(gps) = gps {
-                    gps.input(&traffic.input, &mut |f| fixes.push(f));
+                    gps.input(&traffic.input, &mut |f, first| fixes.push((f, first)));
                     devices.decoded(traffic.device, gps.counters());
                 }
             }
@@ -239,6 +260,20 @@ impl Core {
             CoreEvent::Plane(event) => {
                 if let Some(wire) = cameras.plane(event) {
                     out.laser(wire);
+                    if let Some(p) = fusion.as_mut().and_then(|f| f.plane(event)) {
+                        out.position(p);
+                        if let Some(nav) = nav {
+                            out.guidance(nav.position(&p));
+                        }
+                    }
+                }
+            }
+            CoreEvent::Odometry(o) => {
+                if let Some(p) = fusion.as_mut().and_then(|f| f.odometry(o)) {
+                    out.position(p);
+                    if let Some(nav) = nav {
+                        out.guidance(nav.position(&p));
+                    }
                 }
             }
             CoreEvent::Device(report) => {
@@ -260,17 +295,39 @@ impl Core {
                 lon_deg: r.dest_lon_deg.unwrap_or(f64::NAN),
                 arrived: r.arrived,
             });
-        // The fix goes out first: guidance must not delay it.
-        for fix in fixes.drain(..) {
+        // The fix goes out first: fusion and guidance must not delay it. With fusion,
+        // guidance steers by the fused position; the fix still brings the receiver's route.
+        for (fix, first) in fixes.drain(..) {
             out.gps(fix);
-            if let Some(nav) = nav {
-                out.guidance(nav.gps(&fix, route.as_ref()));
+            match fusion {
+                Some(fusion) => {
+                    let p = fusion.gps(&fix, first);
+                    out.position(p);
+                    if let Some(nav) = nav {
+                        nav.receiver(&fix, route.as_ref());
+                        out.guidance(nav.position(&p));
+                    }
+                }
+                None => {
+                    if let Some(nav) = nav {
+                        out.guidance(nav.gps(&fix, route.as_ref()));
+                    }
+                }
             }
         }
-        // What navigation knew went stale with nothing new to say so.
-        if let (CoreEvent::Tick { mono_ns }, Some(nav)) = (event, nav) {
-            if nav.next_deadline_ns().is_some_and(|due| due <= *mono_ns) {
-                out.guidance(nav.tick(*mono_ns));
+        if let CoreEvent::Tick { mono_ns } = event {
+            // The steady-rate position between updates.
+            if let Some(p) = fusion.as_mut().and_then(|f| f.tick(*mono_ns)) {
+                out.position(p);
+                if let Some(nav) = nav {
+                    out.guidance(nav.position(&p));
+                }
+            }
+            // What navigation knew went stale with nothing new to say so.
+            if let Some(nav) = nav {
+                if nav.next_deadline_ns().is_some_and(|due| due <= *mono_ns) {
+                    out.guidance(nav.tick(*mono_ns));
+                }
             }
         }
     }
@@ -316,7 +373,8 @@ impl Core {
         let gps = self.gps.as_ref().and_then(Receiver::next_deadline_ns);
         let sonar = self.sonar.as_ref().and_then(Array::next_deadline_ns);
         let nav = self.nav.as_ref().and_then(Nav::next_deadline_ns);
-        [gps, sonar, nav].into_iter().flatten().min()
+        let fusion = self.fusion.as_ref().and_then(Fusion::next_deadline_ns);
+        [gps, sonar, nav, fusion].into_iter().flatten().min()
     }
 
     /// Whether every device has reported at least once since the start (its first open
@@ -333,6 +391,9 @@ impl Core {
         let mut line = String::new();
         if let Some(gps) = &self.gps {
             gps.status(&mut line);
+        }
+        if let Some(fusion) = &self.fusion {
+            fusion.status(&mut line);
         }
         if let Some(sonar) = &self.sonar {
             sonar.status(&mut line);

@@ -147,6 +147,7 @@ impl<W: std::io::Write> Outputs for JsonLines<W> {
         }
         let line = match sample {
             SampleRef::Gps(s) => umbra_msg::json::gps(s),
+            SampleRef::Position(s) => umbra_msg::json::position(s),
             SampleRef::Obstacles(s) => umbra_msg::json::obstacles(s),
             SampleRef::Laser(s) => umbra_msg::json::laser(s),
             SampleRef::Devices(s) => umbra_msg::json::devices(s),

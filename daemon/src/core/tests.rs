@@ -101,9 +101,31 @@ fn the_start_says_nothing_is_known_yet() {
     assert_eq!((table[0].header.seq, table[0].count), (1, 1));
     assert_eq!(fixed_str(&table[0].devices[0].name), "gps");
     assert!(!core.every_device_tried());
-    assert_eq!(core.status_line(), "gps: no data; devices 0/1 receiving");
+    assert_eq!(
+        core.status_line(),
+        "gps: no data; position: none; devices 0/1 receiving"
+    );
+    // The position says so too, and again at its steady 20 Hz.
+    let positions: Vec<_> = out
+        .iter()
+        .filter_map(|s| match s {
+            Sample::Position(p) => Some(**p),
+            _ => None,
+        })
+        .collect();
+    assert_eq!(positions.len(), 1);
+    assert_eq!((positions[0].source, positions[0].usable), (0, 0));
+    assert!(positions[0].lat_deg.is_nan());
+    assert_eq!(core.next_deadline_ns(), Some(5 * MS + 50 * MS));
     // The fix turns stale the gate's 3 s after the start.
-    assert_eq!(core.next_deadline_ns(), Some(5 * MS + 3 * S + 1));
+    let mut now = 5 * MS;
+    while let Some(due) = core.next_deadline_ns().filter(|&d| d <= 5 * MS + 3 * S + 1) {
+        now = due;
+        core.step(&CoreEvent::Tick { mono_ns: due }, &mut out);
+    }
+    assert_eq!(now, 5 * MS + 3 * S + 1);
+    assert_eq!(gps(&out).len(), 2);
+    assert_eq!(gps(&out)[1].header.mono_ns, 5 * MS + 3 * S + 1);
 }
 
 #[test]
@@ -155,17 +177,21 @@ fn a_silent_receiver_is_republished_stale_every_second() {
     core.step(&start(0), &mut out);
     core.step(&read(1000 * MS, epoch(1)), &mut out);
     core.step(&read(2000 * MS, epoch(2)), &mut out);
-    // The line goes quiet: epoch 2 goes out.
-    let quiet = core.next_deadline_ns().unwrap();
-    assert!(quiet < 2100 * MS, "{quiet}");
-    core.step(&CoreEvent::Tick { mono_ns: quiet }, &mut out);
+    // The line goes quiet: epoch 2 goes out, within 100 ms.
+    let before = gps(&out).len();
+    while gps(&out).len() == before {
+        let due = core.next_deadline_ns().unwrap();
+        assert!(due < 2100 * MS, "{due}");
+        core.step(&CoreEvent::Tick { mono_ns: due }, &mut out);
+    }
     assert_eq!(gps(&out).last().map(|f| f.fix_mono_ns), Some(2000 * MS));
     out.clear();
-    let due = core.next_deadline_ns().unwrap();
-    assert_eq!(due, 2000 * MS + 3 * S + 1);
-    // A tick before the deadline publishes nothing.
-    core.step(&CoreEvent::Tick { mono_ns: due - 1 }, &mut out);
-    assert!(out.is_empty());
+    let due = 2000 * MS + 3 * S + 1;
+    // Ticks before the deadline (the position's steady rate) publish no gps sample.
+    while let Some(tick) = core.next_deadline_ns().filter(|&d| d < due) {
+        core.step(&CoreEvent::Tick { mono_ns: tick }, &mut out);
+    }
+    assert!(gps(&out).is_empty());
     core.step(&CoreEvent::Tick { mono_ns: due }, &mut out);
     let stale = gps(&out);
     assert_eq!(stale.len(), 1);
@@ -173,9 +199,14 @@ fn a_silent_receiver_is_republished_stale_every_second() {
         (stale[0].unusable_reason, stale[0].header.mono_ns),
         (reason::STALE, due)
     );
-    // Still the last fix's position, said to be stale.
+    // Still the last fix's position, said to be stale; again a second later.
     assert!(stale[0].lat_deg.is_finite());
-    assert_eq!(core.next_deadline_ns(), Some(due + S));
+    out.clear();
+    while let Some(tick) = core.next_deadline_ns().filter(|&d| d <= due + S) {
+        core.step(&CoreEvent::Tick { mono_ns: tick }, &mut out);
+    }
+    assert_eq!(gps(&out).len(), 1);
+    assert_eq!(gps(&out)[0].header.mono_ns, due + S);
 }
 
 #[test]
@@ -422,12 +453,29 @@ fn every_fix_is_followed_by_its_guidance_with_sequence_numbers_of_its_own() {
         order.len() >= 4 && order.chunks(2).all(|p| p == ["gps", "guidance"]),
         "{order:?}"
     );
+    // With fusion, the position comes between the two.
+    let fused: Vec<&str> = out
+        .iter()
+        .filter_map(|s| match s {
+            Sample::Gps(_) => Some("gps"),
+            Sample::Position(_) => Some("position"),
+            Sample::Guidance(_) => Some("guidance"),
+            _ => None,
+        })
+        .collect();
+    assert!(
+        fused
+            .chunks(3)
+            .all(|p| p == ["gps", "position", "guidance"]),
+        "{fused:?}"
+    );
     let g = *guidance(&out).last().unwrap();
     assert_eq!(g.header.seq, 1 + (order.len() / 2) as u64);
-    // Due north from 350: right by 10 degrees.
+    // Due north from 350 (the fused heading, from the compass): right by 10 degrees.
     assert_eq!(g.command, guidance_command::RIGHT);
+    assert_eq!(g.heading_source, umbra_msg::heading_source::FUSED);
     assert!(
-        (g.heading_error_deg - 10.0).abs() < 1e-6,
+        (g.heading_error_deg - 10.0).abs() < 1e-3,
         "{}",
         g.heading_error_deg
     );
@@ -440,38 +488,55 @@ fn every_fix_is_followed_by_its_guidance_with_sequence_numbers_of_its_own() {
 }
 
 #[test]
-fn a_silent_receiver_stops_guidance_at_max_fix_age_on_a_tick_of_its_own() {
+fn a_silent_receiver_is_dead_reckoned_then_guidance_stops_when_the_position_is_not_usable() {
     let mut core = Core::new(&nav_config(
         "[[route.waypoint]]\nname = \"N\"\nlat = 48.2\nlon = 11.516666666666667\n",
     ));
     let mut out = Vec::new();
     core.step(&start(0), &mut out);
     core.step(&read(S, compass_epoch(1, 350.0, "")), &mut out);
-    // Then nothing: the core's deadlines, as the live loop steps them, for 2.5 s.
-    while let Some(due) = core.next_deadline_ns().filter(|&d| d <= S + 2_500 * MS) {
+    // Then nothing: the core's deadlines, as the live loop steps them, for 70 s.
+    while let Some(due) = core.next_deadline_ns().filter(|&d| d <= 71 * S) {
         core.step(&CoreEvent::Tick { mono_ns: due }, &mut out);
     }
-    let fix = out
+    let positions: Vec<Position> = out
         .iter()
-        .rev()
-        .find_map(|s| match s {
-            Sample::Gps(f) if f.usable == 1 => Some(**f),
+        .filter_map(|s| match s {
+            Sample::Position(p) => Some(**p),
             _ => None,
         })
-        .expect("the epoch was published");
+        .collect();
+    // gps, then dead reckoning (no wheels: the motion model alone), then none once its
+    // covariance passes the bound.
+    let mut sources: Vec<u8> = positions.iter().map(|p| p.source).collect();
+    sources.dedup();
+    use umbra_msg::position_source as src;
+    assert_eq!(
+        sources,
+        [src::NONE, src::GPS, src::DEAD_RECKONING, src::NONE]
+    );
+    let fixed = positions.iter().position(|p| p.source == src::GPS).unwrap();
+    let lost = positions[fixed..].iter().find(|p| p.source == src::NONE);
+    let lost = lost.expect("the position becomes unusable");
+    let sigma = crate::fusion::horizontal_sigma_of(&lost.cov_en_m2);
+    assert!(sigma > 3.0, "{sigma}");
+    // Guidance steers on the fix; without wheels or compass the fused heading soon becomes
+    // too uncertain to steer by; and at the instant the position goes, guidance says so.
     let g = guidance(&out);
-    let moving = g
+    let stop = g
         .iter()
-        .rposition(|g| g.command == guidance_command::RIGHT)
-        .expect("steered on the fix");
-    let stop = g[moving + 1];
-    // max_fix_age_s is 2 s; the gate's own stale republication would come at 3 s.
-    assert_eq!(stop.header.mono_ns, fix.fix_mono_ns + 2 * S + 1);
+        .find(|g| g.header.mono_ns == lost.header.mono_ns)
+        .expect("guidance at the loss");
     assert_eq!(
         (stop.command, stop.reason),
-        (guidance_command::STOP, guidance_reason::STALE_POSITION)
+        (guidance_command::STOP, guidance_reason::NO_POSITION)
     );
-    assert_eq!(g.len(), moving + 2, "one sample at the deadline, no more");
+    assert!(g.iter().any(|g| g.command == guidance_command::RIGHT));
+    let blind = g
+        .iter()
+        .find(|g| g.reason == guidance_reason::NO_HEADING)
+        .expect("the heading goes first");
+    assert!(blind.header.mono_ns < lost.header.mono_ns);
 }
 
 #[test]

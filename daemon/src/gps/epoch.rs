@@ -135,6 +135,9 @@ pub struct Fix {
     /// CLOCK_MONOTONIC arrival time, ns, of the last sentence of the epoch: the cycle ender
     /// once learned, otherwise the last sentence before the next epoch began.
     pub mono_ns: u64,
+    /// CLOCK_MONOTONIC arrival time, ns, of the epoch's first sentence: the closest the
+    /// daemon sees to the moment the position is for (0 when not known).
+    pub first_mono_ns: u64,
     /// UTC time, Unix nanoseconds (millisecond resolution). Only when a date is known: from
     /// this epoch's RMC or ZDA, or carried from an earlier one across midnight. Dates are as
     /// the receiver sends them (two-digit years resolved 80..=99 -> 19xx, 00..=79 -> 20xx);
@@ -267,6 +270,7 @@ struct GsaAgg {
 struct Acc {
     has_data: bool,
     time_ms: Option<u32>,
+    first_mono_ns: u64,
     last_mono_ns: u64,
     idents: [Option<(Ident, u8)>; MAX_IDENTS],
     last_ident: Option<Ident>,
@@ -494,6 +498,9 @@ impl EpochAssembler {
             self.close(why, out);
         }
 
+        if !self.acc.has_data {
+            self.acc.first_mono_ns = mono_ns;
+        }
         self.apply(s, id, time_ms);
         self.acc.last_mono_ns = mono_ns;
 
@@ -855,6 +862,7 @@ impl EpochAssembler {
 
         Fix {
             mono_ns: acc.last_mono_ns,
+            first_mono_ns: acc.first_mono_ns,
             utc_ns,
             time_of_day_ms,
             mode,

@@ -146,8 +146,8 @@ impl Receiver {
     }
 
     /// Takes what happened on the receiver's port; every epoch it completes is judged and
-    /// handed to `out`.
-    pub fn input(&mut self, input: &PortInput, out: &mut impl FnMut(GpsFix)) {
+    /// handed to `out`, with the arrival of its first sentence (CLOCK_MONOTONIC ns).
+    pub fn input(&mut self, input: &PortInput, out: &mut impl FnMut(GpsFix, u64)) {
         let Self {
             decoder,
             assembler,
@@ -155,7 +155,7 @@ impl Receiver {
             quiet,
             quiet_flushed_ns,
         } = self;
-        let mut judge = |fix: Fix| out(verdicts.judge(fix, fix.mono_ns));
+        let mut judge = |fix: Fix| out(verdicts.judge(fix, fix.mono_ns), fix.first_mono_ns);
         match input {
             PortInput::Read { mono_ns, bytes } => {
                 let pending_since = assembler.pending_since_ns();
@@ -191,17 +191,20 @@ impl Receiver {
     }
 
     /// Time passed to `now_ns`: past the staleness deadline, the last fix is republished as
-    /// stale (and again every second).
-    pub fn tick(&mut self, now_ns: u64, out: &mut impl FnMut(GpsFix)) {
+    /// stale (and again every second). Each sample goes to `out` with the arrival of its
+    /// epoch's first sentence (0 for a stale republication).
+    pub fn tick(&mut self, now_ns: u64, out: &mut impl FnMut(GpsFix, u64)) {
         if let Some(due) = self.quiet_deadline_ns() {
             if now_ns >= due {
                 self.quiet_flushed_ns = self.assembler.pending_since_ns();
                 let (assembler, verdicts) = (&mut self.assembler, &mut self.verdicts);
-                assembler.flush_quiet(&mut |fix: Fix| out(verdicts.judge(fix, now_ns)));
+                assembler.flush_quiet(&mut |fix: Fix| {
+                    out(verdicts.judge(fix, now_ns), fix.first_mono_ns)
+                });
             }
         }
         if let Some(wire) = self.verdicts.stale(now_ns) {
-            out(wire);
+            out(wire, 0);
         }
     }
 

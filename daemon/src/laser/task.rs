@@ -33,6 +33,10 @@ pub struct PlaneEvent {
     pub body_normal: [f64; 3],
     /// The plane's distance from the body origin, mm (NaN when refused).
     pub body_perpendicular_mm: f64,
+    /// The centre of the spots the fit used, body frame, mm (NaN when refused): where on
+    /// the surface the plane was seen.
+    #[serde(default = "unknown_point")]
+    pub body_spots_mm: [f64; 3],
     /// CLOCK_MONOTONIC (ns) when the frame was taken or arrived.
     pub frame_mono_ns: u64,
     /// Time spent detecting and solving, ns.
@@ -79,15 +83,34 @@ fn process_pair(
         Ok(plane) => body.plane(plane.normal, plane.perpendicular_mm),
         Err(_) => ([f64::NAN; 3], f64::NAN),
     };
+    let body_spots_mm = match &result {
+        Ok(plane) => {
+            let inliers: Vec<_> = plane.spots.iter().filter(|s| s.inlier).collect();
+            let mut sum = [0.0; 3];
+            for s in &inliers {
+                for (a, b) in sum.iter_mut().zip(s.point_mm) {
+                    *a += b;
+                }
+            }
+            let n = inliers.len().max(1) as f64;
+            body.point(sum.map(|v| v / n))
+        }
+        Err(_) => unknown_point(),
+    };
     let processing_ns = u64::try_from(start.elapsed().as_nanos()).unwrap_or(u64::MAX);
     PlaneEvent {
         camera_id,
         body_normal,
         body_perpendicular_mm,
+        body_spots_mm,
         frame_mono_ns,
         processing_ns,
         result,
     }
+}
+
+fn unknown_point() -> [f64; 3] {
+    [f64::NAN; 3]
 }
 
 /// The longest a held frame waits for its partner of a laser on/off pair, ns.

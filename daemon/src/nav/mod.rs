@@ -38,6 +38,9 @@ use heading::{Heading, HeadingSelector};
 use route::{Route, Waypoint};
 use steer::Steer;
 
+/// The fused heading steers only while its variance is under this, deg² (15° 1σ).
+pub const MAX_FUSED_HEADING_VAR_DEG2: f64 = 225.0;
+
 /// A route turning by more than this at a waypoint is approached at the approach speed,
 /// degrees.
 const SLOW_TURN_DEG: f64 = 30.0;
@@ -278,6 +281,55 @@ impl Nav {
             if self.follow_receiver {
                 self.follow(receiver);
             }
+        }
+        self.guide(now)
+    }
+
+    /// The receiver's route at a `gps` sample, when guidance steers by the fused position:
+    /// with `follow_receiver`, a new destination or an arrival flag moves the route on.
+    pub fn receiver(&mut self, fix: &GpsFix, receiver: Option<&ReceiverRoute>) {
+        if self.follow_receiver && fix.unusable_reason != reason::STALE {
+            self.follow(receiver);
+        }
+    }
+
+    /// A `position` sample was published: guidance steers by it and by its heading (source
+    /// `fused`) while its heading variance is under [`MAX_FUSED_HEADING_VAR_DEG2`].
+    pub fn position(&mut self, p: &umbra_msg::Position) -> Guidance {
+        let now = p.header.mono_ns;
+        self.fixed = if p.usable == 1 && p.lat_deg.is_finite() && p.lon_deg.is_finite() {
+            Fixed::Usable(Position {
+                at: Geodetic {
+                    lat_deg: p.lat_deg,
+                    lon_deg: p.lon_deg,
+                    h_m: 0.0,
+                },
+                fix_mono_ns: now,
+                utc_ns: p.header.utc_ns,
+            })
+        } else {
+            Fixed::Unusable { stale: false }
+        };
+        let known = p.heading_deg.is_finite()
+            && p.var_heading_deg2.is_finite()
+            && p.var_heading_deg2 <= MAX_FUSED_HEADING_VAR_DEG2;
+        let heading = known.then_some(Heading {
+            deg: p.heading_deg,
+            source: heading_source::FUSED,
+            mono_ns: now,
+        });
+        if let (Some(new), Some(old)) = (heading, self.heading) {
+            let gap_ns = new.mono_ns.saturating_sub(old.mono_ns);
+            if gap_ns > 0 && gap_ns <= self.max_fix_age_ns() {
+                self.heading_period_s = Some(gap_ns as f64 / 1e9);
+            }
+        }
+        if heading.is_some()
+            || self
+                .heading
+                .is_some_and(|h| h.source == heading_source::FUSED)
+        {
+            self.heading = heading;
         }
         self.guide(now)
     }

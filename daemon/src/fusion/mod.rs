@@ -1,0 +1,746 @@
+//! Fusion: one position from GPS, laser-visual planes, wheel odometry and a motion model
+//! ([`filter`]), in a local ENU frame around a datum, with a structure map ([`map`]) that
+//! turns plane observations into position and attitude, and the choice of what the position
+//! rests on (`position_source`), published on topic `position`.
+//!
+//! - **GPS.** A usable fix (per the quality gate) corrects the position through the
+//!   receiver's slowly varying offset: its covariance (GST σ, else PGRME, else HDOP × UERE,
+//!   see `gps::wire`) is split into a white part and a Gauss-Markov part
+//!   (`gps_correlated_fraction`, `gps_bias_tau_s`), so that a run of fixes never claims the
+//!   receiver's bias averaged away. The fix is for the moment of its epoch, taken as the
+//!   arrival of the epoch's first sentence: at 4800 baud an epoch's last byte comes up to a
+//!   second after it, which at walking speed is a metre.
+//! - **Return of GPS.** After `gps_gap_s` without a GPS fix taken, fixes are taken back only
+//!   when `gps_return_fixes` usable fixes in a row agree with each other; the offset between
+//!   them and the estimate is then blended out linearly over `gps_blend_s` (PX4's pattern of
+//!   fusing relative to a bias), never jumped. A single wild fix on reacquisition is refused.
+//! - **Planes.** A plane observation (body frame) is matched to a map surface by the
+//!   Mahalanobis distance of its innovation and by where its spots fall (inside the surface's
+//!   outline, with a margin for the pose's uncertainty); coplanar surfaces are one answer, two
+//!   different planes that both fit are an ambiguity and refused. It corrects the position
+//!   along the surface's normal and the attitude the normal constrains; every other direction
+//!   keeps growing its covariance. An observation of no known surface, made while the pose is
+//!   good, registers a new surface in the world frame ("daisy-chained").
+//! - **Source.** `gps` while the gate passes the receiver and its fixes are taken;
+//!   `laser_visual` while a plane was taken in the last 0.5 s; `dead_reckoning` for up to
+//!   `dead_reckoning_max_s` after the last GPS fix or plane while the horizontal σ stays under
+//!   `dead_reckoning_max_sigma_m`; `none` otherwise (guidance stops). Every change is logged
+//!   and counted.
+//!
+//! Pure: no I/O, no clock; time comes from the inputs' `mono_ns`, so a record replays to the
+//! same positions.
+
+pub mod config;
+pub mod filter;
+pub mod map;
+
+use nalgebra::{DMatrix, DVector, Matrix3, Vector3};
+use umbra_msg::{position_source as source, reason, GpsFix, Header, Position, UTC_UNKNOWN};
+
+use crate::geo::{Enu, EnuFrame, Geodetic};
+use crate::laser::PlaneEvent;
+use config::FusionSection;
+use filter::{Filter, Noise, State, Update, BE, BN, E, H, NO, PITCH, ROLL, S, U, V, W};
+use map::{Map, Surface};
+
+/// A plane taken this recently makes the source `laser_visual`, ns.
+pub const LASER_WINDOW_NS: u64 = 500_000_000;
+/// A fix taken this recently (and the gate passing) keeps the source `gps`, ns.
+const GPS_FRESH_NS: u64 = 2_500_000_000;
+/// A plane observation registers a surface only this soon after the last GPS fix taken, ns.
+const REGISTER_AFTER_GPS_NS: u64 = 5_000_000_000;
+/// Smallest horizontal 1σ a fix is believed to, m: never zero.
+const MIN_GPS_SIGMA_M: f64 = 0.3;
+/// Floors of a plane's reported uncertainty: along the normal, m, and of its direction, rad.
+const MIN_PLANE_SIGMA_M: f64 = 0.01;
+const MIN_PLANE_SIGMA_RAD: f64 = 0.005;
+
+/// Wheel odometry as fusion takes it.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct OdometryInput {
+    /// When the wheels were read, CLOCK_MONOTONIC ns.
+    pub mono_ns: u64,
+    /// Forward speed, m/s.
+    pub speed_mps: f64,
+    /// Turn rate, degrees per second, clockwise positive.
+    pub yaw_rate_dps: f64,
+}
+
+/// Counters for the status line and the position samples.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Counters {
+    /// Planes taken.
+    pub planes_matched: u32,
+    /// Planes refused (no surface, ambiguous, gated).
+    pub planes_rejected: u32,
+    /// Of those, ambiguous.
+    pub planes_ambiguous: u32,
+    /// GPS fixes refused by the gate or by the return check.
+    pub gps_rejected: u32,
+    /// Source changes.
+    pub transitions: u32,
+}
+
+/// An offset being blended out after GPS returned.
+#[derive(Debug, Clone, Copy)]
+struct Blend {
+    offset: [f64; 2],
+    start_ns: u64,
+    length_ns: u64,
+}
+
+impl Blend {
+    fn at(&self, now_ns: u64) -> [f64; 2] {
+        if self.length_ns == 0 {
+            return [0.0; 2];
+        }
+        let k = 1.0 - now_ns.saturating_sub(self.start_ns) as f64 / self.length_ns as f64;
+        let k = k.clamp(0.0, 1.0);
+        [self.offset[0] * k, self.offset[1] * k]
+    }
+}
+
+/// The fusion state.
+#[derive(Debug)]
+pub struct Fusion {
+    config: FusionSection,
+    declination_deg: Option<f64>,
+    frame: Option<EnuFrame>,
+    map: Map,
+    filter: Option<Filter>,
+    /// The time base: CLOCK_MONOTONIC of the first input, ns.
+    origin_ns: Option<u64>,
+    /// UTC minus CLOCK_MONOTONIC, from the last fix with a UTC time, ns.
+    utc_offset_ns: Option<i64>,
+    gps_usable: bool,
+    last_gps_ns: Option<u64>,
+    last_plane_ns: Option<u64>,
+    last_odometry_ns: Option<u64>,
+    /// Innovations of the usable fixes since GPS went away, while they are checked.
+    returning: Vec<[f64; 2]>,
+    blend: Option<Blend>,
+    /// The receiver's horizontal variance per axis, m², from its last fix.
+    gps_var: f64,
+    source: u8,
+    counters: Counters,
+    last_publish_ns: Option<u64>,
+}
+
+impl Fusion {
+    /// Fusion as configured; `declination_deg` turns a magnetic-only compass heading true.
+    pub fn new(config: &FusionSection, declination_deg: Option<f64>) -> Self {
+        let mut fusion = Self {
+            config: config.clone(),
+            declination_deg,
+            frame: None,
+            map: Map::default(),
+            filter: None,
+            origin_ns: None,
+            utc_offset_ns: None,
+            gps_usable: false,
+            last_gps_ns: None,
+            last_plane_ns: None,
+            last_odometry_ns: None,
+            returning: Vec::new(),
+            blend: None,
+            gps_var: 4.0,
+            source: source::NONE,
+            counters: Counters::default(),
+            last_publish_ns: None,
+        };
+        if let Some(d) = config.datum {
+            fusion.set_frame(Geodetic {
+                lat_deg: d.lat,
+                lon_deg: d.lon,
+                h_m: d.alt_m,
+            });
+        }
+        fusion
+    }
+
+    fn set_frame(&mut self, datum: Geodetic) {
+        let frame = EnuFrame::new(datum);
+        for (i, entry) in self.config.surface.iter().enumerate() {
+            match Surface::configured(entry, &frame) {
+                Ok(s) => self.map.surfaces.push(s),
+                // Validation checked the ENU polygons; geodetic corners are checked here.
+                Err(e) => tracing::error!(
+                    surface = i,
+                    name = %entry.name,
+                    error = %e,
+                    "[fusion] surface left out of the map"
+                ),
+            }
+        }
+        tracing::info!(
+            lat = datum.lat_deg,
+            lon = datum.lon_deg,
+            surfaces = self.map.surfaces.len(),
+            "fusion: local frame set"
+        );
+        self.frame = Some(frame);
+    }
+
+    /// The surfaces in the map (configured and registered).
+    pub fn map(&self) -> &Map {
+        &self.map
+    }
+
+    /// The counters so far.
+    pub fn counters(&self) -> Counters {
+        self.counters
+    }
+
+    /// The current source, a [`source`] code.
+    pub fn source(&self) -> u8 {
+        self.source
+    }
+
+    fn t_s(&mut self, mono_ns: u64) -> f64 {
+        let origin = *self.origin_ns.get_or_insert(mono_ns);
+        (mono_ns as f64 - origin as f64) / 1e9
+    }
+
+    fn noise(&self) -> Noise {
+        Noise {
+            accel: self.config.accel_sigma_mps2,
+            yaw_accel: self.config.yaw_accel_sigma_dps2.to_radians(),
+            bias_tau_s: self.config.gps_bias_tau_s,
+        }
+    }
+
+    /// The first sample, at the daemon's start: nothing known yet.
+    pub fn start(&mut self, mono_ns: u64) -> Position {
+        self.publish(mono_ns)
+    }
+
+    /// A `gps` sample was published; `epoch_start_ns` is the arrival of its epoch's first
+    /// sentence (0: not known). The position it gives.
+    pub fn gps(&mut self, fix: &GpsFix, epoch_start_ns: u64) -> Position {
+        let now_ns = fix.header.mono_ns;
+        // A stale republication says nothing new but that the receiver is silent.
+        if fix.unusable_reason == reason::STALE {
+            self.gps_usable = false;
+            return self.publish(now_ns);
+        }
+        self.gps_usable = fix.usable == 1;
+        if fix.header.utc_ns != UTC_UNKNOWN {
+            self.utc_offset_ns = Some(fix.header.utc_ns - now_ns as i64);
+        }
+        let has_position = fix.lat_deg.is_finite() && fix.lon_deg.is_finite();
+        if !(self.gps_usable && has_position) {
+            return self.publish(now_ns);
+        }
+        let alt = if fix.alt_hae_m.is_finite() {
+            fix.alt_hae_m
+        } else {
+            0.0
+        };
+        let here = Geodetic {
+            lat_deg: fix.lat_deg,
+            lon_deg: fix.lon_deg,
+            h_m: alt,
+        };
+        if self.frame.is_none() {
+            self.set_frame(here);
+        }
+        let frame = self.frame.as_ref().expect("set above");
+        let enu = frame.to_enu(&here);
+        let cov = &fix.position_covariance_m2;
+        let var_h = if cov[0].is_finite() && cov[4].is_finite() {
+            (cov[0] + cov[4]) / 2.0
+        } else {
+            // No figure from the receiver: the gate passed it, so assume its worst.
+            25.0
+        }
+        .max(MIN_GPS_SIGMA_M.powi(2));
+        let var_u = if cov[8].is_finite() {
+            cov[8]
+        } else {
+            4.0 * var_h
+        }
+        .max(0.25);
+        self.gps_var = var_h;
+        let rho = self.config.gps_correlated_fraction;
+        let epoch_ns = if epoch_start_ns > 0 && epoch_start_ns <= now_ns {
+            epoch_start_ns
+        } else {
+            now_ns
+        };
+        let t_meas = self.t_s(epoch_ns);
+        let gate = self.config.gate_sigma;
+        let Some(filter) = &mut self.filter else {
+            let mut filter = Filter::new(
+                t_meas,
+                [
+                    enu.e,
+                    enu.n,
+                    if fix.alt_hae_m.is_finite() {
+                        enu.u
+                    } else {
+                        0.0
+                    },
+                ],
+                var_h,
+                var_u,
+                self.noise(),
+                rho * var_h,
+            );
+            filter.bias_var = rho * var_h;
+            self.filter = Some(filter);
+            self.last_gps_ns = Some(epoch_ns);
+            self.heading_and_velocity(fix, t_meas);
+            return self.publish(now_ns);
+        };
+        filter.bias_var = rho * var_h;
+        if t_meas > filter.t_s {
+            filter.predict(t_meas);
+        }
+        let lag = (filter.t_s - t_meas).max(0.0);
+        let blend = self.blend.map_or([0.0; 2], |b| b.at(epoch_ns));
+        let z = DVector::from_vec(vec![enu.e - blend[0], enu.n - blend[1]]);
+        let r = DMatrix::from_diagonal(&DVector::from_vec(vec![(1.0 - rho) * var_h; 2]));
+        let model = move |x: &State| {
+            let p = back(x, lag);
+            DVector::from_vec(vec![p[0] + x[BE], p[1] + x[BN]])
+        };
+        let gap = self
+            .last_gps_ns
+            .is_none_or(|t| epoch_ns.saturating_sub(t) > secs_ns(self.config.gps_gap_s));
+        let taken = if gap {
+            // GPS returns: take it back once enough fixes agree, and blend out the offset.
+            let predicted = model(&filter.x);
+            self.returning
+                .push([z[0] - predicted[0], z[1] - predicted[1]]);
+            let need = self.config.gps_return_fixes as usize;
+            if self.returning.len() > need {
+                self.returning.remove(0);
+            }
+            let agree = self.returning.len() == need && {
+                let n = need as f64;
+                let mean = self
+                    .returning
+                    .iter()
+                    .fold([0.0; 2], |a, d| [a[0] + d[0] / n, a[1] + d[1] / n]);
+                let white = ((1.0 - rho) * var_h).sqrt();
+                // Consecutive fixes share the receiver's slow error: they agree to within
+                // the white part (and what the robot's motion model may have missed).
+                self.returning
+                    .iter()
+                    .all(|d| (d[0] - mean[0]).hypot(d[1] - mean[1]) <= 3.0 * white + 0.3)
+            };
+            if agree {
+                let d = *self.returning.last().expect("need >= 1");
+                self.returning.clear();
+                let length_ns = secs_ns(self.config.gps_blend_s);
+                self.blend = Some(Blend {
+                    offset: [blend[0] + d[0], blend[1] + d[1]],
+                    start_ns: epoch_ns,
+                    length_ns,
+                });
+                let offset = self.blend.expect("set").offset;
+                tracing::info!(
+                    offset_east_m = offset[0],
+                    offset_north_m = offset[1],
+                    blend_s = self.config.gps_blend_s,
+                    "fusion: GPS taken back; its offset from the estimate is blended out"
+                );
+                let z = DVector::from_vec(vec![enu.e - offset[0], enu.n - offset[1]]);
+                let update = filter.update(&z, &r, &[], gate, true, model);
+                matches!(update, Update::Taken(_))
+            } else {
+                self.counters.gps_rejected += u32::from(self.returning.len() == need);
+                false
+            }
+        } else {
+            match filter.update(&z, &r, &[], gate, false, model) {
+                Update::Taken(_) => true,
+                Update::Gated(d) => {
+                    self.counters.gps_rejected += 1;
+                    tracing::debug!(distance = d, "fusion: GPS fix refused by the gate");
+                    false
+                }
+                Update::Degenerate => false,
+            }
+        };
+        if taken {
+            self.last_gps_ns = Some(epoch_ns);
+            if fix.alt_hae_m.is_finite() {
+                let z = DVector::from_element(1, enu.u);
+                let r = DMatrix::from_element(1, 1, var_u);
+                filter.update(&z, &r, &[], gate, false, |x: &State| {
+                    DVector::from_element(1, x[U])
+                });
+            }
+            self.heading_and_velocity(fix, t_meas);
+        }
+        self.publish(now_ns)
+    }
+
+    /// The compass heading and the course and speed of a fix taken at `t_meas`.
+    fn heading_and_velocity(&mut self, fix: &GpsFix, t_meas: f64) {
+        let (gate, compass_var, vel_var, cog_min) = (
+            self.config.gate_sigma,
+            self.config.compass_sigma_deg.to_radians().powi(2),
+            self.config.gps_velocity_sigma_mps.powi(2),
+            self.config.cog_min_speed_mps,
+        );
+        let declination = self.declination_deg;
+        let Some(filter) = &mut self.filter else {
+            return;
+        };
+        let lag = (filter.t_s - t_meas).max(0.0);
+        let compass = if fix.heading_true_deg.is_finite() {
+            Some(fix.heading_true_deg)
+        } else {
+            declination
+                .filter(|_| fix.heading_mag_deg.is_finite())
+                .map(|d| fix.heading_mag_deg + d)
+        };
+        if let Some(deg) = compass {
+            let z = DVector::from_element(1, filter::wrap_pi(deg.to_radians()));
+            let r = DMatrix::from_element(1, 1, compass_var);
+            // The first heading is taken whatever the prior says.
+            let first = filter.p[(H, H)] > 1.0;
+            filter.update(&z, &r, &[0], gate, first, move |x: &State| {
+                DVector::from_element(1, x[H] - x[W] * lag)
+            });
+        }
+        if fix.speed_mps.is_finite() && fix.track_deg.is_finite() && fix.speed_mps >= cog_min {
+            let (sin, cos) = fix.track_deg.to_radians().sin_cos();
+            let z = DVector::from_vec(vec![fix.speed_mps * sin, fix.speed_mps * cos]);
+            let r = DMatrix::from_diagonal(&DVector::from_vec(vec![vel_var; 2]));
+            let first = filter.p[(H, H)] > 1.0;
+            filter.update(&z, &r, &[], gate, first, |x: &State| {
+                let (s, c) = x[H].sin_cos();
+                DVector::from_vec(vec![x[V] * s, x[V] * c])
+            });
+        }
+    }
+
+    /// An odometry sample arrived. The position it gives (none before the first fix).
+    pub fn odometry(&mut self, o: &OdometryInput) -> Option<Position> {
+        if !(o.speed_mps.is_finite() && o.yaw_rate_dps.is_finite()) {
+            return None;
+        }
+        let t = self.t_s(o.mono_ns);
+        let (gate, floor, frac, yaw_sigma) = (
+            self.config.gate_sigma,
+            self.config.odometry_speed_floor_mps,
+            self.config.odometry_speed_fraction,
+            self.config.odometry_yaw_rate_sigma_dps.to_radians(),
+        );
+        let filter = self.filter.as_mut()?;
+        if t > filter.t_s {
+            filter.predict(t);
+        }
+        let z = DVector::from_vec(vec![o.speed_mps, o.yaw_rate_dps.to_radians()]);
+        let speed_sigma = floor + frac * o.speed_mps.abs();
+        let r = DMatrix::from_diagonal(&DVector::from_vec(vec![
+            speed_sigma.powi(2),
+            yaw_sigma.powi(2),
+        ]));
+        let update = filter.update(&z, &r, &[], gate, false, |x: &State| {
+            DVector::from_vec(vec![(1.0 + x[S]) * x[V], x[W]])
+        });
+        if matches!(update, Update::Taken(_)) {
+            self.last_odometry_ns = Some(o.mono_ns);
+        }
+        Some(self.publish(o.mono_ns.max(self.last_publish_ns.unwrap_or(0))))
+    }
+
+    /// A camera frame was processed. The position it gives (none before the first fix or for
+    /// a frame without a plane).
+    pub fn plane(&mut self, event: &PlaneEvent) -> Option<Position> {
+        let solution = event.result.as_ref().ok()?;
+        let n_b = Vector3::from(event.body_normal);
+        let d_b = event.body_perpendicular_mm / 1000.0;
+        if !(n_b.iter().all(|v| v.is_finite()) && d_b.is_finite()) {
+            return None;
+        }
+        let spots_b = Vector3::from(event.body_spots_mm) / 1000.0;
+        let t = self.t_s(event.frame_mono_ns);
+        let gate = self.config.gate_sigma;
+        let filter = self.filter.as_mut()?;
+        if t > filter.t_s {
+            filter.predict(t);
+        }
+        let lag = (filter.t_s - t).max(0.0);
+        let n_b = n_b.normalize();
+        let y = n_b * d_b;
+        let sigma_d = (solution.sigma_distance_mm / 1000.0).max(MIN_PLANE_SIGMA_M);
+        let sigma_a = solution
+            .sigma_theta_x_deg
+            .max(solution.sigma_theta_y_deg)
+            .to_radians()
+            .max(MIN_PLANE_SIGMA_RAD);
+        let noise = |surface_sigma: f64| {
+            let nn = n_b * n_b.transpose();
+            let along = sigma_d.powi(2) + surface_sigma.powi(2);
+            let across = (d_b.abs() * sigma_a).powi(2);
+            let r: Matrix3<f64> = nn * along + (Matrix3::identity() - nn) * across;
+            DMatrix::from_iterator(3, 3, r.iter().copied())
+        };
+        let z = DVector::from_vec(vec![y.x, y.y, y.z]);
+        // Where the spots are, in the world, and how far off that may be.
+        let pose = back(&filter.x, lag);
+        let rotation = Filter::rotation(&pose);
+        let spots_w = if spots_b.iter().all(|v| v.is_finite()) {
+            Some(rotation * spots_b + Vector3::new(pose[0], pose[1], pose[2]))
+        } else {
+            None
+        };
+        let sigma_h = horizontal_sigma(&filter.p);
+        let margin = 3.0 * sigma_h + 0.3;
+        let mut fits: Vec<(usize, f64)> = Vec::new();
+        let mut near = false;
+        for (i, s) in self.map.surfaces.iter().enumerate() {
+            if let Some(p) = spots_w {
+                if !s.contains(&p, margin) {
+                    continue;
+                }
+            }
+            near = true;
+            let (normal, offset) = (s.normal, s.offset_m);
+            let d = filter.distance(&z, &noise(s.sigma_m), move |x: &State| {
+                plane_model(x, lag, &normal, offset)
+            });
+            if let Some(d) = d.filter(|&d| d <= gate) {
+                fits.push((i, d));
+            }
+        }
+        fits.sort_by(|a, b| a.1.total_cmp(&b.1));
+        let Some(&(best, _)) = fits.first() else {
+            // No surface fits: a new one, if the pose is good enough to place it.
+            let recent_gps = self
+                .last_gps_ns
+                .is_some_and(|g| event.frame_mono_ns.saturating_sub(g) <= REGISTER_AFTER_GPS_NS);
+            if !near
+                && self.config.register_surfaces
+                && recent_gps
+                && sigma_h <= self.config.register_max_sigma_m
+            {
+                if let Some(p) = spots_w {
+                    let normal = rotation * n_b;
+                    let offset = normal.dot(&p);
+                    let sigma = (sigma_h.powi(2) + sigma_d.powi(2)).sqrt();
+                    if self
+                        .map
+                        .register(normal, offset, p, self.config.register_radius_m, sigma)
+                        .is_some()
+                    {
+                        tracing::info!(
+                            east_m = p.x,
+                            north_m = p.y,
+                            up_m = p.z,
+                            "fusion: surface registered from the pose"
+                        );
+                    }
+                }
+            } else {
+                self.counters.planes_rejected += 1;
+            }
+            return Some(self.publish(event.frame_mono_ns.max(self.last_publish_ns.unwrap_or(0))));
+        };
+        let ambiguous = fits[1..]
+            .iter()
+            .any(|&(i, _)| !Map::same_plane(&self.map.surfaces[best], &self.map.surfaces[i]));
+        if ambiguous {
+            self.counters.planes_rejected += 1;
+            self.counters.planes_ambiguous += 1;
+            tracing::debug!("fusion: plane fits two different surfaces: refused");
+        } else {
+            let s = &self.map.surfaces[best];
+            let (normal, offset) = (s.normal, s.offset_m);
+            let update = filter.update(&z, &noise(s.sigma_m), &[], gate, false, move |x| {
+                plane_model(x, lag, &normal, offset)
+            });
+            if matches!(update, Update::Taken(_)) {
+                self.counters.planes_matched += 1;
+                self.last_plane_ns = Some(event.frame_mono_ns);
+                // A registered surface extends as far as it goes on being seen.
+                if let (Some(p), Some((centre, radius))) =
+                    (spots_w, &mut self.map.surfaces[best].disc)
+                {
+                    let d = p - *centre;
+                    let along = (d - normal * normal.dot(&d)).norm();
+                    *radius = radius.max(along + self.config.register_radius_m);
+                }
+            } else {
+                self.counters.planes_rejected += 1;
+            }
+        }
+        Some(self.publish(event.frame_mono_ns.max(self.last_publish_ns.unwrap_or(0))))
+    }
+
+    /// When the next steady-rate sample is due, CLOCK_MONOTONIC ns.
+    pub fn next_deadline_ns(&self) -> Option<u64> {
+        let last = self.last_publish_ns?;
+        Some(last.saturating_add((1e9 / self.config.rate_hz).round() as u64))
+    }
+
+    /// Time passed to `now_ns`: the steady-rate sample, when due.
+    pub fn tick(&mut self, now_ns: u64) -> Option<Position> {
+        self.next_deadline_ns()
+            .filter(|&due| due <= now_ns)
+            .map(|_| self.publish(now_ns))
+    }
+
+    /// The source at `now_ns`.
+    fn choose(&self, now_ns: u64) -> u8 {
+        let Some(filter) = &self.filter else {
+            return source::NONE;
+        };
+        let recent =
+            |t: Option<u64>, window: u64| t.is_some_and(|t| now_ns.saturating_sub(t) <= window);
+        if self.gps_usable && self.returning.is_empty() && recent(self.last_gps_ns, GPS_FRESH_NS) {
+            return source::GPS;
+        }
+        if recent(self.last_plane_ns, LASER_WINDOW_NS) {
+            return source::LASER_VISUAL;
+        }
+        let last_absolute = self.last_gps_ns.max(self.last_plane_ns);
+        if recent(last_absolute, secs_ns(self.config.dead_reckoning_max_s))
+            && horizontal_sigma(&filter.p) <= self.config.dead_reckoning_max_sigma_m
+        {
+            return source::DEAD_RECKONING;
+        }
+        source::NONE
+    }
+
+    /// The position at `now_ns` (the filter moved there), its source chosen.
+    fn publish(&mut self, now_ns: u64) -> Position {
+        let t = self.t_s(now_ns);
+        if let Some(f) = &mut self.filter {
+            if t > f.t_s {
+                f.predict(t);
+            }
+        }
+        let chosen = self.choose(now_ns);
+        if chosen != self.source {
+            self.counters.transitions += 1;
+            tracing::info!(
+                from = source::name(self.source),
+                to = source::name(chosen),
+                "fusion: position source changed"
+            );
+            self.source = chosen;
+        }
+        self.last_publish_ns = Some(now_ns);
+        let mut p = Position {
+            header: Header::new(0, now_ns, UTC_UNKNOWN),
+            planes_matched: self.counters.planes_matched,
+            planes_rejected: self.counters.planes_rejected,
+            gps_rejected: self.counters.gps_rejected,
+            transitions: self.counters.transitions,
+            surfaces_registered: self.map.registered,
+            source: self.source,
+            usable: u8::from(self.source != source::NONE),
+            ..Position::default()
+        };
+        if let Some(offset) = self.utc_offset_ns {
+            p.header.utc_ns = now_ns as i64 + offset;
+        }
+        let age = |t: Option<u64>| t.map_or(f64::NAN, |t| now_ns.saturating_sub(t) as f64 / 1e9);
+        p.age_gps_s = age(self.last_gps_ns);
+        p.age_laser_s = age(self.last_plane_ns);
+        p.age_odometry_s = age(self.last_odometry_ns);
+        if let Some(frame) = &self.frame {
+            let o = frame.origin();
+            p.datum_lat_deg = o.lat_deg;
+            p.datum_lon_deg = o.lon_deg;
+            p.datum_alt_hae_m = o.h_m;
+        }
+        let (Some(f), Some(frame)) = (&self.filter, &self.frame) else {
+            return p;
+        };
+        let x = &f.x;
+        let g = frame.to_geodetic(Enu {
+            e: x[E],
+            n: x[NO],
+            u: x[U],
+        });
+        p.lat_deg = g.lat_deg;
+        p.lon_deg = g.lon_deg;
+        p.alt_hae_m = g.h_m;
+        p.east_m = x[E];
+        p.north_m = x[NO];
+        p.up_m = x[U];
+        let (sin, cos) = x[H].sin_cos();
+        p.vel_east_mps = x[V] * sin;
+        p.vel_north_mps = x[V] * cos;
+        p.heading_deg = crate::geo::wrap_360(x[H].to_degrees());
+        p.roll_deg = x[ROLL].to_degrees();
+        p.pitch_deg = -x[PITCH].to_degrees();
+        // What is still being blended out is part of what the position does not know.
+        let blend = self.blend.map_or([0.0; 2], |b| b.at(now_ns));
+        p.gps_blend_m = blend[0].hypot(blend[1]);
+        p.cov_en_m2 = [
+            f.p[(E, E)] + blend[0] * blend[0],
+            f.p[(E, NO)] + blend[0] * blend[1],
+            f.p[(NO, NO)] + blend[1] * blend[1],
+        ];
+        p.var_up_m2 = f.p[(U, U)];
+        p.var_heading_deg2 = f.p[(H, H)] * (180.0 / std::f64::consts::PI).powi(2);
+        p
+    }
+
+    /// This part of the status line, e.g. `position: laser_visual, ±0.21 m, planes 42; `.
+    pub fn status(&self, line: &mut String) {
+        use std::fmt::Write as _;
+        let _ = write!(line, "position: {}", source::name(self.source));
+        if let Some(f) = &self.filter {
+            let _ = write!(line, ", ±{:.2} m", horizontal_sigma(&f.p));
+        }
+        if self.counters.planes_matched > 0 {
+            let _ = write!(line, ", planes {}", self.counters.planes_matched);
+        }
+        line.push_str("; ");
+    }
+}
+
+/// The pose `lag` seconds before the state's time, by the state's own motion.
+fn back(x: &State, lag: f64) -> State {
+    if lag <= 0.0 {
+        return *x;
+    }
+    let mut p = *x;
+    let heading = x[H] - x[W] * lag / 2.0;
+    p[E] -= x[V] * heading.sin() * lag;
+    p[NO] -= x[V] * heading.cos() * lag;
+    p[H] = x[H] - x[W] * lag;
+    p
+}
+
+/// The body-frame foot point (`d·n`, m) of the plane `normal·p = offset` as the robot at
+/// state `x` (`lag` s earlier) sees it.
+fn plane_model(x: &State, lag: f64, normal: &Vector3<f64>, offset: f64) -> DVector<f64> {
+    let pose = back(x, lag);
+    let t = Filter::position(&pose);
+    let signed = offset - normal.dot(&t);
+    // The normal pointing from the robot to the plane, as the camera's does.
+    let towards = normal * signed.signum();
+    let in_body = Filter::rotation(&pose).transpose() * towards;
+    let foot = in_body * signed.abs();
+    DVector::from_vec(vec![foot.x, foot.y, foot.z])
+}
+
+/// The horizontal 1σ along the worst axis, m.
+pub fn horizontal_sigma(p: &filter::Cov) -> f64 {
+    horizontal_sigma_of(&[p[(E, E)], p[(E, NO)], p[(NO, NO)]])
+}
+
+/// The 1σ along the worst axis of a horizontal covariance `[ee, en, nn]`, m.
+pub fn horizontal_sigma_of(cov: &[f64; 3]) -> f64 {
+    let [a, b, c] = *cov;
+    let mean = (a + c) / 2.0;
+    let spread = ((a - c) / 2.0).hypot(b);
+    (mean + spread).max(0.0).sqrt()
+}
+
+fn secs_ns(s: f64) -> u64 {
+    (s * 1e9).round() as u64
+}
+
+#[cfg(test)]
+mod tests;

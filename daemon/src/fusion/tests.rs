@@ -1,0 +1,506 @@
+//! Fusion on inputs made from a known trajectory: a robot driving north along east = 0 at
+//! 1.5 m/s, its receiver at 1 Hz with a slowly varying error, its wheels at 50 Hz, and a
+//! camera looking left at a wall along the route (east = -5).
+
+use super::config::{Datum, FusionSection, SurfaceEntry};
+use super::*;
+use crate::laser::solve::PlaneSolution;
+use umbra_msg::{covariance_type, fix_mode};
+
+const SPEED: f64 = 1.5;
+const DATUM: Datum = Datum {
+    lat: 51.4946,
+    lon: -0.0985,
+    alt_m: 55.0,
+};
+
+fn frame() -> EnuFrame {
+    EnuFrame::new(Geodetic {
+        lat_deg: DATUM.lat,
+        lon_deg: DATUM.lon,
+        h_m: DATUM.alt_m,
+    })
+}
+
+fn ns(t_s: f64) -> u64 {
+    (t_s * 1e9).round() as u64 + 1_000_000_000
+}
+
+fn wall(x: f64, name: &str) -> SurfaceEntry {
+    SurfaceEntry {
+        name: name.into(),
+        polygon: vec![
+            [x, -100.0, 0.0],
+            [x, 400.0, 0.0],
+            [x, 400.0, 5.0],
+            [x, -100.0, 5.0],
+        ],
+        geodetic: Vec::new(),
+        sigma_m: 0.02,
+    }
+}
+
+fn config(surfaces: Vec<SurfaceEntry>) -> FusionSection {
+    FusionSection {
+        datum: Some(DATUM),
+        surface: surfaces,
+        ..FusionSection::default()
+    }
+}
+
+/// Where the robot truly is at `t_s`: north along east = 0.
+fn truth(t_s: f64) -> (f64, f64) {
+    (0.0, SPEED * t_s)
+}
+
+/// A usable fix of the truth at `t_s`, off by `error` (east, north), with a 1σ of `sigma_m`.
+fn fix(t_s: f64, error: (f64, f64), sigma_m: f64) -> (GpsFix, u64) {
+    let (e, n) = truth(t_s);
+    let g = frame().to_geodetic(Enu {
+        e: e + error.0,
+        n: n + error.1,
+        u: 0.0,
+    });
+    let mut f = GpsFix {
+        header: Header::new(
+            0,
+            ns(t_s) + 400_000_000,
+            1_800_000_000_000_000_000 + ns(t_s) as i64,
+        ),
+        fix_mono_ns: ns(t_s) + 400_000_000,
+        lat_deg: g.lat_deg,
+        lon_deg: g.lon_deg,
+        alt_hae_m: g.h_m,
+        speed_mps: SPEED,
+        track_deg: 0.0,
+        heading_true_deg: 0.0,
+        mode: fix_mode::FIX_3D,
+        quality: 1,
+        usable: 1,
+        covariance_type: covariance_type::APPROXIMATED,
+        ..GpsFix::default()
+    };
+    let var = sigma_m * sigma_m;
+    f.position_covariance_m2 = [var, 0.0, 0.0, 0.0, var, 0.0, 0.0, 0.0, 4.0 * var];
+    // The epoch's first sentence arrives 0.1 s after its time; its last 0.4 s.
+    (f, ns(t_s) + 100_000_000)
+}
+
+/// The receiver without a fix at `t_s` (RMC V, GGA quality 0).
+fn no_fix(t_s: f64) -> GpsFix {
+    GpsFix {
+        header: Header::new(0, ns(t_s) + 400_000_000, UTC_UNKNOWN),
+        mode: fix_mode::NO_FIX,
+        quality: 0,
+        usable: 0,
+        unusable_reason: reason::NO_FIX,
+        ..GpsFix::default()
+    }
+}
+
+fn odometry(t_s: f64, scale: f64) -> OdometryInput {
+    OdometryInput {
+        mono_ns: ns(t_s),
+        speed_mps: SPEED * scale,
+        yaw_rate_dps: 0.0,
+    }
+}
+
+/// The left camera's plane of the wall `east = x` from the truth at `t_s`, `bias_m` further
+/// than it is.
+fn plane(t_s: f64, x: f64, bias_m: f64) -> PlaneEvent {
+    let (e, _) = truth(t_s);
+    let distance = (e - x) + bias_m;
+    PlaneEvent {
+        camera_id: 0,
+        // Heading north, body y (left) points west: the wall's normal from the robot.
+        body_normal: [0.0, 1.0, 0.0],
+        body_perpendicular_mm: distance * 1000.0,
+        body_spots_mm: [0.0, distance * 1000.0, 1000.0],
+        frame_mono_ns: ns(t_s),
+        processing_ns: 5_000_000,
+        result: Ok(PlaneSolution {
+            distance_mm: distance * 1000.0,
+            perpendicular_mm: distance * 1000.0,
+            normal: [0.0, 0.0, 1.0],
+            theta_x_deg: 0.0,
+            theta_y_deg: 0.0,
+            sigma_distance_mm: 20.0,
+            sigma_theta_x_deg: 0.5,
+            sigma_theta_y_deg: 0.5,
+            spots: Vec::new(),
+        }),
+    }
+}
+
+/// What a run publishes, with the truth at each sample.
+struct Run {
+    samples: Vec<(f64, Position)>,
+}
+
+impl Run {
+    fn error_at(&self, p: &Position, t_s: f64) -> f64 {
+        let (e, n) = truth(t_s);
+        (p.east_m - e).hypot(p.north_m - n)
+    }
+
+    /// Largest horizontal error over `from..to` s.
+    fn max_error(&self, from: f64, to: f64) -> f64 {
+        self.samples
+            .iter()
+            .filter(|(t, _)| (from..to).contains(t))
+            .map(|(t, p)| self.error_at(p, *t))
+            .fold(0.0, f64::max)
+    }
+
+    /// Largest step between consecutive samples, beyond what the robot drove.
+    /// Largest step at a source switch, and after the first 10 s anywhere outside
+    /// `except` (a window where a new absolute measurement corrects a known error).
+    fn max_jump(&self) -> f64 {
+        let switches: Vec<f64> = self
+            .samples
+            .windows(2)
+            .filter(|w| w[0].1.source != w[1].1.source)
+            .map(|w| w[1].0)
+            .collect();
+        self.jumps()
+            .into_iter()
+            .filter(|(t, _)| *t > 10.0 || switches.contains(t))
+            .map(|(_, j)| j)
+            .fold(0.0, f64::max)
+    }
+
+    /// Each step between consecutive samples beyond what the robot drove, with its time.
+    fn jumps(&self) -> Vec<(f64, f64)> {
+        self.samples
+            .windows(2)
+            .map(|w| {
+                let dt = w[1].0 - w[0].0;
+                let d = (w[1].1.east_m - w[0].1.east_m).hypot(w[1].1.north_m - w[0].1.north_m);
+                (w[1].0, (d - SPEED * dt).abs())
+            })
+            .collect()
+    }
+
+    /// The largest step and when, for failure messages.
+    fn worst_jump(&self) -> String {
+        let worst = self
+            .jumps()
+            .into_iter()
+            .max_by(|a, b| a.1.total_cmp(&b.1))
+            .unwrap_or_default();
+        format!("{:.3} m at {:.2} s", worst.1, worst.0)
+    }
+
+    fn sources(&self, from: f64, to: f64) -> Vec<u8> {
+        let mut seen: Vec<u8> = Vec::new();
+        for (t, p) in &self.samples {
+            if (from..to).contains(t) && seen.last() != Some(&p.source) {
+                seen.push(p.source);
+            }
+        }
+        seen
+    }
+}
+
+/// Drives `seconds` s: fixes each second unless `gps(t)` says none (`None`: no fix; `Some`:
+/// its error), odometry at 50 Hz with `scale`, the wall at 10 Hz where `wall(t)` says so.
+fn drive(
+    fusion: &mut Fusion,
+    seconds: f64,
+    gps: impl Fn(f64) -> Option<(f64, f64)>,
+    scale: f64,
+    wall_bias: impl Fn(f64) -> Option<f64>,
+) -> Run {
+    drive_with(fusion, seconds, gps, 1.5, scale, wall_bias)
+}
+
+/// [`drive`] with a receiver whose 1σ is `sigma_m`.
+fn drive_with(
+    fusion: &mut Fusion,
+    seconds: f64,
+    gps: impl Fn(f64) -> Option<(f64, f64)>,
+    sigma_m: f64,
+    scale: f64,
+    wall_bias: impl Fn(f64) -> Option<f64>,
+) -> Run {
+    let mut samples = Vec::new();
+    let steps = (seconds * 50.0) as usize;
+    for i in 0..=steps {
+        let t = i as f64 / 50.0;
+        if i > 0 {
+            if let Some(p) = fusion.odometry(&odometry(t, scale)) {
+                samples.push((t, p));
+            }
+        }
+        if i % 5 == 0 {
+            if let Some(bias) = wall_bias(t) {
+                if let Some(p) = fusion.plane(&plane(t, -5.0, bias)) {
+                    samples.push((t, p));
+                }
+            }
+        }
+        if i % 50 == 20 {
+            // The fix for the second before arrives now, 0.4 s after its time.
+            let epoch = t - 0.4;
+            let p = match gps(epoch) {
+                Some(err) => {
+                    let (f, first) = fix(epoch, err, sigma_m);
+                    fusion.gps(&f, first)
+                }
+                None => fusion.gps(&no_fix(epoch), 0),
+            };
+            samples.push((t, p));
+        }
+    }
+    Run { samples }
+}
+
+/// A slowly varying receiver error: ±1 m over a minute.
+fn wander(t: f64) -> (f64, f64) {
+    ((t / 20.0).sin(), (t / 27.0).cos() - 0.5)
+}
+
+#[test]
+fn gps_alone_follows_the_route_with_a_covariance_that_owns_the_receivers_error() {
+    let mut fusion = Fusion::new(&config(Vec::new()), None);
+    let run = drive(&mut fusion, 120.0, |t| Some(wander(t)), 1.0, |_| None);
+    let last = run.samples.last().unwrap().1;
+    assert_eq!(last.source, source::GPS);
+    assert_eq!(last.usable, 1);
+    assert_eq!(last.transitions, 1, "none -> gps once");
+    // Within what the receiver's own error allows.
+    assert!(
+        run.max_error(10.0, 120.0) < 2.0,
+        "{}",
+        run.max_error(10.0, 120.0)
+    );
+    // The covariance keeps the receiver's slowly varying part: it never claims the error
+    // averaged away (σ ≥ 1 m of the receiver's 1.5 m).
+    assert!(
+        last.cov_en_m2[0] > 1.0 && last.cov_en_m2[2] > 1.0,
+        "{:?}",
+        last.cov_en_m2
+    );
+    assert!((last.heading_deg - 0.0).abs() < 2.0 || (last.heading_deg - 360.0).abs() < 2.0);
+    assert!(
+        (last.vel_north_mps - SPEED).abs() < 0.1,
+        "{}",
+        last.vel_north_mps
+    );
+    assert!(
+        last.age_odometry_s < 0.05 && last.age_gps_s < 1.5,
+        "{last:?}"
+    );
+    assert_eq!(last.datum_lat_deg, DATUM.lat);
+}
+
+#[test]
+fn nothing_is_published_as_known_before_the_first_fix() {
+    let mut fusion = Fusion::new(&config(Vec::new()), None);
+    let p = fusion.start(ns(0.0));
+    assert_eq!((p.source, p.usable), (source::NONE, 0));
+    assert!(p.lat_deg.is_nan() && p.east_m.is_nan() && p.cov_en_m2[0].is_nan());
+    assert!(fusion.odometry(&odometry(0.1, 1.0)).is_none());
+    let p = fusion.gps(&no_fix(1.0), 0);
+    assert_eq!(p.source, source::NONE);
+}
+
+/// GPS gone for `seconds` from 60 s; with planes, the wall is seen while it is gone and for
+/// 5 s after (the structure's exit).
+fn dropout(seconds: f64, with_planes: bool) -> (Run, Fusion) {
+    let mut fusion = Fusion::new(&config(vec![wall(-5.0, "wall")]), None);
+    let (from, to) = (60.0, 60.0 + seconds);
+    let gone = move |t: f64| (from..to).contains(&t);
+    let seen = move |t: f64| (from..to + 5.0).contains(&t);
+    // The wheels read 2% long: the filter learns it while GPS is there.
+    let run = drive(
+        &mut fusion,
+        to + 60.0,
+        |t| (!gone(t)).then(|| wander(t)),
+        1.02,
+        |t| (with_planes && seen(t)).then_some(0.0),
+    );
+    (run, fusion)
+}
+
+#[test]
+fn a_short_dropout_is_dead_reckoned_and_gps_comes_back_without_a_jump() {
+    let (run, _) = dropout(5.0, false);
+    assert_eq!(
+        run.sources(55.0, 130.0),
+        [source::GPS, source::DEAD_RECKONING, source::GPS]
+    );
+    assert!(
+        run.max_error(60.0, 65.0) < 2.5,
+        "{}",
+        run.max_error(60.0, 65.0)
+    );
+    assert!(run.max_jump() < 0.2, "{}", run.worst_jump());
+}
+
+#[test]
+fn a_long_dropout_without_planes_ends_in_none_and_with_planes_stays_laser_visual() {
+    let (run, fusion) = dropout(120.0, false);
+    let sources = run.sources(55.0, 250.0);
+    assert_eq!(
+        sources,
+        [
+            source::GPS,
+            source::DEAD_RECKONING,
+            source::NONE,
+            source::GPS
+        ],
+        "{sources:?}"
+    );
+    assert!(run.max_jump() < 0.2, "{}", run.worst_jump());
+    assert_eq!(fusion.counters().planes_matched, 0);
+
+    let (run, fusion) = dropout(120.0, true);
+    assert_eq!(
+        run.sources(55.0, 250.0),
+        [source::GPS, source::LASER_VISUAL, source::GPS]
+    );
+    assert!(fusion.counters().planes_matched > 1000);
+    // The wall holds the cross-track error; along the route the odometry (its scale learnt)
+    // carries it.
+    let cross = run
+        .samples
+        .iter()
+        .filter(|(t, _)| (70.0..180.0).contains(t))
+        .map(|(_, p)| p.east_m.abs())
+        .fold(0.0, f64::max);
+    assert!(cross < 0.3, "{cross}");
+    // The first plane corrects the receiver's cross-track error at once (a correction, not
+    // a switch); every other step, the switches included, stays small.
+    let worst = run
+        .jumps()
+        .into_iter()
+        .filter(|(t, _)| *t > 60.1)
+        .map(|(_, j)| j)
+        .fold(0.0, f64::max);
+    assert!(worst < 0.2, "{}", run.worst_jump());
+}
+
+#[test]
+fn thirty_seconds_with_planes_beat_thirty_seconds_without() {
+    let (without, _) = dropout(30.0, false);
+    let (with, _) = dropout(30.0, true);
+    let (a, b) = (without.max_error(60.0, 90.0), with.max_error(60.0, 90.0));
+    assert!(b < a, "with planes {b} m, without {a} m");
+}
+
+#[test]
+fn a_wild_fix_on_reacquisition_is_refused_and_counted() {
+    let mut fusion = Fusion::new(&config(Vec::new()), None);
+    // GPS goes at 60 s, returns at 70 s with a 25 m jump for one epoch.
+    let run = drive(
+        &mut fusion,
+        120.0,
+        |t| match t {
+            t if (60.0..70.0).contains(&t) => None,
+            70.0 => Some((25.0, 0.0)),
+            t => Some(wander(t)),
+        },
+        1.0,
+        |_| None,
+    );
+    assert!(fusion.counters().gps_rejected >= 1);
+    assert!(
+        run.max_error(60.0, 120.0) < 3.0,
+        "{}",
+        run.max_error(60.0, 120.0)
+    );
+    assert!(run.max_jump() < 0.2, "{}", run.worst_jump());
+}
+
+#[test]
+fn a_plane_matched_to_the_wrong_surface_is_refused() {
+    // What the camera sees is 8 m beyond the wall the map has there (a surface behind it,
+    // seen through a gap): no surface fits.
+    let mut fusion = Fusion::new(&config(vec![wall(-5.0, "wall")]), None);
+    let run = drive(
+        &mut fusion,
+        90.0,
+        |t| (t < 60.0).then(|| wander(t)),
+        1.0,
+        |t| (t >= 60.0).then_some(8.0),
+    );
+    let c = fusion.counters();
+    assert_eq!(c.planes_matched, 0);
+    assert!(c.planes_rejected > 100, "{c:?}");
+    assert_eq!(
+        fusion.map().registered,
+        0,
+        "the outline is the map's: nothing new"
+    );
+    // Dead reckoning, not laser-visual.
+    assert_eq!(run.samples.last().unwrap().1.source, source::DEAD_RECKONING);
+}
+
+#[test]
+fn two_different_surfaces_that_both_fit_are_an_ambiguity() {
+    // Two walls 0.3 m apart, both within the gate of a pose that knows only GPS.
+    let mut fusion = Fusion::new(&config(vec![wall(-5.0, "near"), wall(-5.3, "far")]), None);
+    drive(
+        &mut fusion,
+        30.0,
+        |t| Some(wander(t)),
+        1.0,
+        |t| (t >= 20.0).then_some(0.15),
+    );
+    let c = fusion.counters();
+    assert!(c.planes_ambiguous > 0, "{c:?}");
+    assert_eq!(c.planes_matched, 0, "{c:?}");
+}
+
+#[test]
+fn a_surface_seen_with_a_good_pose_is_registered_and_then_used() {
+    // No map; a survey-grade receiver (σ 0.1 m, taken as the 0.3 m floor).
+    let mut fusion = Fusion::new(&config(Vec::new()), None);
+    let run = drive_with(
+        &mut fusion,
+        100.0,
+        |t| (t < 60.0).then_some((0.0, 0.0)),
+        0.1,
+        1.0,
+        |t| (t >= 55.0).then_some(0.0),
+    );
+    // One surface: once matched, its extent grows with what is seen of it.
+    assert_eq!(fusion.map().registered, 1);
+    assert!(fusion.counters().planes_matched > 300);
+    assert_eq!(run.samples.last().unwrap().1.source, source::LASER_VISUAL);
+}
+
+#[test]
+fn the_same_inputs_give_the_same_positions() {
+    let (a, _) = dropout(30.0, true);
+    let (b, _) = dropout(30.0, true);
+    assert_eq!(a.samples.len(), b.samples.len());
+    for ((ta, pa), (tb, pb)) in a.samples.iter().zip(&b.samples) {
+        assert_eq!(ta, tb);
+        assert_eq!(pa.east_m.to_bits(), pb.east_m.to_bits());
+        assert_eq!(pa.cov_en_m2[0].to_bits(), pb.cov_en_m2[0].to_bits());
+        assert_eq!(pa.source, pb.source);
+    }
+}
+
+#[test]
+fn the_first_unusable_epoch_switches_the_source_at_once() {
+    let mut fusion = Fusion::new(&config(Vec::new()), None);
+    drive(&mut fusion, 30.0, |t| Some(wander(t)), 1.0, |_| None);
+    assert_eq!(fusion.source(), source::GPS);
+    let p = fusion.gps(&no_fix(31.0), 0);
+    assert_eq!(p.source, source::DEAD_RECKONING);
+}
+
+#[test]
+fn the_steady_rate_fills_the_gaps() {
+    let mut fusion = Fusion::new(&config(Vec::new()), None);
+    fusion.start(ns(0.0));
+    let due = fusion.next_deadline_ns().unwrap();
+    assert_eq!(due, ns(0.0) + 50_000_000);
+    assert!(fusion.tick(due - 1).is_none());
+    let p = fusion.tick(due).unwrap();
+    assert_eq!(p.header.mono_ns, due);
+}
