@@ -22,6 +22,31 @@ pub struct RouteWaypoint {
     pub radius_m: Option<f64>,
 }
 
+/// How well the generated structure map knows each surface, m: the world is built from the
+/// same numbers, so only their rounding is unknown.
+pub const MAP_SIGMA_M: f64 = 0.005;
+
+/// The daemon's `[fusion]` frame and structure map.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FusionMap {
+    /// The datum: lat, lon (degrees), alt_m (above the ellipsoid).
+    pub datum: [f64; 3],
+    /// Each surface: its name, corners (ENU m of the datum) and, for a one-sided face, the
+    /// direction out of its front.
+    pub surfaces: Vec<MapSurface>,
+}
+
+/// One surface of the daemon's structure map.
+#[derive(Debug, Clone, PartialEq)]
+pub struct MapSurface {
+    /// Its name.
+    pub name: String,
+    /// Its corners, ENU m.
+    pub corners: Vec<[f64; 3]>,
+    /// Out of its front, for a one-sided face.
+    pub facing: Option<[f64; 3]>,
+}
+
 /// What the generated configuration says.
 #[derive(Debug, Clone)]
 pub struct DaemonSetup {
@@ -37,6 +62,8 @@ pub struct DaemonSetup {
     pub cameras: Vec<umbrad::config::CameraSection>,
     /// The route.
     pub route: Vec<RouteWaypoint>,
+    /// `[fusion]`: the local frame and the structure map.
+    pub fusion: Option<FusionMap>,
     /// The scenario's own settings for the daemon, laid over the generated ones key by key.
     pub overrides: Table,
 }
@@ -96,6 +123,34 @@ impl DaemonSetup {
         root.insert("route".into(), route.into());
         root.entry("guidance")
             .or_insert_with(|| Table::new().into());
+        if let Some(FusionMap { datum, surfaces }) = &self.fusion {
+            let mut fusion = Table::new();
+            let mut d = Table::new();
+            d.insert("lat".into(), datum[0].into());
+            d.insert("lon".into(), datum[1].into());
+            d.insert("alt_m".into(), datum[2].into());
+            fusion.insert("datum".into(), d.into());
+            let surfaces: Vec<Value> = surfaces
+                .iter()
+                .map(|s| {
+                    let mut t = Table::new();
+                    t.insert("name".into(), s.name.clone().into());
+                    let point = |c: &[f64; 3]| Value::Array(c.iter().map(|&v| v.into()).collect());
+                    let corners: Vec<Value> = s.corners.iter().map(point).collect();
+                    t.insert("polygon".into(), Value::Array(corners));
+                    // The scenario's geometry is the map: exact to its numbers.
+                    t.insert("sigma_m".into(), MAP_SIGMA_M.into());
+                    if let Some(f) = &s.facing {
+                        t.insert("facing".into(), point(f));
+                    }
+                    Value::Table(t)
+                })
+                .collect();
+            if !surfaces.is_empty() {
+                fusion.insert("surface".into(), Value::Array(surfaces));
+            }
+            root.insert("fusion".into(), fusion.into());
+        }
         merge(&mut root, &self.overrides);
         Ok(toml::to_string(&root)?)
     }
@@ -235,6 +290,14 @@ mod tests {
             root: PathBuf::from("/tmp/iceoryx2"),
             gps: Some((PathBuf::from("/tmp/umbra-sim/gps.tty"), 38400)),
             sonar_toml: None,
+            fusion: Some(FusionMap {
+                datum: [51.5, -0.1, 40.0],
+                surfaces: vec![MapSurface {
+                    name: "deck".into(),
+                    corners: vec![[-6.0, 100.0, 5.5], [6.0, 100.0, 5.5], [6.0, 160.0, 5.5]],
+                    facing: Some([0.0, 0.0, -1.0]),
+                }],
+            }),
             cameras: vec![umbrad::config::CameraSection {
                 id: 0,
                 name: "up".into(),
@@ -278,6 +341,10 @@ mod tests {
         assert_eq!(gps.baud, 38400);
         assert_eq!(gps.gate.settle_s, 2.0);
         assert_eq!(gps.reconnect_max_s, 0.5);
+        assert_eq!(config.fusion.surface.len(), 1);
+        assert_eq!(config.fusion.surface[0].polygon[2], [6.0, 160.0, 5.5]);
+        assert_eq!(config.fusion.surface[0].facing, Some([0.0, 0.0, -1.0]));
+        assert_eq!(config.fusion.datum.map(|d| d.alt_m), Some(40.0));
         let (route, guidance) = config.navigation().unwrap();
         assert_eq!(route.waypoint.len(), 2);
         assert_eq!(route.waypoint[0].radius_m, Some(3.0));

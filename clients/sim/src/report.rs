@@ -28,8 +28,9 @@
 //!   position (whatever its source).
 //! - **Transitions**: each change of the published position's source, from one published
 //!   sample to the next one that has a published position (samples with none in between are
-//!   skipped), at the time of the later one; `jump_m` is the horizontal distance between the
-//!   two published positions, the jump a consumer of the position sees at the switch.
+//!   skipped), at the time of the later one; `jump_m` is how far the published position moved
+//!   between the two beyond what the robot truly moved: the jump a consumer of the position
+//!   sees at the switch.
 
 use serde::{Deserialize, Serialize};
 use serde_json::Value;
@@ -75,6 +76,39 @@ pub struct Published {
     pub n: f64,
     /// What the position came from.
     pub source: Source,
+    /// Its horizontal covariance `[ee, en, nn]`, m² (NaN when not published).
+    pub cov_en_m2: [f64; 3],
+}
+
+impl Published {
+    /// Whether the truth lies inside the published 95% ellipse; `None` without a position or
+    /// a covariance.
+    pub fn inside_95(&self, truth: [f64; 2]) -> Option<bool> {
+        let [a, b, c] = self.cov_en_m2;
+        let det = a * c - b * b;
+        if !(self.e.is_finite() && self.n.is_finite() && det.is_finite() && det > 0.0) {
+            return None;
+        }
+        let (dx, dy) = (self.e - truth[0], self.n - truth[1]);
+        let d2 = (c * dx * dx - 2.0 * b * dx * dy + a * dy * dy) / det;
+        // The chi-square quantile of 2 degrees of freedom at 95%.
+        Some(d2 <= 5.991)
+    }
+}
+
+/// Per source, of the samples with a position and a covariance: how many, and how many had
+/// the truth inside their 95% ellipse.
+pub fn ellipse_95(track: &Track) -> [(usize, usize); 4] {
+    let mut out = [(0, 0); 4];
+    for s in &track.samples {
+        let Some(p) = &s.published else { continue };
+        if let Some(inside) = p.inside_95(s.truth) {
+            let slot = &mut out[p.source as usize];
+            slot.0 += 1;
+            slot.1 += usize::from(inside);
+        }
+    }
+    out
 }
 
 /// What a published position came from. Serialized (and [named](Source::name)) `gps`,
@@ -325,7 +359,10 @@ pub fn summarize(
     let mut errors: [Vec<f64>; 4] = Default::default();
     for s in samples {
         if let Some(p) = &s.published {
-            errors[p.source as usize].push(error_m(p, s.truth));
+            let e = error_m(p, s.truth);
+            if e.is_finite() {
+                errors[p.source as usize].push(e);
+            }
         }
     }
     let [gps, laser_visual, dead_reckoning, none] = errors.map(ErrorStats::of);
@@ -344,19 +381,23 @@ pub fn summarize(
 
     let mut transitions = Vec::new();
     let mut last: Option<&Published> = None;
+    let mut before_truth = [0.0; 2];
     for s in samples {
         let Some(p) = &s.published else { continue };
         if let Some(before) = last {
             if before.source != p.source {
+                // What the published position moved that the robot did not.
+                let moved = [s.truth[0] - before_truth[0], s.truth[1] - before_truth[1]];
                 transitions.push(Transition {
                     t_s: s.t_s,
                     from: before.source,
                     to: p.source,
-                    jump_m: (p.e - before.e).hypot(p.n - before.n),
+                    jump_m: (p.e - before.e - moved[0]).hypot(p.n - before.n - moved[1]),
                 });
             }
         }
         last = Some(p);
+        before_truth = s.truth;
     }
 
     Summary {
@@ -390,6 +431,7 @@ fn zone_summary(index: usize, name: &str, samples: &[TrackSample]) -> ZoneSummar
         .iter()
         .filter(|s| inside(s))
         .filter_map(|s| s.published.as_ref().map(|p| error_m(p, s.truth)))
+        .filter(|e| e.is_finite())
         .collect();
     let stats = ErrorStats::of(errors);
     ZoneSummary {
@@ -407,6 +449,23 @@ fn number(value: Option<f64>) -> Value {
     value
         .and_then(serde_json::Number::from_f64)
         .map_or(Value::Null, Value::Number)
+}
+
+/// The expectation that `value` lies in `lo..=hi`; the bound is `{"at_least": lo,
+/// "at_most": hi}`. A missing or NaN value does not hold.
+pub fn expect_within(
+    name: impl Into<String>,
+    value: impl Into<Option<f64>>,
+    lo: f64,
+    hi: f64,
+) -> Expectation {
+    let value = value.into();
+    Expectation {
+        name: name.into(),
+        holds: value.is_some_and(|v| v >= lo && v <= hi),
+        value: number(value),
+        bound: serde_json::json!({ "at_least": lo, "at_most": hi }),
+    }
 }
 
 /// The expectation that `value` is at most `bound`. A missing or NaN value does not hold

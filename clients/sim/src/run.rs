@@ -3,7 +3,7 @@
 //! device paths (the cameras' frames published on `frames`, each stamped with the daemon-clock
 //! time of its simulated instant), and the run measured against the scenario's expectations.
 
-use std::collections::BTreeMap;
+use std::collections::VecDeque;
 use std::io::{IsTerminal, Write};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -11,7 +11,8 @@ use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result};
 use umbra_msg::{
-    guidance_command as cmd, BusConfig, Client, GpsFix, Guidance, SimAck, SimClock, SimTruth,
+    guidance_command as cmd, position_source, BusConfig, Client, GpsFix, Guidance, Position,
+    SimAck, SimClock, SimTruth,
 };
 use umbrad::bus::TopicPublisher;
 use umbrad::geo::{EnuFrame, Geodetic};
@@ -209,6 +210,7 @@ fn run_in(
         sonar_toml: setup::daemon_sonar(scenario, &params, &ports),
         cameras: setup::daemon_cameras(scenario),
         route: setup::route(scenario),
+        fusion: setup::daemon_fusion(scenario),
         overrides: scenario.daemon.clone(),
     };
     // The daemon's clock and the simulation's agree from here: simulated time t is the
@@ -279,10 +281,16 @@ fn run_in(
     let fixes = client
         .subscribe_when_available::<GpsFix>(Duration::from_secs(DAEMON_START_S))
         .context("the daemon did not start its gps topic")?;
+    let positions = client
+        .subscribe_when_available::<Position>(Duration::from_secs(DAEMON_START_S))
+        .context("the daemon did not start its position topic")?;
     let mut truth_out =
         TopicPublisher::<SimTruth>::open(client.node(), &bus).context("opening sim_truth")?;
     let mut odometry_out = TopicPublisher::<umbra_msg::Odometry>::open(client.node(), &bus)
         .context("opening odometry")?;
+    if let Some(l) = &mut lockstep {
+        l.join_odometry(&mut odometry_out, &mut daemon)?;
+    }
     let frames_out = if cameras.is_empty() {
         None
     } else {
@@ -314,7 +322,9 @@ fn run_in(
     let first_epoch_s = (t_start / gps_period).ceil() * gps_period;
     let utc0_ns = UTC_START_UNIX_S * 1_000_000_000;
     let mut command: Option<Command> = None;
-    let mut truth_at_epoch: BTreeMap<i64, [f64; 2]> = BTreeMap::new();
+    // The truth of the last seconds, by the daemon's clock, to set each position beside.
+    let mut recent_truth: VecDeque<(u64, [f64; 2])> = VecDeque::new();
+    let mut latency = SwitchLatency::default();
     let mut track = Track {
         samples: Vec::new(),
     };
@@ -334,9 +344,11 @@ fn run_in(
     let mut reached = 0usize;
     let mut done_at: Option<f64> = None;
     let mut last_error_m = f64::NAN;
+    let mut last_source = Source::None;
     let mut next_status = Instant::now();
     let mut truth_seq = 0u64;
-    let mut odometry_seq = 0u64;
+    // Sample 1 was the one the daemon joined on (in lockstep).
+    let mut odometry_seq = 1u64;
     let total = scenario.route.waypoint.len();
     let stderr_tty = std::io::stderr().is_terminal();
     let mut t = t_start;
@@ -390,28 +402,44 @@ fn run_in(
         }
         colliding = collision;
         let zone = setup::zone_at(scenario, [state.e, state.n]);
+        let now_ns = origin_ns + (t * 1e9).round() as u64;
+        recent_truth.push_back((now_ns, [state.e, state.n]));
+        while recent_truth.len() > TRUTH_HISTORY {
+            recent_truth.pop_front();
+        }
         while let Some(f) = fixes.try_next().context("reading gps")? {
-            if f.usable != 1 || !f.lat_deg.is_finite() {
-                continue;
-            }
-            let Some(&truth) = truth_at_epoch.get(&f.header.utc_ns) else {
+            latency.gps(&f);
+        }
+        while let Some(p) = positions.try_next().context("reading position")? {
+            latency.position(&p);
+            let Some(truth) = truth_at(&recent_truth, p.header.mono_ns) else {
                 continue;
             };
-            let p = frame.to_enu(&Geodetic {
-                lat_deg: f.lat_deg,
-                lon_deg: f.lon_deg,
-                h_m: datum_h_m,
-            });
-            last_error_m = (p.e - truth[0]).hypot(p.n - truth[1]);
+            let (e, n) = if p.lat_deg.is_finite() && p.lon_deg.is_finite() {
+                let enu = frame.to_enu(&Geodetic {
+                    lat_deg: p.lat_deg,
+                    lon_deg: p.lon_deg,
+                    h_m: datum_h_m,
+                });
+                (enu.e, enu.n)
+            } else {
+                (f64::NAN, f64::NAN)
+            };
+            let published = Published {
+                e,
+                n,
+                source: source_of(p.source),
+                cov_en_m2: p.cov_en_m2,
+            };
+            if p.usable == 1 {
+                last_error_m = (e - truth[0]).hypot(n - truth[1]);
+            }
+            last_source = published.source;
             track.samples.push(TrackSample {
                 t_s: t,
                 truth,
                 heading_deg: state.heading_deg,
-                published: Some(Published {
-                    e: p.e,
-                    n: p.n,
-                    source: Source::Gps,
-                }),
+                published: Some(published),
                 clearance_m: clearance,
                 collision,
                 zone: setup::zone_at(scenario, truth),
@@ -474,11 +502,6 @@ fn run_in(
             };
             let shadow = setup::shadow_at(scenario, [state.e, state.n]);
             let epoch = gps.epoch(next_epoch_s, &truth, shadow.as_ref(), None);
-            let utc = utc0_ns + (next_epoch_s * 1e9).round() as i64;
-            truth_at_epoch.insert(utc, [state.e, state.n]);
-            while truth_at_epoch.len() > 64 {
-                truth_at_epoch.pop_first();
-            }
             gps_port.send(&epoch.bytes);
             next_epoch_s += gps.period_s();
             // One device at a time in lockstep: the daemon steps what each sends in the order
@@ -513,6 +536,9 @@ fn run_in(
             o.header = umbra_msg::Header::new(odometry_seq, mono_ns, umbra_msg::UTC_UNKNOWN);
             odometry_out.publish(&o);
             next_odometry_s += odometry_period;
+            if let Some(l) = &mut lockstep {
+                l.odometry(odometry_seq, &mut daemon)?;
+            }
         }
         if t >= next_truth_s - 1e-9 {
             let g = frame.to_geodetic(umbrad::geo::Enu {
@@ -554,7 +580,15 @@ fn run_in(
             next_truth_s += TRUTH_PERIOD_S;
         }
         if options.status && Instant::now() >= next_status {
-            let line = status_line(t, reached, total, command.as_ref(), last_error_m, clearance);
+            let line = status_line(
+                t,
+                reached,
+                total,
+                command.as_ref(),
+                last_source,
+                last_error_m,
+                clearance,
+            );
             let mut err = std::io::stderr();
             if stderr_tty {
                 let _ = write!(err, "\r{line}\x1b[K");
@@ -612,7 +646,11 @@ fn run_in(
     };
     let zones = setup::zones(scenario);
     let mut summary = report::summarize(&info, &track, &zones, Vec::new());
-    summary.expectations = setup::expectations(scenario, &summary);
+    let checks = setup::Checks {
+        ellipse_95: report::ellipse_95(&track),
+        switch_latencies_s: latency.done,
+    };
+    summary.expectations = setup::expectations(scenario, &summary, &checks);
     Ok(Outcome { summary, track })
 }
 
@@ -636,12 +674,68 @@ pub fn gpx(scenario: &Scenario, outcome: &Outcome) -> String {
     )
 }
 
+/// How many 10 ms steps of truth are kept to set positions beside: 10 s.
+const TRUTH_HISTORY: usize = 1000;
+
+/// The truth at `mono_ns`, interpolated between the steps around it.
+fn truth_at(recent: &VecDeque<(u64, [f64; 2])>, mono_ns: u64) -> Option<[f64; 2]> {
+    let after = recent.iter().position(|(t, _)| *t >= mono_ns)?;
+    let (t1, b) = recent[after];
+    if t1 == mono_ns || after == 0 {
+        return (t1 == mono_ns).then_some(b);
+    }
+    let (t0, a) = recent[after - 1];
+    let k = (mono_ns - t0) as f64 / (t1 - t0) as f64;
+    Some([a[0] + (b[0] - a[0]) * k, a[1] + (b[1] - a[1]) * k])
+}
+
+fn source_of(code: u8) -> Source {
+    match code {
+        position_source::GPS => Source::Gps,
+        position_source::LASER_VISUAL => Source::LaserVisual,
+        position_source::DEAD_RECKONING => Source::DeadReckoning,
+        _ => Source::None,
+    }
+}
+
+/// From each loss of GPS (the first unusable `gps` sample after a usable one) to the first
+/// `position` sample that no longer says `gps`, s.
+#[derive(Debug, Default)]
+struct SwitchLatency {
+    usable: bool,
+    lost_at_ns: Option<u64>,
+    done: Vec<f64>,
+}
+
+impl SwitchLatency {
+    fn gps(&mut self, f: &GpsFix) {
+        let usable = f.usable == 1;
+        if self.usable && !usable && self.lost_at_ns.is_none() {
+            self.lost_at_ns = Some(f.header.mono_ns);
+        }
+        if usable {
+            self.lost_at_ns = None;
+        }
+        self.usable = usable;
+    }
+
+    fn position(&mut self, p: &Position) {
+        if let Some(lost) = self.lost_at_ns {
+            if p.source != position_source::GPS && p.header.mono_ns >= lost {
+                self.done.push((p.header.mono_ns - lost) as f64 / 1e9);
+                self.lost_at_ns = None;
+            }
+        }
+    }
+}
+
 /// The live status line.
 fn status_line(
     t: f64,
     reached: usize,
     total: usize,
     command: Option<&Command>,
+    source: Source,
     error_m: f64,
     clearance_m: f64,
 ) -> String {
@@ -657,8 +751,9 @@ fn status_line(
         "-".into()
     };
     format!(
-        "sim {t:7.1} s  waypoint {}/{total}  {what:11}  source gps  error {error}  clearance {clearance}",
-        (reached + 1).min(total)
+        "sim {t:7.1} s  waypoint {}/{total}  {what:11}  source {:14}  error {error}  clearance {clearance}",
+        (reached + 1).min(total),
+        source.name()
     )
 }
 
@@ -811,5 +906,44 @@ impl Lockstep {
         }
         let read: u64 = ports.iter().map(|p| p.counts().0 - p.unread()).sum();
         self.wait(daemon, |a| a.serial_bytes >= read)
+    }
+
+    /// Publishes a first odometry sample (at rest) until the daemon has stepped it, so that
+    /// every later one is waited for: a sample published before the daemon subscribed would
+    /// otherwise be one it never sees, or sees at a time that depends on the machine.
+    fn join_odometry(
+        &mut self,
+        out: &mut TopicPublisher<umbra_msg::Odometry>,
+        daemon: &mut Daemon,
+    ) -> Result<()> {
+        let first = umbra_msg::Odometry {
+            header: umbra_msg::Header::new(1, self.now_ns, umbra_msg::UTC_UNKNOWN),
+            speed_mps: 0.0,
+            yaw_rate_dps: 0.0,
+            ..umbra_msg::Odometry::default()
+        };
+        let until = Instant::now() + Duration::from_secs(DAEMON_START_S);
+        while Instant::now() < until && daemon.exited().is_none() {
+            out.publish(&first);
+            self.publish();
+            if let Some(acks) = &self.acks {
+                while let Some(a) = acks.try_next().context("reading sim_ack")? {
+                    self.last = a;
+                }
+            }
+            if self.last.odometry >= 1 {
+                return Ok(());
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        anyhow::bail!(
+            "the daemon did not take the simulator's odometry (lockstep):\n{}",
+            daemon.log_tail(20)
+        )
+    }
+
+    /// Waits until the daemon has stepped odometry sample `count` (counted from the first).
+    fn odometry(&mut self, count: u64, daemon: &mut Daemon) -> Result<()> {
+        self.wait(daemon, |a| a.odometry >= count)
     }
 }

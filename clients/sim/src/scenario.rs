@@ -496,6 +496,18 @@ pub struct Structure {
     /// before it (nor the last the first: the polygon closes itself), within
     /// [`PLANAR_TOLERANCE_M`] of one plane, simple (no edges crossing), enclosing an area.
     pub polygon: Vec<[f64; 3]>,
+    /// Whether the daemon's structure map has it (`[[fusion.surface]]`); `false` for a
+    /// surface the robot must find for itself.
+    #[serde(default = "default_true")]
+    pub mapped: bool,
+    /// A direction `[east, north, up]` out of the face's front, for the daemon's map: one side
+    /// of a solid (a pier, a beam) is matched only when seen from the front.
+    #[serde(default)]
+    pub facing: Option<[f64; 3]>,
+}
+
+fn default_true() -> bool {
+    true
 }
 
 /// `[[zone]]`: an area of degraded GPS reception (under a deck, between buildings). The
@@ -623,7 +635,22 @@ pub struct Expect {
     /// `[[expect.zone]]`: accuracy inside named zones.
     #[serde(default)]
     pub zone: Vec<ZoneExpect>,
+    /// Largest allowed jump of the published position at a change of its source, m, > 0.
+    #[serde(default)]
+    pub max_switch_jump_m: Option<f64>,
+    /// Longest allowed time from the first unusable GPS epoch to the published source
+    /// change, s, > 0.
+    #[serde(default)]
+    pub max_switch_latency_s: Option<f64>,
+    /// `[expect.ellipse_95]`: per source (`gps`, `laser_visual`, `dead_reckoning`), `[lo,
+    /// hi]`: the share of its samples whose truth lies inside the published 95% ellipse must
+    /// be in this range (checked when the run has at least [`ELLIPSE_MIN_SAMPLES`] of them).
+    #[serde(default)]
+    pub ellipse_95: std::collections::BTreeMap<String, [f64; 2]>,
 }
+
+/// A source needs this many samples for its `expect.ellipse_95` to be checked.
+pub const ELLIPSE_MIN_SAMPLES: usize = 50;
 
 /// `expect.waypoints_reached`: `"all"` or a count.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -1430,6 +1457,27 @@ impl Scenario {
         }
         if let Some(d) = e.gps_error_p95_m {
             positive("expect.gps_error_p95_m", d)?;
+        }
+        if let Some(d) = e.max_switch_jump_m {
+            positive("expect.max_switch_jump_m", d)?;
+        }
+        if let Some(d) = e.max_switch_latency_s {
+            positive("expect.max_switch_latency_s", d)?;
+        }
+        for (source, &[lo, hi]) in &e.ellipse_95 {
+            let key = format!("expect.ellipse_95.{source}");
+            if !["gps", "laser_visual", "dead_reckoning"].contains(&source.as_str()) {
+                return Err(Invalid::new(
+                    key,
+                    "names no source with a covariance: gps, laser_visual or dead_reckoning",
+                ));
+            }
+            if !(lo.is_finite() && hi.is_finite() && 0.0 <= lo && lo <= hi && hi <= 1.0) {
+                return Err(Invalid::new(
+                    key,
+                    format!("must be [lo, hi] with 0 <= lo <= hi <= 1, got [{lo}, {hi}]"),
+                ));
+            }
         }
         for (i, z) in e.zone.iter().enumerate() {
             let p = format!("expect.zone.{i}");
@@ -2282,13 +2330,19 @@ name = \"z\"
     fn flyover_parses() {
         let s = shipped("flyover.toml");
         assert!((route_length_m(&s) - 300.0).abs() < 1e-9);
-        assert_eq!(s.structure.len(), 9);
+        // The deck, its two fascias, two pier caps of three faces, eight pier faces.
+        assert_eq!(s.structure.len(), 17);
+        assert!(s.structure.iter().all(|st| st.mapped && st.facing.is_some()));
         let deck = &s.structure[0];
         assert!(deck.polygon.iter().all(|p| p[2] == 5.5));
         let along = |f: fn(f64, f64) -> f64| deck.polygon.iter().map(|p| p[1]).fold(f64::NAN, f);
         assert!(along(f64::max) - along(f64::min) >= 60.0);
         // Pier faces: vertical, on both sides of the route (east_m = 0 under the deck).
-        let piers = &s.structure[1..];
+        let piers: Vec<_> = s
+            .structure
+            .iter()
+            .filter(|st| st.name.starts_with("pier"))
+            .collect();
         assert!(piers
             .iter()
             .all(|p| p.polygon.iter().all(|q| q[0] == p.polygon[0][0])));
@@ -2297,7 +2351,13 @@ name = \"z\"
         assert_eq!(s.zone.len(), 1);
         assert_eq!(s.zone[0].loss_after_s, Some(15.0));
         assert_eq!(s.zone[0].recovery_s, 8.0);
-        assert!(s.expect.zone.is_empty() && s.expect.gps_error_p95_m.is_none());
+        // The fused position's expectations: the error under the deck, the switches, the
+        // covariance where the filter models the error.
+        assert_eq!(s.expect.zone.len(), 1);
+        assert_eq!(s.expect.zone[0].p95_error_m, Some(0.5));
+        assert_eq!(s.expect.max_switch_jump_m, Some(0.2));
+        assert_eq!(s.expect.max_switch_latency_s, Some(1.1));
+        assert_eq!(s.expect.ellipse_95.len(), 2);
         assert_eq!(s.expect.waypoints_reached, Some(WaypointsReached::All));
         // The cameras: up and ahead at the deck, left at the west piers, with the shipped rig.
         let mounts: Vec<_> = s
@@ -2325,8 +2385,8 @@ name = \"z\"
             .collect();
         assert_eq!(
             blocks.len(),
-            5,
-            "the minimal scenario, cameras, obstacles, structures, daemon settings"
+            6,
+            "the minimal scenario, cameras, obstacles, structures, ellipses, daemon settings"
         );
         let minimal = parse(blocks[0]).unwrap();
         assert_eq!(
@@ -2337,6 +2397,8 @@ name = \"z\"
         let all = Scenario::from_str(&blocks.concat(), &format!("{SHIPPED}readme.toml")).unwrap();
         assert_eq!((all.obstacle.len(), all.structure.len()), (2, 2));
         assert_eq!(all.camera.len(), 2);
+        assert_eq!(all.structure[1].facing, Some([1.0, 0.0, 0.0]));
+        assert_eq!(all.expect.ellipse_95["laser_visual"], [0.85, 0.99]);
         let gate = all.daemon["gps"]["gate"]["settle_s"].as_float();
         assert_eq!(gate, Some(2.0));
     }

@@ -5,7 +5,7 @@ use std::path::Path;
 
 use umbrad::config::{CameraSection, CameraSource};
 
-use crate::daemon::RouteWaypoint;
+use crate::daemon::{FusionMap, MapSurface, RouteWaypoint};
 use crate::gps::{GpsParams, Shadow, UtcTime};
 use crate::report::{self, Expectation, PlotScene, Summary};
 use crate::robot::{OdometryParams, RobotParams};
@@ -149,6 +149,25 @@ pub fn daemon_sonar(s: &Scenario, params: &[SonarParams], ports: &[&Path]) -> Op
     Some(crate::sonar::daemon_sonar_toml(&sensors, &footprint(s)))
 }
 
+/// The daemon's `[fusion]` frame and map: the scenario's datum, and its mapped structures.
+pub fn daemon_fusion(s: &Scenario) -> Option<FusionMap> {
+    let d = s.datum;
+    let surfaces = s
+        .structure
+        .iter()
+        .filter(|st| st.mapped)
+        .map(|st| MapSurface {
+            name: st.name.clone(),
+            corners: st.polygon.clone(),
+            facing: st.facing,
+        })
+        .collect();
+    Some(FusionMap {
+        datum: [d.lat, d.lon, d.alt_m],
+        surfaces,
+    })
+}
+
 /// The daemon's `[[camera]]` sections for the scenario's cameras: each a bus camera (the
 /// simulator publishes its frames) with the scenario's rig, mount and rate; its id is its index
 /// in the scenario. Laser-off frames are flagged on the bus, so `pulsed` is not the daemon's.
@@ -228,8 +247,19 @@ pub fn zones(s: &Scenario) -> Vec<report::Zone> {
         .collect()
 }
 
-/// The scenario's expectations, checked against `summary` (which holds none yet).
-pub fn expectations(s: &Scenario, summary: &Summary) -> Vec<Expectation> {
+/// What the run measured beyond the summary's own keys, for the expectations.
+#[derive(Debug, Clone, Default)]
+pub struct Checks {
+    /// Per source (`report::Source` order): samples with a covariance, and how many had
+    /// the truth inside their 95% ellipse.
+    pub ellipse_95: [(usize, usize); 4],
+    /// From each loss of GPS to the published source change, s.
+    pub switch_latencies_s: Vec<f64>,
+}
+
+/// The scenario's expectations, checked against `summary` (which holds none yet) and what
+/// else the run measured.
+pub fn expectations(s: &Scenario, summary: &Summary, checks: &Checks) -> Vec<Expectation> {
     let e = &s.expect;
     let mut out = Vec::new();
     match e.waypoints_reached {
@@ -268,6 +298,33 @@ pub fn expectations(s: &Scenario, summary: &Summary) -> Vec<Expectation> {
             summary.position_error_m.gps.p95,
             bound,
         ));
+    }
+    if let Some(bound) = e.max_switch_jump_m {
+        let worst = summary
+            .transitions
+            .iter()
+            .map(|t| t.jump_m)
+            .filter(|j| j.is_finite())
+            .fold(0.0, f64::max);
+        out.push(report::expect_at_most("max_switch_jump_m", worst, bound));
+    }
+    if let Some(bound) = e.max_switch_latency_s {
+        // A run that never lost GPS has shown nothing: it does not hold.
+        let worst = checks.switch_latencies_s.iter().copied().reduce(f64::max);
+        out.push(report::expect_at_most("max_switch_latency_s", worst, bound));
+    }
+    for source in report::Source::ALL {
+        if let Some(&[lo, hi]) = e.ellipse_95.get(source.name()) {
+            let (n, inside) = checks.ellipse_95[source as usize];
+            if n >= crate::scenario::ELLIPSE_MIN_SAMPLES {
+                out.push(report::expect_within(
+                    format!("ellipse_95.{}", source.name()),
+                    inside as f64 / n as f64,
+                    lo,
+                    hi,
+                ));
+            }
+        }
     }
     for z in &e.zone {
         let found = summary.zones.iter().find(|x| x.name == z.name);
@@ -346,6 +403,7 @@ mod tests {
                 sonar_toml: daemon_sonar(&s, &params, &port_refs),
                 cameras: daemon_cameras(&s),
                 route: route(&s),
+                fusion: daemon_fusion(&s),
                 overrides: s.daemon.clone(),
             };
             let text = setup.config_toml().unwrap();

@@ -369,6 +369,7 @@ impl OdometryFollower {
                                     mono_ns,
                                     speed_mps: o.speed_mps,
                                     yaw_rate_dps: o.yaw_rate_dps,
+                                    track_width_m: o.track_width_m,
                                 });
                             };
                             take(o);

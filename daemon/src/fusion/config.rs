@@ -43,11 +43,15 @@ pub struct FusionSection {
     pub gps_velocity_sigma_mps: f64,
     /// Ground speed under which the GPS course says nothing, m/s.
     pub cog_min_speed_mps: f64,
-    /// 1σ of an odometry speed: this fraction of the speed ...
+    /// Wheel slip, 1σ per wheel per square root of the distance it rolled, m/√m: what makes
+    /// each odometry sample's speed and turn rate noisy (more so the shorter its interval).
+    pub odometry_slip_sigma: f64,
+    /// 1σ of an odometry speed beside the slip: this fraction of the speed (a scale error
+    /// the filter has not learnt yet) ...
     pub odometry_speed_fraction: f64,
     /// ... plus this floor, m/s.
     pub odometry_speed_floor_mps: f64,
-    /// 1σ of an odometry turn rate, degrees per second.
+    /// Floor of an odometry turn rate's 1σ, degrees per second.
     pub odometry_yaw_rate_sigma_dps: f64,
     /// The motion model's acceleration noise, m/s² (1σ).
     pub accel_sigma_mps2: f64,
@@ -80,12 +84,13 @@ impl Default for FusionSection {
             gps_gap_s: 3.0,
             gps_return_fixes: 3,
             gate_sigma: 5.0,
-            compass_sigma_deg: 3.0,
+            compass_sigma_deg: 2.0,
             gps_velocity_sigma_mps: 0.2,
             cog_min_speed_mps: 0.5,
-            odometry_speed_fraction: 0.03,
+            odometry_slip_sigma: 0.02,
+            odometry_speed_fraction: 0.01,
             odometry_speed_floor_mps: 0.02,
-            odometry_yaw_rate_sigma_dps: 1.5,
+            odometry_yaw_rate_sigma_dps: 0.3,
             accel_sigma_mps2: 0.5,
             yaw_accel_sigma_dps2: 30.0,
             dead_reckoning_max_s: 60.0,
@@ -127,6 +132,11 @@ pub struct SurfaceEntry {
     /// How well the surface is known, 1σ along its normal, m.
     #[serde(default = "default_surface_sigma")]
     pub sigma_m: f64,
+    /// A direction `[east, north, up]` out of the surface's front: a one-sided face (one
+    /// side of a solid pier or beam) is matched only when seen from the front. Left out:
+    /// seen from either side (a thin wall, a deck's underside seen only from below anyway).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub facing: Option<[f64; 3]>,
 }
 
 fn default_surface_sigma() -> f64 {
@@ -188,6 +198,7 @@ impl FusionSection {
         positive("compass_sigma_deg", self.compass_sigma_deg, 90.0)?;
         positive("gps_velocity_sigma_mps", self.gps_velocity_sigma_mps, 10.0)?;
         range("cog_min_speed_mps", self.cog_min_speed_mps, 0.0, 50.0)?;
+        range("odometry_slip_sigma", self.odometry_slip_sigma, 0.0, 1.0)?;
         range(
             "odometry_speed_fraction",
             self.odometry_speed_fraction,
@@ -283,6 +294,15 @@ impl SurfaceEntry {
                 &[key],
                 "latitudes must be within -90..90 and longitudes within -180..180",
             ));
+        }
+        if let Some(f) = self.facing {
+            let norm = (f[0] * f[0] + f[1] * f[1] + f[2] * f[2]).sqrt();
+            if !(norm.is_finite() && norm > 1e-9) {
+                return Err(Invalid::new(
+                    &["facing"],
+                    "must be a direction out of the face's front, e.g. [0.0, -1.0, 0.0]",
+                ));
+            }
         }
         if !(self.sigma_m.is_finite() && self.sigma_m > 0.0 && self.sigma_m <= 10.0) {
             return Err(Invalid::new(

@@ -34,6 +34,9 @@ pub struct Surface {
     pub disc: Option<(Vector3<f64>, f64)>,
     /// 1σ of the plane along its normal, m.
     pub sigma_m: f64,
+    /// A one-sided face: the unit normal pointing out of its front (`normal` or its
+    /// opposite). `None`: seen from either side.
+    pub front: Option<Vector3<f64>>,
 }
 
 /// The best plane through `points` (least squares through the centroid), or why not.
@@ -99,6 +102,21 @@ impl Surface {
             entry.polygon.iter().map(|p| Vector3::from(*p)).collect()
         };
         let (normal, offset_m) = plane_of(&corners)?;
+        let front = match entry.facing {
+            Some(f) => {
+                let f = Vector3::from(f);
+                let along = f.dot(&normal);
+                if along.abs() < 0.1 * f.norm() {
+                    return Err(
+                        "`facing` lies in the surface's plane: it must point out of \
+                                its front"
+                            .into(),
+                    );
+                }
+                Some(normal * along.signum())
+            }
+            None => None,
+        };
         Ok(Self {
             name: entry.name.clone(),
             normal,
@@ -106,6 +124,7 @@ impl Surface {
             corners,
             disc: None,
             sigma_m: entry.sigma_m,
+            front,
         })
     }
 
@@ -200,6 +219,7 @@ impl Map {
             corners: Vec::new(),
             disc: Some((at, radius_m)),
             sigma_m,
+            front: None,
         });
         Some(self.surfaces.len() - 1)
     }
@@ -240,6 +260,7 @@ mod tests {
             corners: square(5.5),
             disc: None,
             sigma_m: 0.02,
+            front: None,
         };
         assert!(s.contains(&Vector3::new(2.0, 1.0, 5.5), 0.0));
         assert!(!s.contains(&Vector3::new(4.3, 1.0, 5.5), 0.0));
@@ -256,6 +277,7 @@ mod tests {
             corners: Vec::new(),
             disc: None,
             sigma_m: 0.02,
+            front: None,
         };
         assert!(Map::same_plane(&wall(-5.0, 1.0), &wall(-5.0, -1.0)));
         assert!(Map::same_plane(&wall(-5.0, 1.0), &wall(-5.05, 1.0)));

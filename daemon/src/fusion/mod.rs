@@ -34,7 +34,7 @@ pub mod config;
 pub mod filter;
 pub mod map;
 
-use nalgebra::{DMatrix, DVector, Matrix3, Vector3};
+use nalgebra::{DMatrix, DVector, Vector3};
 use umbra_msg::{position_source as source, reason, GpsFix, Header, Position, UTC_UNKNOWN};
 
 use crate::geo::{Enu, EnuFrame, Geodetic};
@@ -51,6 +51,9 @@ const GPS_FRESH_NS: u64 = 2_500_000_000;
 const REGISTER_AFTER_GPS_NS: u64 = 5_000_000_000;
 /// Smallest horizontal 1σ a fix is believed to, m: never zero.
 const MIN_GPS_SIGMA_M: f64 = 0.3;
+/// A second surface that fits a plane observation is an ambiguity unless the best one is at
+/// least this many times likelier.
+const AMBIGUITY_RATIO: f64 = 100.0;
 /// Floors of a plane's reported uncertainty: along the normal, m, and of its direction, rad.
 const MIN_PLANE_SIGMA_M: f64 = 0.01;
 const MIN_PLANE_SIGMA_RAD: f64 = 0.005;
@@ -64,7 +67,20 @@ pub struct OdometryInput {
     pub speed_mps: f64,
     /// Turn rate, degrees per second, clockwise positive.
     pub yaw_rate_dps: f64,
+    /// The distance between the wheels the rates assume, m (NaN: not given).
+    #[serde(default = "unknown")]
+    pub track_width_m: f64,
 }
+
+fn unknown() -> f64 {
+    f64::NAN
+}
+
+/// The track width odometry's noise is reckoned over when the sample does not give one, m.
+const DEFAULT_TRACK_WIDTH_M: f64 = 0.5;
+/// The longest odometry interval that counts as one: after a longer gap the sample's rates
+/// cover an unknown stretch, s.
+const MAX_ODOMETRY_INTERVAL_S: f64 = 0.5;
 
 /// Counters for the status line and the position samples.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
@@ -229,12 +245,31 @@ impl Fusion {
         }
         let has_position = fix.lat_deg.is_finite() && fix.lon_deg.is_finite();
         if !(self.gps_usable && has_position) {
+            // A compass works without satellites: its heading is taken all the same.
+            let t = self.t_s(if epoch_start_ns > 0 && epoch_start_ns <= now_ns {
+                epoch_start_ns
+            } else {
+                now_ns
+            });
+            if self.filter.as_ref().is_some_and(|f| t > f.t_s) {
+                self.filter.as_mut().expect("checked").predict(t);
+            }
+            self.heading_and_velocity(fix, t, false);
             return self.publish(now_ns);
         }
+        // Without a height above the ellipsoid the fix is placed at the datum's (or its own
+        // MSL height, before there is a datum): only its horizontal position counts then.
         let alt = if fix.alt_hae_m.is_finite() {
             fix.alt_hae_m
         } else {
-            0.0
+            self.frame.as_ref().map_or(
+                if fix.alt_msl_m.is_finite() {
+                    fix.alt_msl_m
+                } else {
+                    0.0
+                },
+                |f| f.origin().h_m,
+            )
         };
         let here = Geodetic {
             lat_deg: fix.lat_deg,
@@ -289,7 +324,7 @@ impl Fusion {
             filter.bias_var = rho * var_h;
             self.filter = Some(filter);
             self.last_gps_ns = Some(epoch_ns);
-            self.heading_and_velocity(fix, t_meas);
+            self.heading_and_velocity(fix, t_meas, true);
             return self.publish(now_ns);
         };
         filter.bias_var = rho * var_h;
@@ -372,13 +407,15 @@ impl Fusion {
                     DVector::from_element(1, x[U])
                 });
             }
-            self.heading_and_velocity(fix, t_meas);
+            self.heading_and_velocity(fix, t_meas, true);
+        } else {
+            self.heading_and_velocity(fix, t_meas, false);
         }
         self.publish(now_ns)
     }
 
-    /// The compass heading and the course and speed of a fix taken at `t_meas`.
-    fn heading_and_velocity(&mut self, fix: &GpsFix, t_meas: f64) {
+    /// The compass heading of a fix for `t_meas`, and with `velocity` its course and speed.
+    fn heading_and_velocity(&mut self, fix: &GpsFix, t_meas: f64, velocity: bool) {
         let (gate, compass_var, vel_var, cog_min) = (
             self.config.gate_sigma,
             self.config.compass_sigma_deg.to_radians().powi(2),
@@ -406,7 +443,11 @@ impl Fusion {
                 DVector::from_element(1, x[H] - x[W] * lag)
             });
         }
-        if fix.speed_mps.is_finite() && fix.track_deg.is_finite() && fix.speed_mps >= cog_min {
+        if velocity
+            && fix.speed_mps.is_finite()
+            && fix.track_deg.is_finite()
+            && fix.speed_mps >= cog_min
+        {
             let (sin, cos) = fix.track_deg.to_radians().sin_cos();
             let z = DVector::from_vec(vec![fix.speed_mps * sin, fix.speed_mps * cos]);
             let r = DMatrix::from_diagonal(&DVector::from_vec(vec![vel_var; 2]));
@@ -424,28 +465,49 @@ impl Fusion {
             return None;
         }
         let t = self.t_s(o.mono_ns);
-        let (gate, floor, frac, yaw_sigma) = (
+        let (gate, floor, frac, yaw_floor, slip) = (
             self.config.gate_sigma,
             self.config.odometry_speed_floor_mps,
             self.config.odometry_speed_fraction,
             self.config.odometry_yaw_rate_sigma_dps.to_radians(),
+            self.config.odometry_slip_sigma,
         );
+        // The sample's interval: its rates are the wheels' travel over it.
+        let interval = self
+            .last_odometry_ns
+            .map(|last| o.mono_ns.saturating_sub(last) as f64 / 1e9)
+            .filter(|&dt| dt > 0.0 && dt <= MAX_ODOMETRY_INTERVAL_S);
+        self.filter.as_ref()?;
+        self.last_odometry_ns = Some(o.mono_ns);
         let filter = self.filter.as_mut()?;
         if t > filter.t_s {
             filter.predict(t);
         }
+        let Some(dt) = interval else {
+            return Some(self.publish(o.mono_ns.max(self.last_publish_ns.unwrap_or(0))));
+        };
+        let track = if o.track_width_m.is_finite() && o.track_width_m > 0.0 {
+            o.track_width_m
+        } else {
+            DEFAULT_TRACK_WIDTH_M
+        };
+        // Each wheel slips by slip·√(rolled) over the interval: the mean speed's share and
+        // the wheels' difference over the track.
+        let wheel = slip * (o.speed_mps.abs() * dt).sqrt();
+        let speed_sigma =
+            (wheel / std::f64::consts::SQRT_2 / dt).hypot(floor + frac * o.speed_mps.abs());
+        let yaw_sigma = (std::f64::consts::SQRT_2 * wheel / track / dt).hypot(yaw_floor);
         let z = DVector::from_vec(vec![o.speed_mps, o.yaw_rate_dps.to_radians()]);
-        let speed_sigma = floor + frac * o.speed_mps.abs();
         let r = DMatrix::from_diagonal(&DVector::from_vec(vec![
             speed_sigma.powi(2),
             yaw_sigma.powi(2),
         ]));
-        let update = filter.update(&z, &r, &[], gate, false, |x: &State| {
+        // The wheels are the motion's own measurement: never gated (a robot that starts to
+        // turn does so faster than any motion model expects, and refusing that would leave
+        // the filter turning the wrong way), their slip is in their noise.
+        filter.update(&z, &r, &[], gate, true, |x: &State| {
             DVector::from_vec(vec![(1.0 + x[S]) * x[V], x[W]])
         });
-        if matches!(update, Update::Taken(_)) {
-            self.last_odometry_ns = Some(o.mono_ns);
-        }
         Some(self.publish(o.mono_ns.max(self.last_publish_ns.unwrap_or(0))))
     }
 
@@ -467,7 +529,13 @@ impl Fusion {
         }
         let lag = (filter.t_s - t).max(0.0);
         let n_b = n_b.normalize();
-        let y = n_b * d_b;
+        // Where on the plane the spots are, body frame: the plane is known best there (its
+        // normal is the loose part at a distance), so that is the point held to the surface.
+        let spots_b = if spots_b.iter().all(|v| v.is_finite()) {
+            spots_b
+        } else {
+            n_b * d_b
+        };
         let sigma_d = (solution.sigma_distance_mm / 1000.0).max(MIN_PLANE_SIGMA_M);
         let sigma_a = solution
             .sigma_theta_x_deg
@@ -475,35 +543,40 @@ impl Fusion {
             .to_radians()
             .max(MIN_PLANE_SIGMA_RAD);
         let noise = |surface_sigma: f64| {
-            let nn = n_b * n_b.transpose();
-            let along = sigma_d.powi(2) + surface_sigma.powi(2);
-            let across = (d_b.abs() * sigma_a).powi(2);
-            let r: Matrix3<f64> = nn * along + (Matrix3::identity() - nn) * across;
-            DMatrix::from_iterator(3, 3, r.iter().copied())
+            DMatrix::from_diagonal(&DVector::from_vec(vec![
+                sigma_d.powi(2) + surface_sigma.powi(2),
+                sigma_a.powi(2),
+                sigma_a.powi(2),
+            ]))
         };
-        let z = DVector::from_vec(vec![y.x, y.y, y.z]);
-        // Where the spots are, in the world, and how far off that may be.
+        let z = DVector::zeros(3);
+        let observed = Observed {
+            spots_b,
+            normal_b: n_b,
+            tangents_b: tangents(&n_b),
+        };
         let pose = back(&filter.x, lag);
         let rotation = Filter::rotation(&pose);
-        let spots_w = if spots_b.iter().all(|v| v.is_finite()) {
-            Some(rotation * spots_b + Vector3::new(pose[0], pose[1], pose[2]))
-        } else {
-            None
-        };
+        let spots_w = Some(rotation * spots_b + Vector3::new(pose[0], pose[1], pose[2]));
         let sigma_h = horizontal_sigma(&filter.p);
         let margin = 3.0 * sigma_h + 0.3;
         let mut fits: Vec<(usize, f64)> = Vec::new();
         let mut near = false;
+        let seen_w = rotation * n_b;
         for (i, s) in self.map.surfaces.iter().enumerate() {
             if let Some(p) = spots_w {
                 if !s.contains(&p, margin) {
                     continue;
                 }
             }
+            // A one-sided face seen from behind is something else.
+            if s.front.is_some_and(|front| seen_w.dot(&front) > 0.0) {
+                continue;
+            }
             near = true;
             let (normal, offset) = (s.normal, s.offset_m);
             let d = filter.distance(&z, &noise(s.sigma_m), move |x: &State| {
-                plane_model(x, lag, &normal, offset)
+                plane_model(x, lag, &normal, offset, &observed)
             });
             if let Some(d) = d.filter(|&d| d <= gate) {
                 fits.push((i, d));
@@ -542,9 +615,13 @@ impl Fusion {
             }
             return Some(self.publish(event.frame_mono_ns.max(self.last_publish_ns.unwrap_or(0))));
         };
-        let ambiguous = fits[1..]
-            .iter()
-            .any(|&(i, _)| !Map::same_plane(&self.map.surfaces[best], &self.map.surfaces[i]));
+        // Another surface is an ambiguity when it explains the observation nearly as well:
+        // within a likelihood ratio of AMBIGUITY_RATIO of the best.
+        let best_d = fits[0].1;
+        let ambiguous = fits[1..].iter().any(|&(i, d)| {
+            d * d - best_d * best_d < 2.0 * AMBIGUITY_RATIO.ln()
+                && !Map::same_plane(&self.map.surfaces[best], &self.map.surfaces[i])
+        });
         if ambiguous {
             self.counters.planes_rejected += 1;
             self.counters.planes_ambiguous += 1;
@@ -553,7 +630,7 @@ impl Fusion {
             let s = &self.map.surfaces[best];
             let (normal, offset) = (s.normal, s.offset_m);
             let update = filter.update(&z, &noise(s.sigma_m), &[], gate, false, move |x| {
-                plane_model(x, lag, &normal, offset)
+                plane_model(x, lag, &normal, offset, &observed)
             });
             if matches!(update, Update::Taken(_)) {
                 self.counters.planes_matched += 1;
@@ -712,17 +789,51 @@ fn back(x: &State, lag: f64) -> State {
     p
 }
 
-/// The body-frame foot point (`d·n`, m) of the plane `normal·p = offset` as the robot at
-/// state `x` (`lag` s earlier) sees it.
-fn plane_model(x: &State, lag: f64, normal: &Vector3<f64>, offset: f64) -> DVector<f64> {
+/// A plane observation in the body frame: the spots' centre, the normal and two unit
+/// vectors square to it.
+#[derive(Debug, Clone, Copy)]
+struct Observed {
+    spots_b: Vector3<f64>,
+    normal_b: Vector3<f64>,
+    tangents_b: (Vector3<f64>, Vector3<f64>),
+}
+
+/// Two unit vectors square to `n` and to each other.
+fn tangents(n: &Vector3<f64>) -> (Vector3<f64>, Vector3<f64>) {
+    let helper = if n.x.abs() < 0.9 {
+        Vector3::x()
+    } else {
+        Vector3::y()
+    };
+    let a = n.cross(&helper).normalize();
+    (a, n.cross(&a))
+}
+
+/// The residuals of observation `o` against the plane `normal·p = offset` with the robot at
+/// state `x` (`lag` s earlier): the spots' centre's distance from the plane, m, and the
+/// surface's normal seen from the body along the observed normal's two tangents (0 when the
+/// two normals agree).
+fn plane_model(
+    x: &State,
+    lag: f64,
+    normal: &Vector3<f64>,
+    offset: f64,
+    o: &Observed,
+) -> DVector<f64> {
     let pose = back(x, lag);
-    let t = Filter::position(&pose);
-    let signed = offset - normal.dot(&t);
-    // The normal pointing from the robot to the plane, as the camera's does.
-    let towards = normal * signed.signum();
-    let in_body = Filter::rotation(&pose).transpose() * towards;
-    let foot = in_body * signed.abs();
-    DVector::from_vec(vec![foot.x, foot.y, foot.z])
+    let rotation = Filter::rotation(&pose);
+    let spots_w = rotation * o.spots_b + Filter::position(&pose);
+    // The surface's normal on the side the camera sees it from.
+    let seen = rotation * o.normal_b;
+    let sign = if seen.dot(normal) >= 0.0 { 1.0 } else { -1.0 };
+    let towards = normal * sign;
+    let distance = towards.dot(&spots_w) - offset * sign;
+    let in_body = rotation.transpose() * towards;
+    DVector::from_vec(vec![
+        distance,
+        o.tangents_b.0.dot(&in_body),
+        o.tangents_b.1.dot(&in_body),
+    ])
 }
 
 /// The horizontal 1σ along the worst axis, m.

@@ -37,6 +37,7 @@ fn wall(x: f64, name: &str) -> SurfaceEntry {
         ],
         geodetic: Vec::new(),
         sigma_m: 0.02,
+        facing: None,
     }
 }
 
@@ -103,6 +104,7 @@ fn odometry(t_s: f64, scale: f64) -> OdometryInput {
         mono_ns: ns(t_s),
         speed_mps: SPEED * scale,
         yaw_rate_dps: 0.0,
+        track_width_m: 0.5,
     }
 }
 

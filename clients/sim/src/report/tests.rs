@@ -22,26 +22,32 @@ fn sample(
         t_s,
         truth,
         heading_deg: 90.0,
-        published: published.map(|(e, n, source)| Published { e, n, source }),
+        published: published.map(|(e, n, source)| Published {
+            e,
+            n,
+            source,
+            cov_en_m2: [1.0, 0.0, 1.0],
+        }),
         clearance_m,
         collision,
         zone,
     }
 }
 
-/// Ten samples a second apart along the east axis, errors and jumps worked out by hand:
+/// Ten samples a second apart along the east axis, errors and jumps (how far the published
+/// position moved beyond what the truth moved) worked out by hand:
 ///
 /// | t | truth | published | error | clearance | collision | zone |
 /// | 0 | 0,0 | - | | 5 | | |
 /// | 1 | 1,0 | gps 1,1 | 1 | 4 | | |
 /// | 2 | 2,0 | gps 2,0.5 | 0.5 | 3 | yes | |
 /// | 3 | 3,0 | gps 3,-4 | 4 | 2 | yes | 0 |
-/// | 4 | 4,0 | laser 6,0 | 2 (jump 5) | 1.5 | | 0 |
+/// | 4 | 4,0 | laser 6,0 | 2 (jump √20) | 1.5 | | 0 |
 /// | 5 | 5,0 | laser 5,1 | 1 | 1 | | 0 |
 /// | 6 | 6,0 | - | | 0.5 | yes | 0 |
-/// | 7 | 7,0 | dr 7,1 | 1 (jump 2) | 0.7 | | |
-/// | 8 | 8,0 | none 8,0 | 0 (jump √2) | inf | | 1 |
-/// | 9 | 9,0 | gps 9,0.25 | 0.25 (jump √1.0625) | inf | | 1 |
+/// | 7 | 7,0 | dr 7,1 | 1 (jump 0) | 0.7 | | |
+/// | 8 | 8,0 | none 8,0 | 0 (jump 1) | inf | | 1 |
+/// | 9 | 9,0 | gps 9,0.25 | 0.25 (jump 0.25) | inf | | 1 |
 fn hand_track() -> Track {
     use Source::{DeadReckoning, Gps, LaserVisual};
     let inf = f64::INFINITY;
@@ -233,10 +239,10 @@ fn summary_of_the_hand_track() {
         ]
     );
     let jumps: Vec<f64> = s.transitions.iter().map(|t| t.jump_m).collect();
-    assert!(close(jumps[0], 5.0), "{jumps:?}");
-    assert!(close(jumps[1], 2.0), "{jumps:?}");
-    assert!(close(jumps[2], 2f64.sqrt()), "{jumps:?}");
-    assert!(close(jumps[3], 1.0625f64.sqrt()), "{jumps:?}");
+    assert!(close(jumps[0], 20f64.sqrt()), "{jumps:?}");
+    assert!(close(jumps[1], 0.0), "{jumps:?}");
+    assert!(close(jumps[2], 1.0), "{jumps:?}");
+    assert!(close(jumps[3], 0.25), "{jumps:?}");
 }
 
 #[test]
@@ -332,7 +338,7 @@ fn summary_json_of_the_hand_track_reads_back() {
     let v: Value = serde_json::from_str(&text).unwrap();
     assert_eq!(
         v["transitions"][0],
-        json!({"t_s": 4.0, "from": "gps", "to": "laser_visual", "jump_m": 5.0})
+        json!({"t_s": 4.0, "from": "gps", "to": "laser_visual", "jump_m": 20f64.sqrt()})
     );
     let t = v["transitions"][0].as_object().unwrap();
     let keys: Vec<&str> = t.keys().map(String::as_str).collect();
@@ -417,10 +423,10 @@ fn human_summary_lines() {
         "       never           -          -         0          -          -",
         "",
         "transitions",
-        "      4.0 s  gps -> laser_visual                jump 5.00 m",
-        "      7.0 s  laser_visual -> dead_reckoning     jump 2.00 m",
-        "      8.0 s  dead_reckoning -> none             jump 1.41 m",
-        "      9.0 s  none -> gps                        jump 1.03 m",
+        "      4.0 s  gps -> laser_visual                jump 4.47 m",
+        "      7.0 s  laser_visual -> dead_reckoning     jump 0.00 m",
+        "      8.0 s  dead_reckoning -> none             jump 1.00 m",
+        "      9.0 s  none -> gps                        jump 0.25 m",
         "",
         "expectations",
         "  FAIL  gps p95 error      4 (<= 3)",
