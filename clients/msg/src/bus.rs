@@ -373,6 +373,17 @@ impl Client {
         })
     }
 
+    /// Joins the bus without iceoryx2's SIGINT/SIGTERM handlers, for a client inside a process
+    /// that handles its signals itself (the daemon's own subscribers): iceoryx2's handlers are
+    /// process-wide and would take the termination request from the process's shutdown path.
+    pub fn connect_without_signal_handlers(bus: &BusConfig, name: &str) -> Result<Self, BusError> {
+        let node = create_node(bus, name, false)?;
+        Ok(Self {
+            node,
+            bus: bus.clone(),
+        })
+    }
+
     /// The node, for waiting on several subscriptions with a `WaitSet`.
     pub fn node(&self) -> &Node<ipc::Service> {
         &self.node

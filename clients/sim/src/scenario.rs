@@ -2332,7 +2332,10 @@ name = \"z\"
         assert!((route_length_m(&s) - 300.0).abs() < 1e-9);
         // The deck, its two fascias, two pier caps of three faces, eight pier faces.
         assert_eq!(s.structure.len(), 17);
-        assert!(s.structure.iter().all(|st| st.mapped && st.facing.is_some()));
+        assert!(s
+            .structure
+            .iter()
+            .all(|st| st.mapped && st.facing.is_some()));
         let deck = &s.structure[0];
         assert!(deck.polygon.iter().all(|p| p[2] == 5.5));
         let along = |f: fn(f64, f64) -> f64| deck.polygon.iter().map(|p| p[1]).fold(f64::NAN, f);

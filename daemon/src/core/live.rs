@@ -265,7 +265,10 @@ impl SimClockFollower {
         let thread = std::thread::Builder::new()
             .name("umbrad-sim-clock".into())
             .spawn(move || {
-                let client = match umbra_msg::Client::connect(&bus, "umbrad-clock") {
+                let client = match umbra_msg::Client::connect_without_signal_handlers(
+                    &bus,
+                    "umbrad-clock",
+                ) {
                     Ok(c) => c,
                     Err(e) => {
                         tracing::error!(error = %e, "lockstep: cannot join the bus");
@@ -327,7 +330,10 @@ impl OdometryFollower {
         let thread = std::thread::Builder::new()
             .name("umbrad-odometry".into())
             .spawn(move || {
-                let client = match umbra_msg::Client::connect(&bus, "umbrad-odometry") {
+                let client = match umbra_msg::Client::connect_without_signal_handlers(
+                    &bus,
+                    "umbrad-odometry",
+                ) {
                     Ok(c) => c,
                     Err(e) => {
                         tracing::error!(error = %e, "odometry: cannot join the bus");
