@@ -277,10 +277,11 @@ fn sigterm_exits_zero_and_leaves_no_node_behind() {
     let (scratch, _pty, _link, cfg) = linked_receiver("sigterm", 0.8);
     let nodes = scratch.dir.join("iox").join("nodes");
     let mut daemon = start_daemon(&cfg);
+    // Its publishing node, and the one that follows the odometry topic for fusion.
     assert_eq!(
         count_entries(&nodes),
-        1,
-        "the daemon's node exists while it runs"
+        2,
+        "the daemon's nodes exist while it runs"
     );
     daemon.signal(libc::SIGTERM);
     assert_eq!(daemon.wait_exit(Duration::from_secs(5)), Some(0));
@@ -336,15 +337,23 @@ fn status_shows_every_topic_at_once() {
     assert_eq!(code, Some(0), "{stderr}");
     let lines: Vec<serde_json::Value> = stdout.lines().map(json).collect();
     let topics: Vec<&str> = lines.iter().filter_map(|v| v["topic"].as_str()).collect();
-    assert_eq!(topics, ["gps", "devices"], "{stdout}");
+    assert_eq!(topics, ["gps", "position", "devices"], "{stdout}");
     assert!((lines[0]["lat"].as_f64().unwrap() - Receiver::lat_deg(4)).abs() < 1e-9);
-    assert_eq!(lines[1]["devices"][0]["state"], "receiving");
-    assert_eq!(lines[1]["devices"][0]["sentences_good"], 12);
+    // The gate is still settling: the fused position says it knows nothing yet.
+    assert_eq!(lines[0]["unusable_reason"], "settling");
+    assert_eq!(
+        (&lines[1]["source"], &lines[1]["usable"]),
+        (&"none".into(), &false.into())
+    );
+    assert!(lines[1]["lat"].is_null());
+    assert_eq!(lines[2]["devices"][0]["state"], "receiving");
+    assert_eq!(lines[2]["devices"][0]["sentences_good"], 12);
 
     let (code, human, _) = run_ctl(&cfg, &["status"]);
     assert_eq!(code, Some(0));
     assert!(human.contains("3D"), "{human}");
     assert!(human.contains("receiving"), "{human}");
+    assert!(human.contains("position"), "{human}");
 }
 
 #[test]

@@ -159,17 +159,18 @@ fn a_configured_route_gives_the_command_bearing_and_distance_and_stops_when_stal
             "reason"
         ]
     );
-    // Heading 301 true, the gate at 51.9: the short way is right, by 110.9 degrees.
+    // Heading 301 true (the compass, through the fused position), the gate at 51.9: the
+    // short way is right, by 110.9 degrees.
     assert_eq!(g["command"], "right", "{g}");
-    assert!(close(&g["bearing_deg"], GATE_BEARING_DEG, 1e-6), "{g}");
-    assert!(close(&g["distance_m"], GATE_DISTANCE_M, 0.01), "{g}");
-    assert!(close(&g["heading_deg"], 301.0, 1e-9), "{g}");
-    assert_eq!(g["heading_source"], "hdg");
+    assert!(close(&g["bearing_deg"], GATE_BEARING_DEG, 0.01), "{g}");
+    assert!(close(&g["distance_m"], GATE_DISTANCE_M, 0.05), "{g}");
+    assert!(close(&g["heading_deg"], 301.0, 0.5), "{g}");
+    assert_eq!(g["heading_source"], "fused");
     assert!(
         close(
             &g["heading_error_deg"],
             GATE_BEARING_DEG - 301.0 + 360.0,
-            1e-6
+            0.5
         ),
         "{g}"
     );
@@ -196,15 +197,16 @@ fn a_configured_route_gives_the_command_bearing_and_distance_and_stops_when_stal
     assert_eq!(g["reason"], "obstacle_stop", "{g}");
     assert!(close(&g["speed_mps"], 0.0, 0.0));
 
-    // The receiver falls silent (the sonar goes on): stop, for a stale position.
+    // The receiver falls silent (the sonar goes on): dead reckoning on the motion model
+    // alone (no wheels here) soon knows too little, and guidance stops for no position.
     let until = Instant::now() + WAIT;
     let stale = loop {
-        assert!(Instant::now() < until, "no stale_position stop");
+        assert!(Instant::now() < until, "no no_position stop");
         sonar.send(b"R200\r");
         sleep(Duration::from_millis(50));
         if let Some(line) = watch.next_line(Duration::from_millis(1)) {
             let v = json(&line);
-            if v["topic"] == "guidance" && v["reason"] == "stale_position" {
+            if v["topic"] == "guidance" && v["reason"] == "no_position" {
                 break v;
             }
         }

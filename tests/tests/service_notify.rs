@@ -69,7 +69,7 @@ fn ready_status_watchdog_and_stopping_reach_the_service_manager() {
     assert!(
         status
             .iter()
-            .any(|m| m.trim() == "STATUS=gps: no data; devices 0/1 receiving"),
+            .any(|m| m.trim() == "STATUS=gps: no data; position: none; devices 0/1 receiving"),
         "status lines: {status:?}"
     );
     let pings = first.iter().filter(|m| m.trim() == "WATCHDOG=1").count();

@@ -73,7 +73,8 @@ fn sigterm_under_heavy_input_exits_0_within_2_s_and_leaves_no_node() {
     let stop = Arc::new(AtomicBool::new(false));
     let writer = flood(pty, stop.clone());
     wait_epoch_at_least(&mut watch, 200);
-    assert_eq!(nodes(&scratch), 2, "daemon and subscriber");
+    // The daemon's two (publishing, following odometry) and the subscriber's.
+    assert_eq!(nodes(&scratch), 3, "daemon and subscriber");
 
     daemon.signal(libc::SIGTERM);
     assert_eq!(daemon.wait_exit(Duration::from_secs(2)), Some(0));
@@ -105,10 +106,14 @@ fn after_sigkill_a_restarted_daemon_cleans_up_and_subscribers_resume() {
         "killed by the signal"
     );
     drop(daemon);
-    assert_eq!(nodes(&scratch), 2, "the dead daemon's node is still there");
+    assert_eq!(
+        nodes(&scratch),
+        3,
+        "the dead daemon's nodes are still there"
+    );
 
     let _daemon = start_daemon(&cfg);
-    assert_eq!(nodes(&scratch), 2, "the new daemon removed the dead node");
+    assert_eq!(nodes(&scratch), 3, "the new daemon removed the dead nodes");
     for n in 10..=14 {
         pty.send(rx.epoch(n).as_bytes());
         std::thread::sleep(Duration::from_millis(30));

@@ -14,7 +14,8 @@ use std::time::{Duration, Instant};
 use serde_json::Value;
 use umbra_msg::{
     device_kind, device_state, fixed_str, guidance_command as cmd, guidance_reason as why,
-    plane_refusal, Client, DeviceStatus, Guidance, ObstacleState, PlaneObservation, SimTruth,
+    plane_refusal, position_source, Client, DeviceStatus, Guidance, ObstacleState,
+    PlaneObservation, Position, SimTruth,
 };
 use umbra_tests::{binary, Proc, Scratch};
 
@@ -347,7 +348,7 @@ fn an_obstacle_on_the_leg_is_gone_round_without_touching_it() {
 }
 
 #[test]
-fn an_unplugged_receiver_and_a_silent_sonar_stop_the_robot_until_they_are_back() {
+fn an_unplugged_receiver_is_dead_reckoned_through_and_a_silent_sonar_stops_the_robot() {
     let _turn = fast_run_turn();
     let scratch = Scratch::new("sim-unplug");
     let scenario = format!(
@@ -368,7 +369,11 @@ fn an_unplugged_receiver_and_a_silent_sonar_stop_the_robot_until_they_are_back()
     let truth = client
         .subscribe_when_available::<SimTruth>(Duration::from_secs(20))
         .expect("sim_truth");
-    let (mut absent_at, mut back_at, mut stale_stop_at, mut blind_at) = (None, None, None, None);
+    let positions = client
+        .subscribe_when_available::<Position>(Duration::from_secs(20))
+        .expect("position");
+    let (mut absent_at, mut back_at, mut blind_at) = (None, None, None);
+    let (mut reckoned, mut position_stop) = (0u32, None);
     let mut sim_s = 0.0;
     let until = Instant::now() + RUN_LIMIT;
     while Instant::now() < until && sim.child.try_wait().unwrap().is_none() {
@@ -385,13 +390,15 @@ fn an_unplugged_receiver_and_a_silent_sonar_stop_the_robot_until_they_are_back()
                 back_at = Some(sim_s);
             }
         }
+        let out = absent_at.is_some() && back_at.is_none();
+        while let Some(p) = positions.try_next().unwrap() {
+            if out && p.source == position_source::DEAD_RECKONING && p.usable == 1 {
+                reckoned += 1;
+            }
+        }
         while let Some(g) = guidance.try_next().unwrap() {
-            if absent_at.is_some() && g.command == cmd::STOP && stale_stop_at.is_none() {
-                assert!(
-                    matches!(g.reason, why::STALE_POSITION | why::NO_POSITION),
-                    "{g:?}"
-                );
-                stale_stop_at = Some(sim_s);
+            if out && matches!(g.reason, why::STALE_POSITION | why::NO_POSITION) {
+                position_stop.get_or_insert((sim_s, g));
             }
             if g.reason == why::SONAR_BLIND && sim_s > 20.0 && blind_at.is_none() {
                 assert_eq!(g.command, cmd::STOP, "{g:?}");
@@ -403,8 +410,16 @@ fn an_unplugged_receiver_and_a_silent_sonar_stop_the_robot_until_they_are_back()
     let (code, summary) = finish(&scratch, &mut sim);
     let absent = absent_at.expect("devices never showed the receiver absent");
     assert!((8.0..9.5).contains(&absent), "absent at {absent} s");
-    let stopped = stale_stop_at.expect("guidance never stopped while the receiver was out");
-    assert!((8.0..11.5).contains(&stopped), "stopped at {stopped} s");
+    // While the receiver is out the wheels carry the position: `dead_reckoning`, usable, and
+    // the robot drives on (8 s is well inside `dead_reckoning_max_s`).
+    assert!(
+        reckoned > 20,
+        "{reckoned} dead-reckoned positions while out"
+    );
+    assert!(
+        position_stop.is_none(),
+        "stopped for its position: {position_stop:?}"
+    );
     let back = back_at.expect("the receiver never came back");
     assert!((16.0..18.0).contains(&back), "back at {back} s");
     // The silent sonar leaves its sector blind: the robot stops (`sonar_blind = "stop"`).

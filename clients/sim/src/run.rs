@@ -284,6 +284,14 @@ fn run_in(
     let positions = client
         .subscribe_when_available::<Position>(Duration::from_secs(DAEMON_START_S))
         .context("the daemon did not start its position topic")?;
+    // In lockstep, the world waits until the daemon delivers to these subscriptions (it
+    // connects new subscribers every `[bus] refresh_ms` of wall time): what it publishes from
+    // the first step on is then seen in every run alike.
+    let mut early: (VecDeque<Guidance>, VecDeque<Position>) = Default::default();
+    if let Some(l) = &mut lockstep {
+        l.wait_delivered(&guidance, &mut early.0, &mut daemon)?;
+        l.wait_delivered(&positions, &mut early.1, &mut daemon)?;
+    }
     let mut truth_out =
         TopicPublisher::<SimTruth>::open(client.node(), &bus).context("opening sim_truth")?;
     let mut odometry_out = TopicPublisher::<umbra_msg::Odometry>::open(client.node(), &bus)
@@ -377,7 +385,10 @@ fn run_in(
             break;
         }
         // What the daemon said.
-        while let Some(g) = guidance.try_next().context("reading guidance")? {
+        while let Some(g) = match early.0.pop_front() {
+            Some(g) => Some(g),
+            None => guidance.try_next().context("reading guidance")?,
+        } {
             if g.command == cmd::ARRIVED {
                 reached = total;
                 done_at.get_or_insert(t);
@@ -410,7 +421,10 @@ fn run_in(
         while let Some(f) = fixes.try_next().context("reading gps")? {
             latency.gps(&f);
         }
-        while let Some(p) = positions.try_next().context("reading position")? {
+        while let Some(p) = match early.1.pop_front() {
+            Some(p) => Some(p),
+            None => positions.try_next().context("reading position")?,
+        } {
             latency.position(&p);
             let Some(truth) = truth_at(&recent_truth, p.header.mono_ns) else {
                 continue;
@@ -938,6 +952,30 @@ impl Lockstep {
         }
         anyhow::bail!(
             "the daemon did not take the simulator's odometry (lockstep):\n{}",
+            daemon.log_tail(20)
+        )
+    }
+
+    /// Waits until `sub` delivers a sample (keeping what it delivers in `kept`).
+    fn wait_delivered<T: umbra_msg::Topic>(
+        &mut self,
+        sub: &umbra_msg::Subscription<T>,
+        kept: &mut VecDeque<T>,
+        daemon: &mut Daemon,
+    ) -> Result<()> {
+        let until = Instant::now() + Duration::from_secs(DAEMON_START_S);
+        while Instant::now() < until && daemon.exited().is_none() {
+            while let Some(s) = sub.try_next().context("reading the daemon's topics")? {
+                kept.push_back(s);
+            }
+            if !kept.is_empty() {
+                return Ok(());
+            }
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        anyhow::bail!(
+            "the daemon did not deliver its {} topic (lockstep):\n{}",
+            T::NAME,
             daemon.log_tail(20)
         )
     }

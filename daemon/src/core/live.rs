@@ -327,13 +327,14 @@ impl OdometryFollower {
         use std::sync::atomic::{AtomicBool, Ordering};
         let stop = std::sync::Arc::new(AtomicBool::new(false));
         let stopped = stop.clone();
+        let (joined_tx, joined) = std::sync::mpsc::channel();
         let thread = std::thread::Builder::new()
             .name("umbrad-odometry".into())
             .spawn(move || {
-                let client = match umbra_msg::Client::connect_without_signal_handlers(
-                    &bus,
-                    "umbrad-odometry",
-                ) {
+                let client =
+                    umbra_msg::Client::connect_without_signal_handlers(&bus, "umbrad-odometry");
+                let _ = joined_tx.send(());
+                let client = match client {
                     Ok(c) => c,
                     Err(e) => {
                         tracing::error!(error = %e, "odometry: cannot join the bus");
@@ -392,6 +393,8 @@ impl OdometryFollower {
                 }
             })
             .ok();
+        // Its node exists by the time the daemon is up, as the daemon's own does.
+        let _ = joined.recv_timeout(Duration::from_secs(2));
         Self { stop, thread }
     }
 }

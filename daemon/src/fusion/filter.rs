@@ -21,7 +21,7 @@
 //!
 //! Pure: no I/O, no clock; time comes from the callers, in seconds of the local time base.
 
-use nalgebra::{DMatrix, DVector, Matrix3, Rotation3, SMatrix, SVector, Vector3};
+use nalgebra::{Matrix3, Rotation3, SMatrix, SVector, Vector3};
 
 /// Number of states.
 pub const N: usize = 11;
@@ -198,16 +198,15 @@ impl Filter {
 
     /// The innovation of `z` under model `h` (noise `r`), its Jacobian and covariance, with
     /// the components listed in `angles` wrapped.
-    fn innovate(
+    fn innovate<const M: usize>(
         &self,
-        z: &DVector<f64>,
-        r: &DMatrix<f64>,
+        z: &SVector<f64, M>,
+        r: &SMatrix<f64, M, M>,
         angles: &[usize],
-        h: &impl Fn(&State) -> DVector<f64>,
-    ) -> (DVector<f64>, DMatrix<f64>, DMatrix<f64>, DMatrix<f64>) {
-        let m = z.len();
+        h: &impl Fn(&State) -> SVector<f64, M>,
+    ) -> (SVector<f64, M>, SMatrix<f64, M, N>, SMatrix<f64, M, M>) {
         let predicted = h(&self.x);
-        let mut jac = DMatrix::<f64>::zeros(m, N);
+        let mut jac = SMatrix::<f64, M, N>::zeros();
         for j in 0..N {
             let step = match j {
                 H | W | ROLL | PITCH | S => 1e-6,
@@ -222,45 +221,44 @@ impl Filter {
             }
             jac.set_column(j, &d);
         }
-        let mut innovation = z - &predicted;
+        let mut innovation = z - predicted;
         for &a in angles {
             innovation[a] = wrap_pi(innovation[a]);
         }
-        let p = DMatrix::from_iterator(N, N, self.p.iter().copied());
-        let s = &jac * &p * jac.transpose() + r;
-        (innovation, jac, p, s)
+        let s = jac * self.p * jac.transpose() + r;
+        (innovation, jac, s)
     }
 
     /// The Mahalanobis distance of `z` from its prediction, without taking it; `None` for a
     /// degenerate measurement.
-    pub fn distance(
+    pub fn distance<const M: usize>(
         &self,
-        z: &DVector<f64>,
-        r: &DMatrix<f64>,
-        h: impl Fn(&State) -> DVector<f64>,
+        z: &SVector<f64, M>,
+        r: &SMatrix<f64, M, M>,
+        h: impl Fn(&State) -> SVector<f64, M>,
     ) -> Option<f64> {
-        let (innovation, _, _, s) = self.innovate(z, r, &[], &h);
-        let d2 = (innovation.transpose() * s.try_inverse()? * &innovation)[(0, 0)];
+        let (innovation, _, s) = self.innovate(z, r, &[], &h);
+        let d2 = (innovation.transpose() * s.try_inverse()? * innovation)[(0, 0)];
         d2.is_finite().then(|| d2.max(0.0).sqrt())
     }
 
     /// Updates with measurement `z` of model `h` (noise `r`); `angles` lists the components
     /// that are angles (their innovation is wrapped). Refused beyond `gate` standard
     /// deviations (Mahalanobis); `force` takes it regardless.
-    pub fn update(
+    pub fn update<const M: usize>(
         &mut self,
-        z: &DVector<f64>,
-        r: &DMatrix<f64>,
+        z: &SVector<f64, M>,
+        r: &SMatrix<f64, M, M>,
         angles: &[usize],
         gate: f64,
         force: bool,
-        h: impl Fn(&State) -> DVector<f64>,
+        h: impl Fn(&State) -> SVector<f64, M>,
     ) -> Update {
-        let (innovation, jac, p, s) = self.innovate(z, r, angles, &h);
+        let (innovation, jac, s) = self.innovate(z, r, angles, &h);
         let Some(s_inv) = s.try_inverse() else {
             return Update::Degenerate;
         };
-        let d2 = (innovation.transpose() * &s_inv * &innovation)[(0, 0)];
+        let d2 = (innovation.transpose() * s_inv * innovation)[(0, 0)];
         if !d2.is_finite() {
             return Update::Degenerate;
         }
@@ -268,16 +266,12 @@ impl Filter {
         if distance > gate && !force {
             return Update::Gated(distance);
         }
-        let k = &p * jac.transpose() * s_inv;
-        let dx = &k * innovation;
-        for i in 0..N {
-            self.x[i] += dx[i];
-        }
+        let k: SMatrix<f64, N, M> = self.p * jac.transpose() * s_inv;
+        self.x += k * innovation;
         self.x[H] = wrap_pi(self.x[H]);
         // Joseph form: stays symmetric and positive.
-        let i_kh = DMatrix::<f64>::identity(N, N) - &k * &jac;
-        let p_new = &i_kh * p * i_kh.transpose() + &k * r * k.transpose();
-        self.p = Cov::from_iterator(p_new.iter().copied());
+        let i_kh = Cov::identity() - k * jac;
+        self.p = i_kh * self.p * i_kh.transpose() + k * r * k.transpose();
         self.symmetrize();
         Update::Taken(distance)
     }
@@ -334,16 +328,16 @@ mod tests {
     #[test]
     fn a_measurement_pulls_the_state_and_the_gate_refuses_an_outlier() {
         let mut f = Filter::new(0.0, [0.0, 0.0, 0.0], 1.0, 4.0, noise(), 0.0);
-        let r = DMatrix::from_diagonal(&DVector::from_vec(vec![0.01, 0.01]));
-        let h = |x: &State| DVector::from_vec(vec![x[E], x[NO]]);
-        let z = DVector::from_vec(vec![0.5, -0.5]);
+        let r = SMatrix::<f64, 2, 2>::from_diagonal(&SVector::from([0.01, 0.01]));
+        let h = |x: &State| SVector::<f64, 2>::new(x[E], x[NO]);
+        let z = SVector::<f64, 2>::new(0.5, -0.5);
         assert!(matches!(
             f.update(&z, &r, &[], 5.0, false, h),
             Update::Taken(_)
         ));
         assert!((f.x[E] - 0.495).abs() < 0.01, "{}", f.x[E]);
         assert!(f.p[(E, E)] < 0.011);
-        let far = DVector::from_vec(vec![30.0, 0.0]);
+        let far = SVector::<f64, 2>::new(30.0, 0.0);
         let before = f.x;
         assert!(matches!(f.update(&far, &r, &[], 5.0, false, h), Update::Gated(d) if d > 100.0));
         assert_eq!(f.x, before);
@@ -354,12 +348,17 @@ mod tests {
         let mut f = Filter::new(0.0, [0.0, 0.0, 0.0], 1.0, 4.0, noise(), 0.0);
         f.x[H] = 179f64.to_radians();
         f.p[(H, H)] = 0.1;
-        let r = DMatrix::from_element(1, 1, 0.1);
-        let z = DVector::from_element(1, (-179f64).to_radians());
+        let r = SMatrix::<f64, 1, 1>::new(0.1);
+        let z = SVector::<f64, 1>::new((-179f64).to_radians());
         assert!(matches!(
-            f.update(&z, &r, &[0], 5.0, false, |x: &State| DVector::from_element(
-                1, x[H]
-            )),
+            f.update(
+                &z,
+                &r,
+                &[0],
+                5.0,
+                false,
+                |x: &State| SVector::<f64, 1>::new(x[H])
+            ),
             Update::Taken(_)
         ));
         // Moved across ±180°, not the long way round.

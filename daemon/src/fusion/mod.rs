@@ -34,7 +34,7 @@ pub mod config;
 pub mod filter;
 pub mod map;
 
-use nalgebra::{DMatrix, DVector, Vector3};
+use nalgebra::{SMatrix, SVector, Vector3};
 use umbra_msg::{position_source as source, reason, GpsFix, Header, Position, UTC_UNKNOWN};
 
 use crate::geo::{Enu, EnuFrame, Geodetic};
@@ -333,11 +333,11 @@ impl Fusion {
         }
         let lag = (filter.t_s - t_meas).max(0.0);
         let blend = self.blend.map_or([0.0; 2], |b| b.at(epoch_ns));
-        let z = DVector::from_vec(vec![enu.e - blend[0], enu.n - blend[1]]);
-        let r = DMatrix::from_diagonal(&DVector::from_vec(vec![(1.0 - rho) * var_h; 2]));
+        let z = SVector::<f64, 2>::new(enu.e - blend[0], enu.n - blend[1]);
+        let r = SMatrix::<f64, 2, 2>::identity() * ((1.0 - rho) * var_h);
         let model = move |x: &State| {
             let p = back(x, lag);
-            DVector::from_vec(vec![p[0] + x[BE], p[1] + x[BN]])
+            SVector::<f64, 2>::new(p[0] + x[BE], p[1] + x[BN])
         };
         let gap = self
             .last_gps_ns
@@ -380,7 +380,7 @@ impl Fusion {
                     blend_s = self.config.gps_blend_s,
                     "fusion: GPS taken back; its offset from the estimate is blended out"
                 );
-                let z = DVector::from_vec(vec![enu.e - offset[0], enu.n - offset[1]]);
+                let z = SVector::<f64, 2>::new(enu.e - offset[0], enu.n - offset[1]);
                 let update = filter.update(&z, &r, &[], gate, true, model);
                 matches!(update, Update::Taken(_))
             } else {
@@ -401,10 +401,10 @@ impl Fusion {
         if taken {
             self.last_gps_ns = Some(epoch_ns);
             if fix.alt_hae_m.is_finite() {
-                let z = DVector::from_element(1, enu.u);
-                let r = DMatrix::from_element(1, 1, var_u);
+                let z = SVector::<f64, 1>::new(enu.u);
+                let r = SMatrix::<f64, 1, 1>::new(var_u);
                 filter.update(&z, &r, &[], gate, false, |x: &State| {
-                    DVector::from_element(1, x[U])
+                    SVector::<f64, 1>::new(x[U])
                 });
             }
             self.heading_and_velocity(fix, t_meas, true);
@@ -435,12 +435,12 @@ impl Fusion {
                 .map(|d| fix.heading_mag_deg + d)
         };
         if let Some(deg) = compass {
-            let z = DVector::from_element(1, filter::wrap_pi(deg.to_radians()));
-            let r = DMatrix::from_element(1, 1, compass_var);
+            let z = SVector::<f64, 1>::new(filter::wrap_pi(deg.to_radians()));
+            let r = SMatrix::<f64, 1, 1>::new(compass_var);
             // The first heading is taken whatever the prior says.
             let first = filter.p[(H, H)] > 1.0;
             filter.update(&z, &r, &[0], gate, first, move |x: &State| {
-                DVector::from_element(1, x[H] - x[W] * lag)
+                SVector::<f64, 1>::new(x[H] - x[W] * lag)
             });
         }
         if velocity
@@ -449,12 +449,12 @@ impl Fusion {
             && fix.speed_mps >= cog_min
         {
             let (sin, cos) = fix.track_deg.to_radians().sin_cos();
-            let z = DVector::from_vec(vec![fix.speed_mps * sin, fix.speed_mps * cos]);
-            let r = DMatrix::from_diagonal(&DVector::from_vec(vec![vel_var; 2]));
+            let z = SVector::<f64, 2>::new(fix.speed_mps * sin, fix.speed_mps * cos);
+            let r = SMatrix::<f64, 2, 2>::identity() * vel_var;
             let first = filter.p[(H, H)] > 1.0;
             filter.update(&z, &r, &[], gate, first, |x: &State| {
                 let (s, c) = x[H].sin_cos();
-                DVector::from_vec(vec![x[V] * s, x[V] * c])
+                SVector::<f64, 2>::new(x[V] * s, x[V] * c)
             });
         }
     }
@@ -497,8 +497,8 @@ impl Fusion {
         let speed_sigma =
             (wheel / std::f64::consts::SQRT_2 / dt).hypot(floor + frac * o.speed_mps.abs());
         let yaw_sigma = (std::f64::consts::SQRT_2 * wheel / track / dt).hypot(yaw_floor);
-        let z = DVector::from_vec(vec![o.speed_mps, o.yaw_rate_dps.to_radians()]);
-        let r = DMatrix::from_diagonal(&DVector::from_vec(vec![
+        let z = SVector::<f64, 2>::new(o.speed_mps, o.yaw_rate_dps.to_radians());
+        let r = SMatrix::<f64, 2, 2>::from_diagonal(&SVector::from([
             speed_sigma.powi(2),
             yaw_sigma.powi(2),
         ]));
@@ -506,7 +506,7 @@ impl Fusion {
         // turn does so faster than any motion model expects, and refusing that would leave
         // the filter turning the wrong way), their slip is in their noise.
         filter.update(&z, &r, &[], gate, true, |x: &State| {
-            DVector::from_vec(vec![(1.0 + x[S]) * x[V], x[W]])
+            SVector::<f64, 2>::new((1.0 + x[S]) * x[V], x[W])
         });
         Some(self.publish(o.mono_ns.max(self.last_publish_ns.unwrap_or(0))))
     }
@@ -543,13 +543,13 @@ impl Fusion {
             .to_radians()
             .max(MIN_PLANE_SIGMA_RAD);
         let noise = |surface_sigma: f64| {
-            DMatrix::from_diagonal(&DVector::from_vec(vec![
+            SMatrix::<f64, 3, 3>::from_diagonal(&SVector::from([
                 sigma_d.powi(2) + surface_sigma.powi(2),
                 sigma_a.powi(2),
                 sigma_a.powi(2),
             ]))
         };
-        let z = DVector::zeros(3);
+        let z = SVector::<f64, 3>::zeros();
         let observed = Observed {
             spots_b,
             normal_b: n_b,
@@ -819,7 +819,7 @@ fn plane_model(
     normal: &Vector3<f64>,
     offset: f64,
     o: &Observed,
-) -> DVector<f64> {
+) -> SVector<f64, 3> {
     let pose = back(x, lag);
     let rotation = Filter::rotation(&pose);
     let spots_w = rotation * o.spots_b + Filter::position(&pose);
@@ -829,11 +829,11 @@ fn plane_model(
     let towards = normal * sign;
     let distance = towards.dot(&spots_w) - offset * sign;
     let in_body = rotation.transpose() * towards;
-    DVector::from_vec(vec![
+    SVector::<f64, 3>::new(
         distance,
         o.tangents_b.0.dot(&in_body),
         o.tangents_b.1.dot(&in_body),
-    ])
+    )
 }
 
 /// The horizontal 1σ along the worst axis, m.

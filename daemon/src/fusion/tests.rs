@@ -87,10 +87,11 @@ fn fix(t_s: f64, error: (f64, f64), sigma_m: f64) -> (GpsFix, u64) {
     (f, ns(t_s) + 100_000_000)
 }
 
-/// The receiver without a fix at `t_s` (RMC V, GGA quality 0).
+/// The receiver without a fix at `t_s` (RMC V, GGA quality 0); its compass still works.
 fn no_fix(t_s: f64) -> GpsFix {
     GpsFix {
         header: Header::new(0, ns(t_s) + 400_000_000, UTC_UNKNOWN),
+        heading_true_deg: 0.0,
         mode: fix_mode::NO_FIX,
         quality: 0,
         usable: 0,
@@ -418,15 +419,15 @@ fn a_wild_fix_on_reacquisition_is_refused_and_counted() {
 
 #[test]
 fn a_plane_matched_to_the_wrong_surface_is_refused() {
-    // What the camera sees is 8 m beyond the wall the map has there (a surface behind it,
-    // seen through a gap): no surface fits.
+    // What the camera sees is 15 m beyond the wall the map has there (a surface behind it,
+    // seen through a gap): no surface fits, however uncertain dead reckoning grows.
     let mut fusion = Fusion::new(&config(vec![wall(-5.0, "wall")]), None);
     let run = drive(
         &mut fusion,
         90.0,
         |t| (t < 60.0).then(|| wander(t)),
         1.0,
-        |t| (t >= 60.0).then_some(8.0),
+        |t| (t >= 60.0).then_some(15.0),
     );
     let c = fusion.counters();
     assert_eq!(c.planes_matched, 0);
