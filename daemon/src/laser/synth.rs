@@ -255,6 +255,16 @@ fn add_spots(
 ) {
     let cam = &rig.camera;
     let (w, h) = (cam.width as usize, cam.height as usize);
+    size_spots(rig, pose, settings, spots);
+    for spot in spots {
+        add_gaussian(signal, w, h, spot.u, spot.v, spot.sigma_px, spot.flux);
+    }
+}
+
+/// Sets each spot's width and signal (see the module); a spot of no beam of the rig keeps
+/// none.
+fn size_spots(rig: &Rig, pose: &PlanePose, settings: &SceneSettings, spots: &mut [TrueSpot]) {
+    let cam = &rig.camera;
     let n = pose.normal();
     for spot in spots {
         let Some(beam) = rig.beam(spot.laser) else {
@@ -267,7 +277,6 @@ fn add_spots(
         let f = cam.fx.max(cam.fy);
         spot.sigma_px = settings.psf_sigma_px.hypot(f * sigma_mm / z);
         spot.flux = settings.spot_flux_at_1m * (1000.0 / z).powi(2) * cos_incidence;
-        add_gaussian(signal, w, h, spot.u, spot.v, spot.sigma_px, spot.flux);
     }
 }
 
@@ -282,10 +291,15 @@ const NOISE_RUN_PX: usize = 256;
 /// a frame can show it shifted, as a surface slides past a moving camera; the clutter fixed in
 /// the image. So is a table of Gaussian deviates that each frame's sensor noise is read from
 /// (every run of [`NOISE_RUN_PX`] pixels at an offset of its own drawn from the frame's seed).
-/// A frame then costs a shifted copy of the texture, its clutter and spots and one pass of
-/// exposure: far less than [`render`], which draws everything anew. The spots are those of
-/// [`render`] (same placement, width and signal); the texture and the noise are the same
-/// models but not the same numbers.
+/// The spots are those of [`render`] (same placement, width and signal); the texture and the
+/// noise are the same models but not the same numbers.
+///
+/// A frame is exposed as the texture shifted, its clutter and spots added, then the sensor
+/// noise (see [`SceneSettings`]), pixel by pixel. Most pixels show the texture alone, and their
+/// level and noise σ are worked out once, here: such a pixel costs one multiply-add of its
+/// noise deviate. Only the pixels the clutter lights and those around each spot are exposed
+/// from their summed signal, frame by frame. Either way a pixel gets the same value, to the
+/// bit, as exposing the whole summed frame would give it.
 ///
 /// The texture under a spot biases its centre a little (see the accuracy figures): a texture
 /// that never moved would bias every frame of a camera moving over a flat surface the same
@@ -296,9 +310,81 @@ pub struct Renderer {
     settings: SceneSettings,
     /// The background texture, periodic in both directions, the frame's size.
     texture: Vec<f32>,
-    /// The clutter, `(pixel index, counts)` of the pixels it lights.
+    /// The clutter, `(pixel index, counts)` of the pixels it lights, in pixel order.
     clutter: Vec<(usize, f32)>,
+    /// The same, as runs of neighbours in a row.
+    clutter_runs: Vec<ClutterRun>,
     noise: Vec<f32>,
+    /// Each texture pixel's level when nothing lies over it (at least 0)...
+    bare_level: Vec<f32>,
+    /// ... and the σ of its sensor noise then.
+    bare_sigma: Vec<f32>,
+}
+
+/// Clutter on pixels `x0..x0 + len` of row `y`: `clutter[first..first + len]`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+struct ClutterRun {
+    y: usize,
+    x0: usize,
+    len: usize,
+    first: usize,
+}
+
+/// The runs of `clutter` (in pixel order) on a frame `w` pixels wide.
+fn clutter_runs(clutter: &[(usize, f32)], w: usize) -> Vec<ClutterRun> {
+    let mut runs: Vec<ClutterRun> = Vec::new();
+    for (k, &(i, _)) in clutter.iter().enumerate() {
+        let (y, x) = (i / w, i % w);
+        match runs.last_mut() {
+            Some(r) if r.y == y && r.x0 + r.len == x => r.len += 1,
+            _ => runs.push(ClutterRun {
+                y,
+                x0: x,
+                len: 1,
+                first: k,
+            }),
+        }
+    }
+    runs
+}
+
+/// A rectangle of a frame, `x0..=x1`, `y0..=y1`, pixels.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+struct Rect {
+    x0: usize,
+    x1: usize,
+    y0: usize,
+    y1: usize,
+}
+
+impl Rect {
+    fn overlaps(&self, o: &Rect) -> bool {
+        self.x0 <= o.x1 && o.x0 <= self.x1 && self.y0 <= o.y1 && o.y0 <= self.y1
+    }
+
+    fn contains(&self, x: usize, y: usize) -> bool {
+        (self.x0..=self.x1).contains(&x) && (self.y0..=self.y1).contains(&y)
+    }
+
+    fn union(&self, o: &Rect) -> Rect {
+        Rect {
+            x0: self.x0.min(o.x0),
+            x1: self.x1.max(o.x1),
+            y0: self.y0.min(o.y0),
+            y1: self.y1.max(o.y1),
+        }
+    }
+
+    fn width(&self) -> usize {
+        self.x1 - self.x0 + 1
+    }
+}
+
+/// Pixels around one or more spots, with their summed signal.
+struct Patch {
+    rect: Rect,
+    /// Row by row, the rectangle's width.
+    signal: Vec<f32>,
 }
 
 impl Renderer {
@@ -310,20 +396,27 @@ impl Renderer {
         let texture = periodic_background(w, h, settings, &mut rng);
         let mut lit = vec![0.0f32; w * h];
         add_clutter(rig, &mut lit, settings, &mut rng);
-        let clutter = lit
+        let clutter: Vec<(usize, f32)> = lit
             .into_iter()
             .enumerate()
             .filter(|&(_, c)| c != 0.0)
             .collect();
+        let clutter_runs = clutter_runs(&clutter, w);
         let noise = (0..NOISE_TABLE_LEN)
             .map(|_| rng.gaussian() as f32)
             .collect();
+        let sensor = Sensor::of(settings);
+        let bare_level: Vec<f32> = texture.iter().map(|&e| e.max(0.0)).collect();
+        let bare_sigma = bare_level.iter().map(|&e| sensor.sigma(e)).collect();
         Self {
             rig: rig.clone(),
             settings: settings.clone(),
             texture,
             clutter,
+            clutter_runs,
             noise,
+            bare_level,
+            bare_sigma,
         }
     }
 
@@ -347,41 +440,8 @@ impl Renderer {
     ) -> Scene {
         let cam = &self.rig.camera;
         let (w, h) = (cam.width as usize, cam.height as usize);
-        let mut signal = Vec::with_capacity(w * h);
-        let sx = shift_px[0].rem_euclid(w as i64) as usize;
-        let sy = shift_px[1].rem_euclid(h as i64) as usize;
-        for y in 0..h {
-            let row = &self.texture[((y + sy) % h) * w..][..w];
-            signal.extend_from_slice(&row[sx..]);
-            signal.extend_from_slice(&row[..sx]);
-        }
-        for &(i, c) in &self.clutter {
-            signal[i] += c;
-        }
-        let mut spots = Vec::new();
-        if let Some(pose) = pose {
-            spots = true_spots(&self.rig, pose);
-            spots.retain(|s| beams.contains(&s.laser));
-            add_spots(&self.rig, pose, &self.settings, &mut spots, &mut signal);
-        }
-        let mut rng = Rng::new(seed);
-        let read = (self.settings.read_noise * self.settings.read_noise) as f32;
-        let gain = self.settings.shot_noise_gain as f32;
         let mut data = vec![0u8; w * h];
-        let last_offset = (self.noise.len() - NOISE_RUN_PX) as u64;
-        for (out, e) in data
-            .chunks_mut(NOISE_RUN_PX)
-            .zip(signal.chunks(NOISE_RUN_PX))
-        {
-            let offset = (rng.next_u64() % (last_offset + 1)) as usize;
-            let noise = &self.noise[offset..offset + out.len()];
-            for ((o, &e), &z) in out.iter_mut().zip(e).zip(noise) {
-                let e = e.max(0.0);
-                let v = e + (read + gain * e).sqrt() * z;
-                // Rounded to the nearest count (v is at least 0 after the clamp).
-                *o = (v.clamp(0.0, 255.0) + 0.5) as u8;
-            }
-        }
+        let spots = self.render_into(pose, beams, shift_px, seed, &mut data);
         let image = Image {
             width: w as u32,
             height: h as u32,
@@ -389,6 +449,188 @@ impl Renderer {
             data,
         };
         Scene { image, spots }
+    }
+
+    /// [`Renderer::render`] into `data`, the frame's Gray8 pixels row after row (`width ×
+    /// height` bytes, every one written): the spots drawn.
+    ///
+    /// # Panics
+    ///
+    /// If `data` is not the frame's size.
+    pub fn render_into(
+        &self,
+        pose: Option<&PlanePose>,
+        beams: &[u32],
+        shift_px: [i64; 2],
+        seed: u64,
+        data: &mut [u8],
+    ) -> Vec<TrueSpot> {
+        let cam = &self.rig.camera;
+        let (w, h) = (cam.width as usize, cam.height as usize);
+        assert_eq!(data.len(), w * h, "a frame of {w} × {h} pixels");
+        let sx = shift_px[0].rem_euclid(w as i64) as usize;
+        let sy = shift_px[1].rem_euclid(h as i64) as usize;
+        let mut spots = Vec::new();
+        if let Some(pose) = pose {
+            spots = true_spots(&self.rig, pose);
+            spots.retain(|s| beams.contains(&s.laser));
+            size_spots(&self.rig, pose, &self.settings, &mut spots);
+        }
+
+        // Each run of pixels reads its noise from the table at an offset of its own.
+        let mut rng = Rng::new(seed);
+        // (The table is NOISE_TABLE_LEN long.)
+        let offsets: Vec<usize> = (0..w * h)
+            .step_by(NOISE_RUN_PX)
+            .map(|_| (rng.next_u64() % (NOISE_TABLE_LEN - NOISE_RUN_PX + 1) as u64) as usize)
+            .collect();
+        let noise_at = |i: usize| self.noise[offsets[i / NOISE_RUN_PX] + i % NOISE_RUN_PX];
+        let texture_index = |x: usize, y: usize| ((y + sy) % h) * w + (x + sx) % w;
+
+        // Every pixel as the bare texture: a frame row is the texture row from column `sx`
+        // on, then its columns before `sx`.
+        for (y, out) in data.chunks_exact_mut(w).enumerate() {
+            let row = ((y + sy) % h) * w;
+            let level = &self.bare_level[row..][..w];
+            let sigma = &self.bare_sigma[row..][..w];
+            // Frame columns `from..` show texture columns `columns`.
+            for (from, columns) in [(0, sx..w), (w - sx, 0..sx)] {
+                let mut x = from;
+                let mut c = columns.start;
+                while c < columns.end {
+                    let i = y * w + x;
+                    let within = i % NOISE_RUN_PX;
+                    let n = (NOISE_RUN_PX - within).min(columns.end - c);
+                    let z = &self.noise[offsets[i / NOISE_RUN_PX] + within..][..n];
+                    for (((o, &e), &s), &z) in out[x..x + n]
+                        .iter_mut()
+                        .zip(&level[c..c + n])
+                        .zip(&sigma[c..c + n])
+                        .zip(z)
+                    {
+                        *o = Sensor::count(e + s * z);
+                    }
+                    x += n;
+                    c += n;
+                }
+            }
+        }
+
+        // Around the spots: the texture, the clutter and the spots summed (in that order, as
+        // a whole frame sums them), in patches that each hold whole spots.
+        let drawn: Vec<(&TrueSpot, Footprint)> = spots
+            .iter()
+            .filter(|s| self.rig.beam(s.laser).is_some())
+            .filter_map(|s| Some((s, gaussian_footprint(w, h, s.u, s.v, s.sigma_px)?)))
+            .collect();
+        let mut rects: Vec<Rect> = Vec::new();
+        for (_, f) in &drawn {
+            let mut merged = f.rect;
+            while let Some(k) = rects.iter().position(|r| r.overlaps(&merged)) {
+                merged = merged.union(&rects.swap_remove(k));
+            }
+            rects.push(merged);
+        }
+        let mut patches: Vec<Patch> = rects
+            .into_iter()
+            .map(|rect| {
+                let mut signal = Vec::with_capacity(rect.width() * (rect.y1 - rect.y0 + 1));
+                for y in rect.y0..=rect.y1 {
+                    signal.extend((rect.x0..=rect.x1).map(|x| self.texture[texture_index(x, y)]));
+                }
+                Patch { rect, signal }
+            })
+            .collect();
+        let sensor = Sensor::of(&self.settings);
+        let expose = |i: usize, e: f32| {
+            let e = e.max(0.0);
+            Sensor::count(e + sensor.sigma(e) * noise_at(i))
+        };
+        for run in &self.clutter_runs {
+            let (y, x0) = (run.y, run.x0);
+            let lit = &self.clutter[run.first..run.first + run.len];
+            let row = ((y + sy) % h) * w;
+            let under_patch = patches.iter().any(|p| {
+                (p.rect.y0..=p.rect.y1).contains(&y) && p.rect.x0 < x0 + run.len && x0 <= p.rect.x1
+            });
+            for (k, &(i, c)) in lit.iter().enumerate() {
+                let x = x0 + k;
+                let patch = if under_patch {
+                    patches.iter_mut().find(|p| p.rect.contains(x, y))
+                } else {
+                    None
+                };
+                match patch {
+                    Some(p) => p.signal[(y - p.rect.y0) * p.rect.width() + x - p.rect.x0] += c,
+                    None => {
+                        let column = if x + sx >= w { x + sx - w } else { x + sx };
+                        data[i] = expose(i, self.texture[row + column] + c);
+                    }
+                }
+            }
+        }
+        for (spot, f) in &drawn {
+            let Some(p) = patches
+                .iter_mut()
+                .find(|p| p.rect.contains(f.rect.x0, f.rect.y0))
+            else {
+                continue;
+            };
+            let pw = p.rect.width();
+            for (j, y) in (f.rect.y0..=f.rect.y1).enumerate() {
+                let row = &mut p.signal[(y - p.rect.y0) * pw + f.rect.x0 - p.rect.x0..];
+                for (i, s) in row[..f.rect.width()].iter_mut().enumerate() {
+                    *s += (spot.flux * f.wx[i] * f.wy[j]) as f32;
+                }
+            }
+        }
+        for p in &patches {
+            let pw = p.rect.width();
+            for (y, row) in (p.rect.y0..=p.rect.y1).zip(p.signal.chunks_exact(pw)) {
+                for (x, &e) in (p.rect.x0..=p.rect.x1).zip(row) {
+                    let i = y * w + x;
+                    data[i] = expose(i, e);
+                }
+            }
+        }
+        spots
+    }
+}
+
+/// The sensor's noise model of [`SceneSettings`], as a [`Renderer`] exposes with it.
+#[derive(Debug, Clone, Copy)]
+struct Sensor {
+    /// Read noise variance, counts².
+    read: f32,
+    /// Shot noise variance per count.
+    gain: f32,
+}
+
+impl Sensor {
+    fn of(settings: &SceneSettings) -> Self {
+        Self {
+            read: (settings.read_noise * settings.read_noise) as f32,
+            gain: settings.shot_noise_gain as f32,
+        }
+    }
+
+    /// The noise σ of a pixel with signal `e` (at least 0), counts.
+    fn sigma(&self, e: f32) -> f32 {
+        (self.read + self.gain * e).sqrt()
+    }
+
+    /// A noisy level as the pixel's count: rounded to the nearest, clipped to 0..=255 (NaN:
+    /// 0). The same as `(v.clamp(0.0, 255.0) + 0.5) as u8`, in a form that runs on many
+    /// pixels at once.
+    #[inline(always)]
+    fn count(v: f32) -> u8 {
+        // `max` and `min` give the number of a NaN and a number (`clamp` would keep the NaN):
+        // `c` is in 0.5..=255.5.
+        #[allow(clippy::manual_clamp)]
+        let c = v.max(0.0).min(255.0) + 0.5;
+        // SAFETY: `c` is finite and in 0.5..=255.5: its integer part fits an i32.
+        let rounded = unsafe { c.to_int_unchecked::<i32>() };
+        rounded as u8
     }
 }
 
@@ -587,13 +829,33 @@ fn add_disk(signal: &mut [f32], w: usize, h: usize, u: f64, v: f64, radius: f64,
 
 /// Adds a pixel-integrated Gaussian of total `flux` centred at `(u, v)`.
 fn add_gaussian(signal: &mut [f32], w: usize, h: usize, u: f64, v: f64, sigma: f64, flux: f64) {
+    let Some(f) = gaussian_footprint(w, h, u, v, sigma) else {
+        return;
+    };
+    for (j, y) in (f.rect.y0..=f.rect.y1).enumerate() {
+        for (i, x) in (f.rect.x0..=f.rect.x1).enumerate() {
+            signal[y * w + x] += (flux * f.wx[i] * f.wy[j]) as f32;
+        }
+    }
+}
+
+/// Where a pixel-integrated Gaussian of σ `sigma` centred at `(u, v)` lies on a `w` × `h`
+/// frame, and its weights: pixel `(x, y)` of the rectangle gets `wx[x − x0] · wy[y − y0]` of
+/// its total. `None`: it lies off the frame.
+struct Footprint {
+    rect: Rect,
+    wx: Vec<f64>,
+    wy: Vec<f64>,
+}
+
+fn gaussian_footprint(w: usize, h: usize, u: f64, v: f64, sigma: f64) -> Option<Footprint> {
     let r = (4.5 * sigma).ceil() + 1.0;
     let x0 = (u - r).floor().max(0.0) as usize;
     let x1 = ((u + r).ceil().max(0.0) as usize).min(w - 1);
     let y0 = (v - r).floor().max(0.0) as usize;
     let y1 = ((v + r).ceil().max(0.0) as usize).min(h - 1);
     if x0 > x1 || y0 > y1 {
-        return;
+        return None;
     }
     let k = 1.0 / (std::f64::consts::SQRT_2 * sigma);
     // Pixel x covers [x − 0.5, x + 0.5]: the integral is a difference of error functions.
@@ -602,13 +864,11 @@ fn add_gaussian(signal: &mut [f32], w: usize, h: usize, u: f64, v: f64, sigma: f
             .map(|i| 0.5 * (erf((i as f64 + 0.5 - c) * k) - erf((i as f64 - 0.5 - c) * k)))
             .collect()
     };
-    let wx = weights(x0, x1, u);
-    let wy = weights(y0, y1, v);
-    for (j, y) in (y0..=y1).enumerate() {
-        for (i, x) in (x0..=x1).enumerate() {
-            signal[y * w + x] += (flux * wx[i] * wy[j]) as f32;
-        }
-    }
+    Some(Footprint {
+        rect: Rect { x0, x1, y0, y1 },
+        wx: weights(x0, x1, u),
+        wy: weights(y0, y1, v),
+    })
 }
 
 fn expose(signal: &[f32], w: usize, h: usize, s: &SceneSettings, rng: &mut Rng) -> Image {
@@ -755,6 +1015,117 @@ mod tests {
             renderer.render(Some(&pose), &all, [0, 0], 11).image,
             full.image
         );
+    }
+
+    /// A frame as [`Renderer::render`] defines it: the whole frame's signal summed (the
+    /// texture shifted, the clutter, the spots), then exposed pixel by pixel, each run of
+    /// [`NOISE_RUN_PX`] pixels with its noise from its own offset in the table.
+    fn summed_and_exposed(
+        r: &Renderer,
+        pose: Option<&PlanePose>,
+        beams: &[u32],
+        shift_px: [i64; 2],
+        seed: u64,
+    ) -> Scene {
+        let (w, h) = (r.rig.camera.width as usize, r.rig.camera.height as usize);
+        let sx = shift_px[0].rem_euclid(w as i64) as usize;
+        let sy = shift_px[1].rem_euclid(h as i64) as usize;
+        let mut signal = Vec::with_capacity(w * h);
+        for y in 0..h {
+            let row = &r.texture[((y + sy) % h) * w..][..w];
+            signal.extend_from_slice(&row[sx..]);
+            signal.extend_from_slice(&row[..sx]);
+        }
+        for &(i, c) in &r.clutter {
+            signal[i] += c;
+        }
+        let mut spots = Vec::new();
+        if let Some(pose) = pose {
+            spots = true_spots(&r.rig, pose);
+            spots.retain(|s| beams.contains(&s.laser));
+            add_spots(&r.rig, pose, &r.settings, &mut spots, &mut signal);
+        }
+        let mut rng = Rng::new(seed);
+        let read = (r.settings.read_noise * r.settings.read_noise) as f32;
+        let gain = r.settings.shot_noise_gain as f32;
+        let last_offset = (r.noise.len() - NOISE_RUN_PX) as u64;
+        let mut data = vec![0u8; w * h];
+        for (out, e) in data
+            .chunks_mut(NOISE_RUN_PX)
+            .zip(signal.chunks(NOISE_RUN_PX))
+        {
+            let offset = (rng.next_u64() % (last_offset + 1)) as usize;
+            for ((o, &e), &z) in out.iter_mut().zip(e).zip(&r.noise[offset..]) {
+                let e = e.max(0.0);
+                let v = e + (read + gain * e).sqrt() * z;
+                *o = (v.clamp(0.0, 255.0) + 0.5) as u8;
+            }
+        }
+        let image = Image {
+            width: w as u32,
+            height: h as u32,
+            format: PixelFormat::Gray8,
+            data,
+        };
+        Scene { image, spots }
+    }
+
+    #[test]
+    fn a_renderer_exposes_every_pixel_as_the_summed_frame_does() {
+        let small = Rig::parse(
+            include_str!("../../tests/data/laser/rig-640x360.toml"),
+            "rig-640x360.toml",
+        )
+        .unwrap();
+        // Wide spots: their patches overlap one another and the clutter.
+        let wide = SceneSettings {
+            psf_sigma_px: 25.0,
+            ..SceneSettings::default()
+        };
+        let poses = [
+            PlanePose {
+                distance_mm: 1200.0,
+                theta_x_deg: 0.0,
+                theta_y_deg: 0.0,
+            },
+            PlanePose {
+                distance_mm: 3000.0,
+                theta_x_deg: 10.0,
+                theta_y_deg: -5.0,
+            },
+            PlanePose {
+                distance_mm: 7000.0,
+                theta_x_deg: -30.0,
+                theta_y_deg: 20.0,
+            },
+        ];
+        let mut frames = 0;
+        for (rig, settings) in [
+            (example_rig(), SceneSettings::default()),
+            (example_rig(), wide.clone()),
+            (small.clone(), SceneSettings::default()),
+            (small, wide),
+        ] {
+            let renderer = Renderer::new(&rig, &settings, 12);
+            let all: Vec<u32> = rig.beams.iter().map(|b| b.id).collect();
+            for (k, pose) in poses.iter().enumerate() {
+                for (beams, shift) in [
+                    (&all[..], [0, 0]),
+                    (&all[1..], [333, -77]),
+                    (&all[..2], [-1281, 1000]),
+                ] {
+                    let seed = 40 + k as u64;
+                    let got = renderer.render(Some(pose), beams, shift, seed);
+                    let want = summed_and_exposed(&renderer, Some(pose), beams, shift, seed);
+                    assert_eq!(got.spots, want.spots, "{pose:?} {beams:?} {shift:?}");
+                    assert!(got.image == want.image, "{pose:?} {beams:?} {shift:?}");
+                    frames += 1;
+                }
+            }
+            let off = renderer.render(None, &all, [5, 6], 3);
+            assert!(off == summed_and_exposed(&renderer, None, &all, [5, 6], 3));
+        }
+        assert_eq!(frames, 36);
     }
 
     #[test]
