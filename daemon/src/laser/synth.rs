@@ -294,12 +294,14 @@ const NOISE_RUN_PX: usize = 256;
 /// The spots are those of [`render`] (same placement, width and signal); the texture and the
 /// noise are the same models but not the same numbers.
 ///
-/// A frame is exposed as the texture shifted, its clutter and spots added, then the sensor
-/// noise (see [`SceneSettings`]), pixel by pixel. Most pixels show the texture alone, and their
-/// level and noise σ are worked out once, here: such a pixel costs one multiply-add of its
-/// noise deviate. Only the pixels the clutter lights and those around each spot are exposed
-/// from their summed signal, frame by frame. Either way a pixel gets the same value, to the
-/// bit, as exposing the whole summed frame would give it.
+/// A frame is the texture shifted, its clutter and spots added, then exposed pixel by pixel
+/// with the sensor noise of [`SceneSettings`], worked in fixed point (the level in sixteenths
+/// of a count, its noise σ and the deviates finer still: well below the sensor's own noise).
+/// Most pixels show the texture alone, and their level and noise σ are worked out once, here:
+/// such a pixel costs one multiply-add of its noise deviate, many pixels at a time. Only the
+/// pixels the clutter lights and those around each spot are exposed from their summed signal,
+/// frame by frame. Either way a pixel gets the same value, to the bit, as exposing the whole
+/// summed frame would give it.
 ///
 /// The texture under a spot biases its centre a little (see the accuracy figures): a texture
 /// that never moved would bias every frame of a camera moving over a flat surface the same
@@ -314,11 +316,12 @@ pub struct Renderer {
     clutter: Vec<(usize, f32)>,
     /// The same, as runs of neighbours in a row.
     clutter_runs: Vec<ClutterRun>,
-    noise: Vec<f32>,
-    /// Each texture pixel's level when nothing lies over it (at least 0)...
-    bare_level: Vec<f32>,
+    /// Standard normal deviates, as [`Sensor::count`] takes them.
+    noise: Vec<i16>,
+    /// Each texture pixel's level when nothing lies over it, as [`Sensor::count`] takes it...
+    bare_level: Vec<i16>,
     /// ... and the σ of its sensor noise then.
-    bare_sigma: Vec<f32>,
+    bare_sigma: Vec<i16>,
 }
 
 /// Clutter on pixels `x0..x0 + len` of row `y`: `clutter[first..first + len]`.
@@ -403,11 +406,11 @@ impl Renderer {
             .collect();
         let clutter_runs = clutter_runs(&clutter, w);
         let noise = (0..NOISE_TABLE_LEN)
-            .map(|_| rng.gaussian() as f32)
+            .map(|_| Sensor::deviate(rng.gaussian()))
             .collect();
         let sensor = Sensor::of(settings);
-        let bare_level: Vec<f32> = texture.iter().map(|&e| e.max(0.0)).collect();
-        let bare_sigma = bare_level.iter().map(|&e| sensor.sigma(e)).collect();
+        let bare_level = texture.iter().map(|&e| Sensor::level(e)).collect();
+        let bare_sigma = texture.iter().map(|&e| sensor.sigma(e)).collect();
         Self {
             rig: rig.clone(),
             settings: settings.clone(),
@@ -487,34 +490,8 @@ impl Renderer {
         let noise_at = |i: usize| self.noise[offsets[i / NOISE_RUN_PX] + i % NOISE_RUN_PX];
         let texture_index = |x: usize, y: usize| ((y + sy) % h) * w + (x + sx) % w;
 
-        // Every pixel as the bare texture: a frame row is the texture row from column `sx`
-        // on, then its columns before `sx`.
-        for (y, out) in data.chunks_exact_mut(w).enumerate() {
-            let row = ((y + sy) % h) * w;
-            let level = &self.bare_level[row..][..w];
-            let sigma = &self.bare_sigma[row..][..w];
-            // Frame columns `from..` show texture columns `columns`.
-            for (from, columns) in [(0, sx..w), (w - sx, 0..sx)] {
-                let mut x = from;
-                let mut c = columns.start;
-                while c < columns.end {
-                    let i = y * w + x;
-                    let within = i % NOISE_RUN_PX;
-                    let n = (NOISE_RUN_PX - within).min(columns.end - c);
-                    let z = &self.noise[offsets[i / NOISE_RUN_PX] + within..][..n];
-                    for (((o, &e), &s), &z) in out[x..x + n]
-                        .iter_mut()
-                        .zip(&level[c..c + n])
-                        .zip(&sigma[c..c + n])
-                        .zip(z)
-                    {
-                        *o = Sensor::count(e + s * z);
-                    }
-                    x += n;
-                    c += n;
-                }
-            }
-        }
+        // Every pixel as the bare texture.
+        self.expose_bare(data, [sx, sy], &offsets);
 
         // Around the spots: the texture, the clutter and the spots summed (in that order, as
         // a whole frame sums them), in patches that each hold whole spots.
@@ -542,10 +519,8 @@ impl Renderer {
             })
             .collect();
         let sensor = Sensor::of(&self.settings);
-        let expose = |i: usize, e: f32| {
-            let e = e.max(0.0);
-            Sensor::count(e + sensor.sigma(e) * noise_at(i))
-        };
+        let expose =
+            |i: usize, e: f32| Sensor::count(Sensor::level(e), sensor.sigma(e), noise_at(i));
         for run in &self.clutter_runs {
             let (y, x0) = (run.y, run.x0);
             let lit = &self.clutter[run.first..run.first + run.len];
@@ -553,20 +528,35 @@ impl Renderer {
             let under_patch = patches.iter().any(|p| {
                 (p.rect.y0..=p.rect.y1).contains(&y) && p.rect.x0 < x0 + run.len && x0 <= p.rect.x1
             });
-            for (k, &(i, c)) in lit.iter().enumerate() {
-                let x = x0 + k;
-                let patch = if under_patch {
-                    patches.iter_mut().find(|p| p.rect.contains(x, y))
-                } else {
-                    None
-                };
-                match patch {
-                    Some(p) => p.signal[(y - p.rect.y0) * p.rect.width() + x - p.rect.x0] += c,
-                    None => {
-                        let column = if x + sx >= w { x + sx - w } else { x + sx };
-                        data[i] = expose(i, self.texture[row + column] + c);
+            if under_patch {
+                for (k, &(i, c)) in lit.iter().enumerate() {
+                    let x = x0 + k;
+                    match patches.iter_mut().find(|p| p.rect.contains(x, y)) {
+                        Some(p) => p.signal[(y - p.rect.y0) * p.rect.width() + x - p.rect.x0] += c,
+                        None => data[i] = expose(i, self.texture[texture_index(x, y)] + c),
                     }
                 }
+                continue;
+            }
+            // Stretches that read the texture and the noise table straight on.
+            let mut k = 0;
+            while k < run.len {
+                let (x, i) = (x0 + k, y * w + x0 + k);
+                let column = (x + sx) % w;
+                let within = i % NOISE_RUN_PX;
+                let n = (run.len - k).min(w - column).min(NOISE_RUN_PX - within);
+                let texture = &self.texture[row + column..][..n];
+                let z = &self.noise[offsets[i / NOISE_RUN_PX] + within..][..n];
+                for (((o, &t), &(_, c)), &z) in data[i..i + n]
+                    .iter_mut()
+                    .zip(texture)
+                    .zip(&lit[k..k + n])
+                    .zip(z)
+                {
+                    let e = t + c;
+                    *o = Sensor::count(Sensor::level(e), sensor.sigma(e), z);
+                }
+                k += n;
             }
         }
         for (spot, f) in &drawn {
@@ -595,9 +585,56 @@ impl Renderer {
         }
         spots
     }
+
+    /// Exposes the frame (`data`) as the bare texture shifted by `shift`, each run of
+    /// [`NOISE_RUN_PX`] pixels with its noise from `offsets`: a frame row is the texture row
+    /// from column `shift[0]` on, then its columns before it.
+    fn expose_bare(&self, data: &mut [u8], shift: [usize; 2], offsets: &[usize]) {
+        let cam = &self.rig.camera;
+        let (w, h) = (cam.width as usize, cam.height as usize);
+        let [sx, sy] = shift;
+        for (y, out) in data.chunks_exact_mut(w).enumerate() {
+            let row = ((y + sy) % h) * w;
+            let level = &self.bare_level[row..][..w];
+            let sigma = &self.bare_sigma[row..][..w];
+            // Frame columns `from..` show texture columns `columns`.
+            for (from, columns) in [(0, sx..w), (w - sx, 0..sx)] {
+                let mut x = from;
+                let mut c = columns.start;
+                while c < columns.end {
+                    let i = y * w + x;
+                    let within = i % NOISE_RUN_PX;
+                    let n = (NOISE_RUN_PX - within).min(columns.end - c);
+                    let z = &self.noise[offsets[i / NOISE_RUN_PX] + within..][..n];
+                    for (((o, &e), &s), &z) in out[x..x + n]
+                        .iter_mut()
+                        .zip(&level[c..c + n])
+                        .zip(&sigma[c..c + n])
+                        .zip(z)
+                    {
+                        *o = Sensor::count(e, s, z);
+                    }
+                    x += n;
+                    c += n;
+                }
+            }
+        }
+    }
 }
 
-/// The sensor's noise model of [`SceneSettings`], as a [`Renderer`] exposes with it.
+/// `x`, in 0..=32767, rounded to the nearest integer (ties to even): the float's own rounding
+/// of `x + 2²³`, whose last bits are then that integer. Unlike a cast, many at a time.
+#[inline(always)]
+fn round_small(x: f32) -> i16 {
+    const TWO_23: f32 = 8_388_608.0;
+    (x + TWO_23).to_bits().wrapping_sub(TWO_23.to_bits()) as i16
+}
+
+/// The sensor's noise model of [`SceneSettings`], as a [`Renderer`] exposes with it: in fixed
+/// point, so that many pixels are exposed at once. A pixel of signal `e` counts, `e` taken
+/// as at least 0, becomes `e + σ(e)·z` with `σ(e)² = read + gain·e` and `z` a standard normal
+/// deviate, rounded to the nearest count and clipped to 0..=255. The level is in sixteenths of
+/// a count (up to 2047 counts, which is white anyway), σ in 1/512 count, `z` in 1/2048.
 #[derive(Debug, Clone, Copy)]
 struct Sensor {
     /// Read noise variance, counts².
@@ -614,23 +651,30 @@ impl Sensor {
         }
     }
 
-    /// The noise σ of a pixel with signal `e` (at least 0), counts.
-    fn sigma(&self, e: f32) -> f32 {
-        (self.read + self.gain * e).sqrt()
+    /// The level of a signal of `e` counts, in sixteenths of a count.
+    #[allow(clippy::manual_clamp)] // `max` takes a NaN to 0, where `clamp` would keep it.
+    fn level(e: f32) -> i16 {
+        round_small(e.max(0.0).min(2047.0) * 16.0)
     }
 
-    /// A noisy level as the pixel's count: rounded to the nearest, clipped to 0..=255 (NaN:
-    /// 0). The same as `(v.clamp(0.0, 255.0) + 0.5) as u8`, in a form that runs on many
-    /// pixels at once.
+    /// The noise σ of a signal of `e` counts, in 1/512 count.
+    fn sigma(&self, e: f32) -> i16 {
+        round_small(((self.read + self.gain * e.max(0.0)).sqrt() * 512.0).min(32767.0))
+    }
+
+    /// A standard normal deviate in 1/2048.
+    fn deviate(z: f64) -> i16 {
+        (z * 2048.0).round() as i16
+    }
+
+    /// The count of a pixel at `level` with noise σ `sigma` and deviate `z` (each as above):
+    /// the noise σ·z in sixteenths of a count (rounded down), added to the level, rounded to
+    /// the nearest count, clipped to 0..=255.
     #[inline(always)]
-    fn count(v: f32) -> u8 {
-        // `max` and `min` give the number of a NaN and a number (`clamp` would keep the NaN):
-        // `c` is in 0.5..=255.5.
-        #[allow(clippy::manual_clamp)]
-        let c = v.max(0.0).min(255.0) + 0.5;
-        // SAFETY: `c` is finite and in 0.5..=255.5: its integer part fits an i32.
-        let rounded = unsafe { c.to_int_unchecked::<i32>() };
-        rounded as u8
+    fn count(level: i16, sigma: i16, z: i16) -> u8 {
+        let noise = ((i32::from(sigma) * i32::from(z)) >> 16) as i16;
+        let v = level.saturating_add(noise).saturating_add(8) >> 4;
+        v.clamp(0, 255) as u8
     }
 }
 
@@ -1046,8 +1090,7 @@ mod tests {
             add_spots(&r.rig, pose, &r.settings, &mut spots, &mut signal);
         }
         let mut rng = Rng::new(seed);
-        let read = (r.settings.read_noise * r.settings.read_noise) as f32;
-        let gain = r.settings.shot_noise_gain as f32;
+        let sensor = Sensor::of(&r.settings);
         let last_offset = (r.noise.len() - NOISE_RUN_PX) as u64;
         let mut data = vec![0u8; w * h];
         for (out, e) in data
@@ -1056,9 +1099,7 @@ mod tests {
         {
             let offset = (rng.next_u64() % (last_offset + 1)) as usize;
             for ((o, &e), &z) in out.iter_mut().zip(e).zip(&r.noise[offset..]) {
-                let e = e.max(0.0);
-                let v = e + (read + gain * e).sqrt() * z;
-                *o = (v.clamp(0.0, 255.0) + 0.5) as u8;
+                *o = Sensor::count(Sensor::level(e), sensor.sigma(e), z);
             }
         }
         let image = Image {
@@ -1126,6 +1167,40 @@ mod tests {
             assert!(off == summed_and_exposed(&renderer, None, &all, [5, 6], 3));
         }
         assert_eq!(frames, 36);
+    }
+
+    #[test]
+    fn the_fixed_point_sensor_rounds_as_the_noise_model_does() {
+        let sensor = Sensor::of(&SceneSettings::default());
+        let mut rng = Rng::new(5);
+        let mut off = 0;
+        for _ in 0..100_000 {
+            let e = rng.range(-5.0, 300.0) as f32;
+            let z = rng.gaussian();
+            let got = Sensor::count(Sensor::level(e), sensor.sigma(e), Sensor::deviate(z));
+            let e = f64::from(e.max(0.0));
+            let want = (e + (4.0 + 0.05 * e).sqrt() * z).round().clamp(0.0, 255.0);
+            let d = (f64::from(got) - want).abs();
+            assert!(d <= 1.0, "{e} {z}: {got} for {want}");
+            off += usize::from(d != 0.0);
+        }
+        // Only levels within a fraction of a sixteenth of a half count round otherwise.
+        assert!(off < 3_000, "{off} of 100 000 off by one");
+        // Without noise: the level (to a sixteenth) rounded to the nearest count, halves up.
+        let quiet = Sensor {
+            read: 0.0,
+            gain: 0.0,
+        };
+        for (e, want) in [
+            (0.0, 0),
+            (12.45, 12),
+            (12.5, 13),
+            (254.6, 255),
+            (900.0, 255),
+        ] {
+            let got = Sensor::count(Sensor::level(e), quiet.sigma(e), Sensor::deviate(1.5));
+            assert_eq!(got, want, "{e}");
+        }
     }
 
     #[test]
