@@ -289,6 +289,12 @@ impl CameraSim {
 
     /// Takes its next frame with the robot at `robot` in `world`.
     pub fn shot(&mut self, world: &World, robot: &Pose) -> Shot {
+        self.shot_reusing(world, robot, Vec::new())
+    }
+
+    /// [`CameraSim::shot`], its pixels written into `spare` (the memory of an earlier frame,
+    /// say), so that a run of frames allocates none.
+    pub fn shot_reusing(&mut self, world: &World, robot: &Pose, spare: Vec<u8>) -> Shot {
         let index = self.frames;
         self.frames += 1;
         // Pulsed lasers: off first, then on, so that each laser-on frame follows its partner.
@@ -296,32 +302,39 @@ impl CameraSim {
         let view = self.view(world, robot);
         let shift = self.texture_shift(robot, view.plane.as_ref());
         let frame_seed = self.seed ^ index.wrapping_mul(0x9E37_79B9_7F4A_7C15);
-        let scene = match self.fault {
+        let rig = self.rig();
+        let (w, h) = (rig.camera.width, rig.camera.height);
+        let mut data = spare;
+        data.resize(w as usize * h as usize, 0);
+        let spots = match self.fault {
             Some(CameraFault::Dark) => {
-                let rig = self.rig();
-                let (w, h) = (rig.camera.width, rig.camera.height);
-                return Shot {
-                    image: Image {
-                        width: w,
-                        height: h,
-                        format: PixelFormat::Gray8,
-                        data: vec![0; w as usize * h as usize],
-                    },
-                    laser_off,
-                    spots: Vec::new(),
-                    view,
-                };
+                data.fill(0);
+                Vec::new()
             }
-            Some(CameraFault::LasersOff) => self.renderer.render(None, &[], shift, frame_seed),
-            None if laser_off => self.renderer.render(None, &[], shift, frame_seed),
-            None => self
+            Some(CameraFault::LasersOff) => {
+                self.renderer
+                    .render_into(None, &[], shift, frame_seed, &mut data)
+            }
+            None if laser_off => self
                 .renderer
-                .render(view.plane.as_ref(), &view.drawn(), shift, frame_seed),
+                .render_into(None, &[], shift, frame_seed, &mut data),
+            None => self.renderer.render_into(
+                view.plane.as_ref(),
+                &view.drawn(),
+                shift,
+                frame_seed,
+                &mut data,
+            ),
         };
         Shot {
-            image: scene.image,
+            image: Image {
+                width: w,
+                height: h,
+                format: PixelFormat::Gray8,
+                data,
+            },
             laser_off,
-            spots: scene.spots,
+            spots,
             view,
         }
     }

@@ -153,13 +153,15 @@ fn work(
         }
     };
     let mut report = FrameReport::default();
+    // The memory of the last frame gone out, for the next one.
+    let mut spare = Vec::new();
     while let Ok(job) = queue.recv() {
         let Some(camera) = cameras.get_mut(job.camera) else {
             continue;
         };
         let started = Instant::now();
         camera.set_fault(job.fault);
-        let shot = camera.shot(world, &job.pose);
+        let shot = camera.shot_reusing(world, &job.pose, std::mem::take(&mut spare));
         let info = FrameInfo {
             camera_id: job.camera as u32,
             mono_ns: job.mono_ns,
@@ -177,6 +179,7 @@ fn work(
             report.errors += 1;
             report.first_error.get_or_insert_with(|| e.to_string());
         }
+        spare = shot.image.data;
         report.times_s.push(started.elapsed().as_secs_f64());
     }
     report
