@@ -522,6 +522,76 @@ fn a_camera_under_a_deck_measures_its_height_and_a_dark_camera_is_refused() {
     assert_eq!(camera.malformed, 0, "{camera:?}");
 }
 
+/// In lockstep the daemon solves each camera frame before the simulator's clock moves on:
+/// two cameras under a deck, the first with pulsed lasers (its laser-off frames go out with
+/// their partners), in a run as fast as the daemon answers. Every frame with the lasers on
+/// gives a plane of the deck, none is lost, and the run ends as it should.
+#[test]
+fn in_lockstep_every_camera_frame_is_solved_before_the_clock_moves_on() {
+    let _turn = fast_run_turn();
+    let scratch = Scratch::new("sim-max-camera");
+    let rig = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../daemon/tests/data/laser/rig-640x360.toml");
+    let scenario = format!(
+        "duration_s = 40.0\nseed = 3\n{BASE}\n\
+         [[route.waypoint]]\nname = \"far\"\neast_m = 0.0\nnorth_m = 12.0\n\n\
+         [[structure]]\nname = \"deck\"\n\
+         polygon = [[-4.0, -3.0, 2.5], [4.0, -3.0, 2.5], [4.0, 20.0, 2.5], [-4.0, 20.0, 2.5]]\n\n\
+         [[camera]]\nname = \"pulsed\"\nrig = \"{rig}\"\npulsed = true\n\
+         mount = {{ x_m = 0.1, z_m = 0.4, pitch_deg = -90.0 }}\nfps = 10.0\n\n\
+         [[camera]]\nname = \"plain\"\nrig = \"{rig}\"\n\
+         mount = {{ x_m = -0.1, z_m = 0.4, pitch_deg = -90.0 }}\nfps = 5.0\n\n\
+         [expect]\nroute_done = true\nmax_collisions = 0\n",
+        rig = rig.display()
+    );
+    let mut sim = start_sim(&scratch, "max-camera", &scenario, &["--max"]);
+    let client = Client::connect(&scratch.bus(), "sim-e2e").unwrap();
+    let planes = client
+        .subscribe_when_available::<PlaneObservation>(Duration::from_secs(20))
+        .expect("laser");
+    let mut seen: Vec<PlaneObservation> = Vec::new();
+    let until = Instant::now() + RUN_LIMIT;
+    while Instant::now() < until && sim.child.try_wait().unwrap().is_none() {
+        while let Some(p) = planes.try_next().unwrap() {
+            seen.push(p);
+        }
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    while let Some(p) = planes.try_next().unwrap() {
+        seen.push(p);
+    }
+    let (code, summary) = finish(&scratch, &mut sim);
+    assert_eq!(code, Some(0), "{summary}");
+    let sim_s = summary["sim_time_s"].as_f64().unwrap();
+    for (camera, period_s) in [(0, 0.2), (1, 0.2)] {
+        let mine: Vec<&PlaneObservation> = seen.iter().filter(|p| p.camera_id == camera).collect();
+        // A plane for (nearly) every pair of the pulsed camera's frames, every frame of the
+        // other one: the few the test's own subscriber may miss aside.
+        let frames = (sim_s / period_s) as usize;
+        assert!(
+            mine.len() + 5 >= frames,
+            "camera {camera}: {} planes of {frames}",
+            mine.len()
+        );
+        for p in &mine {
+            assert_eq!(p.ok, 1, "camera {camera}: {p:?}");
+            assert_eq!(p.spot_count, 5, "{p:?}");
+            assert!((p.distance_mm - 2100.0).abs() < 40.0, "{p:?}");
+        }
+        // Each at its frame's time: one plane every period.
+        let mut gaps: Vec<u64> = mine
+            .windows(2)
+            .map(|w| w[1].frame_mono_ns - w[0].frame_mono_ns)
+            .collect();
+        gaps.sort();
+        let median = gaps[gaps.len() / 2] as f64 / 1e9;
+        assert!(
+            (median - period_s).abs() < 1e-6,
+            "camera {camera}: {gaps:?}"
+        );
+    }
+}
+
 #[test]
 fn a_bad_scenario_exits_2_naming_the_place() {
     let scratch = Scratch::new("sim-bad");

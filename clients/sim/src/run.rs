@@ -260,7 +260,7 @@ fn run_in(
     let mut daemon = Daemon::start(&binary, &config_path, &dir.join("umbrad.log"))?;
     if let Some(l) = &mut lockstep {
         l.start(&client, &mut daemon)?;
-        l.wait_for_ports(&client, 1 + sonars.len(), &mut daemon)?;
+        l.wait_for_ports(&client, 1 + sonars.len() + cameras.len(), &mut daemon)?;
     }
 
     if options.status {
@@ -294,7 +294,12 @@ fn run_in(
     let frames_out = if cameras.is_empty() {
         None
     } else {
-        Some(FrameThread::start(&bus, world.clone(), camera_sims)?)
+        Some(FrameThread::start(
+            &bus,
+            world.clone(),
+            camera_sims,
+            lockstep.is_some(),
+        )?)
     };
 
     let start = &scenario.robot.start;
@@ -527,6 +532,10 @@ fn run_in(
                 if t >= c.next_s - 1e-9 {
                     out.take(i, pose, mono_ns, c.fault);
                     c.next_s += c.period_s;
+                    // In lockstep the daemon solves it before anything else happens.
+                    if let Some(l) = &mut lockstep {
+                        l.planes(out.published(), &mut daemon)?;
+                    }
                 }
             }
         }
@@ -824,7 +833,7 @@ impl Lockstep {
 
     /// Waits until the daemon has every one of its `count` devices open: a port it opens
     /// while the world already moves would read the bytes waiting there at a time that
-    /// depends on the machine.
+    /// depends on the machine, and a camera frame published before it subscribes is lost.
     fn wait_for_ports(&mut self, client: &Client, count: usize, daemon: &mut Daemon) -> Result<()> {
         use umbra_msg::{device_state, DeviceStatus};
         let devices = client
@@ -886,6 +895,12 @@ impl Lockstep {
         self.now_ns = now_ns;
         self.publish();
         self.wait(daemon, |a| a.now_ns >= now_ns)
+    }
+
+    /// Waits until the daemon has stepped `count` planes in all: one for each camera frame
+    /// published with the lasers on (a laser-off frame goes with its partner's plane).
+    fn planes(&mut self, count: u64, daemon: &mut Daemon) -> Result<()> {
+        self.wait(daemon, |a| a.frames >= count)
     }
 
     /// Waits until the daemon has read and stepped everything written to the receiver's and
