@@ -32,6 +32,28 @@ pub fn binary(name: &str) -> PathBuf {
     path
 }
 
+/// A release build of one of the workspace's binaries (`target/release/<name>`), for the runs
+/// whose figures need the optimised code (the shipped scenarios with cameras: a debug build
+/// renders and solves their frames some twenty times slower). The README's test command
+/// builds them first.
+pub fn release_binary(name: &str) -> PathBuf {
+    let exe = std::env::current_exe().expect("test executable path");
+    // target/<profile>/deps/<test> -> target/release/<name>
+    let target = exe
+        .parent()
+        .and_then(Path::parent)
+        .and_then(Path::parent)
+        .expect("test executable lives in target/<profile>/deps");
+    let path = target.join("release").join(name);
+    assert!(
+        path.exists(),
+        "{} is not built: run `cargo build --release -p umbrad -p umbra-sim` first (the \
+         README's test command does)",
+        path.display()
+    );
+    path
+}
+
 /// A scratch directory removed when dropped, with a bus domain unique to it; its domains'
 /// shared memory is removed with it.
 pub struct Scratch {

@@ -335,6 +335,7 @@ fn run_in(
     let first_epoch_s = (t_start / gps_period).ceil() * gps_period;
     let utc0_ns = UTC_START_UNIX_S * 1_000_000_000;
     let mut command: Option<Command> = None;
+    let world_start_ns = origin_ns + (t_start * 1e9).round() as u64;
     // The truth of the last seconds, by the daemon's clock, to set each position beside.
     let mut recent_truth: VecDeque<(u64, [f64; 2])> = VecDeque::new();
     let mut latency = SwitchLatency::default();
@@ -431,6 +432,11 @@ fn run_in(
             None => positions.try_next().context("reading position")?,
         } {
             latency.position(&p);
+            // What the daemon said before the world began (its start, which a subscriber sees
+            // or not depending on when it connected) is not part of the run.
+            if p.header.mono_ns <= world_start_ns {
+                continue;
+            }
             let Some(truth) = truth_at(&recent_truth, p.header.mono_ns) else {
                 continue;
             };

@@ -55,7 +55,7 @@ const MIN_GPS_SIGMA_M: f64 = 0.3;
 /// least this many times likelier.
 const AMBIGUITY_RATIO: f64 = 100.0;
 /// Floors of a plane's reported uncertainty: along the normal, m, and of its direction, rad.
-const MIN_PLANE_SIGMA_M: f64 = 0.01;
+const MIN_PLANE_SIGMA_M: f64 = 0.005;
 const MIN_PLANE_SIGMA_RAD: f64 = 0.005;
 
 /// Wheel odometry as fusion takes it.
@@ -536,7 +536,10 @@ impl Fusion {
         } else {
             n_b * d_b
         };
-        let sigma_d = (solution.sigma_distance_mm / 1000.0).max(MIN_PLANE_SIGMA_M);
+        // The solver's σ is along the optical axis; square to the surface it is that times the
+        // cosine of the incidence (the normal's z in the camera frame).
+        let incidence = solution.normal[2].abs().clamp(0.1, 1.0);
+        let sigma_d = (solution.sigma_distance_mm / 1000.0 * incidence).max(MIN_PLANE_SIGMA_M);
         let sigma_a = solution
             .sigma_theta_x_deg
             .max(solution.sigma_theta_y_deg)

@@ -1,0 +1,137 @@
+//! The shipped fusion scenarios, run whole in lockstep (`--max`) on the release binaries: the
+//! simulator, the real daemon and the bus, with fixed seeds, and their summaries asserted.
+//! `flyover.toml` (a deck on piers, GPS lost beneath it, two cameras) on two seeds, the same
+//! run with both cameras dark (dead reckoning alone, for the comparison), and `tunnel.toml`.
+
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+use serde_json::Value;
+use umbra_tests::{release_binary, Proc, Scratch};
+
+/// Longest a run may take in wall time (it takes 10 to 30 s on this kind of machine).
+const RUN_LIMIT: Duration = Duration::from_secs(300);
+
+fn shipped(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../config/scenarios")
+        .join(name)
+}
+
+/// Runs `scenario` with `--max --seed seed`: its exit code and summary.
+fn run(scratch: &Scratch, scenario: &Path, seed: u64) -> (Option<i32>, Value) {
+    let summary = scratch.dir.join(format!("summary-{seed}.json"));
+    let args: Vec<String> = vec![
+        "run".into(),
+        scenario.display().to_string(),
+        "--max".into(),
+        "--seed".into(),
+        seed.to_string(),
+        "--daemon".into(),
+        release_binary("umbrad").display().to_string(),
+        "--domain".into(),
+        scratch.domain.clone(),
+        "--bus-root".into(),
+        scratch.dir.join("iox").display().to_string(),
+        "--summary-json".into(),
+        summary.display().to_string(),
+        "--quiet".into(),
+    ];
+    let args: Vec<&str> = args.iter().map(String::as_str).collect();
+    let mut sim = Proc::spawn(&release_binary("umbra-sim"), &args, false);
+    let code = sim.wait_exit(RUN_LIMIT);
+    let text = std::fs::read_to_string(&summary)
+        .unwrap_or_else(|e| panic!("no summary ({e}); output:\n{}", sim.seen.join("\n")));
+    (code, serde_json::from_str(&text).expect("summary JSON"))
+}
+
+fn expectation<'a>(summary: &'a Value, name: &str) -> &'a Value {
+    summary["expectations"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|e| e["name"] == name)
+        .unwrap_or_else(|| panic!("no expectation {name}: {summary}"))
+}
+
+fn zone_p95(summary: &Value, zone: &str) -> f64 {
+    summary["zones"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|z| z["name"] == zone)
+        .and_then(|z| z["p95_error_m"].as_f64())
+        .unwrap_or_else(|| panic!("no error figure for zone {zone}: {summary}"))
+}
+
+#[test]
+fn under_the_flyover_the_position_holds_on_two_seeds() {
+    for seed in [4, 5] {
+        let scratch = Scratch::new(&format!("fly-{seed}"));
+        let (code, s) = run(&scratch, &shipped("flyover.toml"), seed);
+        assert_eq!(code, Some(0), "seed {seed}: {s}");
+        for e in s["expectations"].as_array().unwrap() {
+            assert_eq!(e["holds"], true, "seed {seed}: {e}");
+        }
+        // The figures behind the expectations, asserted as numbers.
+        let under = zone_p95(&s, "under the deck");
+        assert!(under <= 0.5, "seed {seed}: {under}");
+        let jump = expectation(&s, "max_switch_jump_m")["value"]
+            .as_f64()
+            .unwrap();
+        assert!(jump <= 0.2, "seed {seed}: {jump}");
+        let latency = expectation(&s, "max_switch_latency_s")["value"]
+            .as_f64()
+            .unwrap();
+        assert!(latency <= 1.1, "seed {seed}: {latency}");
+        // GPS is lost under the deck: laser-visual takes over, and GPS comes back after it.
+        let sources: Vec<(&str, &str)> = s["transitions"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|t| (t["from"].as_str().unwrap(), t["to"].as_str().unwrap()))
+            .collect();
+        assert!(sources.contains(&("gps", "laser_visual")), "{sources:?}");
+        assert_eq!(sources.last().map(|t| t.1), Some("gps"), "{sources:?}");
+        assert!(s["position_error_m"]["laser_visual"]["samples"].as_u64() > Some(1000));
+        assert_eq!(s["waypoints_reached"], 3);
+    }
+}
+
+#[test]
+fn without_its_cameras_the_flyover_is_dead_reckoned_at_least_five_times_worse() {
+    let scratch = Scratch::new("fly-dark");
+    let scenario = std::fs::read_to_string(shipped("flyover.toml")).unwrap();
+    let rigs = shipped("../rigs");
+    let dark = format!(
+        "{}\n[[fault]]\nkind = \"camera_dark\"\ndevice = \"up\"\nat_s = 0.5\nduration_s = 499.0\n\n\
+         [[fault]]\nkind = \"camera_dark\"\ndevice = \"left\"\nat_s = 0.5\nduration_s = 499.0\n",
+        scenario.replace("\"../rigs/", &format!("\"{}/", rigs.display()))
+    );
+    let path = scratch.write("flyover-dark.toml", &dark);
+    let (_, without) = run(&scratch, &path, 4);
+    let (code, with) = run(&scratch, &shipped("flyover.toml"), 4);
+    assert_eq!(code, Some(0), "{with}");
+    assert_eq!(without["position_error_m"]["laser_visual"]["samples"], 0);
+    let (a, b) = (
+        zone_p95(&without, "under the deck"),
+        zone_p95(&with, "under the deck"),
+    );
+    assert!(
+        a >= 5.0 * b,
+        "dead reckoning {a} m against laser-visual {b} m"
+    );
+}
+
+#[test]
+fn through_the_tunnel_the_walls_hold_it_across_and_the_wheels_along() {
+    let scratch = Scratch::new("tunnel");
+    let (code, s) = run(&scratch, &shipped("tunnel.toml"), 7);
+    assert_eq!(code, Some(0), "{s}");
+    assert!(zone_p95(&s, "tunnel") <= 2.5, "{s}");
+    let jump = expectation(&s, "max_switch_jump_m")["value"]
+        .as_f64()
+        .unwrap();
+    assert!(jump <= 0.2, "{jump}");
+    assert_eq!(s["route_done"], true);
+}
