@@ -153,6 +153,13 @@ impl SerialDevice {
         }
     }
 
+    /// Counts `n` bytes written as lost: the daemon flushed them unread.
+    pub fn forget(&mut self, n: u64) {
+        let n = n.min(self.written);
+        self.written -= n;
+        self.dropped += n;
+    }
+
     /// Bytes written and bytes lost so far.
     pub fn counts(&self) -> (u64, u64) {
         (self.written, self.dropped)

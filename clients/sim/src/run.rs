@@ -367,6 +367,8 @@ fn run_in(
     let stderr_tty = std::io::stderr().is_terminal();
     let mut t = t_start;
     let mut fault_active = vec![false; scenario.fault.len()];
+    // Until when a replugged receiver's bytes may be flushed by the daemon reopening it.
+    let mut replugged_until_s = f64::NEG_INFINITY;
     let mut ended = None;
     while t < scenario.duration_s {
         if let Some(l) = &mut lockstep {
@@ -480,7 +482,10 @@ fn run_in(
             *was = active;
             match f.kind {
                 FaultKind::GpsUnplugged if active => gps_port.unplug(),
-                FaultKind::GpsUnplugged => gps_port.plug()?,
+                FaultKind::GpsUnplugged => {
+                    gps_port.plug()?;
+                    replugged_until_s = t + REPLUG_WINDOW_S;
+                }
                 FaultKind::SonarStuck | FaultKind::SonarSilent => {
                     let Some((_, s)) = sonars
                         .iter_mut()
@@ -532,7 +537,7 @@ fn run_in(
             // One device at a time in lockstep: the daemon steps what each sends in the order
             // it was sent, the same in every run.
             if let Some(l) = &mut lockstep {
-                l.settle(&gps_port, &sonars, &mut daemon)?;
+                l.settle(&mut gps_port, t < replugged_until_s, &sonars, &mut daemon)?;
             }
         }
         for i in 0..sonars.len() {
@@ -542,7 +547,7 @@ fn run_in(
                 s.port.send(&bytes);
                 s.next_s += s.sim.period_s();
                 if let Some(l) = &mut lockstep {
-                    l.settle(&gps_port, &sonars, &mut daemon)?;
+                    l.settle(&mut gps_port, t < replugged_until_s, &sonars, &mut daemon)?;
                 }
             }
         }
@@ -786,6 +791,12 @@ fn status_line(
     )
 }
 
+/// Simulated time after a replug during which the daemon may still be reopening the port, s
+/// (its reconnect backoff is at most 0.5 s: `[gps] reconnect_max_s`).
+const REPLUG_WINDOW_S: f64 = 2.0;
+/// How long a lockstep run waits for the bytes a receiver sent just after it was plugged in
+/// again before it counts them as flushed by the daemon's reopening.
+const REPLUG_GRACE: Duration = Duration::from_millis(500);
 /// How long bytes may wait unread on a port before it counts as one the daemon has closed.
 const UNREAD_GRACE: Duration = Duration::from_millis(50);
 /// How long a lockstep daemon may take to answer one step.
@@ -882,7 +893,12 @@ impl Lockstep {
     }
 
     /// Waits for an answer that satisfies `done`.
-    fn wait(&mut self, daemon: &mut Daemon, done: impl Fn(&SimAck) -> bool) -> Result<()> {
+    fn wait(
+        &mut self,
+        daemon: &mut Daemon,
+        what: &str,
+        done: impl Fn(&SimAck) -> bool,
+    ) -> Result<()> {
         let until = Instant::now() + LOCKSTEP_ANSWER;
         let Some(acks) = &self.acks else {
             anyhow::bail!("lockstep: not started");
@@ -896,8 +912,10 @@ impl Lockstep {
             }
             if Instant::now() > until || daemon.exited().is_some() {
                 anyhow::bail!(
-                    "the daemon stopped answering the simulator's clock at {} ns (lockstep):\n{}",
+                    "the daemon stopped answering the simulator's clock at {} ns (lockstep), \
+                     waiting for {what} (its last answer: {:?}):\n{}",
                     self.now_ns,
+                    self.last,
                     daemon.log_tail(20)
                 );
             }
@@ -914,25 +932,32 @@ impl Lockstep {
     fn advance(&mut self, now_ns: u64, daemon: &mut Daemon) -> Result<()> {
         self.now_ns = now_ns;
         self.publish();
-        self.wait(daemon, |a| a.now_ns >= now_ns)
+        self.wait(daemon, "its deadlines stepped to the clock", |a| {
+            a.now_ns >= now_ns
+        })
     }
 
     /// Waits until the daemon has stepped `count` planes in all: one for each camera frame
     /// published with the lasers on (a laser-off frame goes with its partner's plane).
     fn planes(&mut self, count: u64, daemon: &mut Daemon) -> Result<()> {
-        self.wait(daemon, |a| a.frames >= count)
+        self.wait(daemon, "the camera frames solved", |a| a.frames >= count)
     }
 
     /// Waits until the daemon has read and stepped everything written to the receiver's and
     /// the sonars' ports. Bytes still unread after [`UNREAD_GRACE`] wait on a port the daemon
     /// does not have open (it is reopening it): they do not count.
+    ///
+    /// A receiver plugged in again (`gps_replugged`) may have its first bytes flushed by the
+    /// daemon as it opens the new port: bytes that leave the pty unread are then lost, not
+    /// waited for (counted as the receiver's dropped bytes).
     fn settle(
         &mut self,
-        gps: &SerialDevice,
+        gps: &mut SerialDevice,
+        gps_replugged: bool,
         sonars: &[(String, Sonar)],
         daemon: &mut Daemon,
     ) -> Result<()> {
-        let ports: Vec<&SerialDevice> = std::iter::once(gps)
+        let ports: Vec<&SerialDevice> = std::iter::once(&*gps)
             .chain(sonars.iter().map(|(_, s)| &s.port))
             .collect();
         let since = Instant::now();
@@ -940,7 +965,23 @@ impl Lockstep {
             std::thread::yield_now();
         }
         let read: u64 = ports.iter().map(|p| p.counts().0 - p.unread()).sum();
-        self.wait(daemon, |a| a.serial_bytes >= read)
+        if !gps_replugged {
+            return self.wait(daemon, "the serial bytes read", |a| a.serial_bytes >= read);
+        }
+        let until = Instant::now() + REPLUG_GRACE;
+        while Instant::now() < until {
+            if let Some(acks) = &self.acks {
+                while let Some(a) = acks.try_next().context("reading sim_ack")? {
+                    self.last = a;
+                }
+            }
+            if self.last.serial_bytes >= read {
+                return Ok(());
+            }
+            std::thread::sleep(Duration::from_millis(2));
+        }
+        gps.forget(read.saturating_sub(self.last.serial_bytes));
+        Ok(())
     }
 
     /// Publishes a first odometry sample (at rest) until the daemon has stepped it, so that
@@ -1003,6 +1044,6 @@ impl Lockstep {
 
     /// Waits until the daemon has stepped odometry sample `count` (counted from the first).
     fn odometry(&mut self, count: u64, daemon: &mut Daemon) -> Result<()> {
-        self.wait(daemon, |a| a.odometry >= count)
+        self.wait(daemon, "the odometry stepped", |a| a.odometry >= count)
     }
 }

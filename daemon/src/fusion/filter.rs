@@ -65,11 +65,11 @@ pub struct Noise {
 }
 
 /// Horizontal position random walk: wheel slip sideways, the model's own errors, m/√s.
-const POS_WALK: f64 = 0.005;
+const POS_WALK: f64 = 0.002;
 /// Vertical random walk, m/√s.
 const UP_WALK: f64 = 0.05;
 /// Heading random walk beside the turn rate, rad/√s.
-const HEADING_WALK: f64 = 0.0005;
+const HEADING_WALK: f64 = 0.0001;
 /// Roll and pitch random walk, rad/√s.
 const TILT_WALK: f64 = 0.005;
 /// Odometry scale random walk, 1/√s.
