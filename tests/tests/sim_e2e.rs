@@ -409,7 +409,9 @@ fn an_unplugged_receiver_is_dead_reckoned_through_and_a_silent_sonar_stops_the_r
     }
     let (code, summary) = finish(&scratch, &mut sim);
     let absent = absent_at.expect("devices never showed the receiver absent");
-    assert!((8.0..9.5).contains(&absent), "absent at {absent} s");
+    // The fault begins at 8 s; the test's clock is the latest truth it read, up to a truth
+    // period (0.1 s) behind.
+    assert!((7.9..9.5).contains(&absent), "absent at {absent} s");
     // While the receiver is out the wheels carry the position: `dead_reckoning`, usable, and
     // the robot drives on (8 s is well inside `dead_reckoning_max_s`).
     assert!(

@@ -797,8 +797,10 @@ const REPLUG_WINDOW_S: f64 = 2.0;
 /// How long a lockstep run waits for the bytes a receiver sent just after it was plugged in
 /// again before it counts them as flushed by the daemon's reopening.
 const REPLUG_GRACE: Duration = Duration::from_millis(500);
-/// How long bytes may wait unread on a port before it counts as one the daemon has closed.
-const UNREAD_GRACE: Duration = Duration::from_millis(50);
+/// How long bytes may wait unread on a port before it counts as one the daemon has closed: long
+/// enough for a loaded machine or a debug build to read what it has open, since bytes it reads
+/// after the world moved on would be stamped with a later time.
+const UNREAD_GRACE: Duration = Duration::from_millis(500);
 /// How long a lockstep daemon may take to answer one step.
 const LOCKSTEP_ANSWER: Duration = Duration::from_secs(10);
 

@@ -135,8 +135,6 @@ pub struct Fusion {
     /// Innovations of the usable fixes since GPS went away, while they are checked.
     returning: Vec<[f64; 2]>,
     blend: Option<Blend>,
-    /// The receiver's horizontal variance per axis, m², from its last fix.
-    gps_var: f64,
     source: u8,
     counters: Counters,
     last_publish_ns: Option<u64>,
@@ -159,7 +157,6 @@ impl Fusion {
             last_odometry_ns: None,
             returning: Vec::new(),
             blend: None,
-            gps_var: 4.0,
             source: source::NONE,
             counters: Counters::default(),
             last_publish_ns: None,
@@ -295,7 +292,6 @@ impl Fusion {
             4.0 * var_h
         }
         .max(0.25);
-        self.gps_var = var_h;
         let rho = self.config.gps_correlated_fraction;
         let epoch_ns = if epoch_start_ns > 0 && epoch_start_ns <= now_ns {
             epoch_start_ns
