@@ -54,6 +54,28 @@ pub fn release_binary(name: &str) -> PathBuf {
     path
 }
 
+/// Waits for a `umbra-sim run` to end: its exit code and the summary it wrote to `summary`.
+pub fn sim_summary(
+    sim: &mut Proc,
+    summary: &Path,
+    limit: Duration,
+) -> (Option<i32>, serde_json::Value) {
+    let code = sim.wait_exit(limit);
+    let text = std::fs::read_to_string(summary)
+        .unwrap_or_else(|e| panic!("no summary ({e}); output:\n{}", sim.seen.join("\n")));
+    (code, serde_json::from_str(&text).expect("summary JSON"))
+}
+
+/// The expectation `name` of a `umbra-sim` summary.
+pub fn sim_expectation<'a>(summary: &'a serde_json::Value, name: &str) -> &'a serde_json::Value {
+    summary["expectations"]
+        .as_array()
+        .expect("expectations")
+        .iter()
+        .find(|e| e["name"] == name)
+        .unwrap_or_else(|| panic!("no expectation {name}: {summary}"))
+}
+
 /// A scratch directory removed when dropped, with a bus domain unique to it; its domains'
 /// shared memory is removed with it.
 pub struct Scratch {

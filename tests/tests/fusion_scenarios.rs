@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 use std::time::Duration;
 
 use serde_json::Value;
-use umbra_tests::{release_binary, Proc, Scratch};
+use umbra_tests::{release_binary, sim_expectation, sim_summary, Proc, Scratch};
 
 /// Longest a run may take in wall time (it takes 10 to 30 s on this kind of machine).
 const RUN_LIMIT: Duration = Duration::from_secs(300);
@@ -39,19 +39,7 @@ fn run(scratch: &Scratch, scenario: &Path, seed: u64) -> (Option<i32>, Value) {
     ];
     let args: Vec<&str> = args.iter().map(String::as_str).collect();
     let mut sim = Proc::spawn(&release_binary("umbra-sim"), &args, false);
-    let code = sim.wait_exit(RUN_LIMIT);
-    let text = std::fs::read_to_string(&summary)
-        .unwrap_or_else(|e| panic!("no summary ({e}); output:\n{}", sim.seen.join("\n")));
-    (code, serde_json::from_str(&text).expect("summary JSON"))
-}
-
-fn expectation<'a>(summary: &'a Value, name: &str) -> &'a Value {
-    summary["expectations"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .find(|e| e["name"] == name)
-        .unwrap_or_else(|| panic!("no expectation {name}: {summary}"))
+    sim_summary(&mut sim, &summary, RUN_LIMIT)
 }
 
 fn zone_p95(summary: &Value, zone: &str) -> f64 {
@@ -76,11 +64,11 @@ fn under_the_flyover_the_position_holds_on_two_seeds() {
         // The figures behind the expectations, asserted as numbers.
         let under = zone_p95(&s, "under the deck");
         assert!(under <= 0.5, "seed {seed}: {under}");
-        let jump = expectation(&s, "max_switch_jump_m")["value"]
+        let jump = sim_expectation(&s, "max_switch_jump_m")["value"]
             .as_f64()
             .unwrap();
         assert!(jump <= 0.2, "seed {seed}: {jump}");
-        let latency = expectation(&s, "max_switch_latency_s")["value"]
+        let latency = sim_expectation(&s, "max_switch_latency_s")["value"]
             .as_f64()
             .unwrap();
         assert!(latency <= 1.1, "seed {seed}: {latency}");
@@ -129,7 +117,7 @@ fn through_the_tunnel_the_walls_hold_it_across_and_the_wheels_along() {
     let (code, s) = run(&scratch, &shipped("tunnel.toml"), 7);
     assert_eq!(code, Some(0), "{s}");
     assert!(zone_p95(&s, "tunnel") <= 2.5, "{s}");
-    let jump = expectation(&s, "max_switch_jump_m")["value"]
+    let jump = sim_expectation(&s, "max_switch_jump_m")["value"]
         .as_f64()
         .unwrap();
     assert!(jump <= 0.2, "{jump}");

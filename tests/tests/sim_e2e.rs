@@ -17,7 +17,7 @@ use umbra_msg::{
     plane_refusal, position_source, Client, DeviceStatus, Guidance, ObstacleState,
     PlaneObservation, Position, SimTruth,
 };
-use umbra_tests::{binary, Proc, Scratch};
+use umbra_tests::{binary, sim_expectation, sim_summary, Proc, Scratch};
 
 /// The longest a run may take, wall time.
 const RUN_LIMIT: Duration = Duration::from_secs(120);
@@ -98,19 +98,7 @@ fn start_sim(scratch: &Scratch, name: &str, scenario: &str, extra: &[&str]) -> P
 
 /// Waits for the run to end: its exit code and its summary.
 fn finish(scratch: &Scratch, sim: &mut Proc) -> (Option<i32>, Value) {
-    let code = sim.wait_exit(RUN_LIMIT);
-    let text = std::fs::read_to_string(scratch.dir.join("summary.json"))
-        .unwrap_or_else(|e| panic!("no summary ({e}); output:\n{}", sim.seen.join("\n")));
-    (code, serde_json::from_str(&text).expect("summary JSON"))
-}
-
-fn expectation<'a>(summary: &'a Value, name: &str) -> &'a Value {
-    summary["expectations"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .find(|e| e["name"] == name)
-        .unwrap_or_else(|| panic!("no expectation {name}: {summary}"))
+    sim_summary(sim, &scratch.dir.join("summary.json"), RUN_LIMIT)
 }
 
 #[test]
@@ -174,7 +162,7 @@ fn a_short_route_is_driven_to_its_end_with_every_output_written() {
     for source in ["laser_visual", "dead_reckoning", "none"] {
         assert_eq!(summary["position_error_m"][source]["samples"], 0);
     }
-    assert_eq!(expectation(&summary, "route_done")["holds"], true);
+    assert_eq!(sim_expectation(&summary, "route_done")["holds"], true);
     // Two legs of 20 m and 15 m at 1.5 m/s after the gate's 1 s: well under a minute.
     let sim_s = summary["sim_time_s"].as_f64().unwrap();
     assert!((20.0..60.0).contains(&sim_s), "{sim_s}");
