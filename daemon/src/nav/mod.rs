@@ -271,12 +271,7 @@ impl Nav {
         // A stale republication carries the old epoch's values: they say nothing new.
         if fix.unusable_reason != reason::STALE {
             let heading = self.headings.update(fix);
-            if let (Some(new), Some(old)) = (heading, self.heading) {
-                let gap_ns = new.mono_ns.saturating_sub(old.mono_ns);
-                if gap_ns > 0 && gap_ns <= self.max_fix_age_ns() {
-                    self.heading_period_s = Some(gap_ns as f64 / 1e9);
-                }
-            }
+            self.measure_heading_period(heading);
             self.heading = heading;
             if self.follow_receiver {
                 self.follow(receiver);
@@ -318,12 +313,7 @@ impl Nav {
             source: heading_source::FUSED,
             mono_ns: now,
         });
-        if let (Some(new), Some(old)) = (heading, self.heading) {
-            let gap_ns = new.mono_ns.saturating_sub(old.mono_ns);
-            if gap_ns > 0 && gap_ns <= self.max_fix_age_ns() {
-                self.heading_period_s = Some(gap_ns as f64 / 1e9);
-            }
-        }
+        self.measure_heading_period(heading);
         if heading.is_some()
             || self
                 .heading
@@ -332,6 +322,16 @@ impl Nav {
             self.heading = heading;
         }
         self.guide(now)
+    }
+
+    /// Measures the interval between headings from `heading` and the one before it.
+    fn measure_heading_period(&mut self, heading: Option<Heading>) {
+        if let (Some(new), Some(old)) = (heading, self.heading) {
+            let gap_ns = new.mono_ns.saturating_sub(old.mono_ns);
+            if gap_ns > 0 && gap_ns <= self.max_fix_age_ns() {
+                self.heading_period_s = Some(gap_ns as f64 / 1e9);
+            }
+        }
     }
 
     /// An `obstacles` sample was published.
