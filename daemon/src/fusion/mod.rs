@@ -240,18 +240,20 @@ impl Fusion {
         if fix.header.utc_ns != UTC_UNKNOWN {
             self.utc_offset_ns = Some(fix.header.utc_ns - now_ns as i64);
         }
+        // The moment the fix is for: its epoch's first sentence, when known.
+        let epoch_ns = if epoch_start_ns > 0 && epoch_start_ns <= now_ns {
+            epoch_start_ns
+        } else {
+            now_ns
+        };
+        let t_meas = self.t_s(epoch_ns);
         let has_position = fix.lat_deg.is_finite() && fix.lon_deg.is_finite();
         if !(self.gps_usable && has_position) {
             // A compass works without satellites: its heading is taken all the same.
-            let t = self.t_s(if epoch_start_ns > 0 && epoch_start_ns <= now_ns {
-                epoch_start_ns
-            } else {
-                now_ns
-            });
-            if self.filter.as_ref().is_some_and(|f| t > f.t_s) {
-                self.filter.as_mut().expect("checked").predict(t);
+            if let Some(f) = &mut self.filter {
+                f.predict(t_meas);
             }
-            self.heading_and_velocity(fix, t, false);
+            self.heading_and_velocity(fix, t_meas, false);
             return self.publish(now_ns);
         }
         // Without a height above the ellipsoid the fix is placed at the datum's (or its own
@@ -293,15 +295,9 @@ impl Fusion {
         }
         .max(0.25);
         let rho = self.config.gps_correlated_fraction;
-        let epoch_ns = if epoch_start_ns > 0 && epoch_start_ns <= now_ns {
-            epoch_start_ns
-        } else {
-            now_ns
-        };
-        let t_meas = self.t_s(epoch_ns);
         let gate = self.config.gate_sigma;
         let Some(filter) = &mut self.filter else {
-            let mut filter = Filter::new(
+            let filter = Filter::new(
                 t_meas,
                 [
                     enu.e,
@@ -317,16 +313,13 @@ impl Fusion {
                 self.noise(),
                 rho * var_h,
             );
-            filter.bias_var = rho * var_h;
             self.filter = Some(filter);
             self.last_gps_ns = Some(epoch_ns);
             self.heading_and_velocity(fix, t_meas, true);
             return self.publish(now_ns);
         };
         filter.bias_var = rho * var_h;
-        if t_meas > filter.t_s {
-            filter.predict(t_meas);
-        }
+        filter.predict(t_meas);
         let lag = (filter.t_s - t_meas).max(0.0);
         let blend = self.blend.map_or([0.0; 2], |b| b.at(epoch_ns));
         let z = SVector::<f64, 2>::new(enu.e - blend[0], enu.n - blend[1]);
@@ -476,11 +469,9 @@ impl Fusion {
         self.filter.as_ref()?;
         self.last_odometry_ns = Some(o.mono_ns);
         let filter = self.filter.as_mut()?;
-        if t > filter.t_s {
-            filter.predict(t);
-        }
+        filter.predict(t);
         let Some(dt) = interval else {
-            return Some(self.publish(o.mono_ns.max(self.last_publish_ns.unwrap_or(0))));
+            return Some(self.publish_at_or_after(o.mono_ns));
         };
         let track = if o.track_width_m.is_finite() && o.track_width_m > 0.0 {
             o.track_width_m
@@ -504,7 +495,7 @@ impl Fusion {
         filter.update(&z, &r, &[], gate, true, |x: &State| {
             SVector::<f64, 2>::new((1.0 + x[S]) * x[V], x[W])
         });
-        Some(self.publish(o.mono_ns.max(self.last_publish_ns.unwrap_or(0))))
+        Some(self.publish_at_or_after(o.mono_ns))
     }
 
     /// A camera frame was processed. The position it gives (none before the first fix or for
@@ -520,9 +511,7 @@ impl Fusion {
         let t = self.t_s(event.frame_mono_ns);
         let gate = self.config.gate_sigma;
         let filter = self.filter.as_mut()?;
-        if t > filter.t_s {
-            filter.predict(t);
-        }
+        filter.predict(t);
         let lag = (filter.t_s - t).max(0.0);
         let n_b = n_b.normalize();
         // Where on the plane the spots are, body frame: the plane is known best there (its
@@ -612,7 +601,7 @@ impl Fusion {
             } else {
                 self.counters.planes_rejected += 1;
             }
-            return Some(self.publish(event.frame_mono_ns.max(self.last_publish_ns.unwrap_or(0))));
+            return Some(self.publish_at_or_after(event.frame_mono_ns));
         };
         // Another surface is an ambiguity when it explains the observation nearly as well:
         // within a likelihood ratio of AMBIGUITY_RATIO of the best.
@@ -646,7 +635,7 @@ impl Fusion {
                 self.counters.planes_rejected += 1;
             }
         }
-        Some(self.publish(event.frame_mono_ns.max(self.last_publish_ns.unwrap_or(0))))
+        Some(self.publish_at_or_after(event.frame_mono_ns))
     }
 
     /// When the next steady-rate sample is due, CLOCK_MONOTONIC ns.
@@ -684,13 +673,17 @@ impl Fusion {
         source::NONE
     }
 
+    /// The position after a measurement of `mono_ns`, never earlier than the last published
+    /// (a frame or a wheel sample may be older than what the filter has already taken).
+    fn publish_at_or_after(&mut self, mono_ns: u64) -> Position {
+        self.publish(mono_ns.max(self.last_publish_ns.unwrap_or(0)))
+    }
+
     /// The position at `now_ns` (the filter moved there), its source chosen.
     fn publish(&mut self, now_ns: u64) -> Position {
         let t = self.t_s(now_ns);
         if let Some(f) = &mut self.filter {
-            if t > f.t_s {
-                f.predict(t);
-            }
+            f.predict(t);
         }
         let chosen = self.choose(now_ns);
         if chosen != self.source {
