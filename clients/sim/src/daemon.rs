@@ -29,8 +29,8 @@ pub const MAP_SIGMA_M: f64 = 0.005;
 /// The daemon's `[fusion]` frame and structure map.
 #[derive(Debug, Clone, PartialEq)]
 pub struct FusionMap {
-    /// The datum: lat, lon (degrees), alt_m (above the ellipsoid).
-    pub datum: [f64; 3],
+    /// The datum.
+    pub datum: umbrad::fusion::config::Datum,
     /// Each surface: its name, corners (ENU m of the datum) and, for a one-sided face, the
     /// direction out of its front.
     pub surfaces: Vec<MapSurface>,
@@ -125,11 +125,8 @@ impl DaemonSetup {
             .or_insert_with(|| Table::new().into());
         if let Some(FusionMap { datum, surfaces }) = &self.fusion {
             let mut fusion = Table::new();
-            let mut d = Table::new();
-            d.insert("lat".into(), datum[0].into());
-            d.insert("lon".into(), datum[1].into());
-            d.insert("alt_m".into(), datum[2].into());
-            fusion.insert("datum".into(), d.into());
+            let datum = Value::try_from(datum).context("the generated [fusion] datum")?;
+            fusion.insert("datum".into(), datum);
             let surfaces: Vec<Value> = surfaces
                 .iter()
                 .map(|s| {
@@ -291,7 +288,11 @@ mod tests {
             gps: Some((PathBuf::from("/tmp/umbra-sim/gps.tty"), 38400)),
             sonar_toml: None,
             fusion: Some(FusionMap {
-                datum: [51.5, -0.1, 40.0],
+                datum: umbrad::fusion::config::Datum {
+                    lat: 51.5,
+                    lon: -0.1,
+                    alt_m: 40.0,
+                },
                 surfaces: vec![MapSurface {
                     name: "deck".into(),
                     corners: vec![[-6.0, 100.0, 5.5], [6.0, 100.0, 5.5], [6.0, 160.0, 5.5]],

@@ -122,18 +122,9 @@ pub struct Scenario {
     pub daemon: toml::Table,
 }
 
-/// `[datum]`: the ENU frame's origin on WGS84.
-#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct Datum {
-    /// Latitude, degrees, north positive, -90..=90.
-    pub lat: f64,
-    /// Longitude, degrees, east positive, -180..=180.
-    pub lon: f64,
-    /// Height above the WGS84 ellipsoid, m.
-    #[serde(default)]
-    pub alt_m: f64,
-}
+/// `[datum]`: the ENU frame's origin on WGS84 (`lat`, `lon`, `alt_m` above the ellipsoid),
+/// the same table as the daemon's `[fusion] datum`, which `umbra-sim` sets from it.
+pub use umbrad::fusion::config::Datum;
 
 /// `[route]`.
 #[derive(Debug, Clone, PartialEq, Deserialize)]

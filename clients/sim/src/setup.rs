@@ -151,7 +151,6 @@ pub fn daemon_sonar(s: &Scenario, params: &[SonarParams], ports: &[&Path]) -> Op
 
 /// The daemon's `[fusion]` frame and map: the scenario's datum, and its mapped structures.
 pub fn daemon_fusion(s: &Scenario) -> Option<FusionMap> {
-    let d = s.datum;
     let surfaces = s
         .structure
         .iter()
@@ -163,7 +162,7 @@ pub fn daemon_fusion(s: &Scenario) -> Option<FusionMap> {
         })
         .collect();
     Some(FusionMap {
-        datum: [d.lat, d.lon, d.alt_m],
+        datum: s.datum,
         surfaces,
     })
 }
