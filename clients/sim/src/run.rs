@@ -901,7 +901,27 @@ impl Lockstep {
         what: &str,
         done: impl Fn(&SimAck) -> bool,
     ) -> Result<()> {
-        let until = Instant::now() + LOCKSTEP_ANSWER;
+        if self.wait_within(LOCKSTEP_ANSWER, daemon, done)? {
+            return Ok(());
+        }
+        anyhow::bail!(
+            "the daemon stopped answering the simulator's clock at {} ns (lockstep), waiting \
+             for {what} (its last answer: {:?}):\n{}",
+            self.now_ns,
+            self.last,
+            daemon.log_tail(20)
+        )
+    }
+
+    /// Waits up to `within` for an answer that satisfies `done`: whether one came (false
+    /// also when the daemon ended).
+    fn wait_within(
+        &mut self,
+        within: Duration,
+        daemon: &mut Daemon,
+        done: impl Fn(&SimAck) -> bool,
+    ) -> Result<bool> {
+        let until = Instant::now() + within;
         let Some(acks) = &self.acks else {
             anyhow::bail!("lockstep: not started");
         };
@@ -910,19 +930,14 @@ impl Lockstep {
                 self.last = a;
             }
             if done(&self.last) {
-                return Ok(());
+                return Ok(true);
             }
-            if Instant::now() > until || daemon.exited().is_some() {
-                anyhow::bail!(
-                    "the daemon stopped answering the simulator's clock at {} ns (lockstep), \
-                     waiting for {what} (its last answer: {:?}):\n{}",
-                    self.now_ns,
-                    self.last,
-                    daemon.log_tail(20)
-                );
+            let left = until.saturating_duration_since(Instant::now());
+            if left.is_zero() || daemon.exited().is_some() {
+                return Ok(false);
             }
             if let Some(a) = acks
-                .next(Duration::from_millis(50))
+                .next(left.min(Duration::from_millis(50)))
                 .context("reading sim_ack")?
             {
                 self.last = a;
@@ -970,19 +985,9 @@ impl Lockstep {
         if !gps_replugged {
             return self.wait(daemon, "the serial bytes read", |a| a.serial_bytes >= read);
         }
-        let until = Instant::now() + REPLUG_GRACE;
-        while Instant::now() < until {
-            if let Some(acks) = &self.acks {
-                while let Some(a) = acks.try_next().context("reading sim_ack")? {
-                    self.last = a;
-                }
-            }
-            if self.last.serial_bytes >= read {
-                return Ok(());
-            }
-            std::thread::sleep(Duration::from_millis(2));
+        if !self.wait_within(REPLUG_GRACE, daemon, |a| a.serial_bytes >= read)? {
+            gps.forget(read.saturating_sub(self.last.serial_bytes));
         }
-        gps.forget(read.saturating_sub(self.last.serial_bytes));
         Ok(())
     }
 
@@ -1004,15 +1009,9 @@ impl Lockstep {
         while Instant::now() < until && daemon.exited().is_none() {
             out.publish(&first);
             self.publish();
-            if let Some(acks) = &self.acks {
-                while let Some(a) = acks.try_next().context("reading sim_ack")? {
-                    self.last = a;
-                }
-            }
-            if self.last.odometry >= 1 {
+            if self.wait_within(Duration::from_millis(20), daemon, |a| a.odometry >= 1)? {
                 return Ok(());
             }
-            std::thread::sleep(Duration::from_millis(20));
         }
         anyhow::bail!(
             "the daemon did not take the simulator's odometry (lockstep):\n{}",
