@@ -251,160 +251,151 @@ fn become_ready(ready: impl FnOnce(), service: &mut ServiceManager) {
 /// How long a lockstep daemon waits for the simulator's first clock.
 const SIM_CLOCK_WAIT: Duration = Duration::from_secs(30);
 
-/// A thread that follows the simulator's `sim_clock` topic into the daemon's clock.
-struct SimClockFollower {
+/// A thread of the daemon's that subscribes to a topic other processes publish, told to stop
+/// and joined when dropped.
+struct BusThread {
     stop: std::sync::Arc<std::sync::atomic::AtomicBool>,
     thread: Option<std::thread::JoinHandle<()>>,
 }
 
-impl SimClockFollower {
-    fn start(bus: umbra_msg::BusConfig) -> Self {
-        use std::sync::atomic::{AtomicBool, Ordering};
-        let stop = std::sync::Arc::new(AtomicBool::new(false));
+impl BusThread {
+    /// Runs `body` on a thread named `name`; `body` returns once its flag is set.
+    fn spawn(
+        name: &str,
+        body: impl FnOnce(std::sync::Arc<std::sync::atomic::AtomicBool>) + Send + 'static,
+    ) -> Self {
+        let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
         let stopped = stop.clone();
         let thread = std::thread::Builder::new()
-            .name("umbrad-sim-clock".into())
-            .spawn(move || {
-                let client = match umbra_msg::Client::connect_without_signal_handlers(
-                    &bus,
-                    "umbrad-clock",
-                ) {
+            .name(name.into())
+            .spawn(move || body(stopped))
+            .ok();
+        Self { stop, thread }
+    }
+}
+
+impl Drop for BusThread {
+    fn drop(&mut self) {
+        self.stop.store(true, std::sync::atomic::Ordering::Relaxed);
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+    }
+}
+
+/// A thread that follows the simulator's `sim_clock` topic into the daemon's clock.
+struct SimClockFollower;
+
+impl SimClockFollower {
+    fn start(bus: umbra_msg::BusConfig) -> BusThread {
+        use std::sync::atomic::Ordering;
+        BusThread::spawn("umbrad-sim-clock", move |stopped| {
+            let client =
+                match umbra_msg::Client::connect_without_signal_handlers(&bus, "umbrad-clock") {
                     Ok(c) => c,
                     Err(e) => {
                         tracing::error!(error = %e, "lockstep: cannot join the bus");
                         return;
                     }
                 };
-                let mut clock = None;
-                while !stopped.load(Ordering::Relaxed) {
-                    let Some(sub) = &clock else {
-                        clock = client
-                            .subscribe_when_available::<umbra_msg::SimClock>(Duration::from_millis(
-                                200,
-                            ))
-                            .ok();
-                        continue;
-                    };
-                    match sub.next(Duration::from_millis(100)) {
-                        Ok(Some(c)) => {
-                            // Every queued move, the latest last.
-                            let mut latest = c.now_ns;
-                            while let Ok(Some(c)) = sub.try_next() {
-                                latest = latest.max(c.now_ns);
-                            }
-                            clock::drive(latest);
+            let mut clock = None;
+            while !stopped.load(Ordering::Relaxed) {
+                let Some(sub) = &clock else {
+                    clock = client
+                        .subscribe_when_available::<umbra_msg::SimClock>(Duration::from_millis(200))
+                        .ok();
+                    continue;
+                };
+                match sub.next(Duration::from_millis(100)) {
+                    Ok(Some(c)) => {
+                        // Every queued move, the latest last.
+                        let mut latest = c.now_ns;
+                        while let Ok(Some(c)) = sub.try_next() {
+                            latest = latest.max(c.now_ns);
                         }
-                        Ok(None) => {}
-                        Err(e) => {
-                            tracing::error!(error = %e, "lockstep: sim_clock");
-                            std::thread::sleep(Duration::from_millis(100));
-                        }
+                        clock::drive(latest);
+                    }
+                    Ok(None) => {}
+                    Err(e) => {
+                        tracing::error!(error = %e, "lockstep: sim_clock");
+                        std::thread::sleep(Duration::from_millis(100));
                     }
                 }
-            })
-            .ok();
-        Self { stop, thread }
-    }
-}
-
-impl Drop for SimClockFollower {
-    fn drop(&mut self) {
-        self.stop.store(true, std::sync::atomic::Ordering::Relaxed);
-        if let Some(t) = self.thread.take() {
-            let _ = t.join();
-        }
+            }
+        })
     }
 }
 
 /// A thread that takes the `odometry` topic to the core, whenever a publisher offers it.
-struct OdometryFollower {
-    stop: std::sync::Arc<std::sync::atomic::AtomicBool>,
-    thread: Option<std::thread::JoinHandle<()>>,
-}
+struct OdometryFollower;
 
 impl OdometryFollower {
-    fn start(bus: umbra_msg::BusConfig, inbox: Inbox<crate::fusion::OdometryInput>) -> Self {
-        use std::sync::atomic::{AtomicBool, Ordering};
-        let stop = std::sync::Arc::new(AtomicBool::new(false));
-        let stopped = stop.clone();
+    fn start(bus: umbra_msg::BusConfig, inbox: Inbox<crate::fusion::OdometryInput>) -> BusThread {
+        use std::sync::atomic::Ordering;
         let (joined_tx, joined) = std::sync::mpsc::channel();
-        let thread = std::thread::Builder::new()
-            .name("umbrad-odometry".into())
-            .spawn(move || {
-                let client =
-                    umbra_msg::Client::connect_without_signal_handlers(&bus, "umbrad-odometry");
-                let _ = joined_tx.send(());
-                let client = match client {
-                    Ok(c) => c,
-                    Err(e) => {
-                        tracing::error!(error = %e, "odometry: cannot join the bus");
-                        return;
+        let thread = BusThread::spawn("umbrad-odometry", move |stopped| {
+            let client =
+                umbra_msg::Client::connect_without_signal_handlers(&bus, "umbrad-odometry");
+            let _ = joined_tx.send(());
+            let client = match client {
+                Ok(c) => c,
+                Err(e) => {
+                    tracing::error!(error = %e, "odometry: cannot join the bus");
+                    return;
+                }
+            };
+            let mut subscription = None;
+            let mut last_seq = 0;
+            while !stopped.load(Ordering::Relaxed) {
+                let Some(sub) = &subscription else {
+                    subscription = client
+                        .subscribe_when_available::<umbra_msg::Odometry>(Duration::from_millis(200))
+                        .ok();
+                    if subscription.is_some() {
+                        tracing::info!("odometry: subscribed");
                     }
+                    continue;
                 };
-                let mut subscription = None;
-                let mut last_seq = 0;
-                while !stopped.load(Ordering::Relaxed) {
-                    let Some(sub) = &subscription else {
-                        subscription = client
-                            .subscribe_when_available::<umbra_msg::Odometry>(Duration::from_millis(
-                                200,
-                            ))
-                            .ok();
-                        if subscription.is_some() {
-                            tracing::info!("odometry: subscribed");
-                        }
-                        continue;
-                    };
-                    match sub.next(Duration::from_millis(100)) {
-                        Ok(Some(o)) => {
-                            let mut take = |o: umbra_msg::Odometry| {
-                                // History replays the last sample to a new subscriber; a
-                                // restarted publisher starts its count again.
-                                if o.header.seq == last_seq {
-                                    return;
-                                }
-                                last_seq = o.header.seq;
-                                // The publisher stamps the wheels' time on the same
-                                // CLOCK_MONOTONIC; one that does not is taken at arrival.
-                                let now = clock::now_ns();
-                                let mono_ns = if o.header.mono_ns > 0 && o.header.mono_ns <= now {
-                                    o.header.mono_ns
-                                } else {
-                                    now
-                                };
-                                inbox.send(crate::fusion::OdometryInput {
-                                    mono_ns,
-                                    speed_mps: o.speed_mps,
-                                    yaw_rate_dps: o.yaw_rate_dps,
-                                    track_width_m: o.track_width_m,
-                                });
-                            };
-                            take(o);
-                            while let Ok(Some(o)) = sub.try_next() {
-                                take(o);
+                match sub.next(Duration::from_millis(100)) {
+                    Ok(Some(o)) => {
+                        let mut take = |o: umbra_msg::Odometry| {
+                            // History replays the last sample to a new subscriber; a
+                            // restarted publisher starts its count again.
+                            if o.header.seq == last_seq {
+                                return;
                             }
+                            last_seq = o.header.seq;
+                            // The publisher stamps the wheels' time on the same
+                            // CLOCK_MONOTONIC; one that does not is taken at arrival.
+                            let now = clock::now_ns();
+                            let mono_ns = if o.header.mono_ns > 0 && o.header.mono_ns <= now {
+                                o.header.mono_ns
+                            } else {
+                                now
+                            };
+                            inbox.send(crate::fusion::OdometryInput {
+                                mono_ns,
+                                speed_mps: o.speed_mps,
+                                yaw_rate_dps: o.yaw_rate_dps,
+                                track_width_m: o.track_width_m,
+                            });
+                        };
+                        take(o);
+                        while let Ok(Some(o)) = sub.try_next() {
+                            take(o);
                         }
-                        Ok(None) => {}
-                        Err(e) => {
-                            tracing::error!(error = %e, "odometry: reading the topic");
-                            std::thread::sleep(Duration::from_millis(100));
-                        }
+                    }
+                    Ok(None) => {}
+                    Err(e) => {
+                        tracing::error!(error = %e, "odometry: reading the topic");
+                        std::thread::sleep(Duration::from_millis(100));
                     }
                 }
-            })
-            .ok();
+            }
+        });
         // Its node exists by the time the daemon is up, as the daemon's own does.
         let _ = joined.recv_timeout(Duration::from_secs(2));
-        Self { stop, thread }
-    }
-}
-
-impl Drop for OdometryFollower {
-    fn drop(&mut self) {
-        self.stop.store(true, std::sync::atomic::Ordering::Relaxed);
-        if let Some(t) = self.thread.take() {
-            let _ = t.join();
-        }
+        thread
     }
 }
 
