@@ -797,9 +797,10 @@ const REPLUG_WINDOW_S: f64 = 2.0;
 /// How long a lockstep run waits for the bytes a receiver sent just after it was plugged in
 /// again before it counts them as flushed by the daemon's reopening.
 const REPLUG_GRACE: Duration = Duration::from_millis(500);
-/// How long bytes may wait unread on a port before it counts as one the daemon has closed: long
-/// enough for a loaded machine or a debug build to read what it has open, since bytes it reads
-/// after the world moved on would be stamped with a later time.
+/// In the window after the receiver was plugged in again, how long bytes may wait unread before
+/// they count as on a port the daemon has not reopened yet. Outside it every port is open and
+/// the daemon reads it all, however loaded the machine: bytes read after the world moved on
+/// would be stamped with a later time.
 const UNREAD_GRACE: Duration = Duration::from_millis(500);
 /// How long a lockstep daemon may take to answer one step.
 const LOCKSTEP_ANSWER: Duration = Duration::from_secs(10);
@@ -961,9 +962,10 @@ impl Lockstep {
     }
 
     /// Waits until the daemon has read and stepped everything written to the receiver's and
-    /// the sonars' ports. Bytes still unread after [`UNREAD_GRACE`] wait on a port the daemon
-    /// does not have open (it is reopening it): they do not count.
+    /// the sonars' ports.
     ///
+    /// Shortly after the receiver was plugged in again (`gps_replugged`), bytes still unread
+    /// after [`UNREAD_GRACE`] wait on a port the daemon has not reopened yet: they do not count.
     /// A receiver plugged in again (`gps_replugged`) may have its first bytes flushed by the
     /// daemon as it opens the new port: bytes that leave the pty unread are then lost, not
     /// waited for (counted as the receiver's dropped bytes).
@@ -977,14 +979,20 @@ impl Lockstep {
         let ports: Vec<&SerialDevice> = std::iter::once(&*gps)
             .chain(sonars.iter().map(|(_, s)| &s.port))
             .collect();
+        if !gps_replugged {
+            // Every port is one the daemon has open: it reads all, however long it takes.
+            let until = Instant::now() + LOCKSTEP_ANSWER;
+            while ports.iter().any(|p| p.unread() > 0) && Instant::now() < until {
+                std::thread::yield_now();
+            }
+            let read: u64 = ports.iter().map(|p| p.counts().0 - p.unread()).sum();
+            return self.wait(daemon, "the serial bytes read", |a| a.serial_bytes >= read);
+        }
         let since = Instant::now();
         while ports.iter().any(|p| p.unread() > 0) && since.elapsed() < UNREAD_GRACE {
             std::thread::yield_now();
         }
         let read: u64 = ports.iter().map(|p| p.counts().0 - p.unread()).sum();
-        if !gps_replugged {
-            return self.wait(daemon, "the serial bytes read", |a| a.serial_bytes >= read);
-        }
         if !self.wait_within(REPLUG_GRACE, daemon, |a| a.serial_bytes >= read)? {
             gps.forget(read.saturating_sub(self.last.serial_bytes));
         }
