@@ -980,13 +980,13 @@ impl Lockstep {
             .chain(sonars.iter().map(|(_, s)| &s.port))
             .collect();
         if !gps_replugged {
-            // Every port is one the daemon has open: it reads all, however long it takes.
-            let until = Instant::now() + LOCKSTEP_ANSWER;
-            while ports.iter().any(|p| p.unread() > 0) && Instant::now() < until {
-                std::thread::yield_now();
-            }
-            let read: u64 = ports.iter().map(|p| p.counts().0 - p.unread()).sum();
-            return self.wait(daemon, "the serial bytes read", |a| a.serial_bytes >= read);
+            // Every port is one the daemon has open: it reads every byte written, however long
+            // it takes. (Not what FIONREAD says is left: bytes still in the pty's flip buffer
+            // are not counted there yet, and a wait on it ends before the daemon has them.)
+            let written: u64 = ports.iter().map(|p| p.counts().0).sum();
+            return self.wait(daemon, "the serial bytes read", |a| {
+                a.serial_bytes >= written
+            });
         }
         let since = Instant::now();
         while ports.iter().any(|p| p.unread() > 0) && since.elapsed() < UNREAD_GRACE {
