@@ -254,6 +254,26 @@ impl Filter {
         force: bool,
         h: impl Fn(&State) -> SVector<f64, M>,
     ) -> Update {
+        self.update_holding(z, r, angles, gate, force, &[], h)
+    }
+
+    /// [`Filter::update`], the states in `held` only considered (a Schmidt-Kalman update):
+    /// their uncertainty counts in the measurement's, and their correlations with the rest
+    /// are kept, but the measurement does not move them. For a state this measurement cannot
+    /// tell apart from another (the wheels' scale from the speed, when only their product is
+    /// measured), where the linearised update would otherwise walk both along what is not
+    /// observed, with the noise.
+    #[allow(clippy::too_many_arguments)]
+    pub fn update_holding<const M: usize>(
+        &mut self,
+        z: &SVector<f64, M>,
+        r: &SMatrix<f64, M, M>,
+        angles: &[usize],
+        gate: f64,
+        force: bool,
+        held: &[usize],
+        h: impl Fn(&State) -> SVector<f64, M>,
+    ) -> Update {
         let (innovation, jac, s) = self.innovate(z, r, angles, &h);
         let Some(s_inv) = s.try_inverse() else {
             return Update::Degenerate;
@@ -266,10 +286,14 @@ impl Filter {
         if distance > gate && !force {
             return Update::Gated(distance);
         }
-        let k: SMatrix<f64, N, M> = self.p * jac.transpose() * s_inv;
+        let mut k: SMatrix<f64, N, M> = self.p * jac.transpose() * s_inv;
+        for &i in held {
+            k.row_mut(i).fill(0.0);
+        }
         self.x += k * innovation;
         self.x[H] = wrap_pi(self.x[H]);
-        // Joseph form: stays symmetric and positive.
+        // Joseph form: stays symmetric and positive, and right for any gain (also one with
+        // held rows).
         let i_kh = Cov::identity() - k * jac;
         self.p = i_kh * self.p * i_kh.transpose() + k * r * k.transpose();
         self.symmetrize();

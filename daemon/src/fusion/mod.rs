@@ -81,6 +81,8 @@ const DEFAULT_TRACK_WIDTH_M: f64 = 0.5;
 /// The longest odometry interval that counts as one: after a longer gap the sample's rates
 /// cover an unknown stretch, s.
 const MAX_ODOMETRY_INTERVAL_S: f64 = 0.5;
+/// The time constant of the wheels' speed at which their scale's effect is linearised, s.
+const ROLLING_SPEED_TAU_S: f64 = 1.0;
 
 /// Counters for the status line and the position samples.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
@@ -132,6 +134,9 @@ pub struct Fusion {
     last_gps_ns: Option<u64>,
     last_plane_ns: Option<u64>,
     last_odometry_ns: Option<u64>,
+    /// The wheels' speed over about the last [`ROLLING_SPEED_TAU_S`], m/s: where their scale's
+    /// effect is linearised.
+    rolling_speed_mps: Option<f64>,
     /// Innovations of the usable fixes since GPS went away, while they are checked.
     returning: Vec<[f64; 2]>,
     blend: Option<Blend>,
@@ -155,6 +160,7 @@ impl Fusion {
             last_gps_ns: None,
             last_plane_ns: None,
             last_odometry_ns: None,
+            rolling_speed_mps: None,
             returning: Vec::new(),
             blend: None,
             source: source::NONE,
@@ -480,9 +486,11 @@ impl Fusion {
         };
         // Each wheel slips by slip·√(rolled) over the interval: the mean speed's share and
         // the wheels' difference over the track.
-        let wheel = slip * (o.speed_mps.abs() * dt).sqrt();
-        let speed_sigma =
-            (wheel / std::f64::consts::SQRT_2 / dt).hypot(floor + frac * o.speed_mps.abs());
+        // (At the speed the filter expects them to read: a noise taken from the reading
+        // itself would weigh the slower readings more, and the speed would come out low.)
+        let expected = ((1.0 + filter.x[S]) * filter.x[V]).abs();
+        let wheel = slip * (expected * dt).sqrt();
+        let speed_sigma = (wheel / std::f64::consts::SQRT_2 / dt).hypot(floor + frac * expected);
         let yaw_sigma = (std::f64::consts::SQRT_2 * wheel / track / dt).hypot(yaw_floor);
         let z = SVector::<f64, 2>::new(o.speed_mps, o.yaw_rate_dps.to_radians());
         let r = SMatrix::<f64, 2, 2>::from_diagonal(&SVector::from([
@@ -491,10 +499,23 @@ impl Fusion {
         ]));
         // The wheels are the motion's own measurement: never gated (a robot that starts to
         // turn does so faster than any motion model expects, and refusing that would leave
-        // the filter turning the wrong way), their slip is in their noise.
-        filter.update(&z, &r, &[], gate, true, |x: &State| {
-            SVector::<f64, 2>::new((1.0 + x[S]) * x[V], x[W])
+        // the filter turning the wrong way), their slip is in their noise. They measure
+        // their scale times the speed, never the two apart: their scale is learnt from GPS
+        // alone (through its correlation with the speed), or the slip's noise would walk
+        // both along their product, the speed several per cent off within minutes.
+        //
+        // Their scale's effect is linearised at their speed of the last second, not at the
+        // filter's speed now: that one moves with each sample's slip, and a gain that follows
+        // the noise of the innovation it multiplies pushes the position one way (ahead,
+        // several per cent of the distance, when the scale and position are correlated).
+        let s0 = filter.x[S];
+        let rolling = *self.rolling_speed_mps.get_or_insert(o.speed_mps);
+        filter.update_holding(&z, &r, &[], gate, true, &[S], move |x: &State| {
+            // (1 + S)·V where the filter is now, with ∂/∂S at the rolling speed.
+            SVector::<f64, 2>::new((1.0 + s0) * x[V] + (x[S] - s0) * rolling, x[W])
         });
+        let k = (dt / ROLLING_SPEED_TAU_S).min(1.0);
+        self.rolling_speed_mps = Some(rolling + k * (o.speed_mps - rolling));
         Some(self.publish_at_or_after(o.mono_ns))
     }
 

@@ -507,3 +507,81 @@ fn the_steady_rate_fills_the_gaps() {
     let p = fusion.tick(due).unwrap();
     assert_eq!(p.header.mono_ns, due);
 }
+
+/// Normal draws from a fixed seed (xorshift64 and Box-Muller): the same noise every run.
+struct Noise(u64);
+
+impl Noise {
+    fn uniform(&mut self) -> f64 {
+        self.0 ^= self.0 << 13;
+        self.0 ^= self.0 >> 7;
+        self.0 ^= self.0 << 17;
+        (self.0 >> 11) as f64 / (1u64 << 53) as f64
+    }
+
+    fn normal(&mut self) -> f64 {
+        let (a, b) = (self.uniform().max(1e-12), self.uniform());
+        (-2.0 * a.ln()).sqrt() * (std::f64::consts::TAU * b).cos()
+    }
+}
+
+#[test]
+fn the_wheels_slip_does_not_push_the_position_along() {
+    // Wheels that slip 0.02 m per √m (the default), no scale error: each 50 Hz sample's
+    // speed is off by 0.12 m/s at 1.5 m/s, zero on average. A minute of GPS, then two
+    // minutes of wheels alone: the position drifts about as the wheels' own sum does, and
+    // on average neither ahead nor behind it. (When the scale was learnt from the wheels'
+    // product and linearised at the noisy speed, it ran 17 m ahead on the first seed, the
+    // scale 8% off.)
+    let seeds = [1u64, 2, 3, 4, 5, 6, 7, 8];
+    let mut beyond_sum = 0.0;
+    for seed in seeds {
+        let mut noise = Noise(0x9E37_79B9_7F4A_7C15 ^ seed);
+        let mut fusion = Fusion::new(&config(Vec::new()), None);
+        let slip = 0.02 * (SPEED / 50.0).sqrt() / std::f64::consts::SQRT_2 * 50.0;
+        let (mut travel, mut last, mut at_loss) = (0.0, None, 0.0);
+        for i in 1..=(180 * 50) {
+            let t = i as f64 / 50.0;
+            let o = OdometryInput {
+                mono_ns: ns(t),
+                speed_mps: SPEED + slip * noise.normal(),
+                yaw_rate_dps: 0.0,
+                track_width_m: 0.5,
+            };
+            if t > 60.0 {
+                travel += o.speed_mps / 50.0;
+            }
+            if let Some(p) = fusion.odometry(&o) {
+                if t <= 60.0 {
+                    at_loss = p.north_m - truth(t).1;
+                }
+                last = Some(p);
+            }
+            if i % 50 == 20 && t < 60.0 {
+                let (f, first) = fix(t - 0.4, (0.0, 0.0), 1.0);
+                fusion.gps(&f, first);
+            }
+        }
+        let p = last.unwrap();
+        let (_, n) = truth(180.0);
+        let error = p.north_m - n;
+        // Over the two minutes: what the position drifted, and what the wheels' sum did.
+        let own = travel - SPEED * (180.0 - 60.0 - 1.0 / 50.0);
+        let beyond = error - at_loss - own;
+        assert!(
+            beyond.abs() < 1.0,
+            "seed {seed}: {:+.3} m along in two minutes, the wheels' own sum {own:+.3} m",
+            error - at_loss
+        );
+        beyond_sum += beyond;
+        let s = fusion.filter.as_ref().unwrap().x[super::filter::S];
+        assert!(s.abs() < 0.01, "seed {seed}: scale {s:+.4}");
+        assert!(
+            error.abs() < 2.0 * p.cov_en_m2[2].sqrt(),
+            "seed {seed}: {p:?}"
+        );
+    }
+    // On average no push either way.
+    let mean = beyond_sum / seeds.len() as f64;
+    assert!(mean.abs() < 0.5, "{mean:+.3} m on average");
+}
