@@ -34,7 +34,15 @@ pub struct FusionMap {
     /// Each surface: its name, corners (ENU m of the datum) and, for a one-sided face, the
     /// direction out of its front.
     pub surfaces: Vec<MapSurface>,
+    /// The compass's noise, degrees (1 sigma), when the robot has one: the daemon's
+    /// `compass_sigma_deg`, as a user sets it from the compass's datasheet.
+    pub compass_sigma_deg: Option<f64>,
+    /// The wheels' slip, m per √m rolled: the daemon's `odometry_slip_sigma`.
+    pub odometry_slip_sigma: f64,
 }
+
+/// The smallest compass noise the daemon is told, degrees: it takes no perfect compass.
+const MIN_COMPASS_SIGMA_DEG: f64 = 0.1;
 
 /// One surface of the daemon's structure map.
 #[derive(Debug, Clone, PartialEq)]
@@ -123,10 +131,19 @@ impl DaemonSetup {
         root.insert("route".into(), route.into());
         root.entry("guidance")
             .or_insert_with(|| Table::new().into());
-        if let Some(FusionMap { datum, surfaces }) = &self.fusion {
+        if let Some(f) = &self.fusion {
             let mut fusion = Table::new();
-            let datum = Value::try_from(datum).context("the generated [fusion] datum")?;
+            let datum = Value::try_from(f.datum).context("the generated [fusion] datum")?;
             fusion.insert("datum".into(), datum);
+            // The sensors' specifications, as a user would give them.
+            if let Some(sigma) = f.compass_sigma_deg {
+                fusion.insert(
+                    "compass_sigma_deg".into(),
+                    sigma.max(MIN_COMPASS_SIGMA_DEG).into(),
+                );
+            }
+            fusion.insert("odometry_slip_sigma".into(), f.odometry_slip_sigma.into());
+            let surfaces = &f.surfaces;
             let surfaces: Vec<Value> = surfaces
                 .iter()
                 .map(|s| {
@@ -179,16 +196,19 @@ pub struct Daemon {
 }
 
 impl Daemon {
-    /// Starts `binary --config CONFIG`, its log going to `log`.
-    pub fn start(binary: &Path, config: &Path, log: &Path) -> Result<Self> {
+    /// Starts `binary --config CONFIG` (with `--record RECORD`: recording its inputs there),
+    /// its log going to `log`.
+    pub fn start(binary: &Path, config: &Path, log: &Path, record: Option<&Path>) -> Result<Self> {
         let out = File::create(log).with_context(|| format!("creating {}", log.display()))?;
         use std::os::unix::process::CommandExt;
-        let child = Command::new(binary)
-            // Its own process group: a Ctrl-C at the terminal reaches the simulator, which
-            // ends the run and stops the daemon itself.
-            .process_group(0)
-            .arg("--config")
-            .arg(config)
+        let mut command = Command::new(binary);
+        // Its own process group: a Ctrl-C at the terminal reaches the simulator, which ends
+        // the run and stops the daemon itself.
+        command.process_group(0).arg("--config").arg(config);
+        if let Some(record) = record {
+            command.arg("--record").arg(record);
+        }
+        let child = command
             .stdin(Stdio::null())
             .stdout(Stdio::null())
             .stderr(out)
@@ -298,6 +318,9 @@ mod tests {
                     corners: vec![[-6.0, 100.0, 5.5], [6.0, 100.0, 5.5], [6.0, 160.0, 5.5]],
                     facing: Some([0.0, 0.0, -1.0]),
                 }],
+                // A perfect compass is told as the daemon's floor.
+                compass_sigma_deg: Some(0.0),
+                odometry_slip_sigma: 0.03,
             }),
             cameras: vec![umbrad::config::CameraSection {
                 id: 0,
@@ -346,6 +369,8 @@ mod tests {
         assert_eq!(config.fusion.surface[0].polygon[2], [6.0, 160.0, 5.5]);
         assert_eq!(config.fusion.surface[0].facing, Some([0.0, 0.0, -1.0]));
         assert_eq!(config.fusion.datum.map(|d| d.alt_m), Some(40.0));
+        assert_eq!(config.fusion.compass_sigma_deg, 0.1);
+        assert_eq!(config.fusion.odometry_slip_sigma, 0.03);
         let (route, guidance) = config.navigation().unwrap();
         assert_eq!(route.waypoint.len(), 2);
         assert_eq!(route.waypoint[0].radius_m, Some(3.0));

@@ -63,6 +63,10 @@ enum Cmd {
         /// No live status line.
         #[arg(long)]
         quiet: bool,
+        /// The daemon records every input of its core to this file (`umbrad --record`): the
+        /// run replays with `umbrad replay FILE`. An existing file is kept as FILE.1.
+        #[arg(long, value_name = "FILE.mcap")]
+        record: Option<PathBuf>,
     },
 }
 
@@ -79,6 +83,7 @@ fn main() -> ExitCode {
         speed,
         max,
         quiet,
+        record,
     } = Args::parse().command;
     let scenario = match Scenario::from_file(&path) {
         Ok(s) => s,
@@ -95,6 +100,7 @@ fn main() -> ExitCode {
         status: !quiet,
         speed,
         max,
+        record,
     };
     let outcome = match run::run(&scenario, &path, &options) {
         Ok(o) => o,

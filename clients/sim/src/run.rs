@@ -58,6 +58,9 @@ pub struct Options {
     /// Lockstep: the daemon's clock is the simulator's, stepped as fast as the daemon answers
     /// (`[clock] lockstep`); `speed` does not apply.
     pub max: bool,
+    /// The daemon records every input of its core here (`umbrad --record`), for `umbrad
+    /// replay`.
+    pub record: Option<PathBuf>,
 }
 
 /// What a run gives.
@@ -257,7 +260,12 @@ fn run_in(
     } else {
         None
     };
-    let mut daemon = Daemon::start(&binary, &config_path, &dir.join("umbrad.log"))?;
+    let mut daemon = Daemon::start(
+        &binary,
+        &config_path,
+        &dir.join("umbrad.log"),
+        options.record.as_deref(),
+    )?;
     if let Some(l) = &mut lockstep {
         l.start(&client, &mut daemon)?;
         l.wait_for_ports(&client, 1 + sonars.len() + cameras.len(), &mut daemon)?;

@@ -149,7 +149,8 @@ pub fn daemon_sonar(s: &Scenario, params: &[SonarParams], ports: &[&Path]) -> Op
     Some(crate::sonar::daemon_sonar_toml(&sensors, &footprint(s)))
 }
 
-/// The daemon's `[fusion]` frame and map: the scenario's datum, and its mapped structures.
+/// The daemon's `[fusion]` frame, map and sensor specifications: the scenario's datum, its
+/// mapped structures, its compass's noise and its wheels' slip.
 pub fn daemon_fusion(s: &Scenario) -> Option<FusionMap> {
     let surfaces = s
         .structure
@@ -164,6 +165,8 @@ pub fn daemon_fusion(s: &Scenario) -> Option<FusionMap> {
     Some(FusionMap {
         datum: s.datum,
         surfaces,
+        compass_sigma_deg: s.gps.heading.then_some(s.gps.heading_sigma_deg),
+        odometry_slip_sigma: s.robot.odometry.slip_sigma,
     })
 }
 
