@@ -1,0 +1,302 @@
+//! Records of fused runs, replayed: `config/scenarios/street.toml` (a street beside a wall, the
+//! receiver pulled out for 5, 30 and 120 s) driven in lockstep by the simulator on the release
+//! binaries with the daemon recording (`umbra-sim run --record`), then replayed with `umbrad
+//! replay --dump`: twice alike, to the source changes the live run published, and with every
+//! dropout positioned as it should be, with the camera seeing the wall and without it.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::time::Duration;
+
+use serde_json::Value;
+use umbra_tests::{release_binary, sim_summary, Proc, Scratch};
+
+/// Longest a run may take in wall time (10 to 30 s on this kind of machine).
+const RUN_LIMIT: Duration = Duration::from_secs(300);
+/// The scenario's dropouts: from, for how long, s.
+const DROPOUTS: [(f64, f64); 3] = [(20.0, 5.0), (50.0, 30.0), (110.0, 120.0)];
+/// From the receiver's last byte to the published source change at most, s: the gate's
+/// staleness timeout (2 s) and an epoch.
+const LOSS_LATENCY_S: f64 = 3.0;
+/// From the receiver's replugging to `gps` at most, s: its reopening, the gate's settling and
+/// the fixes that must agree.
+const RETURN_LATENCY_S: f64 = 15.0;
+
+fn street() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../config/scenarios/street.toml")
+}
+
+/// Runs `scenario` in lockstep, recording to `record`: the exit code and the summary.
+fn run(scratch: &Scratch, scenario: &Path, record: &Path) -> (Option<i32>, Value) {
+    let summary = scratch.dir.join("summary.json");
+    let args: Vec<String> = vec![
+        "run".into(),
+        scenario.display().to_string(),
+        "--max".into(),
+        "--daemon".into(),
+        release_binary("umbrad").display().to_string(),
+        "--domain".into(),
+        scratch.domain.clone(),
+        "--bus-root".into(),
+        scratch.dir.join("iox").display().to_string(),
+        "--summary-json".into(),
+        summary.display().to_string(),
+        "--record".into(),
+        record.display().to_string(),
+        "--quiet".into(),
+    ];
+    let args: Vec<&str> = args.iter().map(String::as_str).collect();
+    let mut sim = Proc::spawn(&release_binary("umbra-sim"), &args, false);
+    sim_summary(&mut sim, &summary, RUN_LIMIT)
+}
+
+/// `umbrad replay RECORD --dump`: its JSON lines.
+fn dump(record: &Path) -> String {
+    let out = Command::new(release_binary("umbrad"))
+        .args(["replay", &record.display().to_string(), "--dump"])
+        .output()
+        .expect("run umbrad replay");
+    assert!(
+        out.status.success(),
+        "replay failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8(out.stdout).expect("UTF-8 dump")
+}
+
+/// One `position` sample of a dump, its time from the record's start.
+#[derive(Debug, Clone)]
+struct Sample {
+    t_s: f64,
+    source: String,
+    east_m: f64,
+    north_m: f64,
+    vel: [f64; 2],
+    cov: [f64; 3],
+}
+
+/// The `position` samples, and the `guidance` samples' (time, speed) of a dump.
+fn positions(dump: &str) -> (Vec<Sample>, Vec<(f64, f64)>) {
+    let mut start = None;
+    let (mut positions, mut guidance) = (Vec::new(), Vec::new());
+    let num = |v: &Value| v.as_f64().unwrap_or(f64::NAN);
+    for line in dump.lines() {
+        let v: Value = serde_json::from_str(line).expect("a JSON line");
+        let Some(mono) = v["mono_ns"].as_u64() else {
+            continue;
+        };
+        // From the daemon's start, the first sample.
+        let t_s = (mono as f64 - *start.get_or_insert(mono) as f64) / 1e9;
+        match v["topic"].as_str() {
+            Some("position") => {
+                let cov = v["cov_en_m2"]
+                    .as_array()
+                    .map(|c| c.iter().map(num).collect());
+                let cov: Vec<f64> = cov.unwrap_or_else(|| vec![f64::NAN; 3]);
+                positions.push(Sample {
+                    t_s,
+                    source: v["source"].as_str().unwrap().to_string(),
+                    east_m: num(&v["east_m"]),
+                    north_m: num(&v["north_m"]),
+                    vel: [num(&v["vel_east_mps"]), num(&v["vel_north_mps"])],
+                    cov: [cov[0], cov[1], cov[2]],
+                });
+            }
+            Some("guidance") => guidance.push((t_s, num(&v["speed_mps"]))),
+            _ => {}
+        }
+    }
+    (positions, guidance)
+}
+
+/// The source changes: (time, from, to).
+fn changes(samples: &[Sample]) -> Vec<(f64, String, String)> {
+    samples
+        .windows(2)
+        .filter(|w| w[0].source != w[1].source)
+        .map(|w| (w[1].t_s, w[0].source.clone(), w[1].source.clone()))
+        .collect()
+}
+
+/// The sources seen in `[from, to)`, each once, in order.
+fn sources_in(samples: &[Sample], from: f64, to: f64) -> Vec<String> {
+    let mut seen: Vec<String> = Vec::new();
+    for s in samples.iter().filter(|s| (from..to).contains(&s.t_s)) {
+        if seen.last() != Some(&s.source) {
+            seen.push(s.source.clone());
+        }
+    }
+    seen
+}
+
+/// The largest move of the published position at a source change beyond what its own
+/// velocity explains, m.
+fn max_switch_jump(samples: &[Sample]) -> f64 {
+    samples
+        .windows(2)
+        .filter(|w| {
+            w[0].source != w[1].source && w[0].east_m.is_finite() && w[1].east_m.is_finite()
+        })
+        .map(|w| {
+            let dt = w[1].t_s - w[0].t_s;
+            let de = w[1].east_m - w[0].east_m - w[0].vel[0] * dt;
+            let dn = w[1].north_m - w[0].north_m - w[0].vel[1] * dt;
+            de.hypot(dn)
+        })
+        .fold(0.0, f64::max)
+}
+
+/// Records the scenario (with the camera or, `dark`, without it), replays the record twice
+/// and checks the replays against each other and against the live run's summary: the
+/// replay's samples.
+fn record_and_replay(name: &str, dark: bool) -> (Vec<Sample>, Vec<(f64, f64)>) {
+    let scratch = Scratch::new(name);
+    let scenario = if dark {
+        let text = std::fs::read_to_string(street()).unwrap();
+        let rigs = street().parent().unwrap().join("../rigs");
+        let text = text.replace("\"../rigs/", &format!("\"{}/", rigs.display()));
+        scratch.write(
+            "street-dark.toml",
+            &format!(
+                "{text}\n[[fault]]\nkind = \"camera_dark\"\ndevice = \"left\"\nat_s = 0.5\n\
+                 duration_s = 499.0\n"
+            ),
+        )
+    } else {
+        street()
+    };
+    let record = scratch.dir.join("run.mcap");
+    let (code, summary) = run(&scratch, &scenario, &record);
+    // The dark run's long dropout ends in `none` and the robot waits: it still arrives.
+    assert!(code == Some(0) || dark, "{summary}");
+    assert_eq!(summary["route_done"], true, "{summary}");
+    let first = dump(&record);
+    assert!(!first.is_empty());
+    assert_eq!(dump(&record), first, "{name}: two replays differ");
+    let (samples, guidance) = positions(&first);
+    // The replay says what the live run said: the same source changes, at the same times
+    // (the summary's times are the simulator's steps, 10 ms).
+    let live: Vec<(f64, String, String)> = summary["transitions"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|t| {
+            (
+                t["t_s"].as_f64().unwrap(),
+                t["from"].as_str().unwrap().to_string(),
+                t["to"].as_str().unwrap().to_string(),
+            )
+        })
+        .collect();
+    let replayed = changes(&samples);
+    assert_eq!(replayed.len(), live.len(), "{replayed:?}\n{live:?}");
+    for (r, l) in replayed.iter().zip(&live) {
+        assert_eq!((&r.1, &r.2), (&l.1, &l.2), "{replayed:?}\n{live:?}");
+        assert!((r.0 - l.0).abs() <= 0.011, "{replayed:?}\n{live:?}");
+    }
+    (samples, guidance)
+}
+
+#[test]
+fn dropouts_beside_a_wall_replay_alike_and_are_held_by_the_wall() {
+    let (samples, _) = record_and_replay("street", false);
+    for (at, length) in DROPOUTS {
+        let end = at + length;
+        // Laser-visual from shortly after the receiver goes to its return, nothing else.
+        assert_eq!(
+            sources_in(&samples, at + LOSS_LATENCY_S, end),
+            ["laser_visual"],
+            "dropout at {at} s: {:?}",
+            changes(&samples)
+        );
+        assert!(
+            sources_in(&samples, end, end + RETURN_LATENCY_S).contains(&"gps".to_string()),
+            "dropout at {at} s: {:?}",
+            changes(&samples)
+        );
+        // The wall holds the position across the street (east); along it only the wheels
+        // carry it, and its uncertainty grows with the distance driven, never shrinks.
+        let inside: Vec<&Sample> = samples
+            .iter()
+            .filter(|s| (at + LOSS_LATENCY_S..end).contains(&s.t_s))
+            .collect();
+        let (first, last) = (inside[0], inside[inside.len() - 1]);
+        assert!(
+            inside.iter().all(|s| s.cov[0].sqrt() < 0.05),
+            "dropout at {at} s: east sigma above 5 cm"
+        );
+        assert!(
+            last.cov[2] > first.cov[2],
+            "dropout at {at} s: {first:?} {last:?}"
+        );
+    }
+    let jump = max_switch_jump(&samples);
+    assert!(jump <= 0.2, "{jump} m");
+    assert_eq!(samples.last().unwrap().source, "gps");
+}
+
+#[test]
+fn dropouts_without_planes_are_dead_reckoned_and_the_long_one_ends_in_none() {
+    let (samples, guidance) = record_and_replay("street-dark", true);
+    // 5 and 30 s: dead reckoning throughout.
+    for (at, length) in &DROPOUTS[..2] {
+        assert_eq!(
+            sources_in(&samples, at + LOSS_LATENCY_S, at + length),
+            ["dead_reckoning"],
+            "dropout at {at} s: {:?}",
+            changes(&samples)
+        );
+    }
+    // 120 s: dead reckoning for its bound (60 s after the last fix), then none until the
+    // receiver is back; guidance stops the robot meanwhile.
+    let (at, length) = DROPOUTS[2];
+    assert_eq!(
+        sources_in(&samples, at + LOSS_LATENCY_S, at + length),
+        ["dead_reckoning", "none"],
+        "{:?}",
+        changes(&samples)
+    );
+    let none_at = samples
+        .iter()
+        .find(|s| s.t_s > at && s.source == "none")
+        .unwrap()
+        .t_s;
+    assert!(
+        (at + 58.0..=at + 63.0).contains(&none_at),
+        "none at {none_at} s"
+    );
+    let moving: Vec<&(f64, f64)> = guidance
+        .iter()
+        .filter(|(t, speed)| (none_at + 0.1..at + length).contains(t) && *speed > 0.0)
+        .collect();
+    assert!(
+        moving.is_empty(),
+        "guidance moved without a position: {moving:?}"
+    );
+    assert!(
+        sources_in(&samples, at + length, at + length + RETURN_LATENCY_S)
+            .contains(&"gps".to_string()),
+        "{:?}",
+        changes(&samples)
+    );
+    // While it was known, the dead-reckoned position only grew less certain (the compass
+    // trims a little off now and then, never much).
+    let trace = |s: &Sample| s.cov[0] + s.cov[2];
+    let dr: Vec<&Sample> = samples
+        .iter()
+        .filter(|s| (at + LOSS_LATENCY_S..none_at).contains(&s.t_s))
+        .collect();
+    let mut most = 0.0f64;
+    for s in &dr {
+        assert!(trace(s) >= 0.99 * most, "{s:?} after {most} m²");
+        most = most.max(trace(s));
+    }
+    assert!(
+        trace(dr[dr.len() - 1]) > 2.0 * trace(dr[0]),
+        "{:?} {:?}",
+        dr[0],
+        dr[dr.len() - 1]
+    );
+    let jump = max_switch_jump(&samples);
+    assert!(jump <= 0.2, "{jump} m");
+}
