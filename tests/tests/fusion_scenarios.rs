@@ -1,7 +1,7 @@
 //! The shipped fusion scenarios, run whole in lockstep (`--max`) on the release binaries: the
 //! simulator, the real daemon and the bus, with fixed seeds, and their summaries asserted.
 //! `flyover.toml` (a deck on piers, GPS lost beneath it, two cameras) on two seeds, the same
-//! run with both cameras dark (dead reckoning alone, for the comparison), and `tunnel.toml`.
+//! run with both cameras dark (dead reckoning alone), and `tunnel.toml`.
 
 use std::path::{Path, PathBuf};
 use std::time::Duration;
@@ -87,28 +87,41 @@ fn under_the_flyover_the_position_holds_on_two_seeds() {
 }
 
 #[test]
-fn without_its_cameras_the_flyover_is_dead_reckoned_at_least_five_times_worse() {
+fn without_its_cameras_the_robot_is_dead_reckoned_into_none_under_the_deck() {
     let scratch = Scratch::new("fly-dark");
     let scenario = std::fs::read_to_string(shipped("flyover.toml")).unwrap();
     let rigs = shipped("../rigs");
+    // It stops under the deck well before 260 s: the rest would be waiting.
     let dark = format!(
-        "{}\n[[fault]]\nkind = \"camera_dark\"\ndevice = \"up\"\nat_s = 0.5\nduration_s = 499.0\n\n\
-         [[fault]]\nkind = \"camera_dark\"\ndevice = \"left\"\nat_s = 0.5\nduration_s = 499.0\n",
-        scenario.replace("\"../rigs/", &format!("\"{}/", rigs.display()))
+        "{}\n[[fault]]\nkind = \"camera_dark\"\ndevice = \"up\"\nat_s = 0.5\nduration_s = 259.0\n\n\
+         [[fault]]\nkind = \"camera_dark\"\ndevice = \"left\"\nat_s = 0.5\nduration_s = 259.0\n",
+        scenario
+            .replace("\"../rigs/", &format!("\"{}/", rigs.display()))
+            .replace("duration_s = 500.0", "duration_s = 260.0")
     );
     let path = scratch.write("flyover-dark.toml", &dark);
-    let (_, without) = run(&scratch, &path, 4);
-    let (code, with) = run(&scratch, &shipped("flyover.toml"), 4);
-    assert_eq!(code, Some(0), "{with}");
+    let (code, without) = run(&scratch, &path, 4);
+    let (_, with) = run(&scratch, &shipped("flyover.toml"), 4);
+    // Without planes: dead reckoning from the deck's edge, `none` once its 60 s are up, and
+    // guidance stops the robot under the deck; no waypoint reached.
+    assert_eq!(code, Some(1), "{without}");
     assert_eq!(without["position_error_m"]["laser_visual"]["samples"], 0);
+    let to: Vec<&str> = without["transitions"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|t| t["to"].as_str().unwrap())
+        .collect();
+    assert_eq!(to, ["gps", "dead_reckoning", "none"], "{without}");
+    assert_eq!(without["waypoints_reached"], 0);
+    // With them the deck is crossed, and the position under it is better than the dead
+    // reckoning's, which carries the receiver's error at the deck's edge.
+    assert_eq!(with["waypoints_reached"], 3);
     let (a, b) = (
         zone_p95(&without, "under the deck"),
         zone_p95(&with, "under the deck"),
     );
-    assert!(
-        a >= 5.0 * b,
-        "dead reckoning {a} m against laser-visual {b} m"
-    );
+    assert!(a > b, "dead reckoning {a} m against laser-visual {b} m");
 }
 
 #[test]

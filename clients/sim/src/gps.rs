@@ -19,7 +19,9 @@
 //! [`VERTICAL_PER_HORIZONTAL`] times larger. In a shadow of depth d the satellites used and the
 //! HDOP move linearly from their open-sky values to the zone's, the white noise from `sigma_m`
 //! to the zone's `error_m`, and a multipath bias of `d · multipath_bias_m` (its direction drawn
-//! when the antenna enters a shadow) is added. The bias state evolves every epoch, with or
+//! when the antenna enters a shadow) is added, and the compass is deviated by `d ·
+//! compass_deviation_deg` (a structure's steel; the sign goes with the multipath's direction).
+//! The bias state evolves every epoch, with or
 //! without a fix, so a fix that comes back carries no jump the model does not make.
 //!
 //! The receiver is honest: `$PGRME` states the error the model actually makes, as gpsd and the
@@ -271,6 +273,9 @@ pub struct Shadow {
     pub error_m: f64,
     /// Multipath bias at full depth, m (horizontal, in one direction per shadow entry).
     pub multipath_bias_m: f64,
+    /// The compass's deviation at full depth, degrees (the structure's steel; its sign drawn
+    /// with the multipath's direction).
+    pub compass_deviation_deg: f64,
     /// The fix is lost after this long at full depth; `None`: degraded, never lost.
     pub loss_after_s: Option<f64>,
     /// Once out of full shadow, the lost fix comes back after this long, s.
@@ -482,6 +487,9 @@ impl GpsSim {
             .map_or((f64::from(p.sats), p.hdop, p.sigma_m, 0.0), |z| {
                 (f64::from(z.sats), z.hdop, z.error_m, z.multipath_bias_m)
             });
+        let deviation = depth
+            * zone.map_or(0.0, |z| z.compass_deviation_deg)
+            * self.multipath_azimuth_rad.sin().signum();
         let n_view = self.sky.len() as u32;
         let target_sats =
             (lerp(f64::from(p.sats), zone_sats).round() as u32).clamp(REACQ_MIN_SATS, n_view);
@@ -515,7 +523,7 @@ impl GpsSim {
         let sigma_course_deg = sigma_speed.atan2(truth.speed_mps.abs()).to_degrees();
         let course = geo::wrap_360(truth.course_deg + sigma_course_deg * draws.course);
         let heading_mag = geo::wrap_360(
-            truth.heading_deg + p.heading_sigma_deg * draws.heading - p.variation_deg,
+            truth.heading_deg + p.heading_sigma_deg * draws.heading - p.variation_deg + deviation,
         );
 
         let fix = if self.lost {
@@ -839,6 +847,7 @@ fn clamped(z: &Shadow) -> Shadow {
         },
         error_m: non_negative(z.error_m),
         multipath_bias_m: non_negative(z.multipath_bias_m),
+        compass_deviation_deg: non_negative(z.compass_deviation_deg).min(180.0),
         loss_after_s: z.loss_after_s.map(non_negative),
         recovery_s: non_negative(z.recovery_s),
     }
@@ -1085,6 +1094,7 @@ mod tests {
             hdop: 4.0,
             error_m: 6.0,
             multipath_bias_m: 4.0,
+            compass_deviation_deg: 0.0,
             loss_after_s: Some(5.0),
             recovery_s: 4.0,
         }
@@ -1381,6 +1391,35 @@ mod tests {
         // it is left: back at 34.
         let expected: Vec<bool> = (0..40).map(|i| !(10..34).contains(&i)).collect();
         assert_eq!(valid, expected);
+    }
+
+    #[test]
+    fn a_structures_steel_deviates_the_compass_by_the_depth_into_its_shadow() {
+        let params = GpsParams {
+            heading_sigma_deg: 0.0,
+            ..one_hz()
+        };
+        let mut sim = GpsSim::new(params, 9, start()).unwrap();
+        let mut daemon = Daemon::default();
+        let mut error_at = |t: f64, depth: f64| {
+            let shadow = Shadow {
+                depth,
+                compass_deviation_deg: 12.0,
+                loss_after_s: None,
+                ..zone()
+            };
+            let truth = driving(t);
+            let epoch = sim.epoch(t, &truth, (depth > 0.0).then_some(&shadow), None);
+            let (fixes, _) = daemon.feed(&epoch.bytes, ns(t));
+            geo::angle_diff_deg(fixes[0].heading_true_deg.unwrap(), truth.heading_deg)
+        };
+        assert!(error_at(0.0, 0.0).abs() < 0.1);
+        // Half way in, half the deviation; at full depth all of it, the same way.
+        let half = error_at(1.0, 0.5);
+        assert!((half.abs() - 6.0).abs() < 0.1, "{half}");
+        let full = error_at(2.0, 1.0);
+        assert!((full - 2.0 * half).abs() < 0.1, "{full} {half}");
+        assert!(error_at(3.0, 0.0).abs() < 0.1);
     }
 
     #[test]

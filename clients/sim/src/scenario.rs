@@ -527,6 +527,9 @@ pub struct Zone {
     /// Multipath bias added to the position at full depth, m, >= 0.
     #[serde(default = "default_zone_multipath_bias_m")]
     pub multipath_bias_m: f64,
+    /// The compass's deviation at full depth (the structure's steel), degrees, 0..=180.
+    #[serde(default)]
+    pub compass_deviation_deg: f64,
     /// The fix is lost after this long at full depth, s, >= 0; absent: never lost.
     #[serde(default)]
     pub loss_after_s: Option<f64>,
@@ -1355,6 +1358,13 @@ impl Scenario {
             hdop(&format!("{p}.hdop"), z.hdop)?;
             non_negative(&format!("{p}.error_m"), z.error_m)?;
             non_negative(&format!("{p}.multipath_bias_m"), z.multipath_bias_m)?;
+            within(
+                &format!("{p}.compass_deviation_deg"),
+                z.compass_deviation_deg,
+                0.0,
+                180.0,
+                "",
+            )?;
             if let Some(t) = z.loss_after_s {
                 non_negative(&format!("{p}.loss_after_s"), t)?;
             }
