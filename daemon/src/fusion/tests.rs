@@ -509,9 +509,9 @@ fn the_steady_rate_fills_the_gaps() {
 }
 
 /// Normal draws from a fixed seed (xorshift64 and Box-Muller): the same noise every run.
-struct Noise(u64);
+struct Draws(u64);
 
-impl Noise {
+impl Draws {
     fn uniform(&mut self) -> f64 {
         self.0 ^= self.0 << 13;
         self.0 ^= self.0 >> 7;
@@ -536,7 +536,7 @@ fn the_wheels_slip_does_not_push_the_position_along() {
     let seeds = [1u64, 2, 3, 4, 5, 6, 7, 8];
     let mut beyond_sum = 0.0;
     for seed in seeds {
-        let mut noise = Noise(0x9E37_79B9_7F4A_7C15 ^ seed);
+        let mut noise = Draws(0x9E37_79B9_7F4A_7C15 ^ seed);
         let mut fusion = Fusion::new(&config(Vec::new()), None);
         let slip = 0.02 * (SPEED / 50.0).sqrt() / std::f64::consts::SQRT_2 * 50.0;
         let (mut travel, mut last, mut at_loss) = (0.0, None, 0.0);
