@@ -545,7 +545,13 @@ fn run_in(
             // One device at a time in lockstep: the daemon steps what each sends in the order
             // it was sent, the same in every run.
             if let Some(l) = &mut lockstep {
-                l.settle(&mut gps_port, t < replugged_until_s, &sonars, &mut daemon)?;
+                l.settle(
+                    &mut gps_port,
+                    t < replugged_until_s,
+                    true,
+                    &sonars,
+                    &mut daemon,
+                )?;
             }
         }
         for i in 0..sonars.len() {
@@ -555,7 +561,13 @@ fn run_in(
                 s.port.send(&bytes);
                 s.next_s += s.sim.period_s();
                 if let Some(l) = &mut lockstep {
-                    l.settle(&mut gps_port, t < replugged_until_s, &sonars, &mut daemon)?;
+                    l.settle(
+                        &mut gps_port,
+                        t < replugged_until_s,
+                        false,
+                        &sonars,
+                        &mut daemon,
+                    )?;
                 }
             }
         }
@@ -970,37 +982,38 @@ impl Lockstep {
     }
 
     /// Waits until the daemon has read and stepped everything written to the receiver's and
-    /// the sonars' ports.
+    /// the sonars' ports (`gps_sent`: the receiver's were the last written).
     ///
-    /// Shortly after the receiver was plugged in again (`gps_replugged`), bytes still unread
-    /// after [`UNREAD_GRACE`] wait on a port the daemon has not reopened yet: they do not count.
-    /// A receiver plugged in again (`gps_replugged`) may have its first bytes flushed by the
-    /// daemon as it opens the new port: bytes that leave the pty unread are then lost, not
-    /// waited for (counted as the receiver's dropped bytes).
+    /// Shortly after the receiver was plugged in again (`gps_replugged`) the daemon may not
+    /// have its new port open yet, or may flush its first bytes as it opens it: the receiver's
+    /// bytes still unread [`UNREAD_GRACE`] after it sent them are not waited for, and bytes
+    /// that leave the pty unread are lost (counted as the receiver's dropped bytes). The
+    /// sonars' ports are open throughout: every byte written to them is waited for.
     fn settle(
         &mut self,
         gps: &mut SerialDevice,
         gps_replugged: bool,
+        gps_sent: bool,
         sonars: &[(String, Sonar)],
         daemon: &mut Daemon,
     ) -> Result<()> {
-        let ports: Vec<&SerialDevice> = std::iter::once(&*gps)
-            .chain(sonars.iter().map(|(_, s)| &s.port))
-            .collect();
+        let sonar_written: u64 = sonars.iter().map(|(_, s)| s.port.counts().0).sum();
         if !gps_replugged {
             // Every port is one the daemon has open: it reads every byte written, however long
             // it takes. (Not what FIONREAD says is left: bytes still in the pty's flip buffer
             // are not counted there yet, and a wait on it ends before the daemon has them.)
-            let written: u64 = ports.iter().map(|p| p.counts().0).sum();
+            let written = sonar_written + gps.counts().0;
             return self.wait(daemon, "the serial bytes read", |a| {
                 a.serial_bytes >= written
             });
         }
-        let since = Instant::now();
-        while ports.iter().any(|p| p.unread() > 0) && since.elapsed() < UNREAD_GRACE {
-            std::thread::yield_now();
+        if gps_sent {
+            let since = Instant::now();
+            while gps.unread() > 0 && since.elapsed() < UNREAD_GRACE {
+                std::thread::yield_now();
+            }
         }
-        let read: u64 = ports.iter().map(|p| p.counts().0 - p.unread()).sum();
+        let read = sonar_written + gps.counts().0 - gps.unread();
         if !self.wait_within(REPLUG_GRACE, daemon, |a| a.serial_bytes >= read)? {
             gps.forget(read.saturating_sub(self.last.serial_bytes));
         }
