@@ -73,6 +73,7 @@ struct Sample {
     north_m: f64,
     vel: [f64; 2],
     cov: [f64; 3],
+    planes_matched: u64,
 }
 
 /// The `position` samples, and the `guidance` samples' (time, speed) of a dump.
@@ -100,6 +101,7 @@ fn positions(dump: &str) -> (Vec<Sample>, Vec<(f64, f64)>) {
                     north_m: num(&v["north_m"]),
                     vel: [num(&v["vel_east_mps"]), num(&v["vel_north_mps"])],
                     cov: [cov[0], cov[1], cov[2]],
+                    planes_matched: v["planes_matched"].as_u64().unwrap_or(0),
                 });
             }
             Some("guidance") => guidance.push((t_s, num(&v["speed_mps"]))),
@@ -146,29 +148,33 @@ fn max_switch_jump(samples: &[Sample]) -> f64 {
         .fold(0.0, f64::max)
 }
 
-/// Records the scenario (with the camera or, `dark`, without it), replays the record twice
-/// and checks the replays against each other and against the live run's summary: the
-/// replay's samples.
-fn record_and_replay(name: &str, dark: bool) -> (Vec<Sample>, Vec<(f64, f64)>) {
+/// The street with `extra` appended (faults, structures).
+fn street_with(scratch: &Scratch, name: &str, extra: &str) -> PathBuf {
+    let text = std::fs::read_to_string(street()).unwrap();
+    let rigs = street().parent().unwrap().join("../rigs");
+    let text = text.replace("\"../rigs/", &format!("\"{}/", rigs.display()));
+    scratch.write(name, &format!("{text}\n{extra}"))
+}
+
+/// Records the street with `extra` appended (`dark`: its camera dark for the whole run;
+/// `strict`: every expectation of the street must hold), replays the record twice and checks
+/// the replays against each other and against the live run's summary: the replay's samples.
+fn record_and_replay(
+    name: &str,
+    extra: &str,
+    dark: bool,
+    strict: bool,
+) -> (Vec<Sample>, Vec<(f64, f64)>) {
     let scratch = Scratch::new(name);
-    let scenario = if dark {
-        let text = std::fs::read_to_string(street()).unwrap();
-        let rigs = street().parent().unwrap().join("../rigs");
-        let text = text.replace("\"../rigs/", &format!("\"{}/", rigs.display()));
-        scratch.write(
-            "street-dark.toml",
-            &format!(
-                "{text}\n[[fault]]\nkind = \"camera_dark\"\ndevice = \"left\"\nat_s = 0.5\n\
-                 duration_s = 499.0\n"
-            ),
-        )
-    } else {
-        street()
-    };
+    let dark_fault = "[[fault]]\nkind = \"camera_dark\"\ndevice = \"left\"\nat_s = 0.5\n\
+                      duration_s = 499.0\n";
+    let extra = format!("{extra}\n{}", if dark { dark_fault } else { "" });
+    let scenario = street_with(&scratch, &format!("{name}.toml"), &extra);
     let record = scratch.dir.join("run.mcap");
     let (code, summary) = run(&scratch, &scenario, &record);
-    // The dark run's long dropout ends in `none` and the robot waits: it still arrives.
-    assert!(code == Some(0) || dark, "{summary}");
+    // The dark run's long dropout ends in `none` and the robot waits, and the fence's leaves
+    // a drift to put right when the wall is back: their own bounds are checked by the tests.
+    assert!(code == Some(0) || !strict, "{summary}");
     assert_eq!(summary["route_done"], true, "{summary}");
     let first = dump(&record);
     assert!(!first.is_empty());
@@ -199,7 +205,7 @@ fn record_and_replay(name: &str, dark: bool) -> (Vec<Sample>, Vec<(f64, f64)>) {
 
 #[test]
 fn dropouts_beside_a_wall_replay_alike_and_are_held_by_the_wall() {
-    let (samples, _) = record_and_replay("street", false);
+    let (samples, _) = record_and_replay("street", "", false, true);
     for (at, length) in DROPOUTS {
         let end = at + length;
         // Laser-visual from shortly after the receiver goes to its return, nothing else.
@@ -237,7 +243,7 @@ fn dropouts_beside_a_wall_replay_alike_and_are_held_by_the_wall() {
 
 #[test]
 fn dropouts_without_planes_are_dead_reckoned_and_the_long_one_ends_in_none() {
-    let (samples, guidance) = record_and_replay("street-dark", true);
+    let (samples, guidance) = record_and_replay("street-dark", "", true, false);
     // 5 and 30 s: dead reckoning throughout.
     for (at, length) in &DROPOUTS[..2] {
         assert_eq!(
@@ -299,4 +305,52 @@ fn dropouts_without_planes_are_dead_reckoned_and_the_long_one_ends_in_none() {
     );
     let jump = max_switch_jump(&samples);
     assert!(jump <= 0.2, "{jump} m");
+}
+
+#[test]
+fn a_fence_in_front_of_the_mapped_wall_is_refused_not_taken_for_it() {
+    // 6 m of fence 0.5 m in front of the wall, not in the map, in the middle of the 120 s
+    // dropout (the receiver, and with it the compass, out): the camera sees a plane 0.5 m
+    // nearer than the wall it would match. Within a few seconds of dead reckoning the pose is
+    // loose enough for the gate to let it pass as the wall; it is refused because the
+    // camera's distance stepped from the wall's to it from one frame to the next.
+    let fence = "[[structure]]\nname = \"fence\"\nmapped = false\n\
+                 polygon = [[-3.0, 150.0, 0.0], [-3.0, 156.0, 0.0], [-3.0, 156.0, 2.0], \
+                 [-3.0, 150.0, 2.0]]\nfacing = [1.0, 0.0, 0.0]\n";
+    let (samples, _) = record_and_replay("street-fence", fence, false, false);
+    let (at, length) = DROPOUTS[2];
+    let inside: Vec<&Sample> = samples
+        .iter()
+        .filter(|s| (at + LOSS_LATENCY_S..at + length).contains(&s.t_s) && s.east_m.is_finite())
+        .collect();
+    // Beside the fence no plane is taken: dead reckoning, then the wall again. (Well inside
+    // the fence's 150 to 156 m: the published north is off by up to a metre or so here.)
+    let by_fence: Vec<&&Sample> = inside
+        .iter()
+        .filter(|s| (152.5..155.5).contains(&s.north_m))
+        .collect();
+    assert!(!by_fence.is_empty());
+    let (first, last) = (by_fence[0], by_fence[by_fence.len() - 1]);
+    assert_eq!(
+        first.planes_matched,
+        last.planes_matched,
+        "a fence plane was taken: {:?}",
+        changes(&samples)
+    );
+    assert!(by_fence.iter().all(|s| s.source == "dead_reckoning"));
+    assert_eq!(
+        sources_in(&samples, at + LOSS_LATENCY_S, at + length),
+        ["laser_visual", "dead_reckoning", "laser_visual"],
+        "{:?}",
+        changes(&samples)
+    );
+    // The wall back within a few metres of the fence's end, and what the position moved
+    // then (the dead reckoning's drift over the fence, put right) under half a metre.
+    let back = inside
+        .iter()
+        .find(|s| s.north_m > 156.0 && s.source == "laser_visual")
+        .unwrap();
+    assert!(back.north_m < 162.0, "{back:?}");
+    let jump = max_switch_jump(&samples);
+    assert!(jump <= 0.5, "{jump} m");
 }

@@ -83,6 +83,14 @@ const DEFAULT_TRACK_WIDTH_M: f64 = 0.5;
 const MAX_ODOMETRY_INTERVAL_S: f64 = 0.5;
 /// The time constant of the wheels' speed at which their scale's effect is linearised, s.
 const ROLLING_SPEED_TAU_S: f64 = 1.0;
+/// A camera's planes this close in time are compared frame to frame, s.
+const PLANE_CONTINUITY_S: f64 = 0.5;
+/// Normals within this angle, frame to frame, are one surface's or a parallel one's, degrees
+/// (single-frame normals at 7 m scatter by several degrees).
+const PLANE_CONTINUITY_DEG: f64 = 20.0;
+/// A camera's spots this far off its last frame's plane (moved with the robot) have stepped
+/// onto another surface, m.
+const PLANE_STEP_M: f64 = 0.2;
 
 /// Counters for the status line and the position samples.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
@@ -137,6 +145,8 @@ pub struct Fusion {
     /// The wheels' speed over about the last [`ROLLING_SPEED_TAU_S`], m/s: where their scale's
     /// effect is linearised.
     rolling_speed_mps: Option<f64>,
+    /// Each camera's last plane, by camera id.
+    last_planes: std::collections::BTreeMap<u32, LastPlane>,
     /// Innovations of the usable fixes since GPS went away, while they are checked.
     returning: Vec<[f64; 2]>,
     blend: Option<Blend>,
@@ -161,6 +171,7 @@ impl Fusion {
             last_plane_ns: None,
             last_odometry_ns: None,
             rolling_speed_mps: None,
+            last_planes: std::collections::BTreeMap::new(),
             returning: Vec::new(),
             blend: None,
             source: source::NONE,
@@ -572,7 +583,25 @@ impl Fusion {
         let mut fits: Vec<(usize, f64)> = Vec::new();
         let mut near = false;
         let seen_w = rotation * n_b;
+        // The surface this camera saw a moment ago, or the one it stepped off: a plane whose
+        // distance jumps from one frame to the next by more than the robot moved is another
+        // surface (a fence before the mapped wall), though the pose may have grown uncertain
+        // enough by then for the gate to let it pass as the old one.
+        let excluded = self
+            .last_planes
+            .get(&event.camera_id)
+            .map(|last| last.excluded_now(t, &spots_b, &n_b, filter.x[V], filter.x[W]))
+            .unwrap_or_default();
+        let surfaces = &self.map.surfaces;
+        let is_excluded = |s: &Surface| {
+            excluded
+                .iter()
+                .any(|&e| surfaces.get(e).is_some_and(|x| Map::same_plane(x, s)))
+        };
         for (i, s) in self.map.surfaces.iter().enumerate() {
+            if is_excluded(s) {
+                continue;
+            }
             if let Some(p) = spots_w {
                 if !s.contains(&p, margin) {
                     continue;
@@ -622,6 +651,10 @@ impl Fusion {
             } else {
                 self.counters.planes_rejected += 1;
             }
+            self.last_planes.insert(
+                event.camera_id,
+                LastPlane::new(t, spots_b, n_b, None, excluded),
+            );
             return Some(self.publish_at_or_after(event.frame_mono_ns));
         };
         // Another surface is an ambiguity when it explains the observation nearly as well:
@@ -631,6 +664,7 @@ impl Fusion {
             d * d - best_d * best_d < 2.0 * AMBIGUITY_RATIO.ln()
                 && !Map::same_plane(&self.map.surfaces[best], &self.map.surfaces[i])
         });
+        let mut taken = None;
         if ambiguous {
             self.counters.planes_rejected += 1;
             self.counters.planes_ambiguous += 1;
@@ -642,6 +676,7 @@ impl Fusion {
                 plane_model(x, lag, &normal, offset, &observed)
             });
             if matches!(update, Update::Taken(_)) {
+                taken = Some(best);
                 self.counters.planes_matched += 1;
                 self.last_plane_ns = Some(event.frame_mono_ns);
                 // A registered surface extends as far as it goes on being seen.
@@ -656,6 +691,15 @@ impl Fusion {
                 self.counters.planes_rejected += 1;
             }
         }
+        let excluded = if taken.is_some() {
+            Vec::new()
+        } else {
+            excluded
+        };
+        self.last_planes.insert(
+            event.camera_id,
+            LastPlane::new(t, spots_b, n_b, taken, excluded),
+        );
         Some(self.publish_at_or_after(event.frame_mono_ns))
     }
 
@@ -847,6 +891,71 @@ fn plane_model(
         o.tangents_b.0.dot(&in_body),
         o.tangents_b.1.dot(&in_body),
     )
+}
+
+/// A camera's last plane: when, where in the body frame, and what it was taken for.
+#[derive(Debug, Clone)]
+struct LastPlane {
+    t_s: f64,
+    /// Its spots' centre and its normal, body frame.
+    spots_b: Vector3<f64>,
+    n_b: Vector3<f64>,
+    /// The surface it was taken for.
+    matched: Option<usize>,
+    /// The surfaces it was not: stepped off, or not one of.
+    excluded: Vec<usize>,
+}
+
+impl LastPlane {
+    fn new(
+        t_s: f64,
+        spots_b: Vector3<f64>,
+        n_b: Vector3<f64>,
+        matched: Option<usize>,
+        excluded: Vec<usize>,
+    ) -> Self {
+        Self {
+            t_s,
+            spots_b,
+            n_b,
+            matched,
+            excluded,
+        }
+    }
+
+    /// The surfaces a plane of the same camera at `t_s` (its spots' centre `spots_b`, normal
+    /// `n_b`; the robot going `speed_mps` forward, turning `yaw_rate` rad/s) cannot be. Its
+    /// spots on this plane, moved with the robot: what this one was not. Off it: the surface
+    /// this one was taken for. (The spots' centre, not the plane's distance: at 7 m a single
+    /// frame's normal is loose by degrees, and the distance with it.)
+    fn excluded_now(
+        &self,
+        t_s: f64,
+        spots_b: &Vector3<f64>,
+        n_b: &Vector3<f64>,
+        speed_mps: f64,
+        yaw_rate: f64,
+    ) -> Vec<usize> {
+        let dt = t_s - self.t_s;
+        let parallel = n_b.dot(&self.n_b) >= PLANE_CONTINUITY_DEG.to_radians().cos();
+        if !(dt > 0.0 && dt <= PLANE_CONTINUITY_S && parallel) {
+            return Vec::new();
+        }
+        // The last plane in the body frame now: as far from the origin as it was, less what
+        // the robot moved towards it; its normal turned back by what the robot turned.
+        let offset = self.n_b.dot(&self.spots_b) - speed_mps * dt * self.n_b.x;
+        let (s, c) = (-yaw_rate * dt).sin_cos();
+        let normal = Vector3::new(
+            c * self.n_b.x - s * self.n_b.y,
+            s * self.n_b.x + c * self.n_b.y,
+            self.n_b.z,
+        );
+        if (normal.dot(spots_b) - offset).abs() <= PLANE_STEP_M {
+            self.excluded.clone()
+        } else {
+            self.matched.into_iter().collect()
+        }
+    }
 }
 
 /// The horizontal 1σ along the worst axis, m.

@@ -442,6 +442,60 @@ fn a_plane_matched_to_the_wrong_surface_is_refused() {
 }
 
 #[test]
+fn a_camera_stepping_onto_a_surface_before_the_mapped_one_is_refused_there() {
+    // The wall all along, then for 10 s a fence 0.5 m before it (not in the map), then the
+    // wall again; GPS and its compass gone from 60 s, so that the heading, and with it the
+    // position across, loosen on the wheels alone until the gate would pass the fence as the
+    // wall. The camera's distance stepped by 0.5 m from one frame to the next, more than the
+    // robot moved: the fence is not the wall.
+    let seen = |t: f64| match t {
+        t if t < 40.0 => None,
+        t if (70.0..80.0).contains(&t) => Some(-0.5),
+        _ => Some(0.0),
+    };
+    for rule in [true, false] {
+        let mut fusion = Fusion::new(&config(vec![wall(-5.0, "wall")]), None);
+        let mut last = None;
+        let mut matched_at_70 = 0;
+        for i in 1..=(90 * 50) {
+            let t = i as f64 / 50.0;
+            // Wheels that slip as the default says, so that the heading loosens.
+            let p = fusion.odometry(&odometry(t, 1.0));
+            if i % 5 == 0 {
+                if let Some(bias) = seen(t) {
+                    fusion.plane(&plane(t, -5.0, bias));
+                }
+                if !rule {
+                    // Without the rule: no memory of the camera's last plane.
+                    fusion.last_planes.clear();
+                }
+            }
+            if i % 50 == 20 && t < 60.0 {
+                let (f, first) = fix(t - 0.4, (0.0, 0.0), 1.0);
+                fusion.gps(&f, first);
+            }
+            if (t - 70.0).abs() < 1e-9 {
+                matched_at_70 = fusion.counters().planes_matched;
+            }
+            if (t - 79.9).abs() < 1e-9 {
+                last = p;
+            }
+        }
+        let at_80 = last.unwrap();
+        let taken = at_80.planes_matched > matched_at_70;
+        if rule {
+            assert!(!taken, "the fence was taken: {at_80:?}");
+            assert_eq!(at_80.source, source::DEAD_RECKONING);
+            // Not pulled across to the fence: the truth is east = 0.
+            assert!(at_80.east_m.abs() < 0.3, "{at_80:?}");
+        } else {
+            // The test's own check: without the rule the gate lets the fence in.
+            assert!(taken, "{at_80:?}");
+        }
+    }
+}
+
+#[test]
 fn two_different_surfaces_that_both_fit_are_an_ambiguity() {
     // Two walls 0.3 m apart, both within the gate of a pose that knows only GPS.
     let mut fusion = Fusion::new(&config(vec![wall(-5.0, "near"), wall(-5.3, "far")]), None);
