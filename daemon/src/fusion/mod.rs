@@ -584,7 +584,7 @@ impl Fusion {
         let mut near = false;
         let seen_w = rotation * n_b;
         // The surface this camera saw a moment ago, or the one it stepped off: a plane whose
-        // distance jumps from one frame to the next by more than the robot moved is another
+        // spots lie off the last frame's plane by more than the robot moved is another
         // surface (a fence before the mapped wall), though the pose may have grown uncertain
         // enough by then for the gate to let it pass as the old one.
         let excluded = self
