@@ -155,15 +155,15 @@ impl Surface {
     }
 }
 
-/// Two unit axes spanning the plane with normal `n`.
-fn in_plane_axes(n: &Vector3<f64>) -> (Vector3<f64>, Vector3<f64>) {
-    let helper = if n.z.abs() < 0.9 {
-        Vector3::z()
-    } else {
+/// Two unit axes spanning the plane with unit normal `n`, square to each other.
+pub fn in_plane_axes(n: &Vector3<f64>) -> (Vector3<f64>, Vector3<f64>) {
+    let helper = if n.x.abs() < 0.9 {
         Vector3::x()
+    } else {
+        Vector3::y()
     };
-    let u = n.cross(&helper).normalize();
-    (u, n.cross(&u))
+    let a = n.cross(&helper).normalize();
+    (a, n.cross(&a))
 }
 
 fn segment_distance(q: (f64, f64), a: (f64, f64), b: (f64, f64)) -> f64 {

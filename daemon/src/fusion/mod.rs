@@ -573,7 +573,7 @@ impl Fusion {
         let observed = Observed {
             spots_b,
             normal_b: n_b,
-            tangents_b: tangents(&n_b),
+            tangents_b: map::in_plane_axes(&n_b),
         };
         let pose = back(&filter.x, lag);
         let rotation = Filter::rotation(&pose);
@@ -853,17 +853,6 @@ struct Observed {
     spots_b: Vector3<f64>,
     normal_b: Vector3<f64>,
     tangents_b: (Vector3<f64>, Vector3<f64>),
-}
-
-/// Two unit vectors square to `n` and to each other.
-fn tangents(n: &Vector3<f64>) -> (Vector3<f64>, Vector3<f64>) {
-    let helper = if n.x.abs() < 0.9 {
-        Vector3::x()
-    } else {
-        Vector3::y()
-    };
-    let a = n.cross(&helper).normalize();
-    (a, n.cross(&a))
 }
 
 /// The residuals of observation `o` against the plane `normal·p = offset` with the robot at
