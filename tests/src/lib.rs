@@ -66,6 +66,42 @@ pub fn sim_summary(
     (code, serde_json::from_str(&text).expect("summary JSON"))
 }
 
+/// Runs `umbra-sim run SCENARIO --max` on the release binaries in `scratch`'s domain (and a
+/// bus root under it), quiet, with `extra` arguments, its summary written to `summary`: the
+/// exit code and the summary, within `limit`.
+pub fn release_sim_run(
+    scratch: &Scratch,
+    scenario: &Path,
+    extra: &[&str],
+    summary: &Path,
+    limit: Duration,
+) -> (Option<i32>, serde_json::Value) {
+    let (daemon, root) = (release_binary("umbrad"), scratch.dir.join("iox"));
+    let (scenario, daemon, root, summary_arg) = (
+        scenario.display().to_string(),
+        daemon.display().to_string(),
+        root.display().to_string(),
+        summary.display().to_string(),
+    );
+    let mut args = vec![
+        "run",
+        &scenario,
+        "--max",
+        "--daemon",
+        &daemon,
+        "--domain",
+        &scratch.domain,
+        "--bus-root",
+        &root,
+        "--summary-json",
+        &summary_arg,
+        "--quiet",
+    ];
+    args.extend_from_slice(extra);
+    let mut sim = Proc::spawn(&release_binary("umbra-sim"), &args, false);
+    sim_summary(&mut sim, summary, limit)
+}
+
 /// The expectation `name` of a `umbra-sim` summary.
 pub fn sim_expectation<'a>(summary: &'a serde_json::Value, name: &str) -> &'a serde_json::Value {
     summary["expectations"]

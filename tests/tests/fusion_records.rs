@@ -9,7 +9,7 @@ use std::process::Command;
 use std::time::Duration;
 
 use serde_json::Value;
-use umbra_tests::{release_binary, sim_summary, Proc, Scratch};
+use umbra_tests::{release_binary, release_sim_run, Scratch};
 
 /// Longest a run may take in wall time (10 to 30 s on this kind of machine).
 const RUN_LIMIT: Duration = Duration::from_secs(300);
@@ -28,26 +28,15 @@ fn street() -> PathBuf {
 
 /// Runs `scenario` in lockstep, recording to `record`: the exit code and the summary.
 fn run(scratch: &Scratch, scenario: &Path, record: &Path) -> (Option<i32>, Value) {
+    let record = record.display().to_string();
     let summary = scratch.dir.join("summary.json");
-    let args: Vec<String> = vec![
-        "run".into(),
-        scenario.display().to_string(),
-        "--max".into(),
-        "--daemon".into(),
-        release_binary("umbrad").display().to_string(),
-        "--domain".into(),
-        scratch.domain.clone(),
-        "--bus-root".into(),
-        scratch.dir.join("iox").display().to_string(),
-        "--summary-json".into(),
-        summary.display().to_string(),
-        "--record".into(),
-        record.display().to_string(),
-        "--quiet".into(),
-    ];
-    let args: Vec<&str> = args.iter().map(String::as_str).collect();
-    let mut sim = Proc::spawn(&release_binary("umbra-sim"), &args, false);
-    sim_summary(&mut sim, &summary, RUN_LIMIT)
+    release_sim_run(
+        scratch,
+        scenario,
+        &["--record", &record],
+        &summary,
+        RUN_LIMIT,
+    )
 }
 
 /// `umbrad replay RECORD --dump`: its JSON lines.

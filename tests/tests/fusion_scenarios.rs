@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 use std::time::Duration;
 
 use serde_json::Value;
-use umbra_tests::{release_binary, sim_expectation, sim_summary, Proc, Scratch};
+use umbra_tests::{release_sim_run, sim_expectation, Scratch};
 
 /// Longest a run may take in wall time (it takes 10 to 30 s on this kind of machine).
 const RUN_LIMIT: Duration = Duration::from_secs(300);
@@ -21,25 +21,8 @@ fn shipped(name: &str) -> PathBuf {
 /// Runs `scenario` with `--max --seed seed`: its exit code and summary.
 fn run(scratch: &Scratch, scenario: &Path, seed: u64) -> (Option<i32>, Value) {
     let summary = scratch.dir.join(format!("summary-{seed}.json"));
-    let args: Vec<String> = vec![
-        "run".into(),
-        scenario.display().to_string(),
-        "--max".into(),
-        "--seed".into(),
-        seed.to_string(),
-        "--daemon".into(),
-        release_binary("umbrad").display().to_string(),
-        "--domain".into(),
-        scratch.domain.clone(),
-        "--bus-root".into(),
-        scratch.dir.join("iox").display().to_string(),
-        "--summary-json".into(),
-        summary.display().to_string(),
-        "--quiet".into(),
-    ];
-    let args: Vec<&str> = args.iter().map(String::as_str).collect();
-    let mut sim = Proc::spawn(&release_binary("umbra-sim"), &args, false);
-    sim_summary(&mut sim, &summary, RUN_LIMIT)
+    let seed = seed.to_string();
+    release_sim_run(scratch, scenario, &["--seed", &seed], &summary, RUN_LIMIT)
 }
 
 fn zone_p95(summary: &Value, zone: &str) -> f64 {
