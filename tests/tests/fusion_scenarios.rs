@@ -97,14 +97,18 @@ fn without_its_cameras_the_robot_is_dead_reckoned_into_none_under_the_deck() {
         .collect();
     assert_eq!(to, ["gps", "dead_reckoning", "none"], "{without}");
     assert_eq!(without["waypoints_reached"], 0);
-    // With them the deck is crossed, and the position under it is better than the dead
-    // reckoning's, which carries the receiver's error at the deck's edge.
+    // With them the deck is crossed, and the position under it is at least 5 times better
+    // than the dead reckoning's, which carries the receiver's error at the deck's edge and
+    // the compass the deck's steel turns.
     assert_eq!(with["waypoints_reached"], 3);
     let (a, b) = (
         zone_p95(&without, "under the deck"),
         zone_p95(&with, "under the deck"),
     );
-    assert!(a > b, "dead reckoning {a} m against laser-visual {b} m");
+    assert!(
+        a >= 5.0 * b,
+        "dead reckoning {a} m against laser-visual {b} m"
+    );
 }
 
 #[test]

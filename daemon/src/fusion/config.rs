@@ -39,6 +39,15 @@ pub struct FusionSection {
     pub gate_sigma: f64,
     /// 1σ of a compass heading (HDT/HDG made true), degrees.
     pub compass_sigma_deg: f64,
+    /// How far the steel of a mapped structure may turn a magnetic compass near it, degrees
+    /// (1σ; 0: never). Within `compass_structure_range_m` of a surface of the map the filter
+    /// lets the compass's deviation wander by this much, over `compass_structure_length_m`
+    /// of travel, and the surfaces' planes hold the heading instead.
+    pub compass_structure_sigma_deg: f64,
+    /// ... this near a mapped surface, m.
+    pub compass_structure_range_m: f64,
+    /// ... changing over this distance travelled, m.
+    pub compass_structure_length_m: f64,
     /// 1σ of a GPS course and speed's velocity, per axis, m/s.
     pub gps_velocity_sigma_mps: f64,
     /// Ground speed under which the GPS course says nothing, m/s.
@@ -62,6 +71,9 @@ pub struct FusionSection {
     pub dead_reckoning_max_s: f64,
     /// ... and while the horizontal 1σ (largest axis) stays under this, m.
     pub dead_reckoning_max_sigma_m: f64,
+    /// What a plane moves the horizontal position by is published smoothed in with this time
+    /// constant, not jumped (0: at once), s.
+    pub plane_smoothing_s: f64,
     /// Register plane observations that match no surface as new surfaces, from the pose.
     pub register_surfaces: bool,
     /// Register only while the horizontal 1σ (largest axis) is under this, m.
@@ -85,6 +97,9 @@ impl Default for FusionSection {
             gps_return_fixes: 3,
             gate_sigma: 5.0,
             compass_sigma_deg: 2.0,
+            compass_structure_sigma_deg: 2.0,
+            compass_structure_range_m: 6.0,
+            compass_structure_length_m: 30.0,
             gps_velocity_sigma_mps: 0.2,
             cog_min_speed_mps: 0.5,
             odometry_slip_sigma: 0.02,
@@ -95,6 +110,7 @@ impl Default for FusionSection {
             yaw_accel_sigma_dps2: 30.0,
             dead_reckoning_max_s: 60.0,
             dead_reckoning_max_sigma_m: 5.0,
+            plane_smoothing_s: 0.5,
             register_surfaces: true,
             register_max_sigma_m: 0.5,
             register_radius_m: 10.0,
@@ -196,6 +212,23 @@ impl FusionSection {
         }
         range("gate_sigma", self.gate_sigma, 2.0, 100.0)?;
         positive("compass_sigma_deg", self.compass_sigma_deg, 90.0)?;
+        range(
+            "compass_structure_sigma_deg",
+            self.compass_structure_sigma_deg,
+            0.0,
+            90.0,
+        )?;
+        range(
+            "compass_structure_range_m",
+            self.compass_structure_range_m,
+            0.0,
+            1000.0,
+        )?;
+        positive(
+            "compass_structure_length_m",
+            self.compass_structure_length_m,
+            10000.0,
+        )?;
         positive("gps_velocity_sigma_mps", self.gps_velocity_sigma_mps, 10.0)?;
         range("cog_min_speed_mps", self.cog_min_speed_mps, 0.0, 50.0)?;
         range("odometry_slip_sigma", self.odometry_slip_sigma, 0.0, 1.0)?;
@@ -228,6 +261,7 @@ impl FusionSection {
             self.dead_reckoning_max_sigma_m,
             1000.0,
         )?;
+        range("plane_smoothing_s", self.plane_smoothing_s, 0.0, 60.0)?;
         positive("register_max_sigma_m", self.register_max_sigma_m, 100.0)?;
         positive("register_radius_m", self.register_radius_m, 1000.0)?;
         if self.surface.len() > MAX_SURFACES {

@@ -12,6 +12,7 @@
 //! | 6, 7 | roll, pitch | body convention (right side down, nose down positive) |
 //! | 8 | `s` | odometry scale error: the wheels report `(1 + s)·v` |
 //! | 9, 10 | `b_e`, `b_n` | the receiver's slowly varying offset (Gauss-Markov), m |
+//! | 11 | `d` | the compass's deviation: it reads `h + d` (Gauss-Markov over distance), rad |
 //!
 //! The motion model is constant speed and turn rate between measurements, driven by white
 //! acceleration noise. Every measurement model is a function of the state; its Jacobian is
@@ -24,7 +25,7 @@
 use nalgebra::{Matrix3, Rotation3, SMatrix, SVector, Vector3};
 
 /// Number of states.
-pub const N: usize = 11;
+pub const N: usize = 12;
 /// East.
 pub const E: usize = 0;
 /// North.
@@ -47,6 +48,8 @@ pub const S: usize = 8;
 pub const BE: usize = 9;
 /// Receiver offset north.
 pub const BN: usize = 10;
+/// Compass deviation.
+pub const D: usize = 11;
 
 /// The state vector.
 pub type State = SVector<f64, N>;
@@ -62,6 +65,8 @@ pub struct Noise {
     pub yaw_accel: f64,
     /// Correlation time of the receiver's offset, s.
     pub bias_tau_s: f64,
+    /// Correlation distance of the compass's deviation, m.
+    pub deviation_length_m: f64,
 }
 
 /// Horizontal position random walk: wheel slip sideways, the model's own errors, m/√s.
@@ -98,6 +103,9 @@ pub struct Filter {
     noise: Noise,
     /// Stationary variance of the receiver's offset per axis, m².
     pub bias_var: f64,
+    /// Stationary variance of the compass's deviation where the robot is now, rad²: what
+    /// the steel around may turn it by (0 in the open, where it is taken as calibrated).
+    pub deviation_var: f64,
 }
 
 impl Filter {
@@ -140,6 +148,7 @@ impl Filter {
             t_s,
             noise,
             bias_var,
+            deviation_var: 0.0,
         }
     }
 
@@ -167,6 +176,9 @@ impl Filter {
         self.x[H] = wrap_pi(heading + w * dt);
         self.x[BE] *= decay;
         self.x[BN] *= decay;
+        // The deviation changes with where the robot is, not with time: over distance.
+        let fade = (-(v * dt).abs() / self.noise.deviation_length_m).exp();
+        self.x[D] *= fade;
         let mut f = Cov::identity();
         f[(E, H)] = v * cos * dt;
         f[(E, V)] = sin * dt;
@@ -175,6 +187,7 @@ impl Filter {
         f[(H, W)] = dt;
         f[(BE, BE)] = decay;
         f[(BN, BN)] = decay;
+        f[(D, D)] = fade;
         let mut q = Cov::zeros();
         q[(E, E)] = POS_WALK.powi(2) * dt;
         q[(NO, NO)] = POS_WALK.powi(2) * dt;
@@ -188,6 +201,7 @@ impl Filter {
         let bias_q = self.bias_var * (1.0 - decay * decay);
         q[(BE, BE)] = bias_q;
         q[(BN, BN)] = bias_q;
+        q[(D, D)] = self.deviation_var * (1.0 - fade * fade);
         self.p = f * self.p * f.transpose() + q;
         self.symmetrize();
     }
@@ -209,7 +223,7 @@ impl Filter {
         let mut jac = SMatrix::<f64, M, N>::zeros();
         for j in 0..N {
             let step = match j {
-                H | W | ROLL | PITCH | S => 1e-6,
+                H | W | ROLL | PITCH | S | D => 1e-6,
                 _ => 1e-4,
             };
             let (mut up, mut down) = (self.x, self.x);
@@ -334,6 +348,7 @@ mod tests {
             accel: 0.5,
             yaw_accel: 0.5,
             bias_tau_s: 60.0,
+            deviation_length_m: 10.0,
         }
     }
 

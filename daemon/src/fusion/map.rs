@@ -137,21 +137,26 @@ impl Surface {
         }
         // Project onto the plane's two in-plane axes, then an even-odd test on the polygon
         // and a distance test on its edges for the margin.
+        // (Called for every surface several times a second: nothing allocated.)
         let (u, v) = in_plane_axes(&self.normal);
         let q = (u.dot(p), v.dot(p));
-        let poly: Vec<(f64, f64)> = self.corners.iter().map(|c| (u.dot(c), v.dot(c))).collect();
+        let corner = |i: usize| {
+            let c = &self.corners[i % self.corners.len()];
+            (u.dot(c), v.dot(c))
+        };
         let mut inside = false;
-        let n = poly.len();
-        for i in 0..n {
-            let (a, b) = (poly[i], poly[(i + 1) % n]);
+        let mut near_edge = false;
+        for i in 0..self.corners.len() {
+            let (a, b) = (corner(i), corner(i + 1));
             if (a.1 > q.1) != (b.1 > q.1) {
                 let x = a.0 + (q.1 - a.1) / (b.1 - a.1) * (b.0 - a.0);
                 if q.0 < x {
                     inside = !inside;
                 }
             }
+            near_edge = near_edge || segment_distance(q, a, b) <= margin_m;
         }
-        inside || (0..n).any(|i| segment_distance(q, poly[i], poly[(i + 1) % n]) <= margin_m)
+        inside || near_edge
     }
 }
 
@@ -197,6 +202,14 @@ impl Map {
             (a.offset_m, b.offset_m)
         };
         dot.abs() >= 2f64.to_radians().cos() && (offset_a - offset_b).abs() <= 0.1
+    }
+
+    /// Whether `p` (ENU) is within `range_m` of a surface: off its plane by no more, and
+    /// inside its outline with that margin.
+    pub fn near(&self, p: &Vector3<f64>, range_m: f64) -> bool {
+        self.surfaces
+            .iter()
+            .any(|s| (s.normal.dot(p) - s.offset_m).abs() <= range_m && s.contains(p, range_m))
     }
 
     /// Adds a surface seen at `at` (ENU) on the plane `normal·p = offset`; its index.

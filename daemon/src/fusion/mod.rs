@@ -14,13 +14,20 @@
 //!   when `gps_return_fixes` usable fixes in a row agree with each other; the offset between
 //!   them and the estimate is then blended out linearly over `gps_blend_s` (PX4's pattern of
 //!   fusing relative to a bias), never jumped. A single wild fix on reacquisition is refused.
+//! - **Compass.** A heading (HDT, or HDG made true) reads the heading plus the compass's
+//!   deviation, a state that near a mapped surface (`compass_structure_range_m`) may wander by
+//!   `compass_structure_sigma_deg` over `compass_structure_length_m` of travel (a structure's
+//!   steel turns a magnetic compass) and in the open fades back to none: there the planes of
+//!   the structure hold the heading, and the covariance owns what they cannot.
 //! - **Planes.** A plane observation (body frame) is matched to a map surface by the
 //!   Mahalanobis distance of its innovation and by where its spots fall (inside the surface's
 //!   outline, with a margin for the pose's uncertainty); coplanar surfaces are one answer, two
 //!   different planes that both fit are an ambiguity and refused. It corrects the position
 //!   along the surface's normal and the attitude the normal constrains; every other direction
 //!   keeps growing its covariance. An observation of no known surface, made while the pose is
-//!   good, registers a new surface in the world frame ("daisy-chained").
+//!   good, registers a new surface in the world frame ("daisy-chained"). What a plane that
+//!   ends dead reckoning puts right is published smoothed in (`plane_smoothing_s`), the filter
+//!   itself corrected at once, and what is still to come is in the published covariance.
 //! - **Source.** `gps` while the gate passes the receiver and its fixes are taken;
 //!   `laser_visual` while a plane was taken in the last 0.5 s; `dead_reckoning` for up to
 //!   `dead_reckoning_max_s` after the last GPS fix or plane while the horizontal σ stays under
@@ -40,7 +47,7 @@ use umbra_msg::{position_source as source, reason, GpsFix, Header, Position, UTC
 use crate::geo::{Enu, EnuFrame, Geodetic};
 use crate::laser::PlaneEvent;
 use config::FusionSection;
-use filter::{Filter, Noise, State, Update, BE, BN, E, H, NO, PITCH, ROLL, S, U, V, W};
+use filter::{Filter, Noise, State, Update, BE, BN, D, E, H, NO, PITCH, ROLL, S, U, V, W};
 use map::{Map, Surface};
 
 /// A plane taken this recently makes the source `laser_visual`, ns.
@@ -91,6 +98,9 @@ const PLANE_CONTINUITY_DEG: f64 = 20.0;
 /// A camera's spots this far off its last frame's plane (moved with the robot) have stepped
 /// onto another surface, m.
 const PLANE_STEP_M: f64 = 0.2;
+/// A plane's correction still being smoothed in by more than this goes on smoothing the
+/// corrections after it, m.
+const SMOOTHED_OUT_M: f64 = 0.01;
 
 /// Counters for the status line and the position samples.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
@@ -126,6 +136,21 @@ impl Blend {
     }
 }
 
+/// A plane's correction of the horizontal position still being smoothed out of what is
+/// published: it decays exponentially from `at_ns`.
+#[derive(Debug, Clone, Copy)]
+struct Smoothing {
+    offset: [f64; 2],
+    at_ns: u64,
+}
+
+impl Smoothing {
+    fn at(&self, now_ns: u64, tau_s: f64) -> [f64; 2] {
+        let k = (-(now_ns.saturating_sub(self.at_ns) as f64 / 1e9) / tau_s).exp();
+        [self.offset[0] * k, self.offset[1] * k]
+    }
+}
+
 /// The fusion state.
 #[derive(Debug)]
 pub struct Fusion {
@@ -150,6 +175,7 @@ pub struct Fusion {
     /// Innovations of the usable fixes since GPS went away, while they are checked.
     returning: Vec<[f64; 2]>,
     blend: Option<Blend>,
+    smoothing: Option<Smoothing>,
     source: u8,
     counters: Counters,
     last_publish_ns: Option<u64>,
@@ -174,6 +200,7 @@ impl Fusion {
             last_planes: std::collections::BTreeMap::new(),
             returning: Vec::new(),
             blend: None,
+            smoothing: None,
             source: source::NONE,
             counters: Counters::default(),
             last_publish_ns: None,
@@ -236,6 +263,7 @@ impl Fusion {
             accel: self.config.accel_sigma_mps2,
             yaw_accel: self.config.yaw_accel_sigma_dps2.to_radians(),
             bias_tau_s: self.config.gps_bias_tau_s,
+            deviation_length_m: self.config.compass_structure_length_m,
         }
     }
 
@@ -268,6 +296,7 @@ impl Fusion {
         if !(self.gps_usable && has_position) {
             // A compass works without satellites: its heading is taken all the same.
             if let Some(f) = &mut self.filter {
+                magnetic_surroundings(&self.map, &self.config, f);
                 f.predict(t_meas);
             }
             self.heading_and_velocity(fix, t_meas, false);
@@ -336,6 +365,7 @@ impl Fusion {
             return self.publish(now_ns);
         };
         filter.bias_var = rho * var_h;
+        magnetic_surroundings(&self.map, &self.config, filter);
         filter.predict(t_meas);
         let lag = (filter.t_s - t_meas).max(0.0);
         let blend = self.blend.map_or([0.0; 2], |b| b.at(epoch_ns));
@@ -446,7 +476,7 @@ impl Fusion {
             // The first heading is taken whatever the prior says.
             let first = filter.p[(H, H)] > 1.0;
             filter.update(&z, &r, &[0], gate, first, move |x: &State| {
-                SVector::<f64, 1>::new(x[H] - x[W] * lag)
+                SVector::<f64, 1>::new(x[H] + x[D] - x[W] * lag)
             });
         }
         if velocity
@@ -486,6 +516,7 @@ impl Fusion {
         self.filter.as_ref()?;
         self.last_odometry_ns = Some(o.mono_ns);
         let filter = self.filter.as_mut()?;
+        magnetic_surroundings(&self.map, &self.config, filter);
         filter.predict(t);
         let Some(dt) = interval else {
             return Some(self.publish_at_or_after(o.mono_ns));
@@ -543,6 +574,7 @@ impl Fusion {
         let t = self.t_s(event.frame_mono_ns);
         let gate = self.config.gate_sigma;
         let filter = self.filter.as_mut()?;
+        magnetic_surroundings(&self.map, &self.config, filter);
         filter.predict(t);
         let lag = (filter.t_s - t).max(0.0);
         let n_b = n_b.normalize();
@@ -672,10 +704,27 @@ impl Fusion {
         } else {
             let s = &self.map.surfaces[best];
             let (normal, offset) = (s.normal, s.offset_m);
+            let before = [filter.x[E], filter.x[NO]];
             let update = filter.update(&z, &noise(s.sigma_m), &[], gate, false, move |x| {
                 plane_model(x, lag, &normal, offset, &observed)
             });
             if matches!(update, Update::Taken(_)) {
+                // A plane that ends dead reckoning puts right what the wheels let drift: that
+                // is published smoothed in, not jumped (and so is whatever the planes put right
+                // while it is), like GPS coming back.
+                let tau = self.config.plane_smoothing_s;
+                let now = event.frame_mono_ns.max(self.last_publish_ns.unwrap_or(0));
+                let left = self.smoothing.map_or([0.0; 2], |s| s.at(now, tau));
+                let smoothing = left[0].hypot(left[1]) > SMOOTHED_OUT_M;
+                if tau > 0.0 && (self.source == source::DEAD_RECKONING || smoothing) {
+                    self.smoothing = Some(Smoothing {
+                        offset: [
+                            left[0] - (filter.x[E] - before[0]),
+                            left[1] - (filter.x[NO] - before[1]),
+                        ],
+                        at_ns: now,
+                    });
+                }
                 taken = Some(best);
                 self.counters.planes_matched += 1;
                 self.last_plane_ns = Some(event.frame_mono_ns);
@@ -748,6 +797,7 @@ impl Fusion {
     fn publish(&mut self, now_ns: u64) -> Position {
         let t = self.t_s(now_ns);
         if let Some(f) = &mut self.filter {
+            magnetic_surroundings(&self.map, &self.config, f);
             f.predict(t);
         }
         let chosen = self.choose(now_ns);
@@ -789,16 +839,20 @@ impl Fusion {
             return p;
         };
         let x = &f.x;
+        let smoothing = self
+            .smoothing
+            .map_or([0.0; 2], |s| s.at(now_ns, self.config.plane_smoothing_s));
+        let (east, north) = (x[E] + smoothing[0], x[NO] + smoothing[1]);
         let g = frame.to_geodetic(Enu {
-            e: x[E],
-            n: x[NO],
+            e: east,
+            n: north,
             u: x[U],
         });
         p.lat_deg = g.lat_deg;
         p.lon_deg = g.lon_deg;
         p.alt_hae_m = g.h_m;
-        p.east_m = x[E];
-        p.north_m = x[NO];
+        p.east_m = east;
+        p.north_m = north;
         p.up_m = x[U];
         let (sin, cos) = x[H].sin_cos();
         p.vel_east_mps = x[V] * sin;
@@ -806,13 +860,15 @@ impl Fusion {
         p.heading_deg = crate::geo::wrap_360(x[H].to_degrees());
         p.roll_deg = x[ROLL].to_degrees();
         p.pitch_deg = -x[PITCH].to_degrees();
-        // What is still being blended out is part of what the position does not know.
+        // What is still being blended out is part of what the position does not know, and so
+        // is what is still being smoothed in.
         let blend = self.blend.map_or([0.0; 2], |b| b.at(now_ns));
         p.gps_blend_m = blend[0].hypot(blend[1]);
+        let off = [blend[0] - smoothing[0], blend[1] - smoothing[1]];
         p.cov_en_m2 = [
-            f.p[(E, E)] + blend[0] * blend[0],
-            f.p[(E, NO)] + blend[0] * blend[1],
-            f.p[(NO, NO)] + blend[1] * blend[1],
+            f.p[(E, E)] + off[0] * off[0],
+            f.p[(E, NO)] + off[0] * off[1],
+            f.p[(NO, NO)] + off[1] * off[1],
         ];
         p.var_up_m2 = f.p[(U, U)];
         p.var_heading_deg2 = f.p[(H, H)] * (180.0 / std::f64::consts::PI).powi(2);
@@ -831,6 +887,21 @@ impl Fusion {
         }
         line.push_str("; ");
     }
+}
+
+/// Sets the compass deviation's stationary variance for where the filter's robot is: what a
+/// mapped structure within range may turn the compass by, nothing in the open.
+fn magnetic_surroundings(map: &Map, config: &FusionSection, filter: &mut Filter) {
+    let sigma = config.compass_structure_sigma_deg.to_radians();
+    filter.deviation_var = if sigma > 0.0
+        && map.near(
+            &Filter::position(&filter.x),
+            config.compass_structure_range_m,
+        ) {
+        sigma * sigma
+    } else {
+        0.0
+    };
 }
 
 /// The pose `lag` seconds before the state's time, by the state's own motion.

@@ -639,3 +639,109 @@ fn the_wheels_slip_does_not_push_the_position_along() {
     let mean = beyond_sum / seeds.len() as f64;
     assert!(mean.abs() < 0.5, "{mean:+.3} m on average");
 }
+
+/// Four minutes north beside the wall `east = -5`, seen by the camera for 1 s in every 10
+/// (a pier face every 15 m), GPS gone from 60 s on, and from then the compass turned by the
+/// structure's steel: `deviation_deg`, ramped in over 3 s.
+fn under_steel(config: FusionSection, deviation_deg: f64) -> Run {
+    let mut fusion = Fusion::new(&config, None);
+    let compass = |t: f64| deviation_deg * ((t - 60.0) / 3.0).clamp(0.0, 1.0);
+    let mut samples = Vec::new();
+    for i in 1..=(150 * 50) {
+        let t = i as f64 / 50.0;
+        if let Some(p) = fusion.odometry(&odometry(t, 1.0)) {
+            samples.push((t, p));
+        }
+        if i % 5 == 0 && t % 10.0 < 1.0 {
+            if let Some(p) = fusion.plane(&plane(t, -5.0, 0.0)) {
+                samples.push((t, p));
+            }
+        }
+        if i % 50 == 20 {
+            let epoch = t - 0.4;
+            let p = if epoch < 60.0 {
+                let (mut f, first) = fix(epoch, wander(epoch), 1.5);
+                f.heading_true_deg = compass(epoch);
+                fusion.gps(&f, first)
+            } else {
+                let mut f = no_fix(epoch);
+                f.heading_true_deg = compass(epoch);
+                fusion.gps(&f, 0)
+            };
+            samples.push((t, p));
+        }
+    }
+    Run { samples }
+}
+
+#[test]
+fn a_compass_turned_by_the_structure_is_put_right_by_its_faces() {
+    let walls = || config(vec![wall(-5.0, "piers")]);
+    // The compass's deviation drags the position across the route (along it the wheels
+    // carry it, whatever the compass says): the largest cross-track error under the
+    // structure, and the share of samples whose 95% interval across holds the truth.
+    let across = |run: &Run| {
+        let under: Vec<_> = run.samples.iter().filter(|(t, _)| *t > 61.0).collect();
+        let worst = under
+            .iter()
+            .map(|(_, p)| p.east_m.abs())
+            .fold(0.0, f64::max);
+        let inside = under
+            .iter()
+            .filter(|(_, p)| p.east_m.abs() <= 1.96 * p.cov_en_m2[0].sqrt())
+            .count();
+        (worst, inside as f64 / under.len() as f64)
+    };
+    // Near the mapped structure the deviation may wander: the faces hold the heading, and
+    // the covariance owns what they cannot (a 5° deviation is 2.5σ of the default 2°).
+    let (worst, inside) = across(&under_steel(walls(), 3.0));
+    assert!(
+        worst < 0.8 && inside > 0.95,
+        "{worst:.3} m, {inside:.3} inside"
+    );
+    let (worst, inside) = across(&under_steel(walls(), 5.0));
+    assert!(
+        worst < 1.5 && inside > 0.9,
+        "{worst:.3} m, {inside:.3} inside"
+    );
+    let (worst, inside) = across(&under_steel(walls(), 0.0));
+    assert!(
+        worst < 0.3 && inside > 0.95,
+        "{worst:.3} m, {inside:.3} inside"
+    );
+    // Taken as calibrated, the compass claims a heading it does not have: at 3° the truth
+    // is mostly outside the interval, at 5° the faces that would put it right are refused
+    // and the position goes metres off the route.
+    let calibrated = || FusionSection {
+        compass_structure_sigma_deg: 0.0,
+        ..walls()
+    };
+    let (_, inside) = across(&under_steel(calibrated(), 3.0));
+    assert!(inside < 0.6, "{inside:.3} inside");
+    let (worst, inside) = across(&under_steel(calibrated(), 5.0));
+    assert!(
+        worst > 5.0 && inside < 0.2,
+        "{worst:.3} m, {inside:.3} inside"
+    );
+}
+
+#[test]
+fn a_face_that_ends_dead_reckoning_is_smoothed_in_not_jumped() {
+    let walls = || config(vec![wall(-5.0, "piers")]);
+    // Each face puts right what the wheels and the compass let drift between the faces.
+    let worst = |run: &Run| {
+        run.jumps()
+            .into_iter()
+            .filter(|(t, _)| *t > 61.0)
+            .map(|(_, j)| j)
+            .fold(0.0, f64::max)
+    };
+    let run = under_steel(walls(), 5.0);
+    assert!(worst(&run) < 0.03, "{}", run.worst_jump());
+    let at_once = FusionSection {
+        plane_smoothing_s: 0.0,
+        ..walls()
+    };
+    let run = under_steel(at_once, 5.0);
+    assert!(worst(&run) > 0.1, "{}", run.worst_jump());
+}
