@@ -16,7 +16,7 @@ use crate::clock;
 use serde::{Deserialize, Serialize};
 use tokio::io::{AsyncReadExt, AsyncWriteExt};
 use tokio_serial::{DataBits, FlowControl, Parity, SerialPortBuilderExt, SerialStream, StopBits};
-use umbra_msg::{device_state, fixed_str, set_fixed_str, DeviceEntry};
+use umbra_msg::{device_state, fixed_str, low_latency, set_fixed_str, DeviceEntry};
 
 /// Counter-only reports are sent at most this often; state changes go out at once.
 const REPORT_INTERVAL_NS: u64 = 1_000_000_000;
@@ -152,6 +152,8 @@ struct ReportFields {
     ignored: u64,
     reconnects: u64,
     frames_dropped: u32,
+    low_latency: u8,
+    latency_timer_ms: u8,
     last_rx_mono_ns: u64,
     state_since_mono_ns: u64,
     last_error_mono_ns: u64,
@@ -174,6 +176,8 @@ impl Serialize for DeviceReport {
             ignored: e.ignored,
             reconnects: e.reconnects,
             frames_dropped: e.frames_dropped,
+            low_latency: e.low_latency,
+            latency_timer_ms: e.latency_timer_ms,
             last_rx_mono_ns: e.last_rx_mono_ns,
             state_since_mono_ns: e.state_since_mono_ns,
             last_error_mono_ns: e.last_error_mono_ns,
@@ -195,6 +199,8 @@ impl<'de> Deserialize<'de> for DeviceReport {
             ignored: f.ignored,
             reconnects: f.reconnects,
             frames_dropped: f.frames_dropped,
+            low_latency: f.low_latency,
+            latency_timer_ms: f.latency_timer_ms,
             last_rx_mono_ns: f.last_rx_mono_ns,
             state_since_mono_ns: f.state_since_mono_ns,
             last_error_mono_ns: f.last_error_mono_ns,
@@ -309,6 +315,14 @@ impl DeviceTracker {
         self.send(now_ns);
     }
 
+    /// What was done to the port's latency when it was opened (reported with the next
+    /// report).
+    pub fn set_latency(&mut self, latency: PortLatency) {
+        self.entry.low_latency = latency.serial;
+        self.entry.latency_timer_ms = latency.timer_ms;
+        self.dirty = true;
+    }
+
     /// Counts a reopen after the first open.
     pub fn count_reconnect(&mut self) {
         self.entry.reconnects += 1;
@@ -399,11 +413,27 @@ pub struct OpenPort {
     pub identity: DeviceIdentity,
     /// The path as configured.
     pub path: PathBuf,
+    /// What was done to have its bytes delivered at once.
+    pub latency: PortLatency,
 }
 
+/// What the daemon did to have a serial port's bytes delivered as they come, as `devices`
+/// shows it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct PortLatency {
+    /// A [`low_latency`] code: `ASYNC_LOW_LATENCY` through `TIOCSSERIAL`.
+    pub serial: u8,
+    /// The USB bridge's latency timer after opening, ms (an FTDI's); 0: it has none.
+    pub timer_ms: u8,
+}
+
+/// Where sysfs is.
+const SYSFS: &str = "/sys";
+
 /// Opens a serial port exclusively (TIOCEXCL and flock: a second opener is refused) at `baud`
-/// 8N1, no flow control.
+/// 8N1, no flow control, at the lowest latency its driver allows (never failing for it).
 pub fn open_serial(path: &Path, baud: u32) -> Result<OpenPort, OpenError> {
+    use std::os::fd::AsRawFd;
     let identity = DeviceIdentity::of(path).map_err(|e| OpenError::from_io(path, e))?;
     let stream = tokio_serial::new(path.to_string_lossy(), baud)
         .data_bits(DataBits::Eight)
@@ -413,11 +443,106 @@ pub fn open_serial(path: &Path, baud: u32) -> Result<OpenPort, OpenError> {
         .timeout(Duration::from_millis(0))
         .open_native_async()
         .map_err(|e| OpenError::from_serial(path, e))?;
+    let tty = std::fs::canonicalize(path)
+        .ok()
+        .and_then(|p| p.file_name().map(|n| n.to_string_lossy().into_owned()));
+    let latency = PortLatency {
+        serial: set_low_latency(stream.as_raw_fd()),
+        timer_ms: tty.map_or(0, |tty| lower_latency_timer(Path::new(SYSFS), &tty)),
+    };
     Ok(OpenPort {
         stream,
         identity,
         path: path.to_path_buf(),
+        latency,
     })
+}
+
+/// `struct serial_struct` of `<linux/serial.h>`, for `TIOCGSERIAL` / `TIOCSSERIAL`.
+#[repr(C)]
+#[derive(Default)]
+struct SerialStruct {
+    kind: libc::c_int,
+    line: libc::c_int,
+    port: libc::c_uint,
+    irq: libc::c_int,
+    flags: libc::c_int,
+    xmit_fifo_size: libc::c_int,
+    custom_divisor: libc::c_int,
+    baud_base: libc::c_int,
+    close_delay: libc::c_ushort,
+    io_type: libc::c_char,
+    reserved_char: libc::c_char,
+    hub6: libc::c_int,
+    closing_wait: libc::c_ushort,
+    closing_wait2: libc::c_ushort,
+    iomem_base: usize,
+    iomem_reg_shift: libc::c_ushort,
+    port_high: libc::c_uint,
+    iomap_base: libc::c_ulong,
+}
+
+/// `ASYNC_LOW_LATENCY` of `<linux/tty_flags.h>`: the driver hands each byte over as it comes.
+const ASYNC_LOW_LATENCY: libc::c_int = 1 << 13;
+
+/// Sets `ASYNC_LOW_LATENCY` on the tty `fd` where its driver has the setting (8250 UARTs,
+/// FTDI bridges): a [`low_latency`] code. Never fails the port.
+pub fn set_low_latency(fd: std::os::fd::RawFd) -> u8 {
+    let mut serial = SerialStruct::default();
+    // SAFETY: TIOCGSERIAL writes one `struct serial_struct`, which `SerialStruct` lays out, into
+    // memory we own; `fd` is an open tty for the duration of the call.
+    if unsafe { libc::ioctl(fd, libc::TIOCGSERIAL, &mut serial as *mut SerialStruct) } != 0 {
+        return low_latency::UNSUPPORTED;
+    }
+    if serial.flags & ASYNC_LOW_LATENCY == 0 {
+        serial.flags |= ASYNC_LOW_LATENCY;
+        // SAFETY: as above; TIOCSSERIAL reads the struct. The flag is one a user may set.
+        if unsafe { libc::ioctl(fd, libc::TIOCSSERIAL, &serial as *const SerialStruct) } != 0 {
+            let e = io::Error::last_os_error();
+            return match e.raw_os_error() {
+                Some(libc::ENOTTY | libc::EINVAL) => low_latency::UNSUPPORTED,
+                _ => low_latency::REFUSED,
+            };
+        }
+        // SAFETY: as above. Some drivers take the call and drop the flag: read it back.
+        if unsafe { libc::ioctl(fd, libc::TIOCGSERIAL, &mut serial as *mut SerialStruct) } != 0 {
+            return low_latency::REFUSED;
+        }
+    }
+    if serial.flags & ASYNC_LOW_LATENCY != 0 {
+        low_latency::SET
+    } else {
+        low_latency::UNSUPPORTED
+    }
+}
+
+/// The latency timer of the USB serial bridge behind the tty named `tty` (`ttyUSB0`), under
+/// `sysfs`: lowered to 1 ms where the daemon may write it (root, or a udev rule's group), and
+/// what it is after, ms; 0 when the bridge has none (not an FTDI, a pty).
+pub fn lower_latency_timer(sysfs: &Path, tty: &str) -> u8 {
+    let file = sysfs
+        .join("bus/usb-serial/devices")
+        .join(tty)
+        .join("latency_timer");
+    let read = || -> Option<u8> {
+        let text = std::fs::read_to_string(&file).ok()?;
+        text.trim().parse::<u8>().ok().filter(|&ms| ms > 0)
+    };
+    let Some(before) = read() else {
+        return 0;
+    };
+    if before > 1 {
+        if let Err(e) = std::fs::write(&file, "1") {
+            tracing::warn!(
+                file = %file.display(),
+                error = %e,
+                latency_timer_ms = before,
+                "the USB serial bridge buffers bytes this long: lower its latency timer \
+                 (the udev rule in 99-umbra.rules does)"
+            );
+        }
+    }
+    read().unwrap_or(before)
 }
 
 /// Whether the configured path still leads to the tty that is open; `Some(reason)` if not.
@@ -567,6 +692,7 @@ impl ReconnectingPort {
                     "{} open",
                     self.what
                 );
+                tracker.set_latency(opened.latency);
                 tracker.set_state(device_state::OPEN, now_ns);
                 self.port = Some(opened);
                 true
@@ -751,6 +877,57 @@ mod tests {
         let e = open_serial(&file, 4800).err().map(|e| e.state);
         assert_eq!(e, Some(device_state::ERROR));
         std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn a_pty_or_a_file_has_no_low_latency_setting_and_says_so() {
+        let (mut master, mut slave) = (0, 0);
+        // SAFETY: openpty writes two fds into the integers we own; name, termios and winsize
+        // may be null.
+        let rc = unsafe {
+            libc::openpty(
+                &mut master,
+                &mut slave,
+                std::ptr::null_mut(),
+                std::ptr::null(),
+                std::ptr::null(),
+            )
+        };
+        assert_eq!(rc, 0, "openpty: {}", io::Error::last_os_error());
+        assert_eq!(set_low_latency(slave), low_latency::UNSUPPORTED);
+        // SAFETY: both fds came from openpty above and are closed once.
+        unsafe {
+            libc::close(slave);
+            libc::close(master);
+        }
+        let file = std::fs::File::open("/dev/null").unwrap();
+        use std::os::fd::AsRawFd;
+        assert_eq!(set_low_latency(file.as_raw_fd()), low_latency::UNSUPPORTED);
+    }
+
+    #[test]
+    fn an_ftdi_latency_timer_is_lowered_to_one_millisecond() {
+        let sysfs = std::env::temp_dir().join(format!("umbra-sysfs-test-{}", std::process::id()));
+        let device = |tty: &str| sysfs.join("bus/usb-serial/devices").join(tty);
+        for (tty, timer) in [
+            ("ttyUSB0", "16\n"),
+            ("ttyUSB1", "1\n"),
+            ("ttyUSB2", "junk\n"),
+        ] {
+            std::fs::create_dir_all(device(tty)).unwrap();
+            std::fs::write(device(tty).join("latency_timer"), timer).unwrap();
+        }
+        // The FTDI default of 16 ms goes to 1 ms, and 1 is what is reported.
+        assert_eq!(lower_latency_timer(&sysfs, "ttyUSB0"), 1);
+        let written = std::fs::read_to_string(device("ttyUSB0").join("latency_timer")).unwrap();
+        assert_eq!(written.trim(), "1");
+        assert_eq!(lower_latency_timer(&sysfs, "ttyUSB1"), 1);
+        // No timer (a PL2303, a CP210x, a pty), or none that reads as one: 0, nothing written.
+        assert_eq!(lower_latency_timer(&sysfs, "ttyUSB2"), 0);
+        let kept = std::fs::read_to_string(device("ttyUSB2").join("latency_timer")).unwrap();
+        assert_eq!(kept, "junk\n");
+        assert_eq!(lower_latency_timer(&sysfs, "ttyACM0"), 0);
+        std::fs::remove_dir_all(&sysfs).unwrap();
     }
 
     fn inbox() -> (Inbox<DeviceReport>, std::sync::mpsc::Receiver<DeviceReport>) {

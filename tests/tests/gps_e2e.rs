@@ -195,6 +195,13 @@ fn unplug_and_replug_through_a_symlinked_path() {
     assert_eq!(dev["devices"][0]["path"], link.to_str().unwrap());
     assert_eq!(dev["devices"][0]["kind"], "gps");
     assert!(dev["devices"][0]["bytes"].as_u64() > Some(0), "{dev}");
+    // A pty has no low-latency setting and no USB bridge's timer: said so, and opened anyway.
+    assert_eq!(dev["devices"][0]["low_latency"], "unsupported", "{dev}");
+    assert_eq!(
+        dev["devices"][0]["latency_timer_ms"],
+        serde_json::Value::Null,
+        "{dev}"
+    );
     wait_fix(&mut watch, 2);
 
     // Unplug: the tty goes away and the by-id style link with it.

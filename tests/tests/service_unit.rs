@@ -634,6 +634,7 @@ fn udev_rules_example_is_well_formed() {
     assert!(rules.contains("/dev/serial/by-id/"));
     assert!(rules.contains("/dev/v4l/by-id/"));
     let mut links = Vec::new();
+    let mut latency_rules = 0;
     for (n, line) in rules.lines().enumerate().map(|(n, l)| (n + 1, l.trim())) {
         if line.is_empty() || line.starts_with('#') {
             continue;
@@ -644,14 +645,27 @@ fn udev_rules_example_is_well_formed() {
                 .unwrap_or_else(|| panic!("line {n}: not KEY OP \"VALUE\": {pair:?}"));
             let family = key.split('{').next().unwrap_or(key);
             let ops: &[&str] = match family {
-                "SUBSYSTEM" | "SUBSYSTEMS" | "KERNEL" | "KERNELS" | "DRIVERS" | "ACTION"
-                | "ATTRS" => &["==", "!="],
+                "SUBSYSTEM" | "SUBSYSTEMS" | "KERNEL" | "KERNELS" | "DRIVER" | "DRIVERS"
+                | "ACTION" | "ATTRS" => &["==", "!="],
                 "SYMLINK" | "GROUP" | "MODE" | "OWNER" | "TAG" => &["=", "+=", "-=", ":="],
                 "ENV" | "ATTR" => &["==", "!=", "=", "+="],
                 _ => panic!("line {n}: unknown key {key}"),
             };
             assert!(ops.contains(&op), "line {n}: {key} takes {ops:?}, not {op}");
             keys.insert(key.to_string(), (op.to_string(), value.to_string()));
+        }
+        // An FTDI bridge's latency timer, lowered when it is plugged in: the one rule that is
+        // no example (the service cannot write sysfs).
+        if keys["SUBSYSTEM"].1 == "usb-serial" {
+            assert_eq!(keys["ACTION"], ("==".into(), "add".into()), "line {n}");
+            assert_eq!(keys["DRIVER"], ("==".into(), "ftdi_sio".into()), "line {n}");
+            assert_eq!(
+                keys["ATTR{latency_timer}"],
+                ("=".into(), "1".into()),
+                "line {n}"
+            );
+            latency_rules += 1;
+            continue;
         }
         // Serial ports through dialout, cameras through video: the unit's groups.
         let group = match keys["SUBSYSTEM"].1.as_str() {
@@ -670,6 +684,7 @@ fn udev_rules_example_is_well_formed() {
         links,
         ["umbra/gps", "umbra/sonar-bridge", "umbra/camera-front"]
     );
+    assert_eq!(latency_rules, 1);
     udevadm_parses(&systemd_dir().join("99-umbra.rules"));
 }
 

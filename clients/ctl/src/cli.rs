@@ -65,10 +65,14 @@ JSON OUTPUT (--format json): one object per line, a sample's always with \"topic
     daemon started. Unknown numbers are null.
   devices: {\"topic\":\"devices\",\"seq\",\"mono_ns\",\"devices\":[{\"name\",\"kind\",\"path\",
        \"state\",\"bytes\",\"sentences_good\",\"checksum_failures\",\"malformed\",\"ignored\",
-       \"reconnects\",\"frames_dropped\",\"last_rx_mono_ns\",\"state_since_mono_ns\",
-       \"last_error\",\"last_error_mono_ns\"}, ...]}
+       \"reconnects\",\"frames_dropped\",\"low_latency\",\"latency_timer_ms\",
+       \"last_rx_mono_ns\",\"state_since_mono_ns\",\"last_error\",\"last_error_mono_ns\"},
+       ...]}
     kind: gps, gps-replay, sonar, sonar-bridge, camera. state: absent, open, receiving,
     stale, error. frames_dropped: frames a camera's driver dropped (0 for other devices).
+    low_latency: for a serial port, set (ASYNC_LOW_LATENCY), unsupported (the driver has no
+    such setting: a pty, CP210x, PL2303) or refused; null otherwise. latency_timer_ms: the
+    USB bridge's latency timer after opening (an FTDI's), null when it has none.
     last_error: null when none. last_rx_mono_ns, last_error_mono_ns: null when never.
   `umbractl devices --format json` prints one line per device instead:
     {\"topic\":\"devices\",\"seq\",\"mono_ns\",\"name\",\"kind\",...} (the device's fields follow

@@ -10,9 +10,9 @@
 use umbra_msg::control::{ControlReply, RouteWaypoint};
 use umbra_msg::{
     device_kind, device_state, fix_mode, fixed_str, guidance_command, guidance_reason,
-    heading_source, json, obstacle_flags, obstacle_level, plane_refusal, position_source, reason,
-    sonar_validity, DeviceStatus, GpsFix, Guidance, ObstacleState, Odometry, PlaneObservation,
-    Position, SimTruth,
+    heading_source, json, low_latency, obstacle_flags, obstacle_level, plane_refusal,
+    position_source, reason, sonar_validity, DeviceStatus, GpsFix, Guidance, ObstacleState,
+    Odometry, PlaneObservation, Position, SimTruth,
 };
 
 /// Output format (`--format`).
@@ -488,7 +488,7 @@ pub fn render_devices_human(status: &DeviceStatus, now_mono_ns: u64) -> String {
 /// The device table: a header row, then one row per device. Text columns are left aligned,
 /// counters right aligned; an empty last error is `-`.
 pub fn render_devices_table(status: &DeviceStatus) -> String {
-    const HEAD: [&str; 12] = [
+    const HEAD: [&str; 13] = [
         "NAME",
         "KIND",
         "STATE",
@@ -500,6 +500,7 @@ pub fn render_devices_table(status: &DeviceStatus) -> String {
         "IGNORED",
         "RECONNECTS",
         "DROPPED",
+        "LATENCY",
         "LAST-ERROR",
     ];
     // Counters (right aligned) are columns 4..=10.
@@ -523,6 +524,13 @@ pub fn render_devices_table(status: &DeviceStatus) -> String {
                 e.frames_dropped.to_string()
             } else {
                 "-".to_string()
+            },
+            // A serial port's low-latency setting and its USB bridge's timer.
+            match (low_latency::name(e.low_latency), e.latency_timer_ms) {
+                (None, 0) => "-".to_string(),
+                (Some(set), 0) => set.to_string(),
+                (Some(set), ms) => format!("{set}/{ms}ms"),
+                (None, ms) => format!("{ms}ms"),
             },
             if error.is_empty() {
                 "-".to_string()
@@ -641,6 +649,8 @@ mod tests {
             malformed: 1,
             ignored: 250,
             reconnects: 0,
+            low_latency: low_latency::SET,
+            latency_timer_ms: 1,
             last_rx_mono_ns: 7 * SEC - 1000,
             state_since_mono_ns: 2 * SEC,
             ..entry(
@@ -1053,9 +1063,9 @@ mod tests {
     fn device_table() {
         assert_eq!(
             render_devices_table(&two_devices()),
-            "NAME         KIND   STATE      PATH                             BYTES  GOOD  CKSUM  MALFORMED  IGNORED  RECONNECTS  DROPPED  LAST-ERROR\n\
-             gps          gps    receiving  /dev/ttyUSB0                    123456  2000      3          1      250           0        -  -\n\
-             sonar-front  sonar  absent     /dev/serial/by-id/usb-MaxBotix       0     0      0          0        0          12        -  open /dev/serial/by-id/usb-MaxBotix: No such file or directory\n"
+            "NAME         KIND   STATE      PATH                             BYTES  GOOD  CKSUM  MALFORMED  IGNORED  RECONNECTS  DROPPED  LATENCY  LAST-ERROR\n\
+             gps          gps    receiving  /dev/ttyUSB0                    123456  2000      3          1      250           0        -  set/1ms  -\n\
+             sonar-front  sonar  absent     /dev/serial/by-id/usb-MaxBotix       0     0      0          0        0          12        -  -        open /dev/serial/by-id/usb-MaxBotix: No such file or directory\n"
         );
     }
 

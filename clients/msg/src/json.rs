@@ -18,9 +18,9 @@ use serde_json::{Map, Value};
 use crate::control::RouteWaypoint;
 use crate::{
     device_kind, device_state, fixed_str, guidance_command, guidance_reason, heading_source,
-    iso8601_utc_ms, obstacle_flags, obstacle_level, plane_refusal, position_source, reason, sector,
-    sonar_validity, topic, DeviceEntry, DeviceStatus, GpsFix, Guidance, ObstacleState, Odometry,
-    PlaneObservation, Position, SimTruth,
+    iso8601_utc_ms, low_latency, obstacle_flags, obstacle_level, plane_refusal, position_source,
+    reason, sector, sonar_validity, topic, DeviceEntry, DeviceStatus, GpsFix, Guidance,
+    ObstacleState, Odometry, PlaneObservation, Position, SimTruth,
 };
 
 /// An `odometry` sample as one JSON object: `topic, seq, mono_ns, left_m, right_m, speed_mps,
@@ -384,6 +384,18 @@ fn device_fields(e: &DeviceEntry, mut o: Map<String, Value>) -> Map<String, Valu
     o.insert("ignored".into(), e.ignored.into());
     o.insert("reconnects".into(), e.reconnects.into());
     o.insert("frames_dropped".into(), e.frames_dropped.into());
+    o.insert(
+        "low_latency".into(),
+        low_latency::name(e.low_latency).map_or(Value::Null, Value::from),
+    );
+    o.insert(
+        "latency_timer_ms".into(),
+        if e.latency_timer_ms == 0 {
+            Value::Null
+        } else {
+            e.latency_timer_ms.into()
+        },
+    );
     o.insert("last_rx_mono_ns".into(), mono_or_never(e.last_rx_mono_ns));
     o.insert("state_since_mono_ns".into(), e.state_since_mono_ns.into());
     o.insert(
@@ -494,6 +506,8 @@ mod tests {
             malformed: 1,
             ignored: 250,
             reconnects: 0,
+            low_latency: crate::low_latency::SET,
+            latency_timer_ms: 1,
             last_rx_mono_ns: 7 * SEC - 1000,
             state_since_mono_ns: 2 * SEC,
             ..entry(
@@ -744,12 +758,13 @@ mod tests {
                 r#"{"topic":"devices","seq":45,"mono_ns":7000000000,"devices":["#,
                 r#"{"name":"gps","kind":"gps","path":"/dev/ttyUSB0","state":"receiving","bytes":123456,"#,
                 r#""sentences_good":2000,"checksum_failures":3,"malformed":1,"ignored":250,"reconnects":0,"#,
-                r#""frames_dropped":0,"#,
+                r#""frames_dropped":0,"low_latency":"set","latency_timer_ms":1,"#,
                 r#""last_rx_mono_ns":6999999000,"state_since_mono_ns":2000000000,"last_error":null,"#,
                 r#""last_error_mono_ns":null},"#,
                 r#"{"name":"sonar-front","kind":"sonar","path":"/dev/serial/by-id/usb-MaxBotix","#,
                 r#""state":"absent","bytes":0,"sentences_good":0,"checksum_failures":0,"malformed":0,"#,
-                r#""ignored":0,"reconnects":12,"frames_dropped":0,"last_rx_mono_ns":null,"#,
+                r#""ignored":0,"reconnects":12,"frames_dropped":0,"low_latency":null,"#,
+                r#""latency_timer_ms":null,"last_rx_mono_ns":null,"#,
                 r#""state_since_mono_ns":6000000000,"#,
                 r#""last_error":"open /dev/serial/by-id/usb-MaxBotix: No such file or directory","#,
                 r#""last_error_mono_ns":6000000000}]}"#

@@ -770,6 +770,29 @@ pub mod device_state {
     }
 }
 
+/// What the daemon could do to make a serial port's driver deliver bytes at once
+/// ([`DeviceEntry::low_latency`]).
+pub mod low_latency {
+    /// Not a serial port, or not opened yet.
+    pub const NOT_SERIAL: u8 = 0;
+    /// `ASYNC_LOW_LATENCY` set through `TIOCSSERIAL`, and read back.
+    pub const SET: u8 = 1;
+    /// The driver has no such setting (a pty, and USB bridges such as CP210x or PL2303).
+    pub const UNSUPPORTED: u8 = 2;
+    /// The driver refused it.
+    pub const REFUSED: u8 = 3;
+
+    /// Machine name of a code; `None` for [`NOT_SERIAL`].
+    pub fn name(code: u8) -> Option<&'static str> {
+        match code {
+            SET => Some("set"),
+            UNSUPPORTED => Some("unsupported"),
+            REFUSED => Some("refused"),
+            _ => None,
+        }
+    }
+}
+
 /// Capacity of [`DeviceEntry::name`].
 pub const DEVICE_NAME_LEN: usize = 32;
 /// Capacity of [`DeviceEntry::path`].
@@ -806,8 +829,14 @@ pub struct DeviceEntry {
     pub kind: u8,
     /// A [`device_state`] code.
     pub state: u8,
-    /// Reserved, zero.
-    pub reserved: [u8; 2],
+    /// For a serial port, a [`low_latency`] code: whether the daemon could make its driver
+    /// hand over bytes at once (`ASYNC_LOW_LATENCY`). In what was reserved space: the layout is
+    /// unchanged.
+    pub low_latency: u8,
+    /// The latency timer of the USB serial bridge behind the port after the daemon opened it
+    /// (an FTDI's, which buffers up to this long before sending, 16 ms by default), ms; 0 when
+    /// it has none. In what was reserved space.
+    pub latency_timer_ms: u8,
     /// Frames the driver dropped (gaps in a camera's V4L2 sequence numbers) since the daemon
     /// started; 0 for other devices. In what was reserved space: the layout is unchanged.
     pub frames_dropped: u32,
@@ -833,7 +862,8 @@ impl Default for DeviceEntry {
             last_error_mono_ns: 0,
             kind: 0,
             state: device_state::ABSENT,
-            reserved: [0; 2],
+            low_latency: low_latency::NOT_SERIAL,
+            latency_timer_ms: 0,
             frames_dropped: 0,
             name: [0; DEVICE_NAME_LEN],
             path: [0; DEVICE_PATH_LEN],
@@ -1350,6 +1380,8 @@ mod tests {
     #[test]
     fn device_layout() {
         assert_eq!(offset_of!(DeviceEntry, kind), 72);
+        assert_eq!(offset_of!(DeviceEntry, low_latency), 74);
+        assert_eq!(offset_of!(DeviceEntry, latency_timer_ms), 75);
         assert_eq!(offset_of!(DeviceEntry, frames_dropped), 76);
         assert_eq!(offset_of!(DeviceEntry, name), 80);
         assert_eq!(offset_of!(DeviceEntry, path), 112);
