@@ -481,9 +481,19 @@ impl<T: Topic> Subscription<T> {
 
     /// Waits up to `timeout` for the next sample, sleeping on the topic's event service (no busy
     /// polling). Returns `Ok(None)` on timeout.
+    ///
+    /// The wait is `ppoll` on the listener's socket, and a wake-up goes to the sample at once:
+    /// the wake-up itself is read (drained) only when no sample is left, on the way to the next
+    /// wait, so that nothing stands between the publisher's notification and the caller holding
+    /// the sample (iceoryx2's own timed wait reads every wake-up first).
     pub fn next(&self, timeout: Duration) -> Result<Option<T>, BusError> {
         let deadline = std::time::Instant::now() + timeout;
         loop {
+            if let Some(v) = self.try_next()? {
+                return Ok(Some(v));
+            }
+            // The wake-ups of the samples already taken, then a sample that came meanwhile.
+            self.clear_events()?;
             if let Some(v) = self.try_next()? {
                 return Ok(Some(v));
             }
@@ -491,10 +501,38 @@ impl<T: Topic> Subscription<T> {
             if left.is_zero() {
                 return Ok(None);
             }
-            self.listener.timed_wait(|_| {}, left).map_err(|e| {
-                BusError::Iceoryx(format!("waiting on {:?} failed: {e:?}", T::NAME))
-            })?;
+            self.wait_readable(left)?;
         }
+    }
+
+    /// Sleeps until the listener's socket has a wake-up to read or `timeout` passed (a signal
+    /// also ends it early: the caller looks again).
+    fn wait_readable(&self, timeout: Duration) -> Result<(), BusError> {
+        use iceoryx2::prelude::FileDescriptorBased;
+        // SAFETY: the listener owns the descriptor for as long as `self` lives; it is only
+        // polled here, never closed or read.
+        let fd = unsafe { self.listener.file_descriptor().native_handle() };
+        let mut poll = libc::pollfd {
+            fd,
+            events: libc::POLLIN,
+            revents: 0,
+        };
+        let ts = libc::timespec {
+            tv_sec: timeout.as_secs().min(i64::MAX as u64) as libc::time_t,
+            tv_nsec: libc::c_long::from(timeout.subsec_nanos() as i32),
+        };
+        // SAFETY: one pollfd we own, a timespec we own, no signal mask.
+        let rc = unsafe { libc::ppoll(&mut poll, 1, &ts, std::ptr::null()) };
+        if rc < 0 {
+            let e = std::io::Error::last_os_error();
+            if e.kind() != std::io::ErrorKind::Interrupted {
+                return Err(BusError::Iceoryx(format!(
+                    "waiting on {:?} failed: {e}",
+                    T::NAME
+                )));
+            }
+        }
+        Ok(())
     }
 
     /// Consumes pending wake-ups of the event listener without blocking (after a `WaitSet`
