@@ -19,7 +19,7 @@
 
 use nalgebra::{SMatrix, SVector};
 
-use super::frame::{ChannelView, Frame};
+use super::frame::{ChannelView, Frame, PixelFormat};
 use super::rig::{Refine, Rig};
 use super::solve::{solve, PlaneSolution, Refusal, RefusalReason, SpotObservation};
 
@@ -74,6 +74,20 @@ impl Pixels for Plain<'_> {
     #[inline]
     fn at(&self, x: u32, y: u32) -> i32 {
         self.0.get(x, y) as i32
+    }
+}
+
+/// A Gray8 frame read directly: the common case, without the per-pixel format dispatch of a
+/// channel view (the detector reads a few thousand pixels a frame, 60 frames a second).
+struct Gray<'a> {
+    data: &'a [u8],
+    stride: usize,
+}
+
+impl Pixels for Gray<'_> {
+    #[inline]
+    fn at(&self, x: u32, y: u32) -> i32 {
+        self.data[y as usize * self.stride + x as usize] as i32
     }
 }
 
@@ -185,6 +199,10 @@ impl Detector {
         }
         let channel = self.rig.detect.channel;
         match laser_off {
+            None if frame.format == PixelFormat::Gray8 => self.detect_in(&Gray {
+                data: frame.data,
+                stride: frame.stride,
+            }),
             None => self.detect_in(&Plain(frame.channel(channel))),
             Some(off) => self.detect_in(&LaserOff {
                 on: frame.channel(channel),
