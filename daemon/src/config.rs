@@ -101,6 +101,9 @@ pub struct BusSection {
     /// How often the daemon refreshes its publishers' connections, ms: a newly started
     /// subscriber gets the current state of every topic within this time.
     pub refresh_ms: u64,
+    /// Subscribers each topic accepts (1 to 128): what a publish costs grows with the bound,
+    /// taken or not.
+    pub max_subscribers: usize,
 }
 
 impl Default for BusSection {
@@ -109,6 +112,7 @@ impl Default for BusSection {
             domain: umbra_msg::DEFAULT_DOMAIN.to_string(),
             root: PathBuf::from(umbra_msg::DEFAULT_ROOT),
             refresh_ms: 25,
+            max_subscribers: umbra_msg::DEFAULT_MAX_SUBSCRIBERS,
         }
     }
 }
@@ -119,6 +123,7 @@ impl BusSection {
         umbra_msg::BusConfig {
             domain: self.domain.clone(),
             root: self.root.clone(),
+            max_subscribers: self.max_subscribers,
         }
     }
 }
@@ -292,10 +297,20 @@ impl Config {
 }
 
 impl BusSection {
-    /// Checks the domain, the root and the refresh period. The error names the key within
+    /// Checks the domain, the subscriber bound, the root and the refresh period. The error names the key within
     /// `[bus]`.
     fn validate(&self) -> Result<(), Invalid> {
         umbra_msg::validate_domain(&self.domain).map_err(|m| Invalid::new(&["domain"], m))?;
+        if !(1..=umbra_msg::MAX_SUBSCRIBERS).contains(&self.max_subscribers) {
+            return Err(Invalid::new(
+                &["max_subscribers"],
+                format!(
+                    "must be 1 to {}, got {}",
+                    umbra_msg::MAX_SUBSCRIBERS,
+                    self.max_subscribers
+                ),
+            ));
+        }
         self.bus_config()
             .validate()
             .map_err(|m| Invalid::new(&["root"], m))?;

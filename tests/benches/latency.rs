@@ -95,6 +95,9 @@ struct Options {
     subscribers: Option<u32>,
     /// Also measure umbra recording every input (`umbrad --record`).
     record: bool,
+    /// `[bus] max_subscribers` of the daemon and of the bus-only publisher (raised to fit
+    /// `--subscribers`).
+    max_subscribers: usize,
 }
 
 impl Options {
@@ -106,6 +109,7 @@ impl Options {
             gpsd: true,
             subscribers: None,
             record: false,
+            max_subscribers: umbra_msg::DEFAULT_MAX_SUBSCRIBERS,
         };
         let mut args = std::env::args().skip(1);
         while let Some(arg) = args.next() {
@@ -135,16 +139,27 @@ impl Options {
                             .ok_or("--subscribers needs a count from 2 to 120")?,
                     );
                 }
+                "--max-subscribers" => {
+                    o.max_subscribers = args
+                        .next()
+                        .and_then(|v| v.parse().ok())
+                        .filter(|&n: &usize| (2..=umbra_msg::MAX_SUBSCRIBERS).contains(&n))
+                        .ok_or("--max-subscribers needs a count from 2 to 128")?;
+                }
                 "--no-spin" => o.spin = false,
                 "--no-gpsd" => o.gpsd = false,
                 "--record" => o.record = true,
                 other => {
                     return Err(format!(
                         "unknown argument {other:?}; options: --epochs N, --period-ms MS, \
-                         --subscribers N, --no-spin, --no-gpsd, --record"
+                         --subscribers N, --max-subscribers N, --no-spin, --no-gpsd, --record"
                     ))
                 }
             }
+        }
+        if let Some(n) = o.subscribers {
+            // Every subscriber, and the daemon's own places to spare.
+            o.max_subscribers = o.max_subscribers.max(n as usize + 4);
         }
         Ok(o)
     }
@@ -178,8 +193,8 @@ fn main() {
     }
     println!(
         "  {} epochs per peer after warm-up, one every {:?}; {:?} between an epoch's first \
-         sentences and its last",
-        options.epochs, options.period, HEAD_GAP
+         sentences and its last; topics accept {} subscribers",
+        options.epochs, options.period, HEAD_GAP, options.max_subscribers
     );
     println!();
 
@@ -261,10 +276,11 @@ fn measure_umbra(
     // No settling time: the gate never holds a sample back, but a settled gate (usable
     // fixes) is the state a robot drives in.
     let config = format!(
-        "[bus]\ndomain = \"{}\"\nroot = \"{}\"\nrefresh_ms = {REFRESH_MS}\n\n\
+        "[bus]\ndomain = \"{}\"\nroot = \"{}\"\nrefresh_ms = {REFRESH_MS}\nmax_subscribers = {}\n\n\
          [gps]\ndevice = \"{}\"\n\n[gps.gate]\nsettle_s = 0.0\n",
         scratch.domain,
         iox_root.display(),
+        options.max_subscribers,
         feed.pty.path.display()
     );
     let config_path = scratch.write("umbrad.toml", &config);
@@ -440,6 +456,7 @@ fn bus_floor(options: &Options, probe: &Path, crowd: u32) -> Result<Series, Stri
     let bus = BusConfig {
         domain: scratch.domain.clone(),
         root: scratch.dir.join("iox"),
+        max_subscribers: options.max_subscribers,
     };
     let err = |what: &str, e: &dyn std::fmt::Debug| format!("{what}: {e:?}");
     let node = umbra_msg::create_node(&bus, "latency-bench", false).map_err(|e| e.to_string())?;

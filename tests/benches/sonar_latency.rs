@@ -97,6 +97,7 @@ fn main() {
     let bus = BusConfig {
         domain: scratch.domain.clone(),
         root: scratch.dir.join("iox"),
+        ..BusConfig::default()
     };
     let client = Client::connect(&bus, "sonar-latency").expect("join the bus");
     let states = client

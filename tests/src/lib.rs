@@ -172,6 +172,7 @@ impl Scratch {
         umbra_msg::BusConfig {
             domain: self.domain.clone(),
             root: self.dir.join("iox"),
+            ..umbra_msg::BusConfig::default()
         }
     }
 
@@ -198,6 +199,7 @@ impl Scratch {
             clean_domain(&umbra_msg::BusConfig {
                 domain,
                 root: self.dir.join("iox"),
+                ..umbra_msg::BusConfig::default()
             });
         }
     }

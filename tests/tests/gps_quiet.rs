@@ -68,6 +68,7 @@ fn run(log: &Path) -> (GpsFix, Fix) {
     let bus = BusConfig {
         domain: scratch.domain.clone(),
         root: scratch.dir.join("iox"),
+        ..BusConfig::default()
     };
     let client = Client::connect(&bus, "quiet-test").expect("connect");
     let gps = client

@@ -32,6 +32,7 @@ pub fn select_bus(flags: &BusFlags, default_config: &Path) -> Result<BusConfig, 
                 .root
                 .clone()
                 .unwrap_or_else(|| PathBuf::from(DEFAULT_ROOT)),
+            ..BusConfig::default()
         };
         bus.validate().map_err(Failure::Usage)?;
         return Ok(bus);

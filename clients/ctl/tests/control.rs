@@ -37,6 +37,7 @@ impl StandIn {
         let bus = BusConfig {
             root: std::env::temp_dir().join(format!("umbractl-{domain}")),
             domain,
+            ..BusConfig::default()
         };
         let stop = Arc::new(AtomicBool::new(false));
         let (ready_tx, ready) = mpsc::channel();

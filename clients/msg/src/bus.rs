@@ -23,8 +23,12 @@ use crate::service_name;
 pub const DEFAULT_DOMAIN: &str = "umbra";
 /// The default iceoryx2 root directory (iceoryx2's own default on Linux).
 pub const DEFAULT_ROOT: &str = "/tmp/iceoryx2";
-/// Subscribers a topic accepts. A UI, a logger, a motor controller and many `umbractl watch`
-/// sessions fit with room to spare.
+/// Subscribers a topic accepts by default (`[bus] max_subscribers`): a UI, a logger, a motor
+/// controller and a dozen `umbractl watch` sessions fit with room to spare. The bound costs the
+/// publisher on every loan and send, whether the places are taken or not (see the README's
+/// latency figures), so it is sized to need rather than to the most a machine could run.
+pub const DEFAULT_MAX_SUBSCRIBERS: usize = 32;
+/// The largest `max_subscribers` a bus may be given (what [`MAX_NODES`] leaves room for).
 pub const MAX_SUBSCRIBERS: usize = 128;
 /// Processes (iceoryx2 nodes) that can hold one topic open at once.
 pub const MAX_NODES: usize = 160;
@@ -81,6 +85,9 @@ pub struct BusConfig {
     pub domain: String,
     /// iceoryx2's root directory for its management files.
     pub root: PathBuf,
+    /// Subscribers (and event listeners) each topic the creator of its service accepts; a
+    /// client that only opens topics ignores it.
+    pub max_subscribers: usize,
 }
 
 impl Default for BusConfig {
@@ -88,6 +95,7 @@ impl Default for BusConfig {
         Self {
             domain: DEFAULT_DOMAIN.to_string(),
             root: PathBuf::from(DEFAULT_ROOT),
+            max_subscribers: DEFAULT_MAX_SUBSCRIBERS,
         }
     }
 }
@@ -101,9 +109,16 @@ impl BusConfig {
         }
     }
 
-    /// Checks that the domain can be a file prefix and the root an absolute directory path.
+    /// Checks that the domain can be a file prefix, the root an absolute directory path and the
+    /// subscriber bound 1 to [`MAX_SUBSCRIBERS`].
     pub fn validate(&self) -> Result<(), String> {
         validate_domain(&self.domain)?;
+        if !(1..=MAX_SUBSCRIBERS).contains(&self.max_subscribers) {
+            return Err(format!(
+                "max_subscribers must be 1 to {MAX_SUBSCRIBERS}, got {}",
+                self.max_subscribers
+            ));
+        }
         if !self.root.is_absolute() {
             return Err(format!(
                 "bus root {:?} must be an absolute path",
@@ -230,7 +245,7 @@ pub fn open_publish_subscribe<T: Topic>(
             .history_size(1)
             .enable_safe_overflow(true)
             .subscriber_max_buffer_size(SUBSCRIBER_BUFFER)
-            .max_subscribers(MAX_SUBSCRIBERS)
+            .max_subscribers(bus.max_subscribers)
             .max_publishers(2)
             .max_nodes(MAX_NODES)
             .open_or_create()
@@ -271,7 +286,7 @@ pub fn open_event(
     let builder = node.service_builder(&service_name).event();
     if create {
         builder
-            .max_listeners(MAX_SUBSCRIBERS)
+            .max_listeners(bus.max_subscribers)
             .max_notifiers(4)
             .max_nodes(MAX_NODES)
             .open_or_create()
@@ -559,6 +574,7 @@ mod tests {
         let bus = |root: &str| BusConfig {
             domain: "robot7".into(),
             root: PathBuf::from(root),
+            ..BusConfig::default()
         };
         // "/" + "robot7_" + 39 digits + ".event" take 53 bytes: 54 are left for the root.
         let longest = format!("/{}", "a".repeat(53));

@@ -104,6 +104,7 @@ fn parse_args(mut args: impl Iterator<Item = String>) -> Result<Args> {
             let bus = BusConfig {
                 domain: domain.ok_or_else(|| anyhow!("bus mode needs --domain\n{USAGE}"))?,
                 root: root.ok_or_else(|| anyhow!("bus mode needs --root\n{USAGE}"))?,
+                ..BusConfig::default()
             };
             bus.validate().map_err(|e| anyhow!(e))?;
             if spin && never_read {
