@@ -71,7 +71,8 @@ pub struct FusionSection {
     pub dead_reckoning_max_s: f64,
     /// ... and while the horizontal 1σ (largest axis) stays under this, m.
     pub dead_reckoning_max_sigma_m: f64,
-    /// What a plane moves the horizontal position by is published smoothed in with this time
+    /// What a plane that ends dead reckoning moves the horizontal position by (and the planes
+    /// after it, while that is being smoothed in) is published smoothed in with this time
     /// constant, not jumped (0: at once), s.
     pub plane_smoothing_s: f64,
     /// Register plane observations that match no surface as new surfaces, from the pose.
