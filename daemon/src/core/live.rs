@@ -25,6 +25,8 @@ use crate::{gps, sonar, RunError};
 const STOP_GRACE: Duration = Duration::from_millis(1500);
 /// How long readiness waits for every device task's first open attempt.
 const FIRST_ATTEMPT_GRACE: Duration = Duration::from_secs(5);
+/// How often the status line (sd_notify `STATUS=`) is rebuilt and, when it changed, sent.
+const STATUS_INTERVAL: Duration = Duration::from_secs(1);
 
 /// Runs the daemon until `shutdown` completes (see [`crate::run`]).
 pub(crate) async fn run(
@@ -147,6 +149,10 @@ pub(crate) async fn run(
         .watchdog_interval()
         .unwrap_or(Duration::from_secs(3600));
     let mut watchdog = tokio::time::interval(watchdog_period);
+    // The status line for `systemctl status`, rebuilt on its own beat rather than after every
+    // event: a fix's subscriber, woken on this CPU, would otherwise wait for the string.
+    let mut status_tick = tokio::time::interval(STATUS_INTERVAL);
+    status_tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
     let stall_at = (config.debug.stall_core_after_s > 0.0).then(|| {
         tokio::time::Instant::now() + Duration::from_secs_f64(config.debug.stall_core_after_s)
     });
@@ -194,6 +200,13 @@ pub(crate) async fn run(
                 core.request(&event, &mut bus)
             }),
             _ = watchdog.tick(), if service.watchdog_interval().is_some() => service.watchdog(),
+            _ = status_tick.tick(), if ready.is_none() => {
+                let line = core.status_line();
+                if line != status {
+                    service.status(&line);
+                    status = line;
+                }
+            }
             _ = sleep_until_opt(stall_at) => {
                 tracing::error!("[debug] stall_core_after_s: blocking the core loop for good");
                 loop {
@@ -204,13 +217,6 @@ pub(crate) async fn run(
         if ready.is_some() && core.every_device_tried() {
             if let Some(ready) = ready.take() {
                 become_ready(ready, &mut service);
-            }
-        }
-        if ready.is_none() {
-            let line = core.status_line();
-            if line != status {
-                service.status(&line);
-                status = line;
             }
         }
     }
