@@ -639,3 +639,40 @@ fn a_bad_scenario_exits_2_naming_the_place() {
         "{stderr}"
     );
 }
+
+#[test]
+fn a_run_in_its_own_domain_leaves_nothing_in_shared_memory() {
+    let scratch = Scratch::new("sim-own-domain");
+    let scenario = format!(
+        "duration_s = 20.0\nseed = 3\n{BASE}\n\
+         [[route.waypoint]]\nname = \"a\"\neast_m = 0.0\nnorth_m = 10.0\n"
+    );
+    let path = scratch.write("own.toml", &scenario);
+    let daemon = binary("umbrad");
+    let root = scratch.dir.join("iox");
+    // No --domain: the run makes its own (umbra-sim-PID), and removes it when it is done.
+    let mut sim = Proc::spawn(
+        &binary("umbra-sim"),
+        &[
+            "run",
+            path.to_str().unwrap(),
+            "--daemon",
+            daemon.to_str().unwrap(),
+            "--bus-root",
+            root.to_str().unwrap(),
+            "--max",
+            "--quiet",
+        ],
+        false,
+    );
+    let pid = sim.child.id();
+    assert_eq!(sim.wait_exit(RUN_LIMIT), Some(0));
+    let prefix = format!("umbra-sim-{pid}_");
+    let left: Vec<String> = std::fs::read_dir("/dev/shm")
+        .unwrap()
+        .filter_map(|e| e.ok())
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .filter(|name| name.starts_with(&prefix))
+        .collect();
+    assert!(left.is_empty(), "left in /dev/shm: {left:?}");
+}

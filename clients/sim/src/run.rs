@@ -127,7 +127,39 @@ pub fn run(scenario: &Scenario, path: &Path, options: &Options) -> Result<Outcom
     let dir = run_dir()?;
     let result = run_in(scenario, path, options, seed, &dir);
     let _ = std::fs::remove_dir_all(&dir);
+    if options.domain.is_none() {
+        let mut bus = BusConfig::with_domain(&own_domain());
+        if let Some(root) = &options.root {
+            bus.root = root.clone();
+        }
+        remove_own_domain(&bus);
+    }
     result
+}
+
+/// The bus domain of a run not given one: its own.
+fn own_domain() -> String {
+    format!("umbra-sim-{}", std::process::id())
+}
+
+/// Removes what is left of the run's own bus domain once its daemon and its own ports are gone:
+/// the resources of nodes whose process died, then the domain's node counter, which iceoryx2
+/// keeps in shared memory for as long as the domain may be used (one file in /dev/shm per run
+/// otherwise). Only for the run's own domain: one given with `--domain` may have other users.
+fn remove_own_domain(bus: &BusConfig) {
+    use iceoryx2::prelude::{ipc, CallbackProgression, Node, NodeState};
+    let Ok(config) = bus.iceoryx_config() else {
+        return;
+    };
+    let _ = Node::<ipc::Service>::list(&config, |state| {
+        if let NodeState::Dead(dead) = state {
+            let _ = dead.try_remove_stale_resources();
+        }
+        CallbackProgression::Continue
+    });
+    // SAFETY: the domain is this process's own (named after its pid), its daemon has exited
+    // and this process's nodes are dropped: nothing else uses it.
+    let _ = unsafe { iceoryx2::testing::remove_global_mgmt_segment::<ipc::Service>(&config) };
 }
 
 fn run_dir() -> Result<PathBuf> {
@@ -197,10 +229,7 @@ fn run_in(
         .collect();
 
     // The daemon.
-    let domain = options
-        .domain
-        .clone()
-        .unwrap_or_else(|| format!("umbra-sim-{}", std::process::id()));
+    let domain = options.domain.clone().unwrap_or_else(own_domain);
     let mut bus = BusConfig::with_domain(&domain);
     if let Some(root) = &options.root {
         bus.root = root.clone();
