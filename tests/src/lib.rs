@@ -207,21 +207,9 @@ impl Scratch {
 
 /// See [`Scratch::clean_bus`].
 fn clean_domain(bus: &umbra_msg::BusConfig) {
-    {
-        use iceoryx2::prelude::*;
-        let Ok(config) = bus.iceoryx_config() else {
-            return;
-        };
-        let _ = Node::<ipc::Service>::list(&config, |state| {
-            if let NodeState::Dead(dead) = state {
-                let _ = dead.try_remove_stale_resources();
-            }
-            CallbackProgression::Continue
-        });
-        // SAFETY: only this test uses its domain, and its processes are gone (they are
-        // dropped before the scratch directory that names the domain).
-        let _ = unsafe { iceoryx2::testing::remove_global_mgmt_segment::<ipc::Service>(&config) };
-    }
+    // SAFETY: only this test uses its domain, and its processes are gone (they are dropped
+    // before the scratch directory that names the domain).
+    unsafe { umbra_msg::remove_domain(bus) };
 }
 
 impl Drop for Scratch {

@@ -354,6 +354,27 @@ pub fn create_node(
         })
 }
 
+/// Removes what is left of a bus domain nobody uses any more: the resources of nodes whose
+/// process died, then the domain's node counter, which iceoryx2 keeps in shared memory for as
+/// long as the domain may be used (one file in /dev/shm per domain otherwise).
+///
+/// # Safety
+///
+/// No process may be using the domain, or be about to: its node counter goes with it.
+pub unsafe fn remove_domain(bus: &BusConfig) {
+    let Ok(config) = bus.iceoryx_config() else {
+        return;
+    };
+    let _ = Node::<ipc::Service>::list(&config, |state| {
+        if let NodeState::Dead(dead) = state {
+            let _ = dead.try_remove_stale_resources();
+        }
+        CallbackProgression::Continue
+    });
+    // SAFETY: the caller vouches that nothing uses the domain.
+    let _ = unsafe { iceoryx2::testing::remove_global_mgmt_segment::<ipc::Service>(&config) };
+}
+
 /// Whether this process may create entries in `dir` (write and search permission).
 fn writable_dir(dir: &std::path::Path) -> bool {
     use std::os::unix::ffi::OsStrExt;

@@ -22,9 +22,9 @@ mod payload;
 mod time;
 
 pub use bus::{
-    create_node, open_event, open_publish_subscribe, validate_domain, BusConfig, BusError, Client,
-    Subscription, Topic, DEFAULT_DOMAIN, DEFAULT_MAX_SUBSCRIBERS, DEFAULT_ROOT, MAX_NODES,
-    MAX_SUBSCRIBERS,
+    create_node, open_event, open_publish_subscribe, remove_domain, validate_domain, BusConfig,
+    BusError, Client, Subscription, Topic, DEFAULT_DOMAIN, DEFAULT_MAX_SUBSCRIBERS, DEFAULT_ROOT,
+    MAX_NODES, MAX_SUBSCRIBERS,
 };
 pub use frames::{
     open_frame_events, open_frames, FrameError, FrameInfo, FramePublisher, FRAME_MAX_PUBLISHERS,

@@ -132,7 +132,10 @@ pub fn run(scenario: &Scenario, path: &Path, options: &Options) -> Result<Outcom
         if let Some(root) = &options.root {
             bus.root = root.clone();
         }
-        remove_own_domain(&bus);
+        // SAFETY: the domain is this process's own (named after its pid), its daemon has
+        // exited and this process's nodes are dropped: nothing else uses it. (One given with
+        // `--domain` may have other users and is left alone.)
+        unsafe { umbra_msg::remove_domain(&bus) };
     }
     result
 }
@@ -140,26 +143,6 @@ pub fn run(scenario: &Scenario, path: &Path, options: &Options) -> Result<Outcom
 /// The bus domain of a run not given one: its own.
 fn own_domain() -> String {
     format!("umbra-sim-{}", std::process::id())
-}
-
-/// Removes what is left of the run's own bus domain once its daemon and its own ports are gone:
-/// the resources of nodes whose process died, then the domain's node counter, which iceoryx2
-/// keeps in shared memory for as long as the domain may be used (one file in /dev/shm per run
-/// otherwise). Only for the run's own domain: one given with `--domain` may have other users.
-fn remove_own_domain(bus: &BusConfig) {
-    use iceoryx2::prelude::{ipc, CallbackProgression, Node, NodeState};
-    let Ok(config) = bus.iceoryx_config() else {
-        return;
-    };
-    let _ = Node::<ipc::Service>::list(&config, |state| {
-        if let NodeState::Dead(dead) = state {
-            let _ = dead.try_remove_stale_resources();
-        }
-        CallbackProgression::Continue
-    });
-    // SAFETY: the domain is this process's own (named after its pid), its daemon has exited
-    // and this process's nodes are dropped: nothing else uses it.
-    let _ = unsafe { iceoryx2::testing::remove_global_mgmt_segment::<ipc::Service>(&config) };
 }
 
 fn run_dir() -> Result<PathBuf> {
