@@ -296,8 +296,7 @@ impl Fusion {
         if !(self.gps_usable && has_position) {
             // A compass works without satellites: its heading is taken all the same.
             if let Some(f) = &mut self.filter {
-                magnetic_surroundings(&self.map, &self.config, f);
-                f.predict(t_meas);
+                predict(&self.map, &self.config, f, t_meas);
             }
             self.heading_and_velocity(fix, t_meas, false);
             return self.publish(now_ns);
@@ -365,8 +364,7 @@ impl Fusion {
             return self.publish(now_ns);
         };
         filter.bias_var = rho * var_h;
-        magnetic_surroundings(&self.map, &self.config, filter);
-        filter.predict(t_meas);
+        predict(&self.map, &self.config, filter, t_meas);
         let lag = (filter.t_s - t_meas).max(0.0);
         let blend = self.blend.map_or([0.0; 2], |b| b.at(epoch_ns));
         let z = SVector::<f64, 2>::new(enu.e - blend[0], enu.n - blend[1]);
@@ -516,8 +514,7 @@ impl Fusion {
         self.filter.as_ref()?;
         self.last_odometry_ns = Some(o.mono_ns);
         let filter = self.filter.as_mut()?;
-        magnetic_surroundings(&self.map, &self.config, filter);
-        filter.predict(t);
+        predict(&self.map, &self.config, filter, t);
         let Some(dt) = interval else {
             return Some(self.publish_at_or_after(o.mono_ns));
         };
@@ -574,8 +571,7 @@ impl Fusion {
         let t = self.t_s(event.frame_mono_ns);
         let gate = self.config.gate_sigma;
         let filter = self.filter.as_mut()?;
-        magnetic_surroundings(&self.map, &self.config, filter);
-        filter.predict(t);
+        predict(&self.map, &self.config, filter, t);
         let lag = (filter.t_s - t).max(0.0);
         let n_b = n_b.normalize();
         // Where on the plane the spots are, body frame: the plane is known best there (its
@@ -797,8 +793,7 @@ impl Fusion {
     fn publish(&mut self, now_ns: u64) -> Position {
         let t = self.t_s(now_ns);
         if let Some(f) = &mut self.filter {
-            magnetic_surroundings(&self.map, &self.config, f);
-            f.predict(t);
+            predict(&self.map, &self.config, f, t);
         }
         let chosen = self.choose(now_ns);
         if chosen != self.source {
@@ -889,19 +884,18 @@ impl Fusion {
     }
 }
 
-/// Sets the compass deviation's stationary variance for where the filter's robot is: what a
-/// mapped structure within range may turn the compass by, nothing in the open.
-fn magnetic_surroundings(map: &Map, config: &FusionSection, filter: &mut Filter) {
+/// Moves `filter` to `t_s`, the compass deviation's stationary variance first set for where
+/// the robot is: what a mapped structure within range may turn the compass by, nothing in the
+/// open.
+fn predict(map: &Map, config: &FusionSection, filter: &mut Filter, t_s: f64) {
     let sigma = config.compass_structure_sigma_deg.to_radians();
-    filter.deviation_var = if sigma > 0.0
-        && map.near(
-            &Filter::position(&filter.x),
-            config.compass_structure_range_m,
-        ) {
+    let near = |x: &State| map.near(&Filter::position(x), config.compass_structure_range_m);
+    filter.deviation_var = if sigma > 0.0 && near(&filter.x) {
         sigma * sigma
     } else {
         0.0
     };
+    filter.predict(t_s);
 }
 
 /// The pose `lag` seconds before the state's time, by the state's own motion.
