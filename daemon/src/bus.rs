@@ -35,10 +35,19 @@ pub enum PublishError {
         /// iceoryx2's error.
         detail: String,
     },
+    /// A thread that publishes could not be started.
+    #[error("cannot start the gps thread: {0}")]
+    Thread(String),
 }
+
+/// A sample loaned ahead of its publication.
+type Loaned<T> =
+    iceoryx2::sample_mut_uninit::SampleMutUninit<ipc::Service, std::mem::MaybeUninit<T>, ()>;
 
 /// One topic's publisher and notifier.
 pub struct TopicPublisher<T: Topic> {
+    // Dropped before the publisher it was loaned from.
+    ahead: Option<Loaned<T>>,
     publisher: Publisher<ipc::Service, T, ()>,
     notifier: Notifier<ipc::Service>,
     // The port factories keep the services open for as long as the ports live.
@@ -70,6 +79,7 @@ impl<T: Topic> TopicPublisher<T> {
                 detail: format!("{e:?}"),
             })?;
         Ok(Self {
+            ahead: None,
             publisher,
             notifier,
             service,
@@ -79,14 +89,24 @@ impl<T: Topic> TopicPublisher<T> {
         })
     }
 
+    /// Loans the next sample ahead, if none is: [`TopicPublisher::publish`] then writes
+    /// into memory already taken and warm. For a thread with a wake that publishes nothing.
+    pub fn prepare(&mut self) {
+        if self.ahead.is_none() {
+            self.ahead = self.publisher.loan_uninit().ok();
+        }
+    }
+
     /// Publishes `value` (its header stamped by the core), then wakes the subscribers. A
     /// failure is logged and counted; it never stops the daemon.
     pub fn publish(&mut self, value: &T) {
         let seq = value.header().seq;
         let value = *value;
-        let sent = self
-            .publisher
-            .loan_uninit()
+        let loaned = match self.ahead.take() {
+            Some(sample) => Ok(sample),
+            None => self.publisher.loan_uninit(),
+        };
+        let sent = loaned
             .map_err(|e| format!("loan: {e:?}"))
             .and_then(|sample| {
                 sample
@@ -112,7 +132,7 @@ impl<T: Topic> TopicPublisher<T> {
 
     /// Connects new subscribers, which hands them the current sample from the history, and
     /// wakes them so that they read it at once instead of at the next publish.
-    fn update_connections(&mut self) {
+    pub fn update_connections(&mut self) {
         // iceoryx2 checks a change counter first: cheap when nobody came or went.
         let subscribers = self.service.dynamic_config().number_of_subscribers();
         let joined = subscribers > self.subscribers;
@@ -130,8 +150,8 @@ impl<T: Topic> TopicPublisher<T> {
 
 /// The daemon's bus: node and every topic's ports.
 pub struct Bus {
-    /// `gps`.
-    pub gps: TopicPublisher<GpsFix>,
+    /// `gps`: unless the receiver's own thread publishes it ([`crate::gps::task`]).
+    pub gps: Option<TopicPublisher<GpsFix>>,
     /// `position`: only with a GPS receiver (fusion starts from its first usable fix).
     pub position: Option<TopicPublisher<Position>>,
     /// `obstacles`: only with a `[sonar]` array configured, so that a daemon without sonars
@@ -149,9 +169,12 @@ pub struct Bus {
     node: Node<ipc::Service>,
 }
 
-/// The topics a daemon offers beyond `gps` and `devices`: only those that will carry samples.
+/// The topics a daemon offers beyond `devices`: only those that will carry samples, and
+/// `gps` unless another port of the daemon's publishes it.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Offered {
+    /// `gps` on this bus's node: always, but where the receiver's thread publishes it.
+    pub gps: bool,
     /// `position`: a GPS receiver is configured.
     pub position: bool,
     /// `obstacles`: a `[sonar]` array is configured.
@@ -168,6 +191,7 @@ impl Offered {
     /// The topics `config` gives samples on.
     pub fn of(config: &Config) -> Self {
         Self {
+            gps: true,
             position: config.gps.is_some(),
             obstacles: config.sonar.is_some(),
             laser: !config.camera.is_empty(),
@@ -184,7 +208,10 @@ impl Bus {
     pub fn open(bus: &BusConfig, offered: Offered) -> Result<Self, PublishError> {
         let node = umbra_msg::create_node(bus, "umbrad", false)?;
         Ok(Self {
-            gps: TopicPublisher::open(&node, bus)?,
+            gps: offered
+                .gps
+                .then(|| TopicPublisher::open(&node, bus))
+                .transpose()?,
             position: offered
                 .position
                 .then(|| TopicPublisher::open(&node, bus))
@@ -219,7 +246,9 @@ impl Bus {
     /// Connects subscribers that appeared since the last call and hands them every topic's
     /// current sample (iceoryx2 delivers history from the publisher's side).
     pub fn update_connections(&mut self) {
-        self.gps.update_connections();
+        if let Some(gps) = &mut self.gps {
+            gps.update_connections();
+        }
         if let Some(position) = &mut self.position {
             position.update_connections();
         }
@@ -248,7 +277,11 @@ impl crate::core::Outputs for Bus {
     fn publish(&mut self, sample: crate::core::SampleRef<'_>) {
         use crate::core::SampleRef;
         match sample {
-            SampleRef::Gps(s) => self.gps.publish(s),
+            SampleRef::Gps(s) => {
+                if let Some(gps) = &mut self.gps {
+                    gps.publish(s);
+                }
+            }
             SampleRef::Position(s) => {
                 if let Some(position) = &mut self.position {
                     position.publish(s);

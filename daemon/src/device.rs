@@ -85,6 +85,13 @@ pub enum PortInput {
         /// CLOCK_MONOTONIC when that was seen, ns.
         mono_ns: u64,
     },
+    /// The decoding domain's own deadline passed (the GPS receiver's quiet line or stale
+    /// fix): whoever drives the domain stepped its time to `mono_ns`. Recorded like the rest,
+    /// so that a replay ticks the domain exactly when the live daemon did.
+    Due {
+        /// CLOCK_MONOTONIC the domain was stepped to, ns.
+        mono_ns: u64,
+    },
 }
 
 /// A port's decoding counters, kept by the domain that decodes it and shown on `devices`
@@ -405,10 +412,11 @@ impl DeviceIdentity {
     }
 }
 
-/// An open serial port and what its path led to when it was opened.
-pub struct OpenPort {
+/// An open serial port and what its path led to when it was opened: `S` is the stream, async
+/// ([`SerialStream`], the default) or blocking ([`serialport::TTYPort`], [`BlockingPort`]).
+pub struct OpenPort<S = SerialStream> {
     /// The port.
-    pub stream: SerialStream,
+    pub stream: S,
     /// The identity of the device node opened.
     pub identity: DeviceIdentity,
     /// The path as configured.
@@ -431,18 +439,33 @@ pub struct PortLatency {
 const SYSFS: &str = "/sys";
 
 /// Opens a serial port exclusively (TIOCEXCL and flock: a second opener is refused) at `baud`
-/// 8N1, no flow control, at the lowest latency its driver allows (never failing for it).
+/// 8N1, no flow control, at the lowest latency its driver allows (never failing for it), for
+/// the daemon's tokio tasks.
 pub fn open_serial(path: &Path, baud: u32) -> Result<OpenPort, OpenError> {
-    use std::os::fd::AsRawFd;
+    open_with(path, baud, |builder| builder.open_native_async())
+}
+
+/// [`open_serial`] for a thread of its own that blocks in `poll` on the port.
+pub fn open_serial_blocking(
+    path: &Path,
+    baud: u32,
+) -> Result<OpenPort<serialport::TTYPort>, OpenError> {
+    open_with(path, baud, |builder| builder.open_native())
+}
+
+fn open_with<S: std::os::fd::AsRawFd>(
+    path: &Path,
+    baud: u32,
+    open: impl FnOnce(tokio_serial::SerialPortBuilder) -> tokio_serial::Result<S>,
+) -> Result<OpenPort<S>, OpenError> {
     let identity = DeviceIdentity::of(path).map_err(|e| OpenError::from_io(path, e))?;
-    let stream = tokio_serial::new(path.to_string_lossy(), baud)
+    let builder = tokio_serial::new(path.to_string_lossy(), baud)
         .data_bits(DataBits::Eight)
         .parity(Parity::None)
         .stop_bits(StopBits::One)
         .flow_control(FlowControl::None)
-        .timeout(Duration::from_millis(0))
-        .open_native_async()
-        .map_err(|e| OpenError::from_serial(path, e))?;
+        .timeout(Duration::from_millis(0));
+    let stream = open(builder).map_err(|e| OpenError::from_serial(path, e))?;
     let tty = std::fs::canonicalize(path)
         .ok()
         .and_then(|p| p.file_name().map(|n| n.to_string_lossy().into_owned()));
@@ -546,7 +569,7 @@ pub fn lower_latency_timer(sysfs: &Path, tty: &str) -> u8 {
 }
 
 /// Whether the configured path still leads to the tty that is open; `Some(reason)` if not.
-pub fn path_changed(open: &OpenPort) -> Option<String> {
+pub fn path_changed<S>(open: &OpenPort<S>) -> Option<String> {
     match DeviceIdentity::of(&open.path) {
         Ok(now) if now == open.identity => None,
         Ok(_) => Some(format!(
@@ -573,33 +596,107 @@ pub enum PortEvent {
     Lost,
 }
 
-/// A serial port that reopens itself: the reconnect loop every serial device task needs. On a
-/// read error, EOF, a vanished path or a path that now leads to another tty it closes the
-/// port, reports the failure through the device's tracker, and reopens with backoff. The
-/// caller feeds the bytes to its codec and calls [`ReconnectingPort::check_path`] now and then.
-pub struct ReconnectingPort {
+/// What every reopening port does the same way, whatever its stream: the path, the backoff,
+/// the open attempts and the failures, reported through the device's tracker.
+struct Reconnect {
     path: PathBuf,
     baud: u32,
     /// Name in logs (`gps`, `sonar`, ...).
     what: &'static str,
     backoff: Backoff,
-    port: Option<OpenPort>,
     opened_once: bool,
     /// When to try opening again, on the daemon's clock, ns.
     retry_at_ns: u64,
+}
+
+impl Reconnect {
+    fn new(path: &Path, baud: u32, what: &'static str, backoff: Backoff) -> Self {
+        Self {
+            path: path.to_path_buf(),
+            baud,
+            what,
+            backoff,
+            opened_once: false,
+            retry_at_ns: 0,
+        }
+    }
+
+    /// One open attempt with `open`; a failure is reported and sets the next attempt's time.
+    fn try_open<S>(
+        &mut self,
+        open: impl FnOnce(&Path, u32) -> Result<OpenPort<S>, OpenError>,
+        tracker: &mut DeviceTracker,
+    ) -> Option<OpenPort<S>> {
+        let now_ns = clock::now_ns();
+        match open(&self.path, self.baud) {
+            Ok(opened) => {
+                if self.opened_once {
+                    tracker.count_reconnect();
+                }
+                self.opened_once = true;
+                self.backoff.reset();
+                tracing::info!(
+                    device = %self.path.display(),
+                    baud = self.baud,
+                    "{} open",
+                    self.what
+                );
+                tracker.set_latency(opened.latency);
+                tracker.set_state(device_state::OPEN, now_ns);
+                Some(opened)
+            }
+            Err(e) => {
+                if tracker.state() != e.state
+                    || umbra_msg::fixed_str(&tracker.entry().last_error) != e.message
+                {
+                    tracing::warn!(
+                        device = %self.path.display(),
+                        error = %e.message,
+                        "{} unavailable",
+                        self.what
+                    );
+                }
+                tracker.fail(e.state, &e.message, now_ns);
+                self.retry_at_ns = clock::now_ns() + self.backoff.next_delay().as_nanos() as u64;
+                None
+            }
+        }
+    }
+
+    /// The open port failed for `why` (the caller has closed it).
+    fn lose(&mut self, tracker: &mut DeviceTracker, why: &str, now_ns: u64) {
+        tracing::warn!(device = %self.path.display(), error = %why, "{} lost", self.what);
+        tracker.fail(device_state::ABSENT, why, now_ns);
+        self.retry_at_ns = clock::now_ns() + self.backoff.next_delay().as_nanos() as u64;
+    }
+
+    /// `Some(reason)` when `port`'s path vanished or now leads to another tty: then it is to be
+    /// closed and reopened at once.
+    fn path_check<S>(&mut self, port: Option<&OpenPort<S>>, tracker: &mut DeviceTracker) -> bool {
+        let Some(why) = port.and_then(path_changed) else {
+            return false;
+        };
+        self.lose(tracker, &why, clock::now_ns());
+        self.retry_at_ns = clock::now_ns();
+        true
+    }
+}
+
+/// A serial port that reopens itself: the reconnect loop every serial device task needs. On a
+/// read error, EOF, a vanished path or a path that now leads to another tty it closes the
+/// port, reports the failure through the device's tracker, and reopens with backoff. The
+/// caller feeds the bytes to its codec and calls [`ReconnectingPort::check_path`] now and then.
+pub struct ReconnectingPort {
+    reconnect: Reconnect,
+    port: Option<OpenPort>,
 }
 
 impl ReconnectingPort {
     /// A closed port that is first opened by the first [`ReconnectingPort::next`].
     pub fn new(path: &Path, baud: u32, what: &'static str, backoff: Backoff) -> Self {
         Self {
-            path: path.to_path_buf(),
-            baud,
-            what,
-            backoff,
+            reconnect: Reconnect::new(path, baud, what, backoff),
             port: None,
-            opened_once: false,
-            retry_at_ns: 0,
         }
     }
 
@@ -610,7 +707,7 @@ impl ReconnectingPort {
 
     /// The configured path.
     pub fn path(&self) -> &Path {
-        &self.path
+        &self.reconnect.path
     }
 
     /// Waits for bytes (while open) or for the next open attempt (while closed). Cancel safe:
@@ -630,14 +727,15 @@ impl ReconnectingPort {
                         PortEvent::Bytes { n, mono_ns: now_ns }
                     }
                     Err(e) => {
-                        let message = format!("read {}: {e}", self.path.display());
+                        let message = format!("read {}: {e}", self.path().display());
                         self.lose(tracker, &message, now_ns);
                         PortEvent::Lost
                     }
                 };
             }
-            clock::sleep_until(self.retry_at_ns).await;
-            if self.try_open(tracker) {
+            clock::sleep_until(self.reconnect.retry_at_ns).await;
+            self.port = self.reconnect.try_open(open_serial, tracker);
+            if self.port.is_some() {
                 return PortEvent::Opened;
             }
         }
@@ -654,12 +752,12 @@ impl ReconnectingPort {
         match written {
             Ok(Ok(())) => true,
             Ok(Err(e)) => {
-                let message = format!("write {}: {e}", self.path.display());
+                let message = format!("write {}: {e}", self.path().display());
                 self.lose(tracker, &message, clock::now_ns());
                 false
             }
             Err(_) => {
-                let message = format!("write {}: timed out", self.path.display());
+                let message = format!("write {}: timed out", self.path().display());
                 self.lose(tracker, &message, clock::now_ns());
                 false
             }
@@ -669,58 +767,222 @@ impl ReconnectingPort {
     /// Closes the port if its path vanished or now leads to another tty (and reopens at once).
     /// Returns true when it did.
     pub fn check_path(&mut self, tracker: &mut DeviceTracker) -> bool {
-        let Some(why) = self.port.as_ref().and_then(path_changed) else {
-            return false;
-        };
-        self.lose(tracker, &why, clock::now_ns());
-        self.retry_at_ns = clock::now_ns();
-        true
-    }
-
-    fn try_open(&mut self, tracker: &mut DeviceTracker) -> bool {
-        let now_ns = clock::now_ns();
-        match open_serial(&self.path, self.baud) {
-            Ok(opened) => {
-                if self.opened_once {
-                    tracker.count_reconnect();
-                }
-                self.opened_once = true;
-                self.backoff.reset();
-                tracing::info!(
-                    device = %self.path.display(),
-                    baud = self.baud,
-                    "{} open",
-                    self.what
-                );
-                tracker.set_latency(opened.latency);
-                tracker.set_state(device_state::OPEN, now_ns);
-                self.port = Some(opened);
-                true
-            }
-            Err(e) => {
-                if tracker.state() != e.state
-                    || umbra_msg::fixed_str(&tracker.entry().last_error) != e.message
-                {
-                    tracing::warn!(
-                        device = %self.path.display(),
-                        error = %e.message,
-                        "{} unavailable",
-                        self.what
-                    );
-                }
-                tracker.fail(e.state, &e.message, now_ns);
-                self.retry_at_ns = clock::now_ns() + self.backoff.next_delay().as_nanos() as u64;
-                false
-            }
+        let changed = self.reconnect.path_check(self.port.as_ref(), tracker);
+        if changed {
+            self.port = None;
         }
+        changed
     }
 
     fn lose(&mut self, tracker: &mut DeviceTracker, why: &str, now_ns: u64) {
         self.port = None;
-        tracing::warn!(device = %self.path.display(), error = %why, "{} lost", self.what);
-        tracker.fail(device_state::ABSENT, why, now_ns);
-        self.retry_at_ns = clock::now_ns() + self.backoff.next_delay().as_nanos() as u64;
+        self.reconnect.lose(tracker, why, now_ns);
     }
+}
+
+/// What [`BlockingPort::wait`] saw.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Wait {
+    /// Something happened on the port.
+    Port(PortEvent),
+    /// The time asked for came, or the wait was woken with nothing to do.
+    Timeout,
+    /// The stop signal was raised.
+    Stop,
+}
+
+/// [`ReconnectingPort`] for a thread of its own: the same reopening, backoff and path checks,
+/// with a wait that blocks in `ppoll` on the port and a [`Wake`] and returns at a time on the
+/// daemon's clock. A read costs one `ppoll` and one `read`, with no runtime in between.
+pub struct BlockingPort {
+    reconnect: Reconnect,
+    port: Option<OpenPort<serialport::TTYPort>>,
+}
+
+impl BlockingPort {
+    /// A closed port that is first opened by the first [`BlockingPort::wait`].
+    pub fn new(path: &Path, baud: u32, what: &'static str, backoff: Backoff) -> Self {
+        Self {
+            reconnect: Reconnect::new(path, baud, what, backoff),
+            port: None,
+        }
+    }
+
+    /// When the next open attempt is due, while the port is closed (daemon clock, ns).
+    pub fn retry_at_ns(&self) -> Option<u64> {
+        self.port.is_none().then_some(self.reconnect.retry_at_ns)
+    }
+
+    /// Waits for bytes (into `buf`) while the port is open, opens it when an attempt is due,
+    /// and returns by `until_ns` (daemon clock) at the latest, or when `stop` is raised.
+    pub fn wait(
+        &mut self,
+        buf: &mut [u8],
+        until_ns: u64,
+        stop: &Wake,
+        tracker: &mut DeviceTracker,
+    ) -> Wait {
+        use std::os::fd::AsRawFd;
+        if self.port.is_none() && clock::now_ns() >= self.reconnect.retry_at_ns {
+            self.port = self.reconnect.try_open(open_serial_blocking, tracker);
+            if self.port.is_some() {
+                return Wait::Port(PortEvent::Opened);
+            }
+        }
+        let until_ns = self
+            .retry_at_ns()
+            .map_or(until_ns, |retry| retry.min(until_ns));
+        let port_fd = self.port.as_ref().map(|p| p.stream.as_raw_fd());
+        match poll_until(port_fd, stop, until_ns) {
+            Polled::Stop => Wait::Stop,
+            Polled::Timeout => Wait::Timeout,
+            Polled::Readable => {
+                let Some(fd) = port_fd else {
+                    return Wait::Timeout;
+                };
+                // SAFETY: `fd` is the open port's, owned by `self.port` for the whole call; the
+                // kernel writes at most `buf.len()` bytes into memory we own.
+                let n = unsafe { libc::read(fd, buf.as_mut_ptr().cast(), buf.len()) };
+                let now_ns = clock::now_ns();
+                match n {
+                    0 => {
+                        self.lose(tracker, "end of file on the device (unplugged?)", now_ns);
+                        Wait::Port(PortEvent::Lost)
+                    }
+                    n if n > 0 => {
+                        tracker.counters().last_rx_mono_ns = now_ns;
+                        Wait::Port(PortEvent::Bytes {
+                            n: n as usize,
+                            mono_ns: now_ns,
+                        })
+                    }
+                    _ => {
+                        let e = io::Error::last_os_error();
+                        if matches!(
+                            e.kind(),
+                            io::ErrorKind::WouldBlock | io::ErrorKind::Interrupted
+                        ) {
+                            return Wait::Timeout;
+                        }
+                        let message = format!("read {}: {e}", self.reconnect.path.display());
+                        self.lose(tracker, &message, now_ns);
+                        Wait::Port(PortEvent::Lost)
+                    }
+                }
+            }
+        }
+    }
+
+    /// Closes the port if its path vanished or now leads to another tty (and reopens at once).
+    /// Returns true when it did.
+    pub fn check_path(&mut self, tracker: &mut DeviceTracker) -> bool {
+        let changed = self.reconnect.path_check(self.port.as_ref(), tracker);
+        if changed {
+            self.port = None;
+        }
+        changed
+    }
+
+    fn lose(&mut self, tracker: &mut DeviceTracker, why: &str, now_ns: u64) {
+        self.port = None;
+        self.reconnect.lose(tracker, why, now_ns);
+    }
+}
+
+/// A flag another thread raises to wake a thread blocked in [`BlockingPort::wait`] or
+/// [`Wake::sleep_until`] (an eventfd): raised, it stays raised.
+#[derive(Debug)]
+pub struct Wake {
+    fd: std::os::fd::OwnedFd,
+}
+
+impl Wake {
+    /// A lowered flag.
+    pub fn new() -> io::Result<Self> {
+        use std::os::fd::FromRawFd;
+        // SAFETY: eventfd takes no pointers; a non-negative result is a new fd we own.
+        let fd = unsafe { libc::eventfd(0, libc::EFD_CLOEXEC | libc::EFD_NONBLOCK) };
+        if fd < 0 {
+            return Err(io::Error::last_os_error());
+        }
+        // SAFETY: `fd` was just created and is owned by nothing else.
+        Ok(Self {
+            fd: unsafe { std::os::fd::OwnedFd::from_raw_fd(fd) },
+        })
+    }
+
+    /// Raises the flag.
+    pub fn raise(&self) {
+        use std::os::fd::AsRawFd;
+        let one: u64 = 1;
+        // SAFETY: writes 8 bytes from a u64 we own to our eventfd. A full counter (EAGAIN)
+        // means it is raised already.
+        unsafe {
+            libc::write(
+                self.fd.as_raw_fd(),
+                (&one as *const u64).cast(),
+                std::mem::size_of::<u64>(),
+            )
+        };
+    }
+
+    /// Sleeps until `until_ns` on the daemon's clock; false when woken by the flag.
+    pub fn sleep_until(&self, until_ns: u64) -> bool {
+        !matches!(poll_until(None, self, until_ns), Polled::Stop)
+    }
+}
+
+/// How long a thread waiting for a time on the simulator's clock sleeps before it looks again:
+/// that clock moves only when the simulator says.
+const LOCKSTEP_POLL: Duration = Duration::from_millis(5);
+
+enum Polled {
+    Readable,
+    Timeout,
+    Stop,
+}
+
+/// Blocks until `fd` (if any) is readable or has hung up, `stop` is raised, or the daemon's
+/// clock reaches `until_ns`.
+fn poll_until(fd: Option<std::os::fd::RawFd>, stop: &Wake, until_ns: u64) -> Polled {
+    use std::os::fd::AsRawFd;
+    let wait = clock::wall(Duration::from_nanos(
+        until_ns.saturating_sub(clock::now_ns()),
+    ));
+    let wait = if clock::lockstep() {
+        wait.min(LOCKSTEP_POLL)
+    } else {
+        wait
+    };
+    let timeout = libc::timespec {
+        tv_sec: wait.as_secs() as libc::time_t,
+        tv_nsec: libc::c_long::from(wait.subsec_nanos() as i32),
+    };
+    let mut fds = [
+        libc::pollfd {
+            fd: stop.fd.as_raw_fd(),
+            events: libc::POLLIN,
+            revents: 0,
+        },
+        libc::pollfd {
+            fd: fd.unwrap_or(-1),
+            events: libc::POLLIN,
+            revents: 0,
+        },
+    ];
+    // SAFETY: `fds` is an array of two pollfds we own (a negative fd is ignored by the kernel),
+    // `timeout` lives across the call and the signal mask pointer may be null.
+    let n = unsafe { libc::ppoll(fds.as_mut_ptr(), 2, &timeout, std::ptr::null()) };
+    if n <= 0 {
+        return Polled::Timeout;
+    }
+    if fds[0].revents != 0 {
+        return Polled::Stop;
+    }
+    if fds[1].revents != 0 {
+        return Polled::Readable;
+    }
+    Polled::Timeout
 }
 
 /// A serial device task's side of one port: its tracker, and where the port's traffic goes.

@@ -36,8 +36,10 @@ use crate::core::CoreEvent;
 use crate::laser::{Frame, Image, PixelFormat};
 
 /// The version of the record's contents (the events' encoding). A record of another version
-/// is refused, never misread. (2: a device report carries the port's latency settings.)
-pub const RECORD_SCHEMA: u32 = 2;
+/// is refused, never misread. (2: a device report carries the port's latency settings. 3: the
+/// GPS receiver's time moves only with its port's `Due` traffic, no longer with the core's
+/// ticks.)
+pub const RECORD_SCHEMA: u32 = 3;
 /// The MCAP profile of an umbra record.
 pub const PROFILE: &str = "umbra";
 /// How often the writer thread moves events to the file and flushes it.

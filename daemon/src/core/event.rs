@@ -60,7 +60,8 @@ impl CoreEvent {
                 PortInput::Read { mono_ns, .. }
                 | PortInput::Wrote { mono_ns, .. }
                 | PortInput::Broken { mono_ns }
-                | PortInput::Ended { mono_ns } => *mono_ns,
+                | PortInput::Ended { mono_ns }
+                | PortInput::Due { mono_ns } => *mono_ns,
             },
             CoreEvent::Plane(p) => p.frame_mono_ns,
             CoreEvent::Odometry(o) => o.mono_ns,

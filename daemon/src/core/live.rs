@@ -42,7 +42,14 @@ pub(crate) async fn run(
             "the daemon's clock runs faster than real time ([clock] rate): a simulator's setting"
         );
     }
-    let mut bus = Bus::open(&config.bus.bus_config(), Offered::of(&config))?;
+    // The receiver's own thread publishes `gps`, except in lockstep, where the core steps the
+    // receiver on the simulator's time ([`gps::task`]).
+    let gps_thread_publishes = config.gps.is_some() && !config.clock.lockstep;
+    let offered = Offered {
+        gps: !gps_thread_publishes,
+        ..Offered::of(&config)
+    };
+    let mut bus = Bus::open(&config.bus.bus_config(), offered)?;
     // In lockstep the daemon's time is the simulator's: follow it, and start once it ticks.
     let clock_follower = if config.clock.lockstep {
         let follower = SimClockFollower::start(config.bus.bus_config());
@@ -70,15 +77,28 @@ pub(crate) async fn run(
     let (stop_tx, stop_rx) = watch::channel(false);
     let mut tasks = JoinSet::new();
     let mut registry = DeviceRegistry::new(inbox(&events_tx, |r| CoreEvent::Device(Box::new(r))));
-    if let Some(gps) = &config.gps {
-        gps::task::spawn(
-            gps,
-            &mut registry,
-            inbox(&events_tx, CoreEvent::Gps),
-            &stop_rx,
-            &mut tasks,
-        );
-    }
+    // In lockstep the clock stands at the simulator's first time now.
+    let start_ns = clock::now_ns();
+    let gps_thread = match &config.gps {
+        Some(gps) => {
+            let role = if gps_thread_publishes {
+                gps::task::Role::Publish {
+                    bus: config.bus.bus_config(),
+                    start_ns,
+                    refresh: Duration::from_millis(config.bus.refresh_ms),
+                }
+            } else {
+                gps::task::Role::Relay
+            };
+            Some(gps::task::spawn(
+                gps,
+                &mut registry,
+                inbox(&events_tx, CoreEvent::Gps),
+                role,
+            )?)
+        }
+        None => None,
+    };
     if let Some(sonar) = &config.sonar {
         sonar::task::spawn(
             sonar,
@@ -114,9 +134,8 @@ pub(crate) async fn run(
 
     let mut service = ServiceManager::from_env();
     let mut core = Core::new(&config);
-    // In lockstep the clock stands at the simulator's first time now.
     let acks = std::cell::RefCell::new(Acks {
-        now_ns: clock::now_ns(),
+        now_ns: start_ns,
         ..Acks::default()
     });
     let step = |core: &mut Core, bus: &mut Bus, event: CoreEvent| {
@@ -130,7 +149,7 @@ pub(crate) async fn run(
         &mut core,
         &mut bus,
         CoreEvent::Start {
-            mono_ns: clock::now_ns(),
+            mono_ns: start_ns,
             devices,
         },
     );
@@ -176,8 +195,15 @@ pub(crate) async fn run(
             }
             _ = clock_moved(&mut moves) => {
                 let now = clock::now_ns();
-                while core.next_deadline_ns().is_some_and(|due| due <= now) {
-                    step(&mut core, &mut bus, CoreEvent::Tick { mono_ns: now });
+                loop {
+                    // The receiver's time moves with the simulator's here, not on its thread.
+                    if let Some(due) = core.gps_due(now).filter(|_| !gps_thread_publishes) {
+                        step(&mut core, &mut bus, due);
+                    } else if core.next_deadline_ns().is_some_and(|due| due <= now) {
+                        step(&mut core, &mut bus, CoreEvent::Tick { mono_ns: now });
+                    } else {
+                        break;
+                    }
                 }
                 acks.borrow_mut().reached(now, &mut bus);
             }
@@ -223,6 +249,7 @@ pub(crate) async fn run(
     service.stopping();
     tracing::info!("shutting down");
     stop(stop_tx, tasks).await;
+    drop(gps_thread);
     if let Some(recorder) = recorder {
         match recorder.finish() {
             Ok(events) => tracing::info!(events, "record closed"),

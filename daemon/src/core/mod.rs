@@ -19,6 +19,7 @@ use umbra_msg::{DeviceStatus, GpsFix, Guidance, ObstacleState, PlaneObservation,
 pub use event::{ControlEvent, CoreEvent};
 
 use crate::config::Config;
+use crate::device::{PortInput, PortTraffic};
 use crate::fusion::Fusion;
 use crate::gps::Receiver;
 use crate::laser::Cameras;
@@ -98,7 +99,7 @@ struct Sequence {
 }
 
 /// Stamps `sample`'s header with the topic's next sequence number and the bus schema.
-fn stamp<T: Topic>(counter: &mut u64, mut sample: T) -> T {
+pub(crate) fn stamp<T: Topic>(counter: &mut u64, mut sample: T) -> T {
     *counter += 1;
     let header = sample.header_mut();
     header.seq = *counter;
@@ -155,6 +156,8 @@ pub struct Core {
     nav: Option<Nav>,
     devices: DeviceTable,
     seq: Sequence,
+    /// The GPS receiver's place in `devices`, from the start.
+    gps_device: Option<usize>,
     /// The `gps` samples of one input with their epochs' first arrival, before fusion and
     /// navigation see them (kept to reuse its allocation).
     fixes: Vec<(GpsFix, u64)>,
@@ -176,6 +179,7 @@ impl Core {
                 .map(|(route, guidance)| Nav::new(&route, &guidance, config.sonar.is_some())),
             devices: DeviceTable::default(),
             seq: Sequence::default(),
+            gps_device: None,
             fixes: Vec::new(),
         }
     }
@@ -194,6 +198,7 @@ impl Core {
             nav,
             devices,
             seq,
+            gps_device,
             fixes,
         } = self;
         let mut out = Stamped { out, seq };
@@ -211,6 +216,15 @@ impl Core {
                 devices: entries,
             } => {
                 devices.start(entries);
+                *gps_device = entries
+                    .iter()
+                    .find(|r| {
+                        matches!(
+                            r.entry.kind,
+                            umbra_msg::device_kind::GPS | umbra_msg::device_kind::GPS_REPLAY
+                        )
+                    })
+                    .map(|r| r.index);
                 if let Some(gps) = gps {
                     out.gps(gps.start(*mono_ns));
                 }
@@ -226,9 +240,6 @@ impl Core {
                 out.devices(devices.sample(*mono_ns));
             }
             CoreEvent::Tick { mono_ns } => {
-                if let Some(gps) = gps {
-                    gps.tick(*mono_ns, &mut |f, first| fixes.push((f, first)));
-                }
                 if let Some(sonar) = sonar {
                     sonar.tick(*mono_ns, &mut |o| obstacles(&mut out, nav, o));
                 }
@@ -368,13 +379,45 @@ impl Core {
         self.nav.is_some()
     }
 
-    /// When the core next wants a [`CoreEvent::Tick`], CLOCK_MONOTONIC ns.
+    /// When the core next wants a [`CoreEvent::Tick`], CLOCK_MONOTONIC ns. The GPS
+    /// receiver's deadlines are not among them: see [`Core::gps_due`].
     pub fn next_deadline_ns(&self) -> Option<u64> {
-        let gps = self.gps.as_ref().and_then(Receiver::next_deadline_ns);
         let sonar = self.sonar.as_ref().and_then(Array::next_deadline_ns);
         let nav = self.nav.as_ref().and_then(Nav::next_deadline_ns);
         let fusion = self.fusion.as_ref().and_then(Fusion::next_deadline_ns);
-        [gps, sonar, nav, fusion].into_iter().flatten().min()
+        [sonar, nav, fusion].into_iter().flatten().min()
+    }
+
+    /// When the GPS receiver's own deadline (a quiet line, a stale fix) comes, CLOCK_MONOTONIC
+    /// ns. Its time is moved by whoever drives the receiver: the receiver's thread, which
+    /// steps its own copy and reports each such step as [`PortInput::Due`] traffic, or in
+    /// lockstep the core loop, with [`Core::gps_due`].
+    pub fn gps_deadline_ns(&self) -> Option<u64> {
+        self.gps.as_ref().and_then(Receiver::next_deadline_ns)
+    }
+
+    /// The event that steps the GPS receiver to `now_ns`, when its deadline has come.
+    pub fn gps_due(&self, now_ns: u64) -> Option<CoreEvent> {
+        let device = self.gps_device?;
+        self.gps_deadline_ns().filter(|&due| due <= now_ns)?;
+        Some(CoreEvent::Gps(PortTraffic {
+            device,
+            port: 0,
+            input: PortInput::Due { mono_ns: now_ns },
+        }))
+    }
+
+    /// The next event of time alone up to `until_ns`, the earliest first: the GPS receiver's
+    /// [`Core::gps_due`] or a [`CoreEvent::Tick`] (for tests and tools that step a core by
+    /// hand, as the lockstep loop does).
+    pub fn next_timed_event(&self, until_ns: u64) -> Option<CoreEvent> {
+        let gps = self.gps_deadline_ns().filter(|_| self.gps_device.is_some());
+        let tick = self.next_deadline_ns();
+        match (gps, tick) {
+            (Some(g), t) if g <= until_ns && t.is_none_or(|t| g <= t) => self.gps_due(g),
+            (_, Some(t)) if t <= until_ns => Some(CoreEvent::Tick { mono_ns: t }),
+            _ => None,
+        }
     }
 
     /// Whether every device has reported at least once since the start (its first open

@@ -64,7 +64,13 @@ pub async fn replay_on_bus(
 ) -> Result<ReplayStats, RunError> {
     let mut outputs = Bus::open(bus, crate::bus::Offered::of(config))?;
     // A robot's clients must never see replayed samples mixed into the live ones.
-    if outputs.gps.publishers() > 1 || outputs.devices.publishers() > 1 {
+    let taken = |publishers: usize| publishers > 1;
+    if outputs
+        .gps
+        .as_ref()
+        .is_some_and(|gps| taken(gps.publishers()))
+        || taken(outputs.devices.publishers())
+    {
         return Err(RunError::DomainTaken {
             domain: bus.domain.clone(),
         });

@@ -119,9 +119,9 @@ fn the_start_says_nothing_is_known_yet() {
     assert_eq!(core.next_deadline_ns(), Some(5 * MS + 50 * MS));
     // The fix turns stale the gate's 3 s after the start.
     let mut now = 5 * MS;
-    while let Some(due) = core.next_deadline_ns().filter(|&d| d <= 5 * MS + 3 * S + 1) {
-        now = due;
-        core.step(&CoreEvent::Tick { mono_ns: due }, &mut out);
+    while let Some(event) = core.next_timed_event(5 * MS + 3 * S + 1) {
+        now = event.mono_ns();
+        core.step(&event, &mut out);
     }
     assert_eq!(now, 5 * MS + 3 * S + 1);
     assert_eq!(gps(&out).len(), 2);
@@ -180,19 +180,20 @@ fn a_silent_receiver_is_republished_stale_every_second() {
     // The line goes quiet: epoch 2 goes out, within 100 ms.
     let before = gps(&out).len();
     while gps(&out).len() == before {
-        let due = core.next_deadline_ns().unwrap();
-        assert!(due < 2100 * MS, "{due}");
-        core.step(&CoreEvent::Tick { mono_ns: due }, &mut out);
+        let event = core.next_timed_event(u64::MAX).unwrap();
+        assert!(event.mono_ns() < 2100 * MS, "{event:?}");
+        core.step(&event, &mut out);
     }
     assert_eq!(gps(&out).last().map(|f| f.fix_mono_ns), Some(2000 * MS));
     out.clear();
     let due = 2000 * MS + 3 * S + 1;
     // Ticks before the deadline (the position's steady rate) publish no gps sample.
-    while let Some(tick) = core.next_deadline_ns().filter(|&d| d < due) {
-        core.step(&CoreEvent::Tick { mono_ns: tick }, &mut out);
+    while let Some(event) = core.next_timed_event((due) - 1) {
+        core.step(&event, &mut out);
     }
     assert!(gps(&out).is_empty());
-    core.step(&CoreEvent::Tick { mono_ns: due }, &mut out);
+    assert_eq!(core.gps_deadline_ns(), Some(due));
+    core.step(&core.gps_due(due).unwrap(), &mut out);
     let stale = gps(&out);
     assert_eq!(stale.len(), 1);
     assert_eq!(
@@ -202,8 +203,8 @@ fn a_silent_receiver_is_republished_stale_every_second() {
     // Still the last fix's position, said to be stale; again a second later.
     assert!(stale[0].lat_deg.is_finite());
     out.clear();
-    while let Some(tick) = core.next_deadline_ns().filter(|&d| d <= due + S) {
-        core.step(&CoreEvent::Tick { mono_ns: tick }, &mut out);
+    while let Some(event) = core.next_timed_event(due + S) {
+        core.step(&event, &mut out);
     }
     assert_eq!(gps(&out).len(), 1);
     assert_eq!(gps(&out)[0].header.mono_ns, due + S);
@@ -310,6 +311,11 @@ fn the_same_events_give_the_same_samples() {
         read(1000 * MS, epoch(1)),
         read(2000 * MS, epoch(2)),
         CoreEvent::Tick { mono_ns: 6 * S },
+        CoreEvent::Gps(PortTraffic {
+            device: 0,
+            port: 0,
+            input: PortInput::Due { mono_ns: 6 * S },
+        }),
         read(7 * S, epoch(3)),
     ];
     let run = || {
@@ -330,8 +336,8 @@ fn the_same_events_give_the_same_samples() {
 fn step_and_tick(core: &mut Core, event: CoreEvent, until_ns: u64) -> Vec<GpsFix> {
     let mut out = Vec::new();
     core.step(&event, &mut out);
-    while let Some(due) = core.next_deadline_ns().filter(|&d| d <= until_ns) {
-        core.step(&CoreEvent::Tick { mono_ns: due }, &mut out);
+    while let Some(event) = core.next_timed_event(until_ns) {
+        core.step(&event, &mut out);
     }
     gps(&out)
 }
@@ -496,8 +502,8 @@ fn a_silent_receiver_is_dead_reckoned_then_guidance_stops_when_the_position_is_n
     core.step(&start(0), &mut out);
     core.step(&read(S, compass_epoch(1, 350.0, "")), &mut out);
     // Then nothing: the core's deadlines, as the live loop steps them, for 70 s.
-    while let Some(due) = core.next_deadline_ns().filter(|&d| d <= 71 * S) {
-        core.step(&CoreEvent::Tick { mono_ns: due }, &mut out);
+    while let Some(event) = core.next_timed_event(71 * S) {
+        core.step(&event, &mut out);
     }
     let positions: Vec<Position> = out
         .iter()

@@ -146,8 +146,28 @@ impl Receiver {
     }
 
     /// Takes what happened on the receiver's port; every epoch it completes is judged and
-    /// handed to `out`, with the arrival of its first sentence (CLOCK_MONOTONIC ns).
+    /// handed to `out`, with the arrival of its first sentence (CLOCK_MONOTONIC ns). A
+    /// [`PortInput::Due`] steps [`Receiver::tick`].
     pub fn input(&mut self, input: &PortInput, out: &mut impl FnMut(GpsFix, u64)) {
+        match input {
+            PortInput::Read { mono_ns, bytes } => self.read(bytes, *mono_ns, out),
+            // Whatever half-sentence was in flight belongs to a stream that no longer exists.
+            PortInput::Broken { .. } => self.decoder.reset(),
+            PortInput::Ended { .. } => {
+                self.decoder.reset();
+                let verdicts = &mut self.verdicts;
+                self.assembler.flush(&mut |fix: Fix| {
+                    out(verdicts.judge(fix, fix.mono_ns), fix.first_mono_ns)
+                });
+            }
+            PortInput::Wrote { .. } => {}
+            PortInput::Due { mono_ns } => self.tick(*mono_ns, out),
+        }
+    }
+
+    /// Bytes read at `mono_ns` ([`PortInput::Read`] without the copy: the receiver's own
+    /// thread steps it on its read buffer). Allocates nothing.
+    pub fn read(&mut self, bytes: &[u8], mono_ns: u64, out: &mut impl FnMut(GpsFix, u64)) {
         let Self {
             decoder,
             assembler,
@@ -155,38 +175,26 @@ impl Receiver {
             quiet,
             quiet_flushed_ns,
         } = self;
-        let mut judge = |fix: Fix| out(verdicts.judge(fix, fix.mono_ns), fix.first_mono_ns);
-        match input {
-            PortInput::Read { mono_ns, bytes } => {
-                let pending_since = assembler.pending_since_ns();
-                let late_before = assembler.late_sentences();
-                let mut closed_before_this_read = false;
-                decoder.push_sentences(bytes, |sentence| {
-                    assembler.push(sentence, *mono_ns, &mut |fix: Fix| {
-                        closed_before_this_read |= fix.mono_ns < *mono_ns;
-                        judge(fix);
-                    })
-                });
-                // A pause inside one epoch: the read continued the epoch under way.
-                if let Some(since) = pending_since {
-                    if !closed_before_this_read {
-                        quiet.saw_pause(mono_ns.saturating_sub(since));
-                    }
-                }
-                // The epoch went out on silence too early: wait longer from now on.
-                if assembler.late_sentences() > late_before {
-                    if let Some(flushed) = *quiet_flushed_ns {
-                        quiet.saw_pause(mono_ns.saturating_sub(flushed));
-                    }
-                }
+        let pending_since = assembler.pending_since_ns();
+        let late_before = assembler.late_sentences();
+        let mut closed_before_this_read = false;
+        decoder.push_sentences(bytes, |sentence| {
+            assembler.push(sentence, mono_ns, &mut |fix: Fix| {
+                closed_before_this_read |= fix.mono_ns < mono_ns;
+                out(verdicts.judge(fix, fix.mono_ns), fix.first_mono_ns);
+            })
+        });
+        // A pause inside one epoch: the read continued the epoch under way.
+        if let Some(since) = pending_since {
+            if !closed_before_this_read {
+                quiet.saw_pause(mono_ns.saturating_sub(since));
             }
-            // Whatever half-sentence was in flight belongs to a stream that no longer exists.
-            PortInput::Broken { .. } => decoder.reset(),
-            PortInput::Ended { .. } => {
-                decoder.reset();
-                assembler.flush(&mut judge);
+        }
+        // The epoch went out on silence too early: wait longer from now on.
+        if assembler.late_sentences() > late_before {
+            if let Some(flushed) = *quiet_flushed_ns {
+                quiet.saw_pause(mono_ns.saturating_sub(flushed));
             }
-            PortInput::Wrote { .. } => {}
         }
     }
 

@@ -1,7 +1,17 @@
-//! The GPS device task: owns the receiver's serial port (or a replayed log) and tells the
-//! core what happened on it ([`PortTraffic`]: bytes read, the stream broken or ended) and how
-//! the device is ([`DeviceTracker`]). Decoding is the core's ([`super::Receiver`]), so that a
-//! record of this traffic replays to the same fixes.
+//! The GPS device thread: owns the receiver's serial port (or a replayed log) on a thread of
+//! its own, and is the fast path from a byte on the wire to a `gps` sample on the bus.
+//!
+//! It blocks in `ppoll` on the port ([`BlockingPort`]); when bytes come it steps its own
+//! [`Receiver`] on the read buffer, publishes every sample that completes on a publisher of its
+//! own, notifies, and only then tells the core what happened ([`PortTraffic`]: the bytes, the
+//! stream broken or ended, and each time it stepped the receiver's deadline,
+//! [`PortInput::Due`]). The core steps an identical [`Receiver`] on exactly that traffic, so it
+//! gets every fix (for fusion and navigation) and the record replays it, without anything on
+//! the publishing path waiting for the core, allocating or formatting. Between epochs, on any
+//! wake that publishes nothing, the next sample is loaned ahead ([`TopicPublisher::prepare`]).
+//!
+//! In lockstep with a simulator the thread only relays the traffic: the core steps the
+//! receiver on the simulator's time and publishes, as it does on a replay.
 //!
 //! The port is reopened with bounded backoff whenever it fails, hits EOF, its path disappears,
 //! or its path starts leading to another tty (a USB receiver that came back under a new name
@@ -9,92 +19,301 @@
 //! staleness timeout shows `stale` on `devices`.
 
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 use std::time::Duration;
 
-use crate::clock;
-use tokio::sync::watch;
-use tokio::task::JoinSet;
-use umbra_msg::{device_kind, device_state};
+use iceoryx2::prelude::*;
+use umbra_msg::{device_kind, device_state, BusConfig, GpsFix};
 
 use super::config::{GpsSection, GpsSource};
+use crate::bus::{PublishError, TopicPublisher};
+use crate::clock;
 use crate::device::{
-    Backoff, DeviceRegistry, DeviceTracker, Inbox, PortEvent, PortInput, PortLink, PortTraffic,
-    ReconnectingPort,
+    Backoff, BlockingPort, DeviceRegistry, Inbox, PortEvent, PortInput, PortLink, PortTraffic,
+    Wait, Wake,
 };
 use crate::gps::epoch::EpochAssembler;
 use crate::gps::nmea::Decoder;
+use crate::gps::Receiver;
 
 /// How often counters are reported, the device path is checked and silence looked for.
 const HOUSEKEEPING: Duration = Duration::from_millis(250);
 
-/// Starts the receiver's task, with its tracker from `registry`.
+/// Who publishes the receiver's samples.
+#[derive(Debug, Clone)]
+pub(crate) enum Role {
+    /// The thread does, on `bus`, from the daemon's start at `start_ns` (the core's
+    /// [`crate::core::CoreEvent::Start`] time), connecting new subscribers every `refresh`.
+    Publish {
+        /// The bus.
+        bus: BusConfig,
+        /// The daemon's start, CLOCK_MONOTONIC ns.
+        start_ns: u64,
+        /// How often new subscribers are connected.
+        refresh: Duration,
+    },
+    /// The core does (lockstep): the thread relays the traffic.
+    Relay,
+}
+
+/// The running thread; stopped and joined when dropped.
+pub(crate) struct GpsThread {
+    wake: Arc<Wake>,
+    thread: Option<std::thread::JoinHandle<()>>,
+}
+
+impl Drop for GpsThread {
+    fn drop(&mut self) {
+        self.wake.raise();
+        if let Some(thread) = self.thread.take() {
+            if thread.join().is_err() {
+                tracing::error!("the gps thread panicked");
+            }
+        }
+    }
+}
+
+/// Starts the receiver's thread, with its tracker from `registry`. With [`Role::Publish`] it
+/// returns once the thread's publisher is up (or failed to come up).
 pub(crate) fn spawn(
     config: &GpsSection,
     registry: &mut DeviceRegistry,
     traffic: Inbox<PortTraffic>,
-    stop: &watch::Receiver<bool>,
-    tasks: &mut JoinSet<()>,
-) {
+    role: Role,
+) -> Result<GpsThread, PublishError> {
     let (kind, path) = match config.source() {
         GpsSource::Replay(file) => (device_kind::GPS_REPLAY, file),
         GpsSource::Serial(dev) => (device_kind::GPS, dev),
     };
     let tracker = registry.tracker(&config.name, kind, &path);
-    tasks.spawn(run(config.clone(), tracker, traffic, stop.clone()));
-}
-
-/// Runs until `stop` turns true.
-async fn run(
-    config: GpsSection,
-    tracker: DeviceTracker,
-    traffic: Inbox<PortTraffic>,
-    stop: watch::Receiver<bool>,
-) {
-    let stale_ns = (config.gate.stale_timeout_s * 1e9) as u64;
-    let mut gps = Port(PortLink::new(tracker, traffic, 0, stale_ns));
-    match config.source() {
-        GpsSource::Serial(path) => gps.run_serial(&config, &path, stop).await,
-        GpsSource::Replay(file) => gps.run_replay(&config, &file, stop).await,
+    let wake = Arc::new(Wake::new().map_err(|e| PublishError::Thread(format!("eventfd: {e}")))?);
+    let (up_tx, up) = std::sync::mpsc::channel();
+    let config = config.clone();
+    let stop = Arc::clone(&wake);
+    let thread = std::thread::Builder::new()
+        .name("umbrad-gps".into())
+        .spawn(move || {
+            let lane = match role {
+                Role::Publish {
+                    bus,
+                    start_ns,
+                    refresh,
+                } => match Lane::open(&config, &bus, start_ns, refresh) {
+                    Ok(lane) => Some(lane),
+                    Err(e) => {
+                        let _ = up_tx.send(Err(e));
+                        return;
+                    }
+                },
+                Role::Relay => None,
+            };
+            let _ = up_tx.send(Ok(()));
+            let stale_ns = (config.gate.stale_timeout_s * 1e9) as u64;
+            let mut thread = Thread {
+                lane,
+                link: PortLink::new(tracker, traffic, 0, stale_ns),
+                stop: &stop,
+                housekeeping_at_ns: 0,
+            };
+            match config.source() {
+                GpsSource::Serial(path) => thread.run_serial(&config, &path),
+                GpsSource::Replay(file) => thread.run_replay(&config, &file),
+            }
+        })
+        .map_err(|e| PublishError::Thread(format!("spawn: {e}")))?;
+    let running = GpsThread {
+        wake,
+        thread: Some(thread),
+    };
+    match up.recv() {
+        Ok(Ok(())) => Ok(running),
+        Ok(Err(e)) => Err(e),
+        Err(_) => Err(PublishError::Thread(
+            "the gps thread ended at its start".into(),
+        )),
     }
 }
 
-/// The receiver's port (the GPS is port 0 of its domain).
-struct Port(PortLink);
+/// The receiver and its publisher, on the thread: everything between a read and the notify.
+struct Lane {
+    receiver: Receiver,
+    /// The `gps` topic's sequence number, counted as the core counts it.
+    seq: u64,
+    // Dropped before the node.
+    publisher: TopicPublisher<GpsFix>,
+    refresh_ns: u64,
+    refresh_at_ns: u64,
+    _node: Node<ipc::Service>,
+}
 
-impl Port {
-    async fn run_serial(
-        &mut self,
+impl Lane {
+    /// Joins the bus as a node of its own and publishes the start sample, as the core's
+    /// [`Receiver::start`] gives it.
+    fn open(
         config: &GpsSection,
-        path: &Path,
-        mut stop: watch::Receiver<bool>,
-    ) {
+        bus: &BusConfig,
+        start_ns: u64,
+        refresh: Duration,
+    ) -> Result<Self, PublishError> {
+        let node = umbra_msg::create_node(bus, "umbrad-gps", false)?;
+        let publisher = TopicPublisher::open(&node, bus)?;
+        let mut lane = Self {
+            receiver: Receiver::new(config),
+            seq: 0,
+            publisher,
+            refresh_ns: refresh.as_nanos() as u64,
+            refresh_at_ns: 0,
+            _node: node,
+        };
+        let start = lane.receiver.start(start_ns);
+        lane.publish(start);
+        Ok(lane)
+    }
+
+    fn publish(&mut self, sample: GpsFix) {
+        let sample = crate::core::stamp(&mut self.seq, sample);
+        self.publisher.publish(&sample);
+    }
+
+    /// Bytes read at `mono_ns`: whatever they complete goes out now. True if anything did.
+    fn read(&mut self, bytes: &[u8], mono_ns: u64) -> bool {
+        let Self {
+            receiver,
+            seq,
+            publisher,
+            ..
+        } = self;
+        let mut published = false;
+        receiver.read(bytes, mono_ns, &mut |fix, _| {
+            publisher.publish(&crate::core::stamp(seq, fix));
+            published = true;
+        });
+        published
+    }
+
+    /// Any other input of the port.
+    fn input(&mut self, input: &PortInput) {
+        let Self {
+            receiver,
+            seq,
+            publisher,
+            ..
+        } = self;
+        receiver.input(input, &mut |fix, _| {
+            publisher.publish(&crate::core::stamp(seq, fix));
+        });
+    }
+
+    /// Work that may wait for a wake with nothing to publish: new subscribers connected, the
+    /// next sample loaned.
+    fn idle(&mut self, now_ns: u64) {
+        if now_ns >= self.refresh_at_ns {
+            self.publisher.update_connections();
+            self.refresh_at_ns = now_ns + self.refresh_ns;
+        }
+        self.publisher.prepare();
+    }
+}
+
+/// The thread's state: the lane (when it publishes), the port's link to the core.
+struct Thread<'a> {
+    lane: Option<Lane>,
+    link: PortLink,
+    stop: &'a Wake,
+    housekeeping_at_ns: u64,
+}
+
+impl Thread<'_> {
+    /// Steps `input` on the lane, then tells the core.
+    fn forward(&mut self, input: PortInput) {
+        if let Some(lane) = &mut self.lane {
+            lane.input(&input);
+        }
+        self.link.send(input);
+    }
+
+    /// Bytes read at `mono_ns`: published first, then to the core.
+    fn received(&mut self, bytes: &[u8], mono_ns: u64) {
+        let published = self
+            .lane
+            .as_mut()
+            .is_some_and(|lane| lane.read(bytes, mono_ns));
+        self.link.received(bytes, mono_ns);
+        if !published {
+            self.idle(mono_ns);
+        }
+    }
+
+    /// The receiver's deadline, when it has passed: the stale fix or the quiet line.
+    fn due(&mut self, now_ns: u64) {
+        let due = self
+            .lane
+            .as_ref()
+            .and_then(|lane| lane.receiver.next_deadline_ns())
+            .is_some_and(|due| due <= now_ns);
+        if due {
+            self.forward(PortInput::Due { mono_ns: now_ns });
+        }
+    }
+
+    fn idle(&mut self, now_ns: u64) {
+        if let Some(lane) = &mut self.lane {
+            lane.idle(now_ns);
+        }
+    }
+
+    /// When the thread must next wake with nothing read: the receiver's deadline, the next
+    /// housekeeping, the next connection refresh.
+    fn wake_at_ns(&self) -> u64 {
+        let lane = self.lane.as_ref();
+        let receiver = lane.and_then(|l| l.receiver.next_deadline_ns());
+        let refresh = lane.map(|l| l.refresh_at_ns);
+        [Some(self.housekeeping_at_ns), receiver, refresh]
+            .into_iter()
+            .flatten()
+            .min()
+            .unwrap_or(self.housekeeping_at_ns)
+    }
+
+    /// Housekeeping, when it is due: the port's path (a changed one breaks the stream), its
+    /// silence, a counter report.
+    fn housekeeping(&mut self, now_ns: u64, port: Option<&mut BlockingPort>) {
+        if now_ns < self.housekeeping_at_ns {
+            return;
+        }
+        self.housekeeping_at_ns = now_ns + HOUSEKEEPING.as_nanos() as u64;
+        if port.is_some_and(|port| port.check_path(&mut self.link.tracker)) {
+            self.forward(PortInput::Broken { mono_ns: now_ns });
+        }
+        self.link.housekeeping(None);
+        self.idle(now_ns);
+    }
+
+    fn run_serial(&mut self, config: &GpsSection, path: &Path) {
         let backoff = Backoff::new(
             Duration::from_secs_f64(config.reconnect_min_s),
             Duration::from_secs_f64(config.reconnect_max_s),
         );
-        let mut port = ReconnectingPort::new(path, config.baud, "gps", backoff);
-        let mut housekeeping = clock::Ticker::new(HOUSEKEEPING);
+        let mut port = BlockingPort::new(path, config.baud, "gps", backoff);
         let mut buf = [0u8; 1024];
         loop {
-            tokio::select! {
-                _ = stop.changed() => return,
-                event = port.next(&mut buf, &mut self.0.tracker) => match event {
-                    PortEvent::Bytes { n, mono_ns } => self.0.received(&buf[..n], mono_ns),
-                    PortEvent::Opened => {}
-                    PortEvent::Lost => self.0.lost(),
-                },
-                _ = housekeeping.tick() => self.0.housekeeping(Some(&mut port)),
+            let now_ns = clock::now_ns();
+            self.due(now_ns);
+            self.housekeeping(now_ns, Some(&mut port));
+            let wake_at = self.wake_at_ns();
+            match port.wait(&mut buf, wake_at, self.stop, &mut self.link.tracker) {
+                Wait::Stop => return,
+                Wait::Timeout | Wait::Port(PortEvent::Opened) => {}
+                Wait::Port(PortEvent::Bytes { n, mono_ns }) => self.received(&buf[..n], mono_ns),
+                Wait::Port(PortEvent::Lost) => self.forward(PortInput::Broken {
+                    mono_ns: clock::now_ns(),
+                }),
             }
         }
     }
 
-    async fn run_replay(
-        &mut self,
-        config: &GpsSection,
-        file: &PathBuf,
-        mut stop: watch::Receiver<bool>,
-    ) {
-        let log = match tokio::fs::read(file).await {
+    fn run_replay(&mut self, config: &GpsSection, file: &PathBuf) {
+        let log = match std::fs::read(file) {
             Ok(bytes) => bytes,
             Err(e) => {
                 let message = format!("read {}: {e}", file.display());
@@ -104,19 +323,19 @@ impl Port {
                 } else {
                     device_state::ERROR
                 };
-                self.0.tracker.fail(state, &message, clock::now_ns());
+                self.link.tracker.fail(state, &message, clock::now_ns());
                 Vec::new()
             }
         };
         let lines = replay_lines(&log);
         if !log.is_empty() {
-            self.0
+            self.link
                 .tracker
                 .set_state(device_state::OPEN, clock::now_ns());
             tracing::info!(file = %file.display(), lines = lines.len(), "gps replay");
         }
-        // The log is paced by its own epochs' times: this task reads them with a decoder of
-        // its own (the core's does the real decoding).
+        // The log is paced by its own epochs' times: this thread reads them with a decoder of
+        // its own (the receiver's does the real decoding).
         let mut pacing = Pacing {
             decoder: Decoder::new(),
             assembler: EpochAssembler::new(),
@@ -124,31 +343,39 @@ impl Port {
         };
         let mut next_line = 0usize;
         let mut feed_at_ns = clock::now_ns();
-        let mut housekeeping = clock::Ticker::new(HOUSEKEEPING);
         let mut passes = 0u64;
         loop {
+            let now_ns = clock::now_ns();
+            self.due(now_ns);
+            self.housekeeping(now_ns, None);
             let more = next_line < lines.len();
-            tokio::select! {
-                _ = stop.changed() => return,
-                _ = clock::sleep_until(feed_at_ns), if more => {
-                    let now_ns = clock::now_ns();
-                    self.0.received(lines[next_line], now_ns);
-                    feed_at_ns = clock::now_ns() + pacing.delay_after(lines[next_line]).as_nanos() as u64;
-                    next_line += 1;
-                    if next_line == lines.len() {
-                        passes += 1;
-                        self.0.send(PortInput::Ended { mono_ns: clock::now_ns() });
-                        pacing.assembler.flush(&mut |_| {});
-                        if config.replay_loop {
-                            next_line = 0;
-                            feed_at_ns = clock::now_ns() + pacing.pacer.nominal().as_nanos() as u64;
-                            tracing::debug!(passes, "gps replay looping");
-                        } else {
-                            tracing::info!("gps replay finished");
-                        }
+            if more && now_ns >= feed_at_ns {
+                self.received(lines[next_line], now_ns);
+                feed_at_ns =
+                    clock::now_ns() + pacing.delay_after(lines[next_line]).as_nanos() as u64;
+                next_line += 1;
+                if next_line == lines.len() {
+                    passes += 1;
+                    self.forward(PortInput::Ended {
+                        mono_ns: clock::now_ns(),
+                    });
+                    pacing.assembler.flush(&mut |_| {});
+                    if config.replay_loop {
+                        next_line = 0;
+                        feed_at_ns = clock::now_ns() + pacing.pacer.nominal().as_nanos() as u64;
+                        tracing::debug!(passes, "gps replay looping");
+                    } else {
+                        tracing::info!("gps replay finished");
                     }
                 }
-                _ = housekeeping.tick() => self.0.housekeeping(None),
+                continue;
+            }
+            let mut wake_at = self.wake_at_ns();
+            if next_line < lines.len() {
+                wake_at = wake_at.min(feed_at_ns);
+            }
+            if !self.stop.sleep_until(wake_at) {
+                return;
             }
         }
     }

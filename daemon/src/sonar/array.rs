@@ -95,6 +95,10 @@ impl Array {
         out: &mut impl FnMut(ObstacleState),
         problem: &mut impl FnMut(PortProblem),
     ) {
+        if let PortInput::Due { mono_ns } = input {
+            self.tick(*mono_ns, out);
+            return;
+        }
         let Self {
             mode,
             sensor_count,
@@ -154,7 +158,7 @@ impl Array {
                     }
                 }
             },
-            (Ports::Serial(_), PortInput::Wrote { .. }) => {}
+            (Ports::Serial(_), PortInput::Wrote { .. }) | (_, PortInput::Due { .. }) => {}
         }
     }
 
