@@ -1,7 +1,8 @@
 //! `umbractl watch`: prints every sample of the chosen topics as it arrives.
 //!
 //! Event driven: every subscription's listener is attached to one iceoryx2 `WaitSet`, and the
-//! process sleeps until the daemon publishes. Two timers exist only while they are needed: a
+//! process sleeps until the daemon publishes. Woken, it prints the samples before it reads the
+//! wake-ups, so that a line is not held back by them. Two timers exist only while they are needed: a
 //! slow one (every [`MISSING_RETRY`]) while a topic does not exist yet (a daemon that is not
 //! running cannot wake anyone), and a fast one (every [`FIRST_SAMPLE_RECHECK`], for at most
 //! [`FIRST_SAMPLE_WAIT`]) while a new subscription waits for its current sample, which the
@@ -112,11 +113,16 @@ pub fn watch(
             }
 
             for (w, woke) in watched.iter().zip(&woken) {
-                if *woke {
-                    // Before draining: a sample published after this wakes the next wait.
-                    w.feed.clear_events()?;
-                }
                 if *woke || (recheck_due && w.awaiting_first_sample()) {
+                    // The samples first; the wake-ups after, then whatever came meanwhile
+                    // (it may have come without a wake-up of its own, already cleared).
+                    printer.drain(w)?;
+                    if printer.done() {
+                        return Ok(());
+                    }
+                }
+                if *woke {
+                    w.feed.clear_events()?;
                     printer.drain(w)?;
                     if printer.done() {
                         return Ok(());
