@@ -3,9 +3,10 @@
 //! installed, on the same kind of input, and prints the ratio.
 //!
 //! ```text
-//! cargo build --release -p umbrad      # the benchmark runs target/release/umbrad
+//! cargo build --release -p umbrad -p umbractl  # the benchmark runs target/release/umbrad
 //! cargo bench -p umbra-tests --bench latency
 //! cargo bench -p umbra-tests --bench latency -- --epochs N --period-ms MS --no-spin --no-gpsd
+//!     --no-cli
 //! ```
 //!
 //! For each peer the benchmark feeds a scripted receiver (GGA, GSA, RMC per epoch) into a fresh
@@ -30,6 +31,9 @@
 //!   several TPV reports per epoch; the one counted is the first report of the epoch's position
 //!   that reaches the client after t0 (reports of it that arrive before t0, i.e. on an earlier
 //!   sentence of the epoch, are counted and shown as "early").
+//! - CLI: the command-line streams, one CLI hop each: `umbractl watch gps --format json` on
+//!   umbrad's bus and `gpspipe -w` on gpsd's socket (when gpsd-clients is installed), each run
+//!   by the probe (`umbra-probe cli`), which stamps the read that brought the line.
 //! - pty floor: a thread of this process blocked on the pty's slave, for the part of every
 //!   figure that is the kernel's pty alone.
 //! - bus floor: this process publishing each epoch's `GpsFix` itself to the same event-woken
@@ -95,6 +99,9 @@ struct Options {
     subscribers: Option<u32>,
     /// Also measure umbra recording every input (`umbrad --record`).
     record: bool,
+    /// Also measure the command-line streams: `umbractl watch gps --format json` and, with
+    /// gpsd, `gpspipe -w`.
+    cli: bool,
     /// `[bus] max_subscribers` of the daemon and of the bus-only publisher (raised to fit
     /// `--subscribers`).
     max_subscribers: usize,
@@ -109,6 +116,7 @@ impl Options {
             gpsd: true,
             subscribers: None,
             record: false,
+            cli: true,
             max_subscribers: umbra_msg::DEFAULT_MAX_SUBSCRIBERS,
         };
         let mut args = std::env::args().skip(1);
@@ -149,10 +157,12 @@ impl Options {
                 "--no-spin" => o.spin = false,
                 "--no-gpsd" => o.gpsd = false,
                 "--record" => o.record = true,
+                "--no-cli" => o.cli = false,
                 other => {
                     return Err(format!(
                         "unknown argument {other:?}; options: --epochs N, --period-ms MS, \
-                         --subscribers N, --max-subscribers N, --no-spin, --no-gpsd, --record"
+                         --subscribers N, --max-subscribers N, --no-spin, --no-gpsd, --no-cli, \
+                         --record"
                     ))
                 }
             }
@@ -179,6 +189,18 @@ fn main() {
             eprintln!("latency: {e}");
             std::process::exit(1);
         }
+    };
+    // The command-line client beside it, if built.
+    let umbractl = Some(umbrad.with_file_name("umbractl")).filter(|p| p.is_file());
+    if options.cli && umbractl.is_none() {
+        eprintln!(
+            "latency: no umbractl beside umbrad: build it with `cargo build --release -p \
+             umbractl` for the command-line rows"
+        );
+    }
+    let cli = Cli {
+        umbractl: umbractl.filter(|_| options.cli),
+        gpspipe: find_program("gpspipe", &[]).filter(|_| options.cli),
     };
     let probe = PathBuf::from(env!("CARGO_BIN_EXE_umbra-probe"));
     catch_interrupts();
@@ -217,7 +239,7 @@ fn main() {
         &[false]
     };
     for &record in recording {
-        match measure_umbra(&options, &umbrad, &probe, record) {
+        match measure_umbra(&options, &umbrad, &probe, record, &cli) {
             Ok(mut series) => results.append(&mut series),
             Err(e) => {
                 println!("umbra: {e}");
@@ -228,10 +250,22 @@ fn main() {
     if options.gpsd && !interrupted() {
         match find_gpsd() {
             None => println!("gpsd: not installed (apt-get install gpsd), skipped"),
-            Some(gpsd) => match measure_gpsd(&options, &gpsd, &probe) {
+            Some(gpsd) => match measure_gpsd(&options, &gpsd, &probe, None) {
                 Ok(series) => results.push(series),
                 Err(e) => println!("gpsd: {e}"),
             },
+        }
+        match (&cli.gpspipe, find_gpsd()) {
+            (Some(gpspipe), Some(gpsd)) if !interrupted() => {
+                match measure_gpsd(&options, &gpsd, &probe, Some(gpspipe)) {
+                    Ok(series) => results.push(series),
+                    Err(e) => println!("gpspipe: {e}"),
+                }
+            }
+            (None, Some(_)) if options.cli => {
+                println!("gpspipe: not installed (apt-get install gpsd-clients), skipped")
+            }
+            _ => {}
         }
     }
 
@@ -261,6 +295,14 @@ fn main() {
 // ---------------------------------------------------------------------------------------------
 // The peers
 
+/// The command-line clients to measure, where found.
+struct Cli {
+    /// umbra's, beside the release umbrad.
+    umbractl: Option<PathBuf>,
+    /// gpsd's (`gpspipe -w`).
+    gpspipe: Option<PathBuf>,
+}
+
 /// umbrad with an event-woken probe, then (optionally) with a busy-polling one; with `record`,
 /// umbrad also writes every input to a record (`--record`), and the crowded runs are left out.
 fn measure_umbra(
@@ -268,6 +310,7 @@ fn measure_umbra(
     umbrad: &Path,
     probe: &Path,
     record: bool,
+    cli: &Cli,
 ) -> Result<Vec<Series>, String> {
     let scratch = Scratch::new("latency");
     // Declared before the processes, so dropped after them: the pty outlives its readers.
@@ -389,6 +432,37 @@ fn measure_umbra(
         results.push(series);
     }
     drop(crowd);
+    // The command-line stream: `umbractl watch`'s JSON lines, read by the probe.
+    if let Some(umbractl) = cli.umbractl.as_ref().filter(|_| !record && !interrupted()) {
+        let name = "umbractl watch gps --format json (CLI)";
+        let umbractl = umbractl.to_string_lossy().into_owned();
+        let root = iox_root.to_string_lossy().into_owned();
+        let args = [
+            "cli",
+            "--max-s",
+            "120",
+            "--",
+            &umbractl,
+            "--domain",
+            &scratch.domain,
+            "--root",
+            &root,
+            "watch",
+            "gps",
+            "--format",
+            "json",
+        ];
+        let mut client = Stopping(Proc::spawn(probe, &args, true));
+        if client.next_line(START_TIMEOUT).is_none() {
+            return Err(format!(
+                "no line from umbractl watch within {START_TIMEOUT:?}"
+            ));
+        }
+        eprintln!("{name}: warming up");
+        let series = feed.run(name, &mut client, options)?;
+        eprintln!("{name}: {} samples", series.samples_ns.len());
+        results.push(series);
+    }
     drain(&mut daemon);
     if let Some(line) = daemon
         .seen
@@ -400,8 +474,14 @@ fn measure_umbra(
     Ok(results)
 }
 
-/// gpsd on its own pty, the probe on its JSON socket.
-fn measure_gpsd(options: &Options, gpsd: &Path, probe: &Path) -> Result<Series, String> {
+/// gpsd on its own pty, the probe on its JSON socket, or with `gpspipe`, the probe reading
+/// `gpspipe -w`'s lines.
+fn measure_gpsd(
+    options: &Options,
+    gpsd: &Path,
+    probe: &Path,
+    gpspipe: Option<&PathBuf>,
+) -> Result<Series, String> {
     let version = Command::new(gpsd)
         .arg("-V")
         .output()
@@ -428,12 +508,31 @@ fn measure_gpsd(options: &Options, gpsd: &Path, probe: &Path) -> Result<Series, 
         ],
         false,
     ));
-    let mut client = Stopping(Proc::spawn(
-        probe,
-        &["gpsd", "--port", &port_arg, "--max-s", "120"],
-        true,
-    ));
-    let name = format!("gpsd {}", version.split_whitespace().nth(1).unwrap_or(""));
+    let server_arg = format!("127.0.0.1:{port}");
+    let mut client = match gpspipe {
+        None => Stopping(Proc::spawn(
+            probe,
+            &["gpsd", "--port", &port_arg, "--max-s", "120"],
+            true,
+        )),
+        Some(gpspipe) => Stopping(Proc::spawn(
+            probe,
+            &[
+                "cli",
+                "--max-s",
+                "120",
+                "--",
+                &gpspipe.to_string_lossy(),
+                "-w",
+                &server_arg,
+            ],
+            true,
+        )),
+    };
+    let mut name = format!("gpsd {}", version.split_whitespace().nth(1).unwrap_or(""));
+    if gpspipe.is_some() {
+        name.push_str(", gpspipe -w (CLI)");
+    }
     let name = name.trim_end();
     eprintln!("{name}: warming up (device identification takes a few seconds)");
     let result = feed.run(name, &mut client, options);
@@ -1142,10 +1241,15 @@ fn newest_file(dir: &Path) -> Option<SystemTime> {
 }
 
 fn find_gpsd() -> Option<PathBuf> {
+    find_program("gpsd", &["/usr/sbin", "/sbin", "/usr/local/sbin"])
+}
+
+/// `name` on the PATH or in one of `extra` directories.
+fn find_program(name: &str, extra: &[&str]) -> Option<PathBuf> {
     let path = std::env::var_os("PATH").unwrap_or_default();
     std::env::split_paths(&path)
-        .chain(["/usr/sbin", "/sbin", "/usr/local/sbin"].map(PathBuf::from))
-        .map(|d| d.join("gpsd"))
+        .chain(extra.iter().map(PathBuf::from))
+        .map(|d| d.join(name))
         .find(|p| p.is_file())
 }
 

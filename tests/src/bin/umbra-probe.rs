@@ -22,6 +22,12 @@
 //!   returned the report's bytes. `seq` counts TPV reports; the report's `time` follows as a
 //!   fourth field.
 //!
+//! - `cli -- PROGRAM ARGS...`: a command-line client's JSON lines (`umbractl watch gps --format
+//!   json`, `gpspipe -w`): the probe runs the program, reads its stdout, and stamps each read;
+//!   every line that carries a position (gpsd's TPV, umbra's `gps`) is one report. The line's
+//!   `seq` and `mono_ns` (umbra) or `time` (gpsd) follow as for the other sources. So both
+//!   command-line clients are measured to the same point: their line in a reader's hands.
+//!
 //! The probe never runs unbounded: it exits after `--max-s` seconds, when its stdout is closed,
 //! on SIGINT/SIGTERM, or when gpsd closes the connection.
 
@@ -35,7 +41,8 @@ use umbra_msg::{mono_now_ns, BusConfig, Client, GpsFix};
 
 const USAGE: &str = "usage:
   umbra-probe bus --domain DOMAIN --root DIR [--spin | --never-read] [--max-s SECONDS]
-  umbra-probe gpsd --port PORT [--max-s SECONDS]";
+  umbra-probe gpsd --port PORT [--max-s SECONDS]
+  umbra-probe cli [--max-s SECONDS] -- PROGRAM [ARGS...]";
 
 /// How long the probe waits for the topic or the gpsd socket to appear.
 const CONNECT_TIMEOUT: Duration = Duration::from_secs(20);
@@ -55,6 +62,8 @@ enum Source {
     },
     /// gpsd's JSON socket on 127.0.0.1.
     Gpsd { port: u16 },
+    /// The JSON lines a command-line client prints.
+    Cli { command: Vec<String> },
 }
 
 /// The parsed command line.
@@ -74,6 +83,7 @@ fn parse_args(mut args: impl Iterator<Item = String>) -> Result<Args> {
     let mut spin = false;
     let mut never_read = false;
     let mut max_runtime = Duration::from_secs(300);
+    let mut command = Vec::new();
     while let Some(arg) = args.next() {
         let mut value = |name: &str| {
             args.next()
@@ -96,6 +106,7 @@ fn parse_args(mut args: impl Iterator<Item = String>) -> Result<Args> {
             }
             "--spin" => spin = true,
             "--never-read" => never_read = true,
+            "--" => command.extend(args.by_ref()),
             other => bail!("unknown argument {other:?}\n{USAGE}"),
         }
     }
@@ -119,6 +130,8 @@ fn parse_args(mut args: impl Iterator<Item = String>) -> Result<Args> {
         "gpsd" => Source::Gpsd {
             port: port.ok_or_else(|| anyhow!("gpsd mode needs --port\n{USAGE}"))?,
         },
+        "cli" if command.is_empty() => bail!("cli mode needs -- PROGRAM\n{USAGE}"),
+        "cli" => Source::Cli { command },
         other => bail!("unknown mode {other:?}\n{USAGE}"),
     };
     Ok(Args {
@@ -137,6 +150,7 @@ fn main() -> Result<()> {
             never_read,
         } => probe_bus(&bus, spin, never_read, deadline),
         Source::Gpsd { port } => probe_gpsd(port, deadline),
+        Source::Cli { command } => probe_cli(&command, deadline),
     }
 }
 
@@ -231,8 +245,7 @@ fn probe_gpsd(port: u16, deadline: Instant) -> Result<()> {
 
     let mut out = std::io::stdout().lock();
     let mut buf = [0u8; 8192];
-    let mut pending: Vec<u8> = Vec::with_capacity(16 * 1024);
-    let mut seq = 0u64;
+    let mut lines = Lines::default();
     while Instant::now() < deadline {
         let n = match stream.read(&mut buf) {
             Ok(0) => return Ok(()),
@@ -250,42 +263,116 @@ fn probe_gpsd(port: u16, deadline: Instant) -> Result<()> {
             Err(e) => return Err(e).context("reading from gpsd"),
         };
         // Every report completed by these bytes arrived now.
-        let recv_ns = mono_now_ns();
-        pending.extend_from_slice(&buf[..n]);
-        let mut start = 0;
-        while let Some(len) = pending[start..].iter().position(|&b| b == b'\n') {
-            let line = &pending[start..start + len];
-            start += len + 1;
-            if let Some((lat_deg, time)) = tpv(line) {
-                seq += 1;
-                if !report(&mut out, seq, recv_ns, lat_deg, &format!(" {time}")) {
-                    return Ok(());
-                }
-            }
-        }
-        pending.drain(..start);
-        if pending.len() > 64 * 1024 {
-            bail!("gpsd sent over 64 KiB without a line end");
+        if !lines.take(&buf[..n], mono_now_ns(), &mut out)? {
+            return Ok(());
         }
     }
     Ok(())
 }
 
-/// The latitude (NaN when absent) and time (`-` when absent) of a TPV report; None for every
-/// other line.
-fn tpv(line: &[u8]) -> Option<(f64, String)> {
-    let report: serde_json::Value = serde_json::from_slice(line).ok()?;
-    if report.get("class")?.as_str()? != "TPV" {
-        return None;
+/// Runs a command-line client and reports the positions in the JSON lines it prints.
+fn probe_cli(command: &[String], deadline: Instant) -> Result<()> {
+    use std::os::unix::process::CommandExt;
+    use std::process::{Command, Stdio};
+    let mut client = Command::new(&command[0]);
+    client
+        .args(&command[1..])
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped());
+    // SAFETY: the closure runs in the child between fork and exec and only makes one system
+    // call: the client gets SIGTERM when the probe dies, however it dies (a signal's default
+    // action skips the reaping below).
+    unsafe {
+        client.pre_exec(|| {
+            if libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM) != 0 {
+                return Err(std::io::Error::last_os_error());
+            }
+            Ok(())
+        });
     }
+    let mut child = client
+        .spawn()
+        .with_context(|| format!("starting {:?}", command[0]))?;
+    let mut stdout = child.stdout.take().context("the client's stdout")?;
+    // The client is stopped (and reaped) however the probe ends.
+    struct Reap(std::process::Child);
+    impl Drop for Reap {
+        fn drop(&mut self) {
+            let _ = self.0.kill();
+            let _ = self.0.wait();
+        }
+    }
+    let _child = Reap(child);
+    let mut out = std::io::stdout().lock();
+    let mut buf = [0u8; 8192];
+    let mut lines = Lines::default();
+    while Instant::now() < deadline {
+        let n = match stdout.read(&mut buf) {
+            Ok(0) => return Ok(()),
+            Ok(n) => n,
+            Err(e) if e.kind() == std::io::ErrorKind::Interrupted => continue,
+            Err(e) => return Err(e).context("reading the client's output"),
+        };
+        if !lines.take(&buf[..n], mono_now_ns(), &mut out)? {
+            return Ok(());
+        }
+    }
+    Ok(())
+}
+
+/// JSON lines cut from a byte stream, each position reported with the time its last byte came.
+#[derive(Default)]
+struct Lines {
+    pending: Vec<u8>,
+    /// Reports without a `seq` of their own (gpsd's) are counted.
+    seq: u64,
+}
+
+impl Lines {
+    /// Takes bytes that arrived at `recv_ns`; false once stdout is gone.
+    fn take(&mut self, bytes: &[u8], recv_ns: u64, out: &mut impl Write) -> Result<bool> {
+        self.pending.extend_from_slice(bytes);
+        let mut start = 0;
+        while let Some(len) = self.pending[start..].iter().position(|&b| b == b'\n') {
+            let line = &self.pending[start..start + len];
+            start += len + 1;
+            if let Some((seq, lat_deg, extra)) = position(line) {
+                self.seq += 1;
+                let seq = seq.unwrap_or(self.seq);
+                if !report(out, seq, recv_ns, lat_deg, &format!(" {extra}")) {
+                    return Ok(false);
+                }
+            }
+        }
+        self.pending.drain(..start);
+        if self.pending.len() > 64 * 1024 {
+            bail!("over 64 KiB without a line end");
+        }
+        Ok(true)
+    }
+}
+
+/// A report's `seq` (umbra's), latitude (NaN when absent) and what follows it on the probe's
+/// line: umbra's `mono_ns`, or gpsd's `time` (`-` when absent). None for a line that is not a
+/// gpsd TPV nor an umbra `gps` sample.
+fn position(line: &[u8]) -> Option<(Option<u64>, f64, String)> {
+    let report: serde_json::Value = serde_json::from_slice(line).ok()?;
     let lat = report
         .get("lat")
         .and_then(serde_json::Value::as_f64)
         .unwrap_or(f64::NAN);
+    if report.get("topic").and_then(serde_json::Value::as_str) == Some("gps") {
+        let seq = report.get("seq").and_then(serde_json::Value::as_u64);
+        let read = report.get("mono_ns").and_then(serde_json::Value::as_u64)?;
+        return Some((seq, lat, read.to_string()));
+    }
+    if report.get("class")?.as_str()? != "TPV" {
+        return None;
+    }
     let time = report
         .get("time")
         .and_then(serde_json::Value::as_str)
         .unwrap_or("-")
         .to_string();
-    Some((lat, time))
+    Some((None, lat, time))
 }
