@@ -14,8 +14,7 @@ use std::time::Duration;
 
 use crate::clock;
 use serde::{Deserialize, Serialize};
-use tokio::io::{AsyncReadExt, AsyncWriteExt};
-use tokio_serial::{DataBits, FlowControl, Parity, SerialPortBuilderExt, SerialStream, StopBits};
+use serialport::{DataBits, FlowControl, Parity, StopBits, TTYPort};
 use umbra_msg::{device_state, fixed_str, low_latency, set_fixed_str, DeviceEntry};
 
 /// Counter-only reports are sent at most this often; state changes go out at once.
@@ -412,11 +411,10 @@ impl DeviceIdentity {
     }
 }
 
-/// An open serial port and what its path led to when it was opened: `S` is the stream, async
-/// ([`SerialStream`], the default) or blocking ([`serialport::TTYPort`], [`BlockingPort`]).
-pub struct OpenPort<S = SerialStream> {
+/// An open serial port and what its path led to when it was opened.
+pub struct OpenPort {
     /// The port.
-    pub stream: S,
+    pub stream: TTYPort,
     /// The identity of the device node opened.
     pub identity: DeviceIdentity,
     /// The path as configured.
@@ -439,33 +437,18 @@ pub struct PortLatency {
 const SYSFS: &str = "/sys";
 
 /// Opens a serial port exclusively (TIOCEXCL and flock: a second opener is refused) at `baud`
-/// 8N1, no flow control, at the lowest latency its driver allows (never failing for it), for
-/// the daemon's tokio tasks.
+/// 8N1, no flow control, at the lowest latency its driver allows (never failing for it).
 pub fn open_serial(path: &Path, baud: u32) -> Result<OpenPort, OpenError> {
-    open_with(path, baud, |builder| builder.open_native_async())
-}
-
-/// [`open_serial`] for a thread of its own that blocks in `poll` on the port.
-pub fn open_serial_blocking(
-    path: &Path,
-    baud: u32,
-) -> Result<OpenPort<serialport::TTYPort>, OpenError> {
-    open_with(path, baud, |builder| builder.open_native())
-}
-
-fn open_with<S: std::os::fd::AsRawFd>(
-    path: &Path,
-    baud: u32,
-    open: impl FnOnce(tokio_serial::SerialPortBuilder) -> tokio_serial::Result<S>,
-) -> Result<OpenPort<S>, OpenError> {
+    use std::os::fd::AsRawFd;
     let identity = DeviceIdentity::of(path).map_err(|e| OpenError::from_io(path, e))?;
-    let builder = tokio_serial::new(path.to_string_lossy(), baud)
+    let stream = serialport::new(path.to_string_lossy(), baud)
         .data_bits(DataBits::Eight)
         .parity(Parity::None)
         .stop_bits(StopBits::One)
         .flow_control(FlowControl::None)
-        .timeout(Duration::from_millis(0));
-    let stream = open(builder).map_err(|e| OpenError::from_serial(path, e))?;
+        .timeout(Duration::from_millis(0))
+        .open_native()
+        .map_err(|e| OpenError::from_serial(path, e))?;
     let tty = std::fs::canonicalize(path)
         .ok()
         .and_then(|p| p.file_name().map(|n| n.to_string_lossy().into_owned()));
@@ -569,7 +552,7 @@ pub fn lower_latency_timer(sysfs: &Path, tty: &str) -> u8 {
 }
 
 /// Whether the configured path still leads to the tty that is open; `Some(reason)` if not.
-pub fn path_changed<S>(open: &OpenPort<S>) -> Option<String> {
+pub fn path_changed(open: &OpenPort) -> Option<String> {
     match DeviceIdentity::of(&open.path) {
         Ok(now) if now == open.identity => None,
         Ok(_) => Some(format!(
@@ -580,7 +563,7 @@ pub fn path_changed<S>(open: &OpenPort<S>) -> Option<String> {
     }
 }
 
-/// What [`ReconnectingPort::next`] saw.
+/// What happened on a port, as [`BlockingPort`] saw it.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum PortEvent {
     /// `n` bytes arrived (in the caller's buffer) at `mono_ns`.
@@ -596,39 +579,88 @@ pub enum PortEvent {
     Lost,
 }
 
-/// What every reopening port does the same way, whatever its stream: the path, the backoff,
-/// the open attempts and the failures, reported through the device's tracker.
-struct Reconnect {
+/// What [`BlockingPort::wait`] saw.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Wait {
+    /// Something happened on the port.
+    Port(PortEvent),
+    /// The time asked for came, or the wait was woken with nothing to do.
+    Timeout,
+    /// The stop signal was raised.
+    Stop,
+}
+
+/// A serial port that reopens itself, for a thread of its own: the reconnect loop every serial
+/// device needs. On a read error, EOF, a vanished path or a path that now leads to another tty
+/// it closes the port, reports the failure through the device's tracker, and reopens with
+/// backoff. Its thread waits in `ppoll` on the port (and a [`Wake`]) until a time on the
+/// daemon's clock: a read costs one `ppoll` and one `read`, with no runtime in between.
+pub struct BlockingPort {
     path: PathBuf,
     baud: u32,
     /// Name in logs (`gps`, `sonar`, ...).
     what: &'static str,
     backoff: Backoff,
+    port: Option<OpenPort>,
     opened_once: bool,
     /// When to try opening again, on the daemon's clock, ns.
     retry_at_ns: u64,
 }
 
-impl Reconnect {
-    fn new(path: &Path, baud: u32, what: &'static str, backoff: Backoff) -> Self {
+impl BlockingPort {
+    /// A closed port that is first opened by the first [`BlockingPort::reopen_if_due`].
+    pub fn new(path: &Path, baud: u32, what: &'static str, backoff: Backoff) -> Self {
         Self {
             path: path.to_path_buf(),
             baud,
             what,
             backoff,
+            port: None,
             opened_once: false,
             retry_at_ns: 0,
         }
     }
 
-    /// One open attempt with `open`; a failure is reported and sets the next attempt's time.
-    fn try_open<S>(
-        &mut self,
-        open: impl FnOnce(&Path, u32) -> Result<OpenPort<S>, OpenError>,
-        tracker: &mut DeviceTracker,
-    ) -> Option<OpenPort<S>> {
+    /// When the next open attempt is due, while the port is closed (daemon clock, ns).
+    pub fn retry_at_ns(&self) -> Option<u64> {
+        self.port.is_none().then_some(self.retry_at_ns)
+    }
+
+    /// The open port's fd, to wait on.
+    pub fn fd(&self) -> Option<std::os::fd::RawFd> {
+        use std::os::fd::AsRawFd;
+        self.port.as_ref().map(|p| p.stream.as_raw_fd())
+    }
+
+    /// Opens the port when it is closed and an attempt is due; true when it opened now.
+    pub fn reopen_if_due(&mut self, tracker: &mut DeviceTracker) -> bool {
+        if self.port.is_some() || clock::now_ns() < self.retry_at_ns {
+            return false;
+        }
+        self.port = self.try_open(tracker).and_then(|open| {
+            // Reads and writes never block the thread: its waits are in `ppoll` alone.
+            let fd = std::os::fd::AsRawFd::as_raw_fd(&open.stream);
+            // SAFETY: F_GETFL/F_SETFL on the fd the port owns; no pointers.
+            let nonblocking = unsafe {
+                let flags = libc::fcntl(fd, libc::F_GETFL);
+                flags >= 0 && libc::fcntl(fd, libc::F_SETFL, flags | libc::O_NONBLOCK) == 0
+            };
+            if nonblocking {
+                Some(open)
+            } else {
+                let e = io::Error::last_os_error();
+                let message = format!("fcntl {}: {e}", self.path.display());
+                self.lose(tracker, &message, clock::now_ns());
+                None
+            }
+        });
+        self.port.is_some()
+    }
+
+    /// One open attempt; a failure is reported and sets the next attempt's time.
+    fn try_open(&mut self, tracker: &mut DeviceTracker) -> Option<OpenPort> {
         let now_ns = clock::now_ns();
-        match open(&self.path, self.baud) {
+        match open_serial(&self.path, self.baud) {
             Ok(opened) => {
                 if self.opened_once {
                     tracker.count_reconnect();
@@ -663,154 +695,60 @@ impl Reconnect {
         }
     }
 
-    /// The open port failed for `why` (the caller has closed it).
-    fn lose(&mut self, tracker: &mut DeviceTracker, why: &str, now_ns: u64) {
-        tracing::warn!(device = %self.path.display(), error = %why, "{} lost", self.what);
-        tracker.fail(device_state::ABSENT, why, now_ns);
-        self.retry_at_ns = clock::now_ns() + self.backoff.next_delay().as_nanos() as u64;
+    /// Reads what the port has (after a wait said it is readable): `None` when it had nothing
+    /// after all.
+    pub fn read_ready(&mut self, buf: &mut [u8], tracker: &mut DeviceTracker) -> Option<PortEvent> {
+        let fd = self.fd()?;
+        // SAFETY: `fd` is the open port's, owned by `self.port` for the whole call; the kernel
+        // writes at most `buf.len()` bytes into memory we own.
+        let n = unsafe { libc::read(fd, buf.as_mut_ptr().cast(), buf.len()) };
+        let now_ns = clock::now_ns();
+        match n {
+            0 => {
+                self.lose(tracker, "end of file on the device (unplugged?)", now_ns);
+                Some(PortEvent::Lost)
+            }
+            n if n > 0 => {
+                tracker.counters().last_rx_mono_ns = now_ns;
+                Some(PortEvent::Bytes {
+                    n: n as usize,
+                    mono_ns: now_ns,
+                })
+            }
+            _ => {
+                let e = io::Error::last_os_error();
+                if matches!(
+                    e.kind(),
+                    io::ErrorKind::WouldBlock | io::ErrorKind::Interrupted
+                ) {
+                    return None;
+                }
+                let message = format!("read {}: {e}", self.path.display());
+                self.lose(tracker, &message, now_ns);
+                Some(PortEvent::Lost)
+            }
+        }
     }
 
-    /// `Some(reason)` when `port`'s path vanished or now leads to another tty: then it is to be
-    /// closed and reopened at once.
-    fn path_check<S>(&mut self, port: Option<&OpenPort<S>>, tracker: &mut DeviceTracker) -> bool {
-        let Some(why) = port.and_then(path_changed) else {
+    /// Writes `bytes` (a command to the device) without waiting: a tty that cannot take them
+    /// at once is wedged, and closed like a read error.
+    pub fn write(&mut self, bytes: &[u8], tracker: &mut DeviceTracker) -> bool {
+        let Some(fd) = self.fd() else {
             return false;
         };
-        self.lose(tracker, &why, clock::now_ns());
-        self.retry_at_ns = clock::now_ns();
-        true
-    }
-}
-
-/// A serial port that reopens itself: the reconnect loop every serial device task needs. On a
-/// read error, EOF, a vanished path or a path that now leads to another tty it closes the
-/// port, reports the failure through the device's tracker, and reopens with backoff. The
-/// caller feeds the bytes to its codec and calls [`ReconnectingPort::check_path`] now and then.
-pub struct ReconnectingPort {
-    reconnect: Reconnect,
-    port: Option<OpenPort>,
-}
-
-impl ReconnectingPort {
-    /// A closed port that is first opened by the first [`ReconnectingPort::next`].
-    pub fn new(path: &Path, baud: u32, what: &'static str, backoff: Backoff) -> Self {
-        Self {
-            reconnect: Reconnect::new(path, baud, what, backoff),
-            port: None,
+        // SAFETY: `fd` is the open port's; the kernel reads `bytes.len()` bytes we own.
+        let n = unsafe { libc::write(fd, bytes.as_ptr().cast(), bytes.len()) };
+        if n == bytes.len() as isize {
+            return true;
         }
-    }
-
-    /// True while the port is open.
-    pub fn is_open(&self) -> bool {
-        self.port.is_some()
-    }
-
-    /// The configured path.
-    pub fn path(&self) -> &Path {
-        &self.reconnect.path
-    }
-
-    /// Waits for bytes (while open) or for the next open attempt (while closed). Cancel safe:
-    /// dropped before it completes, nothing was read and nothing changed.
-    pub async fn next(&mut self, buf: &mut [u8], tracker: &mut DeviceTracker) -> PortEvent {
-        loop {
-            if let Some(open) = &mut self.port {
-                let read = open.stream.read(buf).await;
-                let now_ns = clock::now_ns();
-                return match read {
-                    Ok(0) => {
-                        self.lose(tracker, "end of file on the device (unplugged?)", now_ns);
-                        PortEvent::Lost
-                    }
-                    Ok(n) => {
-                        tracker.counters().last_rx_mono_ns = now_ns;
-                        PortEvent::Bytes { n, mono_ns: now_ns }
-                    }
-                    Err(e) => {
-                        let message = format!("read {}: {e}", self.path().display());
-                        self.lose(tracker, &message, now_ns);
-                        PortEvent::Lost
-                    }
-                };
-            }
-            clock::sleep_until(self.reconnect.retry_at_ns).await;
-            self.port = self.reconnect.try_open(open_serial, tracker);
-            if self.port.is_some() {
-                return PortEvent::Opened;
-            }
-        }
-    }
-
-    /// Writes `bytes` (commands to the device). A failure closes the port like a read error.
-    pub async fn write(&mut self, bytes: &[u8], tracker: &mut DeviceTracker) -> bool {
-        let Some(open) = &mut self.port else {
-            return false;
+        let why = if n < 0 {
+            io::Error::last_os_error().to_string()
+        } else {
+            format!("took {n} of {} bytes", bytes.len())
         };
-        // A tty takes a few bytes at once; the bound only guards against a wedged driver.
-        let written =
-            tokio::time::timeout(Duration::from_millis(100), open.stream.write_all(bytes)).await;
-        match written {
-            Ok(Ok(())) => true,
-            Ok(Err(e)) => {
-                let message = format!("write {}: {e}", self.path().display());
-                self.lose(tracker, &message, clock::now_ns());
-                false
-            }
-            Err(_) => {
-                let message = format!("write {}: timed out", self.path().display());
-                self.lose(tracker, &message, clock::now_ns());
-                false
-            }
-        }
-    }
-
-    /// Closes the port if its path vanished or now leads to another tty (and reopens at once).
-    /// Returns true when it did.
-    pub fn check_path(&mut self, tracker: &mut DeviceTracker) -> bool {
-        let changed = self.reconnect.path_check(self.port.as_ref(), tracker);
-        if changed {
-            self.port = None;
-        }
-        changed
-    }
-
-    fn lose(&mut self, tracker: &mut DeviceTracker, why: &str, now_ns: u64) {
-        self.port = None;
-        self.reconnect.lose(tracker, why, now_ns);
-    }
-}
-
-/// What [`BlockingPort::wait`] saw.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Wait {
-    /// Something happened on the port.
-    Port(PortEvent),
-    /// The time asked for came, or the wait was woken with nothing to do.
-    Timeout,
-    /// The stop signal was raised.
-    Stop,
-}
-
-/// [`ReconnectingPort`] for a thread of its own: the same reopening, backoff and path checks,
-/// with a wait that blocks in `ppoll` on the port and a [`Wake`] and returns at a time on the
-/// daemon's clock. A read costs one `ppoll` and one `read`, with no runtime in between.
-pub struct BlockingPort {
-    reconnect: Reconnect,
-    port: Option<OpenPort<serialport::TTYPort>>,
-}
-
-impl BlockingPort {
-    /// A closed port that is first opened by the first [`BlockingPort::wait`].
-    pub fn new(path: &Path, baud: u32, what: &'static str, backoff: Backoff) -> Self {
-        Self {
-            reconnect: Reconnect::new(path, baud, what, backoff),
-            port: None,
-        }
-    }
-
-    /// When the next open attempt is due, while the port is closed (daemon clock, ns).
-    pub fn retry_at_ns(&self) -> Option<u64> {
-        self.port.is_none().then_some(self.reconnect.retry_at_ns)
+        let message = format!("write {}: {why}", self.path.display());
+        self.lose(tracker, &message, clock::now_ns());
+        false
     }
 
     /// Waits for bytes (into `buf`) while the port is open, opens it when an attempt is due,
@@ -822,70 +760,37 @@ impl BlockingPort {
         stop: &Wake,
         tracker: &mut DeviceTracker,
     ) -> Wait {
-        use std::os::fd::AsRawFd;
-        if self.port.is_none() && clock::now_ns() >= self.reconnect.retry_at_ns {
-            self.port = self.reconnect.try_open(open_serial_blocking, tracker);
-            if self.port.is_some() {
-                return Wait::Port(PortEvent::Opened);
-            }
+        if self.reopen_if_due(tracker) {
+            return Wait::Port(PortEvent::Opened);
         }
         let until_ns = self
             .retry_at_ns()
             .map_or(until_ns, |retry| retry.min(until_ns));
-        let port_fd = self.port.as_ref().map(|p| p.stream.as_raw_fd());
-        match poll_until(port_fd, stop, until_ns) {
+        match poll_until(&[self.fd()], stop, until_ns) {
             Polled::Stop => Wait::Stop,
             Polled::Timeout => Wait::Timeout,
-            Polled::Readable => {
-                let Some(fd) = port_fd else {
-                    return Wait::Timeout;
-                };
-                // SAFETY: `fd` is the open port's, owned by `self.port` for the whole call; the
-                // kernel writes at most `buf.len()` bytes into memory we own.
-                let n = unsafe { libc::read(fd, buf.as_mut_ptr().cast(), buf.len()) };
-                let now_ns = clock::now_ns();
-                match n {
-                    0 => {
-                        self.lose(tracker, "end of file on the device (unplugged?)", now_ns);
-                        Wait::Port(PortEvent::Lost)
-                    }
-                    n if n > 0 => {
-                        tracker.counters().last_rx_mono_ns = now_ns;
-                        Wait::Port(PortEvent::Bytes {
-                            n: n as usize,
-                            mono_ns: now_ns,
-                        })
-                    }
-                    _ => {
-                        let e = io::Error::last_os_error();
-                        if matches!(
-                            e.kind(),
-                            io::ErrorKind::WouldBlock | io::ErrorKind::Interrupted
-                        ) {
-                            return Wait::Timeout;
-                        }
-                        let message = format!("read {}: {e}", self.reconnect.path.display());
-                        self.lose(tracker, &message, now_ns);
-                        Wait::Port(PortEvent::Lost)
-                    }
-                }
-            }
+            Polled::Readable(_) => self
+                .read_ready(buf, tracker)
+                .map_or(Wait::Timeout, Wait::Port),
         }
     }
 
     /// Closes the port if its path vanished or now leads to another tty (and reopens at once).
     /// Returns true when it did.
     pub fn check_path(&mut self, tracker: &mut DeviceTracker) -> bool {
-        let changed = self.reconnect.path_check(self.port.as_ref(), tracker);
-        if changed {
-            self.port = None;
-        }
-        changed
+        let Some(why) = self.port.as_ref().and_then(path_changed) else {
+            return false;
+        };
+        self.lose(tracker, &why, clock::now_ns());
+        self.retry_at_ns = clock::now_ns();
+        true
     }
 
     fn lose(&mut self, tracker: &mut DeviceTracker, why: &str, now_ns: u64) {
         self.port = None;
-        self.reconnect.lose(tracker, why, now_ns);
+        tracing::warn!(device = %self.path.display(), error = %why, "{} lost", self.what);
+        tracker.fail(device_state::ABSENT, why, now_ns);
+        self.retry_at_ns = clock::now_ns() + self.backoff.next_delay().as_nanos() as u64;
     }
 }
 
@@ -928,7 +833,7 @@ impl Wake {
 
     /// Sleeps until `until_ns` on the daemon's clock; false when woken by the flag.
     pub fn sleep_until(&self, until_ns: u64) -> bool {
-        !matches!(poll_until(None, self, until_ns), Polled::Stop)
+        !matches!(poll_until(&[], self, until_ns), Polled::Stop)
     }
 }
 
@@ -936,15 +841,22 @@ impl Wake {
 /// that clock moves only when the simulator says.
 const LOCKSTEP_POLL: Duration = Duration::from_millis(5);
 
-enum Polled {
-    Readable,
+/// What [`poll_until`] saw.
+pub enum Polled {
+    /// The fd at this index is readable or has hung up.
+    Readable(usize),
+    /// The time came.
     Timeout,
+    /// The stop flag was raised.
     Stop,
 }
 
-/// Blocks until `fd` (if any) is readable or has hung up, `stop` is raised, or the daemon's
-/// clock reaches `until_ns`.
-fn poll_until(fd: Option<std::os::fd::RawFd>, stop: &Wake, until_ns: u64) -> Polled {
+/// The most fds [`poll_until`] waits on besides the stop flag: a sonar array's ports.
+const MAX_POLLED: usize = 8;
+
+/// Blocks until one of `fds` (the first [`MAX_POLLED`]; `None`s are skipped) is readable or
+/// has hung up, `stop` is raised, or the daemon's clock reaches `until_ns`.
+pub fn poll_until(fds: &[Option<std::os::fd::RawFd>], stop: &Wake, until_ns: u64) -> Polled {
     use std::os::fd::AsRawFd;
     let wait = clock::wall(Duration::from_nanos(
         until_ns.saturating_sub(clock::now_ns()),
@@ -958,31 +870,38 @@ fn poll_until(fd: Option<std::os::fd::RawFd>, stop: &Wake, until_ns: u64) -> Pol
         tv_sec: wait.as_secs() as libc::time_t,
         tv_nsec: libc::c_long::from(wait.subsec_nanos() as i32),
     };
-    let mut fds = [
-        libc::pollfd {
-            fd: stop.fd.as_raw_fd(),
-            events: libc::POLLIN,
-            revents: 0,
-        },
-        libc::pollfd {
-            fd: fd.unwrap_or(-1),
-            events: libc::POLLIN,
-            revents: 0,
-        },
-    ];
-    // SAFETY: `fds` is an array of two pollfds we own (a negative fd is ignored by the kernel),
-    // `timeout` lives across the call and the signal mask pointer may be null.
-    let n = unsafe { libc::ppoll(fds.as_mut_ptr(), 2, &timeout, std::ptr::null()) };
+    let unused = libc::pollfd {
+        fd: -1,
+        events: libc::POLLIN,
+        revents: 0,
+    };
+    let mut polled = [unused; MAX_POLLED + 1];
+    polled[0].fd = stop.fd.as_raw_fd();
+    let n_fds = fds.len().min(MAX_POLLED);
+    for (slot, fd) in polled[1..].iter_mut().zip(&fds[..n_fds]) {
+        slot.fd = fd.unwrap_or(-1);
+    }
+    // SAFETY: `polled` is an array of pollfds we own, of which the first `1 + n_fds` are
+    // passed (a negative fd is ignored by the kernel); `timeout` lives across the call and the
+    // signal mask pointer may be null.
+    let n = unsafe {
+        libc::ppoll(
+            polled.as_mut_ptr(),
+            (1 + n_fds) as libc::nfds_t,
+            &timeout,
+            std::ptr::null(),
+        )
+    };
     if n <= 0 {
         return Polled::Timeout;
     }
-    if fds[0].revents != 0 {
+    if polled[0].revents != 0 {
         return Polled::Stop;
     }
-    if fds[1].revents != 0 {
-        return Polled::Readable;
+    match polled[1..=n_fds].iter().position(|p| p.revents != 0) {
+        Some(i) => Polled::Readable(i),
+        None => Polled::Timeout,
     }
-    Polled::Timeout
 }
 
 /// A serial device task's side of one port: its tracker, and where the port's traffic goes.
@@ -1016,6 +935,11 @@ impl PortLink {
         }
     }
 
+    /// The domain's number for the port.
+    pub fn port(&self) -> u8 {
+        self.port
+    }
+
     /// Tells the core what happened on the port.
     pub fn send(&self, input: PortInput) {
         self.traffic.send(PortTraffic {
@@ -1044,14 +968,12 @@ impl PortLink {
         });
     }
 
-    /// Now and then: the port's path (when there is a port; a replayed log has none), its
-    /// silence (a receiving port that delivered nothing for `stale_ns` shows `stale`; what the
-    /// data says about staleness is the domain's business), and a counter report if one is due.
-    pub fn housekeeping(&mut self, port: Option<&mut ReconnectingPort>) {
+    /// Now and then: the port's silence (a receiving port that delivered nothing for
+    /// `stale_ns` shows `stale`; what the data says about staleness is the domain's business)
+    /// and a counter report if one is due. (Its thread checks the port's path: a changed one
+    /// breaks the stream, which the thread's own copy of the domain must see too.)
+    pub fn housekeeping(&mut self) {
         let now_ns = clock::now_ns();
-        if port.is_some_and(|port| port.check_path(&mut self.tracker)) {
-            self.send(PortInput::Broken { mono_ns: now_ns });
-        }
         let last = self.tracker.entry().last_rx_mono_ns;
         if self.tracker.state() == device_state::RECEIVING
             && now_ns.saturating_sub(last) > self.stale_ns
@@ -1059,16 +981,6 @@ impl PortLink {
             self.tracker.set_state(device_state::STALE, now_ns);
         }
         self.tracker.report_if_due(now_ns);
-    }
-
-    /// Writes a command and reports it to the core whether or not the write went through (a
-    /// sonar trigger starts its cycle either way).
-    pub async fn command(&mut self, port: &mut ReconnectingPort, command: u8) {
-        port.write(&[command], &mut self.tracker).await;
-        self.send(PortInput::Wrote {
-            mono_ns: clock::now_ns(),
-            bytes: vec![command],
-        });
     }
 }
 
@@ -1094,10 +1006,10 @@ impl OpenError {
         }
     }
 
-    fn from_serial(path: &Path, e: tokio_serial::Error) -> Self {
+    fn from_serial(path: &Path, e: serialport::Error) -> Self {
         let state = match e.kind() {
-            tokio_serial::ErrorKind::NoDevice => device_state::ABSENT,
-            tokio_serial::ErrorKind::Io(io::ErrorKind::NotFound) => device_state::ABSENT,
+            serialport::ErrorKind::NoDevice => device_state::ABSENT,
+            serialport::ErrorKind::Io(io::ErrorKind::NotFound) => device_state::ABSENT,
             _ => device_state::ERROR,
         };
         Self {

@@ -42,12 +42,15 @@ pub(crate) async fn run(
             "the daemon's clock runs faster than real time ([clock] rate): a simulator's setting"
         );
     }
-    // The receiver's own thread publishes `gps`, except in lockstep, where the core steps the
-    // receiver on the simulator's time ([`gps::task`]).
-    let gps_thread_publishes = config.gps.is_some() && !config.clock.lockstep;
+    // The receiver's own thread publishes `gps`, and the sonar thread `obstacles`, except in
+    // lockstep, where the core steps them on the simulator's time ([`gps::task`],
+    // [`sonar::task`]).
+    let threads_publish = !config.clock.lockstep;
+    let offered = Offered::of(&config);
     let offered = Offered {
-        gps: !gps_thread_publishes,
-        ..Offered::of(&config)
+        gps: !(threads_publish && config.gps.is_some()),
+        obstacles: offered.obstacles && !threads_publish,
+        ..offered
     };
     let mut bus = Bus::open(&config.bus.bus_config(), offered)?;
     // In lockstep the daemon's time is the simulator's: follow it, and start once it ticks.
@@ -81,7 +84,7 @@ pub(crate) async fn run(
     let start_ns = clock::now_ns();
     let gps_thread = match &config.gps {
         Some(gps) => {
-            let role = if gps_thread_publishes {
+            let role = if threads_publish {
                 gps::task::Role::Publish {
                     bus: config.bus.bus_config(),
                     start_ns,
@@ -99,15 +102,26 @@ pub(crate) async fn run(
         }
         None => None,
     };
-    if let Some(sonar) = &config.sonar {
-        sonar::task::spawn(
-            sonar,
-            &mut registry,
-            inbox(&events_tx, CoreEvent::Sonar),
-            &stop_rx,
-            &mut tasks,
-        );
-    }
+    let sonar_thread = match &config.sonar {
+        Some(sonar) => {
+            let role = if threads_publish {
+                sonar::task::Role::Publish {
+                    bus: config.bus.bus_config(),
+                    start_ns,
+                    refresh: Duration::from_millis(config.bus.refresh_ms),
+                }
+            } else {
+                sonar::task::Role::Relay
+            };
+            Some(sonar::task::spawn(
+                sonar,
+                &mut registry,
+                inbox(&events_tx, CoreEvent::Sonar),
+                role,
+            )?)
+        }
+        None => None,
+    };
     crate::laser::task::spawn(
         &config.camera,
         &config.bus.bus_config(),
@@ -196,8 +210,10 @@ pub(crate) async fn run(
             _ = clock_moved(&mut moves) => {
                 let now = clock::now_ns();
                 loop {
-                    // The receiver's time moves with the simulator's here, not on its thread.
-                    if let Some(due) = core.gps_due(now).filter(|_| !gps_thread_publishes) {
+                    // The receiver's and the array's time moves with the simulator's here, not
+                    // on their threads.
+                    let due = core.gps_due(now).or_else(|| core.sonar_due(now));
+                    if let Some(due) = due.filter(|_| !threads_publish) {
                         step(&mut core, &mut bus, due);
                     } else if core.next_deadline_ns().is_some_and(|due| due <= now) {
                         step(&mut core, &mut bus, CoreEvent::Tick { mono_ns: now });
@@ -250,6 +266,7 @@ pub(crate) async fn run(
     tracing::info!("shutting down");
     stop(stop_tx, tasks).await;
     drop(gps_thread);
+    drop(sonar_thread);
     if let Some(recorder) = recorder {
         match recorder.finish() {
             Ok(events) => tracing::info!(events, "record closed"),

@@ -158,6 +158,8 @@ pub struct Core {
     seq: Sequence,
     /// The GPS receiver's place in `devices`, from the start.
     gps_device: Option<usize>,
+    /// The first sonar port's place in `devices` (and its port number), from the start.
+    sonar_device: Option<(usize, u8)>,
     /// The `gps` samples of one input with their epochs' first arrival, before fusion and
     /// navigation see them (kept to reuse its allocation).
     fixes: Vec<(GpsFix, u64)>,
@@ -180,6 +182,7 @@ impl Core {
             devices: DeviceTable::default(),
             seq: Sequence::default(),
             gps_device: None,
+            sonar_device: None,
             fixes: Vec::new(),
         }
     }
@@ -199,6 +202,7 @@ impl Core {
             devices,
             seq,
             gps_device,
+            sonar_device,
             fixes,
         } = self;
         let mut out = Stamped { out, seq };
@@ -225,6 +229,7 @@ impl Core {
                         )
                     })
                     .map(|r| r.index);
+                *sonar_device = first_sonar_port(entries, sonar.as_ref());
                 if let Some(gps) = gps {
                     out.gps(gps.start(*mono_ns));
                 }
@@ -239,11 +244,7 @@ impl Core {
                 }
                 out.devices(devices.sample(*mono_ns));
             }
-            CoreEvent::Tick { mono_ns } => {
-                if let Some(sonar) = sonar {
-                    sonar.tick(*mono_ns, &mut |o| obstacles(&mut out, nav, o));
-                }
-            }
+            CoreEvent::Tick { .. } => {}
             CoreEvent::Gps(traffic) => {
                 if let Some(gps) = gps {
                     gps.input(&traffic.input, &mut |f, first| fixes.push((f, first)));
@@ -380,12 +381,30 @@ impl Core {
     }
 
     /// When the core next wants a [`CoreEvent::Tick`], CLOCK_MONOTONIC ns. The GPS
-    /// receiver's deadlines are not among them: see [`Core::gps_due`].
+    /// receiver's and the sonar array's deadlines are not among them: see [`Core::gps_due`]
+    /// and [`Core::sonar_due`].
     pub fn next_deadline_ns(&self) -> Option<u64> {
-        let sonar = self.sonar.as_ref().and_then(Array::next_deadline_ns);
         let nav = self.nav.as_ref().and_then(Nav::next_deadline_ns);
         let fusion = self.fusion.as_ref().and_then(Fusion::next_deadline_ns);
-        [sonar, nav, fusion].into_iter().flatten().min()
+        [nav, fusion].into_iter().flatten().min()
+    }
+
+    /// When the sonar array's own deadline (a cycle to close) comes, CLOCK_MONOTONIC ns: moved,
+    /// like the GPS receiver's ([`Core::gps_deadline_ns`]), by the sonar thread or in lockstep
+    /// by the core loop.
+    pub fn sonar_deadline_ns(&self) -> Option<u64> {
+        self.sonar.as_ref().and_then(Array::next_deadline_ns)
+    }
+
+    /// The event that steps the sonar array to `now_ns`, when its deadline has come.
+    pub fn sonar_due(&self, now_ns: u64) -> Option<CoreEvent> {
+        let (device, port) = self.sonar_device?;
+        self.sonar_deadline_ns().filter(|&due| due <= now_ns)?;
+        Some(CoreEvent::Sonar(PortTraffic {
+            device,
+            port,
+            input: PortInput::Due { mono_ns: now_ns },
+        }))
     }
 
     /// When the GPS receiver's own deadline (a quiet line, a stale fix) comes, CLOCK_MONOTONIC
@@ -408,15 +427,26 @@ impl Core {
     }
 
     /// The next event of time alone up to `until_ns`, the earliest first: the GPS receiver's
-    /// [`Core::gps_due`] or a [`CoreEvent::Tick`] (for tests and tools that step a core by
-    /// hand, as the lockstep loop does).
+    /// [`Core::gps_due`], the sonar array's [`Core::sonar_due`] or a [`CoreEvent::Tick`] (for
+    /// tests and tools that step a core by hand, as the lockstep loop does).
     pub fn next_timed_event(&self, until_ns: u64) -> Option<CoreEvent> {
-        let gps = self.gps_deadline_ns().filter(|_| self.gps_device.is_some());
-        let tick = self.next_deadline_ns();
-        match (gps, tick) {
-            (Some(g), t) if g <= until_ns && t.is_none_or(|t| g <= t) => self.gps_due(g),
-            (_, Some(t)) if t <= until_ns => Some(CoreEvent::Tick { mono_ns: t }),
-            _ => None,
+        let gps = self
+            .gps_deadline_ns()
+            .filter(|_| self.gps_device.is_some())
+            .map(|t| (t, 0));
+        let sonar = self
+            .sonar_deadline_ns()
+            .filter(|_| self.sonar_device.is_some())
+            .map(|t| (t, 1));
+        let tick = self.next_deadline_ns().map(|t| (t, 2));
+        let (t, which) = [gps, sonar, tick].into_iter().flatten().min()?;
+        if t > until_ns {
+            return None;
+        }
+        match which {
+            0 => self.gps_due(t),
+            1 => self.sonar_due(t),
+            _ => Some(CoreEvent::Tick { mono_ns: t }),
         }
     }
 
@@ -448,6 +478,22 @@ impl Core {
         self.devices.status(&mut line);
         line
     }
+}
+
+/// The place in `devices` and the port number of the sonar array's first port: the bridge
+/// (port 0), or the first free-running sensor with a port (its id).
+fn first_sonar_port(
+    entries: &[crate::device::DeviceReport],
+    sonar: Option<&Array>,
+) -> Option<(usize, u8)> {
+    let sonar = sonar?;
+    let first = entries.iter().find(|r| {
+        matches!(
+            r.entry.kind,
+            umbra_msg::device_kind::SONAR | umbra_msg::device_kind::SONAR_BRIDGE
+        )
+    })?;
+    Some((first.index, sonar.first_port()))
 }
 
 #[cfg(test)]

@@ -285,7 +285,7 @@ impl Thread<'_> {
         if port.is_some_and(|port| port.check_path(&mut self.link.tracker)) {
             self.forward(PortInput::Broken { mono_ns: now_ns });
         }
-        self.link.housekeeping(None);
+        self.link.housekeeping();
         self.idle(now_ns);
     }
 

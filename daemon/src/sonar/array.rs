@@ -87,7 +87,8 @@ impl Array {
     }
 
     /// Takes what happened on port `port`; every cycle it completes goes to `out`, anything
-    /// wrong with the port's configuration to `problem`.
+    /// wrong with the port's configuration to `problem`. A [`PortInput::Due`] steps
+    /// [`Array::tick`].
     pub fn input(
         &mut self,
         port: u8,
@@ -95,10 +96,58 @@ impl Array {
         out: &mut impl FnMut(ObstacleState),
         problem: &mut impl FnMut(PortProblem),
     ) {
-        if let PortInput::Due { mono_ns } = input {
-            self.tick(*mono_ns, out);
-            return;
+        match input {
+            PortInput::Read { mono_ns, bytes } => self.read(port, bytes, *mono_ns, out, problem),
+            PortInput::Due { mono_ns } => self.tick(*mono_ns, out),
+            PortInput::Wrote { mono_ns, bytes } => {
+                if matches!(self.ports, Ports::Bridge(_))
+                    && self.mode == SequencingMode::Commanded
+                    && bytes.contains(&CMD_TRIGGER)
+                {
+                    let Self {
+                        sequencer,
+                        model,
+                        obstacle,
+                        last,
+                        ..
+                    } = self;
+                    sequencer.trigger(*mono_ns, &mut |cycle: &Cycle| {
+                        let wire = obstacle_wire(&model.update(cycle), obstacle);
+                        *last = Some(wire);
+                        out(wire);
+                    });
+                }
+            }
+            PortInput::Broken { .. } | PortInput::Ended { .. } => match &mut self.ports {
+                Ports::Bridge(decoder) => decoder.reset(),
+                Ports::Serial(decoders) => {
+                    if let Some(d) = decoders.iter_mut().find(|d| d.sensor() == port) {
+                        d.reset();
+                    }
+                }
+            },
         }
+    }
+
+    /// The number of the array's first port: the bridge's (0), or the first free-running
+    /// sensor's id.
+    pub fn first_port(&self) -> u8 {
+        match &self.ports {
+            Ports::Bridge(_) => 0,
+            Ports::Serial(decoders) => decoders.first().map_or(0, |d| d.sensor()),
+        }
+    }
+
+    /// Bytes read on port `port` at `mono_ns` ([`PortInput::Read`] without the copy: the
+    /// sonar thread steps it on its read buffer).
+    pub fn read(
+        &mut self,
+        port: u8,
+        bytes: &[u8],
+        mono_ns: u64,
+        out: &mut impl FnMut(ObstacleState),
+        problem: &mut impl FnMut(PortProblem),
+    ) {
         let Self {
             mode,
             sensor_count,
@@ -113,9 +162,9 @@ impl Array {
             *last = Some(wire);
             out(wire);
         };
-        match (ports, input) {
-            (Ports::Bridge(decoder), PortInput::Read { mono_ns, bytes }) => {
-                decoder.push(bytes, *mono_ns, |message| match message {
+        match ports {
+            Ports::Bridge(decoder) => {
+                decoder.push(bytes, mono_ns, |message| match message {
                     Ok(BridgeMessage::Reading(r)) => sequencer.reading(&r, &mut emit),
                     Ok(BridgeMessage::CycleStart { cycle, mono_ns }) => {
                         sequencer.cycle_start(cycle, mono_ns, &mut emit);
@@ -136,29 +185,15 @@ impl Array {
                     Err(e) => tracing::debug!(error = %e, "sonar bridge line dropped"),
                 });
             }
-            (Ports::Bridge(_), PortInput::Wrote { mono_ns, bytes }) => {
-                if *mode == SequencingMode::Commanded && bytes.contains(&CMD_TRIGGER) {
-                    sequencer.trigger(*mono_ns, &mut emit);
-                }
-            }
-            (Ports::Serial(decoders), PortInput::Read { mono_ns, bytes }) => {
+            Ports::Serial(decoders) => {
                 let Some(decoder) = decoders.iter_mut().find(|d| d.sensor() == port) else {
                     return;
                 };
-                decoder.push(bytes, *mono_ns, |reading| match reading {
+                decoder.push(bytes, mono_ns, |reading| match reading {
                     Ok(r) => sequencer.reading(&r, &mut emit),
                     Err(e) => tracing::debug!(sensor = port, error = %e, "sonar reading dropped"),
                 });
             }
-            (ports, PortInput::Broken { .. } | PortInput::Ended { .. }) => match ports {
-                Ports::Bridge(decoder) => decoder.reset(),
-                Ports::Serial(decoders) => {
-                    if let Some(d) = decoders.iter_mut().find(|d| d.sensor() == port) {
-                        d.reset();
-                    }
-                }
-            },
-            (Ports::Serial(_), PortInput::Wrote { .. }) | (_, PortInput::Due { .. }) => {}
         }
     }
 

@@ -1,124 +1,432 @@
-//! The sonar device tasks: own the sonar serial ports and tell the core what happened on them
-//! ([`PortTraffic`]: bytes read, commands written, the stream broken) and how each device is
-//! ([`DeviceTracker`]). Decoding, sequencing and the obstacle model are the core's
-//! ([`super::Array`]), so that a record of this traffic replays to the same obstacles.
+//! The sonar device thread: owns the sonar serial ports on a thread of its own, and is the fast
+//! path from a sensor's last byte to an `obstacles` sample on the bus, as the GPS receiver's
+//! thread is for `gps` ([`crate::gps::task`]).
+//!
+//! It blocks in `ppoll` on every sonar port at once ([`BlockingPort`]); when bytes come it
+//! steps its own [`Array`] on the read buffer, publishes the obstacle picture of every cycle
+//! that completes on a publisher of its own, notifies, and only then tells the core what
+//! happened ([`PortTraffic`]: bytes read, commands written, the stream broken, and each time it
+//! stepped the array's deadline, [`PortInput::Due`]). The core steps an identical [`Array`] on
+//! exactly that traffic: navigation gets every picture, `devices` the counters and the
+//! bridge's configuration check, and the record replays it. In lockstep with a simulator the
+//! thread only relays: the core steps the array on the simulator's time and publishes.
 //!
 //! Two shapes, by `[sonar] sequencing`:
 //!
-//! - **chained** (`commanded`, `constant_loop`): one task owns the bridge's port. Commanded,
-//!   it writes [`CMD_TRIGGER`] every `cycle_ms` and reports the write, which starts the
-//!   cycle; the trigger runs on its timer whether or not the bridge answers, so a silent or
-//!   unplugged bridge still yields a frame per cycle, with every sensor turning stale and then
-//!   missing. It asks for the status line ([`CMD_STATUS`]) on every open; the core checks it
-//!   against the configuration.
-//! - **free-running**: one task per sensor port (9600 8N1); the core closes a cycle every
+//! - **chained** (`commanded`, `constant_loop`): the bridge's port. Commanded, the thread
+//!   writes [`CMD_TRIGGER`] every `cycle_ms` and reports the write, which starts the cycle; the
+//!   trigger runs on its timer whether or not the bridge answers, so a silent or unplugged
+//!   bridge still yields a frame per cycle, with every sensor turning stale and then missing.
+//!   It asks for the status line ([`CMD_STATUS`]) on every open; the core checks it against the
+//!   configuration.
+//! - **free-running**: one port per sensor (9600 8N1); the array closes a cycle every
 //!   `cycle_ms`.
 //!
-//! Every port reopens through [`ReconnectingPort`]: backoff, vanished and re-pointed paths.
+//! Every port reopens on its own: backoff, vanished and re-pointed paths.
 
+use std::sync::Arc;
 use std::time::Duration;
 
-use tokio::sync::watch;
-use tokio::task::JoinSet;
-use umbra_msg::device_kind;
-
-use crate::clock;
+use iceoryx2::prelude::*;
+use umbra_msg::{device_kind, BusConfig, ObstacleState};
 
 use super::bridge::{CMD_STATUS, CMD_TRIGGER};
 use super::config::SonarConfig;
 use super::maxbotix::BAUD as SERIAL_BAUD;
-use super::SequencingMode;
+use super::{Array, SequencingMode};
+use crate::bus::{PublishError, TopicPublisher};
+use crate::clock;
 use crate::device::{
-    Backoff, DeviceRegistry, Inbox, PortEvent, PortLink, PortTraffic, ReconnectingPort,
+    poll_until, Backoff, BlockingPort, DeviceRegistry, Inbox, Polled, PortEvent, PortInput,
+    PortLink, PortTraffic, Wake,
 };
 
 /// How often counters are reported, device paths checked and silence looked for.
 const HOUSEKEEPING: Duration = Duration::from_millis(250);
 
-/// Starts the sonar ports' tasks, with their trackers from `registry`: the bridge alone when
+/// Who publishes the array's samples.
+#[derive(Debug, Clone)]
+pub(crate) enum Role {
+    /// The thread does, on `bus`, from the daemon's start at `start_ns` (the core's
+    /// [`crate::core::CoreEvent::Start`] time), connecting new subscribers every `refresh`.
+    Publish {
+        /// The bus.
+        bus: BusConfig,
+        /// The daemon's start, CLOCK_MONOTONIC ns.
+        start_ns: u64,
+        /// How often new subscribers are connected.
+        refresh: Duration,
+    },
+    /// The core does (lockstep): the thread relays the traffic.
+    Relay,
+}
+
+/// The running thread; stopped and joined when dropped.
+pub(crate) struct SonarThread {
+    wake: Arc<Wake>,
+    thread: Option<std::thread::JoinHandle<()>>,
+}
+
+impl Drop for SonarThread {
+    fn drop(&mut self) {
+        self.wake.raise();
+        if let Some(thread) = self.thread.take() {
+            if thread.join().is_err() {
+                tracing::error!("the sonar thread panicked");
+            }
+        }
+    }
+}
+
+/// Starts the sonar ports' thread, with their trackers from `registry`: the bridge alone when
 /// chained, one per sensor with a port (in `sensors` order) when free-running. `config` is
-/// validated: chained sensors have a `[sonar.bridge]`, free-running ones have none.
+/// validated: chained sensors have a `[sonar.bridge]`, free-running ones have none. With
+/// [`Role::Publish`] it returns once the thread's publisher is up (or failed to come up).
 pub(crate) fn spawn(
     config: &SonarConfig,
     registry: &mut DeviceRegistry,
     traffic: Inbox<PortTraffic>,
-    stop: &watch::Receiver<bool>,
-    tasks: &mut JoinSet<()>,
-) {
+    role: Role,
+) -> Result<SonarThread, PublishError> {
     let backoff = Backoff::new(
         Duration::from_secs_f64(config.reconnect_min_s),
         Duration::from_secs_f64(config.reconnect_max_s),
     );
     let stale_ns = u64::from(config.obstacle.stale_ms) * 1_000_000;
+    let mut ports = Vec::new();
     // Chained: validation gives the chained modes a bridge, and only them.
     if let Some(bridge) = &config.bridge {
         let tracker = registry.tracker(&bridge.name, device_kind::SONAR_BRIDGE, &bridge.port);
-        let port = ReconnectingPort::new(&bridge.port, bridge.baud, "sonar bridge", backoff);
-        let link = PortLink::new(tracker, traffic, 0, stale_ns);
-        tasks.spawn(run_chain(
-            config.sequencing == SequencingMode::Commanded,
-            Duration::from_millis(u64::from(config.cycle_ms)),
-            port,
-            link,
-            stop.clone(),
-        ));
-        return;
+        ports.push(Port {
+            port: BlockingPort::new(&bridge.port, bridge.baud, "sonar bridge", backoff),
+            link: PortLink::new(tracker, traffic, 0, stale_ns),
+        });
+    } else {
+        for sensor in &config.sensors {
+            let Some(path) = &sensor.port else {
+                continue;
+            };
+            let tracker = registry.tracker(&sensor.name, device_kind::SONAR, path);
+            // A free-running sensor is the array's port of its id.
+            ports.push(Port {
+                port: BlockingPort::new(path, SERIAL_BAUD, "sonar", backoff.clone()),
+                link: PortLink::new(tracker, traffic.clone(), sensor.id, stale_ns),
+            });
+        }
     }
-    for sensor in &config.sensors {
-        let Some(path) = &sensor.port else {
-            continue;
+    let chained = config.bridge.is_some();
+    let commanded = chained && config.sequencing == SequencingMode::Commanded;
+    let cycle_ns = u64::from(config.cycle_ms) * 1_000_000;
+    let wake = Arc::new(Wake::new().map_err(|e| PublishError::Thread(format!("eventfd: {e}")))?);
+    let (up_tx, up) = std::sync::mpsc::channel();
+    let config = config.clone();
+    let stop = Arc::clone(&wake);
+    let thread = std::thread::Builder::new()
+        .name("umbrad-sonar".into())
+        .spawn(move || {
+            let lane = match role {
+                Role::Publish {
+                    bus,
+                    start_ns,
+                    refresh,
+                } => match Lane::open(&config, &bus, start_ns, refresh) {
+                    Ok(lane) => Some(lane),
+                    Err(e) => {
+                        let _ = up_tx.send(Err(e));
+                        return;
+                    }
+                },
+                Role::Relay => None,
+            };
+            let _ = up_tx.send(Ok(()));
+            let now_ns = clock::now_ns();
+            Thread {
+                lane,
+                ports,
+                stop: &stop,
+                chained,
+                trigger: commanded.then_some(Trigger {
+                    cycle_ns,
+                    next_ns: now_ns,
+                }),
+                housekeeping_at_ns: now_ns,
+            }
+            .run();
+        })
+        .map_err(|e| PublishError::Thread(format!("spawn: {e}")))?;
+    let running = SonarThread {
+        wake,
+        thread: Some(thread),
+    };
+    match up.recv() {
+        Ok(Ok(())) => Ok(running),
+        Ok(Err(e)) => Err(e),
+        Err(_) => Err(PublishError::Thread(
+            "the sonar thread ended at its start".into(),
+        )),
+    }
+}
+
+/// One sonar port and its link to the core.
+struct Port {
+    port: BlockingPort,
+    link: PortLink,
+}
+
+/// The array and its publisher, on the thread: everything between a read and the notify.
+struct Lane {
+    array: Array,
+    /// The `obstacles` topic's sequence number, counted as the core counts it.
+    seq: u64,
+    // Dropped before the node.
+    publisher: TopicPublisher<ObstacleState>,
+    refresh_ns: u64,
+    refresh_at_ns: u64,
+    _node: Node<ipc::Service>,
+}
+
+impl Lane {
+    /// Joins the bus as a node of its own and publishes what [`Array::start`] gives, as the
+    /// core does at its start.
+    fn open(
+        config: &SonarConfig,
+        bus: &BusConfig,
+        start_ns: u64,
+        refresh: Duration,
+    ) -> Result<Self, PublishError> {
+        let node = umbra_msg::create_node(bus, "umbrad-sonar", false)?;
+        let publisher = TopicPublisher::open(&node, bus)?;
+        let mut lane = Self {
+            array: Array::new(config),
+            seq: 0,
+            publisher,
+            refresh_ns: refresh.as_nanos() as u64,
+            refresh_at_ns: 0,
+            _node: node,
         };
-        let tracker = registry.tracker(&sensor.name, device_kind::SONAR, path);
-        let port = ReconnectingPort::new(path, SERIAL_BAUD, "sonar", backoff.clone());
-        // A free-running sensor is the array's port of its id.
-        let link = PortLink::new(tracker, traffic.clone(), sensor.id, stale_ns);
-        tasks.spawn(run_serial_sensor(port, link, stop.clone()));
+        let Self {
+            array,
+            seq,
+            publisher,
+            ..
+        } = &mut lane;
+        array.start(start_ns, &mut |o| {
+            publisher.publish(&crate::core::stamp(seq, o));
+        });
+        Ok(lane)
+    }
+
+    /// What happened on port `port`: every picture it completes goes out now. True if any
+    /// did. (The port's problems are the core's to report: its copy of the array finds them.)
+    fn input(&mut self, port: u8, input: &PortInput) -> bool {
+        let Self {
+            array,
+            seq,
+            publisher,
+            ..
+        } = self;
+        let mut published = false;
+        array.input(
+            port,
+            input,
+            &mut |o| {
+                publisher.publish(&crate::core::stamp(seq, o));
+                published = true;
+            },
+            &mut |_| {},
+        );
+        published
+    }
+
+    /// Bytes read on port `port` at `mono_ns`, on the read buffer ([`Array::read`]). True if
+    /// a picture went out.
+    fn read(&mut self, port: u8, bytes: &[u8], mono_ns: u64) -> bool {
+        let Self {
+            array,
+            seq,
+            publisher,
+            ..
+        } = self;
+        let mut published = false;
+        array.read(
+            port,
+            bytes,
+            mono_ns,
+            &mut |o| {
+                publisher.publish(&crate::core::stamp(seq, o));
+                published = true;
+            },
+            &mut |_| {},
+        );
+        published
+    }
+
+    /// Work that may wait for a wake with nothing to publish: new subscribers connected, the
+    /// next sample loaned.
+    fn idle(&mut self, now_ns: u64) {
+        if now_ns >= self.refresh_at_ns {
+            self.publisher.update_connections();
+            self.refresh_at_ns = now_ns + self.refresh_ns;
+        }
+        self.publisher.prepare();
     }
 }
 
-/// The bridge task (chained modes). Runs until `stop` turns true.
-async fn run_chain(
-    commanded: bool,
-    cycle: Duration,
-    mut port: ReconnectingPort,
-    mut link: PortLink,
-    mut stop: watch::Receiver<bool>,
-) {
-    let mut trigger = clock::Ticker::new(cycle);
-    let mut housekeeping = clock::Ticker::new(HOUSEKEEPING);
-    let mut buf = [0u8; 1024];
-    loop {
-        tokio::select! {
-            _ = stop.changed() => return,
-            _ = trigger.tick(), if commanded => link.command(&mut port, CMD_TRIGGER).await,
-            event = port.next(&mut buf, &mut link.tracker) => match event {
-                PortEvent::Bytes { n, mono_ns } => link.received(&buf[..n], mono_ns),
-                // What the firmware runs, checked when its status line comes back.
-                PortEvent::Opened => link.command(&mut port, CMD_STATUS).await,
-                PortEvent::Lost => link.lost(),
-            },
-            _ = housekeeping.tick() => link.housekeeping(Some(&mut port)),
-        }
-    }
+/// The commanded trigger's timer.
+struct Trigger {
+    cycle_ns: u64,
+    next_ns: u64,
 }
 
-/// One free-running sensor's port. Runs until `stop`.
-async fn run_serial_sensor(
-    mut port: ReconnectingPort,
-    mut link: PortLink,
-    mut stop: watch::Receiver<bool>,
-) {
-    let mut housekeeping = clock::Ticker::new(HOUSEKEEPING);
-    let mut buf = [0u8; 256];
-    loop {
-        tokio::select! {
-            _ = stop.changed() => return,
-            event = port.next(&mut buf, &mut link.tracker) => match event {
-                PortEvent::Bytes { n, mono_ns } => link.received(&buf[..n], mono_ns),
-                PortEvent::Opened => {}
-                PortEvent::Lost => link.lost(),
-            },
-            _ = housekeeping.tick() => link.housekeeping(Some(&mut port)),
+/// The thread's state.
+struct Thread<'a> {
+    lane: Option<Lane>,
+    ports: Vec<Port>,
+    stop: &'a Wake,
+    /// One bridge port (asked for its status line on every open).
+    chained: bool,
+    trigger: Option<Trigger>,
+    housekeeping_at_ns: u64,
+}
+
+impl Thread<'_> {
+    fn run(&mut self) {
+        let mut buf = [0u8; 1024];
+        let mut fds = [None; 8];
+        loop {
+            let now_ns = clock::now_ns();
+            self.due(now_ns);
+            self.trigger(now_ns);
+            self.housekeeping(now_ns);
+            for i in 0..self.ports.len() {
+                let Port { port, link } = &mut self.ports[i];
+                if port.reopen_if_due(&mut link.tracker) && self.chained {
+                    // What the firmware runs, checked when its status line comes back.
+                    self.command(i, CMD_STATUS);
+                }
+            }
+            let n = self.ports.len().min(fds.len());
+            for (fd, port) in fds.iter_mut().zip(&self.ports) {
+                *fd = port.port.fd();
+            }
+            match poll_until(&fds[..n], self.stop, self.wake_at_ns()) {
+                Polled::Stop => return,
+                Polled::Timeout => {}
+                Polled::Readable(i) => {
+                    let Port { port, link } = &mut self.ports[i];
+                    match port.read_ready(&mut buf, &mut link.tracker) {
+                        Some(PortEvent::Bytes { n, mono_ns }) => {
+                            self.received(i, &buf[..n], mono_ns);
+                        }
+                        Some(PortEvent::Lost) => self.forward(
+                            i,
+                            PortInput::Broken {
+                                mono_ns: clock::now_ns(),
+                            },
+                        ),
+                        Some(PortEvent::Opened) | None => {}
+                    }
+                }
+            }
         }
+    }
+
+    /// Steps `input` of port `i` on the lane, then tells the core.
+    fn forward(&mut self, i: usize, input: PortInput) {
+        let link = &self.ports[i].link;
+        if let Some(lane) = &mut self.lane {
+            lane.input(link.port(), &input);
+        }
+        link.send(input);
+    }
+
+    /// Bytes read on port `i` at `mono_ns`: published first, then to the core.
+    fn received(&mut self, i: usize, bytes: &[u8], mono_ns: u64) {
+        let link = &mut self.ports[i].link;
+        let published = self
+            .lane
+            .as_mut()
+            .is_some_and(|lane| lane.read(link.port(), bytes, mono_ns));
+        link.received(bytes, mono_ns);
+        if !published {
+            if let Some(lane) = &mut self.lane {
+                lane.idle(mono_ns);
+            }
+        }
+    }
+
+    /// Writes `command` to port `i` and reports it whether or not the write went through (a
+    /// trigger starts its cycle either way).
+    fn command(&mut self, i: usize, command: u8) {
+        let Port { port, link } = &mut self.ports[i];
+        port.write(&[command], &mut link.tracker);
+        self.forward(
+            i,
+            PortInput::Wrote {
+                mono_ns: clock::now_ns(),
+                bytes: vec![command],
+            },
+        );
+    }
+
+    /// The array's deadline (a cycle to close), when it has passed.
+    fn due(&mut self, now_ns: u64) {
+        let due = self
+            .lane
+            .as_ref()
+            .and_then(|lane| lane.array.next_deadline_ns())
+            .is_some_and(|due| due <= now_ns);
+        if due && !self.ports.is_empty() {
+            self.forward(0, PortInput::Due { mono_ns: now_ns });
+        }
+    }
+
+    /// The commanded trigger, when it is due (a missed one is not made up for).
+    fn trigger(&mut self, now_ns: u64) {
+        let Some(trigger) = &mut self.trigger else {
+            return;
+        };
+        if now_ns < trigger.next_ns {
+            return;
+        }
+        trigger.next_ns += trigger.cycle_ns;
+        if trigger.next_ns <= now_ns {
+            trigger.next_ns = now_ns + trigger.cycle_ns;
+        }
+        self.command(0, CMD_TRIGGER);
+    }
+
+    /// Housekeeping, when it is due: every port's path (a changed one breaks its stream), its
+    /// silence, a counter report; new subscribers and the next sample.
+    fn housekeeping(&mut self, now_ns: u64) {
+        if now_ns < self.housekeeping_at_ns {
+            return;
+        }
+        self.housekeeping_at_ns = now_ns + HOUSEKEEPING.as_nanos() as u64;
+        for i in 0..self.ports.len() {
+            let Port { port, link } = &mut self.ports[i];
+            if port.check_path(&mut link.tracker) {
+                self.forward(i, PortInput::Broken { mono_ns: now_ns });
+            }
+            self.ports[i].link.housekeeping();
+        }
+        if let Some(lane) = &mut self.lane {
+            lane.idle(now_ns);
+        }
+    }
+
+    /// When the thread must next wake with nothing read.
+    fn wake_at_ns(&self) -> u64 {
+        let lane = self.lane.as_ref();
+        let array = lane.and_then(|l| l.array.next_deadline_ns());
+        let refresh = lane.map(|l| l.refresh_at_ns);
+        let trigger = self.trigger.as_ref().map(|t| t.next_ns);
+        let retries = self.ports.iter().filter_map(|p| p.port.retry_at_ns());
+        [Some(self.housekeeping_at_ns), array, refresh, trigger]
+            .into_iter()
+            .flatten()
+            .chain(retries)
+            .min()
+            .unwrap_or(self.housekeeping_at_ns)
     }
 }
