@@ -6,8 +6,6 @@
 use core::time::Duration;
 use std::time::Instant;
 
-use iceoryx2::port::listener::Listener;
-use iceoryx2::prelude::ipc;
 use umbra_msg::{
     topic, BusError, Client, DeviceStatus, GpsFix, Guidance, ObstacleState, Odometry,
     PlaneObservation, Position, SimTruth, Subscription, Topic,
@@ -55,8 +53,9 @@ pub trait Feed {
     fn topic(&self) -> &'static str;
     /// Publishers (daemons) attached to the topic now.
     fn publishers(&self) -> usize;
-    /// The listener that wakes when the daemon publishes, for a `WaitSet`.
-    fn listener(&self) -> &Listener<ipc::Service>;
+    /// The event socket that is readable when the daemon has published, to wait on. It
+    /// stays the listener's: never read or closed by the caller.
+    fn fd(&self) -> std::os::fd::RawFd;
     /// Consumes pending wake-ups, so that the next wait sleeps until a new sample.
     fn clear_events(&self) -> Result<(), BusError>;
     /// The next queued sample, without waiting.
@@ -79,8 +78,15 @@ impl<T: Topic + Render> Feed for Subscription<T> {
         Subscription::publishers(self)
     }
 
-    fn listener(&self) -> &Listener<ipc::Service> {
-        Subscription::listener(self)
+    fn fd(&self) -> std::os::fd::RawFd {
+        use iceoryx2::prelude::FileDescriptorBased;
+        // SAFETY: the listener owns the descriptor for as long as the subscription lives; the
+        // caller only polls it.
+        unsafe {
+            Subscription::listener(self)
+                .file_descriptor()
+                .native_handle()
+        }
     }
 
     fn clear_events(&self) -> Result<(), BusError> {

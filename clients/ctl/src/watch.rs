@@ -1,10 +1,10 @@
 //! `umbractl watch`: prints every sample of the chosen topics as it arrives.
 //!
-//! Event driven: every subscription's listener is attached to one iceoryx2 `WaitSet`, and the
-//! process sleeps until the daemon publishes. Woken, it prints the samples before it reads the
-//! wake-ups, so that a line is not held back by them. Two timers exist only while they are needed: a
-//! slow one (every [`MISSING_RETRY`]) while a topic does not exist yet (a daemon that is not
-//! running cannot wake anyone), and a fast one (every [`FIRST_SAMPLE_RECHECK`], for at most
+//! Event driven: the process sleeps in `ppoll` on every subscription's event socket until the
+//! daemon publishes. Woken, it prints the samples before it reads the wake-ups, so that a line
+//! is not held back by them. Two timers exist only while they are needed: a slow one (every
+//! [`MISSING_RETRY`]) while a topic does not exist yet (a daemon that is not running cannot
+//! wake anyone), and a fast one (every [`FIRST_SAMPLE_RECHECK`], for at most
 //! [`FIRST_SAMPLE_WAIT`]) while a new subscription waits for its current sample, which the
 //! daemon hands over without a wake-up.
 //!
@@ -17,14 +17,14 @@ use core::time::Duration;
 use std::io::Write;
 use std::time::Instant;
 
-use iceoryx2::prelude::{ipc, CallbackProgression, WaitSetBuilder};
-use iceoryx2::waitset::WaitSetRunResult;
 use umbra_msg::{BusError, Client};
 
 use crate::commands::{emit, unknown_topic};
 use crate::failure::Failure;
 use crate::render::Format;
-use crate::topics::{subscribe, Feed, FIRST_SAMPLE_RECHECK, FIRST_SAMPLE_WAIT};
+use crate::topics::{
+    subscribe, termination_requested, Feed, FIRST_SAMPLE_RECHECK, FIRST_SAMPLE_WAIT,
+};
 
 /// How often to look for topics that do not exist yet.
 pub const MISSING_RETRY: Duration = Duration::from_millis(250);
@@ -56,6 +56,7 @@ pub fn watch(
     let mut watched: Vec<Watched> = Vec::new();
     let mut new = subscribe_missing(client, &mut missing)?;
     note_waiting(client, &new, &missing);
+    let mut next_retry = Instant::now() + MISSING_RETRY;
     loop {
         for w in &new {
             printer.drain(w)?;
@@ -65,82 +66,89 @@ pub fn watch(
         }
         watched.append(&mut new);
 
-        // The WaitSet and its guards borrow `watched`; they are rebuilt (cheaply) whenever a
-        // subscription or a timer comes or goes.
-        let waitset = WaitSetBuilder::new()
-            .create::<ipc::Service>()
-            .map_err(|e| anyhow::anyhow!("cannot create a WaitSet: {e:?}"))?;
-        let guards = watched
-            .iter()
-            .map(|w| waitset.attach_notification(w.feed.listener()))
-            .collect::<Result<Vec<_>, _>>()
-            .map_err(|e| anyhow::anyhow!("cannot wait on the topics: {e:?}"))?;
-        let retry_timer = if missing.is_empty() {
-            None
-        } else {
-            Some(
-                waitset
-                    .attach_interval(MISSING_RETRY)
-                    .map_err(|e| anyhow::anyhow!("cannot attach a timer: {e:?}"))?,
-            )
-        };
-        let recheck_timer = if watched.iter().any(Watched::awaiting_first_sample) {
-            Some(
-                waitset
-                    .attach_interval(FIRST_SAMPLE_RECHECK)
-                    .map_err(|e| anyhow::anyhow!("cannot attach a timer: {e:?}"))?,
-            )
-        } else {
-            None
-        };
-
-        loop {
-            let mut woken = vec![false; guards.len()];
-            let (mut retry_due, mut recheck_due) = (false, false);
-            let run = waitset
-                .wait_and_process_once(|id| {
-                    for (flag, guard) in woken.iter_mut().zip(&guards) {
-                        *flag |= id.has_event_from(guard);
-                    }
-                    retry_due |= retry_timer.as_ref().is_some_and(|t| id.has_event_from(t));
-                    recheck_due |= recheck_timer.as_ref().is_some_and(|t| id.has_event_from(t));
-                    CallbackProgression::Continue
-                })
-                .map_err(|e| anyhow::anyhow!("waiting for samples failed: {e:?}"))?;
-            match run {
-                WaitSetRunResult::Interrupt | WaitSetRunResult::TerminationRequest => return Ok(()),
-                WaitSetRunResult::StopRequest | WaitSetRunResult::AllEventsHandled => {}
-            }
-
-            for (w, woke) in watched.iter().zip(&woken) {
-                if *woke || (recheck_due && w.awaiting_first_sample()) {
-                    // The samples first; the wake-ups after, then whatever came meanwhile
-                    // (it may have come without a wake-up of its own, already cleared).
-                    printer.drain(w)?;
-                    if printer.done() {
-                        return Ok(());
-                    }
-                }
-                if *woke {
-                    w.feed.clear_events()?;
-                    printer.drain(w)?;
-                    if printer.done() {
-                        return Ok(());
-                    }
+        // The next timer: the slow retry while a topic is missing, the fast recheck while a
+        // subscription waits for its current sample, and in any case a look at the signals.
+        let now = Instant::now();
+        let recheck = watched.iter().any(Watched::awaiting_first_sample);
+        let mut timeout = SIGNAL_CHECK;
+        if !missing.is_empty() {
+            timeout = timeout.min(next_retry.saturating_duration_since(now));
+        }
+        if recheck {
+            timeout = timeout.min(FIRST_SAMPLE_RECHECK);
+        }
+        let woken = wait_readable(&watched, timeout)?;
+        if termination_requested(client) {
+            return Ok(());
+        }
+        for (i, w) in watched.iter().enumerate() {
+            let woke = woken & (1 << i.min(63)) != 0;
+            if woke || (recheck && w.awaiting_first_sample()) {
+                // The samples first; the wake-ups after, then whatever came meanwhile (it may
+                // have come without a wake-up of its own, already cleared).
+                printer.drain(w)?;
+                if printer.done() {
+                    return Ok(());
                 }
             }
-
-            if retry_due {
-                new = subscribe_missing(client, &mut missing)?;
-                if !new.is_empty() {
-                    break;
+            if woke {
+                w.feed.clear_events()?;
+                printer.drain(w)?;
+                if printer.done() {
+                    return Ok(());
                 }
-            }
-            if recheck_timer.is_some() && !watched.iter().any(Watched::awaiting_first_sample) {
-                break;
             }
         }
+        if !missing.is_empty() && Instant::now() >= next_retry {
+            next_retry = Instant::now() + MISSING_RETRY;
+            new = subscribe_missing(client, &mut missing)?;
+        }
     }
+}
+
+/// How often watch looks at SIGINT and SIGTERM while nothing comes (a signal also ends the
+/// wait at once).
+const SIGNAL_CHECK: Duration = Duration::from_millis(500);
+
+/// Sleeps in `ppoll` on every watched topic's event socket until one has a wake-up or
+/// `timeout` passed: a bit set for each readable one (by its place in `watched`). A signal ends
+/// it early with none set.
+fn wait_readable(watched: &[Watched], timeout: Duration) -> Result<u64, Failure> {
+    let mut fds: Vec<libc::pollfd> = watched
+        .iter()
+        .map(|w| libc::pollfd {
+            fd: w.feed.fd(),
+            events: libc::POLLIN,
+            revents: 0,
+        })
+        .collect();
+    let ts = libc::timespec {
+        tv_sec: timeout.as_secs() as libc::time_t,
+        tv_nsec: libc::c_long::from(timeout.subsec_nanos() as i32),
+    };
+    // SAFETY: `fds` is a slice of pollfds we own (each listener owns its descriptor while
+    // `watched` lives, and it is only polled here), `ts` lives across the call, no signal mask.
+    let rc = unsafe {
+        libc::ppoll(
+            fds.as_mut_ptr(),
+            fds.len() as libc::nfds_t,
+            &ts,
+            std::ptr::null(),
+        )
+    };
+    if rc < 0 {
+        let e = std::io::Error::last_os_error();
+        if e.kind() == std::io::ErrorKind::Interrupted {
+            return Ok(0);
+        }
+        return Err(anyhow::anyhow!("waiting for samples failed: {e}").into());
+    }
+    Ok(fds
+        .iter()
+        .take(64)
+        .enumerate()
+        .filter(|(_, p)| p.revents != 0)
+        .fold(0, |bits, (i, _)| bits | 1 << i))
 }
 
 /// Says once, on stderr, that watch is waiting: for the daemon when no watched topic has a
