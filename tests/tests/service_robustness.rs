@@ -156,3 +156,46 @@ fn a_subscriber_killed_with_sigkill_leaves_the_daemon_unaffected() {
     daemon.signal(libc::SIGTERM);
     assert_eq!(daemon.wait_exit(Duration::from_secs(5)), Some(0));
 }
+
+/// CPU time (user + system) of process `pid` so far, in clock ticks.
+fn cpu_ticks(pid: u32) -> u64 {
+    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).unwrap_or_default();
+    // The fields after the command name's closing parenthesis: utime is the 12th, stime the 13th.
+    let after = stat.rsplit_once(')').map_or("", |(_, rest)| rest);
+    let fields: Vec<&str> = after.split_whitespace().collect();
+    let field = |i: usize| {
+        fields
+            .get(i)
+            .and_then(|f| f.parse::<u64>().ok())
+            .unwrap_or(0)
+    };
+    field(11) + field(12)
+}
+
+#[test]
+fn an_idle_daemon_sleeps_between_its_devices_deadlines() {
+    // A GPS receiver and a free-running sonar on ptys that say nothing: each device thread has
+    // only its deadlines (housekeeping, connection refresh, staleness, cycles) to wake for.
+    let scratch = Scratch::new("idle");
+    let gps = Pty::open();
+    let sonar = Pty::open();
+    let cfg = scratch.write(
+        "umbrad.toml",
+        &format!(
+            "{}\n[gps]\ndevice = \"{}\"\n\n[sonar]\nsequencing = \"free_running\"\ncycle_ms = 100\n\n\
+             [sonar.footprint]\nlength_m = 0.6\nwidth_m = 0.4\n\n[[sonar.sensors]]\nid = 0\nname = \"front\"\nmodel = \"lv_maxsonar_ez\"\nport = \"{}\"\n\
+             mount = {{ x_m = 0.3, y_m = 0.0, yaw_deg = 0.0, beam_width_deg = 30.0 }}\n",
+            scratch.bus_toml(),
+            gps.path.display(),
+            sonar.path.display()
+        ),
+    );
+    let daemon = start_daemon(&cfg);
+    std::thread::sleep(Duration::from_millis(500));
+    let before = cpu_ticks(daemon.child.id());
+    std::thread::sleep(Duration::from_secs(2));
+    let used = cpu_ticks(daemon.child.id()) - before;
+    // A thread that spins instead of sleeping uses most of a CPU: some 100 ticks a second.
+    // Sleeping, the daemon uses about 1.
+    assert!(used < 40, "the idle daemon used {used} ticks of CPU in 2 s");
+}

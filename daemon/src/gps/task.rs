@@ -204,13 +204,18 @@ impl Lane {
         });
     }
 
-    /// Work that may wait for a wake with nothing to publish: new subscribers connected, the
-    /// next sample loaned.
-    fn idle(&mut self, now_ns: u64) {
+    /// Connects new subscribers (which hands them the current sample), when that is due.
+    fn refresh(&mut self, now_ns: u64) {
         if now_ns >= self.refresh_at_ns {
             self.publisher.update_connections();
             self.refresh_at_ns = now_ns + self.refresh_ns;
         }
+    }
+
+    /// Work that may wait for a wake with nothing to publish: new subscribers connected, the
+    /// next sample loaned.
+    fn idle(&mut self, now_ns: u64) {
+        self.refresh(now_ns);
         self.publisher.prepare();
     }
 }
@@ -262,6 +267,12 @@ impl Thread<'_> {
         }
     }
 
+    fn refresh(&mut self, now_ns: u64) {
+        if let Some(lane) = &mut self.lane {
+            lane.refresh(now_ns);
+        }
+    }
+
     /// When the thread must next wake with nothing read: the receiver's deadline, the next
     /// housekeeping, the next connection refresh.
     fn wake_at_ns(&self) -> u64 {
@@ -299,6 +310,7 @@ impl Thread<'_> {
         loop {
             let now_ns = clock::now_ns();
             self.due(now_ns);
+            self.refresh(now_ns);
             self.housekeeping(now_ns, Some(&mut port));
             let wake_at = self.wake_at_ns();
             match port.wait(&mut buf, wake_at, self.stop, &mut self.link.tracker) {
@@ -347,6 +359,7 @@ impl Thread<'_> {
         loop {
             let now_ns = clock::now_ns();
             self.due(now_ns);
+            self.refresh(now_ns);
             self.housekeeping(now_ns, None);
             let more = next_line < lines.len();
             if more && now_ns >= feed_at_ns {

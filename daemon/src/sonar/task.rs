@@ -261,13 +261,18 @@ impl Lane {
         published
     }
 
-    /// Work that may wait for a wake with nothing to publish: new subscribers connected, the
-    /// next sample loaned.
-    fn idle(&mut self, now_ns: u64) {
+    /// Connects new subscribers (which hands them the current sample), when that is due.
+    fn refresh(&mut self, now_ns: u64) {
         if now_ns >= self.refresh_at_ns {
             self.publisher.update_connections();
             self.refresh_at_ns = now_ns + self.refresh_ns;
         }
+    }
+
+    /// Work that may wait for a wake with nothing to publish: new subscribers connected, the
+    /// next sample loaned.
+    fn idle(&mut self, now_ns: u64) {
+        self.refresh(now_ns);
         self.publisher.prepare();
     }
 }
@@ -297,6 +302,9 @@ impl Thread<'_> {
             let now_ns = clock::now_ns();
             self.due(now_ns);
             self.trigger(now_ns);
+            if let Some(lane) = &mut self.lane {
+                lane.refresh(now_ns);
+            }
             self.housekeeping(now_ns);
             for i in 0..self.ports.len() {
                 let Port { port, link } = &mut self.ports[i];
