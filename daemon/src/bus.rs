@@ -35,9 +35,14 @@ pub enum PublishError {
         /// iceoryx2's error.
         detail: String,
     },
-    /// A thread that publishes could not be started.
-    #[error("cannot start the gps thread: {0}")]
-    Thread(String),
+    /// A device thread that publishes could not be started.
+    #[error("cannot start the {what} thread: {detail}")]
+    Thread {
+        /// `gps` or `sonar`.
+        what: &'static str,
+        /// Why.
+        detail: String,
+    },
 }
 
 /// A sample loaned ahead of its publication.

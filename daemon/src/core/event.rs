@@ -19,8 +19,9 @@ pub enum CoreEvent {
         /// Every device's first entry.
         devices: Vec<DeviceReport>,
     },
-    /// Time reached `mono_ns`: a deadline the core asked for (a stale receiver, a sonar cycle
-    /// to close, a position or obstacle picture navigation can no longer trust) has passed.
+    /// Time reached `mono_ns`: a deadline the core asked for (a position or obstacle picture
+    /// navigation can no longer trust, fusion's steady rate) has passed. The GPS receiver's and
+    /// the sonar array's own deadlines come as [`PortInput::Due`] traffic on their ports.
     Tick {
         /// CLOCK_MONOTONIC, ns.
         mono_ns: u64,

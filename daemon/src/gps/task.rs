@@ -86,7 +86,10 @@ pub(crate) fn spawn(
         GpsSource::Serial(dev) => (device_kind::GPS, dev),
     };
     let tracker = registry.tracker(&config.name, kind, &path);
-    let wake = Arc::new(Wake::new().map_err(|e| PublishError::Thread(format!("eventfd: {e}")))?);
+    let wake = Arc::new(Wake::new().map_err(|e| PublishError::Thread {
+        what: "gps",
+        detail: format!("eventfd: {e}"),
+    })?);
     let (up_tx, up) = std::sync::mpsc::channel();
     let config = config.clone();
     let stop = Arc::clone(&wake);
@@ -120,7 +123,10 @@ pub(crate) fn spawn(
                 GpsSource::Replay(file) => thread.run_replay(&config, &file),
             }
         })
-        .map_err(|e| PublishError::Thread(format!("spawn: {e}")))?;
+        .map_err(|e| PublishError::Thread {
+            what: "gps",
+            detail: format!("spawn: {e}"),
+        })?;
     let running = GpsThread {
         wake,
         thread: Some(thread),
@@ -128,9 +134,10 @@ pub(crate) fn spawn(
     match up.recv() {
         Ok(Ok(())) => Ok(running),
         Ok(Err(e)) => Err(e),
-        Err(_) => Err(PublishError::Thread(
-            "the gps thread ended at its start".into(),
-        )),
+        Err(_) => Err(PublishError::Thread {
+            what: "gps",
+            detail: "it ended at its start".into(),
+        }),
     }
 }
 

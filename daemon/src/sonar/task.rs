@@ -117,7 +117,10 @@ pub(crate) fn spawn(
     let chained = config.bridge.is_some();
     let commanded = chained && config.sequencing == SequencingMode::Commanded;
     let cycle_ns = u64::from(config.cycle_ms) * 1_000_000;
-    let wake = Arc::new(Wake::new().map_err(|e| PublishError::Thread(format!("eventfd: {e}")))?);
+    let wake = Arc::new(Wake::new().map_err(|e| PublishError::Thread {
+        what: "sonar",
+        detail: format!("eventfd: {e}"),
+    })?);
     let (up_tx, up) = std::sync::mpsc::channel();
     let config = config.clone();
     let stop = Arc::clone(&wake);
@@ -153,7 +156,10 @@ pub(crate) fn spawn(
             }
             .run();
         })
-        .map_err(|e| PublishError::Thread(format!("spawn: {e}")))?;
+        .map_err(|e| PublishError::Thread {
+            what: "sonar",
+            detail: format!("spawn: {e}"),
+        })?;
     let running = SonarThread {
         wake,
         thread: Some(thread),
@@ -161,9 +167,10 @@ pub(crate) fn spawn(
     match up.recv() {
         Ok(Ok(())) => Ok(running),
         Ok(Err(e)) => Err(e),
-        Err(_) => Err(PublishError::Thread(
-            "the sonar thread ended at its start".into(),
-        )),
+        Err(_) => Err(PublishError::Thread {
+            what: "sonar",
+            detail: "it ended at its start".into(),
+        }),
     }
 }
 
