@@ -1,8 +1,8 @@
 //! Serial devices: opening a port exclusively, telling when its path has gone or now names
 //! another tty, reconnect backoff, and the device's status as the `devices` topic shows it.
 //!
-//! A device task owns one [`DeviceTracker`] and reports through it ([`DeviceReport`]s into an
-//! [`Inbox`]); the core republishes the reports. Each domain makes its trackers from the
+//! A device thread owns one [`DeviceTracker`] per port and reports through it
+//! ([`DeviceReport`]s into an [`Inbox`]); the core republishes the reports. Each domain makes its trackers from the
 //! [`DeviceRegistry`], which hands out the places in the `devices` topic. Nothing here decodes
 //! bytes.
 
@@ -84,8 +84,8 @@ pub enum PortInput {
         /// CLOCK_MONOTONIC when that was seen, ns.
         mono_ns: u64,
     },
-    /// The decoding domain's own deadline passed (the GPS receiver's quiet line or stale
-    /// fix): whoever drives the domain stepped its time to `mono_ns`. Recorded like the rest,
+    /// The decoding domain's own deadline passed (the GPS receiver's quiet line or stale fix,
+    /// a sonar cycle to close): whoever drives the domain stepped its time to `mono_ns`. Recorded like the rest,
     /// so that a replay ticks the domain exactly when the live daemon did.
     Due {
         /// CLOCK_MONOTONIC the domain was stepped to, ns.
