@@ -15,6 +15,12 @@
 //!   60–250 counts) and large soft disks (radius 8–25 px, 80–200 counts).
 //! - Sensor: Gaussian read noise (2 counts) plus shot noise (variance 0.05·signal), rounded and
 //!   clipped to 0..=255.
+//! - Speckle (off by default, `speckle_contrast`): the laser's light on a rough surface is a
+//!   granular pattern, multiplicative on the spot alone. Its grain on the sensor is set by the
+//!   lens's aperture (the subjective speckle of the image: mean grain diameter 2.44·λ·N), and
+//!   the pixels integrate it (see [`speckle`]).
+//! - Stray spots ([`render_with_strays`]): what puts a wrong spot on a beam's line — the beam
+//!   on another surface, a reflection, clutter on the line.
 //!
 //! [`render`] draws a whole scene anew. A [`Renderer`] draws a camera's background once and then
 //! renders frame after frame of moving planes cheaply, its texture shifted as the surface moves,
@@ -188,6 +194,27 @@ pub struct SceneSettings {
     pub clutter_disks: usize,
     /// Clutter keeps at least this far from every beam's line, pixels.
     pub clutter_line_distance_px: f64,
+    /// Cell of the fine texture's random grid, pixels (it is interpolated bilinearly).
+    pub fine_texture_cell_px: f64,
+    /// Laser speckle: the contrast (σ over mean) of the spot's intensity at the surface,
+    /// before the pixels integrate it. 0: none; 1: fully developed speckle (a rough surface
+    /// under a polarized laser).
+    pub speckle_contrast: f64,
+    /// The lens's f-number (N): with the wavelength and the pixel pitch it sets the speckle's
+    /// grain on the sensor.
+    pub f_number: f64,
+    /// The laser's wavelength, nm.
+    pub wavelength_nm: f64,
+    /// The sensor's pixel pitch, µm.
+    pub pixel_pitch_um: f64,
+}
+
+impl SceneSettings {
+    /// Mean diameter of a speckle grain on the sensor, pixels: the Airy disk of the aperture,
+    /// 2.44·λ·N, over the pixel pitch.
+    pub fn speckle_grain_px(&self) -> f64 {
+        2.44 * self.wavelength_nm * 1e-3 * self.f_number / self.pixel_pitch_um
+    }
 }
 
 impl Default for SceneSettings {
@@ -205,6 +232,11 @@ impl Default for SceneSettings {
             clutter_spots: 12,
             clutter_disks: 4,
             clutter_line_distance_px: 10.0,
+            fine_texture_cell_px: 3.0,
+            speckle_contrast: 0.0,
+            f_number: 4.0,
+            wavelength_nm: 650.0,
+            pixel_pitch_um: 3.0,
         }
     }
 }
@@ -239,10 +271,107 @@ pub fn render_pair(
     let off_signal = signal.clone();
 
     let mut spots = true_spots(rig, pose);
-    add_spots(rig, pose, settings, &mut spots, &mut signal);
+    add_spots(rig, pose, settings, &mut spots, &mut signal, seed);
     let image = expose(&signal, w, h, settings, &mut rng);
     let off = expose(&off_signal, w, h, settings, &mut rng);
     (Scene { image, spots }, off)
+}
+
+/// What puts a wrong spot on a beam's image line, at another depth than the plane's.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum StrayKind {
+    /// The beam meets another surface first (an edge, a post): its spot there, facing the
+    /// camera, and none on the plane.
+    OtherSurface,
+    /// A glossy plane: a quarter of the light scatters back from the plane's spot, the rest
+    /// lands on another surface that the line crosses.
+    Reflection,
+    /// A bright blob (a lamp, a glint) on the line, at least twice the spot's peak; the
+    /// plane's spot stays.
+    Clutter,
+}
+
+/// A wrong spot planted on a beam's line.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Stray {
+    /// The beam.
+    pub laser: u32,
+    /// The depth (camera z) of the beam's point where the stray spot shows, mm.
+    pub depth_mm: f64,
+    /// What it is.
+    pub kind: StrayKind,
+}
+
+/// Renders the laser-on frame of `pose` (as [`render`]) with stray spots on some beams' lines:
+/// the scene (its `spots` are the plane's spots that are drawn: a beam on another surface has
+/// none) and the stray spots as drawn (those inside the image).
+pub fn render_with_strays(
+    rig: &Rig,
+    pose: &PlanePose,
+    settings: &SceneSettings,
+    seed: u64,
+    strays: &[Stray],
+) -> (Scene, Vec<TrueSpot>) {
+    let cam = &rig.camera;
+    let (w, h) = (cam.width as usize, cam.height as usize);
+    let mut rng = Rng::new(seed);
+    let mut signal = background(w, h, settings, &mut rng);
+    add_clutter(rig, &mut signal, settings, &mut rng);
+    let mut spots = true_spots(rig, pose);
+    size_spots(rig, pose, settings, &mut spots);
+    let mut drawn = Vec::new();
+    let f = cam.fx.max(cam.fy);
+    for stray in strays {
+        let Some(beam) = rig.beam(stray.laser) else {
+            continue;
+        };
+        let point = beam.point_at_depth(stray.depth_mm);
+        let Some((u, v)) = cam.project(point).filter(|&(u, v)| cam.contains(u, v)) else {
+            continue;
+        };
+        let z = stray.depth_mm;
+        let sigma_mm = settings.beam_sigma_mm + settings.divergence_mrad * z / 1000.0;
+        let mut spot = TrueSpot {
+            laser: stray.laser,
+            u,
+            v,
+            point_mm: point,
+            sigma_px: settings.psf_sigma_px.hypot(f * sigma_mm / z),
+            flux: settings.spot_flux_at_1m * (1000.0 / z).powi(2),
+        };
+        let plane = spots.iter().position(|s| s.laser == stray.laser);
+        match stray.kind {
+            StrayKind::OtherSurface => {
+                if let Some(k) = plane {
+                    spots.remove(k);
+                }
+            }
+            StrayKind::Reflection => {
+                if let Some(k) = plane {
+                    spot.flux = 0.75 * spots[k].flux * (spots[k].point_mm[2] / z).powi(2);
+                    spots[k].flux *= 0.25;
+                }
+            }
+            StrayKind::Clutter => {
+                spot.sigma_px = rng.range(1.0, 2.5);
+                let peak_of = |s: &TrueSpot| s.flux / (std::f64::consts::TAU * s.sigma_px.powi(2));
+                let spot_peak = plane.map_or(0.0, |k| peak_of(&spots[k]));
+                let peak = rng.range(60.0, 250.0).max(2.0 * spot_peak);
+                spot.flux = peak * std::f64::consts::TAU * spot.sigma_px.powi(2);
+            }
+        }
+        drawn.push(spot);
+    }
+    for spot in &spots {
+        draw_spot(&mut signal, w, h, spot, settings, seed);
+    }
+    for spot in &drawn {
+        if spot.flux > 0.0 {
+            draw_spot(&mut signal, w, h, spot, settings, seed ^ 0xA5A5_0000);
+        }
+    }
+    let image = expose(&signal, w, h, settings, &mut rng);
+    (Scene { image, spots }, drawn)
 }
 
 /// Sets each spot's width and signal (see the module) and adds it to `signal`.
@@ -252,13 +381,124 @@ fn add_spots(
     settings: &SceneSettings,
     spots: &mut [TrueSpot],
     signal: &mut [f32],
+    seed: u64,
 ) {
     let cam = &rig.camera;
     let (w, h) = (cam.width as usize, cam.height as usize);
     size_spots(rig, pose, settings, spots);
-    for spot in spots {
-        add_gaussian(signal, w, h, spot.u, spot.v, spot.sigma_px, spot.flux);
+    for spot in spots.iter() {
+        draw_spot(signal, w, h, spot, settings, seed);
     }
+}
+
+/// Adds one laser spot to `signal`: its pixel-integrated Gaussian, times its speckle (drawn
+/// for the frame's `seed` and the beam).
+fn draw_spot(
+    signal: &mut [f32],
+    w: usize,
+    h: usize,
+    spot: &TrueSpot,
+    settings: &SceneSettings,
+    seed: u64,
+) {
+    let Some(f) = gaussian_footprint(w, h, spot.u, spot.v, spot.sigma_px) else {
+        return;
+    };
+    let grain = spot_speckle(&f, spot.laser, settings, seed);
+    let fw = f.rect.width();
+    for (j, y) in (f.rect.y0..=f.rect.y1).enumerate() {
+        for (i, x) in (f.rect.x0..=f.rect.x1).enumerate() {
+            let s = grain.as_ref().map_or(1.0, |g| f64::from(g[j * fw + i]));
+            signal[y * w + x] += (spot.flux * f.wx[i] * f.wy[j] * s) as f32;
+        }
+    }
+}
+
+/// The speckle over a spot's footprint, row by row (`None` without speckle): the same for the
+/// same frame seed and beam, whichever renderer draws the spot.
+fn spot_speckle(
+    f: &Footprint,
+    laser: u32,
+    settings: &SceneSettings,
+    seed: u64,
+) -> Option<Vec<f32>> {
+    if settings.speckle_contrast <= 0.0 {
+        return None;
+    }
+    let seed =
+        seed ^ 0x5BEC_C1E0_0000_0000 ^ (u64::from(laser) + 1).wrapping_mul(0x9E37_79B9_7F4A_7C15);
+    Some(speckle(
+        f.rect.width(),
+        f.rect.y1 - f.rect.y0 + 1,
+        settings.speckle_grain_px(),
+        settings.speckle_contrast,
+        seed,
+    ))
+}
+
+/// Laser speckle as a pixel array seen it, `width × height` multipliers of mean 1, row by row.
+///
+/// The field scattered by a rough surface is a circular complex Gaussian; the lens low-passes
+/// it, so that on the sensor the intensity `|E|²` is exponentially distributed (contrast 1)
+/// with grains of the aperture's Airy size. Here: white complex noise on a grid finer than the
+/// pixels, convolved with a Gaussian amplitude kernel whose intensity correlation (Gaussian, σ
+/// = 0.179·`grain_px`) matches the Airy pattern's half width; `|E|²` divided by its expected
+/// value, so its mean is 1; mixed down to `contrast` as `1 + contrast·(I − 1)` (partly
+/// developed speckle: depolarizing surfaces, several modes); then averaged over each pixel's
+/// sub-samples, as the pixel integrates it (grains much smaller than a pixel average out).
+pub fn speckle(width: usize, height: usize, grain_px: f64, contrast: f64, seed: u64) -> Vec<f32> {
+    if contrast <= 0.0 || width == 0 || height == 0 {
+        return vec![1.0; width * height];
+    }
+    let sigma_px = (0.179 * grain_px).max(1e-3);
+    // Sub-samples per pixel and axis: about one per grain σ, at most 4.
+    let sub = ((1.0 / sigma_px).ceil() as usize).clamp(1, 4);
+    let s = sigma_px * sub as f64;
+    let r = ((3.0 * s).ceil() as usize).max(1);
+    let kernel: Vec<f64> = (0..=2 * r)
+        .map(|j| {
+            let d = j as f64 - r as f64;
+            (-d * d / (2.0 * s * s)).exp()
+        })
+        .collect();
+    let k2: f64 = kernel.iter().map(|k| k * k).sum();
+    let norm = k2 * k2;
+    let (sw, sh) = (width * sub, height * sub);
+    let (gw, gh) = (sw + 2 * r, sh + 2 * r);
+    let mut rng = Rng::new(seed);
+    let half = std::f64::consts::FRAC_1_SQRT_2;
+    let field: Vec<(f64, f64)> = (0..gw * gh)
+        .map(|_| (rng.gaussian() * half, rng.gaussian() * half))
+        .collect();
+    // Separable convolution: rows, then columns.
+    let mut rows = vec![(0.0, 0.0); sw * gh];
+    for y in 0..gh {
+        for x in 0..sw {
+            let (mut re, mut im) = (0.0, 0.0);
+            for (j, k) in kernel.iter().enumerate() {
+                let (a, b) = field[y * gw + x + j];
+                re += k * a;
+                im += k * b;
+            }
+            rows[y * sw + x] = (re, im);
+        }
+    }
+    let mut out = vec![0.0f32; width * height];
+    let per_pixel = 1.0 / (sub * sub) as f64;
+    for y in 0..sh {
+        for x in 0..sw {
+            let (mut re, mut im) = (0.0, 0.0);
+            for (j, k) in kernel.iter().enumerate() {
+                let (a, b) = rows[(y + j) * sw + x];
+                re += k * a;
+                im += k * b;
+            }
+            let intensity = (re * re + im * im) / norm;
+            let m = 1.0 + contrast * (intensity - 1.0);
+            out[(y / sub) * width + x / sub] += (m * per_pixel) as f32;
+        }
+    }
+    out
 }
 
 /// Sets each spot's width and signal (see the module); a spot of no beam of the rig keeps
@@ -567,10 +807,13 @@ impl Renderer {
                 continue;
             };
             let pw = p.rect.width();
+            let fw = f.rect.width();
+            let grain = spot_speckle(f, spot.laser, &self.settings, seed);
             for (j, y) in (f.rect.y0..=f.rect.y1).enumerate() {
                 let row = &mut p.signal[(y - p.rect.y0) * pw + f.rect.x0 - p.rect.x0..];
-                for (i, s) in row[..f.rect.width()].iter_mut().enumerate() {
-                    *s += (spot.flux * f.wx[i] * f.wy[j]) as f32;
+                for (i, s) in row[..fw].iter_mut().enumerate() {
+                    let g = grain.as_ref().map_or(1.0, |g| f64::from(g[j * fw + i]));
+                    *s += (spot.flux * f.wx[i] * f.wy[j] * g) as f32;
                 }
             }
         }
@@ -778,13 +1021,13 @@ impl PeriodicNoise {
 /// [`background`], periodic across the `w` × `h` frame.
 fn periodic_background(w: usize, h: usize, s: &SceneSettings, rng: &mut Rng) -> Vec<f32> {
     let smooth = PeriodicNoise::new(w, h, 80.0, rng);
-    let fine = PeriodicNoise::new(w, h, 3.0, rng);
+    let fine = PeriodicNoise::new(w, h, s.fine_texture_cell_px, rng);
     layered(w, h, s, |x, y| smooth.at(x, y), |x, y| fine.at(x, y))
 }
 
 fn background(w: usize, h: usize, s: &SceneSettings, rng: &mut Rng) -> Vec<f32> {
     let smooth = ValueNoise::new(w, h, 80.0, rng);
-    let fine = ValueNoise::new(w, h, 3.0, rng);
+    let fine = ValueNoise::new(w, h, s.fine_texture_cell_px, rng);
     layered(w, h, s, |x, y| smooth.at(x, y), |x, y| fine.at(x, y))
 }
 
@@ -1087,7 +1330,7 @@ mod tests {
         if let Some(pose) = pose {
             spots = true_spots(&r.rig, pose);
             spots.retain(|s| beams.contains(&s.laser));
-            add_spots(&r.rig, pose, &r.settings, &mut spots, &mut signal);
+            add_spots(&r.rig, pose, &r.settings, &mut spots, &mut signal, seed);
         }
         let mut rng = Rng::new(seed);
         let sensor = Sensor::of(&r.settings);
@@ -1140,9 +1383,15 @@ mod tests {
                 theta_y_deg: 20.0,
             },
         ];
+        // Speckle: drawn alike by both.
+        let speckled = SceneSettings {
+            speckle_contrast: 1.0,
+            ..SceneSettings::default()
+        };
         let mut frames = 0;
         for (rig, settings) in [
             (example_rig(), SceneSettings::default()),
+            (example_rig(), speckled),
             (example_rig(), wide.clone()),
             (small.clone(), SceneSettings::default()),
             (small, wide),
@@ -1166,7 +1415,7 @@ mod tests {
             let off = renderer.render(None, &all, [5, 6], 3);
             assert!(off == summed_and_exposed(&renderer, None, &all, [5, 6], 3));
         }
-        assert_eq!(frames, 36);
+        assert_eq!(frames, 45);
     }
 
     #[test]
@@ -1334,6 +1583,128 @@ mod tests {
             (d - 7000.0).abs() < 15.0,
             "mean distance {d:.1} mm: {distance:?}"
         );
+    }
+
+    /// Mean, variance and the correlation at `lag` pixels along rows of a speckle pattern.
+    fn pattern_stats(p: &[f32], w: usize, lag: usize) -> (f64, f64, f64) {
+        let n = p.len() as f64;
+        let mean = p.iter().map(|&x| f64::from(x)).sum::<f64>() / n;
+        let var = p
+            .iter()
+            .map(|&x| (f64::from(x) - mean).powi(2))
+            .sum::<f64>()
+            / n;
+        let (mut c, mut k) = (0.0, 0.0);
+        for row in p.chunks_exact(w) {
+            for x in 0..w - lag {
+                c += (f64::from(row[x]) - mean) * (f64::from(row[x + lag]) - mean);
+                k += 1.0;
+            }
+        }
+        (mean, var, c / k / var)
+    }
+
+    #[test]
+    fn speckle_has_mean_one_and_its_grain_follows_the_aperture() {
+        let at = |n: f64| SceneSettings {
+            f_number: n,
+            ..SceneSettings::default()
+        };
+        // f/4, 650 nm, 3 µm pixels: grains of 2.1 px diameter.
+        assert!((at(4.0).speckle_grain_px() - 2.115).abs() < 0.01);
+        for (seed, n) in [(1, 4.0), (2, 16.0)] {
+            let p = speckle(300, 300, at(n).speckle_grain_px(), 1.0, seed);
+            let (mean, _, _) = pattern_stats(&p, 300, 1);
+            assert!((mean - 1.0).abs() < 0.03, "f/{n}: mean {mean}");
+            assert!(p.iter().all(|&x| x >= 0.0));
+        }
+        // Grains much larger than a pixel: fully developed (contrast 1), correlated as the
+        // aperture's Airy pattern, σ = 0.179 of the grain diameter; twice the f-number, twice
+        // the grain.
+        for (seed, n) in [(3, 32.0), (4, 64.0)] {
+            let grain = at(n).speckle_grain_px();
+            let p = speckle(400, 400, grain, 1.0, seed);
+            let (_, var, corr) = pattern_stats(&p, 400, 3);
+            assert!(
+                (0.8..1.15).contains(&var.sqrt()),
+                "f/{n}: contrast {}",
+                var.sqrt()
+            );
+            let sigma = 3.0 / (-2.0 * corr.ln()).sqrt();
+            let want = 0.179 * grain;
+            assert!(
+                (sigma / want - 1.0).abs() < 0.2,
+                "f/{n}: correlation σ {sigma:.2} px, want {want:.2}"
+            );
+        }
+        // Grains smaller than a pixel average out within it; a lower surface contrast scales
+        // the pattern's.
+        let fine = speckle(300, 300, at(1.4).speckle_grain_px(), 1.0, 5);
+        let (mean, var, corr) = pattern_stats(&fine, 300, 1);
+        assert!(
+            (mean - 1.0).abs() < 0.03 && var.sqrt() < 0.6,
+            "{mean} {var}"
+        );
+        assert!(corr < 0.3, "{corr}");
+        let half = speckle(300, 300, at(32.0).speckle_grain_px(), 0.5, 3);
+        let full = speckle(300, 300, at(32.0).speckle_grain_px(), 1.0, 3);
+        let (_, vh, _) = pattern_stats(&half, 300, 1);
+        let (_, vf, _) = pattern_stats(&full, 300, 1);
+        assert!(((vh / vf).sqrt() - 0.5).abs() < 0.01, "{vh} {vf}");
+        assert!(speckle(10, 10, 2.0, 0.0, 1).iter().all(|&x| x == 1.0));
+    }
+
+    #[test]
+    fn a_speckled_spot_keeps_its_signal_on_average() {
+        let rig = example_rig();
+        let pose = PlanePose {
+            distance_mm: 2000.0,
+            theta_x_deg: 5.0,
+            theta_y_deg: 5.0,
+        };
+        let plain = SceneSettings {
+            read_noise: 0.0,
+            shot_noise_gain: 0.0,
+            clutter_spots: 0,
+            clutter_disks: 0,
+            spot_flux_at_1m: 4_000.0,
+            ..SceneSettings::default()
+        };
+        let speckled = SceneSettings {
+            speckle_contrast: 1.0,
+            ..plain.clone()
+        };
+        // The spot's signal: the laser-on frame minus the laser-off frame around it.
+        let signal = |settings: &SceneSettings, seed: u64| -> (f64, Vec<f64>) {
+            let (on, off) = render_pair(&rig, &pose, settings, seed);
+            let spot = on.spots[0];
+            let (w, mut sum, mut pixels) = (1280usize, 0.0, Vec::new());
+            let (cu, cv) = (spot.u.round() as usize, spot.v.round() as usize);
+            for y in cv - 8..=cv + 8 {
+                for x in cu - 8..=cu + 8 {
+                    let d = f64::from(on.image.data[y * w + x]) - f64::from(off.data[y * w + x]);
+                    sum += d;
+                    pixels.push(d);
+                }
+            }
+            (sum / spot.flux, pixels)
+        };
+        let (clean, clean_pixels) = signal(&plain, 1);
+        assert!((clean - 1.0).abs() < 0.02, "{clean}");
+        let n = 40;
+        let mean = (0..n).map(|k| signal(&speckled, 10 + k).0).sum::<f64>() / n as f64;
+        assert!(
+            (mean - 1.0).abs() < 0.05,
+            "speckled spots keep {mean} of their flux"
+        );
+        // ... but not their shape.
+        let (_, grainy) = signal(&speckled, 3);
+        let moved = grainy
+            .iter()
+            .zip(&clean_pixels)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, f64::max);
+        assert!(moved > 10.0, "{moved}");
     }
 
     #[test]
