@@ -156,10 +156,12 @@ fn yuyv_rgb_and_laser_off_frames_agree_with_gray() {
 
 /// The camera's shot noise widens each spot's reported σ and moves no centre (the plane moves
 /// a little: the fit's weights change). Nearer spots sit on the rig's σ floor,
-/// `min_centroid_sigma_px`, either way.
+/// `min_centroid_sigma_px`, either way. The detector's σ is what is tested: without the frame's
+/// noise floor from the offsets across the lines, which would take up what the model leaves.
 #[test]
 fn shot_noise_widens_the_reported_sigma_only() {
-    let quiet = rig("example-5beam.toml");
+    let mut quiet = rig("example-5beam.toml");
+    quiet.solve.across_line_noise = false;
     let mut noisy = quiet.clone();
     noisy.detect.shot_noise_gain = 0.05;
     let settings = SceneSettings::default();
@@ -177,7 +179,12 @@ fn shot_noise_widens_the_reported_sigma_only() {
             .solve(&scene.image.as_frame())
             .unwrap();
         assert!((a.distance_mm - b.distance_mm).abs() < 0.2 * a.sigma_distance_mm);
-        assert!(b.sigma_distance_mm > a.sigma_distance_mm, "{d}");
+        // At 2 m every spot is on the floor: the σ does not move there.
+        if d == 4000.0 {
+            assert!(b.sigma_distance_mm > a.sigma_distance_mm, "{d}");
+        } else {
+            assert!(b.sigma_distance_mm >= a.sigma_distance_mm, "{d}");
+        }
         for (sa, sb) in a.spots.iter().zip(&b.spots) {
             assert_eq!((sa.laser, sa.u, sa.v), (sb.laser, sb.u, sb.v));
             let ratio = sb.sigma_px / sa.sigma_px;

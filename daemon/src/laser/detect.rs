@@ -4,11 +4,16 @@
 //! At construction each beam's line (the beam between the near and the far range, projected
 //! through the distortion model) is sampled about one pixel apart, and the pixel positions of a
 //! band a few pixels wide across it are stored: a frame is read only there (a few thousand
-//! pixels of a million). Along the band the summed intensity is compared with its own
-//! neighbourhood further along the line (background subtraction that follows texture and
-//! illumination); the strongest local peaks are refined in a square window around their
-//! brightest pixel, grown until its border clears the spot: background (a plane) and noise from
-//! the window's border, size from the 4-connected area above half the peak (too small: hot
+//! pixels of a million). Along the band the intensity, weighted towards the line's middle and
+//! smoothed along it over a far spot's width (a matched filter for a spot on its line), is
+//! compared with its own neighbourhood further along the line (background subtraction that
+//! follows texture and illumination); the strongest local peaks are refined in a square window
+//! around their brightest pixel (lightly smoothed: laser speckle breaks a spot into grains),
+//! grown until its border clears the spot: background (a plane) and noise from the window's
+//! border, brightness from the peak over the background (at least `min_peak_dn`, or
+//! `min_peak_sigma` times the smoothed border's noise: then the dim spot must also lie within
+//! half `max_line_offset_px` of its line, and of several the one standing highest above its
+//! noise is taken), size from the 4-connected area above half the peak (too small: hot
 //! pixel; too large: glint or lamp), centre from the thresholded intensity-weighted centroid
 //! (optionally a Gaussian fit), which must lie on the line. The centre's 1σ along the line comes
 //! from the same window (noise, its spatial correlation, and the signal), so the solver weighs
@@ -25,6 +30,9 @@ use super::solve::{solve, PlaneSolution, Refusal, RefusalReason, SpotObservation
 
 /// Spacing of the line samples, pixels.
 const STEP_PX: f64 = 1.0;
+/// The search profile's unit: a band pixel of weight 1 in the middle of the line, counted
+/// 4 times along it, is this much (so the profile stays in counts of the middle pixel).
+const ACROSS_WEIGHT_UNIT: i32 = 64;
 
 /// One sample of a beam's image line.
 #[derive(Debug, Clone, Copy)]
@@ -51,6 +59,9 @@ pub struct Detector {
     rig: Rig,
     lines: Vec<BeamLine>,
     band_width: usize,
+    /// Weight of each band pixel across the line, in 1/[`ACROSS_WEIGHT_UNIT`] (×4 along).
+    across_weights: Vec<i32>,
+    raw_profile: Vec<i32>,
     /// Per beam: sample index of the last frame's spot.
     tracks: Vec<Option<usize>>,
     found: Vec<SpotObservation>,
@@ -109,6 +120,8 @@ struct Found {
     v: f64,
     sigma_px: f64,
     sample: usize,
+    /// A spot below `min_peak_dn`: its peak over the smoothed background's noise.
+    dim_snr: Option<f64>,
 }
 
 impl Detector {
@@ -158,8 +171,18 @@ impl Detector {
         let box_half = ((rig.detect.max_area_px as f64).sqrt().ceil() as i32 + 2)
             .max(rig.detect.window_px as i32);
         let side = (2 * box_half + 1) as usize;
+        // Across the line: a Gaussian of a far spot's width, or wider for a wide band.
+        let s = (h as f64 / 2.0).max(1.5);
+        let across_weights = (-h..=h)
+            .map(|j| {
+                (f64::from(ACROSS_WEIGHT_UNIT / 4) * (-(j * j) as f64 / (2.0 * s * s)).exp())
+                    .round() as i32
+            })
+            .collect();
         Self {
             band_width: 2 * h as usize + 1,
+            across_weights,
+            raw_profile: Vec::new(),
             tracks: vec![None; lines.len()],
             found: Vec::with_capacity(lines.len()),
             profile: Vec::new(),
@@ -314,10 +337,26 @@ impl Detector {
         let p0 = lo.saturating_sub(gap + width);
         let p1 = (hi + gap + width).min(n);
         self.profile.clear();
+        // Each sample: the band across the line weighted towards its middle, where a spot's
+        // light is (a matched filter across the line that still takes spots off it by the
+        // calibration's error), then smoothed along the line over a far spot's width.
+        let across = &self.across_weights;
+        self.raw_profile.clear();
         for k in p0..p1 {
             let band = &line.band[k * self.band_width..(k + 1) * self.band_width];
-            let sum: i32 = band.iter().map(|&(x, y)| px.at(x as u32, y as u32)).sum();
-            self.profile.push(sum);
+            let sum: i32 = band
+                .iter()
+                .zip(across)
+                .map(|(&(x, y), &wt)| wt * px.at(x as u32, y as u32))
+                .sum();
+            self.raw_profile.push(sum);
+        }
+        let raw = &self.raw_profile;
+        let last = raw.len().saturating_sub(1);
+        self.profile.clear();
+        for k in 0..raw.len() {
+            let (a, b) = (raw[k.saturating_sub(1)], raw[(k + 1).min(last)]);
+            self.profile.push((a + 2 * raw[k] + b) / ACROSS_WEIGHT_UNIT);
         }
         self.prefix.clear();
         self.prefix.push(0);
@@ -370,11 +409,18 @@ impl Detector {
             .sort_unstable_by_key(|c| std::cmp::Reverse(c.1));
         self.candidates.truncate(d.max_candidates as usize);
         let candidates = std::mem::take(&mut self.candidates);
-        let mut result = None;
+        // The first candidate bright enough by `min_peak_dn` is the spot; failing that, of the
+        // dimmer ones that pass by `min_peak_sigma`, the one standing highest above its noise.
+        let mut result: Option<Found> = None;
         for &(k, _) in &candidates {
             if let Some(f) = self.refine(i, px, k) {
-                result = Some(f);
-                break;
+                if f.dim_snr.is_none() {
+                    result = Some(f);
+                    break;
+                }
+                if result.as_ref().is_none_or(|r| r.dim_snr < f.dim_snr) {
+                    result = Some(f);
+                }
             }
         }
         self.candidates = candidates;
@@ -387,11 +433,12 @@ impl Detector {
         let (w, h) = (self.rig.camera.width as i32, self.rig.camera.height as i32);
         let line = &self.lines[i];
         let n = line.samples.len();
-        // Brightest band pixel around the candidate.
-        let (mut bx, mut by, mut peak) = (0i32, 0i32, i32::MIN);
+        // Brightest band pixel around the candidate, lightly smoothed: laser speckle breaks a
+        // spot into grains, and one bright grain is no measure of the spot.
+        let (mut bx, mut by, mut peak) = (0i32, 0i32, f64::MIN);
         for kk in k.saturating_sub(2)..(k + 3).min(n) {
             for &(x, y) in &line.band[kk * self.band_width..(kk + 1) * self.band_width] {
-                let v = px.at(x as u32, y as u32);
+                let v = smoothed(px, x as i32, y as i32, w, h);
                 if v > peak {
                     (bx, by, peak) = (x as i32, y as i32, v);
                 }
@@ -404,8 +451,14 @@ impl Detector {
         let mut half = min_half;
         for _ in 0..4 {
             let ring = ring_background(px, bx, by, half, w, h)?;
-            let area = self.area(px, bx, by, (ring.min + peak as f64) / 2.0)?;
-            let sigma = (area as f64 / HALF_MAX_AREA_PER_SIGMA2).sqrt();
+            // (On a bright textured surface the border's minimum lies far below a dim spot's
+            // background: then from its mean.)
+            let (area, _) = self
+                .area(px, bx, by, (ring.min + peak) / 2.0)
+                .or_else(|| self.area(px, bx, by, (ring.mean + peak) / 2.0))?;
+            let sigma = (area as f64 / HALF_MAX_AREA_PER_SIGMA2 - SMOOTHING_VAR)
+                .max(0.25)
+                .sqrt();
             let want = ((3.5 * sigma).ceil() as i32).clamp(min_half, MAX_WINDOW_HALF);
             if want <= half {
                 break;
@@ -415,13 +468,23 @@ impl Detector {
         let ring = ring_background(px, bx, by, half, w, h)?;
         let (x0, x1, y0, y1) = (bx - half, bx + half, by - half, by + half);
         let noise = ring.noise.max(0.5);
-        let amplitude = peak as f64 - ring.mean;
+        let amplitude = peak - ring.mean;
+        // Bright enough: above `min_peak_dn`, or `min_peak_sigma` times the noise of the
+        // smoothed border (a dim far spot on a quiet or finely textured surface).
+        let mut dim_snr = None;
         if amplitude < d.min_peak_dn as f64 {
-            return None;
+            let smooth = ring_background(&Smoothed { px, w, h }, bx, by, half, w, h)?;
+            let noise_s = (smooth.noise / 16.0).max(MIN_SMOOTHED_NOISE);
+            dim_snr = Some(amplitude / noise_s);
+            if amplitude < d.min_peak_sigma * noise_s {
+                return None;
+            }
         }
-        // Area above half the peak, 4-connected, bounded.
-        let area = self.area(px, bx, by, ring.mean + amplitude / 2.0)?;
-        if area < d.min_area_px as usize || area > d.max_area_px as usize {
+        // Area above half the peak, 4-connected on the smoothed image (speckle grains do not
+        // split it), bounded; the pixels of it that are themselves above half the peak must be
+        // more than a hot pixel's one.
+        let (blob, lit) = self.area(px, bx, by, ring.mean + amplitude / 2.0)?;
+        if lit < d.min_area_px as usize || blob > d.max_area_px as usize {
             return None;
         }
         let line = &self.lines[i];
@@ -482,7 +545,7 @@ impl Detector {
         let background_var = (noise * texture).powi(2) * var_along;
         let mut sigma = (background_var + d.shot_noise_gain * var_shot).sqrt() / sw;
         if d.refine == Refine::Gaussian {
-            let start = (cu, cv, amplitude, area);
+            let start = (cu, cv, amplitude, blob);
             if let Some((gu, gv, gs)) =
                 gaussian_fit(px, &ring, (bx, by, half), start, noise, (tu, tv))
             {
@@ -493,7 +556,14 @@ impl Detector {
         }
         let sm = &line.samples[m];
         let across = -(cu - sm.u as f64) * tv + (cv - sm.v as f64) * tu;
-        if across.abs() > d.max_line_offset_px {
+        // A dim spot must lie closer to its line: the background's own bumps lie anywhere in
+        // the band.
+        let max_offset = if dim_snr.is_some() {
+            d.max_line_offset_px / 2.0
+        } else {
+            d.max_line_offset_px
+        };
+        if across.abs() > max_offset {
             return None;
         }
         Some(Found {
@@ -501,12 +571,14 @@ impl Detector {
             v: cv,
             sigma_px: sigma,
             sample: m,
+            dim_snr,
         })
     }
 
-    /// 4-connected pixel count at or above `level` from `(x, y)`; `None` when the blob is
+    /// The blob at `(x, y)`: its 4-connected pixels whose smoothed value is at or above
+    /// `level`, and how many of them are at or above it themselves; `None` when the blob is
     /// larger than `max_area_px` or the search box.
-    fn area<P: Pixels>(&mut self, px: &P, x: i32, y: i32, level: f64) -> Option<usize> {
+    fn area<P: Pixels>(&mut self, px: &P, x: i32, y: i32, level: f64) -> Option<(usize, usize)> {
         let max_area = self.rig.detect.max_area_px as usize;
         let (w, h) = (self.rig.camera.width as i32, self.rig.camera.height as i32);
         let r = self.box_half;
@@ -520,18 +592,18 @@ impl Detector {
         self.stack.clear();
         self.stack.push((x, y));
         self.stamps[(r * side + r) as usize] = stamp;
-        let mut count = 0usize;
+        let (mut count, mut lit) = (0usize, 0usize);
         while let Some((cx, cy)) = self.stack.pop() {
             count += 1;
             if count > max_area {
                 return None;
             }
+            lit += usize::from(px.at(cx as u32, cy as u32) as f64 >= level);
             for (nx, ny) in [(cx + 1, cy), (cx - 1, cy), (cx, cy + 1), (cx, cy - 1)] {
                 let (lx, ly) = (nx - x + r, ny - y + r);
                 if lx < 0 || ly < 0 || lx >= side || ly >= side {
                     // Touches the search box: larger than anything a spot can be.
-                    if (px.at(nx.clamp(0, w - 1) as u32, ny.clamp(0, h - 1) as u32) as f64) >= level
-                    {
+                    if smoothed(px, nx.clamp(0, w - 1), ny.clamp(0, h - 1), w, h) >= level {
                         return None;
                     }
                     continue;
@@ -540,14 +612,44 @@ impl Detector {
                     continue;
                 }
                 let idx = (ly * side + lx) as usize;
-                if self.stamps[idx] != stamp && px.at(nx as u32, ny as u32) as f64 >= level {
+                if self.stamps[idx] != stamp && smoothed(px, nx, ny, w, h) >= level {
                     self.stamps[idx] = stamp;
                     self.stack.push((nx, ny));
                 }
             }
         }
-        Some(count)
+        Some((count, lit))
     }
+}
+
+/// Variance of the smoothing kernel of [`smoothed`] along each axis, pixels².
+const SMOOTHING_VAR: f64 = 0.5;
+/// Floor of the smoothed border's noise σ (counts) in the `min_peak_sigma` test: the 8-bit
+/// rounding of a flat background.
+const MIN_SMOOTHED_NOISE: f64 = 0.5;
+
+/// The pixels smoothed by [`smoothed`], times 16 (exact in integers).
+struct Smoothed<'a, P> {
+    px: &'a P,
+    w: i32,
+    h: i32,
+}
+
+impl<P: Pixels> Pixels for Smoothed<'_, P> {
+    #[inline]
+    fn at(&self, x: u32, y: u32) -> i32 {
+        (smoothed(self.px, x as i32, y as i32, self.w, self.h) * 16.0) as i32
+    }
+}
+
+/// The pixel at `(x, y)` smoothed by the 3×3 kernel `[1 2 1]ᵀ[1 2 1]/16` (edges clamped).
+#[inline]
+fn smoothed<P: Pixels>(px: &P, x: i32, y: i32, w: i32, h: i32) -> f64 {
+    let (xl, xr) = ((x - 1).max(0) as u32, (x + 1).min(w - 1) as u32);
+    let (yt, yb) = ((y - 1).max(0) as u32, (y + 1).min(h - 1) as u32);
+    let (xc, yc) = (x as u32, y as u32);
+    let row = |y: u32| px.at(xl, y) + 2 * px.at(xc, y) + px.at(xr, y);
+    f64::from(row(yt) + 2 * row(yc) + row(yb)) / 16.0
 }
 
 /// Gauss–Newton fit of `B + A·exp(−|p − c|²/(2s²))` over the background plane to the
@@ -700,4 +802,128 @@ fn ring_background<P: Pixels>(px: &P, bx: i32, by: i32, half: i32, w: i32, h: i3
         ring.rho = (prod / pairs / var).clamp(0.0, 0.9);
     }
     Some(ring)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::laser::synth::{erf, render_pair, PlanePose, SceneSettings, TrueSpot};
+
+    fn rig5() -> Rig {
+        Rig::parse(
+            include_str!("../../../config/rigs/example-5beam.toml"),
+            "example-5beam.toml",
+        )
+        .unwrap()
+    }
+
+    /// The rendered spot's peak pixel over the background, counts.
+    fn peak(t: &TrueSpot) -> f64 {
+        let k = 1.0 / (std::f64::consts::SQRT_2 * t.sigma_px);
+        let w = |c: f64| {
+            let i = c.round();
+            0.5 * (erf((i + 0.5 - c) * k) - erf((i - 0.5 - c) * k))
+        };
+        t.flux * w(t.u) * w(t.v)
+    }
+
+    /// A dim laser at 7 m on a bright, finely textured surface: each spot peaks 12-20 counts
+    /// over a background of 100 ± 8, under the fixed `min_peak_dn` of 20 that alone used to
+    /// decide (and lose them), yet well clear of the background's noise.
+    #[test]
+    fn dim_far_spots_on_a_bright_textured_surface_are_found() {
+        let rig = rig5();
+        let dim = SceneSettings {
+            spot_flux_at_1m: 11_000.0,
+            background: 100.0,
+            fine_texture: 8.0,
+            ..SceneSettings::default()
+        };
+        // Only the fixed threshold: the σ test out of reach.
+        let mut fixed_rig = rig.clone();
+        fixed_rig.detect.min_peak_sigma = 100.0;
+        let mut detector = Detector::new(&rig);
+        let mut fixed = Detector::new(&fixed_rig);
+        let (mut spots, mut found, mut found_fixed, mut wrong) = (0, 0, 0, 0);
+        for (i, &(tx, ty)) in [(0.0, 0.0), (10.0, -8.0), (-15.0, 5.0), (5.0, 20.0)]
+            .iter()
+            .enumerate()
+        {
+            let pose = PlanePose {
+                distance_mm: 7000.0,
+                theta_x_deg: tx,
+                theta_y_deg: ty,
+            };
+            let (scene, _) = render_pair(&rig, &pose, &dim, 60 + i as u64);
+            detector.reset_tracking();
+            fixed.reset_tracking();
+            let got = detector
+                .detect(&scene.image.as_frame(), None)
+                .unwrap()
+                .to_vec();
+            let old = fixed
+                .detect(&scene.image.as_frame(), None)
+                .unwrap()
+                .to_vec();
+            let hit = |list: &[SpotObservation], t: &TrueSpot| {
+                list.iter()
+                    .any(|s| s.laser == t.laser && (s.u - t.u).hypot(s.v - t.v) <= 1.5)
+            };
+            for t in &scene.spots {
+                let p = peak(t);
+                assert!((12.0..20.0).contains(&p), "{t:?}: peak {p:.1}");
+                spots += 1;
+                found += usize::from(hit(&got, t));
+                found_fixed += usize::from(hit(&old, t));
+            }
+            wrong += got
+                .iter()
+                .filter(|s| {
+                    scene
+                        .spots
+                        .iter()
+                        .all(|t| (s.u - t.u).hypot(s.v - t.v) > 3.0)
+                })
+                .count();
+        }
+        assert_eq!(spots, 20);
+        assert!(found >= 15, "{found} of 20 found");
+        assert!(
+            found_fixed <= 5,
+            "{found_fixed} of 20 found by the fixed threshold"
+        );
+        assert_eq!(wrong, 0);
+    }
+
+    /// A speckled spot is grains, one of them much brighter than the rest: still one spot
+    /// (its area is taken on the lightly smoothed image), not a hot pixel.
+    #[test]
+    fn a_speckled_spot_is_not_a_hot_pixel() {
+        let rig = rig5();
+        let speckled = SceneSettings {
+            speckle_contrast: 1.0,
+            ..SceneSettings::default()
+        };
+        let mut detector = Detector::new(&rig);
+        let mut found = 0;
+        for (i, d) in [2000.0, 3500.0, 5000.0, 6500.0].into_iter().enumerate() {
+            let pose = PlanePose {
+                distance_mm: d,
+                theta_x_deg: 8.0,
+                theta_y_deg: -12.0,
+            };
+            let (scene, _) = render_pair(&rig, &pose, &speckled, 80 + i as u64);
+            detector.reset_tracking();
+            let got = detector.detect(&scene.image.as_frame(), None).unwrap();
+            found += scene
+                .spots
+                .iter()
+                .filter(|t| {
+                    got.iter()
+                        .any(|s| s.laser == t.laser && (s.u - t.u).hypot(s.v - t.v) <= 1.5)
+                })
+                .count();
+        }
+        assert_eq!(found, 20);
+    }
 }

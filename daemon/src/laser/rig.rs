@@ -63,8 +63,12 @@ pub struct DetectSettings {
     pub min_area_px: u32,
     /// Largest spot area (same measure); larger blobs are clutter (glints, lamps).
     pub max_area_px: u32,
-    /// Smallest spot peak above the local background, 8-bit counts.
+    /// A spot whose peak (lightly smoothed) is at least this far above the local background,
+    /// 8-bit counts, is bright enough...
     pub min_peak_dn: u32,
+    /// ... and so is a dimmer one that stands at least this many σ above it, σ the noise of
+    /// the smoothed background around it (a far spot on a quiet or finely textured surface).
+    pub min_peak_sigma: f64,
     /// Largest distance of a spot's centre from its beam's image line, pixels.
     pub max_line_offset_px: f64,
     /// Channel of RGB and YUYV frames to detect in.
@@ -91,6 +95,7 @@ impl Default for DetectSettings {
             min_area_px: 3,
             max_area_px: 600,
             min_peak_dn: 20,
+            min_peak_sigma: 4.0,
             max_line_offset_px: 2.0,
             channel: Channel::Luma,
             track_radius_px: 12.0,
@@ -115,6 +120,11 @@ pub struct SolveSettings {
     pub min_ray_beam_angle_deg: f64,
     /// Floor of a spot's centre uncertainty (pixel quantisation, calibration), pixels 1σ.
     pub min_centroid_sigma_px: f64,
+    /// Each frame, measure the centroid noise the detector's σ misses (laser speckle, texture
+    /// under the spot, lens-model error) from the spots' offsets across their image lines,
+    /// and add it to every spot's σ: in the fit, the outlier gate and the reported σ. Off: the
+    /// detector's σ alone.
+    pub across_line_noise: bool,
 }
 
 impl Default for SolveSettings {
@@ -124,6 +134,7 @@ impl Default for SolveSettings {
             max_incidence_deg: 75.0,
             min_ray_beam_angle_deg: 0.1,
             min_centroid_sigma_px: 0.03,
+            across_line_noise: true,
         }
     }
 }
@@ -648,6 +659,15 @@ fn check_detect(d: &DetectSettings, ck: &Checker<'_>) -> Result<(), RigError> {
         return Err(e(
             "min_peak_dn",
             format!("{}: must be 1..=254", d.min_peak_dn),
+        ));
+    }
+    if !(d.min_peak_sigma.is_finite() && (3.0..=100.0).contains(&d.min_peak_sigma)) {
+        return Err(e(
+            "min_peak_sigma",
+            format!(
+                "{}: must be 3..=100 (below 3σ the background's own bumps pass for spots)",
+                d.min_peak_sigma
+            ),
         ));
     }
     if !(d.shot_noise_gain.is_finite() && (0.0..=100.0).contains(&d.shot_noise_gain)) {

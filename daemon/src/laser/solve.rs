@@ -17,6 +17,17 @@
 //! along its beam only, so its residual `ñ·X − 1` has variance `(σ_z·ñ·(d/d_z))²`; iterating
 //! these weights gives the Gauss–Markov estimate, and the inverse normal matrix is the
 //! covariance of `ñ`, pushed through the Jacobians of distance and angles.
+//!
+//! The detector's σ of a spot's centre knows the noise it can see in the window's border, not
+//! what lies under the spot: laser speckle (multiplicative grain on the spot itself), texture,
+//! a slightly wrong lens model. Each frame measures that for itself: a spot lies on its beam's
+//! line, so its offset ACROSS the line is a sample of the same centroid noise as its error
+//! along it (speckle and texture are isotropic), and cannot be moved by a wrong depth. The
+//! solver finds the noise floor τ (pixels, ≥ 0) at which those offsets are as large as the
+//! spots' σ says, `Σ a_i²/(σ_i² + τ²) = n`, and fits, gates and reports with `√(σ_i² + τ²)`
+//! (`[solve] across_line_noise`). A spot is an outlier when its deletion residual is beyond
+//! `outlier_sigma` of what the others predict, τ taken from the others' offsets alone: a bad
+//! spot (another surface, a reflection, clutter on the line) cannot widen its own gate.
 
 use nalgebra::{Matrix3, SymmetricEigen, Vector3};
 use serde::{Deserialize, Serialize};
@@ -181,8 +192,14 @@ struct Triangulated {
     point: Vector3<f64>,
     /// The beam's direction scaled to unit z: `(vanishing, 1)`.
     along: Vector3<f64>,
-    /// 1σ of depth / FIT_SCALE_MM.
+    /// 1σ of depth / FIT_SCALE_MM, as fitted (the frame's noise floor included).
     sigma_z: f64,
+    /// 1σ of depth per pixel of centre error along the line / FIT_SCALE_MM.
+    depth_per_px: f64,
+    /// The detector's 1σ of the centre, pixels (the rig's floor applied).
+    sigma_px: f64,
+    /// Signed offset of the centre across the beam's image line, pixels.
+    across_px: f64,
 }
 
 /// Result of one weighted fit.
@@ -228,12 +245,21 @@ pub fn solve(rig: &Rig, observations: &[SpotObservation]) -> Result<PlaneSolutio
         return Err(refuse(RefusalReason::TooFewSpots, None, &tri));
     }
     let mut active: Vec<bool> = vec![true; tri.len()];
-    let mut fit = match fit_plane(&tri, &active, None) {
-        Some(f) => f,
-        None => return Err(refuse(RefusalReason::CollinearSpots, None, &tri)),
+    let floor = rig.solve.across_line_noise;
+    let Some(mut fit) = fit_with_floor(&mut tri, &active, None, floor, Floor::Gate) else {
+        return Err(refuse(RefusalReason::CollinearSpots, None, &tri));
     };
-    // With redundancy, drop the spot whose deletion residual is worst, while it is an outlier.
+    // With redundancy, take the spot whose deletion residual is worst (every spot with the
+    // same noise floor, from all the offsets across the lines, so that the scores compare),
+    // and drop it while it is an outlier against the plane and the noise floor of the others.
     while active.iter().filter(|&&a| a).count() >= 4 {
+        let tau = if floor {
+            let n = active.iter().filter(|&&a| a).count();
+            noise_floor_px(&across_terms(&tri, &active), n, Floor::Gate)
+        } else {
+            0.0
+        };
+        set_noise_floor(&mut tri, tau);
         let mut worst: Option<(usize, f64)> = None;
         for i in 0..tri.len() {
             if !active[i] {
@@ -241,28 +267,33 @@ pub fn solve(rig: &Rig, observations: &[SpotObservation]) -> Result<PlaneSolutio
             }
             active[i] = false;
             if let Some(f) = fit_plane(&tri, &active, Some(&fit.n_tilde)) {
-                let t = &tri[i];
-                let r = t.point.dot(&f.n_tilde) - 1.0;
-                let var = (t.sigma_z * f.n_tilde.dot(&t.along)).powi(2)
-                    + (t.point.transpose() * f.cov * t.point)[(0, 0)];
-                let score = r.abs() / var.sqrt();
+                let score = deletion_score(&tri[i], &f);
                 if worst.is_none_or(|(_, s)| score > s) {
                     worst = Some((i, score));
                 }
             }
             active[i] = true;
         }
-        match worst {
-            Some((i, score)) if score > rig.solve.outlier_sigma => {
-                active[i] = false;
-                fit = match fit_plane(&tri, &active, None) {
-                    Some(f) => f,
-                    None => return Err(refuse(RefusalReason::CollinearSpots, None, &tri)),
-                };
-            }
-            _ => break,
+        let Some((i, _)) = worst else {
+            break;
+        };
+        active[i] = false;
+        let outlier = fit_with_floor(&mut tri, &active, Some(&fit.n_tilde), floor, Floor::Gate)
+            .is_some_and(|f| deletion_score(&tri[i], &f) > rig.solve.outlier_sigma);
+        active[i] = !outlier;
+        let Some(f) = fit_with_floor(&mut tri, &active, Some(&fit.n_tilde), floor, Floor::Gate)
+        else {
+            return Err(refuse(RefusalReason::CollinearSpots, None, &tri));
+        };
+        fit = f;
+        if !outlier {
+            break;
         }
     }
+    let Some(fit) = fit_with_floor(&mut tri, &active, Some(&fit.n_tilde), floor, Floor::Report)
+    else {
+        return Err(refuse(RefusalReason::CollinearSpots, None, &tri));
+    };
 
     let nt = fit.n_tilde / FIT_SCALE_MM; // ñ in 1/mm
     let cov = fit.cov / (FIT_SCALE_MM * FIT_SCALE_MM);
@@ -353,6 +384,12 @@ fn triangulate(rig: &Rig, obs: &SpotObservation) -> Result<Triangulated, Refusal
     let sigma_z = z * z * sigma_q;
     let point = beam.point_at_depth(z);
     let [vx, vy] = beam.vanishing();
+    // Offset across the line, in pixels: the normalized offset from the line's nearest point
+    // taken through the pixel Jacobian, its component normal to the line's image.
+    let (ex, ey) = (x - ax - q * cx, y - ay - q * cy);
+    let (dpx, dpy) = (j[0][0] * ex + j[0][1] * ey, j[1][0] * ex + j[1][1] * ey);
+    let (tx, ty) = (j[0][0] * chx + j[0][1] * chy, j[1][0] * chx + j[1][1] * chy);
+    let across_px = (tx * dpy - ty * dpx) / tx.hypot(ty).max(1e-300);
     Ok(Triangulated {
         spot: Spot {
             laser: obs.laser,
@@ -367,7 +404,119 @@ fn triangulate(rig: &Rig, obs: &SpotObservation) -> Result<Triangulated, Refusal
         point: Vector3::from(point) / FIT_SCALE_MM,
         along: Vector3::new(vx, vy, 1.0),
         sigma_z: sigma_z / FIT_SCALE_MM,
+        depth_per_px: sigma_z / sigma_px / FIT_SCALE_MM,
+        sigma_px,
+        across_px,
     })
+}
+
+/// What a noise floor is for.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Floor {
+    /// Testing spots against each other: τ² as the samples' mean says (a τ made larger on
+    /// purpose would hide outliers).
+    Gate,
+    /// The fit and σ reported: τ² with the margin that its scatter needs.
+    Report,
+}
+
+/// How far spot `t` lies off the plane `f` fitted without it, in σ of that prediction.
+fn deletion_score(t: &Triangulated, f: &Fit) -> f64 {
+    let r = t.point.dot(&f.n_tilde) - 1.0;
+    let var = (t.sigma_z * f.n_tilde.dot(&t.along)).powi(2)
+        + (t.point.transpose() * f.cov * t.point)[(0, 0)];
+    r.abs() / var.sqrt()
+}
+
+/// Fits the `used` spots with the frame's noise floor (when `floor`): first from their offsets
+/// across the lines alone, then from those and the fit's own residuals together (more samples
+/// of the same noise). Leaves every spot's σ at that floor.
+fn fit_with_floor(
+    tri: &mut [Triangulated],
+    used: &[bool],
+    start: Option<&Vector3<f64>>,
+    floor: bool,
+    purpose: Floor,
+) -> Option<Fit> {
+    let n = used.iter().filter(|&&u| u).count();
+    let tau = if floor {
+        noise_floor_px(&across_terms(tri, used), n, purpose)
+    } else {
+        0.0
+    };
+    set_noise_floor(tri, tau);
+    let mut fit = fit_plane(tri, used, start)?;
+    if floor && n > 3 {
+        for _ in 0..2 {
+            let mut terms = across_terms(tri, used);
+            terms.extend(residual_terms(tri, used, &fit));
+            set_noise_floor(tri, noise_floor_px(&terms, 2 * n - 3, purpose));
+            fit = fit_plane(tri, used, Some(&fit.n_tilde))?;
+        }
+    }
+    Some(fit)
+}
+
+/// Each used spot's squared offset across its line and the detector's variance of it, px².
+fn across_terms(tri: &[Triangulated], used: &[bool]) -> Vec<(f64, f64)> {
+    tri.iter()
+        .zip(used)
+        .filter(|(_, &u)| u)
+        .map(|(t, _)| (t.across_px * t.across_px, t.sigma_px * t.sigma_px))
+        .collect()
+}
+
+/// Each used spot's squared residual from the fit `f`, in pixels along its line and divided by
+/// `1 − h` (h its leverage: the fit takes up part of its noise), and the detector's variance.
+fn residual_terms(tri: &[Triangulated], used: &[bool], f: &Fit) -> Vec<(f64, f64)> {
+    tri.iter()
+        .zip(used)
+        .filter(|(_, &u)| u)
+        .map(|(t, _)| {
+            let slope = t.depth_per_px * f.n_tilde.dot(&t.along).abs();
+            let r_px = (t.point.dot(&f.n_tilde) - 1.0) / slope.max(1e-300);
+            let w = 1.0 / (t.sigma_z * f.n_tilde.dot(&t.along)).powi(2).max(1e-30);
+            let h = w * (t.point.transpose() * f.cov * t.point)[(0, 0)];
+            (r_px * r_px / (1.0 - h).max(0.05), t.sigma_px * t.sigma_px)
+        })
+        .collect()
+}
+
+/// The frame's centroid noise floor τ, pixels, from `dof` samples `(a², σ²)` of the centroid
+/// noise (offsets across the lines, fit residuals): the τ ≥ 0 at which `Σ a²/(σ² + τ²) = dof −
+/// 2` (at least 1), 0 when they are no larger than that already. `dof − 2`, not `dof`: τ² from
+/// few samples scatters, and `E[1/τ̂²] = 1/τ²` takes that target (χ²: `E[ν/X] = ν/(ν − 2)`),
+/// which keeps the error over the reported σ at 1 in RMS.
+fn noise_floor_px(terms: &[(f64, f64)], dof: usize, purpose: Floor) -> f64 {
+    let target = match purpose {
+        Floor::Gate => dof as f64,
+        Floor::Report => (dof as f64 - 2.0).max(1.0),
+    };
+    let excess = |tau2: f64| terms.iter().map(|&(a2, s2)| a2 / (s2 + tau2)).sum::<f64>() - target;
+    if terms.is_empty() || excess(0.0) <= 0.0 {
+        return 0.0;
+    }
+    // `excess` falls with τ²; at Σa²/target every term is at most a²/τ², so it is ≤ 0 there.
+    let (mut lo, mut hi) = (0.0, terms.iter().map(|t| t.0).sum::<f64>() / target);
+    for _ in 0..60 {
+        let mid = 0.5 * (lo + hi);
+        if excess(mid) > 0.0 {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+    }
+    (0.5 * (lo + hi)).sqrt()
+}
+
+/// Sets every spot's fitted depth σ and reported centre σ to include the noise floor `tau_px`.
+fn set_noise_floor(tri: &mut [Triangulated], tau_px: f64) {
+    for t in tri {
+        let sigma = t.sigma_px.hypot(tau_px);
+        t.sigma_z = t.depth_per_px * sigma;
+        t.spot.sigma_px = sigma;
+        t.spot.sigma_depth_mm = t.sigma_z * FIT_SCALE_MM;
+    }
 }
 
 /// Weighted least squares of `ñ·X = 1` over the active spots; `None` when they are collinear.
@@ -413,4 +562,206 @@ fn fit_plane(tri: &[Triangulated], active: &[bool], start: Option<&Vector3<f64>>
         result = Some(Fit { n_tilde: n, cov });
     }
     result
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::laser::synth::{
+        exact_spots, render, render_with_strays, PlanePose, Rng, SceneSettings, Stray, StrayKind,
+    };
+    use crate::laser::Detector;
+
+    fn rig5() -> Rig {
+        let mut rig = Rig::parse(
+            include_str!("../../../config/rigs/example-5beam.toml"),
+            "example-5beam.toml",
+        )
+        .unwrap();
+        rig.detect.shot_noise_gain = 0.05;
+        rig
+    }
+
+    fn pose(distance_mm: f64, theta_x_deg: f64, theta_y_deg: f64) -> PlanePose {
+        PlanePose {
+            distance_mm,
+            theta_x_deg,
+            theta_y_deg,
+        }
+    }
+
+    /// Moves each spot `offsets_px[k]` pixels across its beam's image line (not along it: the
+    /// depth stays).
+    fn shifted_across(rig: &Rig, spots: &mut [SpotObservation], offsets_px: &[f64]) {
+        for (s, &d) in spots.iter_mut().zip(offsets_px) {
+            let [cx, cy] = rig.beam(s.laser).unwrap().crossing_mm();
+            let l = cx.hypot(cy);
+            s.u -= d * cy / l;
+            s.v += d * cx / l;
+        }
+    }
+
+    #[test]
+    fn the_noise_floor_is_what_the_offsets_across_the_lines_say() {
+        let rig = rig5();
+        let p = pose(3000.0, 10.0, -5.0);
+        let mut spots = exact_spots(&rig, &p);
+        for s in &mut spots {
+            s.sigma_px = 0.05;
+        }
+        // On their lines: the detector's σ stands.
+        let sol = solve(&rig, &spots).unwrap();
+        assert!(sol.spots.iter().all(|s| (s.sigma_px - 0.05).abs() < 1e-9));
+        // 0.5 px off their lines, alternately: σ becomes √(0.05² + τ²) with 5·0.25/(0.05² +
+        // τ²) = 2·5 − 3 − 2 samples, i.e. 0.5 px; the plane does not move (the depths stay).
+        shifted_across(&rig, &mut spots, &[0.5, -0.5, 0.5, -0.5, 0.5]);
+        let sol = solve(&rig, &spots).unwrap();
+        for s in &sol.spots {
+            assert!((s.sigma_px - 0.5).abs() < 2e-3, "{s:?}");
+            assert!(s.inlier);
+        }
+        assert!(
+            (sol.distance_mm - 3000.0).abs() < 0.05,
+            "{}",
+            sol.distance_mm
+        );
+        let wide = sol.sigma_distance_mm;
+        // Without the floor: the detector's σ, ten times smaller.
+        let mut plain = rig.clone();
+        plain.solve.across_line_noise = false;
+        let sol = solve(&plain, &spots).unwrap();
+        assert!(sol.spots.iter().all(|s| (s.sigma_px - 0.05).abs() < 1e-9));
+        assert!(
+            wide > 8.0 * sol.sigma_distance_mm,
+            "{wide} {}",
+            sol.sigma_distance_mm
+        );
+    }
+
+    #[test]
+    fn a_spot_off_its_line_does_not_widen_its_own_gate() {
+        let rig = rig5();
+        let p = pose(3000.0, 12.0, -7.0);
+        let mut spots = exact_spots(&rig, &p);
+        for s in &mut spots {
+            s.sigma_px = 0.05;
+        }
+        // Spot 2: 1.5 px off its line and 2 px along it (tens of mm of depth at 3 m).
+        shifted_across(&rig, &mut spots, &[0.0, 0.0, 1.5, 0.0, 0.0]);
+        let [cx, cy] = rig.beam(spots[2].laser).unwrap().crossing_mm();
+        let l = cx.hypot(cy);
+        spots[2].u += 2.0 * cx / l;
+        spots[2].v += 2.0 * cy / l;
+        let sol = solve(&rig, &spots).unwrap();
+        let flags: Vec<bool> = sol.spots.iter().map(|s| s.inlier).collect();
+        assert_eq!(flags, [true, true, false, true, true]);
+        assert!(
+            (sol.distance_mm - 3000.0).abs() < 1e-6,
+            "{}",
+            sol.distance_mm
+        );
+        // The others lie on their lines: no floor.
+        assert!(sol.spots.iter().all(|s| (s.sigma_px - 0.05).abs() < 1e-9));
+    }
+
+    fn speckled() -> SceneSettings {
+        SceneSettings {
+            speckle_contrast: 1.0,
+            ..SceneSettings::default()
+        }
+    }
+
+    /// Speckle moves every centre by tenths of a pixel, which the detector's σ does not see;
+    /// gated with that σ, good spots are thrown away. With the frame's noise floor the good
+    /// spots are kept (but for speckle's rare large excursion), and the reported σ covers the
+    /// errors.
+    #[test]
+    fn a_speckled_frame_keeps_every_good_spot() {
+        let rig = rig5();
+        let mut plain = rig.clone();
+        plain.solve.across_line_noise = false;
+        let mut detector = Detector::new(&rig);
+        let mut rng = Rng::new(31);
+        let (mut frames, mut dropped, mut dropped_plain, mut pulls) = (0, 0, 0, Vec::new());
+        for i in 0..16 {
+            let p = pose(
+                rng.range(1500.0, 5000.0),
+                rng.range(-25.0, 25.0),
+                rng.range(-25.0, 25.0),
+            );
+            let scene = render(&rig, &p, &speckled(), 700 + i);
+            detector.reset_tracking();
+            let found = detector
+                .detect(&scene.image.as_frame(), None)
+                .unwrap()
+                .to_vec();
+            assert_eq!(found.len(), 5, "{p:?}");
+            let sol = solve(&rig, &found).unwrap();
+            dropped += sol.spots.iter().filter(|s| !s.inlier).count();
+            pulls.push((sol.distance_mm - p.distance_mm) / sol.sigma_distance_mm);
+            let old = solve(&plain, &found).unwrap();
+            dropped_plain += old.spots.iter().filter(|s| !s.inlier).count();
+            frames += 1;
+        }
+        assert_eq!(frames, 16);
+        assert!(dropped <= 1, "{dropped} of 80 good spots dropped");
+        assert!(
+            dropped_plain >= 5,
+            "{dropped_plain} of 80 good spots dropped without the floor"
+        );
+        let rms = (pulls.iter().map(|x| x * x).sum::<f64>() / pulls.len() as f64).sqrt();
+        assert!(
+            (0.5..1.5).contains(&rms),
+            "distance pull {rms:.2}: {pulls:?}"
+        );
+    }
+
+    #[test]
+    fn a_planted_bad_spot_is_dropped() {
+        let rig = rig5();
+        let mut detector = Detector::new(&rig);
+        for (i, kind) in [
+            StrayKind::OtherSurface,
+            StrayKind::Reflection,
+            StrayKind::Clutter,
+        ]
+        .into_iter()
+        .enumerate()
+        {
+            for (j, &(d, factor)) in [(2000.0, 0.8), (4000.0, 1.25), (5500.0, 0.75)]
+                .iter()
+                .enumerate()
+            {
+                let p = pose(d, 15.0 - 10.0 * j as f64, -10.0 + 8.0 * i as f64);
+                let laser = rig.beams[(i + j) % 5].id;
+                let z = p.intersect(rig.beam(laser).unwrap()).unwrap()[2];
+                let stray = Stray {
+                    laser,
+                    depth_mm: z * factor,
+                    kind,
+                };
+                let seed = 900 + 10 * i as u64 + j as u64;
+                let (scene, strays) = render_with_strays(&rig, &p, &speckled(), seed, &[stray]);
+                let bad = strays[0];
+                detector.reset_tracking();
+                let found = detector
+                    .detect(&scene.image.as_frame(), None)
+                    .unwrap()
+                    .to_vec();
+                let taken = found
+                    .iter()
+                    .any(|s| s.laser == laser && (s.u - bad.u).hypot(s.v - bad.v) < 1.5);
+                assert!(taken, "{kind:?} {p:?}: the detector took the plane's spot");
+                let sol = solve(&rig, &found).unwrap();
+                for s in &sol.spots {
+                    assert_eq!(s.inlier, s.laser != laser, "{kind:?} {p:?}: {s:?}");
+                }
+                let err = (sol.distance_mm - d).abs();
+                assert!(
+                    err < 4.0 * sol.sigma_distance_mm,
+                    "{kind:?} {p:?}: {err:.1} mm"
+                );
+            }
+        }
+    }
 }

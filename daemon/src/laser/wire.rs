@@ -119,8 +119,8 @@ mod tests {
         assert_eq!(wire.header.utc_ns, umbra_msg::UTC_UNKNOWN);
         assert_eq!(wire.processing_ns, event.processing_ns);
         assert!(event.processing_ns > 0);
-        assert!((wire.distance_mm - 2000.2443980555595).abs() < 1e-6);
-        assert!((wire.theta_x_deg - 10.20482990449597).abs() < 1e-6);
+        assert!((wire.distance_mm - 2000.2252971857233).abs() < 1e-6);
+        assert!((wire.theta_x_deg - 10.212245184492643).abs() < 1e-6);
         assert_eq!(wire.normal, plane.normal);
         assert_eq!(wire.sigma_theta_y_deg, plane.sigma_theta_y_deg);
         // The mount is level, 0.5 m forward and 0.2 m up: the camera's axes, renamed.
