@@ -1,8 +1,9 @@
 //! Spot detection rate on rendered scenes (spot flux falling as 1/z² and with the cosine of the
 //! incidence, smooth + fine background texture, clutter blobs, read + shot noise), for the synth
-//! defaults and for a dim laser on a bright surface (60% of the flux, background 100, fine
-//! texture ±8), per distance bin 1–7 m with θx, θy uniform in ±30°, for the 5- and 3-beam example
-//! rigs, each frame searched whole (no tracking). Prints, per bin:
+//! defaults, for a dim laser on a bright surface (60% of the flux, background 100, fine
+//! texture ±8), and for the same with laser speckle (fully developed, f/4), per distance bin
+//! 1–7 m with θx, θy uniform in ±30°, for the 5- and 3-beam example rigs, each frame searched
+//! whole (no tracking). Prints, per bin:
 //! - `vis`: the fraction of rendered spots that are *visible*: the rendered spot's peak pixel
 //!   signal (the pixel-integrated Gaussian at its centre pixel) is at least `K_VISIBLE`× the
 //!   local background σ, measured on the same scene's laser-off frame (fine texture and sensor
@@ -229,17 +230,23 @@ fn main() {
         fine_texture: 8.0,
         ..SceneSettings::default()
     };
+    let speckled = SceneSettings {
+        speckle_contrast: 1.0,
+        ..dim.clone()
+    };
     let scenes = [
         ("synth defaults", SceneSettings::default()),
         ("dim on bright", dim),
+        ("dim on bright, speckle", speckled),
     ];
     for (scene, settings) in &scenes {
         println!(
-            "\nscene {scene}: spot flux {} counts·px at 1 m, background {} ± {} smooth ± {} fine",
+            "\nscene {scene}: spot flux {} counts·px at 1 m, background {} ± {} smooth ± {} fine, speckle contrast {}",
             settings.spot_flux_at_1m,
             settings.background,
             settings.smooth_texture,
-            settings.fine_texture
+            settings.fine_texture,
+            settings.speckle_contrast
         );
         for (name, seed) in [("example-5beam.toml", 11), ("example-3beam.toml", 12)] {
             let rig = load(name);
@@ -247,4 +254,5 @@ fn main() {
             print(&format!("{name}, {scene}"), &mut bins);
         }
     }
+    println!("\ngoal: at least 99% of visible spots found in every bin to 7 m, false spots under 0.1% of detections");
 }
