@@ -435,13 +435,14 @@ impl Detector {
         let n = line.samples.len();
         // Brightest band pixel around the candidate, lightly smoothed: laser speckle breaks a
         // spot into grains, and one bright grain is no measure of the spot.
-        let (mut bx, mut by, mut peak) = (0i32, 0i32, f64::MIN);
+        let (mut bx, mut by, mut peak, mut raw_peak) = (0i32, 0i32, f64::MIN, i32::MIN);
         for kk in k.saturating_sub(2)..(k + 3).min(n) {
             for &(x, y) in &line.band[kk * self.band_width..(kk + 1) * self.band_width] {
                 let v = smoothed(px, x as i32, y as i32, w, h);
                 if v > peak {
                     (bx, by, peak) = (x as i32, y as i32, v);
                 }
+                raw_peak = raw_peak.max(px.at(x as u32, y as u32));
             }
         }
         // The window grows with the spot: its border must be background, not the spot's tails
@@ -469,10 +470,11 @@ impl Detector {
         let (x0, x1, y0, y1) = (bx - half, bx + half, by - half, by + half);
         let noise = ring.noise.max(0.5);
         let amplitude = peak - ring.mean;
-        // Bright enough: above `min_peak_dn`, or `min_peak_sigma` times the noise of the
-        // smoothed border (a dim far spot on a quiet or finely textured surface).
+        // Bright enough: the brightest pixel `min_peak_dn` above the background, or the
+        // smoothed peak `min_peak_sigma` times the noise of the smoothed border (a dim far spot
+        // on a quiet or finely textured surface).
         let mut dim_snr = None;
-        if amplitude < d.min_peak_dn as f64 {
+        if f64::from(raw_peak) - ring.mean < d.min_peak_dn as f64 {
             let smooth = ring_background(&Smoothed { px, w, h }, bx, by, half, w, h)?;
             let noise_s = (smooth.noise / 16.0).max(MIN_SMOOTHED_NOISE);
             dim_snr = Some(amplitude / noise_s);
@@ -827,14 +829,15 @@ mod tests {
         t.flux * w(t.u) * w(t.v)
     }
 
-    /// A dim laser at 7 m on a bright, finely textured surface: each spot peaks 12-20 counts
-    /// over a background of 100 ± 8, under the fixed `min_peak_dn` of 20 that alone used to
-    /// decide (and lose them), yet well clear of the background's noise.
+    /// A dim laser at 7 m on a bright, finely textured surface: each spot peaks 12-19 counts
+    /// over a background of 100 ± 8 (3-5σ of it), under the fixed `min_peak_dn` of 20 that
+    /// alone used to decide. The smoothed peak's σ test finds spots the fixed threshold loses
+    /// (about a third more, at the range limit), and no background bump on a line.
     #[test]
     fn dim_far_spots_on_a_bright_textured_surface_are_found() {
         let rig = rig5();
         let dim = SceneSettings {
-            spot_flux_at_1m: 11_000.0,
+            spot_flux_at_1m: 10_000.0,
             background: 100.0,
             fine_texture: 8.0,
             ..SceneSettings::default()
@@ -845,10 +848,17 @@ mod tests {
         let mut detector = Detector::new(&rig);
         let mut fixed = Detector::new(&fixed_rig);
         let (mut spots, mut found, mut found_fixed, mut wrong) = (0, 0, 0, 0);
-        for (i, &(tx, ty)) in [(0.0, 0.0), (10.0, -8.0), (-15.0, 5.0), (5.0, 20.0)]
-            .iter()
-            .enumerate()
-        {
+        let poses = [
+            (0.0, 0.0),
+            (10.0, -8.0),
+            (-15.0, 5.0),
+            (5.0, 20.0),
+            (-20.0, -12.0),
+            (18.0, 10.0),
+            (-5.0, -25.0),
+            (25.0, 2.0),
+        ];
+        for (i, &(tx, ty)) in poses.iter().enumerate() {
             let pose = PlanePose {
                 distance_mm: 7000.0,
                 theta_x_deg: tx,
@@ -871,7 +881,7 @@ mod tests {
             };
             for t in &scene.spots {
                 let p = peak(t);
-                assert!((12.0..20.0).contains(&p), "{t:?}: peak {p:.1}");
+                assert!((12.0..19.0).contains(&p), "{t:?}: peak {p:.1}");
                 spots += 1;
                 found += usize::from(hit(&got, t));
                 found_fixed += usize::from(hit(&old, t));
@@ -886,11 +896,11 @@ mod tests {
                 })
                 .count();
         }
-        assert_eq!(spots, 20);
-        assert!(found >= 15, "{found} of 20 found");
+        assert_eq!(spots, 40);
+        assert!(found >= 20, "{found} of 40 found");
         assert!(
-            found_fixed <= 5,
-            "{found_fixed} of 20 found by the fixed threshold"
+            found >= found_fixed + 5,
+            "{found} of 40 found, {found_fixed} by the fixed threshold alone"
         );
         assert_eq!(wrong, 0);
     }

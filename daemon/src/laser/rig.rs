@@ -95,7 +95,7 @@ impl Default for DetectSettings {
             min_area_px: 3,
             max_area_px: 600,
             min_peak_dn: 20,
-            min_peak_sigma: 4.0,
+            min_peak_sigma: 5.0,
             max_line_offset_px: 2.0,
             channel: Channel::Luma,
             track_radius_px: 12.0,
