@@ -17,7 +17,8 @@
 //! plane's depth) and counts the bad spots caught.
 //!
 //! `cargo bench -p umbrad --bench laser_accuracy` (release). `LASER_BENCH_POSES=N` sets the
-//! poses per bin (default 100).
+//! poses per bin (default 100), `LASER_BENCH_SPECKLE=C` the speckle contrast (default 1; 0
+//! renders the smooth spots of the earlier figures).
 
 use std::path::Path;
 
@@ -484,8 +485,12 @@ fn main() {
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../config/rigs");
     let load = |name: &str| Rig::load(&dir.join(name)).unwrap_or_else(|e| panic!("{e}"));
     // Fully developed speckle (a rough surface under a polarized laser) through an f/4 lens.
+    let speckle = std::env::var("LASER_BENCH_SPECKLE")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(1.0);
     let s = SceneSettings {
-        speckle_contrast: 1.0,
+        speckle_contrast: speckle,
         ..SceneSettings::default()
     };
     // The detector is told the rendered camera's shot noise, as a rig file tells it a real
@@ -523,30 +528,30 @@ fn main() {
     println!("{PAPER}");
     let mut misses = Vec::new();
     misses.extend(print(
-        "5-beam rig (example-5beam.toml), speckle",
+        "5-beam rig (example-5beam.toml)",
         &rig5,
         &run(&rig5, &rig5, &s, false, poses, 1),
         true,
     ));
     misses.extend(print_strays(
-        "5-beam rig, speckle, one stray spot per frame (other surface / reflection / clutter on the line, 10-40% off in depth): found = taken for the beam's spot, caught = dropped (c_old without the floor; /kind in that order, %)",
+        "5-beam rig, one stray spot per frame (other surface / reflection / clutter on the line, 10-40% off in depth): found = taken for the beam's spot, caught = dropped (c_old without the floor; /kind in that order, %)",
         &run_strays(&rig5, &s, poses, 4),
     ));
     print(
-        "3-beam rig (example-3beam.toml), speckle, no goals",
+        "3-beam rig (example-3beam.toml), no goals",
         &rig3,
         &run(&rig3, &rig3, &s, false, poses, 2),
         false,
     );
     print(
-        "5-beam rig, speckle, laser-off frame subtracted, no goals",
+        "5-beam rig, laser-off frame subtracted, no goals",
         &rig5,
         &run(&rig5, &rig5, &s, true, poses, 3),
         false,
     );
     // Not a goal: what calibration error costs, beside the first table.
     print(
-        "5-beam rig, speckle, solved with beams miscalibrated by 0.1 mrad / 0.1 mm (1σ), no goals",
+        "5-beam rig, solved with beams miscalibrated by 0.1 mrad / 0.1 mm (1σ), no goals",
         &rig5,
         &run(&rig5, &miscalibrated, &s, false, poses, 1),
         false,
