@@ -10,11 +10,11 @@
 //! follows texture and illumination); the strongest local peaks are refined in a square window
 //! around their brightest pixel (lightly smoothed: laser speckle breaks a spot into grains),
 //! grown until its border clears the spot: background (a plane) and noise from the window's
-//! border, brightness from the peak over the background (at least `min_peak_dn`, or
-//! `min_peak_sigma` times the smoothed border's noise: then the dim spot must also lie within
-//! half `max_line_offset_px` of its line, and of several the one standing highest above its
-//! noise is taken), size from the 4-connected area above half the peak (too small: hot
-//! pixel; too large: glint or lamp), centre from the thresholded intensity-weighted centroid
+//! border, brightness over the background (the brightest pixel at least `min_peak_dn`, or
+//! the smoothed peak `min_peak_sigma` times the smoothed border's noise: then the dim spot must
+//! lie within half `max_line_offset_px` of its line, and of several the one standing highest
+//! above its noise is taken), size from the 4-connected area above half the peak (too small:
+//! hot pixel; too large: glint or lamp), centre from the thresholded intensity-weighted centroid
 //! (optionally a Gaussian fit), which must lie on the line. The centre's 1σ along the line comes
 //! from the same window (noise, its spatial correlation, and the signal), so the solver weighs
 //! faint far spots less. The Gaussian fit removes most of the centroid's pixel-locking bias

@@ -63,11 +63,13 @@ pub struct DetectSettings {
     pub min_area_px: u32,
     /// Largest spot area (same measure); larger blobs are clutter (glints, lamps).
     pub max_area_px: u32,
-    /// A spot whose peak (lightly smoothed) is at least this far above the local background,
-    /// 8-bit counts, is bright enough...
+    /// A spot whose brightest pixel is at least this far above the local background, 8-bit
+    /// counts, is bright enough...
     pub min_peak_dn: u32,
-    /// ... and so is a dimmer one that stands at least this many σ above it, σ the noise of
-    /// the smoothed background around it (a far spot on a quiet or finely textured surface).
+    /// ... and so is a dimmer one whose peak, lightly smoothed (3×3), stands at least this many
+    /// σ above it, σ the noise of the smoothed background around it (a far spot on a quiet or
+    /// finely textured surface). Such a spot must lie within half `max_line_offset_px` of its
+    /// line, and of several on a line the one standing highest is taken. 3 to 100.
     pub min_peak_sigma: f64,
     /// Largest distance of a spot's centre from its beam's image line, pixels.
     pub max_line_offset_px: f64,
@@ -805,4 +807,34 @@ fn check_lines_apart(rig: &Rig, ck: &Checker<'_>) -> Result<(), RigError> {
         }
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const RIG: &str = include_str!("../../../config/rigs/example-5beam.toml");
+
+    #[test]
+    fn the_noise_keys_are_read_and_checked() {
+        let rig = Rig::parse(RIG, "rig.toml").unwrap();
+        assert_eq!(rig.detect.min_peak_sigma, 5.0);
+        assert!(rig.solve.across_line_noise);
+        let off = RIG.replace("across_line_noise = true", "across_line_noise = false");
+        assert!(
+            !Rig::parse(&off, "rig.toml")
+                .unwrap()
+                .solve
+                .across_line_noise
+        );
+        for bad in ["2.5", "101.0", "nan"] {
+            let text = RIG.replace("min_peak_sigma = 5.0", &format!("min_peak_sigma = {bad}"));
+            let err = Rig::parse(&text, "rig.toml").unwrap_err();
+            assert_eq!(err.key(), Some("detect.min_peak_sigma"), "{bad}: {err}");
+            assert!(err.to_string().contains("must be 3..=100"), "{err}");
+        }
+        let text = RIG.replace("across_line_noise = true", "across_line_noise = 1");
+        let err = Rig::parse(&text, "rig.toml").unwrap_err().to_string();
+        assert!(err.contains("across_line_noise"), "{err}");
+    }
 }

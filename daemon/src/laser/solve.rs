@@ -483,10 +483,11 @@ fn residual_terms(tri: &[Triangulated], used: &[bool], f: &Fit) -> Vec<(f64, f64
 }
 
 /// The frame's centroid noise floor τ, pixels, from `dof` samples `(a², σ²)` of the centroid
-/// noise (offsets across the lines, fit residuals): the τ ≥ 0 at which `Σ a²/(σ² + τ²) = dof −
-/// 2` (at least 1), 0 when they are no larger than that already. `dof − 2`, not `dof`: τ² from
-/// few samples scatters, and `E[1/τ̂²] = 1/τ²` takes that target (χ²: `E[ν/X] = ν/(ν − 2)`),
-/// which keeps the error over the reported σ at 1 in RMS.
+/// noise (offsets across the lines, fit residuals): the τ ≥ 0 at which `Σ a²/(σ² + τ²)` is
+/// `dof` for the gate, `dof − 2` (at least 1) for the report; 0 when the samples are no larger
+/// than that already. `dof − 2` for the report: τ² from few samples scatters, and `E[1/τ̂²] =
+/// 1/τ²` takes that target (χ²: `E[ν/X] = ν/(ν − 2)`), which keeps the error over the reported
+/// σ at 1 in RMS; the gate takes the plain mean, since a τ made larger hides outliers.
 fn noise_floor_px(terms: &[(f64, f64)], dof: usize, purpose: Floor) -> f64 {
     let target = match purpose {
         Floor::Gate => dof as f64,
