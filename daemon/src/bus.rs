@@ -5,6 +5,8 @@
 //! another thread. Publishing never blocks (safe overflow: a subscriber that stops reading loses
 //! its oldest samples, the daemon never waits for it).
 
+use std::time::Duration;
+
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::update_connections::UpdateConnections;
@@ -150,6 +152,79 @@ impl<T: Topic> TopicPublisher<T> {
                 tracing::debug!(topic = T::NAME, error = ?e, "notify failed");
             }
         }
+    }
+}
+
+/// Who publishes a device thread's samples ([`crate::gps::task`], [`crate::sonar::task`]).
+#[derive(Debug, Clone)]
+pub(crate) enum Role {
+    /// The thread does, on `bus`, from the daemon's start at `start_ns` (the core's
+    /// [`crate::core::CoreEvent::Start`] time), connecting new subscribers every `refresh`.
+    Publish {
+        /// The bus.
+        bus: BusConfig,
+        /// The daemon's start, CLOCK_MONOTONIC ns.
+        start_ns: u64,
+        /// How often new subscribers are connected.
+        refresh: Duration,
+    },
+    /// The core does (lockstep): the thread relays the traffic.
+    Relay,
+}
+
+/// A device thread's own publisher of topic `T`, on a node of its own: it stamps each sample
+/// with the topic's sequence number as the core counts it, and connects new subscribers on
+/// its own beat.
+pub(crate) struct OwnPublisher<T: Topic> {
+    seq: u64,
+    // Dropped before the node.
+    publisher: TopicPublisher<T>,
+    refresh_ns: u64,
+    refresh_at_ns: u64,
+    _node: Node<ipc::Service>,
+}
+
+impl<T: Topic> OwnPublisher<T> {
+    /// Joins `bus` as the node `node_name` and opens the topic.
+    pub(crate) fn open(
+        bus: &BusConfig,
+        node_name: &str,
+        refresh: Duration,
+    ) -> Result<Self, PublishError> {
+        let node = umbra_msg::create_node(bus, node_name, false)?;
+        Ok(Self {
+            seq: 0,
+            publisher: TopicPublisher::open(&node, bus)?,
+            refresh_ns: refresh.as_nanos() as u64,
+            refresh_at_ns: 0,
+            _node: node,
+        })
+    }
+
+    /// Stamps `sample` with the topic's next sequence number and publishes it.
+    pub(crate) fn publish(&mut self, sample: T) {
+        let sample = crate::core::stamp(&mut self.seq, sample);
+        self.publisher.publish(&sample);
+    }
+
+    /// Connects new subscribers (which hands them the current sample), when that is due.
+    pub(crate) fn refresh(&mut self, now_ns: u64) {
+        if now_ns >= self.refresh_at_ns {
+            self.publisher.update_connections();
+            self.refresh_at_ns = now_ns + self.refresh_ns;
+        }
+    }
+
+    /// When the next refresh is due, ns.
+    pub(crate) fn refresh_at_ns(&self) -> u64 {
+        self.refresh_at_ns
+    }
+
+    /// Work that may wait for a wake with nothing to publish: new subscribers connected, the
+    /// next sample loaned.
+    pub(crate) fn idle(&mut self, now_ns: u64) {
+        self.refresh(now_ns);
+        self.publisher.prepare();
     }
 }
 

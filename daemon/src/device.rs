@@ -837,6 +837,63 @@ impl Wake {
     }
 }
 
+/// A device's thread (the GPS receiver's, the sonar ports'): stopped through its [`Wake`] and
+/// joined when dropped.
+pub struct DeviceThread {
+    what: &'static str,
+    wake: Arc<Wake>,
+    thread: Option<std::thread::JoinHandle<()>>,
+}
+
+impl DeviceThread {
+    /// Starts the thread `umbrad-<what>`: on it, `open` makes what the thread owns (ports are
+    /// not `Send`, so they are made there), then `run` runs until the [`Wake`] it is given is
+    /// raised. Returns once `open` has succeeded, or with its error.
+    pub(crate) fn spawn<S>(
+        what: &'static str,
+        open: impl FnOnce() -> Result<S, crate::bus::PublishError> + Send + 'static,
+        run: impl FnOnce(S, &Wake) + Send + 'static,
+    ) -> Result<Self, crate::bus::PublishError> {
+        let failed = |detail: String| crate::bus::PublishError::Thread { what, detail };
+        let wake = Arc::new(Wake::new().map_err(|e| failed(format!("eventfd: {e}")))?);
+        let (up_tx, up) = std::sync::mpsc::channel();
+        let stop = Arc::clone(&wake);
+        let thread = std::thread::Builder::new()
+            .name(format!("umbrad-{what}"))
+            .spawn(move || match open() {
+                Ok(owned) => {
+                    let _ = up_tx.send(Ok(()));
+                    run(owned, &stop);
+                }
+                Err(e) => {
+                    let _ = up_tx.send(Err(e));
+                }
+            })
+            .map_err(|e| failed(format!("spawn: {e}")))?;
+        let running = Self {
+            what,
+            wake,
+            thread: Some(thread),
+        };
+        match up.recv() {
+            Ok(Ok(())) => Ok(running),
+            Ok(Err(e)) => Err(e),
+            Err(_) => Err(failed("it ended at its start".into())),
+        }
+    }
+}
+
+impl Drop for DeviceThread {
+    fn drop(&mut self) {
+        self.wake.raise();
+        if let Some(thread) = self.thread.take() {
+            if thread.join().is_err() {
+                tracing::error!("the {} thread panicked", self.what);
+            }
+        }
+    }
+}
+
 /// How long a thread waiting for a time on the simulator's clock sleeps before it looks again:
 /// that clock moves only when the simulator says.
 const LOCKSTEP_POLL: Duration = Duration::from_millis(5);

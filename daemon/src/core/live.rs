@@ -14,7 +14,7 @@ use tokio::sync::{mpsc, watch};
 use tokio::task::JoinSet;
 
 use super::{ControlEvent, Core, CoreEvent};
-use crate::bus::{Bus, Offered};
+use crate::bus::{Bus, Offered, Role};
 use crate::config::Config;
 use crate::device::{DeviceRegistry, DeviceReport, Inbox};
 use crate::record::Recorder;
@@ -82,46 +82,31 @@ pub(crate) async fn run(
     let mut registry = DeviceRegistry::new(inbox(&events_tx, |r| CoreEvent::Device(Box::new(r))));
     // In lockstep the clock stands at the simulator's first time now.
     let start_ns = clock::now_ns();
-    let gps_thread = match &config.gps {
-        Some(gps) => {
-            let role = if threads_publish {
-                gps::task::Role::Publish {
-                    bus: config.bus.bus_config(),
-                    start_ns,
-                    refresh: Duration::from_millis(config.bus.refresh_ms),
-                }
-            } else {
-                gps::task::Role::Relay
-            };
-            Some(gps::task::spawn(
-                gps,
-                &mut registry,
-                inbox(&events_tx, CoreEvent::Gps),
-                role,
-            )?)
+    let role = if threads_publish {
+        Role::Publish {
+            bus: config.bus.bus_config(),
+            start_ns,
+            refresh: Duration::from_millis(config.bus.refresh_ms),
         }
-        None => None,
+    } else {
+        Role::Relay
     };
-    let sonar_thread = match &config.sonar {
-        Some(sonar) => {
-            let role = if threads_publish {
-                sonar::task::Role::Publish {
-                    bus: config.bus.bus_config(),
-                    start_ns,
-                    refresh: Duration::from_millis(config.bus.refresh_ms),
-                }
-            } else {
-                sonar::task::Role::Relay
-            };
-            Some(sonar::task::spawn(
-                sonar,
-                &mut registry,
-                inbox(&events_tx, CoreEvent::Sonar),
-                role,
-            )?)
-        }
-        None => None,
-    };
+    let gps_thread = config
+        .gps
+        .as_ref()
+        .map(|gps| {
+            let traffic = inbox(&events_tx, CoreEvent::Gps);
+            gps::task::spawn(gps, &mut registry, traffic, role.clone())
+        })
+        .transpose()?;
+    let sonar_thread = config
+        .sonar
+        .as_ref()
+        .map(|sonar| {
+            let traffic = inbox(&events_tx, CoreEvent::Sonar);
+            sonar::task::spawn(sonar, &mut registry, traffic, role.clone())
+        })
+        .transpose()?;
     crate::laser::task::spawn(
         &config.camera,
         &config.bus.bus_config(),

@@ -8,7 +8,7 @@
 //! [`PortInput::Due`]). The core steps an identical [`Receiver`] on exactly that traffic, so it
 //! gets every fix (for fusion and navigation) and the record replays it, without anything on
 //! the publishing path waiting for the core, allocating or formatting. Between epochs, on any
-//! wake that publishes nothing, the next sample is loaned ahead ([`TopicPublisher::prepare`]).
+//! wake that publishes nothing, the next sample is loaned ahead ([`crate::bus::TopicPublisher::prepare`]).
 //!
 //! In lockstep with a simulator the thread only relays the traffic: the core steps the
 //! receiver on the simulator's time and publishes, as it does on a replay.
@@ -19,18 +19,16 @@
 //! staleness timeout shows `stale` on `devices`.
 
 use std::path::{Path, PathBuf};
-use std::sync::Arc;
 use std::time::Duration;
 
-use iceoryx2::prelude::*;
 use umbra_msg::{device_kind, device_state, BusConfig, GpsFix};
 
 use super::config::{GpsSection, GpsSource};
-use crate::bus::{PublishError, TopicPublisher};
+use crate::bus::{OwnPublisher, PublishError, Role};
 use crate::clock;
 use crate::device::{
-    Backoff, BlockingPort, DeviceRegistry, Inbox, PortEvent, PortInput, PortLink, PortTraffic,
-    Wait, Wake,
+    Backoff, BlockingPort, DeviceRegistry, DeviceThread, Inbox, PortEvent, PortInput, PortLink,
+    PortTraffic, Wait, Wake,
 };
 use crate::gps::epoch::EpochAssembler;
 use crate::gps::nmea::Decoder;
@@ -39,40 +37,6 @@ use crate::gps::Receiver;
 /// How often counters are reported, the device path is checked and silence looked for.
 const HOUSEKEEPING: Duration = Duration::from_millis(250);
 
-/// Who publishes the receiver's samples.
-#[derive(Debug, Clone)]
-pub(crate) enum Role {
-    /// The thread does, on `bus`, from the daemon's start at `start_ns` (the core's
-    /// [`crate::core::CoreEvent::Start`] time), connecting new subscribers every `refresh`.
-    Publish {
-        /// The bus.
-        bus: BusConfig,
-        /// The daemon's start, CLOCK_MONOTONIC ns.
-        start_ns: u64,
-        /// How often new subscribers are connected.
-        refresh: Duration,
-    },
-    /// The core does (lockstep): the thread relays the traffic.
-    Relay,
-}
-
-/// The running thread; stopped and joined when dropped.
-pub(crate) struct GpsThread {
-    wake: Arc<Wake>,
-    thread: Option<std::thread::JoinHandle<()>>,
-}
-
-impl Drop for GpsThread {
-    fn drop(&mut self) {
-        self.wake.raise();
-        if let Some(thread) = self.thread.take() {
-            if thread.join().is_err() {
-                tracing::error!("the gps thread panicked");
-            }
-        }
-    }
-}
-
 /// Starts the receiver's thread, with its tracker from `registry`. With [`Role::Publish`] it
 /// returns once the thread's publisher is up (or failed to come up).
 pub(crate) fn spawn(
@@ -80,77 +44,44 @@ pub(crate) fn spawn(
     registry: &mut DeviceRegistry,
     traffic: Inbox<PortTraffic>,
     role: Role,
-) -> Result<GpsThread, PublishError> {
+) -> Result<DeviceThread, PublishError> {
     let (kind, path) = match config.source() {
         GpsSource::Replay(file) => (device_kind::GPS_REPLAY, file),
         GpsSource::Serial(dev) => (device_kind::GPS, dev),
     };
     let tracker = registry.tracker(&config.name, kind, &path);
-    let wake = Arc::new(Wake::new().map_err(|e| PublishError::Thread {
-        what: "gps",
-        detail: format!("eventfd: {e}"),
-    })?);
-    let (up_tx, up) = std::sync::mpsc::channel();
     let config = config.clone();
-    let stop = Arc::clone(&wake);
-    let thread = std::thread::Builder::new()
-        .name("umbrad-gps".into())
-        .spawn(move || {
-            let lane = match role {
-                Role::Publish {
-                    bus,
-                    start_ns,
-                    refresh,
-                } => match Lane::open(&config, &bus, start_ns, refresh) {
-                    Ok(lane) => Some(lane),
-                    Err(e) => {
-                        let _ = up_tx.send(Err(e));
-                        return;
-                    }
-                },
-                Role::Relay => None,
-            };
-            let _ = up_tx.send(Ok(()));
+    let lane_config = config.clone();
+    DeviceThread::spawn(
+        "gps",
+        move || match role {
+            Role::Publish {
+                bus,
+                start_ns,
+                refresh,
+            } => Lane::open(&lane_config, &bus, start_ns, refresh).map(Some),
+            Role::Relay => Ok(None),
+        },
+        move |lane, stop| {
             let stale_ns = (config.gate.stale_timeout_s * 1e9) as u64;
             let mut thread = Thread {
                 lane,
                 link: PortLink::new(tracker, traffic, 0, stale_ns),
-                stop: &stop,
+                stop,
                 housekeeping_at_ns: 0,
             };
             match config.source() {
                 GpsSource::Serial(path) => thread.run_serial(&config, &path),
                 GpsSource::Replay(file) => thread.run_replay(&config, &file),
             }
-        })
-        .map_err(|e| PublishError::Thread {
-            what: "gps",
-            detail: format!("spawn: {e}"),
-        })?;
-    let running = GpsThread {
-        wake,
-        thread: Some(thread),
-    };
-    match up.recv() {
-        Ok(Ok(())) => Ok(running),
-        Ok(Err(e)) => Err(e),
-        Err(_) => Err(PublishError::Thread {
-            what: "gps",
-            detail: "it ended at its start".into(),
-        }),
-    }
+        },
+    )
 }
 
 /// The receiver and its publisher, on the thread: everything between a read and the notify.
 struct Lane {
     receiver: Receiver,
-    /// The `gps` topic's sequence number, counted as the core counts it.
-    seq: u64,
-    // Dropped before the node.
-    publisher: TopicPublisher<GpsFix>,
-    refresh_ns: u64,
-    refresh_at_ns: u64,
-    _node: Node<ipc::Service>,
+    out: OwnPublisher<GpsFix>,
 }
 
 impl Lane {
@@ -162,37 +93,21 @@ impl Lane {
         start_ns: u64,
         refresh: Duration,
     ) -> Result<Self, PublishError> {
-        let node = umbra_msg::create_node(bus, "umbrad-gps", false)?;
-        let publisher = TopicPublisher::open(&node, bus)?;
         let mut lane = Self {
             receiver: Receiver::new(config),
-            seq: 0,
-            publisher,
-            refresh_ns: refresh.as_nanos() as u64,
-            refresh_at_ns: 0,
-            _node: node,
+            out: OwnPublisher::open(bus, "umbrad-gps", refresh)?,
         };
         let start = lane.receiver.start(start_ns);
-        lane.publish(start);
+        lane.out.publish(start);
         Ok(lane)
-    }
-
-    fn publish(&mut self, sample: GpsFix) {
-        let sample = crate::core::stamp(&mut self.seq, sample);
-        self.publisher.publish(&sample);
     }
 
     /// Bytes read at `mono_ns`: whatever they complete goes out now. True if anything did.
     fn read(&mut self, bytes: &[u8], mono_ns: u64) -> bool {
-        let Self {
-            receiver,
-            seq,
-            publisher,
-            ..
-        } = self;
+        let Self { receiver, out } = self;
         let mut published = false;
         receiver.read(bytes, mono_ns, &mut |fix, _| {
-            publisher.publish(&crate::core::stamp(seq, fix));
+            out.publish(fix);
             published = true;
         });
         published
@@ -200,30 +115,8 @@ impl Lane {
 
     /// Any other input of the port.
     fn input(&mut self, input: &PortInput) {
-        let Self {
-            receiver,
-            seq,
-            publisher,
-            ..
-        } = self;
-        receiver.input(input, &mut |fix, _| {
-            publisher.publish(&crate::core::stamp(seq, fix));
-        });
-    }
-
-    /// Connects new subscribers (which hands them the current sample), when that is due.
-    fn refresh(&mut self, now_ns: u64) {
-        if now_ns >= self.refresh_at_ns {
-            self.publisher.update_connections();
-            self.refresh_at_ns = now_ns + self.refresh_ns;
-        }
-    }
-
-    /// Work that may wait for a wake with nothing to publish: new subscribers connected, the
-    /// next sample loaned.
-    fn idle(&mut self, now_ns: u64) {
-        self.refresh(now_ns);
-        self.publisher.prepare();
+        let Self { receiver, out } = self;
+        receiver.input(input, &mut |fix, _| out.publish(fix));
     }
 }
 
@@ -270,13 +163,13 @@ impl Thread<'_> {
 
     fn idle(&mut self, now_ns: u64) {
         if let Some(lane) = &mut self.lane {
-            lane.idle(now_ns);
+            lane.out.idle(now_ns);
         }
     }
 
     fn refresh(&mut self, now_ns: u64) {
         if let Some(lane) = &mut self.lane {
-            lane.refresh(now_ns);
+            lane.out.refresh(now_ns);
         }
     }
 
@@ -285,7 +178,7 @@ impl Thread<'_> {
     fn wake_at_ns(&self) -> u64 {
         let lane = self.lane.as_ref();
         let receiver = lane.and_then(|l| l.receiver.next_deadline_ns());
-        let refresh = lane.map(|l| l.refresh_at_ns);
+        let refresh = lane.map(|l| l.out.refresh_at_ns());
         [Some(self.housekeeping_at_ns), receiver, refresh]
             .into_iter()
             .flatten()

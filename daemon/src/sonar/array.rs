@@ -112,9 +112,7 @@ impl Array {
                         ..
                     } = self;
                     sequencer.trigger(*mono_ns, &mut |cycle: &Cycle| {
-                        let wire = obstacle_wire(&model.update(cycle), obstacle);
-                        *last = Some(wire);
-                        out(wire);
+                        out(picture(model, obstacle, last, cycle));
                     });
                 }
             }
@@ -157,11 +155,7 @@ impl Array {
             obstacle,
             last,
         } = self;
-        let mut emit = |cycle: &Cycle| {
-            let wire = obstacle_wire(&model.update(cycle), obstacle);
-            *last = Some(wire);
-            out(wire);
-        };
+        let mut emit = |cycle: &Cycle| out(picture(model, obstacle, last, cycle));
         match ports {
             Ports::Bridge(decoder) => {
                 decoder.push(bytes, mono_ns, |message| match message {
@@ -212,11 +206,7 @@ impl Array {
             last,
             ..
         } = self;
-        sequencer.poll(now_ns, |cycle| {
-            let wire = obstacle_wire(&model.update(cycle), obstacle);
-            *last = Some(wire);
-            out(wire);
-        });
+        sequencer.poll(now_ns, |cycle| out(picture(model, obstacle, last, cycle)));
     }
 
     /// When [`Array::tick`] next has something to do. Commanded, the bridge task's trigger
@@ -279,4 +269,16 @@ fn bridge_counters(stats: BridgeStats) -> DecodeCounters {
         // Valid lines about sensors that are not configured.
         ignored: stats.unknown_sensor,
     }
+}
+
+/// The obstacle picture of a closed cycle, kept as the last one published.
+fn picture(
+    model: &mut ObstacleModel,
+    obstacle: &ObstacleConfig,
+    last: &mut Option<ObstacleState>,
+    cycle: &Cycle,
+) -> ObstacleState {
+    let wire = obstacle_wire(&model.update(cycle), obstacle);
+    *last = Some(wire);
+    wire
 }

@@ -24,59 +24,23 @@
 //!
 //! Every port reopens on its own: backoff, vanished and re-pointed paths.
 
-use std::sync::Arc;
 use std::time::Duration;
 
-use iceoryx2::prelude::*;
 use umbra_msg::{device_kind, BusConfig, ObstacleState};
 
 use super::bridge::{CMD_STATUS, CMD_TRIGGER};
 use super::config::SonarConfig;
 use super::maxbotix::BAUD as SERIAL_BAUD;
 use super::{Array, SequencingMode};
-use crate::bus::{PublishError, TopicPublisher};
+use crate::bus::{OwnPublisher, PublishError, Role};
 use crate::clock;
 use crate::device::{
-    poll_until, Backoff, BlockingPort, DeviceRegistry, Inbox, Polled, PortEvent, PortInput,
-    PortLink, PortTraffic, Wake,
+    poll_until, Backoff, BlockingPort, DeviceRegistry, DeviceThread, Inbox, Polled, PortEvent,
+    PortInput, PortLink, PortTraffic, Wake,
 };
 
 /// How often counters are reported, device paths checked and silence looked for.
 const HOUSEKEEPING: Duration = Duration::from_millis(250);
-
-/// Who publishes the array's samples.
-#[derive(Debug, Clone)]
-pub(crate) enum Role {
-    /// The thread does, on `bus`, from the daemon's start at `start_ns` (the core's
-    /// [`crate::core::CoreEvent::Start`] time), connecting new subscribers every `refresh`.
-    Publish {
-        /// The bus.
-        bus: BusConfig,
-        /// The daemon's start, CLOCK_MONOTONIC ns.
-        start_ns: u64,
-        /// How often new subscribers are connected.
-        refresh: Duration,
-    },
-    /// The core does (lockstep): the thread relays the traffic.
-    Relay,
-}
-
-/// The running thread; stopped and joined when dropped.
-pub(crate) struct SonarThread {
-    wake: Arc<Wake>,
-    thread: Option<std::thread::JoinHandle<()>>,
-}
-
-impl Drop for SonarThread {
-    fn drop(&mut self) {
-        self.wake.raise();
-        if let Some(thread) = self.thread.take() {
-            if thread.join().is_err() {
-                tracing::error!("the sonar thread panicked");
-            }
-        }
-    }
-}
 
 /// Starts the sonar ports' thread, with their trackers from `registry`: the bridge alone when
 /// chained, one per sensor with a port (in `sensors` order) when free-running. `config` is
@@ -87,7 +51,7 @@ pub(crate) fn spawn(
     registry: &mut DeviceRegistry,
     traffic: Inbox<PortTraffic>,
     role: Role,
-) -> Result<SonarThread, PublishError> {
+) -> Result<DeviceThread, PublishError> {
     let backoff = Backoff::new(
         Duration::from_secs_f64(config.reconnect_min_s),
         Duration::from_secs_f64(config.reconnect_max_s),
@@ -117,36 +81,23 @@ pub(crate) fn spawn(
     let chained = config.bridge.is_some();
     let commanded = chained && config.sequencing == SequencingMode::Commanded;
     let cycle_ns = u64::from(config.cycle_ms) * 1_000_000;
-    let wake = Arc::new(Wake::new().map_err(|e| PublishError::Thread {
-        what: "sonar",
-        detail: format!("eventfd: {e}"),
-    })?);
-    let (up_tx, up) = std::sync::mpsc::channel();
     let config = config.clone();
-    let stop = Arc::clone(&wake);
-    let thread = std::thread::Builder::new()
-        .name("umbrad-sonar".into())
-        .spawn(move || {
-            let lane = match role {
-                Role::Publish {
-                    bus,
-                    start_ns,
-                    refresh,
-                } => match Lane::open(&config, &bus, start_ns, refresh) {
-                    Ok(lane) => Some(lane),
-                    Err(e) => {
-                        let _ = up_tx.send(Err(e));
-                        return;
-                    }
-                },
-                Role::Relay => None,
-            };
-            let _ = up_tx.send(Ok(()));
+    DeviceThread::spawn(
+        "sonar",
+        move || match role {
+            Role::Publish {
+                bus,
+                start_ns,
+                refresh,
+            } => Lane::open(&config, &bus, start_ns, refresh).map(Some),
+            Role::Relay => Ok(None),
+        },
+        move |lane, stop| {
             let now_ns = clock::now_ns();
             Thread {
                 lane,
                 ports,
-                stop: &stop,
+                stop,
                 chained,
                 trigger: commanded.then_some(Trigger {
                     cycle_ns,
@@ -155,23 +106,8 @@ pub(crate) fn spawn(
                 housekeeping_at_ns: now_ns,
             }
             .run();
-        })
-        .map_err(|e| PublishError::Thread {
-            what: "sonar",
-            detail: format!("spawn: {e}"),
-        })?;
-    let running = SonarThread {
-        wake,
-        thread: Some(thread),
-    };
-    match up.recv() {
-        Ok(Ok(())) => Ok(running),
-        Ok(Err(e)) => Err(e),
-        Err(_) => Err(PublishError::Thread {
-            what: "sonar",
-            detail: "it ended at its start".into(),
-        }),
-    }
+        },
+    )
 }
 
 /// One sonar port and its link to the core.
@@ -183,13 +119,7 @@ struct Port {
 /// The array and its publisher, on the thread: everything between a read and the notify.
 struct Lane {
     array: Array,
-    /// The `obstacles` topic's sequence number, counted as the core counts it.
-    seq: u64,
-    // Dropped before the node.
-    publisher: TopicPublisher<ObstacleState>,
-    refresh_ns: u64,
-    refresh_at_ns: u64,
-    _node: Node<ipc::Service>,
+    out: OwnPublisher<ObstacleState>,
 }
 
 impl Lane {
@@ -201,86 +131,33 @@ impl Lane {
         start_ns: u64,
         refresh: Duration,
     ) -> Result<Self, PublishError> {
-        let node = umbra_msg::create_node(bus, "umbrad-sonar", false)?;
-        let publisher = TopicPublisher::open(&node, bus)?;
         let mut lane = Self {
             array: Array::new(config),
-            seq: 0,
-            publisher,
-            refresh_ns: refresh.as_nanos() as u64,
-            refresh_at_ns: 0,
-            _node: node,
+            out: OwnPublisher::open(bus, "umbrad-sonar", refresh)?,
         };
-        let Self {
-            array,
-            seq,
-            publisher,
-            ..
-        } = &mut lane;
-        array.start(start_ns, &mut |o| {
-            publisher.publish(&crate::core::stamp(seq, o));
-        });
+        let Self { array, out } = &mut lane;
+        array.start(start_ns, &mut |o| out.publish(o));
         Ok(lane)
     }
 
-    /// What happened on port `port`: every picture it completes goes out now. True if any
-    /// did. (The port's problems are the core's to report: its copy of the array finds them.)
-    fn input(&mut self, port: u8, input: &PortInput) -> bool {
-        let Self {
-            array,
-            seq,
-            publisher,
-            ..
-        } = self;
-        let mut published = false;
-        array.input(
-            port,
-            input,
-            &mut |o| {
-                publisher.publish(&crate::core::stamp(seq, o));
-                published = true;
-            },
-            &mut |_| {},
-        );
-        published
+    /// What happened on port `port`: every picture it completes goes out now. (The port's
+    /// problems are the core's to report: its copy of the array finds them.)
+    fn input(&mut self, port: u8, input: &PortInput) {
+        let Self { array, out } = self;
+        array.input(port, input, &mut |o| out.publish(o), &mut |_| {});
     }
 
     /// Bytes read on port `port` at `mono_ns`, on the read buffer ([`Array::read`]). True if
     /// a picture went out.
     fn read(&mut self, port: u8, bytes: &[u8], mono_ns: u64) -> bool {
-        let Self {
-            array,
-            seq,
-            publisher,
-            ..
-        } = self;
+        let Self { array, out } = self;
         let mut published = false;
-        array.read(
-            port,
-            bytes,
-            mono_ns,
-            &mut |o| {
-                publisher.publish(&crate::core::stamp(seq, o));
-                published = true;
-            },
-            &mut |_| {},
-        );
+        let mut publish = |o| {
+            out.publish(o);
+            published = true;
+        };
+        array.read(port, bytes, mono_ns, &mut publish, &mut |_| {});
         published
-    }
-
-    /// Connects new subscribers (which hands them the current sample), when that is due.
-    fn refresh(&mut self, now_ns: u64) {
-        if now_ns >= self.refresh_at_ns {
-            self.publisher.update_connections();
-            self.refresh_at_ns = now_ns + self.refresh_ns;
-        }
-    }
-
-    /// Work that may wait for a wake with nothing to publish: new subscribers connected, the
-    /// next sample loaned.
-    fn idle(&mut self, now_ns: u64) {
-        self.refresh(now_ns);
-        self.publisher.prepare();
     }
 }
 
@@ -310,7 +187,7 @@ impl Thread<'_> {
             self.due(now_ns);
             self.trigger(now_ns);
             if let Some(lane) = &mut self.lane {
-                lane.refresh(now_ns);
+                lane.out.refresh(now_ns);
             }
             self.housekeeping(now_ns);
             for i in 0..self.ports.len() {
@@ -365,7 +242,7 @@ impl Thread<'_> {
         link.received(bytes, mono_ns);
         if !published {
             if let Some(lane) = &mut self.lane {
-                lane.idle(mono_ns);
+                lane.out.idle(mono_ns);
             }
         }
     }
@@ -426,7 +303,7 @@ impl Thread<'_> {
             self.ports[i].link.housekeeping();
         }
         if let Some(lane) = &mut self.lane {
-            lane.idle(now_ns);
+            lane.out.idle(now_ns);
         }
     }
 
@@ -434,7 +311,7 @@ impl Thread<'_> {
     fn wake_at_ns(&self) -> u64 {
         let lane = self.lane.as_ref();
         let array = lane.and_then(|l| l.array.next_deadline_ns());
-        let refresh = lane.map(|l| l.refresh_at_ns);
+        let refresh = lane.map(|l| l.out.refresh_at_ns());
         let trigger = self.trigger.as_ref().map(|t| t.next_ns);
         let retries = self.ports.iter().filter_map(|p| p.port.retry_at_ns());
         [Some(self.housekeeping_at_ns), array, refresh, trigger]
