@@ -82,6 +82,16 @@ impl BodyPose {
         (n.into(), perpendicular_mm + n.dot(&self.origin_mm))
     }
 
+    /// The body-from-camera rotation.
+    pub fn rotation(&self) -> Matrix3<f64> {
+        self.rotation
+    }
+
+    /// The camera's projection centre in the body frame, mm.
+    pub fn origin_mm(&self) -> Vector3<f64> {
+        self.origin_mm
+    }
+
     /// A point of the camera frame in the body frame, mm.
     pub fn point(&self, camera_mm: [f64; 3]) -> [f64; 3] {
         (self.rotation * Vector3::from(camera_mm) + self.origin_mm).into()

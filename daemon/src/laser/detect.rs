@@ -75,7 +75,7 @@ pub struct Detector {
 }
 
 /// The pixels the detector reads: one channel, or its laser-on minus laser-off difference.
-trait Pixels {
+pub(super) trait Pixels {
     fn at(&self, x: u32, y: u32) -> i32;
 }
 
@@ -646,7 +646,7 @@ impl<P: Pixels> Pixels for Smoothed<'_, P> {
 
 /// The pixel at `(x, y)` smoothed by the 3×3 kernel `[1 2 1]ᵀ[1 2 1]/16` (edges clamped).
 #[inline]
-fn smoothed<P: Pixels>(px: &P, x: i32, y: i32, w: i32, h: i32) -> f64 {
+pub(super) fn smoothed<P: Pixels>(px: &P, x: i32, y: i32, w: i32, h: i32) -> f64 {
     let (xl, xr) = ((x - 1).max(0) as u32, (x + 1).min(w - 1) as u32);
     let (yt, yb) = ((y - 1).max(0) as u32, (y + 1).min(h - 1) as u32);
     let (xc, yc) = (x as u32, y as u32);
@@ -726,33 +726,40 @@ const HALF_MAX_AREA_PER_SIGMA2: f64 = 2.0 * std::f64::consts::PI * std::f64::con
 const MAX_WINDOW_HALF: i32 = 15;
 
 /// The background around a spot: a plane fitted to the border of its window.
-struct Ring {
-    min: f64,
-    mean: f64,
+pub(super) struct Ring {
+    pub(super) min: f64,
+    pub(super) mean: f64,
     /// Slopes per pixel from the window centre.
     gx: f64,
     gy: f64,
     /// Standard deviation of the border about the plane.
-    noise: f64,
+    pub(super) noise: f64,
     /// Correlation of neighbouring border pixels about the plane (texture), 0..=0.9.
     rho: f64,
 }
 
 impl Ring {
     /// σ multiplier for spatially correlated background.
-    fn texture_factor(&self) -> f64 {
+    pub(super) fn texture_factor(&self) -> f64 {
         ((1.0 + self.rho) / (1.0 - self.rho)).sqrt()
     }
 
     #[inline]
-    fn at(&self, dx: i32, dy: i32) -> f64 {
+    pub(super) fn at(&self, dx: i32, dy: i32) -> f64 {
         self.mean + self.gx * dx as f64 + self.gy * dy as f64
     }
 }
 
 /// Fits the background plane to the border of the `(2·half+1)²` window at `(bx, by)`; `None`
 /// when the window leaves the image.
-fn ring_background<P: Pixels>(px: &P, bx: i32, by: i32, half: i32, w: i32, h: i32) -> Option<Ring> {
+pub(super) fn ring_background<P: Pixels>(
+    px: &P,
+    bx: i32,
+    by: i32,
+    half: i32,
+    w: i32,
+    h: i32,
+) -> Option<Ring> {
     if bx - half < 0 || by - half < 0 || bx + half >= w || by + half >= h {
         return None;
     }

@@ -12,6 +12,9 @@
 //! - `source`: where a camera's frames come from: `source/v4l2.rs` (a capture thread per
 //!   camera), `source/files.rs` (images replayed on a task), `source/bus.rs` (the `frames`
 //!   subscriber thread).
+//! - [`sight`]: the spots an observing camera (one without lasers) sees, anywhere in its frame.
+//! - [`view`]: the objective view: an observing camera without lasers located from another
+//!   camera's spots (perspective-n-point).
 //! - [`task`]: what every source shares (each frame's [`task::process`] step, laser on/off pairs,
 //!   delivery as a [`PlaneEvent`]) and `spawn`, which starts every configured camera.
 //! - `wire`: a [`PlaneEvent`] as the `laser` topic's payload.
@@ -26,10 +29,12 @@ pub mod frame;
 pub mod image_file;
 pub mod intrinsics;
 pub mod rig;
+pub mod sight;
 pub mod solve;
 pub(crate) mod source;
 pub mod synth;
 pub mod task;
+pub mod view;
 pub mod wire;
 
 pub use cameras::Cameras;

@@ -428,12 +428,15 @@ impl Rig {
         check_camera(&camera, ck)?;
         check_detect(&detect, ck)?;
         check_solve(&solve, ck)?;
-        if specs.len() < 3 {
+        // No beams at all: an observing camera's rig (`[[camera]] observes`), which sees
+        // another camera's spots.
+        if (1..3).contains(&specs.len()) {
             return Err(ck.err(
                 None,
                 "laser",
                 format!(
-                    "a plane needs at least 3 beams, the rig has {}",
+                    "a plane needs at least 3 beams, the rig has {} (a camera that only \
+                     observes another's spots has none)",
                     specs.len()
                 ),
             ));
@@ -511,7 +514,9 @@ impl Rig {
             }
             beams.push(beam);
         }
-        check_spread(&beams, ck)?;
+        if !beams.is_empty() {
+            check_spread(&beams, ck)?;
+        }
         let rig = Rig {
             camera,
             beams,

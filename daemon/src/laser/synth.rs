@@ -28,8 +28,10 @@
 //! lasers off).
 
 use super::frame::{Image, PixelFormat};
+use super::intrinsics::Intrinsics;
 use super::rig::{Beam, Rig};
 use super::solve::SpotObservation;
+use super::view::Pose;
 
 /// SplitMix64: small, fast, and good enough for noise and scene layout.
 #[derive(Debug, Clone)]
@@ -272,6 +274,72 @@ pub fn render_pair(
 
     let mut spots = true_spots(rig, pose);
     add_spots(rig, pose, settings, &mut spots, &mut signal, seed);
+    let image = expose(&signal, w, h, settings, &mut rng);
+    let off = expose(&off_signal, w, h, settings, &mut rng);
+    (Scene { image, spots }, off)
+}
+
+/// Renders what an observing camera without lasers (`camera`, at `pose` in the subject
+/// camera's frame) sees of the subject `rig`'s spots on the plane `plane` (in the subject's
+/// frame): the laser-on frame with its true spots (centres in the observer's image,
+/// `point_mm` in the subject's frame), and a laser-off frame of the same scene. The surface
+/// texture and the clutter are the observer's own; each spot is the beam's footprint on the
+/// surface seen from the observer (Lambertian: its signal falls with the square of the
+/// observer's distance and with the cosine of its viewing angle), with speckle of its own (a
+/// speckle pattern depends on where it is seen from). Spots on the plane's far side or off the
+/// image are not drawn.
+pub fn render_observer(
+    rig: &Rig,
+    plane: &PlanePose,
+    camera: &Intrinsics,
+    pose: &Pose,
+    settings: &SceneSettings,
+    seed: u64,
+) -> (Scene, Image) {
+    let (w, h) = (camera.width as usize, camera.height as usize);
+    let mut rng = Rng::new(seed ^ 0x0B5E_87E0_0000_0001);
+    let mut signal = background(w, h, settings, &mut rng);
+    let n = nalgebra::Vector3::from(plane.normal());
+    // The observer must be on the camera's side of the plane to see its spots.
+    let observer_side = n.dot(&pose.position_mm) < plane.perpendicular_mm();
+    let mut spots: Vec<TrueSpot> = rig
+        .beams
+        .iter()
+        .filter_map(|b| {
+            let p = plane.intersect(b)?;
+            let at = nalgebra::Vector3::from(p);
+            let seen = pose.to_observer(&at);
+            let (u, v) = camera.project(seen.into())?;
+            (observer_side && camera.contains(u, v)).then_some(TrueSpot {
+                laser: b.id,
+                u,
+                v,
+                point_mm: p,
+                sigma_px: 0.0,
+                flux: 0.0,
+            })
+        })
+        .collect();
+    let clear: Vec<(f64, f64)> = spots.iter().map(|t| (t.u, t.v)).collect();
+    place_clutter(w, h, &clear, &mut signal, settings, &mut rng);
+    let off_signal = signal.clone();
+    let f = camera.fx.max(camera.fy);
+    for spot in &mut spots {
+        let at = nalgebra::Vector3::from(spot.point_mm);
+        let along_beam = rig.beam(spot.laser).map_or(at.norm(), |b| {
+            (at - nalgebra::Vector3::from(b.origin_mm)).norm()
+        });
+        let sigma_mm = settings.beam_sigma_mm + settings.divergence_mrad * along_beam / 1000.0;
+        let to_observer = pose.position_mm - at;
+        let range = to_observer.norm();
+        let cos_view = (n.dot(&to_observer) / range).abs();
+        spot.sigma_px = settings.psf_sigma_px.hypot(f * sigma_mm / range);
+        spot.flux = settings.spot_flux_at_1m * (1000.0 / range).powi(2) * cos_view;
+    }
+    let speckle_seed = seed ^ 0x0B5E_87E0_5BEC_0000;
+    for spot in &spots {
+        draw_spot(&mut signal, w, h, spot, settings, speckle_seed);
+    }
     let image = expose(&signal, w, h, settings, &mut rng);
     let off = expose(&off_signal, w, h, settings, &mut rng);
     (Scene { image, spots }, off)
@@ -1060,8 +1128,21 @@ fn add_clutter(rig: &Rig, signal: &mut [f32], s: &SceneSettings, rng: &mut Rng) 
         .flat_map(|b| rig.image_line(b, 2.0))
         .map(|(u, v, _)| (u, v))
         .collect();
+    place_clutter(w, h, &lines, signal, s, rng);
+}
+
+/// Clutter blobs and disks anywhere on a `w` × `h` frame at least `clutter_line_distance_px`
+/// from every point of `keep_clear`.
+fn place_clutter(
+    w: usize,
+    h: usize,
+    keep_clear: &[(f64, f64)],
+    signal: &mut [f32],
+    s: &SceneSettings,
+    rng: &mut Rng,
+) {
     let clear = |u: f64, v: f64, radius: f64| {
-        lines
+        keep_clear
             .iter()
             .all(|&(lu, lv)| (lu - u).hypot(lv - v) >= s.clutter_line_distance_px + radius)
     };
