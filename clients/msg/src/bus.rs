@@ -63,6 +63,7 @@ topic!(crate::GpsFix, crate::topic::GPS);
 topic!(crate::Position, crate::topic::POSITION);
 topic!(crate::ObstacleState, crate::topic::OBSTACLES);
 topic!(crate::PlaneObservation, crate::topic::LASER);
+topic!(crate::ViewObservation, crate::topic::VIEW);
 topic!(crate::DeviceStatus, crate::topic::DEVICES);
 topic!(crate::Guidance, crate::topic::GUIDANCE);
 topic!(crate::Odometry, crate::topic::ODOMETRY);

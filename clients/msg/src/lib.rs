@@ -50,6 +50,9 @@ pub mod topic {
     /// [`crate::PlaneObservation`]: the plane each configured camera's laser spots show, per
     /// processed frame.
     pub const LASER: &str = "laser";
+    /// [`crate::ViewObservation`]: where each observing camera is relative to the camera whose
+    /// spots it sees, per processed frame of the observer.
+    pub const VIEW: &str = "view";
     /// [`crate::DeviceStatus`]: every configured device, its state and counters.
     pub const DEVICES: &str = "devices";
     /// [`crate::Guidance`]: what the robot should do next, after every position, heading or
@@ -73,11 +76,11 @@ pub mod topic {
     /// [`crate::SimAck`]: a lockstep daemon's answer to the simulator's clock. Not in [`ALL`].
     pub const SIM_ACK: &str = "sim_ack";
     /// Every topic the daemon publishes, in the order `umbractl status` shows them.
-    pub const ALL: &[&str] = &[GPS, POSITION, OBSTACLES, LASER, GUIDANCE, DEVICES];
+    pub const ALL: &[&str] = &[GPS, POSITION, OBSTACLES, LASER, VIEW, GUIDANCE, DEVICES];
     /// Every topic `umbractl watch` can follow: the daemon's, then those other processes
     /// publish (a motor controller's odometry, a simulator's ground truth).
     pub const WATCHABLE: &[&str] = &[
-        GPS, POSITION, OBSTACLES, LASER, GUIDANCE, DEVICES, ODOMETRY, SIM_TRUTH,
+        GPS, POSITION, OBSTACLES, LASER, VIEW, GUIDANCE, DEVICES, ODOMETRY, SIM_TRUTH,
     ];
 }
 

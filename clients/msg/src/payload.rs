@@ -639,6 +639,143 @@ impl PlaneObservation {
     }
 }
 
+/// Refusal codes of [`ViewObservation::refusal_reason`] (stable: they travel on the bus).
+pub mod view_refusal {
+    /// A pose was found.
+    pub const NONE: u16 = 0;
+    /// The subject's frame gave fewer than 4 inlier spots, or the observer saw fewer than 4.
+    pub const TOO_FEW_SPOTS: u16 = 1;
+    /// No four of the subject's spots are free of three on one line.
+    pub const DEGENERATE_LAYOUT: u16 = 2;
+    /// No matching of the seen spots to the subject's beams explains them.
+    pub const NO_MATCH: u16 = 3;
+    /// Two different poses explain the seen spots equally well.
+    pub const AMBIGUOUS: u16 = 4;
+    /// The subject's frame was refused (no plane, so no 3-D spots).
+    pub const SUBJECT_REFUSED: u16 = 5;
+    /// No frame of the subject's was taken close enough in time to the observer's.
+    pub const NO_SUBJECT_FRAME: u16 = 6;
+    /// The observer's frame is not its rig camera's size.
+    pub const FRAME_SIZE_MISMATCH: u16 = 7;
+
+    /// Machine name of a refusal code.
+    pub fn name(code: u16) -> &'static str {
+        match code {
+            NONE => "none",
+            TOO_FEW_SPOTS => "too_few_spots",
+            DEGENERATE_LAYOUT => "degenerate_layout",
+            NO_MATCH => "no_match",
+            AMBIGUOUS => "ambiguous",
+            SUBJECT_REFUSED => "subject_refused",
+            NO_SUBJECT_FRAME => "no_subject_frame",
+            FRAME_SIZE_MISMATCH => "frame_size_mismatch",
+            _ => "unknown",
+        }
+    }
+}
+
+/// Where the matching of a [`ViewObservation`] started ([`ViewObservation::prior`]).
+pub mod view_prior {
+    /// No prior: every matching of seen spots to beams was tried.
+    pub const NONE: u8 = 0;
+    /// The two cameras' configured mounts.
+    pub const MOUNTS: u8 = 1;
+    /// The observer's last pose.
+    pub const LAST_POSE: u8 = 2;
+
+    /// Machine name of a prior code.
+    pub fn name(code: u8) -> &'static str {
+        match code {
+            NONE => "none",
+            MOUNTS => "mounts",
+            LAST_POSE => "last_pose",
+            _ => "unknown",
+        }
+    }
+}
+
+/// The objective view: where an observing camera (one without lasers, `[[camera]] observes`)
+/// is, relative to the camera whose laser spots it sees, or why that is not known. Published on
+/// topic `view` for every frame of an observing camera (`header.mono_ns`: when the observer's
+/// frame was taken or arrived; `utc_ns` unknown).
+///
+/// The pose is the observer's in the subject camera's frame (x right, y down, z forward, mm):
+/// a point the observer sees at `p` is at `R·p + position_mm` there, `R` the rotation
+/// `rotation_xyzw`. `covariance` is row-major 6×6 over `(x, y, z, φx, φy, φz)`: the position in
+/// mm and a small rotation in rad about the subject frame's axes, applied on the left of `R`
+/// (the order and meaning of a ROS `PoseWithCovariance`, in mm). Every pose field is NaN when
+/// refused.
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("umbra::v2::ViewObservation")]
+pub struct ViewObservation {
+    /// Common header; `utc_ns` is unknown.
+    pub header: Header,
+    /// CLOCK_MONOTONIC (ns) when the observer's frame was taken (or arrived).
+    pub frame_mono_ns: u64,
+    /// CLOCK_MONOTONIC (ns) when the subject's frame it was paired with was taken; 0 none.
+    pub subject_frame_mono_ns: u64,
+    /// Time spent finding the spots in the observer's frame, ns.
+    pub processing_ns: u64,
+    /// The observer's projection centre, subject camera frame, mm.
+    pub position_mm: [f64; 3],
+    /// Observer-to-subject rotation, unit quaternion `[x, y, z, w]`, `w ≥ 0`.
+    pub rotation_xyzw: [f64; 4],
+    /// Covariance of the pose, row-major 6×6 (see the type's description).
+    pub covariance: [f64; 36],
+    /// The observer's projection centre in the body frame (x forward, y left, z up), mm,
+    /// through the subject camera's configured mount.
+    pub body_position_mm: [f64; 3],
+    /// Observer-camera-to-body rotation, unit quaternion `[x, y, z, w]`, `w ≥ 0`.
+    pub body_rotation_xyzw: [f64; 4],
+    /// RMS distance of the matched spots from where the pose puts them, pixels.
+    pub rms_px: f64,
+    /// Centroid noise the observer's spots' own σ missed, measured on this frame, pixels.
+    pub noise_px: f64,
+    /// The observing camera's configured id.
+    pub camera_id: u32,
+    /// The observed (subject) camera's configured id.
+    pub subject_camera_id: u32,
+    /// A [`view_refusal`] code; [`view_refusal::NONE`] when `ok`.
+    pub refusal_reason: u16,
+    /// 1 when a pose was found, else 0.
+    pub ok: u8,
+    /// Spots matched to the subject's beams and used.
+    pub spots_used: u8,
+    /// Spots the observer saw.
+    pub spots_seen: u8,
+    /// A [`view_prior`] code: where the matching started.
+    pub prior: u8,
+    /// Reserved, zero.
+    pub reserved: [u8; 2],
+}
+
+impl Default for ViewObservation {
+    fn default() -> Self {
+        Self {
+            header: Header::default(),
+            frame_mono_ns: 0,
+            subject_frame_mono_ns: 0,
+            processing_ns: 0,
+            position_mm: [f64::NAN; 3],
+            rotation_xyzw: [f64::NAN; 4],
+            covariance: [f64::NAN; 36],
+            body_position_mm: [f64::NAN; 3],
+            body_rotation_xyzw: [f64::NAN; 4],
+            rms_px: f64::NAN,
+            noise_px: f64::NAN,
+            camera_id: 0,
+            subject_camera_id: 0,
+            refusal_reason: view_refusal::NONE,
+            ok: 0,
+            spots_used: 0,
+            spots_seen: 0,
+            prior: view_prior::NONE,
+            reserved: [0; 2],
+        }
+    }
+}
+
 /// Flags of a [`CameraFrame`] ([`CameraFrame::flags`]).
 pub mod frame_flags {
     /// The frame was taken with the lasers off (their pulses alternate with the frames): the
