@@ -109,9 +109,8 @@ JSON OUTPUT (--format json): one object per line, a sample's always with \"topic
     index: from 0. name: null when it has none. lat/lon: degrees WGS84. radius_m: the arrival
     radius, m. reached: true once reached or skipped. An empty route prints nothing.";
 
-/// Reads umbrad's bus (GPS fixes, the fused position, obstacles, laser planes, guidance, device
-/// status) and steers
-/// its navigation (route, pause, resume).
+/// Reads umbrad's bus (GPS fixes, the fused position, obstacles, laser planes, camera views,
+/// guidance, device status) and steers its navigation (route, pause, resume).
 #[derive(Debug, Parser)]
 #[command(name = "umbractl", version, after_help = AFTER_HELP)]
 pub struct Cli {

@@ -11,8 +11,8 @@ use umbra_msg::control::{ControlReply, RouteWaypoint};
 use umbra_msg::{
     device_kind, device_state, fix_mode, fixed_str, guidance_command, guidance_reason,
     heading_source, json, low_latency, obstacle_flags, obstacle_level, plane_refusal,
-    position_source, reason, sonar_validity, DeviceStatus, GpsFix, Guidance, ObstacleState,
-    Odometry, PlaneObservation, Position, SimTruth,
+    position_source, reason, sonar_validity, view_prior, view_refusal, DeviceStatus, GpsFix,
+    Guidance, ObstacleState, Odometry, PlaneObservation, Position, SimTruth, ViewObservation,
 };
 
 /// Output format (`--format`).
@@ -71,6 +71,15 @@ impl Render for PlaneObservation {
         match format {
             Format::Human => render_laser_human(self, now_mono_ns),
             Format::Json => json::laser(self),
+        }
+    }
+}
+
+impl Render for ViewObservation {
+    fn render(&self, format: Format, now_mono_ns: u64) -> String {
+        match format {
+            Format::Human => render_view_human(self, now_mono_ns),
+            Format::Json => json::view(self),
         }
     }
 }
@@ -322,6 +331,49 @@ pub fn render_laser_human(obs: &PlaneObservation, now_mono_ns: u64) -> String {
         plural = if spots == 1 { "" } else { "s" },
         age = age(obs.header.mono_ns, now_mono_ns),
     )
+}
+
+/// A `view` sample as one line of text, e.g.
+/// `view  #12  cam 1 sees cam 0  at (412.3, -98.1, 35.0) mm ±8.2  turned 14.21°  5 of 6 spots  prior mounts  age 0.1 s`,
+/// or for a refused frame `view  #13  cam 1 sees cam 0  REFUSED (no_match)  4 seen  age 0.1 s`.
+/// `at`: the observer's projection centre in the subject camera's frame, mm; `±`: the square
+/// root of the trace of the covariance's position block, mm; `turned`: the angle of the
+/// observer-to-subject rotation, `2·acos(w)`.
+pub fn render_view_human(obs: &ViewObservation, now_mono_ns: u64) -> String {
+    let seen = obs.spots_seen;
+    let pose = if obs.ok != 0 {
+        let [x, y, z] = obs.position_mm;
+        let cov = &obs.covariance;
+        format!(
+            "at ({}, {}, {}) mm ±{}  turned {}°  {} of {seen} spot{}  prior {}",
+            fixed(x, 1),
+            fixed(y, 1),
+            fixed(z, 1),
+            fixed((cov[0] + cov[7] + cov[14]).sqrt(), 1),
+            fixed(rotation_angle_deg(obs.rotation_xyzw), 2),
+            obs.spots_used,
+            if seen == 1 { "" } else { "s" },
+            view_prior::name(obs.prior),
+        )
+    } else {
+        format!(
+            "REFUSED ({})  {seen} seen",
+            view_refusal::name(obs.refusal_reason)
+        )
+    };
+    format!(
+        "view  #{seq}  cam {cam} sees cam {subject}  {pose}  age {age}",
+        seq = obs.header.seq,
+        cam = obs.camera_id,
+        subject = obs.subject_camera_id,
+        age = age(obs.header.mono_ns, now_mono_ns),
+    )
+}
+
+/// The angle a unit quaternion `[x, y, z, w]` turns by, degrees in [0, 180]: `2·acos(|w|)`,
+/// `w` clamped so that rounding cannot push it out of acos's domain. NaN when `w` is unknown.
+fn rotation_angle_deg([_, _, _, w]: [f64; 4]) -> f64 {
+    2.0 * w.abs().clamp(0.0, 1.0).acos().to_degrees()
 }
 
 /// An `obstacles` sample as text: the left / centre / right picture and the nearest obstacle,
@@ -766,6 +818,40 @@ mod tests {
         obs
     }
 
+    fn view_scene() -> ViewObservation {
+        let mut covariance = [0.0; 36];
+        // Position variances summing to 67.24 mm²: ±8.2 mm.
+        for (i, v) in [30.0, 20.0, 17.24, 1e-4, 2e-4, 3e-4]
+            .into_iter()
+            .enumerate()
+        {
+            covariance[i * 7] = v;
+        }
+        covariance[1] = 1.5;
+        covariance[6] = 1.5;
+        ViewObservation {
+            header: Header::new(12, 5 * SEC, UTC_UNKNOWN),
+            frame_mono_ns: 5 * SEC,
+            subject_frame_mono_ns: 5 * SEC - 20_000_000,
+            processing_ns: 850_000,
+            position_mm: [412.3, -98.1, 35.0],
+            // 2·acos(0.99232) = 14.211°.
+            rotation_xyzw: [0.02, 0.122, -0.01, 0.99232],
+            covariance,
+            body_position_mm: [185.0, -412.3, 98.1],
+            body_rotation_xyzw: [0.5, -0.5, 0.5, 0.5],
+            rms_px: 0.42,
+            noise_px: 0.15,
+            camera_id: 1,
+            subject_camera_id: 0,
+            ok: 1,
+            spots_used: 5,
+            spots_seen: 6,
+            prior: view_prior::MOUNTS,
+            ..ViewObservation::default()
+        }
+    }
+
     fn on_the_way() -> Guidance {
         let mut g = Guidance {
             header: Header::new(12, 5 * SEC, UTC_UNKNOWN),
@@ -1008,6 +1094,51 @@ mod tests {
             render_laser_human(&one, 0),
             "laser  #0  cam 0  REFUSED (spot_out_of_range, laser 2)  1 spot  age -"
         );
+    }
+
+    #[test]
+    fn view_text_shows_the_pose_or_the_refusal() {
+        assert_eq!(
+            render_view_human(&view_scene(), 5 * SEC + 100_000_000),
+            "view  #12  cam 1 sees cam 0  at (412.3, -98.1, 35.0) mm ±8.2  turned 14.21°  \
+             5 of 6 spots  prior mounts  age 0.1 s"
+        );
+        let refused = ViewObservation {
+            header: Header::new(13, 5 * SEC, UTC_UNKNOWN),
+            camera_id: 1,
+            subject_camera_id: 0,
+            refusal_reason: view_refusal::NO_MATCH,
+            spots_seen: 4,
+            ..ViewObservation::default()
+        };
+        assert_eq!(
+            render_view_human(&refused, 5 * SEC + 100_000_000),
+            "view  #13  cam 1 sees cam 0  REFUSED (no_match)  4 seen  age 0.1 s"
+        );
+        let still = ViewObservation {
+            rotation_xyzw: [0.0, 0.0, 0.0, 1.0 + 1e-12],
+            covariance: [f64::NAN; 36],
+            spots_used: 1,
+            spots_seen: 1,
+            prior: 77,
+            ..view_scene()
+        };
+        assert_eq!(
+            render_view_human(&still, 0),
+            "view  #12  cam 1 sees cam 0  at (412.3, -98.1, 35.0) mm ±-  turned 0.00°  \
+             1 of 1 spot  prior unknown  age 0.0 s"
+        );
+        assert_eq!(
+            render_view_human(&ViewObservation::default(), 0),
+            "view  #0  cam 0 sees cam 0  REFUSED (none)  0 seen  age -"
+        );
+    }
+
+    #[test]
+    fn view_renders_as_its_json_too() {
+        let v = view_scene();
+        assert_eq!(v.render(Format::Json, 0), json::view(&v));
+        assert_eq!(v.render(Format::Human, 0), render_view_human(&v, 0));
     }
 
     #[test]

@@ -8,7 +8,7 @@ use std::time::Instant;
 
 use umbra_msg::{
     topic, BusError, Client, DeviceStatus, GpsFix, Guidance, ObstacleState, Odometry,
-    PlaneObservation, Position, SimTruth, Subscription, Topic,
+    PlaneObservation, Position, SimTruth, Subscription, Topic, ViewObservation,
 };
 
 use crate::failure::Failure;
@@ -30,6 +30,7 @@ pub fn visit_topic<V: TopicVisitor>(name: &str, visitor: V) -> Option<V::Output>
         topic::POSITION => Some(visitor.visit::<Position>()),
         topic::OBSTACLES => Some(visitor.visit::<ObstacleState>()),
         topic::LASER => Some(visitor.visit::<PlaneObservation>()),
+        topic::VIEW => Some(visitor.visit::<ViewObservation>()),
         topic::GUIDANCE => Some(visitor.visit::<Guidance>()),
         topic::DEVICES => Some(visitor.visit::<DeviceStatus>()),
         topic::ODOMETRY => Some(visitor.visit::<Odometry>()),

@@ -164,13 +164,13 @@ fn note_waiting(client: &Client, subscribed: &[Watched], missing: &[Missing]) {
         );
     } else if !missing.is_empty() {
         // The daemon publishes a topic only for what it is configured with (no [sonar], no
-        // obstacles; no navigation, no guidance): say so, without sounding like something is
-        // wrong.
+        // obstacles; no observing camera, no view; no navigation, no guidance): say so, without
+        // sounding like something is wrong.
         let names: Vec<&str> = missing.iter().map(|m| m.name).collect();
         eprintln!(
             "umbractl: topic {} not published in domain {:?} (root {}): the daemon is not \
-             configured for it (no such device, or no navigation), or has not started it yet; \
-             watching the others",
+             configured for it (no such device, no observing camera, or no navigation), or \
+             has not started it yet; watching the others",
             names.join(", "),
             bus.domain,
             bus.root.display()

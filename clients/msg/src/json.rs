@@ -19,8 +19,9 @@ use crate::control::RouteWaypoint;
 use crate::{
     device_kind, device_state, fixed_str, guidance_command, guidance_reason, heading_source,
     iso8601_utc_ms, low_latency, obstacle_flags, obstacle_level, plane_refusal, position_source,
-    reason, sector, sonar_validity, topic, DeviceEntry, DeviceStatus, GpsFix, Guidance,
-    ObstacleState, Odometry, PlaneObservation, Position, SimTruth,
+    reason, sector, sonar_validity, topic, view_prior, view_refusal, DeviceEntry, DeviceStatus,
+    GpsFix, Guidance, ObstacleState, Odometry, PlaneObservation, Position, SimTruth,
+    ViewObservation,
 };
 
 /// An `odometry` sample as one JSON object: `topic, seq, mono_ns, left_m, right_m, speed_mps,
@@ -296,6 +297,48 @@ pub fn laser(obs: &PlaneObservation) -> String {
         })
         .collect::<Vec<_>>();
     o.insert("spots", spots.into());
+    o.finish()
+}
+
+/// A `view` sample as one JSON object: `topic, seq, mono_ns, frame_mono_ns,
+/// subject_frame_mono_ns` (null when no subject frame was paired), `processing_ns, camera_id,
+/// subject_camera_id, ok`, `refusal` (its name, null when ok), `prior` (its name),
+/// `spots_used, spots_seen`, then the observer's pose in the subject camera's frame
+/// (`position_mm` [x, y, z], `rotation_xyzw` [x, y, z, w], `covariance`, 36 numbers row-major
+/// over x, y, z, φx, φy, φz), in the body frame (`body_position_mm, body_rotation_xyzw`), and
+/// `rms_px, noise_px`; every pose field null when refused.
+pub fn view(obs: &ViewObservation) -> String {
+    let mut o = Obj::new();
+    o.insert("topic", topic::VIEW.into());
+    o.insert("seq", obs.header.seq.into());
+    o.insert("mono_ns", obs.header.mono_ns.into());
+    o.insert("frame_mono_ns", mono_or_never(obs.frame_mono_ns));
+    o.insert(
+        "subject_frame_mono_ns",
+        mono_or_never(obs.subject_frame_mono_ns),
+    );
+    o.insert("processing_ns", obs.processing_ns.into());
+    o.insert("camera_id", obs.camera_id.into());
+    o.insert("subject_camera_id", obs.subject_camera_id.into());
+    o.insert("ok", (obs.ok != 0).into());
+    o.insert(
+        "refusal",
+        if obs.refusal_reason == view_refusal::NONE {
+            Value::Null
+        } else {
+            view_refusal::name(obs.refusal_reason).into()
+        },
+    );
+    o.insert("prior", view_prior::name(obs.prior).into());
+    o.insert("spots_used", obs.spots_used.into());
+    o.insert("spots_seen", obs.spots_seen.into());
+    o.insert("position_mm", numbers(&obs.position_mm));
+    o.insert("rotation_xyzw", numbers(&obs.rotation_xyzw));
+    o.insert("covariance", numbers(&obs.covariance));
+    o.insert("body_position_mm", numbers(&obs.body_position_mm));
+    o.insert("body_rotation_xyzw", numbers(&obs.body_rotation_xyzw));
+    o.insert("rms_px", number(obs.rms_px));
+    o.insert("noise_px", number(obs.noise_px));
     o.finish()
 }
 
@@ -654,6 +697,44 @@ mod tests {
         obs
     }
 
+    /// A JSON array of `n` nulls.
+    fn nulls(n: usize) -> Value {
+        Value::Array(vec![Value::Null; n])
+    }
+
+    fn view_scene() -> ViewObservation {
+        let mut covariance = [0.0; 36];
+        for (i, v) in [30.0, 20.0, 17.24, 1e-4, 2e-4, 3e-4]
+            .into_iter()
+            .enumerate()
+        {
+            covariance[i * 7] = v;
+        }
+        covariance[1] = 1.5;
+        covariance[6] = 1.5;
+        ViewObservation {
+            header: Header::new(12, 5 * SEC, UTC_UNKNOWN),
+            frame_mono_ns: 5 * SEC,
+            subject_frame_mono_ns: 5 * SEC - 20_000_000,
+            processing_ns: 850_000,
+            position_mm: [412.3, -98.1, 35.0],
+            rotation_xyzw: [0.02, 0.122, -0.01, 0.99232],
+            covariance,
+            body_position_mm: [185.0, -412.3, 98.1],
+            body_rotation_xyzw: [0.5, -0.5, 0.5, 0.5],
+            rms_px: 0.42,
+            noise_px: 0.15,
+            camera_id: 1,
+            subject_camera_id: 0,
+            refusal_reason: view_refusal::NONE,
+            ok: 1,
+            spots_used: 5,
+            spots_seen: 6,
+            prior: view_prior::MOUNTS,
+            ..ViewObservation::default()
+        }
+    }
+
     #[test]
     fn gps_json_has_every_field_in_order() {
         assert_eq!(
@@ -911,6 +992,107 @@ mod tests {
         assert_eq!(json["body_normal"], serde_json::json!([null, null, null]));
         assert_eq!(json["body_perpendicular_mm"], Value::Null);
         assert_eq!(json["spots"], serde_json::json!([]));
+    }
+
+    #[test]
+    fn view_json_has_every_field() {
+        let json: Value = serde_json::from_str(&view(&view_scene())).unwrap();
+        assert_eq!(
+            json,
+            serde_json::json!({
+                "topic": "view", "seq": 12, "mono_ns": 5 * SEC, "frame_mono_ns": 5 * SEC,
+                "subject_frame_mono_ns": 5 * SEC - 20_000_000, "processing_ns": 850_000,
+                "camera_id": 1, "subject_camera_id": 0, "ok": true, "refusal": null,
+                "prior": "mounts", "spots_used": 5, "spots_seen": 6,
+                "position_mm": [412.3, -98.1, 35.0],
+                "rotation_xyzw": [0.02, 0.122, -0.01, 0.99232],
+                "covariance": [
+                    30.0, 1.5, 0.0, 0.0, 0.0, 0.0,
+                    1.5, 20.0, 0.0, 0.0, 0.0, 0.0,
+                    0.0, 0.0, 17.24, 0.0, 0.0, 0.0,
+                    0.0, 0.0, 0.0, 1e-4, 0.0, 0.0,
+                    0.0, 0.0, 0.0, 0.0, 2e-4, 0.0,
+                    0.0, 0.0, 0.0, 0.0, 0.0, 3e-4,
+                ],
+                "body_position_mm": [185.0, -412.3, 98.1],
+                "body_rotation_xyzw": [0.5, -0.5, 0.5, 0.5],
+                "rms_px": 0.42, "noise_px": 0.15,
+            })
+        );
+        let keys: Vec<_> = json.as_object().unwrap().keys().cloned().collect();
+        assert_eq!(
+            keys,
+            [
+                "topic",
+                "seq",
+                "mono_ns",
+                "frame_mono_ns",
+                "subject_frame_mono_ns",
+                "processing_ns",
+                "camera_id",
+                "subject_camera_id",
+                "ok",
+                "refusal",
+                "prior",
+                "spots_used",
+                "spots_seen",
+                "position_mm",
+                "rotation_xyzw",
+                "covariance",
+                "body_position_mm",
+                "body_rotation_xyzw",
+                "rms_px",
+                "noise_px"
+            ]
+        );
+        let odd = ViewObservation {
+            rms_px: f64::INFINITY,
+            covariance: [f64::NEG_INFINITY; 36],
+            prior: 99,
+            ..view_scene()
+        };
+        let json: Value = serde_json::from_str(&view(&odd)).unwrap();
+        assert_eq!(json["rms_px"], Value::Null);
+        assert_eq!(json["covariance"], nulls(36));
+        assert_eq!(json["prior"], "unknown");
+    }
+
+    #[test]
+    fn view_json_of_a_refusal_names_it_and_has_no_pose() {
+        let refused = ViewObservation {
+            header: Header::new(13, 5 * SEC, UTC_UNKNOWN),
+            frame_mono_ns: 5 * SEC,
+            processing_ns: 700_000,
+            camera_id: 1,
+            subject_camera_id: 0,
+            refusal_reason: view_refusal::NO_MATCH,
+            spots_seen: 4,
+            prior: view_prior::LAST_POSE,
+            ..ViewObservation::default()
+        };
+        let json: Value = serde_json::from_str(&view(&refused)).unwrap();
+        assert_eq!(
+            json,
+            serde_json::json!({
+                "topic": "view", "seq": 13, "mono_ns": 5 * SEC, "frame_mono_ns": 5 * SEC,
+                "subject_frame_mono_ns": null, "processing_ns": 700_000,
+                "camera_id": 1, "subject_camera_id": 0, "ok": false, "refusal": "no_match",
+                "prior": "last_pose", "spots_used": 0, "spots_seen": 4,
+                "position_mm": nulls(3), "rotation_xyzw": nulls(4), "covariance": nulls(36),
+                "body_position_mm": nulls(3), "body_rotation_xyzw": nulls(4),
+                "rms_px": null, "noise_px": null,
+            })
+        );
+        let nothing: Value = serde_json::from_str(&view(&ViewObservation::default())).unwrap();
+        assert_eq!(nothing["frame_mono_ns"], Value::Null);
+        assert_eq!(nothing["refusal"], Value::Null);
+        assert_eq!(nothing["prior"], "none");
+        let unknown = ViewObservation {
+            refusal_reason: 999,
+            ..refused
+        };
+        let json: Value = serde_json::from_str(&view(&unknown)).unwrap();
+        assert_eq!(json["refusal"], "unknown");
     }
 
     fn on_the_way() -> Guidance {
