@@ -187,4 +187,112 @@ fn main() {
         }
     }
     report("solver alone (5 spots -> plane)", times);
+    observer(&rig, &poses);
+}
+
+/// The objective view: an observing camera's frame (example-observer.toml, 1280×800) from its
+/// bytes to its seen spots (`Sighter::sight`, laser-off frame subtracted, and alone), and the
+/// pose from the spots (`view::locate` with the prior a daemon has), on the same planes seen
+/// from 0.5 m to the side.
+fn observer(rig: &Rig, poses: &[PlanePose]) {
+    use umbrad::laser::sight::Sighter;
+    use umbrad::laser::synth::render_observer;
+    use umbrad::laser::view::{locate, Pose, ViewSettings};
+    let observer = Rig::load(
+        &Path::new(env!("CARGO_MANIFEST_DIR")).join("../config/rigs/example-observer.toml"),
+    )
+    .unwrap();
+    let settings = SceneSettings::default();
+    let mut detector = Detector::new(rig);
+    let cases: Vec<_> = poses
+        .iter()
+        .enumerate()
+        .filter_map(|(i, p)| {
+            let target = nalgebra::Vector3::new(0.0, 0.0, p.distance_mm);
+            let at = nalgebra::Vector3::new(500.0, 0.0, 0.0);
+            let z = (target - at).normalize();
+            let x = nalgebra::Vector3::y().cross(&z).normalize();
+            let pose = Pose {
+                rotation: nalgebra::Matrix3::from_columns(&[x, z.cross(&x), z]),
+                position_mm: at,
+            };
+            let (scene, off) = render_pair(rig, p, &settings, 2000 + i as u64);
+            let plane = detector
+                .solve_with_laser_off(&scene.image.as_frame(), &off.as_frame())
+                .ok()?;
+            let (seen, seen_off) =
+                render_observer(rig, p, &observer.camera, &pose, &settings, 2000 + i as u64);
+            Some((plane, seen.image, seen_off, pose))
+        })
+        .collect();
+    let mut sighter = Sighter::new(&observer);
+    let view = ViewSettings::from_rig(&observer);
+    for (name, with_off) in [
+        ("observer frame -> seen spots, laser-off subtracted", true),
+        ("observer frame -> seen spots, alone", false),
+    ] {
+        let runs = RUNS / 20;
+        let mut times = Vec::with_capacity(runs);
+        for i in 0..WARMUP / 20 + runs {
+            let (_, on, off, _) = &cases[i % cases.len()];
+            let off = off.as_frame();
+            let start = Instant::now();
+            let seen = sighter.sight(black_box(&on.as_frame()), with_off.then_some(&off));
+            let elapsed = start.elapsed();
+            black_box(&seen);
+            if i >= WARMUP / 20 {
+                times.push(elapsed);
+            }
+        }
+        report(name, times);
+    }
+    let seen: Vec<_> = cases
+        .iter()
+        .map(|(_, on, off, _)| {
+            sighter
+                .sight(&on.as_frame(), Some(&off.as_frame()))
+                .unwrap()
+        })
+        .collect();
+    let mut times = Vec::with_capacity(RUNS);
+    for i in 0..WARMUP + RUNS {
+        let k = i % cases.len();
+        let (plane, _, _, pose) = &cases[k];
+        let start = Instant::now();
+        let r = locate(
+            rig,
+            plane,
+            &observer.camera,
+            black_box(&seen[k]),
+            Some(pose),
+            &view,
+        );
+        let elapsed = start.elapsed();
+        black_box(&r);
+        if i >= WARMUP {
+            times.push(elapsed);
+        }
+    }
+    report("observer pose from its spots (prior)", times);
+    let runs = RUNS / 20;
+    let mut times = Vec::with_capacity(runs);
+    for i in 0..WARMUP / 20 + runs {
+        let k = i % cases.len();
+        let plane = &cases[k].0;
+        let start = Instant::now();
+        let r = locate(
+            rig,
+            plane,
+            &observer.camera,
+            black_box(&seen[k]),
+            None,
+            &view,
+        );
+        let elapsed = start.elapsed();
+        black_box(&r);
+        if i >= WARMUP / 20 {
+            times.push(elapsed);
+        }
+    }
+    report("observer pose from its spots (no prior)", times);
 }

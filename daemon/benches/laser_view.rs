@@ -192,8 +192,8 @@ fn main() {
                 Err(e) => Err(umbrad::laser::view::ViewRefusal::as_str(e)),
             };
             let seen = sighter.sight(&seen_scene.image.as_frame(), Some(&seen_off.as_frame()));
-            let wp = run(seen.clone(), Some(&start));
-            with_prior.add(&truth, wp);
+            search.add(&truth, run(seen.clone(), None));
+            with_prior.add(&truth, run(seen, Some(&start)));
             let alone = sighter.sight(&seen_scene.image.as_frame(), None);
             no_off.add(&truth, run(alone, Some(&start)));
         }

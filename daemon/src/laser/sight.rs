@@ -2,15 +2,19 @@
 //! spot in its frame, sub-pixel, with the 1σ of its centre. It has no beam lines to search
 //! along, so the whole frame is searched. Pure: no I/O.
 //!
-//! Each pixel's score is the mean of its 3×3 neighbourhood over the mean of the annulus
-//! between 9×9 and 17×17 around it (box sums on an integral image): a spot stands out of its
-//! own surroundings, whatever the illumination and the smooth texture. The frame's scatter of
+//! The search works on cells of 2×2 pixels (a quarter of the work; a spot spans several).
+//! Each cell's score is the mean of its 3×3 cells' pixels over the mean of the annulus around
+//! them (6×6 pixels against the ring between 10×10 and 18×18; box sums on an integral image):
+//! a spot stands out of its own surroundings, whatever the illumination and the smooth
+//! texture. The frame's scatter of
 //! that score (1.4826·MAD over a sparse grid: texture and noise, not the few spots) sets the
 //! threshold, `min_peak_sigma` of it (the rig's `[detect]`). Local maxima of the score above it
 //! are refined as the detector refines a spot on its line: the background a plane fitted to the
 //! window's border, size from the area above half the peak (`min_area_px`..`max_area_px`),
 //! centre from the thresholded intensity-weighted centroid, and its 1σ from the border's noise
-//! and its spatial correlation. A laser-off frame, when the lasers are pulsed, is subtracted
+//! and its spatial correlation, or from the spot's own asymmetry when that is larger (laser
+//! speckle: the border cannot see it). A blob whose centre's 1σ exceeds half
+//! `max_line_offset_px` is no spot (the edge of a lamp, a glint, a stain). A laser-off frame, when the lasers are pulsed, is subtracted
 //! first: then only what the lasers lit stands out.
 
 use super::detect::{ring_background, smoothed, Pixels};
@@ -20,12 +24,13 @@ use super::view::{SeenSpot, ViewRefusal};
 
 /// Most spots reported per frame (the brightest).
 pub const MAX_SEEN_SPOTS: usize = 16;
-/// Half-sides of the score's inner box and of its annulus, pixels.
-const INNER: i64 = 1;
-const ANNULUS_IN: i64 = 4;
-const ANNULUS_OUT: i64 = 8;
-/// Grid step of the score's scatter estimate, pixels.
-const GRID: usize = 5;
+/// Half-sides of the score's inner box and of its annulus, in cells of 2×2 pixels: 6×6
+/// pixels over the annulus between 10×10 and 18×18.
+const INNER: usize = 1;
+const ANNULUS_IN: usize = 2;
+const ANNULUS_OUT: usize = 4;
+/// Grid step of the score's scatter estimate, cells.
+const GRID: usize = 3;
 /// A score is never below this, counts (a frame of one flat level has no scatter).
 const MIN_SCORE: f64 = 2.0;
 /// Largest half-side of the refinement window, pixels.
@@ -91,6 +96,31 @@ impl Sighter {
         &self.rig
     }
 
+    /// Of two frames of a camera watching pulsed lasers, whether `a` is the one with the
+    /// lasers on: the spots make the larger difference between them somewhere in the frame
+    /// (on every other row and column: a spot spans several). `None` when the frames are
+    /// not the rig's size.
+    pub fn laser_on_in_first(&self, a: &Frame<'_>, b: &Frame<'_>) -> Option<bool> {
+        let (w, h) = (self.rig.camera.width, self.rig.camera.height);
+        if (a.width, a.height, b.width, b.height) != (w, h, w, h)
+            || !a.is_consistent()
+            || !b.is_consistent()
+        {
+            return None;
+        }
+        let channel = self.rig.detect.channel;
+        let (va, vb) = (a.channel(channel), b.channel(channel));
+        let (mut up, mut down) = (i32::MIN, i32::MIN);
+        for y in (0..h).step_by(2) {
+            for x in (0..w).step_by(2) {
+                let d = i32::from(va.get(x, y)) - i32::from(vb.get(x, y));
+                up = up.max(d);
+                down = down.max(-d);
+            }
+        }
+        Some(up >= down)
+    }
+
     /// The spots of `frame`, the brightest first, with `laser_off` (a frame of the same scene
     /// with the lasers off) subtracted when given.
     pub fn sight(
@@ -105,85 +135,102 @@ impl Sighter {
             return Err(ViewRefusal::FrameSizeMismatch);
         }
         let (w, h) = (cam.width as usize, cam.height as usize);
-        let channel = self.rig.detect.channel;
-        self.values.clear();
-        self.values.reserve(w * h);
-        let on = frame.channel(channel);
-        match laser_off {
-            Some(off) => {
-                let off = off.channel(channel);
-                for y in 0..h as u32 {
-                    for x in 0..w as u32 {
-                        self.values
-                            .push(i32::from(on.get(x, y)) - i32::from(off.get(x, y)));
-                    }
-                }
-            }
-            None => {
-                for y in 0..h as u32 {
-                    for x in 0..w as u32 {
-                        self.values.push(i32::from(on.get(x, y)));
-                    }
-                }
-            }
-        }
+        self.fill(frame, laser_off, w, h);
         self.score(w, h);
         Ok(self.peaks(w, h))
     }
 
-    /// Every pixel's score (0 within the annulus of the border).
+    /// The frame's values, row by row: its channel, or laser-on minus laser-off (8-bit gray
+    /// frames read straight from their rows).
+    fn fill(&mut self, frame: &Frame<'_>, off: Option<&Frame<'_>>, w: usize, h: usize) {
+        self.values.clear();
+        self.values.reserve(w * h);
+        let gray = |f: &Frame<'_>| f.format == super::PixelFormat::Gray8;
+        fn row<'a>(f: &Frame<'a>, y: usize, w: usize) -> &'a [u8] {
+            &f.data[y * f.stride..y * f.stride + w]
+        }
+        match off {
+            Some(off) if gray(frame) && gray(off) => {
+                for y in 0..h {
+                    let (a, b) = (row(frame, y, w), row(off, y, w));
+                    self.values
+                        .extend(a.iter().zip(b).map(|(&a, &b)| i32::from(a) - i32::from(b)));
+                }
+            }
+            None if gray(frame) => {
+                for y in 0..h {
+                    self.values
+                        .extend(row(frame, y, w).iter().map(|&a| i32::from(a)));
+                }
+            }
+            _ => {
+                let channel = self.rig.detect.channel;
+                let on = frame.channel(channel);
+                let off = off.map(|f| f.channel(channel));
+                for y in 0..h as u32 {
+                    for x in 0..w as u32 {
+                        let b = off.as_ref().map_or(0, |o| i32::from(o.get(x, y)));
+                        self.values.push(i32::from(on.get(x, y)) - b);
+                    }
+                }
+            }
+        }
+    }
+
+    /// The score of every cell of 2×2 pixels (0 within the annulus of the border), from an
+    /// integral image of the cells' sums.
     fn score(&mut self, w: usize, h: usize) {
-        let stride = w + 1;
+        let (bw, bh) = (w / 2, h / 2);
+        let stride = bw + 1;
         self.integral.clear();
-        self.integral.resize(stride * (h + 1), 0);
-        for y in 0..h {
-            let mut row = 0i64;
-            for x in 0..w {
-                row += i64::from(self.values[y * w + x]);
-                self.integral[(y + 1) * stride + x + 1] = self.integral[y * stride + x + 1] + row;
+        self.integral.resize(stride * (bh + 1), 0);
+        for by in 0..bh {
+            let (r0, r1) = (&self.values[2 * by * w..], &self.values[(2 * by + 1) * w..]);
+            let mut run = 0i64;
+            for bx in 0..bw {
+                let x = 2 * bx;
+                run += i64::from(r0[x] + r0[x + 1] + r1[x] + r1[x + 1]);
+                self.integral[(by + 1) * stride + bx + 1] =
+                    self.integral[by * stride + bx + 1] + run;
             }
         }
         let ii = &self.integral;
-        let boxed = |x: i64, y: i64, r: i64| {
-            let (x0, y0, x1, y1) = (
-                (x - r) as usize,
-                (y - r) as usize,
-                (x + r + 1) as usize,
-                (y + r + 1) as usize,
-            );
+        let boxed = |x: usize, y: usize, r: usize| {
+            let (x0, y0, x1, y1) = (x - r, y - r, x + r + 1, y + r + 1);
             ii[y1 * stride + x1] - ii[y0 * stride + x1] - ii[y1 * stride + x0]
                 + ii[y0 * stride + x0]
         };
-        let inner_n = ((2 * INNER + 1) * (2 * INNER + 1)) as f64;
-        let annulus_n = ((2 * ANNULUS_OUT + 1).pow(2) - (2 * ANNULUS_IN + 1).pow(2)) as f64;
+        // Per pixel: a cell sums 4.
+        let inner_n = (4 * (2 * INNER + 1) * (2 * INNER + 1)) as f32;
+        let annulus_n = (4 * ((2 * ANNULUS_OUT + 1).pow(2) - (2 * ANNULUS_IN + 1).pow(2))) as f32;
         self.scores.clear();
-        self.scores.resize(w * h, 0.0);
-        let m = ANNULUS_OUT as usize;
-        if w <= 2 * m || h <= 2 * m {
+        self.scores.resize(bw * bh, 0.0);
+        let m = ANNULUS_OUT;
+        if bw <= 2 * m || bh <= 2 * m {
             return;
         }
-        for y in m..h - m {
-            for x in m..w - m {
-                let (xi, yi) = (x as i64, y as i64);
-                let inner = boxed(xi, yi, INNER) as f64 / inner_n;
-                let annulus =
-                    (boxed(xi, yi, ANNULUS_OUT) - boxed(xi, yi, ANNULUS_IN)) as f64 / annulus_n;
-                self.scores[y * w + x] = (inner - annulus) as f32;
+        for y in m..bh - m {
+            for x in m..bw - m {
+                let inner = boxed(x, y, INNER) as f32 / inner_n;
+                let outer = boxed(x, y, ANNULUS_OUT);
+                let annulus = (outer - boxed(x, y, ANNULUS_IN)) as f32 / annulus_n;
+                self.scores[y * bw + x] = inner - annulus;
             }
         }
     }
 
     /// The refined local maxima of the score above the frame's threshold.
     fn peaks(&mut self, w: usize, h: usize) -> Vec<SeenSpot> {
-        let m = ANNULUS_OUT as usize;
-        if w <= 2 * m + 4 || h <= 2 * m + 4 {
+        let (bw, bh) = (w / 2, h / 2);
+        let m = ANNULUS_OUT;
+        if bw <= 2 * m + 2 || bh <= 2 * m + 2 {
             return Vec::new();
         }
         // The score's scatter over a sparse grid: median and MAD.
         self.grid.clear();
-        for y in (m..h - m).step_by(GRID) {
-            for x in (m..w - m).step_by(GRID) {
-                self.grid.push(self.scores[y * w + x]);
+        for y in (m..bh - m).step_by(GRID) {
+            for x in (m..bw - m).step_by(GRID) {
+                self.grid.push(self.scores[y * bw + x]);
             }
         }
         let median = median(&mut self.grid);
@@ -192,20 +239,19 @@ impl Sighter {
         }
         let sigma = 1.4826 * f64::from(median_of(&mut self.grid));
         let d = &self.rig.detect;
-        let threshold = (f64::from(median) + d.min_peak_sigma * sigma).max(MIN_SCORE);
+        let threshold = (f64::from(median) + d.min_peak_sigma * sigma).max(MIN_SCORE) as f32;
         let mut candidates: Vec<(f32, usize, usize)> = Vec::new();
-        for y in m + 2..h - m - 2 {
-            for x in m + 2..w - m - 2 {
-                let s = self.scores[y * w + x];
-                if f64::from(s) < threshold {
+        for y in m + 1..bh - m - 1 {
+            for x in m + 1..bw - m - 1 {
+                let s = self.scores[y * bw + x];
+                if s < threshold {
                     continue;
                 }
-                // A local maximum of its 5×5 neighbourhood (ties go to the first in raster
-                // order).
+                // A local maximum of its 3×3 cells (ties go to the first in raster order).
                 let mut top = true;
-                'n: for yy in y - 2..=y + 2 {
-                    for xx in x - 2..=x + 2 {
-                        let o = self.scores[yy * w + xx];
+                'n: for yy in y - 1..=y + 1 {
+                    for xx in x - 1..=x + 1 {
+                        let o = self.scores[yy * bw + xx];
                         let earlier = (yy, xx) < (y, x);
                         if o > s || (earlier && o == s) {
                             top = false;
@@ -226,8 +272,9 @@ impl Sighter {
         };
         let mut spots: Vec<SeenSpot> = Vec::new();
         for &(_, x, y) in &candidates {
-            let Some(spot) = refine(&self.rig, &values, x as i32, y as i32, w as i32, h as i32)
-            else {
+            // The cell's pixels and their neighbours.
+            let (px, py) = (2 * x as i32, 2 * y as i32);
+            let Some(spot) = refine(&self.rig, &values, (px, py), w as i32, h as i32) else {
                 continue;
             };
             if spots
@@ -247,12 +294,12 @@ impl Sighter {
 }
 
 /// The spot around `(x, y)`, as the detector refines one (see the module's description).
-fn refine(rig: &Rig, px: &Values<'_>, x: i32, y: i32, w: i32, h: i32) -> Option<SeenSpot> {
+fn refine(rig: &Rig, px: &Values<'_>, (x, y): (i32, i32), w: i32, h: i32) -> Option<SeenSpot> {
     let d = &rig.detect;
-    // The brightest smoothed pixel nearby.
+    // The brightest smoothed pixel of the cell at (x, y) and its neighbours.
     let (mut bx, mut by, mut peak) = (x, y, f64::MIN);
-    for yy in (y - 1).max(0)..=(y + 1).min(h - 1) {
-        for xx in (x - 1).max(0)..=(x + 1).min(w - 1) {
+    for yy in (y - 1).max(0)..=(y + 2).min(h - 1) {
+        for xx in (x - 1).max(0)..=(x + 2).min(w - 1) {
             let v = smoothed(px, xx, yy, w, h);
             if v > peak {
                 (bx, by, peak) = (xx, yy, v);
@@ -308,7 +355,7 @@ fn refine(rig: &Rig, px: &Values<'_>, x: i32, y: i32, w: i32, h: i32) -> Option<
     let cut = (3.0 * noise).max(0.2 * amplitude);
     let weight =
         |xx: i32, yy: i32| px.at(xx as u32, yy as u32) as f64 - ring.at(xx - bx, yy - by) - cut;
-    let (mut sw, mut sx, mut sy) = (0.0, 0.0, 0.0);
+    let (mut sw, mut sx, mut sy, mut weighted) = (0.0, 0.0, 0.0, 0usize);
     for yy in by - half..=by + half {
         for xx in bx - half..=bx + half {
             let wv = weight(xx, yy);
@@ -316,10 +363,11 @@ fn refine(rig: &Rig, px: &Values<'_>, x: i32, y: i32, w: i32, h: i32) -> Option<
                 sw += wv;
                 sx += wv * xx as f64;
                 sy += wv * yy as f64;
+                weighted += 1;
             }
         }
     }
-    if sw <= 0.0 {
+    if sw <= 0.0 || weighted < d.min_area_px as usize {
         return None;
     }
     let (cu, cv) = (sx / sw, sy / sw);
@@ -345,6 +393,11 @@ fn refine(rig: &Rig, px: &Values<'_>, x: i32, y: i32, w: i32, h: i32) -> Option<
         cut,
         sw,
     ));
+    // A blob whose centre is this uncertain is no laser spot (the edge of a lamp or a glint,
+    // a lit stain): a spot's centre is known to a fraction of a pixel.
+    if sigma_px > d.max_line_offset_px / 2.0 {
+        return None;
+    }
     Some(SeenSpot {
         u: cu,
         v: cv,

@@ -11,8 +11,13 @@
 //!   of the plane turned into the observer's frame, its third the plane's centre.
 //! - **Matching.** From a prior pose (the last one found, or the two cameras' configured mounts)
 //!   every spot is projected and taken by the nearest seen spot within `match_gate_px`. When
-//!   that does not explain every spot, every ordered choice of seen spots for four well-spread
-//!   beams is tried, and the rest matched to the pose it gives.
+//!   that does not explain the spots, the pattern is shifted in the image: each seen spot
+//!   within the prior's tolerance (`prior_deg`, `prior_mm`) of where the prior puts a beam's
+//!   spot is taken for it in turn, and the others matched around their shifted places (a
+//!   small error of the prior moves the whole pattern nearly without changing its shape). A
+//!   pose turned more than twice the tolerance from the prior is not taken. Without a prior,
+//!   every ordered choice of the brightest seen spots for four well-spread beams (the anchors)
+//!   is tried, the rest matched to the pose it gives, and every beam's spot must be seen.
 //! - **Refinement.** Gauss–Newton on the observer's centre and rotation, each spot weighted by
 //!   the covariance of its reprojection: the observer's centroid noise plus the subject's depth
 //!   uncertainty, which lies along the beam, projected into the observer's image. The inverse
@@ -43,12 +48,10 @@ use super::solve::PlaneSolution;
 pub const DEFAULT_PRIOR_DEG: f64 = 5.0;
 /// See [`DEFAULT_PRIOR_DEG`].
 pub const DEFAULT_PRIOR_MM: f64 = 200.0;
-/// With a prior, the nearest seen spots each anchor may be.
-const MAX_PRIOR_CANDIDATES: usize = 6;
 /// Fewest matched spots for a unique pose.
 pub const MIN_VIEW_SPOTS: usize = 4;
 /// Most seen spots the matching search considers (the brightest).
-pub const MAX_SEARCH_SPOTS: usize = 8;
+pub const MAX_SEARCH_SPOTS: usize = 7;
 /// A layout is degenerate when no four spots have all their triangles at least this fraction
 /// of the square of the layout's spread.
 const MIN_TRIANGLE_RATIO: f64 = 0.02;
@@ -314,12 +317,10 @@ pub fn locate(
         }
     }
     if found.is_empty() {
-        problem.search(
-            &plane_frame,
-            anchors,
-            prior.map(|p| (p, settings)),
-            &mut found,
-        );
+        match prior {
+            Some(prior) => problem.search_near(prior, settings, &mut found),
+            None => problem.search(&plane_frame, anchors, &mut found),
+        }
     }
     if let Some(prior) = prior {
         // A pose turned beyond twice the prior's tolerance is not the one the prior means (a
@@ -636,9 +637,15 @@ impl Problem<'_> {
     /// `pose`, nearest first (a point the observer does not see goes without); `None` when
     /// fewer than [`MIN_VIEW_SPOTS`] are matched or a point is behind the observer.
     fn match_all(&self, pose: &Pose) -> Option<Vec<(usize, usize)>> {
+        self.match_shifted(pose, (0.0, 0.0))
+    }
+
+    /// [`Problem::match_all`] with every projection moved by `shift` pixels.
+    fn match_shifted(&self, pose: &Pose, shift: (f64, f64)) -> Option<Vec<(usize, usize)>> {
         let mut pairs: Vec<(f64, usize, usize)> = Vec::new();
         for (i, p) in self.points.iter().enumerate() {
             let (u, v) = self.camera.project(pose.to_observer(&p.at).into())?;
+            let (u, v) = (u + shift.0, v + shift.1);
             for (j, s) in self.seen.iter().enumerate() {
                 let d = (s.u - u).hypot(s.v - v);
                 if d <= self.gate_px {
@@ -678,47 +685,47 @@ impl Problem<'_> {
         keep(mirror.and_then(|m| self.refine(&m, matches)), out);
     }
 
-    /// Tries every ordered choice of seen spots for the four anchors, and refines each pose
-    /// that explains at least four points. Without a prior every anchor may be any of the
-    /// brightest [`MAX_SEARCH_SPOTS`]; with one, only the nearest [`MAX_PRIOR_CANDIDATES`]
-    /// within what the prior's tolerance allows of where it puts the anchor.
-    fn search(
-        &self,
-        plane: &PlaneFrame,
-        anchors: [usize; 4],
-        prior: Option<(&Pose, &ViewSettings)>,
-        out: &mut Vec<ViewSolution>,
-    ) {
-        let candidates: Vec<Vec<usize>> = match prior {
-            None => {
-                // `seen` is brightest first.
-                let m = self.seen.len().min(MAX_SEARCH_SPOTS);
-                vec![(0..m).collect(); 4]
-            }
-            Some((pose, settings)) => {
-                let f = self.camera.fx.max(self.camera.fy);
-                let mut lists = Vec::with_capacity(4);
-                for &i in &anchors {
-                    let p = pose.to_observer(&self.points[i].at);
-                    let Some((u, v)) = self.camera.project(p.into()) else {
-                        return;
-                    };
-                    let radius = self.gate_px
-                        + f * (settings.prior_deg.to_radians() + settings.prior_mm / p.z);
-                    let mut near: Vec<(f64, usize)> = self
-                        .seen
-                        .iter()
-                        .enumerate()
-                        .map(|(j, s)| ((s.u - u).hypot(s.v - v), j))
-                        .filter(|&(d, _)| d <= radius)
-                        .collect();
-                    near.sort_by(|a, b| a.0.total_cmp(&b.0));
-                    near.truncate(MAX_PRIOR_CANDIDATES);
-                    lists.push(near.into_iter().map(|(_, j)| j).collect());
+    /// Near a prior whose projection misses the seen spots by more than the gate: a small
+    /// error of the prior moves the whole pattern in the image, nearly without changing its
+    /// shape. Each seen spot within the prior's tolerance (`prior_deg`, `prior_mm`) of where
+    /// the prior puts a beam's spot is taken for that spot in turn, the pattern shifted so, and
+    /// every other spot matched within the gate of its shifted place; each matching found is
+    /// refined from the prior.
+    fn search_near(&self, prior: &Pose, settings: &ViewSettings, out: &mut Vec<ViewSolution>) {
+        let f = self.camera.fx.max(self.camera.fy);
+        let mut tried: Vec<Vec<(usize, usize)>> = Vec::new();
+        for p in self.points {
+            let at = prior.to_observer(&p.at);
+            let Some((u, v)) = self.camera.project(at.into()) else {
+                return;
+            };
+            let radius =
+                self.gate_px + f * (settings.prior_deg.to_radians() + settings.prior_mm / at.z);
+            for s in self.seen {
+                if (s.u - u).hypot(s.v - v) > radius {
+                    continue;
                 }
-                lists
+                let Some(mut matches) = self.match_shifted(prior, (s.u - u, s.v - v)) else {
+                    continue;
+                };
+                matches.sort_unstable();
+                if tried.contains(&matches) {
+                    continue;
+                }
+                self.refine_both(prior, &matches, out);
+                tried.push(matches);
             }
-        };
+        }
+    }
+
+    /// Tries every ordered choice of the brightest [`MAX_SEARCH_SPOTS`] seen spots for the four
+    /// anchors, and refines each pose that matches every point (four anchors always match
+    /// themselves, and only the others tell a right choice from the many wrong ones, which is
+    /// also what keeps this search cheap).
+    fn search(&self, plane: &PlaneFrame, anchors: [usize; 4], out: &mut Vec<ViewSolution>) {
+        // `seen` is brightest first.
+        let m = self.seen.len().min(MAX_SEARCH_SPOTS);
+        let candidates: Vec<Vec<usize>> = vec![(0..m).collect(); 4];
         let from: Vec<Vector2<f64>> = anchors.iter().map(|&i| plane.coords[i]).collect();
         let mut tried: Vec<Vec<(usize, usize)>> = Vec::new();
         let mut each = |pick: &[usize; 4]| {
@@ -732,15 +739,14 @@ impl Problem<'_> {
             let Some(mut matches) = self.match_all(&pose) else {
                 return;
             };
+            if matches.len() < self.points.len() {
+                return;
+            }
             matches.sort_unstable();
             if tried.contains(&matches) {
                 return;
             }
             self.refine_both(&pose, &matches, out);
-            // The prior is often a better start than four noisy spots' homography.
-            if let Some((prior, _)) = prior {
-                self.refine_both(prior, &matches, out);
-            }
             tried.push(matches);
         };
         choices(&candidates, &mut [0usize; 4], 0, &mut each);
