@@ -16,7 +16,7 @@ use thiserror::Error;
 use umbra_msg::control::{self, ControlReply, ControlRequest, ControlService, RouteWaypoint};
 use umbra_msg::{
     BusConfig, BusError, DeviceStatus, GpsFix, Guidance, ObstacleState, PlaneObservation, Position,
-    Topic,
+    Topic, ViewObservation,
 };
 
 use crate::config::Config;
@@ -239,6 +239,8 @@ pub struct Bus {
     pub obstacles: Option<TopicPublisher<ObstacleState>>,
     /// `laser`: only with cameras configured.
     pub laser: Option<TopicPublisher<PlaneObservation>>,
+    /// `view`: only with an observing camera configured.
+    pub view: Option<TopicPublisher<ViewObservation>>,
     /// `guidance`: only with navigation on.
     pub guidance: Option<TopicPublisher<Guidance>>,
     /// `devices`.
@@ -261,6 +263,8 @@ pub struct Offered {
     pub obstacles: bool,
     /// `laser`: cameras are configured.
     pub laser: bool,
+    /// `view`: a camera observes another.
+    pub view: bool,
     /// `guidance`: navigation is on.
     pub guidance: bool,
     /// `sim_ack`: the daemon runs in lockstep with a simulator.
@@ -275,6 +279,7 @@ impl Offered {
             position: config.gps.is_some(),
             obstacles: config.sonar.is_some(),
             laser: !config.camera.is_empty(),
+            view: config.camera.iter().any(|c| c.observes.is_some()),
             guidance: config.navigation().is_some(),
             sim_ack: config.clock.lockstep,
         }
@@ -302,6 +307,10 @@ impl Bus {
                 .transpose()?,
             laser: offered
                 .laser
+                .then(|| TopicPublisher::open(&node, bus))
+                .transpose()?,
+            view: offered
+                .view
                 .then(|| TopicPublisher::open(&node, bus))
                 .transpose()?,
             guidance: offered
@@ -337,6 +346,9 @@ impl Bus {
         }
         if let Some(laser) = &mut self.laser {
             laser.update_connections();
+        }
+        if let Some(view) = &mut self.view {
+            view.update_connections();
         }
         if let Some(guidance) = &mut self.guidance {
             guidance.update_connections();
@@ -375,6 +387,11 @@ impl crate::core::Outputs for Bus {
             SampleRef::Laser(s) => {
                 if let Some(laser) = &mut self.laser {
                     laser.publish(s);
+                }
+            }
+            SampleRef::View(s) => {
+                if let Some(view) = &mut self.view {
+                    view.publish(s);
                 }
             }
             SampleRef::Devices(s) => self.devices.publish(s),

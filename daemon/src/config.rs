@@ -752,6 +752,75 @@ source = "bus"
         assert_eq!(e.position, Some((16, 10)), "{e}");
     }
 
+    const OBSERVER: &str = r#"
+[[camera]]
+id = 3
+name = "observer"
+rig = "observer-640x360.toml"
+source = "bus"
+observes = 0
+"#;
+
+    #[test]
+    fn an_observing_camera_names_the_camera_it_sees() {
+        let c = parse_in_laser_data(&format!("{CAMERAS}{OBSERVER}")).unwrap();
+        let observer = &c.camera[2];
+        assert_eq!(observer.observes, Some(0));
+        assert!(observer.rig().unwrap().beams.is_empty());
+        // Half the observed camera's frame period (5 fps) by default.
+        assert_eq!(observer.observe_window_ns(&c.camera[0]), 100_000_000);
+        let set = format!("{CAMERAS}{OBSERVER}observe_window_ms = 30.0\n");
+        let c = parse_in_laser_data(&set).unwrap();
+        assert_eq!(c.camera[2].observe_window_ns(&c.camera[0]), 30_000_000);
+    }
+
+    #[test]
+    fn observing_camera_errors_name_the_key() {
+        let bad = |text: String| parse_in_laser_data(&text).unwrap_err().message;
+        let e = bad(format!(
+            "{CAMERAS}{}",
+            OBSERVER.replace("observes = 0", "observes = 3")
+        ));
+        assert_eq!(e, "camera.2.observes: a camera cannot observe itself");
+        let e = bad(format!(
+            "{CAMERAS}{}",
+            OBSERVER.replace("observes = 0", "observes = 9")
+        ));
+        assert_eq!(e, "camera.2.observes: no camera has id 9");
+        let chained = OBSERVER
+            .replace("id = 3", "id = 4")
+            .replace("\"observer\"", "\"second\"")
+            .replace("observes = 0", "observes = 3");
+        let e = bad(format!("{CAMERAS}{OBSERVER}{chained}"));
+        assert_eq!(
+            e,
+            "camera.3.observes: camera 3 observes another itself: it has no lasers to see"
+        );
+        let e = bad(format!("{CAMERAS}observe_window_ms = 10.0\n"));
+        assert_eq!(
+            e,
+            "camera.1.observe_window_ms: only for a camera that `observes` another"
+        );
+        let e = bad(format!("{CAMERAS}{OBSERVER}observe_window_ms = 0.0\n"));
+        assert!(
+            e.starts_with("camera.2.observe_window_ms: must be > 0"),
+            "{e}"
+        );
+        // An observer's rig has no lasers; a camera without `observes` needs them.
+        let e = bad(format!(
+            "{CAMERAS}{}",
+            OBSERVER.replace("observer-640x360.toml", "rig-640x360.toml")
+        ));
+        assert!(e.starts_with("camera.2.rig: "), "{e}");
+        assert!(e.contains("an observing camera's rig has no lasers"), "{e}");
+        let e = bad(CAMERAS.replace(
+            "rig = \"rig-640x360.toml\"\nsource = \"bus\"",
+            "rig = \"observer-640x360.toml\"\nsource = \"bus\"",
+        ));
+        assert!(e.starts_with("camera.1.rig: "), "{e}");
+        assert!(e.contains("set `observes`"), "{e}");
+    }
+
     #[test]
     fn v4l2_cameras_need_a_device_and_take_a_pixel_format() {
         let v4l2 = CAMERAS.replace("source = \"bus\"", "source = \"v4l2\"");
@@ -827,7 +896,8 @@ source = "bus"
         let end = start + text[start..].find("\n# [sonar]:").unwrap();
         let example = uncommented(&text[start..end]);
         let c = Config::parse(&example, Path::new("umbrad.toml"), &dir).unwrap();
-        assert_eq!(c.camera.len(), 3);
+        assert_eq!(c.camera.len(), 4);
+        assert_eq!(c.camera[3].observes, Some(0));
         assert_eq!(c.camera[0].fps, default_camera_fps());
         assert_eq!(c.camera[0].source, CameraSource::V4l2);
         assert_eq!(c.camera[0].pixel_format, Some(PixelFormatChoice::Auto));
@@ -846,6 +916,8 @@ source = "bus"
         for key in [
             "files",
             "dir",
+            "observes",
+            "observe_window_ms",
             "x_m",
             "y_m",
             "z_m",

@@ -60,8 +60,13 @@ struct Args {
 enum Command {
     /// Solve laser-spot images offline: one JSON object per image on stdout (`image, ok,
     /// reason, distance_mm, perpendicular_mm, normal, theta_x_deg, theta_y_deg,
-    /// sigma_distance_mm, sigma_theta_x_deg, sigma_theta_y_deg, spots`). Exit 0 when every
-    /// image was read (solved or refused), 1 when one could not be read, 78 for a bad rig.
+    /// sigma_distance_mm, sigma_theta_x_deg, sigma_theta_y_deg, spots`). With
+    /// `--observer-rig` and `--observer-image`, a pair: the one IMAGE of the camera with
+    /// lasers, then the observing camera located from its spots (the objective view), a second
+    /// object (`image, observes, ok, reason, error, position_mm, rotation_xyzw,
+    /// sigma_position_mm, sigma_rotation_deg, covariance, rms_px, noise_px, matches, seen`).
+    /// Exit 0 when every image was read (solved or refused), 1 when one could not be read, 78
+    /// for a bad rig, 64 for a bad --observer-prior or several IMAGEs with an observer.
     LaserSolve {
         /// The rig file (camera intrinsics and laser beams; see config/rigs/).
         #[arg(long, value_name = "RIG.toml")]
@@ -69,6 +74,18 @@ enum Command {
         /// PGM (P5, 8-bit) or PNG (8-bit gray or RGB) images.
         #[arg(required = true, value_name = "IMAGE")]
         images: Vec<PathBuf>,
+        /// The observing camera's rig (a camera without lasers; see
+        /// config/rigs/example-observer.toml).
+        #[arg(long, value_name = "RIG.toml", requires = "observer_image")]
+        observer_rig: Option<PathBuf>,
+        /// The observing camera's image of the same spots, taken with IMAGE.
+        #[arg(long, value_name = "IMAGE", requires = "observer_rig")]
+        observer_image: Option<PathBuf>,
+        /// Where the observer is expected, in the observed camera's frame: position (mm) and
+        /// rotation (unit quaternion), `X,Y,Z,QX,QY,QZ,QW`. Without it every matching of spots
+        /// to beams is tried (a regular pattern of beams may then be ambiguous).
+        #[arg(long, value_name = "X,Y,Z,QX,QY,QZ,QW", requires = "observer_rig")]
+        observer_prior: Option<String>,
     },
     /// Replay a record (`--record`) through the same core, with time taken only from the
     /// record: on the bus as the live daemon published it (for `umbractl watch` and any
@@ -107,7 +124,20 @@ enum Command {
 fn main() -> ExitCode {
     let args = Args::parse();
     match &args.command {
-        Some(Command::LaserSolve { rig, images }) => return laser_solve(rig, images),
+        Some(Command::LaserSolve {
+            rig,
+            images,
+            observer_rig,
+            observer_image,
+            observer_prior,
+        }) => {
+            return match (observer_rig, observer_image) {
+                (Some(o), Some(i)) => {
+                    laser_solve_pair(rig, images, o, i, observer_prior.as_deref())
+                }
+                _ => laser_solve(rig, images),
+            }
+        }
         Some(Command::Replay {
             path,
             speed,
@@ -238,6 +268,128 @@ fn laser_solve(rig: &std::path::Path, images: &[PathBuf]) -> ExitCode {
     }
 }
 
+/// `laser-solve` for an image pair: the observed camera's image, then the observer's.
+fn laser_solve_pair(
+    rig: &std::path::Path,
+    images: &[PathBuf],
+    observer_rig: &std::path::Path,
+    observer_image: &std::path::Path,
+    prior: Option<&str>,
+) -> ExitCode {
+    let [image] = images else {
+        eprintln!(
+            "umbrad: laser-solve with an observer takes one IMAGE of the observed camera, not {}",
+            images.len()
+        );
+        return ExitCode::from(EX_USAGE);
+    };
+    let prior = match prior.map(parse_pose).transpose() {
+        Ok(p) => p,
+        Err(e) => {
+            eprintln!("umbrad: --observer-prior: {e}");
+            return ExitCode::from(EX_USAGE);
+        }
+    };
+    let load = |path: &std::path::Path| {
+        umbrad::laser::Rig::load(path).map_err(|e| {
+            eprintln!("{e}");
+            ExitCode::from(EX_CONFIG)
+        })
+    };
+    let (subject, observer) = match (load(rig), load(observer_rig)) {
+        (Ok(s), Ok(o)) => (s, o),
+        (Err(code), _) | (_, Err(code)) => return code,
+    };
+    if subject.beams.len() < umbrad::laser::view::MIN_VIEW_SPOTS {
+        eprintln!(
+            "{}: locating an observer needs at least {} beams, the rig has {}",
+            rig.display(),
+            umbrad::laser::view::MIN_VIEW_SPOTS,
+            subject.beams.len()
+        );
+        return ExitCode::from(EX_CONFIG);
+    }
+    if !observer.beams.is_empty() {
+        eprintln!(
+            "{}: an observing camera's rig has no lasers, this one has {}",
+            observer_rig.display(),
+            observer.beams.len()
+        );
+        return ExitCode::from(EX_CONFIG);
+    }
+    let name = image.display().to_string();
+    let (report, plane) = match umbrad::laser::read_image(image) {
+        Ok(frame) => {
+            let result = umbrad::laser::Detector::new(&subject).solve(&frame.as_frame());
+            (
+                umbrad::laser::ImageReport::new(&name, &result),
+                Some(result),
+            )
+        }
+        Err(e) => (umbrad::laser::ImageReport::unreadable(&name, &e), None),
+    };
+    let view = umbrad::laser::image_file::locate_image_pair(
+        &subject,
+        plane.as_ref(),
+        &name,
+        &observer,
+        observer_image,
+        prior.as_ref(),
+    );
+    let unreadable = plane.is_none() || view.reason.as_deref() == Some("unreadable_image");
+    use std::io::Write as _;
+    let mut out = std::io::stdout().lock();
+    let lines = [serde_json::to_string(&report), serde_json::to_string(&view)];
+    for line in lines {
+        match line {
+            Ok(line) => {
+                if writeln!(out, "{line}").is_err() {
+                    return ExitCode::SUCCESS;
+                }
+            }
+            Err(e) => {
+                eprintln!("umbrad: cannot encode the report: {e}");
+                return ExitCode::FAILURE;
+            }
+        }
+    }
+    if unreadable {
+        ExitCode::FAILURE
+    } else {
+        ExitCode::SUCCESS
+    }
+}
+
+/// `X,Y,Z,QX,QY,QZ,QW`: a position (mm) and a unit quaternion.
+fn parse_pose(text: &str) -> Result<umbrad::laser::view::Pose, String> {
+    let values: Vec<f64> = text
+        .split(',')
+        .map(|v| {
+            v.trim()
+                .parse::<f64>()
+                .map_err(|_| format!("{v:?} is not a number"))
+        })
+        .collect::<Result<_, _>>()?;
+    let [x, y, z, qx, qy, qz, qw] = values[..] else {
+        return Err(format!(
+            "wants 7 numbers X,Y,Z,QX,QY,QZ,QW, got {}",
+            values.len()
+        ));
+    };
+    if values.iter().any(|v| !v.is_finite()) {
+        return Err("every number must be finite".to_string());
+    }
+    let q = nalgebra::Quaternion::new(qw, qx, qy, qz);
+    if (q.norm() - 1.0).abs() > 1e-3 {
+        return Err(format!("the quaternion's norm is {:.4}, not 1", q.norm()));
+    }
+    let rotation = nalgebra::UnitQuaternion::from_quaternion(q).to_rotation_matrix();
+    Ok(umbrad::laser::view::Pose {
+        rotation: *rotation.matrix(),
+        position_mm: nalgebra::Vector3::new(x, y, z),
+    })
+}
+
 fn init_logging(config: &Config) {
     // RUST_LOG, when set, overrides the configured filter.
     let filter =
@@ -345,6 +497,13 @@ fn replay(path: &std::path::Path, target: ReplayTarget) -> ExitCode {
             return ExitCode::from(EX_CONFIG);
         }
     };
+    // The observing cameras' poses are worked out again from the spots recorded: with the
+    // rigs recorded with them, not those on this machine now.
+    if let Err(e) = umbrad::laser::config::rigs_from_record(&mut config.camera, &record.header.rigs)
+    {
+        eprintln!("umbrad: {}: {e}", path.display());
+        return ExitCode::from(EX_DATAERR);
+    }
     let (domain, root, pace) = match target {
         ReplayTarget::Dump => {
             let mut out = umbrad::core::replay::JsonLines::new(std::io::stdout().lock());

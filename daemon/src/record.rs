@@ -48,7 +48,7 @@ pub const DRAIN: Duration = Duration::from_millis(200);
 pub const SYNC: Duration = Duration::from_secs(1);
 
 /// The channels, in the order of [`channel_of`]'s codes.
-const CHANNELS: [&str; 9] = [
+const CHANNELS: [&str; 10] = [
     "core/start",
     "core/tick",
     "gps/port",
@@ -58,6 +58,7 @@ const CHANNELS: [&str; 9] = [
     "laser/frame",
     "core/control",
     "fusion/odometry",
+    "laser/sight",
 ];
 /// The frames' channel, an index into [`CHANNELS`].
 const FRAME_CHANNEL: usize = 6;
@@ -75,6 +76,7 @@ fn channel_of(event: &CoreEvent) -> usize {
         CoreEvent::Device(_) => 5,
         CoreEvent::Control(_) => 7,
         CoreEvent::Odometry(_) => 8,
+        CoreEvent::Sight(_) => 9,
     }
 }
 

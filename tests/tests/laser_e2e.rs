@@ -313,3 +313,93 @@ fn v4l2_cameras_that_cannot_capture_say_why_and_others_go_on() {
     );
     assert_eq!(entry("front")["state"], "receiving");
 }
+
+/// expected.json's objective-view entry: the observer's image of plane-2m.png's spots, the
+/// two mounts it was rendered from, and the true pose.
+fn expected_view() -> Value {
+    let text = std::fs::read_to_string(laser_data().join("expected.json")).expect("expected.json");
+    let all: Value = serde_json::from_str(&text).expect("expected.json is JSON");
+    all["view"].clone()
+}
+
+fn mount_toml(m: &Value) -> String {
+    let keys = ["x_m", "y_m", "z_m", "roll_deg", "pitch_deg", "yaw_deg"];
+    let fields: Vec<String> = keys.iter().map(|k| format!("{k} = {}", m[k])).collect();
+    format!("mount = {{ {} }}\n", fields.join(", "))
+}
+
+/// The objective view end to end: a files camera with lasers replays plane-2m.png, an observing
+/// camera without lasers (`observes = 0`) replays what it sees of those spots; `umbractl watch
+/// view` in another process shows the observer's pose relative to the first camera, within
+/// its reported covariance of the true one, and in the body frame its mount's; `devices` and
+/// `umbractl status` show the observer too.
+#[test]
+fn an_observing_camera_is_located_from_the_other_cameras_spots() {
+    let view = expected_view();
+    let scratch = Scratch::new("laser-view");
+    let subject = format!(
+        "\n[[camera]]\nid = 0\nname = \"lasers\"\nrig = \"{}\"\nsource = \"files\"\nfiles = [\"{}\"]\nfps = 20.0\n{}",
+        laser_data().join("rig-640x360.toml").display(),
+        laser_data().join("plane-2m.png").display(),
+        mount_toml(&view["subject_mount"]),
+    );
+    let observer = format!(
+        "\n[[camera]]\nid = 1\nname = \"observer\"\nrig = \"{}\"\nsource = \"files\"\nfiles = [\"{}\"]\nfps = 20.0\nobserves = 0\n{}",
+        laser_data().join(view["observer_rig"].as_str().unwrap()).display(),
+        laser_data().join("view-observer.png").display(),
+        mount_toml(&view["observer_mount"]),
+    );
+    let config = scratch.write(
+        "umbrad.toml",
+        &format!("{}{subject}{observer}", scratch.bus_toml()),
+    );
+    let _daemon = start_daemon(&config);
+    let mut watch = start_ctl(&config, &["watch", "view", "--format", "json"]);
+    let truth = |i: usize| view["truth"]["position_mm"][i].as_f64().unwrap();
+    // The first frames start from the mounts; those after, from the last pose.
+    for prior in ["mounts", "last_pose"] {
+        let line = watch.wait_for(WAIT, &format!("a view from {prior}"), |l| {
+            let v = json(l);
+            v["topic"] == "view" && v["ok"] == true && v["prior"] == prior
+        });
+        let v = json(&line);
+        assert_eq!(
+            (v["camera_id"].as_u64(), v["subject_camera_id"].as_u64()),
+            (Some(1), Some(0))
+        );
+        assert_eq!(v["spots_used"], 5, "{line}");
+        assert!(v["subject_frame_mono_ns"].as_u64().is_some(), "{line}");
+        let cov = |k: usize| v["covariance"][k].as_f64().unwrap();
+        for i in 0..3 {
+            let got = v["position_mm"][i].as_f64().unwrap();
+            let sigma = cov(7 * i).sqrt();
+            assert!(
+                (got - truth(i)).abs() < 5.0 * sigma + 0.5,
+                "axis {i}: {got} vs {} (σ {sigma}): {line}",
+                truth(i)
+            );
+        }
+        // In the body frame, the observer is where its mount says (mm).
+        let mount = &view["observer_mount"];
+        let body = ["x_m", "y_m", "z_m"].map(|k| 1000.0 * mount[k].as_f64().unwrap());
+        for (i, want) in body.iter().enumerate() {
+            let got = v["body_position_mm"][i].as_f64().unwrap();
+            assert!(
+                (got - want).abs() < 60.0,
+                "body axis {i}: {got} vs {want}: {line}"
+            );
+        }
+    }
+    let camera = camera_device_when(&config, "observer", |c| {
+        c["sentences_good"].as_u64().is_some_and(|n| n > 0)
+    });
+    assert_eq!(camera["kind"], "camera", "{camera}");
+    assert_eq!(camera["malformed"], 0, "{camera}");
+    let (code, out, err) = run_ctl(&config, &["status"]);
+    assert_eq!(code, Some(0), "{err}");
+    assert!(
+        out.lines()
+            .any(|l| l.starts_with("view  #") && l.contains("cam 1 sees cam 0")),
+        "{out}"
+    );
+}

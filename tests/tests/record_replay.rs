@@ -15,7 +15,8 @@ fn repo(path: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("..").join(path)
 }
 
-/// GPS from the demo capture at 4× speed, one LV-MaxSonar on `sonar`, a files camera.
+/// GPS from the demo capture at 4× speed, one LV-MaxSonar on `sonar`, a files camera, and an
+/// observing camera that sees the first camera's spots.
 fn config_toml(scratch: &Scratch, sonar: &Path) -> String {
     let laser = repo("daemon/tests/data/laser");
     format!(
@@ -46,6 +47,16 @@ rig = \"{rig}\"
 source = \"files\"
 files = [\"{a}\", \"{b}\", \"{c}\"]
 fps = 20.0
+
+[[camera]]
+id = 1
+name = \"observer\"
+rig = \"{observer_rig}\"
+source = \"files\"
+files = [\"{observer}\"]
+fps = 10.0
+observes = 0
+mount = {{ y_m = -0.35, yaw_deg = 10.0 }}
 ",
         bus = scratch.bus_toml(),
         gps = repo("config/replay/ublox-neo-m9n-nmea.log").display(),
@@ -54,6 +65,8 @@ fps = 20.0
         a = laser.join("plane-2m.png").display(),
         b = laser.join("plane-4m.pgm").display(),
         c = laser.join("grazing-rgb.png").display(),
+        observer_rig = laser.join("observer-640x360.toml").display(),
+        observer = laser.join("view-observer.png").display(),
     )
 }
 
@@ -172,7 +185,13 @@ fn a_live_run_replays_to_the_samples_it_published_and_replays_repeat_bit_for_bit
         assert_eq!(json(line), json(replay), "{key:?}");
         *matched.entry(key.0).or_default() += 1;
     }
-    for (topic, at_least) in [("gps", 5), ("obstacles", 20), ("laser", 40), ("devices", 2)] {
+    for (topic, at_least) in [
+        ("gps", 5),
+        ("obstacles", 20),
+        ("laser", 40),
+        ("view", 15),
+        ("devices", 2),
+    ] {
         let n = matched.get(topic).copied().unwrap_or(0);
         assert!(
             n >= at_least,

@@ -339,6 +339,8 @@ mod tests {
                     pitch_deg: -90.0,
                     ..Default::default()
                 },
+                observes: None,
+                observe_window_ms: None,
                 loaded_rig: None,
             }],
             route: vec![

@@ -189,6 +189,8 @@ pub fn daemon_cameras(s: &Scenario) -> Vec<CameraSection> {
             fps: c.fps,
             pulsed: false,
             mount: c.mount,
+            observes: None,
+            observe_window_ms: None,
             loaded_rig: None,
         })
         .collect()

@@ -6,6 +6,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::device::{DeviceReport, PortInput, PortTraffic};
 use crate::fusion::OdometryInput;
+use crate::laser::task::SightEvent;
 use crate::laser::PlaneEvent;
 
 /// One input of the core.
@@ -32,6 +33,8 @@ pub enum CoreEvent {
     Sonar(PortTraffic),
     /// A camera frame was processed.
     Plane(Box<PlaneEvent>),
+    /// An observing camera's frame was processed (`[[camera]] observes`).
+    Sight(Box<SightEvent>),
     /// A wheel odometry sample arrived on the `odometry` topic.
     Odometry(OdometryInput),
     /// A device's state or counters changed.
@@ -65,6 +68,7 @@ impl CoreEvent {
                 | PortInput::Due { mono_ns } => *mono_ns,
             },
             CoreEvent::Plane(p) => p.frame_mono_ns,
+            CoreEvent::Sight(s) => s.frame_mono_ns,
             CoreEvent::Odometry(o) => o.mono_ns,
             CoreEvent::Device(r) => r.entry.state_since_mono_ns.max(r.entry.last_rx_mono_ns),
             CoreEvent::Control(c) => c.mono_ns,

@@ -17,6 +17,7 @@ use super::{ControlEvent, Core, CoreEvent};
 use crate::bus::{Bus, Offered, Role};
 use crate::config::Config;
 use crate::device::{DeviceRegistry, DeviceReport, Inbox};
+use crate::laser::task::CameraEvent;
 use crate::record::Recorder;
 use crate::service::ServiceManager;
 use crate::{gps, sonar, RunError};
@@ -111,7 +112,10 @@ pub(crate) async fn run(
         &config.camera,
         &config.bus.bus_config(),
         &mut registry,
-        inbox(&events_tx, |p| CoreEvent::Plane(Box::new(p))),
+        inbox(&events_tx, |e| match e {
+            CameraEvent::Plane(p) => CoreEvent::Plane(Box::new(p)),
+            CameraEvent::Sight(s) => CoreEvent::Sight(Box::new(s)),
+        }),
         recorder.as_ref().and_then(Recorder::frame_sink),
         &stop_rx,
         &mut tasks,
@@ -454,7 +458,7 @@ impl Acks {
                     self.serial_bytes += bytes.len() as u64;
                 }
             }
-            CoreEvent::Plane(_) => self.frames += 1,
+            CoreEvent::Plane(_) | CoreEvent::Sight(_) => self.frames += 1,
             CoreEvent::Odometry(_) => self.odometry += 1,
             _ => {}
         }

@@ -14,7 +14,10 @@ pub(crate) mod live;
 pub mod replay;
 
 use umbra_msg::control::{ControlReply, RouteWaypoint};
-use umbra_msg::{DeviceStatus, GpsFix, Guidance, ObstacleState, PlaneObservation, Position, Topic};
+use umbra_msg::{
+    DeviceStatus, GpsFix, Guidance, ObstacleState, PlaneObservation, Position, Topic,
+    ViewObservation,
+};
 
 pub use event::{ControlEvent, CoreEvent};
 
@@ -22,6 +25,7 @@ use crate::config::Config;
 use crate::device::{PortInput, PortTraffic};
 use crate::fusion::Fusion;
 use crate::gps::Receiver;
+use crate::laser::views::Views;
 use crate::laser::Cameras;
 use crate::nav::{Nav, ReceiverRoute};
 use crate::sonar::Array;
@@ -38,6 +42,8 @@ pub enum SampleRef<'a> {
     Obstacles(&'a ObstacleState),
     /// `laser`.
     Laser(&'a PlaneObservation),
+    /// `view`.
+    View(&'a ViewObservation),
     /// `devices`.
     Devices(&'a DeviceStatus),
     /// `guidance`.
@@ -55,6 +61,8 @@ pub enum Sample {
     Obstacles(Box<ObstacleState>),
     /// `laser`.
     Laser(Box<PlaneObservation>),
+    /// `view`.
+    View(Box<ViewObservation>),
     /// `devices`.
     Devices(Box<DeviceStatus>),
     /// `guidance`.
@@ -69,6 +77,7 @@ impl SampleRef<'_> {
             SampleRef::Position(s) => Sample::Position(Box::new(*s)),
             SampleRef::Obstacles(s) => Sample::Obstacles(Box::new(*s)),
             SampleRef::Laser(s) => Sample::Laser(Box::new(*s)),
+            SampleRef::View(s) => Sample::View(Box::new(*s)),
             SampleRef::Devices(s) => Sample::Devices(Box::new(*s)),
             SampleRef::Guidance(s) => Sample::Guidance(Box::new(*s)),
         }
@@ -94,6 +103,7 @@ struct Sequence {
     position: u64,
     obstacles: u64,
     laser: u64,
+    view: u64,
     devices: u64,
     guidance: u64,
 }
@@ -135,6 +145,11 @@ impl<O: Outputs> Stamped<'_, O> {
             .publish(SampleRef::Laser(&stamp(&mut self.seq.laser, sample)));
     }
 
+    fn view(&mut self, sample: ViewObservation) {
+        self.out
+            .publish(SampleRef::View(&stamp(&mut self.seq.view, sample)));
+    }
+
     fn devices(&mut self, sample: DeviceStatus) {
         let sample = stamp(&mut self.seq.devices, sample);
         self.out.publish(SampleRef::Devices(&sample));
@@ -152,6 +167,7 @@ pub struct Core {
     gps: Option<Receiver>,
     sonar: Option<Array>,
     cameras: Cameras,
+    views: Views,
     fusion: Option<Fusion>,
     nav: Option<Nav>,
     devices: DeviceTable,
@@ -172,6 +188,7 @@ impl Core {
             gps: config.gps.as_ref().map(Receiver::new),
             sonar: config.sonar.as_ref().map(Array::new),
             cameras: Cameras::new(&config.camera),
+            views: Views::new(&config.camera),
             fusion: config.gps.as_ref().map(|_| {
                 let declination = config.guidance.as_ref().and_then(|g| g.declination_deg);
                 Fusion::new(&config.fusion, declination)
@@ -197,6 +214,7 @@ impl Core {
             gps,
             sonar,
             cameras,
+            views,
             fusion,
             nav,
             devices,
@@ -272,6 +290,7 @@ impl Core {
             CoreEvent::Plane(event) => {
                 if let Some(wire) = cameras.plane(event) {
                     out.laser(wire);
+                    views.plane(event, &mut |v| out.view(v));
                     if let Some(p) = fusion.as_mut().and_then(|f| f.plane(event)) {
                         out.position(p);
                         if let Some(nav) = nav {
@@ -280,6 +299,7 @@ impl Core {
                     }
                 }
             }
+            CoreEvent::Sight(event) => views.sight(event, &mut |v| out.view(v)),
             CoreEvent::Odometry(o) => {
                 if let Some(p) = fusion.as_mut().and_then(|f| f.odometry(o)) {
                     out.position(p);
@@ -459,7 +479,8 @@ impl Core {
     /// What the daemon is doing, in one line for systemd's STATUS=, e.g.
     /// `gps: 3D fix, 9 sats, usable; sonar 4/4; camera 1/1; devices 1/1 receiving` (sonar:
     /// sensors that measure, `ok`, `too_close` or `clear`, of those configured; camera: cameras
-    /// whose last frame gave a plane, of those configured). Each domain writes its own part.
+    /// whose last frame gave a plane, of those configured; view: observing cameras whose last
+    /// frame gave their pose, of those configured). Each domain writes its own part.
     pub fn status_line(&self) -> String {
         let mut line = String::new();
         if let Some(gps) = &self.gps {
@@ -472,6 +493,7 @@ impl Core {
             sonar.status(&mut line);
         }
         self.cameras.status(&mut line);
+        self.views.status(&mut line);
         if let Some(nav) = &self.nav {
             nav.status(&mut line);
         }

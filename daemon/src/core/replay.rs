@@ -156,6 +156,7 @@ impl<W: std::io::Write> Outputs for JsonLines<W> {
             SampleRef::Position(s) => umbra_msg::json::position(s),
             SampleRef::Obstacles(s) => umbra_msg::json::obstacles(s),
             SampleRef::Laser(s) => umbra_msg::json::laser(s),
+            SampleRef::View(s) => umbra_msg::json::view(s),
             SampleRef::Devices(s) => umbra_msg::json::devices(s),
             SampleRef::Guidance(s) => umbra_msg::json::guidance(s),
         };

@@ -15,10 +15,15 @@ pub struct Cameras {
 }
 
 impl Cameras {
-    /// The configured cameras.
+    /// The configured cameras with lasers (observing cameras give `view` samples instead:
+    /// [`super::views::Views`]).
     pub fn new(cameras: &[CameraSection]) -> Self {
         Self {
-            seeing: cameras.iter().map(|c| (c.id, false)).collect(),
+            seeing: cameras
+                .iter()
+                .filter(|c| c.observes.is_none())
+                .map(|c| (c.id, false))
+                .collect(),
         }
     }
 

@@ -57,6 +57,16 @@ pub struct CameraSection {
     /// right to body −y, down to body −z.
     #[serde(default)]
     pub mount: Mount,
+    /// The id of the camera whose laser spots this one sees (the objective view): this camera
+    /// has no lasers (its rig has no `[[laser]]`), and each of its frames gives its pose
+    /// relative to that camera on topic `view`, from that camera's frame taken nearest in
+    /// time. The mounts of both give the pose it starts from.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub observes: Option<u32>,
+    /// `observes`: the longest time between this camera's frame and the observed camera's
+    /// frame it is paired with, ms (default: half the observed camera's frame period).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub observe_window_ms: Option<f64>,
     /// The rig, loaded and validated with the configuration (not a key of the file). `None`
     /// only in a configuration read from a record, which a replay uses without cameras (see
     /// [`crate::config::Config::parse_recorded`]).
@@ -184,6 +194,27 @@ impl CameraSection {
                 Some(_) => {}
             },
         }
+        match (self.observes, self.observe_window_ms) {
+            (Some(id), _) if id == self.id => {
+                return Err(bad(
+                    "observes",
+                    "a camera cannot observe itself".to_string(),
+                ))
+            }
+            (None, Some(_)) => {
+                return Err(bad(
+                    "observe_window_ms",
+                    "only for a camera that `observes` another".to_string(),
+                ))
+            }
+            (_, Some(ms)) if !(ms > 0.0 && ms <= 10_000.0) => {
+                return Err(bad(
+                    "observe_window_ms",
+                    "must be > 0 and at most 10000 ms".to_string(),
+                ))
+            }
+            _ => {}
+        }
         let m = &self.mount;
         for (k, v) in [("x_m", m.x_m), ("y_m", m.y_m), ("z_m", m.z_m)] {
             if !(v.is_finite() && v.abs() <= MAX_MOUNT_OFFSET_M) {
@@ -216,6 +247,15 @@ impl CameraSection {
         }
     }
 
+    /// The longest time between an observer's frame and the observed camera's frame it is
+    /// paired with, ns: `observe_window_ms`, or half the observed camera's frame period.
+    pub fn observe_window_ns(&self, observed: &CameraSection) -> u64 {
+        let ms = self
+            .observe_window_ms
+            .unwrap_or(500.0 / observed.fps.max(1e-3));
+        (ms * 1e6).round() as u64
+    }
+
     /// The rig, loaded at configuration load; `None` only in a configuration read from a
     /// record (see [`CameraSection::loaded_rig`]).
     pub fn rig(&self) -> Option<&Rig> {
@@ -237,6 +277,21 @@ pub(crate) fn validate(cameras: &[CameraSection]) -> Result<(), Invalid> {
             );
         }
     }
+    for (i, camera) in cameras.iter().enumerate() {
+        let Some(id) = camera.observes else {
+            continue;
+        };
+        let observes = |m: String| Err(Invalid::new(&["observes"], m).at_index(i));
+        match cameras.iter().find(|c| c.id == id) {
+            None => return observes(format!("no camera has id {id}")),
+            Some(c) if c.observes.is_some() => {
+                return observes(format!(
+                    "camera {id} observes another itself: it has no lasers to see"
+                ))
+            }
+            Some(_) => {}
+        }
+    }
     Ok(())
 }
 
@@ -246,6 +301,58 @@ pub(crate) fn load_rigs(cameras: &mut [CameraSection]) -> Result<(), Invalid> {
     for (i, camera) in cameras.iter_mut().enumerate() {
         let rig = Rig::load(&camera.rig)
             .map_err(|e| Invalid::new(&["rig"], e.to_string()).at_index(i))?;
+        camera.loaded_rig = Some(rig);
+    }
+    for (i, camera) in cameras.iter().enumerate() {
+        let beams = camera.rig().map_or(0, |r| r.beams.len());
+        let bad = |m: String| Err(Invalid::new(&["rig"], m).at_index(i));
+        match camera.observes {
+            Some(id) if beams > 0 => {
+                return bad(format!(
+                    "{}: an observing camera's rig has no lasers (it sees camera {id}'s), this \
+                     one has {beams}",
+                    camera.rig.display()
+                ))
+            }
+            None if beams == 0 => {
+                return bad(format!(
+                    "{}: the rig has no lasers: set `observes` to the id of the camera whose \
+                     spots this camera sees",
+                    camera.rig.display()
+                ))
+            }
+            _ => {}
+        }
+        let observer = cameras.iter().find(|c| c.observes == Some(camera.id));
+        if let Some(observer) = observer {
+            if beams < crate::laser::view::MIN_VIEW_SPOTS {
+                return bad(format!(
+                    "{}: camera {} observes this camera, and locating it needs at least {} \
+                     beams; the rig has {beams}",
+                    camera.rig.display(),
+                    observer.id,
+                    crate::laser::view::MIN_VIEW_SPOTS
+                ));
+            }
+        }
+    }
+    Ok(())
+}
+
+/// Gives each camera of a recorded configuration the rig recorded with it (`rigs`, by camera
+/// id: the record's `rig.<id>` texts), so that a replay works out what needs a rig (the
+/// observing cameras' poses) as the live daemon did. A camera whose rig was not recorded keeps
+/// none. The error names the camera whose recorded rig does not parse.
+pub fn rigs_from_record(
+    cameras: &mut [CameraSection],
+    rigs: &std::collections::BTreeMap<u32, String>,
+) -> Result<(), String> {
+    for camera in cameras {
+        let Some(text) = rigs.get(&camera.id) else {
+            continue;
+        };
+        let origin = format!("the recorded rig of camera {}", camera.id);
+        let rig = Rig::parse(text, &origin).map_err(|e| e.to_string())?;
         camera.loaded_rig = Some(rig);
     }
     Ok(())

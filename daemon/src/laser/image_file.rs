@@ -12,7 +12,9 @@ use thiserror::Error;
 use super::detect::Detector;
 use super::frame::{Image, PixelFormat};
 use super::rig::Rig;
+use super::sight::Sighter;
 use super::solve::{PlaneSolution, Refusal};
+use super::view::{locate, Pose, SeenSpot, ViewRefusal, ViewSettings};
 
 /// Why an image file gave no frame.
 #[derive(Debug, Error)]
@@ -346,6 +348,137 @@ pub fn solve_image_file_with(detector: &mut Detector, path: &Path) -> ImageRepor
             ImageReport::new(&name, &detector.solve(&image.as_frame()))
         }
         Err(e) => ImageReport::unreadable(&name, &e),
+    }
+}
+
+/// What `laser-solve --observer-rig` prints for the observer's image (one JSON object after
+/// the observed image's): the observing camera's pose in the observed camera's frame (see
+/// [`super::view`] for the convention). Pose fields are null when refused.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct ViewReport {
+    /// The observer's image path as given.
+    pub image: String,
+    /// The observed camera's image it was located from.
+    pub observes: String,
+    /// Whether a pose was found.
+    pub ok: bool,
+    /// The refusal's [`ViewRefusal::as_str`], `"unreadable_image"` for a file that gave no
+    /// frame, null when ok.
+    pub reason: Option<String>,
+    /// What went wrong in words, null when ok.
+    pub error: Option<String>,
+    /// The observer's projection centre, observed camera's frame, mm.
+    pub position_mm: Option<[f64; 3]>,
+    /// Observer-to-observed rotation, unit quaternion `[x, y, z, w]`.
+    pub rotation_xyzw: Option<[f64; 4]>,
+    /// 1σ of `position_mm`, mm.
+    pub sigma_position_mm: Option<[f64; 3]>,
+    /// 1σ of the rotation about the observed camera's x, y, z axes, degrees.
+    pub sigma_rotation_deg: Option<[f64; 3]>,
+    /// Covariance over position (mm) and rotation (rad), row-major 6×6.
+    pub covariance: Option<Vec<f64>>,
+    /// RMS distance of the matched spots from where the pose puts them, pixels.
+    pub rms_px: Option<f64>,
+    /// Centroid noise measured on the residuals, pixels.
+    pub noise_px: Option<f64>,
+    /// Each matched beam's spot in the observer's image.
+    pub matches: Vec<ViewMatch>,
+    /// Every spot the observer saw.
+    pub seen: Vec<SeenSpot>,
+}
+
+/// A beam matched to a spot the observer saw.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct ViewMatch {
+    /// The observed camera's beam.
+    pub laser: u32,
+    /// Centre in the observer's image, distorted pixels.
+    pub u: f64,
+    /// Centre in the observer's image, distorted pixels.
+    pub v: f64,
+}
+
+/// Locates the observing camera of `observer` (a rig without lasers) from its image
+/// `observer_image` and the plane the observed camera's image gave (`plane`, from `subject`'s
+/// image `observes`; `None` when that image could not be read), starting from `prior` when
+/// given, else trying every matching.
+pub fn locate_image_pair(
+    subject: &Rig,
+    plane: Option<&Result<PlaneSolution, Refusal>>,
+    observes: &str,
+    observer: &Rig,
+    observer_image: &Path,
+    prior: Option<&Pose>,
+) -> ViewReport {
+    let mut report = ViewReport {
+        image: observer_image.display().to_string(),
+        observes: observes.to_string(),
+        ok: false,
+        reason: None,
+        error: None,
+        position_mm: None,
+        rotation_xyzw: None,
+        sigma_position_mm: None,
+        sigma_rotation_deg: None,
+        covariance: None,
+        rms_px: None,
+        noise_px: None,
+        matches: Vec::new(),
+        seen: Vec::new(),
+    };
+    let refuse = |mut r: ViewReport, reason: ViewRefusal, why: String| {
+        r.reason = Some(reason.as_str().to_string());
+        r.error = Some(why);
+        r
+    };
+    let image = match read_image(observer_image) {
+        Ok(image) => image,
+        Err(e) => {
+            report.reason = Some("unreadable_image".to_string());
+            report.error = Some(e.to_string());
+            return report;
+        }
+    };
+    let seen = match Sighter::new(observer).sight(&image.as_frame(), None) {
+        Ok(seen) => seen,
+        Err(r) => return refuse(report, r, format!("refused: {r}")),
+    };
+    report.seen = seen.clone();
+    let plane = match plane {
+        Some(Ok(p)) => p,
+        Some(Err(r)) => {
+            let why = format!("refused: the observed image gave no plane ({r})");
+            return refuse(report, ViewRefusal::SubjectRefused, why);
+        }
+        None => {
+            let why = format!("refused: the observed image {observes} could not be read");
+            return refuse(report, ViewRefusal::SubjectRefused, why);
+        }
+    };
+    let settings = ViewSettings::from_rig(observer);
+    match locate(subject, plane, &observer.camera, &seen, prior, &settings) {
+        Ok(s) => {
+            let c = &s.covariance;
+            report.ok = true;
+            report.position_mm = Some(s.pose.position_mm.into());
+            report.rotation_xyzw = Some(s.pose.quaternion_xyzw());
+            report.sigma_position_mm = Some([0, 1, 2].map(|k| c[(k, k)].sqrt()));
+            report.sigma_rotation_deg = Some([3, 4, 5].map(|k| c[(k, k)].sqrt().to_degrees()));
+            report.covariance = Some((0..36).map(|k| c[(k / 6, k % 6)]).collect());
+            report.rms_px = Some(s.rms_px);
+            report.noise_px = Some(s.noise_px);
+            report.matches = s
+                .matches
+                .iter()
+                .map(|&(laser, j)| ViewMatch {
+                    laser,
+                    u: seen[j].u,
+                    v: seen[j].v,
+                })
+                .collect();
+            report
+        }
+        Err(r) => refuse(report, r, format!("refused: {r}")),
     }
 }
 

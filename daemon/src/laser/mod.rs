@@ -15,6 +15,8 @@
 //! - [`sight`]: the spots an observing camera (one without lasers) sees, anywhere in its frame.
 //! - [`view`]: the objective view: an observing camera without lasers located from another
 //!   camera's spots (perspective-n-point).
+//! - [`views`]: the core's side of the objective view: each observer frame paired with the
+//!   observed camera's nearest frame, located, and published on `view`.
 //! - [`task`]: what every source shares (each frame's [`task::process`] step, laser on/off pairs,
 //!   delivery as a [`PlaneEvent`]) and `spawn`, which starts every configured camera.
 //! - `wire`: a [`PlaneEvent`] as the `laser` topic's payload.
@@ -35,6 +37,7 @@ pub(crate) mod source;
 pub mod synth;
 pub mod task;
 pub mod view;
+pub mod views;
 pub mod wire;
 
 pub use cameras::Cameras;

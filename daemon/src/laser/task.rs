@@ -17,9 +17,11 @@ use tokio::task::JoinSet;
 use umbra_msg::{device_kind, device_state};
 
 use super::config::{CameraSection, CameraSource};
+use super::sight::Sighter;
 use super::source::bus::{spawn_bus, BusCamera};
 use super::source::files::{device_path, run_files};
 use super::source::v4l2::{spawn_v4l2, V4l2Camera};
+use super::view::{SeenSpot, ViewRefusal};
 use super::{Detector, Frame, Image, PlaneSolution, Refusal, RefusalReason};
 use crate::body::BodyPose;
 use crate::device::{DeviceTracker, Inbox};
@@ -43,6 +45,111 @@ pub struct PlaneEvent {
     pub processing_ns: u64,
     /// The plane, or why there is none.
     pub result: Result<PlaneSolution, Refusal>,
+}
+
+/// One processed frame of an observing camera (`[[camera]] observes`): the spots it saw, which
+/// the core pairs with the observed camera's frame (`laser::views`).
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct SightEvent {
+    /// The observing camera's configured id.
+    pub camera_id: u32,
+    /// CLOCK_MONOTONIC (ns) when the frame was taken or arrived.
+    pub frame_mono_ns: u64,
+    /// Time spent finding the spots, ns.
+    pub processing_ns: u64,
+    /// The spots, brightest first, or why the frame gave none.
+    pub result: Result<Vec<SeenSpot>, ViewRefusal>,
+}
+
+/// What a camera's frame gave: a plane (a camera with lasers) or the spots an observing camera
+/// saw.
+#[derive(Debug, Clone, PartialEq)]
+pub enum CameraEvent {
+    /// A camera with lasers.
+    Plane(PlaneEvent),
+    /// An observing camera.
+    Sight(SightEvent),
+}
+
+/// What a camera does with its frames: detect its own lasers' spots and solve for the plane,
+/// or (an observing camera) find every spot it sees.
+#[derive(Debug, Clone)]
+pub enum Processor {
+    /// A camera with lasers.
+    Plane(Detector),
+    /// An observing camera.
+    Sight(Sighter),
+}
+
+impl Processor {
+    /// The processor of `camera` with its loaded `rig`.
+    pub fn new(camera: &CameraSection, rig: &super::Rig) -> Self {
+        match camera.observes {
+            Some(_) => Processor::Sight(Sighter::new(rig)),
+            None => Processor::Plane(Detector::new(rig)),
+        }
+    }
+
+    /// Of two frames of a camera whose lasers are pulsed, whether `a` is the one with the
+    /// lasers on; `None` when the frames are not the rig's size.
+    fn laser_on_in_first(&self, a: &Frame<'_>, b: &Frame<'_>) -> Option<bool> {
+        match self {
+            Processor::Plane(d) => d.laser_on_in_first(a, b),
+            Processor::Sight(s) => s.laser_on_in_first(a, b),
+        }
+    }
+}
+
+/// Processes one frame (with its laser-off partner subtracted when there is one); the
+/// processing time counts from `start`.
+fn process_frame(
+    processor: &mut Processor,
+    camera_id: u32,
+    body: &BodyPose,
+    frame: &Frame<'_>,
+    laser_off: Option<&Frame<'_>>,
+    frame_mono_ns: u64,
+    start: Instant,
+) -> CameraEvent {
+    match processor {
+        Processor::Plane(detector) => CameraEvent::Plane(process_pair(
+            detector,
+            camera_id,
+            body,
+            frame,
+            laser_off,
+            frame_mono_ns,
+            start,
+        )),
+        Processor::Sight(sighter) => {
+            let result = sighter.sight(frame, laser_off);
+            CameraEvent::Sight(SightEvent {
+                camera_id,
+                frame_mono_ns,
+                processing_ns: u64::try_from(start.elapsed().as_nanos()).unwrap_or(u64::MAX),
+                result,
+            })
+        }
+    }
+}
+
+/// Processes one frame of the camera at `body` on its own.
+pub(crate) fn process_one(
+    processor: &mut Processor,
+    camera_id: u32,
+    body: &BodyPose,
+    frame: &Frame<'_>,
+    frame_mono_ns: u64,
+) -> CameraEvent {
+    process_frame(
+        processor,
+        camera_id,
+        body,
+        frame,
+        None,
+        frame_mono_ns,
+        Instant::now(),
+    )
 }
 
 /// Detects and solves one frame of the camera at `body`.
@@ -166,21 +273,21 @@ impl PulsePairs {
     /// event per pair.
     pub(crate) fn alternate(
         &mut self,
-        detector: &mut Detector,
+        processor: &mut Processor,
         camera_id: u32,
         body: &BodyPose,
         frame: &Frame<'_>,
         mono_ns: u64,
-    ) -> Option<PlaneEvent> {
+    ) -> Option<CameraEvent> {
         let start = Instant::now();
         let Some((held, held_ns)) = self.partner(frame, mono_ns) else {
             self.hold(frame, mono_ns);
             return None;
         };
         let other = held.as_frame();
-        let event = match detector.laser_on_in_first(frame, &other) {
-            Some(true) => process_pair(
-                detector,
+        let event = match processor.laser_on_in_first(frame, &other) {
+            Some(true) => process_frame(
+                processor,
                 camera_id,
                 body,
                 frame,
@@ -188,8 +295,8 @@ impl PulsePairs {
                 mono_ns,
                 start,
             ),
-            Some(false) => process_pair(
-                detector,
+            Some(false) => process_frame(
+                processor,
                 camera_id,
                 body,
                 &other,
@@ -197,24 +304,24 @@ impl PulsePairs {
                 held_ns,
                 start,
             ),
-            // Not the rig's size: solved alone, which refuses it by name.
-            None => process_pair(detector, camera_id, body, frame, None, mono_ns, start),
+            // Not the rig's size: processed alone, which refuses it by name.
+            None => process_frame(processor, camera_id, body, frame, None, mono_ns, start),
         };
         self.spare = held.data;
         Some(event)
     }
 
     /// Frames that say whether they are laser-off (bus frames): a laser-off frame is held; a
-    /// laser-on frame is solved with the held one subtracted when it fits, alone otherwise.
+    /// laser-on frame is processed with the held one subtracted when it fits, alone otherwise.
     pub(crate) fn flagged(
         &mut self,
-        detector: &mut Detector,
+        processor: &mut Processor,
         camera_id: u32,
         body: &BodyPose,
         frame: &Frame<'_>,
         laser_off: bool,
         mono_ns: u64,
-    ) -> Option<PlaneEvent> {
+    ) -> Option<CameraEvent> {
         if laser_off {
             self.hold(frame, mono_ns);
             return None;
@@ -222,8 +329,8 @@ impl PulsePairs {
         let start = Instant::now();
         let partner = self.partner(frame, mono_ns);
         let off = partner.as_ref().map(|(image, _)| image.as_frame());
-        let event = process_pair(
-            detector,
+        let event = process_frame(
+            processor,
             camera_id,
             body,
             frame,
@@ -241,35 +348,45 @@ impl PulsePairs {
 /// Counts a processed frame on its device and sends it to the core.
 fn deliver(
     tracker: &mut DeviceTracker,
-    planes: &Inbox<PlaneEvent>,
-    event: PlaneEvent,
+    cameras: &Inbox<CameraEvent>,
+    event: CameraEvent,
     bytes: usize,
 ) {
     let now = clock::now_ns();
     let counters = tracker.counters();
     counters.bytes += bytes as u64;
     counters.last_rx_mono_ns = now;
-    match &event.result {
-        Ok(_) => counters.sentences_good += 1,
-        Err(r) if r.reason == RefusalReason::FrameSizeMismatch => counters.malformed += 1,
-        Err(_) => counters.ignored += 1,
+    let (good, malformed) = match &event {
+        CameraEvent::Plane(p) => match &p.result {
+            Ok(_) => (true, false),
+            Err(r) => (false, r.reason == RefusalReason::FrameSizeMismatch),
+        },
+        CameraEvent::Sight(s) => match &s.result {
+            Ok(_) => (true, false),
+            Err(r) => (false, *r == ViewRefusal::FrameSizeMismatch),
+        },
+    };
+    match (good, malformed) {
+        (true, _) => counters.sentences_good += 1,
+        (false, true) => counters.malformed += 1,
+        (false, false) => counters.ignored += 1,
     }
     tracker.set_state(device_state::RECEIVING, now);
     tracker.report_if_due(now);
     // The core only goes away at shutdown.
-    planes.send(event);
+    cameras.send(event);
 }
 
 /// [`deliver`]s the event a frame gave; a frame held for its laser on/off partner only counts
 /// its bytes.
 pub(crate) fn deliver_or_hold(
     tracker: &mut DeviceTracker,
-    planes: &Inbox<PlaneEvent>,
-    event: Option<PlaneEvent>,
+    cameras: &Inbox<CameraEvent>,
+    event: Option<CameraEvent>,
     bytes: usize,
 ) {
     match event {
-        Some(event) => deliver(tracker, planes, event, bytes),
+        Some(event) => deliver(tracker, cameras, event, bytes),
         None => {
             let now = clock::now_ns();
             let counters = tracker.counters();
@@ -288,7 +405,7 @@ pub(crate) fn spawn(
     cameras: &[CameraSection],
     bus: &umbra_msg::BusConfig,
     registry: &mut crate::device::DeviceRegistry,
-    planes: crate::device::Inbox<PlaneEvent>,
+    planes: crate::device::Inbox<CameraEvent>,
     frames: Option<crate::record::FrameSink>,
     stop: &tokio::sync::watch::Receiver<bool>,
     tasks: &mut tokio::task::JoinSet<()>,
@@ -321,7 +438,7 @@ pub(crate) fn spawn(
             }
             CameraSource::Bus => bus_cameras.push(BusCamera {
                 id: camera.id,
-                detector: Detector::new(rig),
+                processor: Processor::new(camera, rig),
                 body: BodyPose::from_mount(&camera.mount),
                 pairs: PulsePairs::default(),
                 tracker,

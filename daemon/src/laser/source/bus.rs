@@ -12,16 +12,16 @@ use umbra_msg::{device_state, frame_flags, frame_format, BusConfig, CameraFrame}
 use super::{stopped, STOP_POLL};
 use crate::body::BodyPose;
 use crate::device::{DeviceTracker, Inbox};
-use crate::laser::task::{deliver_or_hold, PlaneEvent, PulsePairs};
-use crate::laser::{Detector, Frame, PixelFormat};
+use crate::laser::task::{deliver_or_hold, CameraEvent, Processor, PulsePairs};
+use crate::laser::{Frame, PixelFormat};
 use crate::record::FrameSink;
 
 /// A camera whose frames come over the bus.
 pub(crate) struct BusCamera {
     /// Its configured id.
     pub id: u32,
-    /// Its detector (rig and tracking state).
-    pub detector: Detector,
+    /// Its processor (rig and tracking state).
+    pub processor: Processor,
     /// Where it sits on the body.
     pub body: BodyPose,
     /// Its last laser-off frame, for the next laser-on one.
@@ -37,7 +37,7 @@ pub(crate) struct BusCamera {
 pub(crate) fn spawn_bus(
     bus: BusConfig,
     cameras: Vec<BusCamera>,
-    planes: Inbox<PlaneEvent>,
+    planes: Inbox<CameraEvent>,
     stop: watch::Receiver<bool>,
 ) -> std::io::Result<std::thread::JoinHandle<()>> {
     std::thread::Builder::new()
@@ -48,7 +48,7 @@ pub(crate) fn spawn_bus(
 fn run_bus(
     bus: &BusConfig,
     mut cameras: Vec<BusCamera>,
-    planes: &Inbox<PlaneEvent>,
+    planes: &Inbox<CameraEvent>,
     stop: &watch::Receiver<bool>,
 ) {
     let fail_all = |cameras: &mut Vec<BusCamera>, error: &str| {
@@ -125,7 +125,7 @@ fn run_bus(
 }
 
 /// Checks a frame from the bus and, when it is one, processes it in place.
-fn handle_frame(camera: &mut BusCamera, frame: &CameraFrame, planes: &Inbox<PlaneEvent>) {
+fn handle_frame(camera: &mut BusCamera, frame: &CameraFrame, planes: &Inbox<CameraEvent>) {
     let arrived = clock::now_ns();
     match frame_view(frame) {
         Ok(view) => {
@@ -139,7 +139,7 @@ fn handle_frame(camera: &mut BusCamera, frame: &CameraFrame, planes: &Inbox<Plan
                 frames.write(camera.id, taken, Some(laser_off), &view);
             }
             let event = camera.pairs.flagged(
-                &mut camera.detector,
+                &mut camera.processor,
                 camera.id,
                 &camera.body,
                 &view,

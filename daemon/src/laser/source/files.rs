@@ -12,8 +12,8 @@ use umbra_msg::device_state;
 use crate::body::BodyPose;
 use crate::device::{DeviceTracker, Inbox};
 use crate::laser::config::CameraSection;
-use crate::laser::task::{deliver_or_hold, process, PlaneEvent, PulsePairs};
-use crate::laser::{read_image, Detector, Image, Rig};
+use crate::laser::task::{deliver_or_hold, process_one, CameraEvent, Processor, PulsePairs};
+use crate::laser::{read_image, Image, Rig};
 use crate::record::FrameSink;
 
 /// The device path shown for a camera: its image directory (files), or its rig (bus).
@@ -49,7 +49,7 @@ pub(crate) async fn run_files(
     camera: CameraSection,
     rig: Rig,
     mut tracker: DeviceTracker,
-    planes: Inbox<PlaneEvent>,
+    planes: Inbox<CameraEvent>,
     frames: Option<FrameSink>,
     mut stop: watch::Receiver<bool>,
 ) {
@@ -82,7 +82,7 @@ pub(crate) async fn run_files(
         Some(error) => tracker.fail(device_state::OPEN, &error, now),
         None => tracker.set_state(device_state::OPEN, now),
     }
-    let mut detector = Detector::new(&rig);
+    let mut detector = Processor::new(&camera, &rig);
     let body = BodyPose::from_mount(&camera.mount);
     let mut pairs = PulsePairs::default();
     let mut tick = clock::Ticker::new(Duration::from_secs_f64(1.0 / camera.fps));
@@ -100,7 +100,7 @@ pub(crate) async fn run_files(
         let event = if camera.pulsed {
             pairs.alternate(&mut detector, camera.id, &body, &frame, now)
         } else {
-            Some(process(&mut detector, camera.id, &body, &frame, now))
+            Some(process_one(&mut detector, camera.id, &body, &frame, now))
         };
         deliver_or_hold(&mut tracker, &planes, event, image.data.len());
     }

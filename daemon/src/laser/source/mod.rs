@@ -49,6 +49,8 @@ fn section(files: &[&str], dir: Option<&str>) -> crate::laser::config::CameraSec
         pulsed: false,
         fps: 10.0,
         mount: Default::default(),
+        observes: None,
+        observe_window_ms: None,
         loaded_rig: None,
     }
 }

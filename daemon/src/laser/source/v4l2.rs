@@ -15,8 +15,8 @@ use super::{stopped, STOP_POLL};
 use crate::body::BodyPose;
 use crate::device::{Backoff, DeviceTracker, Inbox};
 use crate::laser::config::{CameraSection, PixelFormatChoice};
-use crate::laser::task::{deliver_or_hold, process, PlaneEvent, PulsePairs};
-use crate::laser::{Detector, Frame, PixelFormat, Rig};
+use crate::laser::task::{deliver_or_hold, process_one, CameraEvent, Processor, PulsePairs};
+use crate::laser::{Frame, PixelFormat, Rig};
 use crate::record::FrameSink;
 use crate::v4l2::capture::{Capture, CaptureError, FormatChoice, Negotiated, Settings};
 use crate::v4l2::device::{Device, Driver};
@@ -43,7 +43,7 @@ const V4L2_BACKOFF: (Duration, Duration) = (Duration::from_millis(250), Duration
 /// Starts the thread of one V4L2 camera; it ends when `stop` turns true or its sender goes.
 pub(crate) fn spawn_v4l2(
     camera: V4l2Camera,
-    planes: Inbox<PlaneEvent>,
+    planes: Inbox<CameraEvent>,
     stop: watch::Receiver<bool>,
 ) -> std::io::Result<std::thread::JoinHandle<()>> {
     std::thread::Builder::new()
@@ -93,7 +93,7 @@ fn v4l2_failed_state(e: &CaptureError, device: &Path) -> u8 {
 fn run_v4l2<D: Driver>(
     camera: V4l2Camera,
     mut open: impl FnMut() -> std::io::Result<D>,
-    planes: &Inbox<PlaneEvent>,
+    planes: &Inbox<CameraEvent>,
     stop: &watch::Receiver<bool>,
 ) {
     let V4l2Camera {
@@ -104,7 +104,7 @@ fn run_v4l2<D: Driver>(
     } = camera;
     let device = camera.device.clone().unwrap_or_default();
     let settings = v4l2_settings(&camera, &rig);
-    let mut detector = Detector::new(&rig);
+    let mut detector = Processor::new(&camera, &rig);
     let mut mjpeg = MjpegDecoder::new();
     let mut backoff = Backoff::new(V4L2_BACKOFF.0, V4L2_BACKOFF.1);
     let mut opened_before = false;
@@ -174,10 +174,10 @@ fn run_v4l2<D: Driver>(
 fn stream<D: Driver>(
     camera: &CameraSection,
     capture: &mut Capture<D>,
-    detector: &mut Detector,
+    detector: &mut Processor,
     mjpeg: &mut MjpegDecoder,
     tracker: &mut DeviceTracker,
-    planes: &Inbox<PlaneEvent>,
+    planes: &Inbox<CameraEvent>,
     frames: Option<&FrameSink>,
     stop: &watch::Receiver<bool>,
     stale_after: Duration,
@@ -230,7 +230,13 @@ fn stream<D: Driver>(
                 let event = if camera.pulsed {
                     pairs.alternate(detector, camera.id, &body, &view, frame.mono_ns)
                 } else {
-                    Some(process(detector, camera.id, &body, &view, frame.mono_ns))
+                    Some(process_one(
+                        detector,
+                        camera.id,
+                        &body,
+                        &view,
+                        frame.mono_ns,
+                    ))
                 };
                 deliver_or_hold(tracker, planes, event, frame.data.len());
             }
@@ -278,7 +284,8 @@ mod tests {
     use super::super::section;
     use super::*;
     use crate::laser::synth::{gray_to_yuyv, render, PlanePose, SceneSettings};
-    use crate::laser::{Image, RefusalReason};
+    use crate::laser::task::PlaneEvent;
+    use crate::laser::{Detector, Image, RefusalReason};
     use crate::v4l2::sim::Sim;
     use umbra_msg::{device_kind, fixed_str, DeviceEntry};
 
@@ -325,8 +332,10 @@ mod tests {
                 let _ = tx.send(Seen::Device(Box::new(r.entry)));
             })
         };
-        let planes_inbox = Inbox::new(move |p| {
-            let _ = tx.send(Seen::Plane(Box::new(p)));
+        let planes_inbox = Inbox::new(move |e| {
+            if let CameraEvent::Plane(p) = e {
+                let _ = tx.send(Seen::Plane(Box::new(p)));
+            }
         });
         let (stop_tx, stop_rx) = watch::channel(false);
         let tracker = DeviceTracker::new(

@@ -294,10 +294,38 @@ fn rendered_pairs_give_the_observers_pose() {
     // (distance, tilt θx, θy, observer offset, its yaw and pitch toward the spots, largest
     // position error allowed, mm)
     let cases = [
-        (1000.0, 10.0, -5.0, [450.0, 100.0, 50.0], [-24.0, 5.0, 8.0], 40.0),
-        (2000.0, -8.0, 12.0, [-500.0, 200.0, -100.0], [14.0, 5.0, -10.0], 200.0),
-        (3000.0, 5.0, 15.0, [600.0, -300.0, 150.0], [-11.0, -6.0, 3.0], 450.0),
-        (4000.0, -12.0, -10.0, [-700.0, -100.0, 0.0], [10.0, -1.0, 12.0], 800.0),
+        (
+            1000.0,
+            10.0,
+            -5.0,
+            [450.0, 100.0, 50.0],
+            [-24.0, 5.0, 8.0],
+            40.0,
+        ),
+        (
+            2000.0,
+            -8.0,
+            12.0,
+            [-500.0, 200.0, -100.0],
+            [14.0, 5.0, -10.0],
+            200.0,
+        ),
+        (
+            3000.0,
+            5.0,
+            15.0,
+            [600.0, -300.0, 150.0],
+            [-11.0, -6.0, 3.0],
+            450.0,
+        ),
+        (
+            4000.0,
+            -12.0,
+            -10.0,
+            [-700.0, -100.0, 0.0],
+            [10.0, -1.0, 12.0],
+            800.0,
+        ),
     ];
     for (k, (distance, tx, ty, offset, ypr, limit)) in cases.into_iter().enumerate() {
         let plane = PlanePose {
@@ -319,12 +347,23 @@ fn rendered_pairs_give_the_observers_pose() {
             .unwrap();
         let (seen_scene, seen_off) =
             render_observer(&rig, &plane, &observer.camera, &truth, &settings, seed);
-        assert_eq!(seen_scene.spots.len(), 5, "case {k}: the observer sees every spot");
+        assert_eq!(
+            seen_scene.spots.len(),
+            5,
+            "case {k}: the observer sees every spot"
+        );
         let seen = sighter
             .sight(&seen_scene.image.as_frame(), Some(&seen_off.as_frame()))
             .unwrap();
-        let got = locate(&rig, &plane_sol, &observer.camera, &seen, Some(&prior), &view)
-            .unwrap_or_else(|e| panic!("case {k}: {e}"));
+        let got = locate(
+            &rig,
+            &plane_sol,
+            &observer.camera,
+            &seen,
+            Some(&prior),
+            &view,
+        )
+        .unwrap_or_else(|e| panic!("case {k}: {e}"));
         let d = got.pose.position_mm - truth.position_mm;
         let phi = rotation_vector(&(got.pose.rotation * truth.rotation.transpose()));
         let e = SVector::<f64, 6>::new(d.x, d.y, d.z, phi.x, phi.y, phi.z);
