@@ -11,7 +11,8 @@
 //!
 //! The prior. Matching starts from the observer's last pose when it is recent (2 s), else from
 //! the two cameras' mounts; when the last pose finds no match, from the mounts; when the mounts
-//! find none, from no prior at all (every matching is tried), at most once a second.
+//! find none, from no prior at all (every matching is tried), at most once a second, and the
+//! pose it finds is taken only within 30° of the mounts'.
 //!
 //! Pure: no I/O, no clock (time comes from the events), so a record replays exactly.
 
@@ -33,6 +34,11 @@ const LAST_POSE_PRIOR_NS: u64 = 2_000_000_000;
 /// tried at most this often per observer, ns: a scene whose spots the observer does not see
 /// must not cost that every frame.
 const SEARCH_INTERVAL_NS: u64 = 1_000_000_000;
+/// A pose found without a prior is taken only within this angle of the mounts' pose, rad
+/// (30°): a pattern of beams with a symmetry images alike turned by it (a pentagon by 72°),
+/// and the search cannot always tell; the mounts can, even when they are too far off for the
+/// matching to start from them.
+const SEARCH_MOUNT_TOLERANCE_RAD: f64 = 30.0 * std::f64::consts::PI / 180.0;
 /// The observed camera's frames each observer keeps to pair with.
 const KEPT_SUBJECT_FRAMES: usize = 4;
 
@@ -227,7 +233,12 @@ impl Observer {
                 prior.as_ref(),
                 &self.settings,
             ) {
-                Ok(s) => return Ok((s, code)),
+                Ok(s) if prior.is_some() => return Ok((s, code)),
+                Ok(s) if s.pose.angle_to(&self.mounted) <= SEARCH_MOUNT_TOLERANCE_RAD => {
+                    return Ok((s, code))
+                }
+                // Found without a prior, and turned far from the mounts: not trusted.
+                Ok(_) => refusal = ViewRefusal::NoMatch,
                 // Another prior may match where this one found nothing.
                 Err(r @ ViewRefusal::NoMatch) => refusal = r,
                 // The first prior's ambiguity stands: a weaker prior can only add to it.

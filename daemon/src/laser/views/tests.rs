@@ -248,18 +248,24 @@ fn a_refused_subject_frame_or_observer_frame_is_named() {
 #[test]
 fn a_mount_far_off_still_finds_the_pose_by_trying_every_matching() {
     let (s, o) = mounts();
-    // Configured 40° off: the mounts' prior matches nothing.
-    let wrong = Mount { yaw_deg: 52.0, ..o };
-    let cameras = [
-        camera(0, None, s, subject_rig()),
-        camera(1, Some(0), wrong, observer_rig()),
-    ];
     let truth = mounted_pose(&BodyPose::from_mount(&s), &BodyPose::from_mount(&o));
-    let mut views = Views::new(&cameras);
-    collect(&mut views, Some(plane_event(100 * MS)), None);
-    let out = collect(&mut views, None, Some(sight_event(110 * MS, &truth)));
-    // The 5-beam rig's pentagon is not quite regular: from here its turned images do not fit.
-    assert_eq!(out[0].refusal_reason, view_refusal::NONE);
-    assert_eq!(out[0].prior, view_prior::NONE);
-    assert!((Vector3::from(out[0].position_mm) - truth.position_mm).norm() < 0.5);
+    let run = |yaw_deg: f64| {
+        let configured = Mount { yaw_deg, ..o };
+        let cameras = [
+            camera(0, None, s, subject_rig()),
+            camera(1, Some(0), configured, observer_rig()),
+        ];
+        let mut views = Views::new(&cameras);
+        collect(&mut views, Some(plane_event(100 * MS)), None);
+        collect(&mut views, None, Some(sight_event(110 * MS, &truth))).remove(0)
+    };
+    // Configured 20° off (the truth is 12°): beyond what the mounts' prior takes, so every
+    // matching is tried, and the pose found is within 30° of the mounts.
+    let v = run(32.0);
+    assert_eq!(v.refusal_reason, view_refusal::NONE);
+    assert_eq!(v.prior, view_prior::NONE);
+    assert!((Vector3::from(v.position_mm) - truth.position_mm).norm() < 0.5);
+    // 40° off: a pose that far from the mounts is not trusted.
+    let v = run(52.0);
+    assert_eq!(v.refusal_reason, view_refusal::NO_MATCH);
 }
