@@ -1,6 +1,7 @@
 //! The files camera: images (PGM or PNG) loaded once, from a list or a directory, and replayed
-//! in a loop at `fps` on a tokio task, as if a camera took them; each frame goes through
-//! [`process`] like any other. The images stand in for a camera in demos and tests.
+//! in a loop at `fps` on a tokio task, as if a camera took them; each frame is processed like
+//! any other, on tokio's blocking pool (an observing camera's whole-frame search takes
+//! milliseconds). The images stand in for a camera in demos and tests.
 
 use std::path::{Path, PathBuf};
 use std::time::Duration;
@@ -82,27 +83,44 @@ pub(crate) async fn run_files(
         Some(error) => tracker.fail(device_state::OPEN, &error, now),
         None => tracker.set_state(device_state::OPEN, now),
     }
-    let mut detector = Processor::new(&camera, &rig);
     let body = BodyPose::from_mount(&camera.mount);
-    let mut pairs = PulsePairs::default();
+    // The processor and the pulse pairs go to the blocking pool with each frame and come back:
+    // an observing camera's whole-frame search takes milliseconds, which the runtime's one
+    // thread (the core's too) must not wait for.
+    let mut state = Some((Processor::new(&camera, &rig), PulsePairs::default()));
+    let images = std::sync::Arc::new(images);
     let mut tick = clock::Ticker::new(Duration::from_secs_f64(1.0 / camera.fps));
-    for image in images.iter().cycle() {
+    for index in (0..images.len()).cycle() {
         tokio::select! {
             biased;
             _ = stop.changed() => return,
             _ = tick.tick() => {}
         }
-        let frame = image.as_frame();
         let now = clock::now_ns();
         if let Some(frames) = &frames {
-            frames.write(camera.id, now, None, &frame);
+            frames.write(camera.id, now, None, &images[index].as_frame());
         }
-        let event = if camera.pulsed {
-            pairs.alternate(&mut detector, camera.id, &body, &frame, now)
-        } else {
-            Some(process_one(&mut detector, camera.id, &body, &frame, now))
+        let Some((mut processor, mut pairs)) = state.take() else {
+            return;
         };
-        deliver_or_hold(&mut tracker, &planes, event, image.data.len());
+        let (id, pulsed, shared) = (camera.id, camera.pulsed, std::sync::Arc::clone(&images));
+        let processed = tokio::task::spawn_blocking(move || {
+            let frame = shared[index].as_frame();
+            let event = if pulsed {
+                pairs.alternate(&mut processor, id, &body, &frame, now)
+            } else {
+                Some(process_one(&mut processor, id, &body, &frame, now))
+            };
+            (processor, pairs, event)
+        })
+        .await;
+        let Ok((processor, pairs, event)) = processed else {
+            tracing::error!(camera = %camera.name, "processing a frame panicked: camera stopped");
+            tracker.fail(device_state::ERROR, "processing a frame panicked", now);
+            return;
+        };
+        state = Some((processor, pairs));
+        deliver_or_hold(&mut tracker, &planes, event, images[index].data.len());
     }
 }
 
