@@ -215,9 +215,7 @@ impl Detector {
         laser_off: Option<&Frame<'_>>,
     ) -> Result<&[SpotObservation], RefusalReason> {
         let cam = &self.rig.camera;
-        let fits =
-            |f: &Frame<'_>| f.width == cam.width && f.height == cam.height && f.is_consistent();
-        if !fits(frame) || laser_off.is_some_and(|f| !fits(f)) {
+        if !frame.fits(cam) || laser_off.is_some_and(|f| !f.fits(cam)) {
             return Err(RefusalReason::FrameSizeMismatch);
         }
         let channel = self.rig.detect.channel;
@@ -253,11 +251,8 @@ impl Detector {
     /// lasers on: the spots make the larger difference between them somewhere on the beams'
     /// search bands. `None` when the frames differ in size.
     pub fn laser_on_in_first(&self, a: &Frame<'_>, b: &Frame<'_>) -> Option<bool> {
-        let (w, h) = (self.rig.camera.width, self.rig.camera.height);
-        if (a.width, a.height, b.width, b.height) != (w, h, w, h)
-            || !a.is_consistent()
-            || !b.is_consistent()
-        {
+        let cam = &self.rig.camera;
+        if !a.fits(cam) || !b.fits(cam) {
             return None;
         }
         let channel = self.rig.detect.channel;
@@ -818,13 +813,7 @@ mod tests {
     use super::*;
     use crate::laser::synth::{erf, render_pair, PlanePose, SceneSettings, TrueSpot};
 
-    fn rig5() -> Rig {
-        Rig::parse(
-            include_str!("../../../config/rigs/example-5beam.toml"),
-            "example-5beam.toml",
-        )
-        .unwrap()
-    }
+    use crate::laser::examples::rig5;
 
     /// The rendered spot's peak pixel over the background, counts.
     fn peak(t: &TrueSpot) -> f64 {

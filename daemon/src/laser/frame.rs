@@ -121,6 +121,12 @@ impl<'a> Frame<'a> {
         Self::new(self.width, self.height, self.format, self.data, self.stride).is_ok()
     }
 
+    /// Whether this is a consistent frame of `camera`'s size: the only frames its rig's
+    /// detection reads.
+    pub fn fits(&self, camera: &super::Intrinsics) -> bool {
+        self.width == camera.width && self.height == camera.height && self.is_consistent()
+    }
+
     /// A tightly packed frame (stride = one row).
     pub fn packed(
         width: u32,

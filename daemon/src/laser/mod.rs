@@ -49,3 +49,27 @@ pub use intrinsics::Intrinsics;
 pub use rig::{BeamSpec, Channel, DetectSettings, Refine, Rig, RigError, SolveSettings};
 pub use solve::{solve, PlaneSolution, Refusal, RefusalReason, Spot, SpotObservation};
 pub use task::PlaneEvent;
+
+/// The shipped example rigs, parsed once per test that asks.
+#[cfg(test)]
+pub(crate) mod examples {
+    use super::Rig;
+
+    /// `config/rigs/example-5beam.toml`: five beams, the rig of the benches.
+    pub(crate) fn rig5() -> Rig {
+        Rig::parse(
+            include_str!("../../../config/rigs/example-5beam.toml"),
+            "example-5beam.toml",
+        )
+        .unwrap()
+    }
+
+    /// `config/rigs/example-observer.toml`: an observing camera without lasers.
+    pub(crate) fn observer() -> Rig {
+        Rig::parse(
+            include_str!("../../../config/rigs/example-observer.toml"),
+            "example-observer.toml",
+        )
+        .unwrap()
+    }
+}

@@ -91,28 +91,20 @@ impl Sighter {
         }
     }
 
-    /// The rig.
-    pub fn rig(&self) -> &Rig {
-        &self.rig
-    }
-
     /// Of two frames of a camera watching pulsed lasers, whether `a` is the one with the
     /// lasers on: the spots make the larger difference between them somewhere in the frame
     /// (on every other row and column: a spot spans several). `None` when the frames are
     /// not the rig's size.
     pub fn laser_on_in_first(&self, a: &Frame<'_>, b: &Frame<'_>) -> Option<bool> {
-        let (w, h) = (self.rig.camera.width, self.rig.camera.height);
-        if (a.width, a.height, b.width, b.height) != (w, h, w, h)
-            || !a.is_consistent()
-            || !b.is_consistent()
-        {
+        let cam = &self.rig.camera;
+        if !a.fits(cam) || !b.fits(cam) {
             return None;
         }
         let channel = self.rig.detect.channel;
         let (va, vb) = (a.channel(channel), b.channel(channel));
         let (mut up, mut down) = (i32::MIN, i32::MIN);
-        for y in (0..h).step_by(2) {
-            for x in (0..w).step_by(2) {
+        for y in (0..cam.height).step_by(2) {
+            for x in (0..cam.width).step_by(2) {
                 let d = i32::from(va.get(x, y)) - i32::from(vb.get(x, y));
                 up = up.max(d);
                 down = down.max(-d);
@@ -129,9 +121,7 @@ impl Sighter {
         laser_off: Option<&Frame<'_>>,
     ) -> Result<Vec<SeenSpot>, ViewRefusal> {
         let cam = &self.rig.camera;
-        let fits =
-            |f: &Frame<'_>| f.width == cam.width && f.height == cam.height && f.is_consistent();
-        if !fits(frame) || laser_off.is_some_and(|f| !fits(f)) {
+        if !frame.fits(cam) || laser_off.is_some_and(|f| !f.fits(cam)) {
             return Err(ViewRefusal::FrameSizeMismatch);
         }
         let (w, h) = (cam.width as usize, cam.height as usize);
@@ -233,7 +223,7 @@ impl Sighter {
                 self.grid.push(self.scores[y * bw + x]);
             }
         }
-        let median = median(&mut self.grid);
+        let median = median_of(&mut self.grid);
         for g in &mut self.grid {
             *g = (*g - median).abs();
         }
@@ -501,10 +491,6 @@ fn count_above(px: &Values<'_>, bx: i32, by: i32, half: i32, level: f64, smooth:
     n
 }
 
-fn median(v: &mut [f32]) -> f32 {
-    median_of(v)
-}
-
 fn median_of(v: &mut [f32]) -> f32 {
     if v.is_empty() {
         return 0.0;
@@ -520,13 +506,7 @@ mod tests {
     use crate::laser::view::Pose;
     use nalgebra::{Rotation3, Vector3};
 
-    fn rig5() -> Rig {
-        Rig::parse(
-            include_str!("../../../config/rigs/example-5beam.toml"),
-            "example-5beam.toml",
-        )
-        .unwrap()
-    }
+    use crate::laser::examples::rig5;
 
     fn observer_at(offset_mm: [f64; 3], yaw_deg: f64) -> Pose {
         Pose {

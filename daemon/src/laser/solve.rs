@@ -574,11 +574,7 @@ mod tests {
     use crate::laser::Detector;
 
     fn rig5() -> Rig {
-        let mut rig = Rig::parse(
-            include_str!("../../../config/rigs/example-5beam.toml"),
-            "example-5beam.toml",
-        )
-        .unwrap();
+        let mut rig = crate::laser::examples::rig5();
         rig.detect.shot_noise_gain = 0.05;
         rig
     }

@@ -1307,13 +1307,7 @@ mod tests {
         );
     }
 
-    fn example_rig() -> Rig {
-        Rig::parse(
-            include_str!("../../../config/rigs/example-5beam.toml"),
-            "example-5beam.toml",
-        )
-        .unwrap()
-    }
+    use crate::laser::examples::rig5 as example_rig;
 
     /// The brightest pixel within `r` px of `(u, v)`.
     fn peak_near(image: &Image, u: f64, v: f64, r: i64) -> u8 {

@@ -2,13 +2,7 @@ use super::*;
 use crate::laser::solve::{solve, SpotObservation};
 use crate::laser::synth::{exact_spots, PlanePose, Rng};
 
-fn rig5() -> Rig {
-    Rig::parse(
-        include_str!("../../../../config/rigs/example-5beam.toml"),
-        "example-5beam.toml",
-    )
-    .unwrap()
-}
+use crate::laser::examples::rig5;
 
 /// An observer `offset_mm` from the subject (subject frame), turned by `ypr_deg` (yaw about
 /// y, pitch about x, roll about z of the subject's frame) toward the plane.
@@ -71,6 +65,20 @@ fn scene_with(
         })
         .collect();
     (sol, seen)
+}
+
+/// A plane 2 m ahead, square to the camera, seen by an observer 0.5 m to the right turned
+/// toward it, with centroid noise `noise_px`.
+fn head_on(noise_px: f64, rng: &mut Rng) -> (Rig, PlaneSolution, Vec<SeenSpot>) {
+    let rig = rig5();
+    let plane = PlanePose {
+        distance_mm: 2000.0,
+        theta_x_deg: 0.0,
+        theta_y_deg: 0.0,
+    };
+    let truth = pose([500.0, 0.0, 0.0], [-14.0, 0.0, 0.0]);
+    let (sol, seen) = scene(&rig, &plane, &truth, noise_px, rng);
+    (rig, sol, seen)
 }
 
 fn settings() -> ViewSettings {
@@ -148,15 +156,7 @@ fn the_reported_covariance_matches_the_scatter() {
 
 #[test]
 fn four_spots_of_which_three_are_on_one_line_are_refused() {
-    let rig = rig5();
-    let plane = PlanePose {
-        distance_mm: 2000.0,
-        theta_x_deg: 0.0,
-        theta_y_deg: 0.0,
-    };
-    let truth = pose([500.0, 0.0, 0.0], [-14.0, 0.0, 0.0]);
-    let mut rng = Rng::new(3);
-    let (mut sol, seen) = scene(&rig, &plane, &truth, 0.0, &mut rng);
+    let (rig, mut sol, seen) = head_on(0.0, &mut Rng::new(3));
     // Keep four spots and put the fourth on the line through two others.
     sol.spots.retain(|s| s.laser != 4);
     let (a, b) = (sol.spots[0].point_mm, sol.spots[1].point_mm);
@@ -170,15 +170,7 @@ fn four_spots_of_which_three_are_on_one_line_are_refused() {
 
 #[test]
 fn fewer_than_four_spots_are_refused() {
-    let rig = rig5();
-    let plane = PlanePose {
-        distance_mm: 2000.0,
-        theta_x_deg: 0.0,
-        theta_y_deg: 0.0,
-    };
-    let truth = pose([500.0, 0.0, 0.0], [-14.0, 0.0, 0.0]);
-    let mut rng = Rng::new(3);
-    let (sol, seen) = scene(&rig, &plane, &truth, 0.0, &mut rng);
+    let (rig, sol, seen) = head_on(0.0, &mut Rng::new(3));
     assert_eq!(
         locate(&rig, &sol, &rig.camera, &seen[..3], None, &settings()),
         Err(ViewRefusal::TooFewSpots)
@@ -222,15 +214,8 @@ fn a_stray_bright_spot_does_not_take_a_beams_place() {
 
 #[test]
 fn spots_no_pose_explains_are_refused() {
-    let rig = rig5();
-    let plane = PlanePose {
-        distance_mm: 2000.0,
-        theta_x_deg: 0.0,
-        theta_y_deg: 0.0,
-    };
-    let truth = pose([500.0, 0.0, 0.0], [-14.0, 0.0, 0.0]);
     let mut rng = Rng::new(9);
-    let (sol, mut seen) = scene(&rig, &plane, &truth, 0.1, &mut rng);
+    let (rig, sol, mut seen) = head_on(0.1, &mut rng);
     // Every seen spot moved at random by tens of pixels: no rigid pose fits them.
     for s in &mut seen {
         s.u += rng.range(-40.0, 40.0);
@@ -279,11 +264,7 @@ fn rendered_pairs_give_the_observers_pose() {
     use crate::laser::synth::{render_observer, render_pair, SceneSettings};
     use crate::laser::Detector;
     let rig = rig5();
-    let observer = Rig::parse(
-        include_str!("../../../../config/rigs/example-observer.toml"),
-        "example-observer.toml",
-    )
-    .unwrap();
+    let observer = crate::laser::examples::observer();
     let settings = SceneSettings {
         speckle_contrast: 1.0,
         ..SceneSettings::default()

@@ -4,28 +4,13 @@ use crate::laser::config::CameraSource;
 use crate::laser::solve::{solve, SpotObservation};
 use crate::laser::synth::{exact_spots, PlanePose};
 use crate::laser::view::SeenSpot;
+use nalgebra::{UnitQuaternion, Vector3};
 use std::path::PathBuf;
 use umbra_msg::view_refusal;
 
 const MS: u64 = 1_000_000;
 
-fn rig(text: &str, name: &str) -> Rig {
-    Rig::parse(text, name).unwrap()
-}
-
-fn subject_rig() -> Rig {
-    rig(
-        include_str!("../../../../config/rigs/example-5beam.toml"),
-        "example-5beam.toml",
-    )
-}
-
-fn observer_rig() -> Rig {
-    rig(
-        include_str!("../../../../config/rigs/example-observer.toml"),
-        "example-observer.toml",
-    )
-}
+use crate::laser::examples::{observer as observer_rig, rig5 as subject_rig};
 
 fn camera(id: u32, observes: Option<u32>, mount: Mount, loaded: Rig) -> CameraSection {
     CameraSection {
