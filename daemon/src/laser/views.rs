@@ -18,7 +18,6 @@
 
 use std::collections::VecDeque;
 
-use nalgebra::{Matrix3, Rotation3, UnitQuaternion, Vector3};
 use umbra_msg::{view_prior, ViewObservation};
 
 use super::config::CameraSection;
@@ -261,16 +260,12 @@ fn fill(obs: &mut ViewObservation, s: &ViewSolution, body: &BodyPose) {
     for (k, v) in obs.covariance.iter_mut().enumerate() {
         *v = s.covariance[(k / 6, k % 6)];
     }
-    let rotation: Matrix3<f64> = body.rotation() * s.pose.rotation;
-    let position: Vector3<f64> = body.rotation() * s.pose.position_mm + body.origin_mm();
-    obs.body_position_mm = position.into();
-    let q = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(rotation));
-    let q = if q.w < 0.0 {
-        -q.into_inner()
-    } else {
-        q.into_inner()
+    let in_body = Pose {
+        rotation: body.rotation() * s.pose.rotation,
+        position_mm: body.rotation() * s.pose.position_mm + body.origin_mm(),
     };
-    obs.body_rotation_xyzw = [q.i, q.j, q.k, q.w];
+    obs.body_position_mm = in_body.position_mm.into();
+    obs.body_rotation_xyzw = in_body.quaternion_xyzw();
     obs.rms_px = s.rms_px;
     obs.noise_px = s.noise_px;
     obs.spots_used = u8::try_from(s.matches.len()).unwrap_or(u8::MAX);
