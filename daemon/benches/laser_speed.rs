@@ -30,6 +30,22 @@ fn report(name: &str, mut times: Vec<Duration>) {
     );
 }
 
+/// `f(i)` timed for `runs` calls after `warmup` untimed ones, `i` counting from 0 through
+/// both.
+fn timed<R>(warmup: usize, runs: usize, mut f: impl FnMut(usize) -> R) -> Vec<Duration> {
+    let mut times = Vec::with_capacity(runs);
+    for i in 0..warmup + runs {
+        let start = Instant::now();
+        let r = f(i);
+        let elapsed = start.elapsed();
+        black_box(&r);
+        if i >= warmup {
+            times.push(elapsed);
+        }
+    }
+    times
+}
+
 fn time_frames(
     name: &str,
     rig: &Rig,
@@ -175,17 +191,9 @@ fn main() {
     );
 
     let spots: Vec<_> = poses.iter().map(|p| exact_spots(&rig, p)).collect();
-    let mut times = Vec::with_capacity(RUNS);
-    for i in 0..WARMUP + RUNS {
-        let s = &spots[i % spots.len()];
-        let start = Instant::now();
-        let r = solve(&rig, black_box(s));
-        let elapsed = start.elapsed();
-        black_box(&r);
-        if i >= WARMUP {
-            times.push(elapsed);
-        }
-    }
+    let times = timed(WARMUP, RUNS, |i| {
+        solve(&rig, black_box(&spots[i % spots.len()]))
+    });
     report("solver alone (5 spots -> plane)", times);
     observer(&rig, &poses);
 }
@@ -231,19 +239,11 @@ fn observer(rig: &Rig, poses: &[PlanePose]) {
         ("observer frame -> seen spots, laser-off subtracted", true),
         ("observer frame -> seen spots, alone", false),
     ] {
-        let runs = RUNS / 20;
-        let mut times = Vec::with_capacity(runs);
-        for i in 0..WARMUP / 20 + runs {
+        let times = timed(WARMUP / 20, RUNS / 20, |i| {
             let (_, on, off, _) = &cases[i % cases.len()];
             let off = off.as_frame();
-            let start = Instant::now();
-            let seen = sighter.sight(black_box(&on.as_frame()), with_off.then_some(&off));
-            let elapsed = start.elapsed();
-            black_box(&seen);
-            if i >= WARMUP / 20 {
-                times.push(elapsed);
-            }
-        }
+            sighter.sight(black_box(&on.as_frame()), with_off.then_some(&off))
+        });
         report(name, times);
     }
     let seen: Vec<_> = cases
@@ -254,45 +254,22 @@ fn observer(rig: &Rig, poses: &[PlanePose]) {
                 .unwrap()
         })
         .collect();
-    let mut times = Vec::with_capacity(RUNS);
-    for i in 0..WARMUP + RUNS {
-        let k = i % cases.len();
-        let (plane, _, _, pose) = &cases[k];
-        let start = Instant::now();
-        let r = locate(
+    let pose_of = |i: usize, prior: bool| {
+        let (plane, _, _, pose) = &cases[i % cases.len()];
+        let spots = black_box(&seen[i % cases.len()]);
+        locate(
             rig,
             plane,
             &observer.camera,
-            black_box(&seen[k]),
-            Some(pose),
+            spots,
+            prior.then_some(pose),
             &view,
-        );
-        let elapsed = start.elapsed();
-        black_box(&r);
-        if i >= WARMUP {
-            times.push(elapsed);
-        }
-    }
-    report("observer pose from its spots (prior)", times);
-    let runs = RUNS / 20;
-    let mut times = Vec::with_capacity(runs);
-    for i in 0..WARMUP / 20 + runs {
-        let k = i % cases.len();
-        let plane = &cases[k].0;
-        let start = Instant::now();
-        let r = locate(
-            rig,
-            plane,
-            &observer.camera,
-            black_box(&seen[k]),
-            None,
-            &view,
-        );
-        let elapsed = start.elapsed();
-        black_box(&r);
-        if i >= WARMUP / 20 {
-            times.push(elapsed);
-        }
-    }
+        )
+    };
+    report(
+        "observer pose from its spots (prior)",
+        timed(WARMUP, RUNS, |i| pose_of(i, true)),
+    );
+    let times = timed(WARMUP / 20, RUNS / 20, |i| pose_of(i, false));
     report("observer pose from its spots (no prior)", times);
 }
