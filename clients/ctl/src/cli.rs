@@ -51,18 +51,21 @@ JSON OUTPUT (--format json): one object per line, a sample's always with \"topic
        \"lon\",\"alt_hae_m\",\"east_m\",\"north_m\",\"up_m\",\"vel_east_mps\",\"vel_north_mps\",
        \"heading_deg\",\"roll_deg\",\"pitch_deg\",\"cov_en_m2\",\"var_up_m2\",
        \"var_heading_deg2\",\"age_gps_s\",\"age_laser_s\",\"age_odometry_s\",
-       \"planes_matched\",\"transitions\"}
+       \"planes_matched\",\"transitions\",\"constrained_axes\"}
     The fused position. source: gps (the receiver, usable per the quality gate), laser_visual
-    (GPS unusable; a laser-visual plane matched to a known surface within 0.5 s),
-    dead_reckoning (the motion model and wheel odometry), none. usable: true when the position
-    may be steered by (source is not none). time: as for gps, null until a fix ties the
+    (GPS unusable; a plane that holds the horizontal position matched to a known surface
+    within 0.5 s), dead_reckoning (the motion model and wheel odometry; also under a deck's
+    underside alone), gps_degraded (the position was lost; fixes the gate refuses taken with
+    their stated error), none. usable: true when the position may be steered by (source is
+    not none). time: as for gps, null until a fix ties the
     clocks. east_m/north_m/up_m: m from the datum of the local ENU frame; vel_*_mps: m/s.
     heading_deg: degrees true; roll_deg right side down, pitch_deg nose up positive.
     cov_en_m2: the horizontal covariance [ee, en, nn], m^2; var_up_m2, var_heading_deg2: the
     variances of up_m and heading_deg. age_gps_s, age_laser_s, age_odometry_s: seconds since
     the estimate last took a fix, a plane, an odometry sample (null: none yet).
     planes_matched: plane observations taken; transitions: source changes; both since the
-    daemon started. Unknown numbers are null.
+    daemon started. constrained_axes: how many horizontal directions (0, 1, 2) the planes
+    taken in the last second hold. Unknown numbers are null.
   devices: {\"topic\":\"devices\",\"seq\",\"mono_ns\",\"devices\":[{\"name\",\"kind\",\"path\",
        \"state\",\"bytes\",\"sentences_good\",\"checksum_failures\",\"malformed\",\"ignored\",
        \"reconnects\",\"frames_dropped\",\"low_latency\",\"latency_timer_ms\",
@@ -91,7 +94,7 @@ JSON OUTPUT (--format json): one object per line, a sample's always with \"topic
     waypoint, m, positive = the robot is right of the leg. waypoint_index: the active
     waypoint, from 0, null when none; waypoint_name: null when it has none. reason: none,
     no_position, stale_position, no_heading, obstacle_stop, obstacle_caution, sonar_blind,
-    paused, route_done. Unknown numbers are null; a code this umbractl does not know is
+    paused, route_done, degraded_position. Unknown numbers are null; a code this umbractl does not know is
     unknown.
   odometry (published by a motor controller or umbra-sim; watched when named):
        {\"topic\":\"odometry\",\"seq\",\"mono_ns\",\"left_m\",\"right_m\",\"speed_mps\",

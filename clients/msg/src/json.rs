@@ -138,6 +138,7 @@ pub fn position(p: &Position) -> String {
     o.insert("age_odometry_s", number(p.age_odometry_s));
     o.insert("planes_matched", p.planes_matched.into());
     o.insert("transitions", p.transitions.into());
+    o.insert("constrained_axes", p.constrained_axes.into());
     o.finish()
 }
 
@@ -800,6 +801,7 @@ mod tests {
             transitions: 4,
             surfaces_registered: 1,
             source: position_source::GPS,
+            constrained_axes: 1,
             usable: 1,
             ..Position::default()
         }
@@ -816,7 +818,7 @@ mod tests {
                 r#""up_m":0.25,"vel_east_mps":0.5,"vel_north_mps":-0.25,"heading_deg":45.0,"#,
                 r#""roll_deg":1.5,"pitch_deg":-0.5,"cov_en_m2":[0.5,0.14,0.5],"var_up_m2":0.09,"#,
                 r#""var_heading_deg2":4.0,"age_gps_s":0.1,"age_laser_s":null,"#,
-                r#""age_odometry_s":0.02,"planes_matched":3,"transitions":4}"#
+                r#""age_odometry_s":0.02,"planes_matched":3,"transitions":4,"constrained_axes":1}"#
             )
         );
     }
@@ -832,7 +834,7 @@ mod tests {
                 r#""heading_deg":null,"roll_deg":null,"pitch_deg":null,"#,
                 r#""cov_en_m2":[null,null,null],"var_up_m2":null,"var_heading_deg2":null,"#,
                 r#""age_gps_s":null,"age_laser_s":null,"age_odometry_s":null,"#,
-                r#""planes_matched":0,"transitions":0}"#
+                r#""planes_matched":0,"transitions":0,"constrained_axes":0}"#
             )
         );
     }
@@ -847,10 +849,17 @@ mod tests {
             let v: Value = serde_json::from_str(&position(&p)).unwrap();
             v["source"].as_str().unwrap().to_string()
         };
-        let names: Vec<String> = (0..=4).map(source).collect();
+        let names: Vec<String> = (0..=5).map(source).collect();
         assert_eq!(
             names,
-            ["none", "gps", "laser_visual", "dead_reckoning", "unknown"]
+            [
+                "none",
+                "gps",
+                "laser_visual",
+                "dead_reckoning",
+                "gps_degraded",
+                "unknown"
+            ]
         );
         let p = Position {
             cov_en_m2: [0.5, f64::NAN, f64::INFINITY],

@@ -1106,6 +1106,9 @@ pub mod guidance_reason {
     pub const PAUSED: u8 = 7;
     /// The route is done.
     pub const ROUTE_DONE: u8 = 8;
+    /// Moving on, slowed, by a degraded position (source `gps_degraded`) whose 95% error
+    /// fits the route's corridor.
+    pub const DEGRADED_POSITION: u8 = 9;
 
     /// Machine name of a reason code, as `umbractl` prints it.
     pub fn name(code: u8) -> &'static str {
@@ -1119,6 +1122,7 @@ pub mod guidance_reason {
             SONAR_BLIND => "sonar_blind",
             PAUSED => "paused",
             ROUTE_DONE => "route_done",
+            DEGRADED_POSITION => "degraded_position",
             _ => "unknown",
         }
     }
@@ -1329,9 +1333,14 @@ pub mod position_source {
     /// GPS unusable; at least one laser-visual plane matched to a known surface in the last
     /// 0.5 s corrects the position.
     pub const LASER_VISUAL: u8 = 2;
-    /// Neither: the motion model and the wheel odometry carry the position, within the
-    /// configured time and covariance bounds.
+    /// Neither: the motion model and the wheel odometry (and a gyro, where one is given)
+    /// carry the position, within the configured time and covariance bounds. Also while the
+    /// planes taken constrain no horizontal direction (a deck's underside alone).
     pub const DEAD_RECKONING: u8 = 3;
+    /// The position was lost (it would be `NONE`), and fixes the quality gate refuses but
+    /// whose error the receiver states are taken with that error: a position good to its
+    /// covariance, which guidance steers by only while it fits the route's corridor.
+    pub const GPS_DEGRADED: u8 = 4;
 
     /// Machine name of a source code, as `umbractl` prints it.
     pub fn name(code: u8) -> &'static str {
@@ -1340,6 +1349,7 @@ pub mod position_source {
             GPS => "gps",
             LASER_VISUAL => "laser_visual",
             DEAD_RECKONING => "dead_reckoning",
+            GPS_DEGRADED => "gps_degraded",
             _ => "unknown",
         }
     }
@@ -1416,8 +1426,12 @@ pub struct Position {
     pub source: u8,
     /// 1 when the position may be steered by (`source` is not `none`).
     pub usable: u8,
+    /// How many horizontal directions (0, 1 or 2) the planes taken in the last second
+    /// constrain: 0 for none or a deck's underside alone, 1 for one wall or parallel faces,
+    /// 2 for faces at an angle to each other. GPS is not counted.
+    pub constrained_axes: u8,
     /// Reserved, 0.
-    pub reserved: [u8; 2],
+    pub reserved: u8,
 }
 
 impl Default for Position {
@@ -1452,7 +1466,8 @@ impl Default for Position {
             surfaces_registered: 0,
             source: position_source::NONE,
             usable: 0,
-            reserved: [0; 2],
+            constrained_axes: 0,
+            reserved: 0,
         }
     }
 }
@@ -1558,7 +1573,8 @@ mod tests {
         assert_eq!(offset_of!(Position, surfaces_registered), 232);
         assert_eq!(offset_of!(Position, source), 236);
         assert_eq!(offset_of!(Position, usable), 237);
-        assert_eq!(offset_of!(Position, reserved), 238);
+        assert_eq!(offset_of!(Position, constrained_axes), 238);
+        assert_eq!(offset_of!(Position, reserved), 239);
         assert_eq!(size_of::<Position>(), 240);
     }
 
@@ -1575,6 +1591,7 @@ mod tests {
                 (position_source::GPS, "gps"),
                 (position_source::LASER_VISUAL, "laser_visual"),
                 (position_source::DEAD_RECKONING, "dead_reckoning"),
+                (position_source::GPS_DEGRADED, "gps_degraded"),
             ]
         );
     }

@@ -98,8 +98,8 @@ impl Published {
 
 /// Per source, of the samples with a position and a covariance: how many, and how many had
 /// the truth inside their 95% ellipse.
-pub fn ellipse_95(track: &Track) -> [(usize, usize); 4] {
-    let mut out = [(0, 0); 4];
+pub fn ellipse_95(track: &Track) -> [(usize, usize); SOURCES] {
+    let mut out = [(0, 0); SOURCES];
     for s in &track.samples {
         let Some(p) = &s.published else { continue };
         if let Some(inside) = p.inside_95(s.truth) {
@@ -110,6 +110,18 @@ pub fn ellipse_95(track: &Track) -> [(usize, usize); 4] {
     }
     out
 }
+
+/// Per source, how many samples were published from it (with a position or without).
+pub fn source_samples(track: &Track) -> [usize; SOURCES] {
+    let mut out = [0; SOURCES];
+    for p in track.samples.iter().filter_map(|s| s.published.as_ref()) {
+        out[p.source as usize] += 1;
+    }
+    out
+}
+
+/// How many sources there are.
+pub const SOURCES: usize = 5;
 
 /// What a published position came from. Serialized (and [named](Source::name)) `gps`,
 /// `laser_visual`, `dead_reckoning`, `none`.
@@ -122,27 +134,37 @@ pub enum Source {
     LaserVisual,
     /// Dead reckoning from the last good position.
     DeadReckoning,
+    /// Fixes the quality gate refuses, taken with their stated error once the position was
+    /// lost.
+    GpsDegraded,
     /// No source: the daemon has no position it stands behind.
     None,
 }
 
 impl Source {
     /// Every source, in the order the summary lists them.
-    pub const ALL: [Source; 4] = [
+    pub const ALL: [Source; SOURCES] = [
         Source::Gps,
         Source::LaserVisual,
         Source::DeadReckoning,
+        Source::GpsDegraded,
         Source::None,
     ];
 
-    /// `gps`, `laser_visual`, `dead_reckoning` or `none`.
+    /// `gps`, `laser_visual`, `dead_reckoning`, `gps_degraded` or `none`.
     pub fn name(self) -> &'static str {
         match self {
             Source::Gps => "gps",
             Source::LaserVisual => "laser_visual",
             Source::DeadReckoning => "dead_reckoning",
+            Source::GpsDegraded => "gps_degraded",
             Source::None => "none",
         }
+    }
+
+    /// The source named `name`.
+    pub fn named(name: &str) -> Option<Source> {
+        Source::ALL.into_iter().find(|s| s.name() == name)
     }
 }
 
@@ -236,6 +258,8 @@ pub struct PositionErrors {
     pub laser_visual: ErrorStats,
     /// Of positions published from dead reckoning.
     pub dead_reckoning: ErrorStats,
+    /// Of positions published from degraded fixes.
+    pub gps_degraded: ErrorStats,
     /// Of positions published with no source.
     pub none: ErrorStats,
 }
@@ -247,7 +271,44 @@ impl PositionErrors {
             Source::Gps => &self.gps,
             Source::LaserVisual => &self.laser_visual,
             Source::DeadReckoning => &self.dead_reckoning,
+            Source::GpsDegraded => &self.gps_degraded,
             Source::None => &self.none,
+        }
+    }
+}
+
+/// Of one source's samples with a covariance: how many, and the share with the truth inside
+/// their published 95% ellipse (`None` without samples).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct EllipseShare {
+    /// Samples with a position and a covariance.
+    pub samples: usize,
+    /// The share of them with the truth inside the ellipse, 0 to 1.
+    pub inside: Option<f64>,
+}
+
+/// [`EllipseShare`] per source with a covariance.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct EllipseShares {
+    /// GPS.
+    pub gps: EllipseShare,
+    /// Laser-visual.
+    pub laser_visual: EllipseShare,
+    /// Dead reckoning.
+    pub dead_reckoning: EllipseShare,
+    /// Degraded fixes.
+    pub gps_degraded: EllipseShare,
+}
+
+impl EllipseShares {
+    /// The share of `source`; `None` for `none`, which has no covariance.
+    pub fn get(&self, source: Source) -> Option<&EllipseShare> {
+        match source {
+            Source::Gps => Some(&self.gps),
+            Source::LaserVisual => Some(&self.laser_visual),
+            Source::DeadReckoning => Some(&self.dead_reckoning),
+            Source::GpsDegraded => Some(&self.gps_degraded),
+            Source::None => None,
         }
     }
 }
@@ -309,6 +370,12 @@ pub struct Summary {
     pub zones: Vec<ZoneSummary>,
     /// Each change of source, in time order.
     pub transitions: Vec<Transition>,
+    /// The largest change of the published position between two consecutive samples beyond
+    /// what the robot truly moved between them, m (`None` with fewer than two).
+    pub max_step_m: Option<f64>,
+    /// Per source, the share of its samples with the truth inside their published 95%
+    /// ellipse.
+    pub ellipse_95: EllipseShares,
     /// The scenario's checks, in the order given.
     pub expectations: Vec<Expectation>,
 }
@@ -356,7 +423,7 @@ pub fn summarize(
         in_collision = s.collision;
     }
 
-    let mut errors: [Vec<f64>; 4] = Default::default();
+    let mut errors: [Vec<f64>; SOURCES] = Default::default();
     for s in samples {
         if let Some(p) = &s.published {
             let e = error_m(p, s.truth);
@@ -365,11 +432,12 @@ pub fn summarize(
             }
         }
     }
-    let [gps, laser_visual, dead_reckoning, none] = errors.map(ErrorStats::of);
+    let [gps, laser_visual, dead_reckoning, gps_degraded, none] = errors.map(ErrorStats::of);
     let position_error_m = PositionErrors {
         gps,
         laser_visual,
         dead_reckoning,
+        gps_degraded,
         none,
     };
 
@@ -380,25 +448,38 @@ pub fn summarize(
         .collect();
 
     let mut transitions = Vec::new();
+    let mut max_step_m: Option<f64> = None;
     let mut last: Option<&Published> = None;
     let mut before_truth = [0.0; 2];
     for s in samples {
         let Some(p) = &s.published else { continue };
         if let Some(before) = last {
+            // What the published position moved that the robot did not.
+            let moved = [s.truth[0] - before_truth[0], s.truth[1] - before_truth[1]];
+            let jump_m = (p.e - before.e - moved[0]).hypot(p.n - before.n - moved[1]);
+            if jump_m.is_finite() {
+                max_step_m = Some(max_step_m.map_or(jump_m, |m| m.max(jump_m)));
+            }
             if before.source != p.source {
-                // What the published position moved that the robot did not.
-                let moved = [s.truth[0] - before_truth[0], s.truth[1] - before_truth[1]];
                 transitions.push(Transition {
                     t_s: s.t_s,
                     from: before.source,
                     to: p.source,
-                    jump_m: (p.e - before.e - moved[0]).hypot(p.n - before.n - moved[1]),
+                    jump_m,
                 });
             }
         }
         last = Some(p);
         before_truth = s.truth;
     }
+    let ellipse = ellipse_95(track);
+    let share = |source: Source| {
+        let (n, inside) = ellipse[source as usize];
+        EllipseShare {
+            samples: n,
+            inside: (n > 0).then(|| inside as f64 / n as f64),
+        }
+    };
 
     Summary {
         scenario: info.scenario.clone(),
@@ -413,6 +494,13 @@ pub fn summarize(
         position_error_m,
         zones,
         transitions,
+        max_step_m,
+        ellipse_95: EllipseShares {
+            gps: share(Source::Gps),
+            laser_visual: share(Source::LaserVisual),
+            dead_reckoning: share(Source::DeadReckoning),
+            gps_degraded: share(Source::GpsDegraded),
+        },
         expectations,
     }
 }
@@ -606,21 +694,28 @@ pub fn human(summary: &Summary) -> String {
     let _ = writeln!(out);
     let _ = writeln!(
         out,
-        "position error    {:>8}  {:>9}  {:>9}  {:>9}",
-        "samples", "p50", "p95", "max"
+        "position error    {:>8}  {:>9}  {:>9}  {:>9}  {:>7}",
+        "samples", "p50", "p95", "max", "in 95%"
     );
     for source in Source::ALL {
         let stats = summary.position_error_m.get(source);
+        let inside = summary
+            .ellipse_95
+            .get(source)
+            .and_then(|e| e.inside)
+            .map_or_else(|| "-".to_owned(), |x| format!("{:.1}%", 100.0 * x));
         let _ = writeln!(
             out,
-            "  {:<16}{:>8}  {:>9}  {:>9}  {:>9}",
+            "  {:<16}{:>8}  {:>9}  {:>9}  {:>9}  {:>7}",
             source.name(),
             stats.samples,
             metres(stats.p50),
             metres(stats.p95),
-            metres(stats.max)
+            metres(stats.max),
+            inside
         );
     }
+    let _ = writeln!(out, "  largest step    {}", metres(summary.max_step_m));
 
     if !summary.zones.is_empty() {
         let width = summary

@@ -714,6 +714,7 @@ fn run_in(
     let mut summary = report::summarize(&info, &track, &zones, Vec::new());
     let checks = setup::Checks {
         ellipse_95: report::ellipse_95(&track),
+        source_samples: report::source_samples(&track),
         switch_latencies_s: latency.done,
     };
     summary.expectations = setup::expectations(scenario, &summary, &checks);
@@ -760,6 +761,7 @@ fn source_of(code: u8) -> Source {
         position_source::GPS => Source::Gps,
         position_source::LASER_VISUAL => Source::LaserVisual,
         position_source::DEAD_RECKONING => Source::DeadReckoning,
+        position_source::GPS_DEGRADED => Source::GpsDegraded,
         _ => Source::None,
     }
 }

@@ -641,6 +641,14 @@ pub struct Expect {
     /// be in this range (checked when the run has at least [`ELLIPSE_MIN_SAMPLES`] of them).
     #[serde(default)]
     pub ellipse_95: std::collections::BTreeMap<String, [f64; 2]>,
+    /// Largest allowed change of the published position between two consecutive samples
+    /// beyond what the robot truly moved, m, > 0 (the summary's `max_step_m`).
+    #[serde(default)]
+    pub max_step_m: Option<f64>,
+    /// Sources that must never be published (`gps`, `laser_visual`, `dead_reckoning`,
+    /// `gps_degraded`, `none`): each is checked to have no sample.
+    #[serde(default)]
+    pub absent_sources: Vec<String>,
 }
 
 /// A source needs this many samples for its `expect.ellipse_95` to be checked.
@@ -1465,12 +1473,28 @@ impl Scenario {
         if let Some(d) = e.max_switch_latency_s {
             positive("expect.max_switch_latency_s", d)?;
         }
+        if let Some(d) = e.max_step_m {
+            positive("expect.max_step_m", d)?;
+        }
+        for (i, source) in e.absent_sources.iter().enumerate() {
+            if crate::report::Source::named(source).is_none() {
+                return Err(Invalid::new(
+                    format!("expect.absent_sources.{i}"),
+                    format!(
+                        "`{source}` names no source: gps, laser_visual, dead_reckoning, \
+                         gps_degraded or none"
+                    ),
+                ));
+            }
+        }
         for (source, &[lo, hi]) in &e.ellipse_95 {
             let key = format!("expect.ellipse_95.{source}");
-            if !["gps", "laser_visual", "dead_reckoning"].contains(&source.as_str()) {
+            if !["gps", "laser_visual", "dead_reckoning", "gps_degraded"].contains(&source.as_str())
+            {
                 return Err(Invalid::new(
                     key,
-                    "names no source with a covariance: gps, laser_visual or dead_reckoning",
+                    "names no source with a covariance: gps, laser_visual, dead_reckoning or \
+                     gps_degraded",
                 ));
             }
             if !(lo.is_finite() && hi.is_finite() && 0.0 <= lo && lo <= hi && hi <= 1.0) {

@@ -257,7 +257,9 @@ pub fn zones(s: &Scenario) -> Vec<report::Zone> {
 pub struct Checks {
     /// Per source (`report::Source` order): samples with a covariance, and how many had
     /// the truth inside their 95% ellipse.
-    pub ellipse_95: [(usize, usize); 4],
+    pub ellipse_95: [(usize, usize); report::SOURCES],
+    /// Per source, the published samples, with a position or not.
+    pub source_samples: [usize; report::SOURCES],
     /// From each loss of GPS to the published source change, s.
     pub switch_latencies_s: Vec<f64>,
 }
@@ -317,6 +319,22 @@ pub fn expectations(s: &Scenario, summary: &Summary, checks: &Checks) -> Vec<Exp
         // A run that never lost GPS has shown nothing: it does not hold.
         let worst = checks.switch_latencies_s.iter().copied().reduce(f64::max);
         out.push(report::expect_at_most("max_switch_latency_s", worst, bound));
+    }
+    if let Some(bound) = e.max_step_m {
+        out.push(report::expect_at_most(
+            "max_step_m",
+            summary.max_step_m,
+            bound,
+        ));
+    }
+    for name in &e.absent_sources {
+        if let Some(source) = report::Source::named(name) {
+            out.push(report::expect_eq(
+                format!("absent_sources.{name}"),
+                checks.source_samples[source as usize],
+                0,
+            ));
+        }
     }
     for source in report::Source::ALL {
         if let Some(&[lo, hi]) = e.ellipse_95.get(source.name()) {

@@ -71,10 +71,17 @@ pub struct FusionSection {
     pub dead_reckoning_max_s: f64,
     /// ... and while the horizontal 1σ (largest axis) stays under this, m.
     pub dead_reckoning_max_sigma_m: f64,
-    /// What a plane that ends dead reckoning moves the horizontal position by (and the planes
-    /// after it, while that is being smoothed in) is published smoothed in with this time
-    /// constant, not jumped (0: at once), s.
-    pub plane_smoothing_s: f64,
+    /// ... and, without odometry in the last second, for at most this long after the last
+    /// fix, plane or odometry sample: the motion model alone knows nothing of the motion, s.
+    pub dead_reckoning_unaided_s: f64,
+    /// A correction of the horizontal position larger than this (by any measurement, in any
+    /// source) reaches the published position smoothed in, never as a step; a smaller one at
+    /// once, m.
+    pub output_step_m: f64,
+    /// ... fed in with this time constant (0: every correction at once), s ...
+    pub output_smoothing_s: f64,
+    /// ... at no more than this speed, m/s.
+    pub output_rate_mps: f64,
     /// Register plane observations that match no surface as new surfaces, from the pose.
     pub register_surfaces: bool,
     /// Register only while the horizontal 1σ (largest axis) is under this, m.
@@ -111,7 +118,10 @@ impl Default for FusionSection {
             yaw_accel_sigma_dps2: 30.0,
             dead_reckoning_max_s: 60.0,
             dead_reckoning_max_sigma_m: 5.0,
-            plane_smoothing_s: 0.5,
+            dead_reckoning_unaided_s: 5.0,
+            output_step_m: 0.05,
+            output_smoothing_s: 0.5,
+            output_rate_mps: 1.0,
             register_surfaces: true,
             register_max_sigma_m: 0.5,
             register_radius_m: 10.0,
@@ -262,7 +272,15 @@ impl FusionSection {
             self.dead_reckoning_max_sigma_m,
             1000.0,
         )?;
-        range("plane_smoothing_s", self.plane_smoothing_s, 0.0, 60.0)?;
+        range(
+            "dead_reckoning_unaided_s",
+            self.dead_reckoning_unaided_s,
+            0.0,
+            3600.0,
+        )?;
+        range("output_step_m", self.output_step_m, 0.0, 10.0)?;
+        range("output_smoothing_s", self.output_smoothing_s, 0.0, 60.0)?;
+        positive("output_rate_mps", self.output_rate_mps, 100.0)?;
         positive("register_max_sigma_m", self.register_max_sigma_m, 100.0)?;
         positive("register_radius_m", self.register_radius_m, 1000.0)?;
         if self.surface.len() > MAX_SURFACES {

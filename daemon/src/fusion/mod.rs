@@ -42,7 +42,10 @@ pub mod filter;
 pub mod map;
 
 use nalgebra::{SMatrix, SVector, Vector3};
-use umbra_msg::{position_source as source, reason, GpsFix, Header, Position, UTC_UNKNOWN};
+use umbra_msg::{
+    covariance_type, fix_mode, position_source as source, reason, GpsFix, Header, Position,
+    UTC_UNKNOWN,
+};
 
 use crate::geo::{Enu, EnuFrame, Geodetic};
 use crate::laser::PlaneEvent;
@@ -98,9 +101,19 @@ const PLANE_CONTINUITY_DEG: f64 = 20.0;
 /// A camera's spots this far off its last frame's plane (moved with the robot) have stepped
 /// onto another surface, m.
 const PLANE_STEP_M: f64 = 0.2;
-/// A plane's correction still being smoothed in by more than this goes on smoothing the
-/// corrections after it, m.
+/// A plane constrains the horizontal position when its surface's normal leans at least this
+/// far from the vertical (the sine of 20°): a deck's underside gives height and attitude only.
+const HORIZONTAL_NORMAL_MIN: f64 = 0.342;
+/// The planes of this last while count for `constrained_axes`, ns.
+const CONSTRAINED_WINDOW_NS: u64 = 1_000_000_000;
+/// Two horizontal directions are constrained when the planes' horizontal normals spread so
+/// far that the smaller eigenvalue of the sum of their outer products reaches this (the sine
+/// squared of 20°, for two faces at that angle).
+const SECOND_AXIS_MIN: f64 = 0.117;
+/// A correction being smoothed in is fed in until this little of it is left, m.
 const SMOOTHED_OUT_M: f64 = 0.01;
+/// Without odometry this recent the motion model alone carries the position, ns.
+const ODOMETRY_FRESH_NS: u64 = 1_000_000_000;
 
 /// Counters for the status line and the position samples.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
@@ -136,18 +149,54 @@ impl Blend {
     }
 }
 
-/// A plane's correction of the horizontal position still being smoothed out of what is
-/// published: it decays exponentially from `at_ns`.
+/// The published horizontal position, kept apart from the filter's (PX4's output predictor):
+/// it moves with the filter's motion, and converges on the filter's position where an update
+/// moved that. A correction within `output_step_m` is published at once; a larger one is fed
+/// in exponentially (`output_smoothing_s`) at no more than `output_rate_mps`, so no sample
+/// steps, whatever the source and whatever corrected it.
 #[derive(Debug, Clone, Copy)]
-struct Smoothing {
-    offset: [f64; 2],
+struct Output {
+    /// East and north, m.
+    en: [f64; 2],
+    /// The time it is for, ns.
     at_ns: u64,
+    /// How far it was off the filter's position then, m (0: converged).
+    left_m: f64,
 }
 
-impl Smoothing {
-    fn at(&self, now_ns: u64, tau_s: f64) -> [f64; 2] {
-        let k = (-(now_ns.saturating_sub(self.at_ns) as f64 / 1e9) / tau_s).exp();
-        [self.offset[0] * k, self.offset[1] * k]
+impl Output {
+    /// The published position at `now_ns` with the filter at `x`: this one moved by the
+    /// filter's motion since `at_ns`, then a share of its offset from the filter fed in.
+    fn follow(&self, now_ns: u64, x: &State, config: &FusionSection) -> Output {
+        let dt = now_ns.saturating_sub(self.at_ns) as f64 / 1e9;
+        let heading = x[H] - x[W] * dt / 2.0;
+        let moved = [
+            self.en[0] + x[V] * heading.sin() * dt,
+            self.en[1] + x[V] * heading.cos() * dt,
+        ];
+        let offset = [moved[0] - x[E], moved[1] - x[NO]];
+        let size = offset[0].hypot(offset[1]);
+        let tau = config.output_smoothing_s;
+        // Converged, a small correction is taken at once; once smoothing, everything is fed
+        // in down to the last centimetre (a larger last step would be a step of its own).
+        let at_once = self.left_m == 0.0 && size <= config.output_step_m;
+        let left = if at_once || tau <= 0.0 || !size.is_finite() {
+            0.0
+        } else {
+            let fed = (size * (1.0 - (-dt / tau).exp())).min(config.output_rate_mps * dt);
+            let left = size - fed;
+            if left <= SMOOTHED_OUT_M {
+                0.0
+            } else {
+                left
+            }
+        };
+        let k = if size > 0.0 { left / size } else { 0.0 };
+        Output {
+            en: [x[E] + offset[0] * k, x[NO] + offset[1] * k],
+            at_ns: now_ns,
+            left_m: left,
+        }
     }
 }
 
@@ -165,7 +214,14 @@ pub struct Fusion {
     utc_offset_ns: Option<i64>,
     gps_usable: bool,
     last_gps_ns: Option<u64>,
+    /// The last plane taken, of any surface.
     last_plane_ns: Option<u64>,
+    /// The last plane taken that constrains the horizontal position.
+    last_horizontal_plane_ns: Option<u64>,
+    /// The last fix the strict gate refused that was taken with its stated error.
+    last_degraded_ns: Option<u64>,
+    /// The horizontal normals of the planes taken in the last second, with their times.
+    recent_normals: std::collections::VecDeque<(u64, [f64; 2])>,
     last_odometry_ns: Option<u64>,
     /// The wheels' speed over about the last [`ROLLING_SPEED_TAU_S`], m/s: where their scale's
     /// effect is linearised.
@@ -175,7 +231,7 @@ pub struct Fusion {
     /// Innovations of the usable fixes since GPS went away, while they are checked.
     returning: Vec<[f64; 2]>,
     blend: Option<Blend>,
-    smoothing: Option<Smoothing>,
+    output: Option<Output>,
     source: u8,
     counters: Counters,
     last_publish_ns: Option<u64>,
@@ -195,12 +251,15 @@ impl Fusion {
             gps_usable: false,
             last_gps_ns: None,
             last_plane_ns: None,
+            last_horizontal_plane_ns: None,
+            last_degraded_ns: None,
+            recent_normals: std::collections::VecDeque::new(),
             last_odometry_ns: None,
             rolling_speed_mps: None,
             last_planes: std::collections::BTreeMap::new(),
             returning: Vec::new(),
             blend: None,
-            smoothing: None,
+            output: None,
             source: source::NONE,
             counters: Counters::default(),
             last_publish_ns: None,
@@ -293,7 +352,14 @@ impl Fusion {
         };
         let t_meas = self.t_s(epoch_ns);
         let has_position = fix.lat_deg.is_finite() && fix.lon_deg.is_finite();
-        if !(self.gps_usable && has_position) {
+        // Once the position is lost, a fix the strict gate refuses is still taken with the
+        // error the receiver states for it: better than standing still for ever.
+        let degraded = !self.gps_usable
+            && has_position
+            && self.filter.is_some()
+            && matches!(self.source, source::NONE | source::GPS_DEGRADED)
+            && degraded_but_stated(fix);
+        if !((self.gps_usable || degraded) && has_position) {
             // A compass works without satellites: its heading is taken all the same.
             if let Some(f) = &mut self.filter {
                 predict(&self.map, &self.config, f, t_meas);
@@ -373,6 +439,18 @@ impl Fusion {
             let p = back(x, lag);
             SVector::<f64, 2>::new(p[0] + x[BE], p[1] + x[BN])
         };
+        if degraded {
+            match filter.update(&z, &r, &[], gate, false, model) {
+                Update::Taken(_) => self.last_degraded_ns = Some(epoch_ns),
+                Update::Gated(d) => {
+                    self.counters.gps_rejected += 1;
+                    tracing::debug!(distance = d, "fusion: degraded fix refused by the gate");
+                }
+                Update::Degenerate => {}
+            }
+            self.heading_and_velocity(fix, t_meas, false);
+            return self.publish(now_ns);
+        }
         let gap = self
             .last_gps_ns
             .is_none_or(|t| epoch_ns.saturating_sub(t) > secs_ns(self.config.gps_gap_s));
@@ -600,7 +678,6 @@ impl Fusion {
         let z = SVector::<f64, 3>::zeros();
         let observed = Observed {
             spots_b,
-            normal_b: n_b,
             tangents_b: map::in_plane_axes(&n_b),
         };
         let pose = back(&filter.x, lag);
@@ -640,7 +717,7 @@ impl Fusion {
                 continue;
             }
             near = true;
-            let (normal, offset) = (s.normal, s.offset_m);
+            let (normal, offset) = seen_side(s, &seen_w);
             let d = filter.distance(&z, &noise(s.sigma_m), move |x: &State| {
                 plane_model(x, lag, &normal, offset, &observed)
             });
@@ -699,31 +776,20 @@ impl Fusion {
             tracing::debug!("fusion: plane fits two different surfaces: refused");
         } else {
             let s = &self.map.surfaces[best];
-            let (normal, offset) = (s.normal, s.offset_m);
-            let before = [filter.x[E], filter.x[NO]];
+            let (normal, offset) = seen_side(s, &seen_w);
             let update = filter.update(&z, &noise(s.sigma_m), &[], gate, false, move |x| {
                 plane_model(x, lag, &normal, offset, &observed)
             });
             if matches!(update, Update::Taken(_)) {
-                // A plane that ends dead reckoning puts right what the wheels let drift: that
-                // is published smoothed in, not jumped (and so is whatever the planes put right
-                // while it is), like GPS coming back.
-                let tau = self.config.plane_smoothing_s;
-                let now = event.frame_mono_ns.max(self.last_publish_ns.unwrap_or(0));
-                let left = self.smoothing.map_or([0.0; 2], |s| s.at(now, tau));
-                let smoothing = left[0].hypot(left[1]) > SMOOTHED_OUT_M;
-                if tau > 0.0 && (self.source == source::DEAD_RECKONING || smoothing) {
-                    self.smoothing = Some(Smoothing {
-                        offset: [
-                            left[0] - (filter.x[E] - before[0]),
-                            left[1] - (filter.x[NO] - before[1]),
-                        ],
-                        at_ns: now,
-                    });
-                }
                 taken = Some(best);
                 self.counters.planes_matched += 1;
                 self.last_plane_ns = Some(event.frame_mono_ns);
+                let horizontal = [normal.x, normal.y];
+                if horizontal[0].hypot(horizontal[1]) >= HORIZONTAL_NORMAL_MIN {
+                    self.last_horizontal_plane_ns = Some(event.frame_mono_ns);
+                    self.recent_normals
+                        .push_back((event.frame_mono_ns, horizontal));
+                }
                 // A registered surface extends as far as it goes on being seen.
                 if let (Some(p), Some((centre, radius))) =
                     (spots_w, &mut self.map.surfaces[best].disc)
@@ -771,16 +837,63 @@ impl Fusion {
         if self.gps_usable && self.returning.is_empty() && recent(self.last_gps_ns, GPS_FRESH_NS) {
             return source::GPS;
         }
-        if recent(self.last_plane_ns, LASER_WINDOW_NS) {
+        // Only planes that hold the horizontal position: an underside alone gives height and
+        // attitude, and the horizontal position is dead reckoned under it.
+        if recent(self.last_horizontal_plane_ns, LASER_WINDOW_NS) {
             return source::LASER_VISUAL;
         }
-        let last_absolute = self.last_gps_ns.max(self.last_plane_ns);
-        if recent(last_absolute, secs_ns(self.config.dead_reckoning_max_s))
-            && horizontal_sigma(&filter.p) <= self.config.dead_reckoning_max_sigma_m
+        let sigma = horizontal_sigma(&filter.p);
+        let last_absolute = self.last_gps_ns.max(self.last_horizontal_plane_ns);
+        // Without the wheels the motion model alone carries the position: only a short while
+        // after the last thing that measured the motion.
+        let aided = recent(self.last_odometry_ns, ODOMETRY_FRESH_NS)
+            || recent(
+                last_absolute.max(self.last_odometry_ns),
+                secs_ns(self.config.dead_reckoning_unaided_s),
+            );
+        if aided
+            && recent(last_absolute, secs_ns(self.config.dead_reckoning_max_s))
+            && sigma <= self.config.dead_reckoning_max_sigma_m
         {
             return source::DEAD_RECKONING;
         }
+        if recent(self.last_degraded_ns, GPS_FRESH_NS)
+            && sigma <= self.config.dead_reckoning_max_sigma_m
+        {
+            return source::GPS_DEGRADED;
+        }
         source::NONE
+    }
+
+    /// How many horizontal directions the planes taken in the last second constrain at
+    /// `now_ns`: the rank of their horizontal normals' spread.
+    fn constrained_axes(&mut self, now_ns: u64) -> u8 {
+        while self
+            .recent_normals
+            .front()
+            .is_some_and(|&(t, _)| now_ns.saturating_sub(t) > CONSTRAINED_WINDOW_NS)
+        {
+            self.recent_normals.pop_front();
+        }
+        if self.recent_normals.is_empty() {
+            return 0;
+        }
+        // The sum of the unit horizontal normals' outer products: its smaller eigenvalue is
+        // how far they spread (0 when all are parallel, n/2 for two equal families square).
+        let (mut a, mut b, mut c) = (0.0, 0.0, 0.0);
+        for &(_, h) in &self.recent_normals {
+            let norm = h[0].hypot(h[1]);
+            let (x, y) = (h[0] / norm, h[1] / norm);
+            a += x * x;
+            b += x * y;
+            c += y * y;
+        }
+        let smaller = (a + c) / 2.0 - ((a - c) / 2.0).hypot(b);
+        if smaller >= SECOND_AXIS_MIN {
+            2
+        } else {
+            1
+        }
     }
 
     /// The position after a measurement of `mono_ns`, never earlier than the last published
@@ -815,6 +928,7 @@ impl Fusion {
             surfaces_registered: self.map.registered,
             source: self.source,
             usable: u8::from(self.source != source::NONE),
+            constrained_axes: self.constrained_axes(now_ns),
             ..Position::default()
         };
         if let Some(offset) = self.utc_offset_ns {
@@ -834,10 +948,19 @@ impl Fusion {
             return p;
         };
         let x = &f.x;
-        let smoothing = self
-            .smoothing
-            .map_or([0.0; 2], |s| s.at(now_ns, self.config.plane_smoothing_s));
-        let (east, north) = (x[E] + smoothing[0], x[NO] + smoothing[1]);
+        let output = match &self.output {
+            Some(o) => o.follow(now_ns, x, &self.config),
+            None => Output {
+                en: [x[E], x[NO]],
+                at_ns: now_ns,
+                left_m: 0.0,
+            },
+        };
+        self.output = Some(output);
+        let [east, north] = output.en;
+        // What the output has still to feed in: the published position is this far off the
+        // filter's.
+        let smoothing = [east - x[E], north - x[NO]];
         let g = frame.to_geodetic(Enu {
             e: east,
             n: north,
@@ -884,6 +1007,24 @@ impl Fusion {
     }
 }
 
+/// Whether `fix`, which the quality gate refuses, may still be taken once the position is
+/// lost: a 2-D or 3-D fix refused only for its quality (HDOP, satellites, its stated error,
+/// or not yet settled), with an error the receiver states (GST, or PGRME's estimate), never
+/// one reckoned from HDOP alone.
+fn degraded_but_stated(fix: &GpsFix) -> bool {
+    let quality_only = matches!(
+        fix.unusable_reason,
+        reason::HDOP_HIGH | reason::TOO_FEW_SATS | reason::EPE_HIGH | reason::SETTLING
+    );
+    let stated = fix.covariance_type >= covariance_type::DIAGONAL_KNOWN || fix.epe_h_m.is_finite();
+    let cov = &fix.position_covariance_m2;
+    quality_only
+        && stated
+        && fix.mode >= fix_mode::FIX_2D
+        && cov[0].is_finite()
+        && cov[4].is_finite()
+}
+
 /// Moves `filter` to `t_s`, the compass deviation's stationary variance first set for where
 /// the robot is: what a mapped structure within range may turn the compass by, nothing in the
 /// open.
@@ -911,34 +1052,42 @@ fn back(x: &State, lag: f64) -> State {
     p
 }
 
-/// A plane observation in the body frame: the spots' centre, the normal and two unit
-/// vectors square to it.
+/// A plane observation in the body frame: the spots' centre and two unit vectors square to
+/// its normal.
 #[derive(Debug, Clone, Copy)]
 struct Observed {
     spots_b: Vector3<f64>,
-    normal_b: Vector3<f64>,
     tangents_b: (Vector3<f64>, Vector3<f64>),
 }
 
-/// The residuals of observation `o` against the plane `normal·p = offset` with the robot at
-/// state `x` (`lag` s earlier): the spots' centre's distance from the plane, m, and the
-/// surface's normal seen from the body along the observed normal's two tangents (0 when the
-/// two normals agree).
+/// Surface `s` as the plane `normal·p = offset` whose normal points the way the observed one
+/// does (`seen_w`, world frame): away from the camera, on the side it is seen from. Decided
+/// once, at the estimate, not inside the model: a sign that flipped between the Jacobian's
+/// two evaluations (a surface square to what was seen) would make its derivative huge, the
+/// innovation's covariance with it, and the surface fit anything.
+fn seen_side(s: &Surface, seen_w: &Vector3<f64>) -> (Vector3<f64>, f64) {
+    if seen_w.dot(&s.normal) >= 0.0 {
+        (s.normal, s.offset_m)
+    } else {
+        (-s.normal, -s.offset_m)
+    }
+}
+
+/// The residuals of observation `o` against the plane `towards·p = offset` (its normal
+/// pointing away from the camera, see [`seen_side`]) with the robot at state `x` (`lag` s
+/// earlier): the spots' centre's distance from the plane, m, and the surface's normal seen
+/// from the body along the observed normal's two tangents (0 when the two normals agree).
 fn plane_model(
     x: &State,
     lag: f64,
-    normal: &Vector3<f64>,
+    towards: &Vector3<f64>,
     offset: f64,
     o: &Observed,
 ) -> SVector<f64, 3> {
     let pose = back(x, lag);
     let rotation = Filter::rotation(&pose);
     let spots_w = rotation * o.spots_b + Filter::position(&pose);
-    // The surface's normal on the side the camera sees it from.
-    let seen = rotation * o.normal_b;
-    let sign = if seen.dot(normal) >= 0.0 { 1.0 } else { -1.0 };
-    let towards = normal * sign;
-    let distance = towards.dot(&spots_w) - offset * sign;
+    let distance = towards.dot(&spots_w) - offset;
     let in_body = rotation.transpose() * towards;
     SVector::<f64, 3>::new(
         distance,

@@ -739,9 +739,252 @@ fn a_face_that_ends_dead_reckoning_is_smoothed_in_not_jumped() {
     let run = under_steel(walls(), 5.0);
     assert!(worst(&run) < 0.03, "{}", run.worst_jump());
     let at_once = FusionSection {
-        plane_smoothing_s: 0.0,
+        output_smoothing_s: 0.0,
         ..walls()
     };
     let run = under_steel(at_once, 5.0);
     assert!(worst(&run) > 0.1, "{}", run.worst_jump());
+}
+
+/// A deck's underside 5 m up over the whole route: horizontal, seen from below.
+fn deck() -> SurfaceEntry {
+    SurfaceEntry {
+        name: "deck".into(),
+        polygon: vec![
+            [-20.0, -100.0, 5.0],
+            [20.0, -100.0, 5.0],
+            [20.0, 400.0, 5.0],
+            [-20.0, 400.0, 5.0],
+        ],
+        geodetic: Vec::new(),
+        sigma_m: 0.02,
+        facing: None,
+    }
+}
+
+/// The up camera's plane of the deck from the truth at `t_s`: straight up, 5 m.
+fn underside(t_s: f64) -> PlaneEvent {
+    PlaneEvent {
+        camera_id: 1,
+        body_normal: [0.0, 0.0, 1.0],
+        body_perpendicular_mm: 5000.0,
+        body_spots_mm: [1000.0, 0.0, 5000.0],
+        ..plane(t_s, -5.0, 0.0)
+    }
+}
+
+#[test]
+fn an_underside_alone_is_dead_reckoning_and_a_wall_is_laser_visual() {
+    let mut fusion = Fusion::new(&config(vec![deck(), wall(-5.0, "wall")]), None);
+    let mut samples = Vec::new();
+    for i in 1..=(120 * 50) {
+        let t = f64::from(i) / 50.0;
+        samples.extend(fusion.odometry(&odometry(t, 1.0)).map(|p| (t, p)));
+        // The deck from 40 s, the wall too from 80 s.
+        if i % 5 == 0 && t >= 40.0 {
+            samples.extend(fusion.plane(&underside(t)).map(|p| (t, p)));
+            if t >= 80.0 {
+                samples.extend(fusion.plane(&plane(t, -5.0, 0.0)).map(|p| (t, p)));
+            }
+        }
+        if i % 50 == 20 {
+            let epoch = t - 0.4;
+            let p = if epoch < 30.0 {
+                let (f, first) = fix(epoch, wander(epoch), 1.5);
+                fusion.gps(&f, first)
+            } else {
+                fusion.gps(&no_fix(epoch), 0)
+            };
+            samples.push((t, p));
+        }
+    }
+    let between = |from: f64, to: f64| {
+        samples
+            .iter()
+            .filter(move |(t, _)| (from..to).contains(t))
+            .map(|(_, p)| p)
+    };
+    // Under the deck alone: its planes are taken (height, attitude), the horizontal position
+    // is dead reckoned and says so.
+    assert!(
+        between(41.0, 79.0).all(|p| p.source == source::DEAD_RECKONING && p.constrained_axes == 0)
+    );
+    let last = between(79.0, 80.0).next_back().unwrap();
+    let matched = last.planes_matched;
+    assert!(matched >= 350, "{matched}");
+    // The wall holds one horizontal direction: laser-visual.
+    assert!(
+        between(81.0, 120.0).all(|p| p.source == source::LASER_VISUAL && p.constrained_axes == 1)
+    );
+}
+
+#[test]
+fn constrained_axes_count_the_directions_the_last_seconds_planes_hold() {
+    let mut fusion = Fusion::new(&config(Vec::new()), None);
+    let at = |t: f64| (t * 1e9) as u64;
+    assert_eq!(fusion.constrained_axes(at(1.0)), 0);
+    for i in 0..10 {
+        fusion
+            .recent_normals
+            .push_back((at(1.0 + f64::from(i) * 0.05), [0.0, -0.9]));
+    }
+    assert_eq!(fusion.constrained_axes(at(1.5)), 1);
+    // A face 10° off the wall's is nearly parallel: still one.
+    let (s, c) = 10f64.to_radians().sin_cos();
+    fusion.recent_normals.push_back((at(1.5), [s, -c]));
+    assert_eq!(fusion.constrained_axes(at(1.5)), 1);
+    // One frame of a face square to it is enough for both.
+    fusion.recent_normals.push_back((at(1.6), [0.7, 0.0]));
+    assert_eq!(fusion.constrained_axes(at(1.6)), 2);
+    // A second later only that frame is left; two seconds later nothing.
+    assert_eq!(fusion.constrained_axes(at(2.55)), 1);
+    assert_eq!(fusion.constrained_axes(at(3.7)), 0);
+}
+
+#[test]
+fn a_wall_that_corrects_a_dead_reckoned_drift_never_steps_the_published_position() {
+    // The receiver is 2.5 m east of the truth for its last minute, and the wall then puts
+    // that right across the route at once in the filter.
+    let run = |config: FusionSection| {
+        let mut fusion = Fusion::new(&config, None);
+        drive(
+            &mut fusion,
+            130.0,
+            |t| (t < 60.0).then_some((2.5, 0.0)),
+            1.0,
+            |t| (t >= 90.0).then_some(0.0),
+        )
+    };
+    let steps = |run: &Run| {
+        run.jumps()
+            .into_iter()
+            .filter(|(t, _)| *t > 61.0)
+            .map(|(_, j)| j)
+            .fold(0.0, f64::max)
+    };
+    let smoothed = run(config(vec![wall(-5.0, "wall")]));
+    let at_once = run(FusionSection {
+        output_smoothing_s: 0.0,
+        ..config(vec![wall(-5.0, "wall")])
+    });
+    assert!(steps(&at_once) > 1.0, "{}", at_once.worst_jump());
+    assert!(steps(&smoothed) <= 0.06, "{}", smoothed.worst_jump());
+    // It converges on the filter within seconds, and the covariance holds what is still
+    // to come meanwhile.
+    assert!(
+        smoothed.max_error(100.0, 130.0) < 0.2,
+        "{}",
+        smoothed.max_error(100.0, 130.0)
+    );
+    for (t, p) in smoothed
+        .samples
+        .iter()
+        .filter(|(t, _)| (90.0..100.0).contains(t))
+    {
+        let (e, n) = truth(*t);
+        let d2 = (p.east_m - e).powi(2) / p.cov_en_m2[0] + (p.north_m - n).powi(2) / p.cov_en_m2[2];
+        assert!(d2 < 16.0, "at {t}: {p:?}");
+    }
+}
+
+/// A fix the gate refuses for its HDOP, with a stated error (PGRME) or only HDOP's.
+fn degraded(t_s: f64, error: (f64, f64), stated: bool) -> (GpsFix, u64) {
+    let (mut f, first) = fix(t_s, error, 1.5);
+    f.usable = 0;
+    f.unusable_reason = reason::HDOP_HIGH;
+    f.hdop = 3.2;
+    if stated {
+        f.epe_h_m = 1.5 * std::f64::consts::SQRT_2;
+    } else {
+        f.epe_h_m = f64::NAN;
+    }
+    (f, first)
+}
+
+/// GPS lost from 60 s to 140 s, then back only as fixes the gate refuses for their HDOP.
+fn lost_then_degraded(stated: bool) -> Run {
+    let mut fusion = Fusion::new(&config(Vec::new()), None);
+    let mut samples = Vec::new();
+    for i in 1..=(200 * 50) {
+        let t = f64::from(i) / 50.0;
+        samples.extend(fusion.odometry(&odometry(t, 1.02)).map(|p| (t, p)));
+        if i % 50 == 20 {
+            let epoch = t - 0.4;
+            let p = if epoch < 60.0 {
+                let (f, first) = fix(epoch, wander(epoch), 1.5);
+                fusion.gps(&f, first)
+            } else if epoch < 140.0 {
+                fusion.gps(&no_fix(epoch), 0)
+            } else {
+                let (f, first) = degraded(epoch, wander(epoch), stated);
+                fusion.gps(&f, first)
+            };
+            samples.push((t, p));
+        }
+    }
+    Run { samples }
+}
+
+#[test]
+fn a_lost_position_takes_the_fixes_the_gate_refuses_with_their_stated_error() {
+    let run = lost_then_degraded(true);
+    assert_eq!(
+        run.sources(0.0, 200.0),
+        [
+            source::GPS,
+            source::DEAD_RECKONING,
+            source::NONE,
+            source::GPS_DEGRADED
+        ]
+    );
+    let last = run.samples.last().unwrap().1;
+    assert_eq!(last.usable, 1);
+    // Good to what the fixes state, and the covariance says so.
+    let sigma = horizontal_sigma_of(&last.cov_en_m2);
+    assert!((0.8..3.0).contains(&sigma), "{sigma}");
+    assert!(
+        run.max_error(150.0, 200.0) < 3.0 * sigma,
+        "{}",
+        run.max_error(150.0, 200.0)
+    );
+    // Fixes whose error is only HDOP's guess are not taken: the position stays lost.
+    let hdop_only = lost_then_degraded(false);
+    assert_eq!(
+        hdop_only.sources(0.0, 200.0),
+        [source::GPS, source::DEAD_RECKONING, source::NONE]
+    );
+}
+
+#[test]
+fn without_odometry_the_motion_model_alone_carries_the_position_only_briefly() {
+    let mut fusion = Fusion::new(&config(Vec::new()), None);
+    let mut samples = Vec::new();
+    for i in 0..=(90 * 10) {
+        let t = f64::from(i) / 10.0;
+        if i % 10 == 4 {
+            let epoch = t - 0.4;
+            let p = if epoch < 60.0 {
+                let (f, first) = fix(epoch, wander(epoch), 1.5);
+                fusion.gps(&f, first)
+            } else {
+                fusion.gps(&no_fix(epoch), 0)
+            };
+            samples.push((t, p));
+        }
+        samples.extend(fusion.tick(ns(t)).map(|p| (t, p)));
+    }
+    let run = Run { samples };
+    assert_eq!(
+        run.sources(0.0, 90.0),
+        [source::GPS, source::DEAD_RECKONING, source::NONE]
+    );
+    // `dead_reckoning_unaided_s` (5 s) after the last fix, not 60 s.
+    let none_at = run
+        .samples
+        .iter()
+        .find(|(_, p)| p.source == source::NONE && p.age_gps_s > 1.0)
+        .unwrap()
+        .1
+        .age_gps_s;
+    assert!((5.0..5.2).contains(&none_at), "{none_at}");
 }

@@ -187,6 +187,11 @@ pub struct GuidanceSection {
     pub sonar_degraded: SonarFallback,
     /// The speed of `slow`, m/s.
     pub slow_speed_mps: f64,
+    /// Half the width of the route's corridor, m: a fused position of source `gps_degraded`
+    /// (fixes the quality gate refuses, taken with their stated error once the position was
+    /// lost) is steered by, at `slow_speed_mps`, only while its 95% horizontal error radius
+    /// fits in it; otherwise the robot waits for it (`no_position`).
+    pub corridor_m: f64,
 }
 
 impl Default for GuidanceSection {
@@ -213,6 +218,7 @@ impl Default for GuidanceSection {
             sonar_blind: SonarFallback::Stop,
             sonar_degraded: SonarFallback::Slow,
             slow_speed_mps: 0.3,
+            corridor_m: 5.0,
         }
     }
 }
@@ -299,6 +305,7 @@ impl GuidanceSection {
         }
         positive("max_obstacle_age_s", self.max_obstacle_age_s, 60.0, "s")?;
         positive("slow_speed_mps", self.slow_speed_mps, 20.0, "m/s")?;
+        positive("corridor_m", self.corridor_m, 1000.0, "m")?;
         Ok(())
     }
 }

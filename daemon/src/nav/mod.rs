@@ -44,6 +44,9 @@ pub const MAX_FUSED_HEADING_VAR_DEG2: f64 = 225.0;
 /// A route turning by more than this at a waypoint is approached at the approach speed,
 /// degrees.
 const SLOW_TURN_DEG: f64 = 30.0;
+/// A horizontal 1σ (largest axis) times this is the radius that holds 95% of the error (the
+/// chi-square quantile of 2 degrees of freedom, 5.99, square-rooted).
+const SIGMA_TO_95_RADIUS: f64 = 2.4477;
 
 /// The receiver's active route at one epoch (from RMB), as navigation needs it.
 #[derive(Debug, Clone, PartialEq)]
@@ -66,6 +69,8 @@ struct Position {
     at: Geodetic,
     fix_mono_ns: u64,
     utc_ns: i64,
+    /// From degraded fixes, within the corridor: steer by it slowly.
+    degraded: bool,
 }
 
 /// The last GPS sample's say on the position.
@@ -262,6 +267,7 @@ impl Nav {
                 },
                 fix_mono_ns: fix.fix_mono_ns,
                 utc_ns: fix.header.utc_ns,
+                degraded: false,
             })
         } else {
             Fixed::Unusable {
@@ -292,7 +298,12 @@ impl Nav {
     /// `fused`) while its heading variance is under [`MAX_FUSED_HEADING_VAR_DEG2`].
     pub fn position(&mut self, p: &umbra_msg::Position) -> Guidance {
         let now = p.header.mono_ns;
-        self.fixed = if p.usable == 1 && p.lat_deg.is_finite() && p.lon_deg.is_finite() {
+        // A degraded position is steered by only while its 95% error fits the corridor.
+        let degraded = p.source == umbra_msg::position_source::GPS_DEGRADED;
+        let fits = !degraded
+            || (crate::fusion::horizontal_sigma_of(&p.cov_en_m2) * SIGMA_TO_95_RADIUS
+                <= self.config.corridor_m);
+        self.fixed = if p.usable == 1 && fits && p.lat_deg.is_finite() && p.lon_deg.is_finite() {
             Fixed::Usable(Position {
                 at: Geodetic {
                     lat_deg: p.lat_deg,
@@ -301,6 +312,7 @@ impl Nav {
                 },
                 fix_mono_ns: now,
                 utc_ns: p.header.utc_ns,
+                degraded,
             })
         } else {
             Fixed::Unusable { stale: false }
@@ -461,7 +473,17 @@ impl Nav {
             }
             _ => None,
         };
-        let decision = self.decide(now_ns, position, &mut g);
+        let mut decision = self.decide(now_ns, position, &mut g);
+        let moving = !matches!(
+            decision.command,
+            cmd::STOP | cmd::PAUSED | cmd::NO_ROUTE | cmd::ARRIVED
+        );
+        if position.is_some_and(|p| p.degraded) && moving {
+            decision.speed_mps = decision.speed_mps.min(self.config.slow_speed_mps);
+            if decision.reason == why::NONE {
+                decision.reason = why::DEGRADED_POSITION;
+            }
+        }
         g.command = decision.command;
         g.reason = decision.reason;
         g.turn_rate_dps = decision.turn_rate_dps;

@@ -521,3 +521,44 @@ fn control_requests_load_skip_pause_and_clear() {
     assert_eq!(reply.status, status::BAD_REQUEST);
     assert!(g.is_none());
 }
+
+/// A fused position at `p` at time `t`, heading north, from `source` with a horizontal 1σ of
+/// `sigma_m` per axis.
+fn fused(t: u64, p: Geodetic, source: u8, sigma_m: f64) -> umbra_msg::Position {
+    umbra_msg::Position {
+        header: umbra_msg::Header::new(0, t, umbra_msg::UTC_UNKNOWN),
+        lat_deg: p.lat_deg,
+        lon_deg: p.lon_deg,
+        heading_deg: 0.0,
+        var_heading_deg2: 4.0,
+        cov_en_m2: [sigma_m * sigma_m, 0.0, sigma_m * sigma_m],
+        source,
+        usable: u8::from(source != umbra_msg::position_source::NONE),
+        ..umbra_msg::Position::default()
+    }
+}
+
+#[test]
+fn a_degraded_position_is_steered_by_slowly_only_while_it_fits_the_corridor() {
+    use umbra_msg::position_source as source;
+    let guidance = GuidanceSection {
+        corridor_m: 5.0,
+        ..GuidanceSection::default()
+    };
+    let mut nav = nav_with(vec![waypoint("A", at(0.0, 100.0), None)], false, guidance);
+    // 95% within 2.4477 × 1.5 = 3.7 m: it fits, the robot moves on, slowly, and says why.
+    let g = nav.position(&fused(S, at(0.0, 0.0), source::GPS_DEGRADED, 1.5));
+    assert_eq!(
+        (g.command, g.reason),
+        (cmd::FORWARD, why::DEGRADED_POSITION)
+    );
+    assert_eq!(g.speed_mps, GuidanceSection::default().slow_speed_mps);
+    // 95% within 2.4477 × 2.5 = 6.1 m: it does not; the robot waits.
+    let g = nav.position(&fused(2 * S, at(0.0, 0.5), source::GPS_DEGRADED, 2.5));
+    assert_eq!((g.command, g.reason), (cmd::STOP, why::NO_POSITION));
+    // The same σ from dead reckoning is steered by at cruise speed: its bound is the
+    // daemon's own (`dead_reckoning_max_sigma_m`).
+    let g = nav.position(&fused(3 * S, at(0.0, 1.0), source::DEAD_RECKONING, 2.5));
+    assert_eq!((g.command, g.reason), (cmd::FORWARD, why::NONE));
+    assert_eq!(g.speed_mps, GuidanceSection::default().cruise_speed_mps);
+}

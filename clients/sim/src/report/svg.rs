@@ -25,6 +25,7 @@ pub(crate) fn source_colour(source: Source) -> &'static str {
         Source::Gps => "#2ca02c",
         Source::LaserVisual => "#1f77b4",
         Source::DeadReckoning => "#ff7f0e",
+        Source::GpsDegraded => "#9467bd",
         Source::None => "#d62728",
     }
 }

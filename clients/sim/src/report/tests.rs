@@ -192,6 +192,14 @@ fn summary_of_the_hand_track() {
     );
     assert_eq!((e.none.samples, e.none.p50), (1, Some(0.0)));
     assert_eq!(e.get(Source::LaserVisual), &e.laser_visual);
+    // The largest step of the published position beyond the truth's: from 2 s to 3 s it went
+    // 4.5 m south while the robot went 1 m east.
+    assert!(close(s.max_step_m.unwrap(), 4.5), "{:?}", s.max_step_m);
+    assert_eq!(
+        source_samples(&hand_track()),
+        [4, 2, 1, 0, 1],
+        "gps, laser_visual, dead_reckoning, gps_degraded, none"
+    );
 
     assert_eq!(
         s.zones,
@@ -278,12 +286,33 @@ fn summary_json_has_the_keys_in_order_and_nulls_for_nothing() {
             "position_error_m",
             "zones",
             "transitions",
+            "max_step_m",
+            "ellipse_95",
             "expectations",
         ]
     );
     let errors = v["position_error_m"].as_object().unwrap();
     let sources: Vec<&str> = errors.keys().map(String::as_str).collect();
-    assert_eq!(sources, ["gps", "laser_visual", "dead_reckoning", "none"]);
+    assert_eq!(
+        sources,
+        [
+            "gps",
+            "laser_visual",
+            "dead_reckoning",
+            "gps_degraded",
+            "none"
+        ]
+    );
+    assert_eq!(v["max_step_m"], Value::Null);
+    assert_eq!(
+        v["ellipse_95"],
+        json!({
+            "gps": {"samples": 0, "inside": null},
+            "laser_visual": {"samples": 0, "inside": null},
+            "dead_reckoning": {"samples": 0, "inside": null},
+            "gps_degraded": {"samples": 0, "inside": null},
+        })
+    );
     for stats in errors.values() {
         let keys: Vec<&str> = stats
             .as_object()
@@ -411,11 +440,13 @@ fn human_summary_lines() {
         "min clearance   0.50 m",
         "collisions      2",
         "",
-        "position error     samples        p50        p95        max",
-        "  gps                    4     0.50 m     4.00 m     4.00 m",
-        "  laser_visual           2     1.00 m     2.00 m     2.00 m",
-        "  dead_reckoning         1     1.00 m     1.00 m     1.00 m",
-        "  none                   1     0.00 m     0.00 m     0.00 m",
+        "position error     samples        p50        p95        max   in 95%",
+        "  gps                    4     0.50 m     4.00 m     4.00 m    75.0%",
+        "  laser_visual           2     1.00 m     2.00 m     2.00 m   100.0%",
+        "  dead_reckoning         1     1.00 m     1.00 m     1.00 m   100.0%",
+        "  gps_degraded           0          -          -          -        -",
+        "  none                   1     0.00 m     0.00 m     0.00 m        -",
+        "  largest step    4.50 m",
         "",
         "zones  name      entered       left   samples    p95 err    max err",
         "       bridge      3.0 s      7.0 s         4     4.00 m     4.00 m",
@@ -442,7 +473,8 @@ fn human_summary_lines() {
         text.contains("min clearance   - (no obstacles)\n"),
         "{text}"
     );
-    assert!(text.contains("  gps                    0          -          -          -\n"));
+    assert!(text.contains("  gps                    0          -          -          -        -\n"));
+    assert!(text.contains("  largest step    -\n"));
     assert!(text.contains("transitions     none\n"));
     assert!(!text.contains("expectations"));
 }
