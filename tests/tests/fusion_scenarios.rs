@@ -62,9 +62,15 @@ fn under_the_flyover_the_position_holds_on_two_seeds() {
             .iter()
             .map(|t| (t["from"].as_str().unwrap(), t["to"].as_str().unwrap()))
             .collect();
-        assert!(sources.contains(&("gps", "laser_visual")), "{sources:?}");
+        // The deck's underside alone holds no horizontal direction: under it the position is
+        // dead reckoned, and laser-visual while a pier's face or a cap's is in view.
+        assert_eq!(sources[1], ("gps", "dead_reckoning"), "{sources:?}");
+        assert!(sources.contains(&("dead_reckoning", "laser_visual")), "{sources:?}");
         assert_eq!(sources.last().map(|t| t.1), Some("gps"), "{sources:?}");
-        assert!(s["position_error_m"]["laser_visual"]["samples"].as_u64() > Some(1000));
+        assert!(s["position_error_m"]["laser_visual"]["samples"].as_u64() > Some(500));
+        // No sample steps, whatever the source.
+        let step = s["max_step_m"].as_f64().unwrap();
+        assert!(step <= 0.2, "seed {seed}: {step}");
         assert_eq!(s["waypoints_reached"], 3);
     }
 }

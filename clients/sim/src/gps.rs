@@ -700,7 +700,11 @@ impl GpsSim {
         } else {
             self.full_since_s = None;
         }
-        if let Some(z) = zone {
+        // A lost fix comes back once the antenna is out of the full depth of every profile that
+        // loses it: a shallower zone, or another zone's degraded sky that keeps a fix (zones
+        // overlap), counts as out. The recovery time is the losing zone's.
+        let losing = full && zone.is_some_and(|z| z.loss_after_s.is_some());
+        if let Some(z) = zone.filter(|z| z.loss_after_s.is_some()) {
             self.recovery_s = z.recovery_s;
         }
         if !self.lost {
@@ -712,7 +716,7 @@ impl GpsSim {
                     self.reacquired_at_s = None;
                 }
             }
-        } else if full {
+        } else if losing {
             self.out_of_full_since_s = None;
         } else {
             let since = *self.out_of_full_since_s.get_or_insert(t_s);

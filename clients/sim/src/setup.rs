@@ -214,8 +214,8 @@ pub fn zone_at(s: &Scenario, p: [f64; 2]) -> Option<usize> {
     s.zone.iter().position(|z| point_in_polygon(p, &z.polygon))
 }
 
-/// The GPS shadow at `p`: the deepest zone's profile there, its depth ramping from 0 at the
-/// zone's edge to 1 at `edge_m` inside.
+/// The GPS shadow at `p`: the deepest zone's profile there (of equally deep ones, the first
+/// in the file), its depth ramping from 0 at the zone's edge to 1 at `edge_m` inside.
 pub fn shadow_at(s: &Scenario, p: [f64; 2]) -> Option<Shadow> {
     s.zone
         .iter()
@@ -238,7 +238,11 @@ pub fn shadow_at(s: &Scenario, p: [f64; 2]) -> Option<Shadow> {
                 recovery_s: z.recovery_s,
             }
         })
-        .max_by(|a, b| a.depth.total_cmp(&b.depth))
+        // The deepest; of equally deep ones the first in the file (`max_by` keeps the last).
+        .fold(None, |best: Option<Shadow>, z| match best {
+            Some(b) if b.depth >= z.depth => Some(b),
+            _ => Some(z),
+        })
 }
 
 /// The scenario's zones, for the report.
