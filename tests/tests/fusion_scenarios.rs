@@ -65,7 +65,10 @@ fn under_the_flyover_the_position_holds_on_two_seeds() {
         // The deck's underside alone holds no horizontal direction: under it the position is
         // dead reckoned, and laser-visual while a pier's face or a cap's is in view.
         assert_eq!(sources[1], ("gps", "dead_reckoning"), "{sources:?}");
-        assert!(sources.contains(&("dead_reckoning", "laser_visual")), "{sources:?}");
+        assert!(
+            sources.contains(&("dead_reckoning", "laser_visual")),
+            "{sources:?}"
+        );
         assert_eq!(sources.last().map(|t| t.1), Some("gps"), "{sources:?}");
         assert!(s["position_error_m"]["laser_visual"]["samples"].as_u64() > Some(500));
         // No sample steps, whatever the source.
@@ -128,4 +131,30 @@ fn through_the_tunnel_the_walls_hold_it_across_and_the_wheels_along() {
         .unwrap();
     assert!(jump <= 0.2, "{jump}");
     assert_eq!(s["route_done"], true);
+}
+
+#[test]
+fn after_an_outage_in_an_open_field_refused_fixes_move_the_robot_on_instead_of_a_deadlock() {
+    let scratch = Scratch::new("open-field");
+    let (code, s) = run(&scratch, &shipped("open_field.toml"), 21);
+    assert_eq!(code, Some(0), "{s}");
+    // Dead reckoning through the outage, lost when its 60 s are up, then the fixes the gate
+    // refuses for their HDOP taken with their stated error, and GPS once the sky opens.
+    let to: Vec<&str> = s["transitions"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|t| t["to"].as_str().unwrap())
+        .collect();
+    assert_eq!(
+        to,
+        ["gps", "dead_reckoning", "none", "gps_degraded", "gps"],
+        "{s}"
+    );
+    assert_eq!(s["route_done"], true);
+    assert!(s["position_error_m"]["gps_degraded"]["samples"].as_u64() > Some(1000));
+    let inside = s["ellipse_95"]["gps_degraded"]["inside"].as_f64().unwrap();
+    assert!(inside >= 0.85, "{inside}");
+    let step = s["max_step_m"].as_f64().unwrap();
+    assert!(step <= 0.2, "{step}");
 }
