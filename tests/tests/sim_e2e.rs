@@ -146,6 +146,8 @@ fn a_short_route_is_driven_to_its_end_with_every_output_written() {
             "position_error_m",
             "zones",
             "transitions",
+            "max_step_m",
+            "ellipse_95",
             "expectations"
         ]
     );
@@ -159,7 +161,7 @@ fn a_short_route_is_driven_to_its_end_with_every_output_written() {
     let gps = &summary["position_error_m"]["gps"];
     assert!(gps["samples"].as_u64().unwrap() > 50, "{gps}");
     assert!(gps["p95"].as_f64().unwrap() < 3.0, "{gps}");
-    for source in ["laser_visual", "dead_reckoning", "none"] {
+    for source in ["laser_visual", "dead_reckoning", "gps_degraded", "none"] {
         assert_eq!(summary["position_error_m"][source]["samples"], 0);
     }
     assert_eq!(sim_expectation(&summary, "route_done")["holds"], true);
