@@ -35,6 +35,16 @@ fn zone_p95(summary: &Value, zone: &str) -> f64 {
         .unwrap_or_else(|| panic!("no error figure for zone {zone}: {summary}"))
 }
 
+/// The source each of the summary's transitions went to, in order.
+fn sources_to(summary: &Value) -> Vec<&str> {
+    summary["transitions"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|t| t["to"].as_str().unwrap())
+        .collect()
+}
+
 #[test]
 fn under_the_flyover_the_position_holds_on_two_seeds() {
     for seed in [4, 5] {
@@ -98,13 +108,11 @@ fn without_its_cameras_the_robot_is_dead_reckoned_into_none_under_the_deck() {
     // guidance stops the robot under the deck; no waypoint reached.
     assert_eq!(code, Some(1), "{without}");
     assert_eq!(without["position_error_m"]["laser_visual"]["samples"], 0);
-    let to: Vec<&str> = without["transitions"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|t| t["to"].as_str().unwrap())
-        .collect();
-    assert_eq!(to, ["gps", "dead_reckoning", "none"], "{without}");
+    assert_eq!(
+        sources_to(&without),
+        ["gps", "dead_reckoning", "none"],
+        "{without}"
+    );
     assert_eq!(without["waypoints_reached"], 0);
     // With them the deck is crossed, and the position under it is at least 5 times better
     // than the dead reckoning's, which carries the receiver's error at the deck's edge and
@@ -140,14 +148,8 @@ fn after_an_outage_in_an_open_field_refused_fixes_move_the_robot_on_instead_of_a
     assert_eq!(code, Some(0), "{s}");
     // Dead reckoning through the outage, lost when its 60 s are up, then the fixes the gate
     // refuses for their HDOP taken with their stated error, and GPS once the sky opens.
-    let to: Vec<&str> = s["transitions"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|t| t["to"].as_str().unwrap())
-        .collect();
     assert_eq!(
-        to,
+        sources_to(&s),
         ["gps", "dead_reckoning", "none", "gps_degraded", "gps"],
         "{s}"
     );

@@ -1489,7 +1489,8 @@ impl Scenario {
         }
         for (source, &[lo, hi]) in &e.ellipse_95 {
             let key = format!("expect.ellipse_95.{source}");
-            if !["gps", "laser_visual", "dead_reckoning", "gps_degraded"].contains(&source.as_str())
+            // `none` has no covariance.
+            if crate::report::Source::named(source).is_none_or(|s| s == crate::report::Source::None)
             {
                 return Err(Invalid::new(
                     key,

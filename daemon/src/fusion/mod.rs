@@ -888,8 +888,7 @@ impl Fusion {
             b += x * y;
             c += y * y;
         }
-        let smaller = (a + c) / 2.0 - ((a - c) / 2.0).hypot(b);
-        if smaller >= SECOND_AXIS_MIN {
+        if eigenvalues_2x2(&[a, b, c]).1 >= SECOND_AXIS_MIN {
             2
         } else {
             1
@@ -1168,10 +1167,16 @@ pub fn horizontal_sigma(p: &filter::Cov) -> f64 {
 
 /// The 1σ along the worst axis of a horizontal covariance `[ee, en, nn]`, m.
 pub fn horizontal_sigma_of(cov: &[f64; 3]) -> f64 {
-    let [a, b, c] = *cov;
+    eigenvalues_2x2(cov).0.max(0.0).sqrt()
+}
+
+/// The larger and the smaller eigenvalue of the symmetric 2×2 matrix `[a, b; b, c]` given as
+/// `[a, b, c]`.
+fn eigenvalues_2x2(m: &[f64; 3]) -> (f64, f64) {
+    let [a, b, c] = *m;
     let mean = (a + c) / 2.0;
     let spread = ((a - c) / 2.0).hypot(b);
-    (mean + spread).max(0.0).sqrt()
+    (mean + spread, mean - spread)
 }
 
 fn secs_ns(s: f64) -> u64 {

@@ -227,6 +227,33 @@ fn drive_with(
     scale: f64,
     wall_bias: impl Fn(f64) -> Option<f64>,
 ) -> Run {
+    drive_inputs(
+        fusion,
+        seconds,
+        scale,
+        |epoch| match gps(epoch) {
+            Some(err) => fix(epoch, err, sigma_m),
+            None => (no_fix(epoch), 0),
+        },
+        |t| {
+            wall_bias(t)
+                .map(|bias| plane(t, -5.0, bias))
+                .into_iter()
+                .collect()
+        },
+    )
+}
+
+/// Drives `seconds` s: the receiver's sample for each second's epoch from `gps` (the fix and
+/// its first sentence's arrival), odometry at 50 Hz with `scale`, the planes `planes(t)` at
+/// 10 Hz.
+fn drive_inputs(
+    fusion: &mut Fusion,
+    seconds: f64,
+    scale: f64,
+    gps: impl Fn(f64) -> (GpsFix, u64),
+    planes: impl Fn(f64) -> Vec<PlaneEvent>,
+) -> Run {
     let mut samples = Vec::new();
     let steps = (seconds * 50.0) as usize;
     for i in 0..=steps {
@@ -237,23 +264,16 @@ fn drive_with(
             }
         }
         if i % 5 == 0 {
-            if let Some(bias) = wall_bias(t) {
-                if let Some(p) = fusion.plane(&plane(t, -5.0, bias)) {
+            for event in planes(t) {
+                if let Some(p) = fusion.plane(&event) {
                     samples.push((t, p));
                 }
             }
         }
         if i % 50 == 20 {
             // The fix for the second before arrives now, 0.4 s after its time.
-            let epoch = t - 0.4;
-            let p = match gps(epoch) {
-                Some(err) => {
-                    let (f, first) = fix(epoch, err, sigma_m);
-                    fusion.gps(&f, first)
-                }
-                None => fusion.gps(&no_fix(epoch), 0),
-            };
-            samples.push((t, p));
+            let (f, first) = gps(t - 0.4);
+            samples.push((t, fusion.gps(&f, first)));
         }
     }
     Run { samples }
@@ -776,28 +796,25 @@ fn underside(t_s: f64) -> PlaneEvent {
 #[test]
 fn an_underside_alone_is_dead_reckoning_and_a_wall_is_laser_visual() {
     let mut fusion = Fusion::new(&config(vec![deck(), wall(-5.0, "wall")]), None);
-    let mut samples = Vec::new();
-    for i in 1..=(120 * 50) {
-        let t = f64::from(i) / 50.0;
-        samples.extend(fusion.odometry(&odometry(t, 1.0)).map(|p| (t, p)));
-        // The deck from 40 s, the wall too from 80 s.
-        if i % 5 == 0 && t >= 40.0 {
-            samples.extend(fusion.plane(&underside(t)).map(|p| (t, p)));
-            if t >= 80.0 {
-                samples.extend(fusion.plane(&plane(t, -5.0, 0.0)).map(|p| (t, p)));
-            }
-        }
-        if i % 50 == 20 {
-            let epoch = t - 0.4;
-            let p = if epoch < 30.0 {
-                let (f, first) = fix(epoch, wander(epoch), 1.5);
-                fusion.gps(&f, first)
+    let samples = drive_inputs(
+        &mut fusion,
+        120.0,
+        1.0,
+        |epoch| {
+            if epoch < 30.0 {
+                fix(epoch, wander(epoch), 1.5)
             } else {
-                fusion.gps(&no_fix(epoch), 0)
-            };
-            samples.push((t, p));
-        }
-    }
+                (no_fix(epoch), 0)
+            }
+        },
+        // The deck from 40 s, the wall too from 80 s.
+        |t| match t {
+            t if t < 40.0 => Vec::new(),
+            t if t < 80.0 => vec![underside(t)],
+            t => vec![underside(t), plane(t, -5.0, 0.0)],
+        },
+    )
+    .samples;
     let between = |from: f64, to: f64| {
         samples
             .iter()
@@ -904,25 +921,21 @@ fn degraded(t_s: f64, error: (f64, f64), stated: bool) -> (GpsFix, u64) {
 /// GPS lost from 60 s to 140 s, then back only as fixes the gate refuses for their HDOP.
 fn lost_then_degraded(stated: bool) -> Run {
     let mut fusion = Fusion::new(&config(Vec::new()), None);
-    let mut samples = Vec::new();
-    for i in 1..=(200 * 50) {
-        let t = f64::from(i) / 50.0;
-        samples.extend(fusion.odometry(&odometry(t, 1.02)).map(|p| (t, p)));
-        if i % 50 == 20 {
-            let epoch = t - 0.4;
-            let p = if epoch < 60.0 {
-                let (f, first) = fix(epoch, wander(epoch), 1.5);
-                fusion.gps(&f, first)
+    drive_inputs(
+        &mut fusion,
+        200.0,
+        1.02,
+        |epoch| {
+            if epoch < 60.0 {
+                fix(epoch, wander(epoch), 1.5)
             } else if epoch < 140.0 {
-                fusion.gps(&no_fix(epoch), 0)
+                (no_fix(epoch), 0)
             } else {
-                let (f, first) = degraded(epoch, wander(epoch), stated);
-                fusion.gps(&f, first)
-            };
-            samples.push((t, p));
-        }
-    }
-    Run { samples }
+                degraded(epoch, wander(epoch), stated)
+            }
+        },
+        |_| Vec::new(),
+    )
 }
 
 #[test]

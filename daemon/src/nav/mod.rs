@@ -474,11 +474,11 @@ impl Nav {
             _ => None,
         };
         let mut decision = self.decide(now_ns, position, &mut g);
-        let moving = !matches!(
+        let stopped = matches!(
             decision.command,
             cmd::STOP | cmd::PAUSED | cmd::NO_ROUTE | cmd::ARRIVED
         );
-        if position.is_some_and(|p| p.degraded) && moving {
+        if position.is_some_and(|p| p.degraded) && !stopped {
             decision.speed_mps = decision.speed_mps.min(self.config.slow_speed_mps);
             if decision.reason == why::NONE {
                 decision.reason = why::DEGRADED_POSITION;
@@ -489,10 +489,7 @@ impl Nav {
         g.turn_rate_dps = decision.turn_rate_dps;
         g.speed_mps = decision.speed_mps;
         g.heading_error_deg = decision.heading_error_deg;
-        if matches!(
-            g.command,
-            cmd::STOP | cmd::PAUSED | cmd::NO_ROUTE | cmd::ARRIVED
-        ) {
+        if stopped {
             self.steer.reset();
         }
         self.last = Some(g);
