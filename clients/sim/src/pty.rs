@@ -40,6 +40,15 @@ impl Pair {
         }
         // SAFETY: both fds were just returned by openpty and are owned by nobody else.
         let (master, slave) = unsafe { (File::from_raw_fd(master), OwnedFd::from_raw_fd(slave)) };
+        // Neither is inherited by the daemon this process starts: a daemon holding a copy of
+        // the master would keep its port alive when the device is pulled out, and see the
+        // unplug only when it next looked at the path.
+        for fd in [master.as_raw_fd(), slave.as_raw_fd()] {
+            // SAFETY: fcntl on a fd we own; only FD_CLOEXEC changes.
+            if unsafe { libc::fcntl(fd, libc::F_SETFD, libc::FD_CLOEXEC) } != 0 {
+                bail!("fcntl FD_CLOEXEC: {}", std::io::Error::last_os_error());
+            }
+        }
         // SAFETY: termios is plain data; tcgetattr fills it from a valid fd, and cfmakeraw and
         // tcsetattr only read and write it.
         unsafe {
@@ -153,11 +162,10 @@ impl SerialDevice {
         }
     }
 
-    /// Counts `n` bytes written as lost: the daemon flushed them unread.
-    pub fn forget(&mut self, n: u64) {
-        let n = n.min(self.written);
-        self.written -= n;
-        self.dropped += n;
+    /// The device sent `bytes` to no one (nothing has its port open): they are lost, and
+    /// counted.
+    pub fn discard(&mut self, bytes: &[u8]) {
+        self.dropped += bytes.len() as u64;
     }
 
     /// Bytes written and bytes lost so far.
