@@ -168,8 +168,19 @@ pub(crate) enum Role {
         /// How often new subscribers are connected.
         refresh: Duration,
     },
-    /// The core does (lockstep): the thread relays the traffic.
-    Relay,
+    /// The core does (lockstep): the thread relays the traffic, on the clock of its own the
+    /// core moves.
+    Relay(crate::device::ClockSteps),
+}
+
+impl Role {
+    /// In lockstep, the thread's clock.
+    pub(crate) fn steps(&self) -> Option<crate::device::ClockSteps> {
+        match self {
+            Self::Relay(steps) => Some(steps.clone()),
+            Self::Publish { .. } => None,
+        }
+    }
 }
 
 /// A device thread's own publisher of topic `T`, on a node of its own: it stamps each sample

@@ -10,9 +10,17 @@
 //! not about the simulated devices (the service watchdog, the bus's connection refresh, the
 //! control service's polling, shutdown grace) stay in wall time.
 //!
+//! In lockstep a device thread (the GPS receiver's, the sonar ports') reads a clock of its own
+//! ([`follow`]), which the core loop moves to the simulator's time once the core has stepped
+//! its own deadlines there (`device::ThreadClock`): the thread's timers fire, and what it reads
+//! is stamped, at the simulated time it happens at, never at whatever the simulator's clock
+//! reads when the thread gets round to it.
+//!
 //! The pure parts of the daemon never read a clock: their time comes with their inputs.
 
-use std::sync::OnceLock;
+use std::cell::OnceCell;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::{Arc, OnceLock};
 use std::time::Duration;
 
 use serde::{Deserialize, Serialize};
@@ -134,10 +142,27 @@ pub fn moves() -> Option<tokio::sync::watch::Receiver<u64>> {
     DRIVEN.get().map(|d| d.tx.subscribe())
 }
 
-/// The daemon's time now, ns: `CLOCK_MONOTONIC`, the scaled clock, or the simulator's.
+thread_local! {
+    /// In lockstep, the time of the thread this is, when it has a clock of its own.
+    static OWN: OnceCell<Arc<AtomicU64>> = const { OnceCell::new() };
+}
+
+/// In lockstep: from now on the calling thread's time is `time` (ns), which its owner moves,
+/// not the simulator's clock as it reads at the moment. Once per thread; a second call is
+/// ignored.
+pub fn follow(time: Arc<AtomicU64>) {
+    OWN.with(|own| {
+        let _ = own.set(time);
+    });
+}
+
+/// The daemon's time now, ns: `CLOCK_MONOTONIC`, the scaled clock, or the simulator's (on a
+/// thread that [`follow`]s a clock of its own, that clock).
 pub fn now_ns() -> u64 {
     if let Some(d) = DRIVEN.get() {
-        return *d.tx.borrow();
+        return OWN
+            .with(|own| own.get().map(|t| t.load(Ordering::Acquire)))
+            .unwrap_or_else(|| *d.tx.borrow());
     }
     let mono = umbra_msg::mono_now_ns();
     match SCALED.get() {

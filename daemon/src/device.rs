@@ -3,12 +3,14 @@
 //!
 //! A device thread owns one [`DeviceTracker`] per port and reports through it
 //! ([`DeviceReport`]s into an [`Inbox`]); the core republishes the reports. Each domain makes its trackers from the
-//! [`DeviceRegistry`], which hands out the places in the `devices` topic. Nothing here decodes
-//! bytes.
+//! [`DeviceRegistry`], which hands out the places in the `devices` topic. In lockstep with a
+//! simulator each device thread reads a clock of its own ([`ThreadClock`]), which the core
+//! moves. Nothing here decodes bytes.
 
 use std::io;
 use std::os::unix::fs::MetadataExt;
 use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Arc;
 use std::time::Duration;
 
@@ -245,6 +247,16 @@ impl DeviceRegistry {
             DeviceTracker::new(self.entries.len(), name, kind, path, self.reports.clone());
         self.entries.push(*tracker.entry());
         tracker
+    }
+
+    /// How many devices it has handed out places to.
+    pub fn len(&self) -> usize {
+        self.entries.len()
+    }
+
+    /// Whether it has handed out none.
+    pub fn is_empty(&self) -> bool {
+        self.entries.is_empty()
     }
 
     /// Consumes the registry: every device's first entry, in topic order.
@@ -795,7 +807,8 @@ impl BlockingPort {
 }
 
 /// A flag another thread raises to wake a thread blocked in [`BlockingPort::wait`] or
-/// [`Wake::sleep_until`] (an eventfd): raised, it stays raised.
+/// [`Wake::sleep_until`] (an eventfd): raised, it stays raised (a stop flag for good; a
+/// [`ThreadClock`]'s until the thread has seen it).
 #[derive(Debug)]
 pub struct Wake {
     fd: std::os::fd::OwnedFd,
@@ -831,10 +844,107 @@ impl Wake {
         };
     }
 
+    /// Lowers the flag.
+    fn lower(&self) {
+        use std::os::fd::AsRawFd;
+        let mut count: u64 = 0;
+        // SAFETY: reads 8 bytes into a u64 we own from our non-blocking eventfd; a lowered
+        // flag gives EAGAIN.
+        unsafe {
+            libc::read(
+                self.fd.as_raw_fd(),
+                (&mut count as *mut u64).cast(),
+                std::mem::size_of::<u64>(),
+            )
+        };
+    }
+
     /// Sleeps until `until_ns` on the daemon's clock; false when woken by the flag.
     pub fn sleep_until(&self, until_ns: u64) -> bool {
         !matches!(poll_until(&[], self, until_ns), Polled::Stop)
     }
+}
+
+/// In lockstep, the clock of one device thread, as the core loop holds it: the core moves it
+/// to the simulator's time after its own deadlines, and wakes the thread when one of the
+/// thread's own times (housekeeping, a reopen, a trigger) has come; the thread answers
+/// ([`ClockAnswer`]) when it has done everything that time asks and waits again.
+///
+/// Without it a thread would look at the simulator's clock whenever it happened to wake, and
+/// its timers would fire at a simulated time that depends on the machine: a reopen after an
+/// unplug some tens of steps late in one run and not in the next.
+#[derive(Debug)]
+pub struct ThreadClock {
+    time: Arc<AtomicU64>,
+    wake: Arc<Wake>,
+}
+
+/// The thread's side of its [`ThreadClock`]: the time it reads ([`clock::now_ns`] on the
+/// thread), the flag that wakes it when the time has moved, and where it answers.
+#[derive(Debug, Clone)]
+pub struct ClockSteps {
+    thread: usize,
+    time: Arc<AtomicU64>,
+    wake: Arc<Wake>,
+    answers: Inbox<ClockAnswer>,
+    /// The clock when the thread's loop last went round (from a wait), ns.
+    went_round_at_ns: std::cell::Cell<u64>,
+}
+
+/// A device thread waits again, with everything up to `at_ns` of its clock done.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ClockAnswer {
+    /// The thread's number (its [`ThreadClock`]'s, as the core loop made them).
+    pub thread: usize,
+    /// Its clock, ns.
+    pub at_ns: u64,
+    /// When it next has something to do with nothing read, ns.
+    pub next_ns: u64,
+}
+
+impl ThreadClock {
+    /// The clock of device thread number `thread`, at `now_ns`, answering to `answers`.
+    pub fn new(
+        thread: usize,
+        now_ns: u64,
+        answers: Inbox<ClockAnswer>,
+    ) -> io::Result<(Self, ClockSteps)> {
+        let time = Arc::new(AtomicU64::new(now_ns));
+        let wake = Arc::new(Wake::new()?);
+        let steps = ClockSteps {
+            thread,
+            time: Arc::clone(&time),
+            wake: Arc::clone(&wake),
+            answers,
+            // Not yet: its first wait sends it round first.
+            went_round_at_ns: std::cell::Cell::new(u64::MAX),
+        };
+        Ok((Self { time, wake }, steps))
+    }
+
+    /// Moves the thread's clock to `now_ns` (while it waits: it reads the time only when it
+    /// wakes).
+    pub fn set(&self, now_ns: u64) {
+        self.time.store(now_ns, Ordering::Release);
+    }
+
+    /// Wakes the thread to do what its clock asks now; it answers when done.
+    pub fn wake(&self) {
+        self.wake.raise();
+    }
+}
+
+impl ClockSteps {
+    /// The thread's time, ns.
+    #[cfg(test)]
+    pub(crate) fn time_ns(&self) -> u64 {
+        self.time.load(Ordering::Acquire)
+    }
+}
+
+thread_local! {
+    /// In lockstep, the steps of the device thread this is.
+    static STEPS: std::cell::OnceCell<ClockSteps> = const { std::cell::OnceCell::new() };
 }
 
 /// A device's thread (the GPS receiver's, the sonar ports'): stopped through its [`Wake`] and
@@ -848,9 +958,11 @@ pub struct DeviceThread {
 impl DeviceThread {
     /// Starts the thread `umbrad-<what>`: on it, `open` makes what the thread owns (ports are
     /// not `Send`, so they are made there), then `run` runs until the [`Wake`] it is given is
-    /// raised. Returns once `open` has succeeded, or with its error.
+    /// raised. In lockstep, `steps` is the thread's clock: it reads its time there and answers
+    /// every time it waits. Returns once `open` has succeeded, or with its error.
     pub(crate) fn spawn<S>(
         what: &'static str,
+        steps: Option<ClockSteps>,
         open: impl FnOnce() -> Result<S, crate::bus::PublishError> + Send + 'static,
         run: impl FnOnce(S, &Wake) + Send + 'static,
     ) -> Result<Self, crate::bus::PublishError> {
@@ -860,13 +972,21 @@ impl DeviceThread {
         let stop = Arc::clone(&wake);
         let thread = std::thread::Builder::new()
             .name(format!("umbrad-{what}"))
-            .spawn(move || match open() {
-                Ok(owned) => {
-                    let _ = up_tx.send(Ok(()));
-                    run(owned, &stop);
+            .spawn(move || {
+                if let Some(steps) = steps {
+                    clock::follow(Arc::clone(&steps.time));
+                    STEPS.with(|own| {
+                        let _ = own.set(steps);
+                    });
                 }
-                Err(e) => {
-                    let _ = up_tx.send(Err(e));
+                match open() {
+                    Ok(owned) => {
+                        let _ = up_tx.send(Ok(()));
+                        run(owned, &stop);
+                    }
+                    Err(e) => {
+                        let _ = up_tx.send(Err(e));
+                    }
                 }
             })
             .map_err(|e| failed(format!("spawn: {e}")))?;
@@ -894,15 +1014,15 @@ impl Drop for DeviceThread {
     }
 }
 
-/// How long a thread waiting for a time on the simulator's clock sleeps before it looks again:
-/// that clock moves only when the simulator says.
+/// How long a thread waiting for a time on the simulator's clock without a clock of its own
+/// ([`ClockSteps`]: every device thread the daemon runs has one) sleeps before it looks again.
 const LOCKSTEP_POLL: Duration = Duration::from_millis(5);
 
 /// What [`poll_until`] saw.
 pub enum Polled {
     /// The fd at this index is readable or has hung up.
     Readable(usize),
-    /// The time came.
+    /// The time came (in lockstep: the thread's clock moved).
     Timeout,
     /// The stop flag was raised.
     Stop,
@@ -913,39 +1033,86 @@ const MAX_POLLED: usize = 8;
 
 /// Blocks until one of `fds` (the first [`MAX_POLLED`]; `None`s are skipped) is readable or
 /// has hung up, `stop` is raised, or the daemon's clock reaches `until_ns`.
+///
+/// In lockstep, on a device thread with a clock of its own ([`ClockSteps`]), the time is up
+/// when the core has moved that clock, and the thread tells the core before it blocks that it
+/// has done everything up to its clock's time and next wants to wake at `until_ns`. It tells
+/// only when its clock has not moved since it last went round its loop: then everything that
+/// time asks has been done (a clock moved between its loop's look at the time and this wait
+/// sends it round again first).
 pub fn poll_until(fds: &[Option<std::os::fd::RawFd>], stop: &Wake, until_ns: u64) -> Polled {
+    let now_ns = clock::now_ns();
+    let wait = clock::wall(Duration::from_nanos(until_ns.saturating_sub(now_ns)));
+    if !clock::lockstep() {
+        return ppoll(fds, stop, None, Some(wait));
+    }
+    STEPS.with(|steps| {
+        let Some(steps) = steps.get() else {
+            return ppoll(fds, stop, None, Some(wait.min(LOCKSTEP_POLL)));
+        };
+        let polled = if until_ns <= now_ns || steps.went_round_at_ns.get() != now_ns {
+            ppoll(fds, stop, None, Some(Duration::ZERO))
+        } else {
+            steps.answers.send(ClockAnswer {
+                thread: steps.thread,
+                at_ns: now_ns,
+                next_ns: until_ns,
+            });
+            match ppoll(fds, stop, Some(&steps.wake), None) {
+                Polled::Readable(i) if i == fds.len().min(MAX_POLLED) => {
+                    steps.wake.lower();
+                    Polled::Timeout
+                }
+                polled => polled,
+            }
+        };
+        // What the caller's loop sees when it goes round now.
+        steps
+            .went_round_at_ns
+            .set(steps.time.load(Ordering::Acquire));
+        polled
+    })
+}
+
+/// `ppoll` on `fds`, the stop flag and `also` (its index after the fds), for `timeout` (none:
+/// for ever).
+fn ppoll(
+    fds: &[Option<std::os::fd::RawFd>],
+    stop: &Wake,
+    also: Option<&Wake>,
+    timeout: Option<Duration>,
+) -> Polled {
     use std::os::fd::AsRawFd;
-    let wait = clock::wall(Duration::from_nanos(
-        until_ns.saturating_sub(clock::now_ns()),
-    ));
-    let wait = if clock::lockstep() {
-        wait.min(LOCKSTEP_POLL)
-    } else {
-        wait
-    };
-    let timeout = libc::timespec {
+    let timeout = timeout.map(|wait| libc::timespec {
         tv_sec: wait.as_secs() as libc::time_t,
         tv_nsec: libc::c_long::from(wait.subsec_nanos() as i32),
-    };
+    });
     let unused = libc::pollfd {
         fd: -1,
         events: libc::POLLIN,
         revents: 0,
     };
-    let mut polled = [unused; MAX_POLLED + 1];
+    let mut polled = [unused; MAX_POLLED + 2];
     polled[0].fd = stop.fd.as_raw_fd();
     let n_fds = fds.len().min(MAX_POLLED);
     for (slot, fd) in polled[1..].iter_mut().zip(&fds[..n_fds]) {
         slot.fd = fd.unwrap_or(-1);
     }
-    // SAFETY: `polled` is an array of pollfds we own, of which the first `1 + n_fds` are
-    // passed (a negative fd is ignored by the kernel); `timeout` lives across the call and the
-    // signal mask pointer may be null.
+    let mut n_polled = 1 + n_fds;
+    if let Some(also) = also {
+        polled[n_polled].fd = also.fd.as_raw_fd();
+        n_polled += 1;
+    }
+    // SAFETY: `polled` is an array of pollfds we own, of which the first `n_polled` are passed
+    // (a negative fd is ignored by the kernel); `timeout` lives across the call (null: no
+    // timeout) and the signal mask pointer may be null.
     let n = unsafe {
         libc::ppoll(
             polled.as_mut_ptr(),
-            (1 + n_fds) as libc::nfds_t,
-            &timeout,
+            n_polled as libc::nfds_t,
+            timeout
+                .as_ref()
+                .map_or(std::ptr::null(), |t| t as *const libc::timespec),
             std::ptr::null(),
         )
     };
@@ -955,7 +1122,7 @@ pub fn poll_until(fds: &[Option<std::os::fd::RawFd>], stop: &Wake, until_ns: u64
     if polled[0].revents != 0 {
         return Polled::Stop;
     }
-    match polled[1..=n_fds].iter().position(|p| p.revents != 0) {
+    match polled[1..n_polled].iter().position(|p| p.revents != 0) {
         Some(i) => Polled::Readable(i),
         None => Polled::Timeout,
     }

@@ -1469,7 +1469,8 @@ pub struct SimClock {
     pub now_ns: u64,
 }
 
-/// A lockstep daemon's answer to the simulator's clock: everything up to `now_ns` is done.
+/// A lockstep daemon's answer to the simulator's clock: everything up to `now_ns` is done (the
+/// core's deadlines, and every device thread's timers: housekeeping, reopening, triggers).
 /// Published after every step of the daemon's core, only in lockstep.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, ZeroCopySend)]
 #[repr(C)]
@@ -1485,6 +1486,12 @@ pub struct SimAck {
     pub frames: u64,
     /// Odometry samples the core has stepped, in all.
     pub odometry: u64,
+    /// Serial ports found broken (a read error, end of file, a vanished path) and stepped by
+    /// the core, in all.
+    pub ports_lost: u64,
+    /// Which devices are open (`open`, `receiving` or `stale`), by their place in the
+    /// `devices` topic: bit i for device i (the first 64).
+    pub devices_open: u64,
 }
 
 #[cfg(test)]

@@ -387,8 +387,6 @@ fn run_in(
     let stderr_tty = std::io::stderr().is_terminal();
     let mut t = t_start;
     let mut fault_active = vec![false; scenario.fault.len()];
-    // Until when a replugged receiver's bytes may be flushed by the daemon reopening it.
-    let mut replugged_until_s = f64::NEG_INFINITY;
     let mut ended = None;
     while t < scenario.duration_s {
         if let Some(l) = &mut lockstep {
@@ -501,11 +499,12 @@ fn run_in(
             }
             *was = active;
             match f.kind {
-                FaultKind::GpsUnplugged if active => gps_port.unplug(),
-                FaultKind::GpsUnplugged => {
-                    gps_port.plug()?;
-                    replugged_until_s = t + REPLUG_WINDOW_S;
-                }
+                FaultKind::GpsUnplugged if active => match &mut lockstep {
+                    Some(l) => l.unplug(&mut gps_port, &mut daemon)?,
+                    None => gps_port.unplug(),
+                },
+                // The daemon reopens it after its backoff (in lockstep, when its clock says).
+                FaultKind::GpsUnplugged => gps_port.plug()?,
                 FaultKind::SonarStuck | FaultKind::SonarSilent => {
                     let Some((_, s)) = sonars
                         .iter_mut()
@@ -552,34 +551,28 @@ fn run_in(
             };
             let shadow = setup::shadow_at(scenario, [state.e, state.n]);
             let epoch = gps.epoch(next_epoch_s, &truth, shadow.as_ref(), None);
-            gps_port.send(&epoch.bytes);
             next_epoch_s += gps.period_s();
             // One device at a time in lockstep: the daemon steps what each sends in the order
             // it was sent, the same in every run.
-            if let Some(l) = &mut lockstep {
-                l.settle(
-                    &mut gps_port,
-                    t < replugged_until_s,
-                    true,
-                    &sonars,
-                    &mut daemon,
-                )?;
+            match &mut lockstep {
+                Some(l) => {
+                    l.send(&mut gps_port, &epoch.bytes);
+                    l.settle(&gps_port, &sonars, &mut daemon)?;
+                }
+                None => gps_port.send(&epoch.bytes),
             }
         }
         for i in 0..sonars.len() {
             let s = &mut sonars[i].1;
             if t >= s.next_s - 1e-9 {
                 let (bytes, _) = s.sim.reading(&world, &pose);
-                s.port.send(&bytes);
                 s.next_s += s.sim.period_s();
-                if let Some(l) = &mut lockstep {
-                    l.settle(
-                        &mut gps_port,
-                        t < replugged_until_s,
-                        false,
-                        &sonars,
-                        &mut daemon,
-                    )?;
+                match &mut lockstep {
+                    Some(l) => {
+                        l.send(&mut s.port, &bytes);
+                        l.settle(&gps_port, &sonars, &mut daemon)?;
+                    }
+                    None => s.port.send(&bytes),
                 }
             }
         }
@@ -823,17 +816,6 @@ fn status_line(
     )
 }
 
-/// Simulated time after a replug during which the daemon may still be reopening the port, s
-/// (its reconnect backoff is at most 0.5 s: `[gps] reconnect_max_s`).
-const REPLUG_WINDOW_S: f64 = 2.0;
-/// How long a lockstep run waits for the bytes a receiver sent just after it was plugged in
-/// again before it counts them as flushed by the daemon's reopening.
-const REPLUG_GRACE: Duration = Duration::from_millis(500);
-/// In the window after the receiver was plugged in again, how long bytes may wait unread before
-/// they count as on a port the daemon has not reopened yet. Outside it every port is open and
-/// the daemon reads it all, however loaded the machine: bytes read after the world moved on
-/// would be stamped with a later time.
-const UNREAD_GRACE: Duration = Duration::from_millis(500);
 /// How long a lockstep daemon may take to answer one step.
 const LOCKSTEP_ANSWER: Duration = Duration::from_secs(10);
 
@@ -844,6 +826,9 @@ struct Lockstep {
     last: SimAck,
     seq: u64,
     now_ns: u64,
+    /// The daemon's devices' paths, in the order of its `devices` topic (and of
+    /// [`SimAck::devices_open`]).
+    device_paths: Vec<PathBuf>,
 }
 
 impl Lockstep {
@@ -856,6 +841,7 @@ impl Lockstep {
             last: SimAck::default(),
             seq: 0,
             now_ns: origin_ns,
+            device_paths: Vec::new(),
         })
     }
 
@@ -914,6 +900,11 @@ impl Lockstep {
                     .filter(|e| matches!(e.state, device_state::OPEN | device_state::RECEIVING))
                     .count();
                 if open >= count {
+                    self.device_paths = d
+                        .entries()
+                        .iter()
+                        .map(|e| PathBuf::from(umbra_msg::fixed_str(&e.path).as_ref()))
+                        .collect();
                     return Ok(());
                 }
             }
@@ -993,43 +984,60 @@ impl Lockstep {
         self.wait(daemon, "the camera frames solved", |a| a.frames >= count)
     }
 
+    /// Whether the daemon has the port behind `link` open, as it last said (a path it does not
+    /// know: yes).
+    fn port_open(&self, link: &Path) -> bool {
+        match self.device_paths.iter().position(|p| p == link) {
+            Some(i) => u32::try_from(i)
+                .ok()
+                .and_then(|i| 1u64.checked_shl(i))
+                .is_none_or(|bit| self.last.devices_open & bit != 0),
+            None => true,
+        }
+    }
+
+    /// The device behind `port` sends `bytes`: onto the pty when the daemon has the port open,
+    /// else lost, as on a line nobody listens to. (Written to a port the daemon opens later, some
+    /// would be flushed by its opening and some not, as the machine's timing has it.)
+    fn send(&mut self, port: &mut SerialDevice, bytes: &[u8]) {
+        if self.port_open(port.link()) {
+            port.send(bytes);
+        } else {
+            port.discard(bytes);
+        }
+    }
+
+    /// Pulls the device behind `port` out, and waits until the daemon has seen its port break
+    /// (when it had it open): it sees the end at this simulated time, not at the next steps'.
+    fn unplug(&mut self, port: &mut SerialDevice, daemon: &mut Daemon) -> Result<()> {
+        // Its latest answer, to count from.
+        self.wait(daemon, "its answers", |_| true)?;
+        let (open, lost) = (self.port_open(port.link()), self.last.ports_lost);
+        port.unplug();
+        if open {
+            self.wait(daemon, "the unplugged port seen broken", |a| {
+                a.ports_lost > lost
+            })?;
+        }
+        Ok(())
+    }
+
     /// Waits until the daemon has read and stepped everything written to the receiver's and
-    /// the sonars' ports (`gps_sent`: the receiver's were the last written).
-    ///
-    /// Shortly after the receiver was plugged in again (`gps_replugged`) the daemon may not
-    /// have its new port open yet, or may flush its first bytes as it opens it: the receiver's
-    /// bytes still unread [`UNREAD_GRACE`] after it sent them are not waited for, and bytes
-    /// that leave the pty unread are lost (counted as the receiver's dropped bytes). The
-    /// sonars' ports are open throughout: every byte written to them is waited for.
+    /// the sonars' ports. Every byte written is on a port the daemon has open ([`Self::send`]):
+    /// it reads every one, however long it takes. (Not what FIONREAD says is left: bytes still
+    /// in the pty's flip buffer are not counted there yet, and a wait on it ends before the
+    /// daemon has them.)
     fn settle(
         &mut self,
-        gps: &mut SerialDevice,
-        gps_replugged: bool,
-        gps_sent: bool,
+        gps: &SerialDevice,
         sonars: &[(String, Sonar)],
         daemon: &mut Daemon,
     ) -> Result<()> {
         let sonar_written: u64 = sonars.iter().map(|(_, s)| s.port.counts().0).sum();
-        if !gps_replugged {
-            // Every port is one the daemon has open: it reads every byte written, however long
-            // it takes. (Not what FIONREAD says is left: bytes still in the pty's flip buffer
-            // are not counted there yet, and a wait on it ends before the daemon has them.)
-            let written = sonar_written + gps.counts().0;
-            return self.wait(daemon, "the serial bytes read", |a| {
-                a.serial_bytes >= written
-            });
-        }
-        if gps_sent {
-            let since = Instant::now();
-            while gps.unread() > 0 && since.elapsed() < UNREAD_GRACE {
-                std::thread::yield_now();
-            }
-        }
-        let read = sonar_written + gps.counts().0 - gps.unread();
-        if !self.wait_within(REPLUG_GRACE, daemon, |a| a.serial_bytes >= read)? {
-            gps.forget(read.saturating_sub(self.last.serial_bytes));
-        }
-        Ok(())
+        let written = sonar_written + gps.counts().0;
+        self.wait(daemon, "the serial bytes read", |a| {
+            a.serial_bytes >= written
+        })
     }
 
     /// Publishes a first odometry sample (at rest) until the daemon has stepped it, so that

@@ -13,10 +13,11 @@ use crate::clock;
 use tokio::sync::{mpsc, watch};
 use tokio::task::JoinSet;
 
+use super::lockstep::{Acks, DeviceClocks};
 use super::{ControlEvent, Core, CoreEvent};
-use crate::bus::{Bus, Offered, Role};
+use crate::bus::{Bus, Offered, PublishError, Role};
 use crate::config::Config;
-use crate::device::{DeviceRegistry, DeviceReport, Inbox};
+use crate::device::{ClockAnswer, DeviceRegistry, DeviceReport, DeviceThread, Inbox, ThreadClock};
 use crate::laser::task::CameraEvent;
 use crate::record::Recorder;
 use crate::service::ServiceManager;
@@ -83,29 +84,41 @@ pub(crate) async fn run(
     let mut registry = DeviceRegistry::new(inbox(&events_tx, |r| CoreEvent::Device(Box::new(r))));
     // In lockstep the clock stands at the simulator's first time now.
     let start_ns = clock::now_ns();
-    let role = if threads_publish {
-        Role::Publish {
-            bus: config.bus.bus_config(),
+    // In lockstep each device thread gets a clock of its own, which this loop moves.
+    let mut device_clocks = DeviceClocks::default();
+    let mut device_thread = |registry: &mut DeviceRegistry, spawn: &DeviceSpawn<'_>| {
+        let (role, clock) = device_role(
+            &config,
+            threads_publish,
             start_ns,
-            refresh: Duration::from_millis(config.bus.refresh_ms),
+            &events_tx,
+            &device_clocks,
+        )?;
+        let first = registry.len();
+        let thread = spawn(registry, role)?;
+        if let Some(clock) = clock {
+            device_clocks.add(clock, first..registry.len());
         }
-    } else {
-        Role::Relay
+        Ok::<_, RunError>(thread)
     };
     let gps_thread = config
         .gps
         .as_ref()
         .map(|gps| {
-            let traffic = inbox(&events_tx, CoreEvent::Gps);
-            gps::task::spawn(gps, &mut registry, traffic, role.clone())
+            device_thread(&mut registry, &|registry, role| {
+                let traffic = inbox(&events_tx, CoreEvent::Gps);
+                gps::task::spawn(gps, registry, traffic, role)
+            })
         })
         .transpose()?;
     let sonar_thread = config
         .sonar
         .as_ref()
         .map(|sonar| {
-            let traffic = inbox(&events_tx, CoreEvent::Sonar);
-            sonar::task::spawn(sonar, &mut registry, traffic, role.clone())
+            device_thread(&mut registry, &|registry, role| {
+                let traffic = inbox(&events_tx, CoreEvent::Sonar);
+                sonar::task::spawn(sonar, registry, traffic, role)
+            })
         })
         .transpose()?;
     crate::laser::task::spawn(
@@ -137,10 +150,7 @@ pub(crate) async fn run(
 
     let mut service = ServiceManager::from_env();
     let mut core = Core::new(&config);
-    let acks = std::cell::RefCell::new(Acks {
-        now_ns: start_ns,
-        ..Acks::default()
-    });
+    let acks = std::cell::RefCell::new(Acks::new(start_ns));
     let step = |core: &mut Core, bus: &mut Bus, event: CoreEvent| {
         if let Some(recorder) = &recorder {
             recorder.write(clock::now_ns(), &event);
@@ -189,14 +199,23 @@ pub(crate) async fn run(
             biased;
             _ = &mut shutdown => break,
             event = events.recv() => match event {
-                Some(event) => step(&mut core, &mut bus, event),
+                Some(LoopEvent::Core(event)) => {
+                    device_clocks.saw(&event);
+                    step(&mut core, &mut bus, event);
+                }
+                Some(LoopEvent::Answer(answer)) => {
+                    device_clocks.answered(answer);
+                    if let Some(now) = device_clocks.go_on() {
+                        acks.borrow_mut().reached(now, &mut bus);
+                    }
+                }
                 // Every device task ended (they only end when told to): nothing left to do.
                 None => break,
             },
             _ = sleep_until_opt(deadline) => {
                 step(&mut core, &mut bus, CoreEvent::Tick { mono_ns: clock::now_ns() });
             }
-            _ = clock_moved(&mut moves) => {
+            _ = clock_moved(&mut moves), if !device_clocks.moving() => {
                 let now = clock::now_ns();
                 loop {
                     // The receiver's and the array's time moves with the simulator's here, not
@@ -210,7 +229,11 @@ pub(crate) async fn run(
                         break;
                     }
                 }
-                acks.borrow_mut().reached(now, &mut bus);
+                // Then the device threads' clocks, one thread at a time.
+                device_clocks.start(now);
+                if let Some(now) = device_clocks.go_on() {
+                    acks.borrow_mut().reached(now, &mut bus);
+                }
             }
             _ = tokio::time::sleep_until(tried_by), if ready.is_some() => {
                 tracing::warn!("not every device reported its first open attempt in time");
@@ -270,16 +293,59 @@ pub(crate) async fn run(
     Ok(())
 }
 
+/// What reaches the core loop from the daemon's threads and tasks.
+enum LoopEvent {
+    /// An event for the core.
+    Core(CoreEvent),
+    /// In lockstep, a device thread waits again (see [`DeviceClocks`]).
+    Answer(ClockAnswer),
+}
+
 /// An inbox whose messages reach the core loop as `wrap(message)`.
 fn inbox<T: 'static>(
-    events: &mpsc::UnboundedSender<CoreEvent>,
+    events: &mpsc::UnboundedSender<LoopEvent>,
     wrap: fn(T) -> CoreEvent,
 ) -> Inbox<T> {
     let events = events.clone();
     Inbox::new(move |message| {
         // The core only goes away at shutdown, when a lost message does not matter.
-        let _ = events.send(wrap(message));
+        let _ = events.send(LoopEvent::Core(wrap(message)));
     })
+}
+
+/// Starts a device thread, its trackers from the registry, in a role.
+type DeviceSpawn<'a> = dyn Fn(&mut DeviceRegistry, Role) -> Result<DeviceThread, PublishError> + 'a;
+
+/// What a device thread does with its samples: publishes them, or in lockstep relays them on
+/// a clock of its own, whose other side (the next of `clocks`) is returned for the loop.
+fn device_role(
+    config: &Config,
+    threads_publish: bool,
+    start_ns: u64,
+    events: &mpsc::UnboundedSender<LoopEvent>,
+    clocks: &DeviceClocks,
+) -> Result<(Role, Option<ThreadClock>), RunError> {
+    if threads_publish {
+        let role = Role::Publish {
+            bus: config.bus.bus_config(),
+            start_ns,
+            refresh: Duration::from_millis(config.bus.refresh_ms),
+        };
+        return Ok((role, None));
+    }
+    let events = events.clone();
+    let answers = Inbox::new(move |a: ClockAnswer| {
+        // The core only goes away at shutdown, when a lost answer does not matter.
+        let _ = events.send(LoopEvent::Answer(a));
+    });
+    let (clock, steps) =
+        ThreadClock::new(clocks.next_thread(), start_ns, answers).map_err(|e| {
+            PublishError::Thread {
+                what: "device clock",
+                detail: format!("eventfd: {e}"),
+            }
+        })?;
+    Ok((Role::Relay(steps), Some(clock)))
 }
 
 fn become_ready(ready: impl FnOnce(), service: &mut ServiceManager) {
@@ -435,54 +501,6 @@ impl OdometryFollower {
         // Its node exists by the time the daemon is up, as the daemon's own does.
         let _ = joined.recv_timeout(Duration::from_secs(2));
         thread
-    }
-}
-
-/// In lockstep, what the core has done, told to the simulator on `sim_ack` after every step.
-#[derive(Debug, Default)]
-struct Acks {
-    /// The clock the core's deadlines have been stepped to.
-    now_ns: u64,
-    serial_bytes: u64,
-    frames: u64,
-    odometry: u64,
-    seq: u64,
-}
-
-impl Acks {
-    /// Counts what `event` brought in, and acknowledges.
-    fn stepped(&mut self, event: &CoreEvent, bus: &mut Bus) {
-        match event {
-            CoreEvent::Gps(t) | CoreEvent::Sonar(t) => {
-                if let crate::device::PortInput::Read { bytes, .. } = &t.input {
-                    self.serial_bytes += bytes.len() as u64;
-                }
-            }
-            CoreEvent::Plane(_) | CoreEvent::Sight(_) => self.frames += 1,
-            CoreEvent::Odometry(_) => self.odometry += 1,
-            _ => {}
-        }
-        self.publish(bus);
-    }
-
-    /// The core's deadlines are stepped to `now_ns`: acknowledges.
-    fn reached(&mut self, now_ns: u64, bus: &mut Bus) {
-        self.now_ns = now_ns;
-        self.publish(bus);
-    }
-
-    fn publish(&mut self, bus: &mut Bus) {
-        let Some(ack) = &mut bus.sim_ack else {
-            return;
-        };
-        self.seq += 1;
-        ack.publish(&umbra_msg::SimAck {
-            header: umbra_msg::Header::new(self.seq, self.now_ns, umbra_msg::UTC_UNKNOWN),
-            now_ns: self.now_ns,
-            serial_bytes: self.serial_bytes,
-            frames: self.frames,
-            odometry: self.odometry,
-        });
     }
 }
 

@@ -11,6 +11,7 @@
 mod devices;
 pub mod event;
 pub(crate) mod live;
+mod lockstep;
 pub mod replay;
 
 use umbra_msg::control::{ControlReply, RouteWaypoint};

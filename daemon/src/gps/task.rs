@@ -11,7 +11,9 @@
 //! wake that publishes nothing, the next sample is loaned ahead ([`crate::bus::TopicPublisher::prepare`]).
 //!
 //! In lockstep with a simulator the thread only relays the traffic: the core steps the
-//! receiver on the simulator's time and publishes, as it does on a replay.
+//! receiver on the simulator's time and publishes, as it does on a replay. The thread's own
+//! timers (housekeeping, the reopening after backoff) then follow a clock of its own that the
+//! core moves ([`crate::device::ThreadClock`]).
 //!
 //! The port is reopened with bounded backoff whenever it fails, hits EOF, its path disappears,
 //! or its path starts leading to another tty (a USB receiver that came back under a new name
@@ -54,13 +56,14 @@ pub(crate) fn spawn(
     let lane_config = config.clone();
     DeviceThread::spawn(
         "gps",
+        role.steps(),
         move || match role {
             Role::Publish {
                 bus,
                 start_ns,
                 refresh,
             } => Lane::open(&lane_config, &bus, start_ns, refresh).map(Some),
-            Role::Relay => Ok(None),
+            Role::Relay(_) => Ok(None),
         },
         move |lane, stop| {
             let stale_ns = (config.gate.stale_timeout_s * 1e9) as u64;

@@ -9,7 +9,9 @@
 //! stepped the array's deadline, [`PortInput::Due`]). The core steps an identical [`Array`] on
 //! exactly that traffic: navigation gets every picture, `devices` the counters and the
 //! bridge's configuration check, and the record replays it. In lockstep with a simulator the
-//! thread only relays: the core steps the array on the simulator's time and publishes.
+//! thread only relays: the core steps the array on the simulator's time and publishes, and the
+//! thread's own timers (housekeeping, reopening, the trigger) follow a clock of its own that the
+//! core moves ([`crate::device::ThreadClock`]).
 //!
 //! Two shapes, by `[sonar] sequencing`:
 //!
@@ -84,13 +86,14 @@ pub(crate) fn spawn(
     let config = config.clone();
     DeviceThread::spawn(
         "sonar",
+        role.steps(),
         move || match role {
             Role::Publish {
                 bus,
                 start_ns,
                 refresh,
             } => Lane::open(&config, &bus, start_ns, refresh).map(Some),
-            Role::Relay => Ok(None),
+            Role::Relay(_) => Ok(None),
         },
         move |lane, stop| {
             let now_ns = clock::now_ns();
