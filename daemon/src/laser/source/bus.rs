@@ -117,9 +117,14 @@ fn run_bus(
                 }
             }
         }
-        let now = clock::now_ns();
-        for camera in &mut cameras {
-            camera.tracker.report_if_due(now);
+        // The counters of a camera gone quiet go out on this thread's own beat, in wall time.
+        // In lockstep that would put the report anywhere among the simulator's steps: there
+        // each camera's counters go out with its frames alone, which the simulator waits for.
+        if !clock::lockstep() {
+            let now = clock::now_ns();
+            for camera in &mut cameras {
+                camera.tracker.report_if_due(now);
+            }
         }
     }
 }
