@@ -116,12 +116,33 @@ fn dump(record: &Path) -> (String, String) {
     (out, err)
 }
 
-/// Every line `watch` printed within `for_how_long`.
-fn collect(watch: &mut Proc, for_how_long: Duration) -> Vec<String> {
-    let until = Instant::now() + for_how_long;
+/// What a live run must show of each topic, at least: the frames and planes come at the
+/// pace the machine can process them, so a loaded machine takes longer to show them.
+const AT_LEAST: [(&str, usize); 5] = [
+    ("gps", 5),
+    ("obstacles", 20),
+    ("laser", 40),
+    ("view", 15),
+    ("devices", 2),
+];
+
+/// Every line `watch` printed in at least `at_least`, and on until each topic of
+/// [`AT_LEAST`] has its count or `at_most` has passed.
+fn collect(watch: &mut Proc, at_least: Duration, at_most: Duration) -> Vec<String> {
+    let start = Instant::now();
     let mut lines = Vec::new();
-    while let Some(left) = until.checked_duration_since(Instant::now()) {
-        if let Some(line) = watch.next_line(left) {
+    let mut counts = std::collections::HashMap::<String, usize>::new();
+    let enough = |counts: &std::collections::HashMap<String, usize>| {
+        AT_LEAST
+            .iter()
+            .all(|(topic, n)| counts.get(*topic).copied().unwrap_or(0) >= *n)
+    };
+    while let Some(left) = (start + at_most).checked_duration_since(Instant::now()) {
+        if start.elapsed() >= at_least && enough(&counts) {
+            break;
+        }
+        if let Some(line) = watch.next_line(left.min(Duration::from_millis(200))) {
+            *counts.entry(topic_and_seq(&line).0).or_default() += 1;
             lines.push(line);
         }
     }
@@ -145,7 +166,7 @@ fn record_a_run(scratch: &Scratch) -> (PathBuf, Vec<String>) {
         }
         sonar
     });
-    let seen = collect(&mut watch, Duration::from_secs(5));
+    let seen = collect(&mut watch, Duration::from_secs(5), Duration::from_secs(40));
     let _sonar = feeder.join().expect("sonar feeder");
     daemon.signal(libc::SIGTERM);
     assert_eq!(
@@ -185,13 +206,7 @@ fn a_live_run_replays_to_the_samples_it_published_and_replays_repeat_bit_for_bit
         assert_eq!(json(line), json(replay), "{key:?}");
         *matched.entry(key.0).or_default() += 1;
     }
-    for (topic, at_least) in [
-        ("gps", 5),
-        ("obstacles", 20),
-        ("laser", 40),
-        ("view", 15),
-        ("devices", 2),
-    ] {
+    for (topic, at_least) in AT_LEAST {
         let n = matched.get(topic).copied().unwrap_or(0);
         assert!(
             n >= at_least,
