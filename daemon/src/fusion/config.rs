@@ -48,6 +48,18 @@ pub struct FusionSection {
     pub compass_structure_range_m: f64,
     /// ... changing over this distance travelled, m.
     pub compass_structure_length_m: f64,
+    /// A compass heading is tested against the heading the turn rates (a gyro's, else the
+    /// wheels') carry: the mean of its innovations over this last while ...
+    pub compass_check_s: f64,
+    /// ... more than this many of its standard deviations from zero, and the compass is
+    /// refused (counted) until it agrees again.
+    pub compass_check_sigma: f64,
+    /// 1σ of one gyro yaw-rate sample (`imu`), degrees per second.
+    pub gyro_noise_dps: f64,
+    /// 1σ of the gyro's yaw-rate bias at the start, degrees per second ...
+    pub gyro_bias_sigma_dps: f64,
+    /// ... and its random walk, degrees per second per √s.
+    pub gyro_bias_walk_dps: f64,
     /// 1σ of a GPS course and speed's velocity, per axis, m/s.
     pub gps_velocity_sigma_mps: f64,
     /// Ground speed under which the GPS course says nothing, m/s.
@@ -108,6 +120,11 @@ impl Default for FusionSection {
             compass_structure_sigma_deg: 2.0,
             compass_structure_range_m: 6.0,
             compass_structure_length_m: 30.0,
+            compass_check_s: 2.0,
+            compass_check_sigma: 3.0,
+            gyro_noise_dps: 0.1,
+            gyro_bias_sigma_dps: 0.5,
+            gyro_bias_walk_dps: 0.002,
             gps_velocity_sigma_mps: 0.2,
             cog_min_speed_mps: 0.5,
             odometry_slip_sigma: 0.02,
@@ -164,6 +181,11 @@ pub struct SurfaceEntry {
     /// seen from either side (a thin wall, a deck's underside seen only from below anyway).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub facing: Option<[f64; 3]>,
+    /// How near the surface its steel turns a magnetic compass, m: within it the compass's
+    /// deviation may wander by `compass_structure_sigma_deg` (0: a structure with no steel).
+    /// Left out: `compass_structure_range_m`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub magnetic_range_m: Option<f64>,
 }
 
 fn default_surface_sigma() -> f64 {
@@ -240,6 +262,11 @@ impl FusionSection {
             self.compass_structure_length_m,
             10000.0,
         )?;
+        range("compass_check_s", self.compass_check_s, 0.0, 60.0)?;
+        range("compass_check_sigma", self.compass_check_sigma, 1.0, 100.0)?;
+        positive("gyro_noise_dps", self.gyro_noise_dps, 100.0)?;
+        range("gyro_bias_sigma_dps", self.gyro_bias_sigma_dps, 0.0, 100.0)?;
+        range("gyro_bias_walk_dps", self.gyro_bias_walk_dps, 0.0, 10.0)?;
         positive("gps_velocity_sigma_mps", self.gps_velocity_sigma_mps, 10.0)?;
         range("cog_min_speed_mps", self.cog_min_speed_mps, 0.0, 50.0)?;
         range("odometry_slip_sigma", self.odometry_slip_sigma, 0.0, 1.0)?;
@@ -354,6 +381,14 @@ impl SurfaceEntry {
                 return Err(Invalid::new(
                     &["facing"],
                     "must be a direction out of the face's front, e.g. [0.0, -1.0, 0.0]",
+                ));
+            }
+        }
+        if let Some(r) = self.magnetic_range_m {
+            if !(r.is_finite() && (0.0..=1000.0).contains(&r)) {
+                return Err(Invalid::new(
+                    &["magnetic_range_m"],
+                    format!("must be 0 to 1000 m, got {r}"),
                 ));
             }
         }

@@ -13,6 +13,7 @@
 //! | 8 | `s` | odometry scale error: the wheels report `(1 + s)·v` |
 //! | 9, 10 | `b_e`, `b_n` | the receiver's slowly varying offset (Gauss-Markov), m |
 //! | 11 | `d` | the compass's deviation: it reads `h + d` (Gauss-Markov over distance), rad |
+//! | 12 | `g` | the gyro's yaw-rate bias: it reads `w + g` (a random walk), rad/s |
 //!
 //! The motion model is constant speed and turn rate between measurements, driven by white
 //! acceleration noise. Every measurement model is a function of the state; its Jacobian is
@@ -25,7 +26,7 @@
 use nalgebra::{Matrix3, Rotation3, SMatrix, SVector, Vector3};
 
 /// Number of states.
-pub const N: usize = 12;
+pub const N: usize = 13;
 /// East.
 pub const E: usize = 0;
 /// North.
@@ -50,6 +51,8 @@ pub const BE: usize = 9;
 pub const BN: usize = 10;
 /// Compass deviation.
 pub const D: usize = 11;
+/// Gyro yaw-rate bias.
+pub const G: usize = 12;
 
 /// The state vector.
 pub type State = SVector<f64, N>;
@@ -67,6 +70,8 @@ pub struct Noise {
     pub bias_tau_s: f64,
     /// Correlation distance of the compass's deviation, m.
     pub deviation_length_m: f64,
+    /// Random walk of the gyro's bias, rad/s/√s.
+    pub gyro_bias_walk: f64,
 }
 
 /// Horizontal position random walk: wheel slip sideways, the model's own errors, m/√s.
@@ -118,6 +123,7 @@ impl Filter {
         var_u: f64,
         noise: Noise,
         bias_var: f64,
+        gyro_bias_var: f64,
     ) -> Self {
         let mut x = State::zeros();
         x[E] = enu[0];
@@ -136,6 +142,7 @@ impl Filter {
         p[(S, S)] = 0.05f64.powi(2);
         p[(BE, BE)] = bias_var;
         p[(BN, BN)] = bias_var;
+        p[(G, G)] = gyro_bias_var;
         // The fix says position + offset: the two start anticorrelated so that their sum is
         // as certain as the fix's white part.
         p[(E, BE)] = -bias_var.min(var_en) * 0.999;
@@ -202,6 +209,7 @@ impl Filter {
         q[(BE, BE)] = bias_q;
         q[(BN, BN)] = bias_q;
         q[(D, D)] = self.deviation_var * (1.0 - fade * fade);
+        q[(G, G)] = self.noise.gyro_bias_walk.powi(2) * dt;
         self.p = f * self.p * f.transpose() + q;
         self.symmetrize();
     }
@@ -223,7 +231,7 @@ impl Filter {
         let mut jac = SMatrix::<f64, M, N>::zeros();
         for j in 0..N {
             let step = match j {
-                H | W | ROLL | PITCH | S | D => 1e-6,
+                H | W | ROLL | PITCH | S | D | G => 1e-6,
                 _ => 1e-4,
             };
             let (mut up, mut down) = (self.x, self.x);
@@ -241,6 +249,19 @@ impl Filter {
         }
         let s = jac * self.p * jac.transpose() + r;
         (innovation, jac, s)
+    }
+
+    /// The innovation of `z` under model `h` (noise `r`; `angles` wrapped) and its
+    /// covariance, without taking it.
+    pub fn innovation<const M: usize>(
+        &self,
+        z: &SVector<f64, M>,
+        r: &SMatrix<f64, M, M>,
+        angles: &[usize],
+        h: impl Fn(&State) -> SVector<f64, M>,
+    ) -> (SVector<f64, M>, SMatrix<f64, M, M>) {
+        let (innovation, _, s) = self.innovate(z, r, angles, &h);
+        (innovation, s)
     }
 
     /// The Mahalanobis distance of `z` from its prediction, without taking it; `None` for a
@@ -349,12 +370,13 @@ mod tests {
             yaw_accel: 0.5,
             bias_tau_s: 60.0,
             deviation_length_m: 10.0,
+            gyro_bias_walk: 1e-4,
         }
     }
 
     #[test]
     fn a_straight_run_moves_along_the_heading() {
-        let mut f = Filter::new(0.0, [0.0, 0.0, 0.0], 1.0, 4.0, noise(), 1.0);
+        let mut f = Filter::new(0.0, [0.0, 0.0, 0.0], 1.0, 4.0, noise(), 1.0, 0.0);
         f.x[H] = 90f64.to_radians();
         f.x[V] = 2.0;
         f.predict(10.0);
@@ -366,7 +388,7 @@ mod tests {
 
     #[test]
     fn a_measurement_pulls_the_state_and_the_gate_refuses_an_outlier() {
-        let mut f = Filter::new(0.0, [0.0, 0.0, 0.0], 1.0, 4.0, noise(), 0.0);
+        let mut f = Filter::new(0.0, [0.0, 0.0, 0.0], 1.0, 4.0, noise(), 0.0, 0.0);
         let r = SMatrix::<f64, 2, 2>::from_diagonal(&SVector::from([0.01, 0.01]));
         let h = |x: &State| SVector::<f64, 2>::new(x[E], x[NO]);
         let z = SVector::<f64, 2>::new(0.5, -0.5);
@@ -384,7 +406,7 @@ mod tests {
 
     #[test]
     fn angles_wrap_in_the_innovation() {
-        let mut f = Filter::new(0.0, [0.0, 0.0, 0.0], 1.0, 4.0, noise(), 0.0);
+        let mut f = Filter::new(0.0, [0.0, 0.0, 0.0], 1.0, 4.0, noise(), 0.0, 0.0);
         f.x[H] = 179f64.to_radians();
         f.p[(H, H)] = 0.1;
         let r = SMatrix::<f64, 1, 1>::new(0.1);

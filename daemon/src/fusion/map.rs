@@ -37,6 +37,9 @@ pub struct Surface {
     /// A one-sided face: the unit normal pointing out of its front (`normal` or its
     /// opposite). `None`: seen from either side.
     pub front: Option<Vector3<f64>>,
+    /// How near the surface its steel turns a magnetic compass, m (`None`: the configured
+    /// default, `compass_structure_range_m`).
+    pub magnetic_range_m: Option<f64>,
 }
 
 /// The best plane through `points` (least squares through the centroid), or why not.
@@ -125,6 +128,7 @@ impl Surface {
             disc: None,
             sigma_m: entry.sigma_m,
             front,
+            magnetic_range_m: entry.magnetic_range_m,
         })
     }
 
@@ -204,12 +208,13 @@ impl Map {
         dot.abs() >= 2f64.to_radians().cos() && (offset_a - offset_b).abs() <= 0.1
     }
 
-    /// Whether `p` (ENU) is within `range_m` of a surface: off its plane by no more, and
-    /// inside its outline with that margin.
-    pub fn near(&self, p: &Vector3<f64>, range_m: f64) -> bool {
-        self.surfaces
-            .iter()
-            .any(|s| (s.normal.dot(p) - s.offset_m).abs() <= range_m && s.contains(p, range_m))
+    /// Whether `p` (ENU) is within a surface's magnetic range (its own, else `default_m`):
+    /// off its plane by no more, and inside its outline with that margin.
+    pub fn magnetic_near(&self, p: &Vector3<f64>, default_m: f64) -> bool {
+        self.surfaces.iter().any(|s| {
+            let range = s.magnetic_range_m.unwrap_or(default_m);
+            range > 0.0 && (s.normal.dot(p) - s.offset_m).abs() <= range && s.contains(p, range)
+        })
     }
 
     /// Adds a surface seen at `at` (ENU) on the plane `normal·p = offset`; its index.
@@ -233,6 +238,7 @@ impl Map {
             disc: Some((at, radius_m)),
             sigma_m,
             front: None,
+            magnetic_range_m: None,
         });
         Some(self.surfaces.len() - 1)
     }
@@ -274,6 +280,7 @@ mod tests {
             disc: None,
             sigma_m: 0.02,
             front: None,
+            magnetic_range_m: None,
         };
         assert!(s.contains(&Vector3::new(2.0, 1.0, 5.5), 0.0));
         assert!(!s.contains(&Vector3::new(4.3, 1.0, 5.5), 0.0));
@@ -291,6 +298,7 @@ mod tests {
             disc: None,
             sigma_m: 0.02,
             front: None,
+            magnetic_range_m: None,
         };
         assert!(Map::same_plane(&wall(-5.0, 1.0), &wall(-5.0, -1.0)));
         assert!(Map::same_plane(&wall(-5.0, 1.0), &wall(-5.05, 1.0)));

@@ -50,7 +50,7 @@ use umbra_msg::{
 use crate::geo::{Enu, EnuFrame, Geodetic};
 use crate::laser::PlaneEvent;
 use config::FusionSection;
-use filter::{Filter, Noise, State, Update, BE, BN, D, E, H, NO, PITCH, ROLL, S, U, V, W};
+use filter::{Filter, Noise, State, Update, BE, BN, D, E, G, H, NO, PITCH, ROLL, S, U, V, W};
 use map::{Map, Surface};
 
 /// A plane taken this recently makes the source `laser_visual`, ns.
@@ -86,6 +86,16 @@ fn unknown() -> f64 {
     f64::NAN
 }
 
+/// An inertial sample as fusion takes it (topic `imu`).
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct ImuInput {
+    /// When it was measured, CLOCK_MONOTONIC ns.
+    pub mono_ns: u64,
+    /// Angular rates about the body's x (forward), y (left) and z (up), degrees per second,
+    /// anticlockwise positive (REP 103); NaN: not measured.
+    pub rate_dps: [f64; 3],
+}
+
 /// The track width odometry's noise is reckoned over when the sample does not give one, m.
 const DEFAULT_TRACK_WIDTH_M: f64 = 0.5;
 /// The longest odometry interval that counts as one: after a longer gap the sample's rates
@@ -112,8 +122,11 @@ const CONSTRAINED_WINDOW_NS: u64 = 1_000_000_000;
 const SECOND_AXIS_MIN: f64 = 0.117;
 /// A correction being smoothed in is fed in until this little of it is left, m.
 const SMOOTHED_OUT_M: f64 = 0.01;
-/// Without odometry this recent the motion model alone carries the position, ns.
+/// Without odometry or a gyro sample this recent the motion model alone carries the
+/// position, ns.
 const ODOMETRY_FRESH_NS: u64 = 1_000_000_000;
+/// The most compass innovations the check keeps (its window at 50 Hz for 10 s).
+const COMPASS_CHECK_MAX: usize = 512;
 
 /// Counters for the status line and the position samples.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
@@ -126,6 +139,8 @@ pub struct Counters {
     pub planes_ambiguous: u32,
     /// GPS fixes refused by the gate or by the return check.
     pub gps_rejected: u32,
+    /// Compass headings refused: by the gate, or while they depart from the turn rates.
+    pub compass_rejected: u32,
     /// Source changes.
     pub transitions: u32,
 }
@@ -200,6 +215,58 @@ impl Output {
     }
 }
 
+/// The compass tested against the heading the turn rates carry. Each compass heading's
+/// innovation is the compass's departure from the filter's heading, which between absolute
+/// measurements moves only with the measured turn rate (a gyro's, else the wheels'). A
+/// structure's steel turns the compass by degrees over metres: its innovations then keep
+/// one sign, and their mean over the window leaves what the heading's uncertainty and the
+/// compass's averaged noise explain. While it does, the compass is refused, and the heading
+/// rests on the rates and the surfaces; it is taken again once it agrees (it has come back,
+/// or the heading's uncertainty has grown to cover it).
+#[derive(Debug, Default)]
+struct CompassCheck {
+    /// The recent headings' times (s), innovations (rad) and the filter's share of their
+    /// variance (rad²).
+    recent: std::collections::VecDeque<(f64, f64, f64)>,
+    /// Refused at the last heading: a change is logged.
+    departed: bool,
+}
+
+impl CompassCheck {
+    /// Adds a compass heading's `innovation` at `t_s`, `filter_var` the variance the filter
+    /// gives it beside the compass's own `compass_var`; whether the compass agrees with the
+    /// turn rates over the last `compass_check_s`.
+    fn agrees(
+        &mut self,
+        t_s: f64,
+        innovation: f64,
+        filter_var: f64,
+        compass_var: f64,
+        config: &FusionSection,
+    ) -> bool {
+        if !(innovation.is_finite() && filter_var.is_finite()) {
+            return false;
+        }
+        while self
+            .recent
+            .front()
+            .is_some_and(|&(t, _, _)| t_s - t > config.compass_check_s)
+            || self.recent.len() >= COMPASS_CHECK_MAX
+        {
+            self.recent.pop_front();
+        }
+        self.recent
+            .push_back((t_s, innovation, filter_var.max(0.0)));
+        let n = self.recent.len() as f64;
+        let mean = self.recent.iter().map(|r| r.1).sum::<f64>() / n;
+        // The filter's uncertainty is common to the window's headings and does not average
+        // out; the compass's own noise does.
+        let filter_var = self.recent.iter().map(|r| r.2).sum::<f64>() / n;
+        let sigma = (filter_var + compass_var / n).sqrt();
+        mean.abs() <= config.compass_check_sigma * sigma
+    }
+}
+
 /// The fusion state.
 #[derive(Debug)]
 pub struct Fusion {
@@ -223,6 +290,9 @@ pub struct Fusion {
     /// The horizontal normals of the planes taken in the last second, with their times.
     recent_normals: std::collections::VecDeque<(u64, [f64; 2])>,
     last_odometry_ns: Option<u64>,
+    last_imu_ns: Option<u64>,
+    /// The compass's recent innovations against the turn rates' heading.
+    compass_check: CompassCheck,
     /// The wheels' speed over about the last [`ROLLING_SPEED_TAU_S`], m/s: where their scale's
     /// effect is linearised.
     rolling_speed_mps: Option<f64>,
@@ -255,6 +325,8 @@ impl Fusion {
             last_degraded_ns: None,
             recent_normals: std::collections::VecDeque::new(),
             last_odometry_ns: None,
+            last_imu_ns: None,
+            compass_check: CompassCheck::default(),
             rolling_speed_mps: None,
             last_planes: std::collections::BTreeMap::new(),
             returning: Vec::new(),
@@ -323,6 +395,7 @@ impl Fusion {
             yaw_accel: self.config.yaw_accel_sigma_dps2.to_radians(),
             bias_tau_s: self.config.gps_bias_tau_s,
             deviation_length_m: self.config.compass_structure_length_m,
+            gyro_bias_walk: self.config.gyro_bias_walk_dps.to_radians(),
         }
     }
 
@@ -423,6 +496,7 @@ impl Fusion {
                 var_u,
                 self.noise(),
                 rho * var_h,
+                self.config.gyro_bias_sigma_dps.to_radians().powi(2),
             );
             self.filter = Some(filter);
             self.last_gps_ns = Some(epoch_ns);
@@ -549,11 +623,39 @@ impl Fusion {
         if let Some(deg) = compass {
             let z = SVector::<f64, 1>::new(filter::wrap_pi(deg.to_radians()));
             let r = SMatrix::<f64, 1, 1>::new(compass_var);
+            let model = move |x: &State| SVector::<f64, 1>::new(x[H] + x[D] - x[W] * lag);
             // The first heading is taken whatever the prior says.
             let first = filter.p[(H, H)] > 1.0;
-            filter.update(&z, &r, &[0], gate, first, move |x: &State| {
-                SVector::<f64, 1>::new(x[H] + x[D] - x[W] * lag)
-            });
+            let (innovation, s) = filter.innovation(&z, &r, &[0], model);
+            let agrees = first
+                || self.compass_check.agrees(
+                    t_meas,
+                    innovation[0],
+                    s[(0, 0)] - compass_var,
+                    compass_var,
+                    &self.config,
+                );
+            let taken = agrees
+                && matches!(
+                    filter.update(&z, &r, &[0], gate, first, model),
+                    Update::Taken(_)
+                );
+            if !taken {
+                self.counters.compass_rejected += 1;
+            }
+            if agrees == self.compass_check.departed {
+                self.compass_check.departed = !agrees;
+                tracing::info!(
+                    departed = !agrees,
+                    innovation_deg = innovation[0].to_degrees(),
+                    "fusion: the compass {} the turn rates",
+                    if agrees {
+                        "agrees again with"
+                    } else {
+                        "departs from"
+                    }
+                );
+            }
         }
         if velocity
             && fix.speed_mps.is_finite()
@@ -634,6 +736,33 @@ impl Fusion {
         let k = (dt / ROLLING_SPEED_TAU_S).min(1.0);
         self.rolling_speed_mps = Some(rolling + k * (o.speed_mps - rolling));
         Some(self.publish_at_or_after(o.mono_ns))
+    }
+
+    /// An inertial sample arrived: its yaw rate measures the turn rate, through the gyro's
+    /// bias (a state, learnt wherever the heading is measured). The position it gives (none
+    /// before the first fix). The rate about the body's z is taken as the heading's: on a
+    /// slope of 10° that is 1.5% of the rate.
+    pub fn imu(&mut self, i: &ImuInput) -> Option<Position> {
+        let rate = i.rate_dps[2];
+        if !rate.is_finite() {
+            return None;
+        }
+        let t = self.t_s(i.mono_ns);
+        let (gate, var) = (
+            self.config.gate_sigma,
+            self.config.gyro_noise_dps.to_radians().powi(2),
+        );
+        let filter = self.filter.as_mut()?;
+        self.last_imu_ns = Some(i.mono_ns);
+        predict(&self.map, &self.config, filter, t);
+        // Anticlockwise about up, the filter's turn rate clockwise. Never gated, as the
+        // wheels are not: the motion's own measurement.
+        let z = SVector::<f64, 1>::new(-rate.to_radians());
+        let r = SMatrix::<f64, 1, 1>::new(var);
+        filter.update(&z, &r, &[], gate, true, |x: &State| {
+            SVector::<f64, 1>::new(x[W] + x[G])
+        });
+        Some(self.publish_at_or_after(i.mono_ns))
     }
 
     /// A camera frame was processed. The position it gives (none before the first fix or for
@@ -846,9 +975,10 @@ impl Fusion {
         let last_absolute = self.last_gps_ns.max(self.last_horizontal_plane_ns);
         // Without the wheels the motion model alone carries the position: only a short while
         // after the last thing that measured the motion.
-        let aided = recent(self.last_odometry_ns, ODOMETRY_FRESH_NS)
+        let motion = self.last_odometry_ns.max(self.last_imu_ns);
+        let aided = recent(motion, ODOMETRY_FRESH_NS)
             || recent(
-                last_absolute.max(self.last_odometry_ns),
+                last_absolute.max(motion),
                 secs_ns(self.config.dead_reckoning_unaided_s),
             );
         if aided
@@ -1029,7 +1159,8 @@ fn degraded_but_stated(fix: &GpsFix) -> bool {
 /// open.
 fn predict(map: &Map, config: &FusionSection, filter: &mut Filter, t_s: f64) {
     let sigma = config.compass_structure_sigma_deg.to_radians();
-    let near = |x: &State| map.near(&Filter::position(x), config.compass_structure_range_m);
+    let near =
+        |x: &State| map.magnetic_near(&Filter::position(x), config.compass_structure_range_m);
     filter.deviation_var = if sigma > 0.0 && near(&filter.x) {
         sigma * sigma
     } else {

@@ -38,6 +38,7 @@ fn wall(x: f64, name: &str) -> SurfaceEntry {
         geodetic: Vec::new(),
         sigma_m: 0.02,
         facing: None,
+        magnetic_range_m: None,
     }
 }
 
@@ -779,6 +780,7 @@ fn deck() -> SurfaceEntry {
         geodetic: Vec::new(),
         sigma_m: 0.02,
         facing: None,
+        magnetic_range_m: None,
     }
 }
 
