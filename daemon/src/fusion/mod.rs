@@ -18,20 +18,37 @@
 //!   deviation, a state that near a mapped surface (`compass_structure_range_m`) may wander by
 //!   `compass_structure_sigma_deg` over `compass_structure_length_m` of travel (a structure's
 //!   steel turns a magnetic compass) and in the open fades back to none: there the planes of
-//!   the structure hold the heading, and the covariance owns what they cannot.
+//!   the structure hold the heading, and the covariance owns what they cannot. A surface may
+//!   set its own range (`magnetic_range_m`; 0 for one without steel). Every compass heading
+//!   is also tested against the heading the turn rates carry ([`CompassCheck`]): while the
+//!   mean of its innovations over `compass_check_s` departs by more than
+//!   `compass_check_sigma` of what the filter and the compass's averaged noise explain, it
+//!   is refused, so a compass bent further than the deviation's prior neither turns the
+//!   heading nor gets the faces that would put it right refused.
+//! - **Gyro.** An `imu` sample's yaw rate measures the turn rate plus the gyro's bias, a
+//!   random-walk state learnt wherever the heading is measured (GPS course, compass, faces);
+//!   it holds the heading between faces far tighter than the wheels' slip does, and so makes
+//!   the compass check sharp.
 //! - **Planes.** A plane observation (body frame) is matched to a map surface by the
 //!   Mahalanobis distance of its innovation and by where its spots fall (inside the surface's
 //!   outline, with a margin for the pose's uncertainty); coplanar surfaces are one answer, two
 //!   different planes that both fit are an ambiguity and refused. It corrects the position
 //!   along the surface's normal and the attitude the normal constrains; every other direction
 //!   keeps growing its covariance. An observation of no known surface, made while the pose is
-//!   good, registers a new surface in the world frame ("daisy-chained"). What a plane that
-//!   ends dead reckoning puts right is published smoothed in (`plane_smoothing_s`), the filter
-//!   itself corrected at once, and what is still to come is in the published covariance.
+//!   good, registers a new surface in the world frame ("daisy-chained"). Planes are taken
+//!   while GPS is good too: along their normals they hold the position, and the fixes'
+//!   departure from it goes into the receiver's offset, so the robot enters a shadow with
+//!   that direction's offset already known.
+//! - **Output.** The published horizontal position follows the filter's motion and
+//!   converges on its corrections ([`Output`]): one within `output_step_m` at once, a larger
+//!   one fed in over `output_smoothing_s` at no more than `output_rate_mps`; what is still to
+//!   come is in the published covariance.
 //! - **Source.** `gps` while the gate passes the receiver and its fixes are taken;
-//!   `laser_visual` while a plane was taken in the last 0.5 s; `dead_reckoning` for up to
+//!   `laser_visual` while a plane whose surface holds the horizontal position (a normal at
+//!   least 20° from vertical) was taken in the last 0.5 s; `dead_reckoning` for up to
 //!   `dead_reckoning_max_s` after the last GPS fix or plane while the horizontal σ stays under
-//!   `dead_reckoning_max_sigma_m`; `none` otherwise (guidance stops). Every change is logged
+//!   `dead_reckoning_max_sigma_m`, and without odometry or a gyro in the last second only for
+//!   `dead_reckoning_unaided_s`; `none` otherwise (guidance stops). Every change is logged
 //!   and counted.
 //!
 //! Pure: no I/O, no clock; time comes from the inputs' `mono_ns`, so a record replays to the
@@ -973,8 +990,8 @@ impl Fusion {
         }
         let sigma = horizontal_sigma(&filter.p);
         let last_absolute = self.last_gps_ns.max(self.last_horizontal_plane_ns);
-        // Without the wheels the motion model alone carries the position: only a short while
-        // after the last thing that measured the motion.
+        // Without the wheels or a gyro the motion model alone carries the position: only a
+        // short while after the last thing that measured the motion.
         let motion = self.last_odometry_ns.max(self.last_imu_ns);
         let aided = recent(motion, ODOMETRY_FRESH_NS)
             || recent(

@@ -665,13 +665,33 @@ fn the_wheels_slip_does_not_push_the_position_along() {
 /// (a pier face every 15 m), GPS gone from 60 s on, and from then the compass turned by the
 /// structure's steel: `deviation_deg`, ramped in over 3 s.
 fn under_steel(config: FusionSection, deviation_deg: f64) -> Run {
+    under_steel_with(config, deviation_deg, None).0
+}
+
+/// [`under_steel`], with a gyro at 50 Hz beside the wheels when `gyro_bias_dps` gives its
+/// bias (its noise 0.1°/s, drawn from a fixed seed); the fusion after the run too.
+fn under_steel_with(
+    config: FusionSection,
+    deviation_deg: f64,
+    gyro_bias_dps: Option<f64>,
+) -> (Run, Fusion) {
     let mut fusion = Fusion::new(&config, None);
     let compass = |t: f64| deviation_deg * ((t - 60.0) / 3.0).clamp(0.0, 1.0);
     let mut samples = Vec::new();
+    let mut noise = Draws(7);
     for i in 1..=(150 * 50) {
         let t = i as f64 / 50.0;
         if let Some(p) = fusion.odometry(&odometry(t, 1.0)) {
             samples.push((t, p));
+        }
+        if let Some(bias) = gyro_bias_dps {
+            let imu = ImuInput {
+                mono_ns: ns(t),
+                rate_dps: [f64::NAN, f64::NAN, bias + 0.1 * noise.normal()],
+            };
+            if let Some(p) = fusion.imu(&imu) {
+                samples.push((t, p));
+            }
         }
         if i % 5 == 0 && t % 10.0 < 1.0 {
             if let Some(p) = fusion.plane(&plane(t, -5.0, 0.0)) {
@@ -692,27 +712,29 @@ fn under_steel(config: FusionSection, deviation_deg: f64) -> Run {
             samples.push((t, p));
         }
     }
-    Run { samples }
+    (Run { samples }, fusion)
+}
+
+/// The largest cross-track error under the structure, and the share of samples whose 95%
+/// interval across holds the truth.
+fn across(run: &Run) -> (f64, f64) {
+    let under: Vec<_> = run.samples.iter().filter(|(t, _)| *t > 61.0).collect();
+    let worst = under
+        .iter()
+        .map(|(_, p)| p.east_m.abs())
+        .fold(0.0, f64::max);
+    let inside = under
+        .iter()
+        .filter(|(_, p)| p.east_m.abs() <= 1.96 * p.cov_en_m2[0].sqrt())
+        .count();
+    (worst, inside as f64 / under.len() as f64)
 }
 
 #[test]
 fn a_compass_turned_by_the_structure_is_put_right_by_its_faces() {
     let walls = || config(vec![wall(-5.0, "piers")]);
     // The compass's deviation drags the position across the route (along it the wheels
-    // carry it, whatever the compass says): the largest cross-track error under the
-    // structure, and the share of samples whose 95% interval across holds the truth.
-    let across = |run: &Run| {
-        let under: Vec<_> = run.samples.iter().filter(|(t, _)| *t > 61.0).collect();
-        let worst = under
-            .iter()
-            .map(|(_, p)| p.east_m.abs())
-            .fold(0.0, f64::max);
-        let inside = under
-            .iter()
-            .filter(|(_, p)| p.east_m.abs() <= 1.96 * p.cov_en_m2[0].sqrt())
-            .count();
-        (worst, inside as f64 / under.len() as f64)
-    };
+    // carry it, whatever the compass says).
     // Near the mapped structure the deviation may wander: the faces hold the heading, and
     // the covariance owns what they cannot (a 5° deviation is 2.5σ of the default 2°).
     let (worst, inside) = across(&under_steel(walls(), 3.0));
@@ -744,6 +766,82 @@ fn a_compass_turned_by_the_structure_is_put_right_by_its_faces() {
         worst > 5.0 && inside < 0.2,
         "{worst:.3} m, {inside:.3} inside"
     );
+}
+
+#[test]
+fn a_gyro_finds_the_compass_departing_and_carries_the_heading_through_it() {
+    let walls = || config(vec![wall(-5.0, "piers")]);
+    // The gyro's bias is learnt while GPS and the compass hold the heading; under the
+    // structure a compass turned by 10° departs from the heading the gyro carries and is
+    // refused, and the position stays where the undeviated run puts it.
+    let (plain, quiet) = under_steel_with(walls(), 0.0, Some(0.3));
+    let (bent, refused) = under_steel_with(walls(), 10.0, Some(0.3));
+    let (plain_worst, plain_inside) = across(&plain);
+    let (bent_worst, bent_inside) = across(&bent);
+    assert!(
+        plain_worst < 0.3 && plain_inside > 0.95,
+        "{plain_worst:.3} m, {plain_inside:.3} inside"
+    );
+    assert!(
+        bent_worst < 1.2 * plain_worst.max(0.1) && bent_inside > 0.95,
+        "{bent_worst:.3} m against {plain_worst:.3} m, {bent_inside:.3} inside"
+    );
+    // Under the structure 90 headings come at 1 Hz: most of the bent ones are refused,
+    // hardly any of the others.
+    assert!(
+        refused.counters().compass_rejected >= 60,
+        "{:?}",
+        refused.counters()
+    );
+    assert!(
+        quiet.counters().compass_rejected <= 3,
+        "{:?}",
+        quiet.counters()
+    );
+    // Without the gyro the wheels' slip leaves the heading too loose to tell: the same 10°
+    // drags the position metres across.
+    let (wheels, _) = under_steel_with(walls(), 10.0, None);
+    assert!(
+        across(&wheels).0 > 2.0 * bent_worst,
+        "{:?}",
+        across(&wheels)
+    );
+}
+
+#[test]
+fn a_wall_seen_while_gps_is_good_learns_the_receivers_offset_across_it() {
+    // A receiver 1.5 m east and 1.0 m north of the truth for the whole minute, the wall
+    // `east = -5` in view all along: across the wall the fused position is the wall's,
+    // along it (where the wall can tell nothing) the receiver's. Then GPS is lost: the robot
+    // goes into the shadow with the offset across the wall known, along it not.
+    let mut fusion = Fusion::new(&config(vec![wall(-5.0, "wall")]), None);
+    let run = drive(
+        &mut fusion,
+        70.0,
+        |t| (t < 60.0).then_some((1.5, 1.0)),
+        1.0,
+        |_| Some(0.0),
+    );
+    let at = |t_s: f64| {
+        let (_, p) = run
+            .samples
+            .iter()
+            .rev()
+            .find(|(t, _)| *t <= t_s)
+            .expect("a sample");
+        let (e, n) = truth(t_s);
+        (p.east_m - e, p.north_m - n)
+    };
+    let (east, north) = at(60.0);
+    assert!(east.abs() < 0.2, "{east:+.3} m east at the loss");
+    assert!((north - 1.0).abs() < 0.3, "{north:+.3} m north at the loss");
+    let (east, _) = at(70.0);
+    assert!(east.abs() < 0.2, "{east:+.3} m east 10 s into the shadow");
+    // Without the wall the whole offset goes into the shadow.
+    let mut open = Fusion::new(&config(Vec::new()), None);
+    let run = drive(&mut open, 60.0, |_| Some((1.5, 1.0)), 1.0, |_| None);
+    let (_, p) = run.samples.last().expect("a sample");
+    assert!(p.east_m - truth(60.0).0 > 1.2, "{:+.3} m east", p.east_m);
 }
 
 #[test]
