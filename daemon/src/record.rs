@@ -5,8 +5,9 @@
 //! Foxglove use, so `mcap info`, `mcap cat` and Foxglove open it: a header, one metadata record
 //! `umbra` (umbra's version, [`RECORD_SCHEMA`], the bus schema, the config file's path and
 //! text), then one message per core event, on a channel per kind of event (`core/start`,
-//! `core/tick`, `gps/port`, `sonar/port`, `laser/plane`, `devices/report`, `core/control`). A message is the
-//! event in [postcard](https://docs.rs/postcard) encoding (`umbra.CoreEvent`), its `log_time`
+//! `core/tick`, `gps/port`, `sonar/port`, `laser/plane`, `laser/sight`, `devices/report`,
+//! `core/control`, `fusion/odometry`, `fusion/imu`). A message is the event in
+//! [postcard](https://docs.rs/postcard) encoding (`umbra.CoreEvent`), its `log_time`
 //! the CLOCK_MONOTONIC ns when the core stepped it, its `publish_time` the event's own time.
 //! Messages are written unchunked, so a file cut short (a crash, a power cut) is read up to
 //! its last whole message.
@@ -48,7 +49,7 @@ pub const DRAIN: Duration = Duration::from_millis(200);
 pub const SYNC: Duration = Duration::from_secs(1);
 
 /// The channels, in the order of [`channel_of`]'s codes.
-const CHANNELS: [&str; 10] = [
+const CHANNELS: [&str; 11] = [
     "core/start",
     "core/tick",
     "gps/port",
@@ -59,6 +60,7 @@ const CHANNELS: [&str; 10] = [
     "core/control",
     "fusion/odometry",
     "laser/sight",
+    "fusion/imu",
 ];
 /// The frames' channel, an index into [`CHANNELS`].
 const FRAME_CHANNEL: usize = 6;
@@ -77,6 +79,7 @@ fn channel_of(event: &CoreEvent) -> usize {
         CoreEvent::Control(_) => 7,
         CoreEvent::Odometry(_) => 8,
         CoreEvent::Sight(_) => 9,
+        CoreEvent::Imu(_) => 10,
     }
 }
 
@@ -756,6 +759,7 @@ fn scan(bytes: &[u8]) -> Result<Scanned, ReadError> {
 mod tests {
     use super::*;
     use crate::device::{DeviceReport, PortInput, PortTraffic};
+    use crate::fusion::{ImuInput, OdometryInput};
 
     fn scratch(name: &str) -> PathBuf {
         let dir = std::env::temp_dir().join(format!("umbra-record-{}-{name}", std::process::id()));
@@ -789,6 +793,22 @@ mod tests {
             ));
         }
         events.push((400, CoreEvent::Tick { mono_ns: 400 }));
+        events.push((
+            400,
+            CoreEvent::Odometry(OdometryInput {
+                mono_ns: 398,
+                speed_mps: 0.5,
+                yaw_rate_dps: -3.0,
+                track_width_m: 0.42,
+            }),
+        ));
+        events.push((
+            400,
+            CoreEvent::Imu(ImuInput {
+                mono_ns: 399,
+                rate_dps: [0.0, 0.25, 3.0],
+            }),
+        ));
         events.push((
             401,
             CoreEvent::Device(Box::new(DeviceReport { index: 0, entry })),
@@ -867,6 +887,26 @@ mod tests {
         recorder.finish().unwrap();
         assert_eq!(read(&path).unwrap().truncated, None);
         std::fs::remove_dir_all(path.parent().unwrap()).unwrap();
+    }
+
+    #[test]
+    fn events_keep_the_codes_older_records_of_this_schema_were_written_with() {
+        // postcard numbers an enum's variants by place: a new kind of event goes last and
+        // on a channel of its own, so that a record written before it still reads.
+        let code = |e: &CoreEvent| postcard::to_allocvec(e).unwrap()[0];
+        let (_, odometry) = &events()[202];
+        let (_, imu) = &events()[203];
+        assert_eq!(code(&CoreEvent::Tick { mono_ns: 1 }), 1);
+        assert_eq!(code(odometry), 6);
+        let control = CoreEvent::Control(Box::new(crate::core::ControlEvent {
+            mono_ns: 1,
+            command: 0,
+            payload: Vec::new(),
+        }));
+        assert_eq!(code(&control), 8);
+        assert_eq!(code(imu), 9);
+        assert_eq!(CHANNELS[channel_of(odometry)], "fusion/odometry");
+        assert_eq!(CHANNELS[channel_of(imu)], "fusion/imu");
     }
 
     #[test]

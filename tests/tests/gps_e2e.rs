@@ -284,11 +284,11 @@ fn sigterm_exits_zero_and_leaves_no_node_behind() {
     let (scratch, _pty, _link, cfg) = linked_receiver("sigterm", 0.8);
     let nodes = scratch.dir.join("iox").join("nodes");
     let mut daemon = start_daemon(&cfg);
-    // Its publishing node, the receiver thread's (which publishes `gps`), and the one that
-    // follows the odometry topic for fusion.
+    // Its publishing node, the receiver thread's (which publishes `gps`), and the two that
+    // follow the odometry and imu topics for fusion.
     assert_eq!(
         count_entries(&nodes),
-        3,
+        4,
         "the daemon's nodes exist while it runs"
     );
     daemon.signal(libc::SIGTERM);

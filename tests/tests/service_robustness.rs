@@ -73,9 +73,9 @@ fn sigterm_under_heavy_input_exits_0_within_2_s_and_leaves_no_node() {
     let stop = Arc::new(AtomicBool::new(false));
     let writer = flood(pty, stop.clone());
     wait_epoch_at_least(&mut watch, 200);
-    // The daemon's three (publishing, the receiver's thread, following odometry) and the
-    // subscriber's.
-    assert_eq!(nodes(&scratch), 4, "daemon and subscriber");
+    // The daemon's four (publishing, the receiver's thread, following odometry and imu) and
+    // the subscriber's.
+    assert_eq!(nodes(&scratch), 5, "daemon and subscriber");
 
     daemon.signal(libc::SIGTERM);
     assert_eq!(daemon.wait_exit(Duration::from_secs(2)), Some(0));
@@ -109,12 +109,12 @@ fn after_sigkill_a_restarted_daemon_cleans_up_and_subscribers_resume() {
     drop(daemon);
     assert_eq!(
         nodes(&scratch),
-        4,
+        5,
         "the dead daemon's nodes are still there"
     );
 
     let _daemon = start_daemon(&cfg);
-    assert_eq!(nodes(&scratch), 4, "the new daemon removed the dead nodes");
+    assert_eq!(nodes(&scratch), 5, "the new daemon removed the dead nodes");
     for n in 10..=14 {
         pty.send(rx.epoch(n).as_bytes());
         std::thread::sleep(Duration::from_millis(30));

@@ -101,6 +101,12 @@ JSON OUTPUT (--format json): one object per line, a sample's always with \"topic
        \"yaw_rate_dps\",\"track_width_m\"}
     left_m/right_m: each wheel's travel since the publisher started, m, forward positive.
     speed_mps, yaw_rate_dps (positive = right): over the last interval.
+  imu (published by a motor controller or umbra-sim; watched when named):
+       {\"topic\":\"imu\",\"seq\",\"mono_ns\",\"rate_x_dps\",\"rate_y_dps\",\"rate_z_dps\",
+       \"accel_x_mps2\",\"accel_y_mps2\",\"accel_z_mps2\"}
+    Body frame x forward, y left, z up. rate_*_dps: turn rates, degrees/s, anticlockwise
+    positive (rate_z_dps > 0: turning left). accel_*_mps2: specific force, gravity included
+    (about +9.81 on z at rest). null: not measured.
   sim_truth (published by umbra-sim; watched when named): {\"topic\":\"sim_truth\",\"seq\",
        \"mono_ns\",\"time\",\"sim_time_s\",\"lat\",\"lon\",\"alt_hae_m\",\"east_m\",
        \"north_m\",\"up_m\",\"heading_deg\",\"speed_mps\",\"turn_rate_dps\",
@@ -206,7 +212,7 @@ pub enum RouteCommand {
 /// `umbractl watch` arguments.
 #[derive(Debug, Args)]
 pub struct WatchArgs {
-    /// Topics to watch [default: all the daemon's; odometry and sim_truth, which other
+    /// Topics to watch [default: all the daemon's; odometry, imu and sim_truth, which other
     /// processes publish, when named].
     #[arg(value_name = "TOPIC", value_parser = PossibleValuesParser::new(umbra_msg::topic::WATCHABLE.iter().copied()))]
     pub topics: Vec<String>,
@@ -275,11 +281,11 @@ mod tests {
 
     #[test]
     fn other_processes_topics_are_watched_when_named() {
-        let cli = parse(&["watch", "sim_truth", "gps", "odometry"]).unwrap();
+        let cli = parse(&["watch", "sim_truth", "imu", "gps", "odometry"]).unwrap();
         let Command::Watch(args) = cli.command else {
             panic!("not watch")
         };
-        assert_eq!(args.topics(), ["gps", "odometry", "sim_truth"]);
+        assert_eq!(args.topics(), ["gps", "odometry", "imu", "sim_truth"]);
         let cli = parse(&["watch"]).unwrap();
         let Command::Watch(args) = cli.command else {
             panic!("not watch")

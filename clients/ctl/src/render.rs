@@ -12,7 +12,7 @@ use umbra_msg::{
     device_kind, device_state, fix_mode, fixed_str, guidance_command, guidance_reason,
     heading_source, json, low_latency, obstacle_flags, obstacle_level, plane_refusal,
     position_source, reason, sonar_validity, view_prior, view_refusal, DeviceStatus, GpsFix,
-    Guidance, ObstacleState, Odometry, PlaneObservation, Position, SimTruth, ViewObservation,
+    Guidance, Imu, ObstacleState, Odometry, PlaneObservation, Position, SimTruth, ViewObservation,
 };
 
 /// Output format (`--format`).
@@ -93,6 +93,15 @@ impl Render for Odometry {
     }
 }
 
+impl Render for Imu {
+    fn render(&self, format: Format, now_mono_ns: u64) -> String {
+        match format {
+            Format::Human => render_imu_human(self, now_mono_ns),
+            Format::Json => json::imu(self),
+        }
+    }
+}
+
 impl Render for SimTruth {
     fn render(&self, format: Format, now_mono_ns: u64) -> String {
         match format {
@@ -113,6 +122,23 @@ pub fn render_odometry_human(o: &Odometry, now_mono_ns: u64) -> String {
         fixed_or_dash(o.speed_mps, 2),
         signed_or_dash(o.yaw_rate_dps, 1),
         age(o.header.mono_ns, now_mono_ns)
+    )
+}
+
+/// An `imu` sample as one line of text, e.g.
+/// `imu  #9  rate x +0.25 y -0.50 z +12.00°/s  accel x - y - z +9.81 m/s²  age 0.0 s`
+/// (body frame, rates anticlockwise positive; `-`: not measured).
+pub fn render_imu_human(i: &Imu, now_mono_ns: u64) -> String {
+    format!(
+        "imu  #{}  rate x {} y {} z {}°/s  accel x {} y {} z {} m/s²  age {}",
+        i.header.seq,
+        signed(i.rate_x_dps, 2),
+        signed(i.rate_y_dps, 2),
+        signed(i.rate_z_dps, 2),
+        signed(i.accel_x_mps2, 2),
+        signed(i.accel_y_mps2, 2),
+        signed(i.accel_z_mps2, 2),
+        age(i.header.mono_ns, now_mono_ns)
     )
 }
 
@@ -871,6 +897,28 @@ mod tests {
         };
         set_fixed_str(&mut g.waypoint_name, "Gate");
         g
+    }
+
+    #[test]
+    fn imu_line() {
+        let i = Imu {
+            header: umbra_msg::Header::new(9, 10_000_000_000, umbra_msg::UTC_UNKNOWN),
+            rate_x_dps: 0.25,
+            rate_y_dps: -0.5,
+            rate_z_dps: 12.0,
+            accel_z_mps2: 9.80665,
+            ..Imu::default()
+        };
+        assert_eq!(
+            render_imu_human(&i, 10_000_000_000),
+            "imu  #9  rate x +0.25 y -0.50 z +12.00°/s  accel x - y - z +9.81 m/s²  age 0.0 s"
+        );
+        assert_eq!(
+            i.render(Format::Json, 0),
+            "{\"topic\":\"imu\",\"seq\":9,\"mono_ns\":10000000000,\"rate_x_dps\":0.25,\
+             \"rate_y_dps\":-0.5,\"rate_z_dps\":12.0,\"accel_x_mps2\":null,\
+             \"accel_y_mps2\":null,\"accel_z_mps2\":9.80665}"
+        );
     }
 
     #[test]

@@ -7,7 +7,7 @@ use core::time::Duration;
 use std::time::Instant;
 
 use umbra_msg::{
-    topic, BusError, Client, DeviceStatus, GpsFix, Guidance, ObstacleState, Odometry,
+    topic, BusError, Client, DeviceStatus, GpsFix, Guidance, Imu, ObstacleState, Odometry,
     PlaneObservation, Position, SimTruth, Subscription, Topic, ViewObservation,
 };
 
@@ -34,6 +34,7 @@ pub fn visit_topic<V: TopicVisitor>(name: &str, visitor: V) -> Option<V::Output>
         topic::GUIDANCE => Some(visitor.visit::<Guidance>()),
         topic::DEVICES => Some(visitor.visit::<DeviceStatus>()),
         topic::ODOMETRY => Some(visitor.visit::<Odometry>()),
+        topic::IMU => Some(visitor.visit::<Imu>()),
         topic::SIM_TRUTH => Some(visitor.visit::<SimTruth>()),
         _ => None,
     }

@@ -91,7 +91,7 @@ fn usage_errors_exit_64() {
     assert_eq!(out.status.code(), Some(64));
     assert!(
         stderr(&out).contains(
-            "[possible values: gps, position, obstacles, laser, view, guidance, devices, odometry, sim_truth]"
+            "[possible values: gps, position, obstacles, laser, view, guidance, devices, odometry, imu, sim_truth]"
         ),
         "{}",
         stderr(&out)

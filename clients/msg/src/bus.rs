@@ -67,6 +67,7 @@ topic!(crate::ViewObservation, crate::topic::VIEW);
 topic!(crate::DeviceStatus, crate::topic::DEVICES);
 topic!(crate::Guidance, crate::topic::GUIDANCE);
 topic!(crate::Odometry, crate::topic::ODOMETRY);
+topic!(crate::Imu, crate::topic::IMU);
 topic!(crate::SimTruth, crate::topic::SIM_TRUTH);
 topic!(crate::SimClock, crate::topic::SIM_CLOCK);
 topic!(crate::SimAck, crate::topic::SIM_ACK);

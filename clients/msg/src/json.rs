@@ -20,7 +20,7 @@ use crate::{
     device_kind, device_state, fixed_str, guidance_command, guidance_reason, heading_source,
     iso8601_utc_ms, low_latency, obstacle_flags, obstacle_level, plane_refusal, position_source,
     reason, sector, sonar_validity, topic, view_prior, view_refusal, DeviceEntry, DeviceStatus,
-    GpsFix, Guidance, ObstacleState, Odometry, PlaneObservation, Position, SimTruth,
+    GpsFix, Guidance, Imu, ObstacleState, Odometry, PlaneObservation, Position, SimTruth,
     ViewObservation,
 };
 
@@ -36,6 +36,22 @@ pub fn odometry(o: &Odometry) -> String {
     m.insert("speed_mps", number(o.speed_mps));
     m.insert("yaw_rate_dps", number(o.yaw_rate_dps));
     m.insert("track_width_m", number(o.track_width_m));
+    m.finish()
+}
+
+/// An `imu` sample as one JSON object: `topic, seq, mono_ns, rate_x_dps, rate_y_dps,
+/// rate_z_dps, accel_x_mps2, accel_y_mps2, accel_z_mps2` (null: not measured).
+pub fn imu(i: &Imu) -> String {
+    let mut m = Obj::new();
+    m.insert("topic", topic::IMU.into());
+    m.insert("seq", i.header.seq.into());
+    m.insert("mono_ns", i.header.mono_ns.into());
+    m.insert("rate_x_dps", number(i.rate_x_dps));
+    m.insert("rate_y_dps", number(i.rate_y_dps));
+    m.insert("rate_z_dps", number(i.rate_z_dps));
+    m.insert("accel_x_mps2", number(i.accel_x_mps2));
+    m.insert("accel_y_mps2", number(i.accel_y_mps2));
+    m.insert("accel_z_mps2", number(i.accel_z_mps2));
     m.finish()
 }
 
@@ -1237,6 +1253,24 @@ mod tests {
         assert_eq!(
             route_waypoint(&RouteWaypoint::default()),
             r#"{"index":0,"name":null,"lat":null,"lon":null,"radius_m":null,"reached":false}"#
+        );
+    }
+
+    #[test]
+    fn imu_keys_in_order_and_unmeasured_axes_null() {
+        let i = Imu {
+            header: Header::new(9, 3 * SEC, UTC_UNKNOWN),
+            rate_x_dps: 0.25,
+            rate_y_dps: -0.5,
+            rate_z_dps: 12.0,
+            accel_z_mps2: 9.80665,
+            ..Imu::default()
+        };
+        assert_eq!(
+            imu(&i),
+            "{\"topic\":\"imu\",\"seq\":9,\"mono_ns\":3000000000,\"rate_x_dps\":0.25,\
+             \"rate_y_dps\":-0.5,\"rate_z_dps\":12.0,\"accel_x_mps2\":null,\
+             \"accel_y_mps2\":null,\"accel_z_mps2\":9.80665}"
         );
     }
 

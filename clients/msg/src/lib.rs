@@ -67,6 +67,9 @@ pub mod topic {
     /// [`crate::Odometry`]: wheel odometry from the motor controller or the simulator, an
     /// input topic the daemon subscribes to. Not in [`ALL`].
     pub const ODOMETRY: &str = "odometry";
+    /// [`crate::Imu`]: inertial samples (turn rates, specific force) from the motor controller
+    /// or the simulator, an input topic the daemon subscribes to. Not in [`ALL`].
+    pub const IMU: &str = "imu";
     /// [`crate::SimTruth`]: the simulated robot's true pose, published by `umbra-sim` only.
     /// Not in [`ALL`].
     pub const SIM_TRUTH: &str = "sim_truth";
@@ -78,9 +81,9 @@ pub mod topic {
     /// Every topic the daemon publishes, in the order `umbractl status` shows them.
     pub const ALL: &[&str] = &[GPS, POSITION, OBSTACLES, LASER, VIEW, GUIDANCE, DEVICES];
     /// Every topic `umbractl watch` can follow: the daemon's, then those other processes
-    /// publish (a motor controller's odometry, a simulator's ground truth).
+    /// publish (a motor controller's odometry and IMU, a simulator's ground truth).
     pub const WATCHABLE: &[&str] = &[
-        GPS, POSITION, OBSTACLES, LASER, VIEW, GUIDANCE, DEVICES, ODOMETRY, SIM_TRUTH,
+        GPS, POSITION, OBSTACLES, LASER, VIEW, GUIDANCE, DEVICES, ODOMETRY, IMU, SIM_TRUTH,
     ];
 }
 

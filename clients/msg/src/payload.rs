@@ -1264,6 +1264,50 @@ impl Default for Odometry {
     }
 }
 
+/// Inertial samples from an IMU on the robot (the motor controller's, or the simulator's): the
+/// body's turn rates and the specific force its accelerometers feel. An input topic: the daemon
+/// subscribes to it.
+///
+/// Body frame per ROS REP 103: x forward, y left, z up; rates anticlockwise positive about each
+/// axis (a left turn is a positive `rate_z_dps`, the opposite sign of
+/// [`Odometry::yaw_rate_dps`]). The accelerations are specific force as ROS `sensor_msgs/Imu`
+/// gives it, gravity included: a robot at rest on level ground reads about +9.81 m/s² on z.
+/// NaN: the axis is not measured. `header.mono_ns`: when the sample was taken.
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("umbra::v2::Imu")]
+pub struct Imu {
+    /// Common header.
+    pub header: Header,
+    /// Turn rate about the body's x axis (forward; roll), degrees per second.
+    pub rate_x_dps: f64,
+    /// Turn rate about the body's y axis (left; pitch), degrees per second.
+    pub rate_y_dps: f64,
+    /// Turn rate about the body's z axis (up; yaw), degrees per second, positive = left
+    /// (anticlockwise seen from above).
+    pub rate_z_dps: f64,
+    /// Specific force along the body's x axis, m/s².
+    pub accel_x_mps2: f64,
+    /// Specific force along the body's y axis, m/s².
+    pub accel_y_mps2: f64,
+    /// Specific force along the body's z axis, m/s² (gravity included).
+    pub accel_z_mps2: f64,
+}
+
+impl Default for Imu {
+    fn default() -> Self {
+        Self {
+            header: Header::default(),
+            rate_x_dps: f64::NAN,
+            rate_y_dps: f64::NAN,
+            rate_z_dps: f64::NAN,
+            accel_x_mps2: f64::NAN,
+            accel_y_mps2: f64::NAN,
+            accel_z_mps2: f64::NAN,
+        }
+    }
+}
+
 /// The simulator's ground truth: where the simulated robot really is, beside what the daemon
 /// publishes. Published only by `umbra-sim`, on its own topic.
 ///
@@ -1507,6 +1551,9 @@ pub struct SimAck {
     /// Which devices are open (`open`, `receiving` or `stale`), by their place in the
     /// `devices` topic: bit i for device i (the first 64).
     pub devices_open: u64,
+    /// IMU samples the core has stepped, in all (last, so the fields before it keep their
+    /// places).
+    pub imu: u64,
 }
 
 #[cfg(test)]
@@ -1738,6 +1785,38 @@ mod tests {
         assert_eq!(frame_format::name(frame_format::YUYV), "yuyv");
         assert_eq!(frame_format::bytes_per_pixel(frame_format::RGB8), Some(3));
         assert_eq!(frame_format::bytes_per_pixel(0), None);
+    }
+
+    #[test]
+    fn imu_layout() {
+        assert_eq!(align_of::<Imu>(), 8);
+        assert_eq!(offset_of!(Imu, rate_x_dps), 32);
+        assert_eq!(offset_of!(Imu, rate_y_dps), 40);
+        assert_eq!(offset_of!(Imu, rate_z_dps), 48);
+        assert_eq!(offset_of!(Imu, accel_x_mps2), 56);
+        assert_eq!(offset_of!(Imu, accel_y_mps2), 64);
+        assert_eq!(offset_of!(Imu, accel_z_mps2), 72);
+        assert_eq!(size_of::<Imu>(), 80);
+        let imu = Imu::default();
+        assert!([imu.rate_x_dps, imu.rate_y_dps, imu.rate_z_dps]
+            .iter()
+            .all(|v| v.is_nan()));
+        assert!([imu.accel_x_mps2, imu.accel_y_mps2, imu.accel_z_mps2]
+            .iter()
+            .all(|v| v.is_nan()));
+        assert_eq!(imu.header.utc_ns, UTC_UNKNOWN);
+    }
+
+    #[test]
+    fn sim_ack_layout() {
+        assert_eq!(offset_of!(SimAck, now_ns), 32);
+        assert_eq!(offset_of!(SimAck, serial_bytes), 40);
+        assert_eq!(offset_of!(SimAck, frames), 48);
+        assert_eq!(offset_of!(SimAck, odometry), 56);
+        assert_eq!(offset_of!(SimAck, ports_lost), 64);
+        assert_eq!(offset_of!(SimAck, devices_open), 72);
+        assert_eq!(offset_of!(SimAck, imu), 80);
+        assert_eq!(size_of::<SimAck>(), 88);
     }
 
     #[test]

@@ -39,10 +39,16 @@ pub struct FusionMap {
     pub compass_sigma_deg: Option<f64>,
     /// The wheels' slip, m per √m rolled: the daemon's `odometry_slip_sigma`.
     pub odometry_slip_sigma: f64,
+    /// The gyros' errors, when the robot has an IMU: the daemon's `gyro_noise_dps`,
+    /// `gyro_bias_sigma_dps` and `gyro_bias_walk_dps`, as a user sets them from the IMU's
+    /// datasheet.
+    pub gyro: Option<crate::robot::ImuParams>,
 }
 
 /// The smallest compass noise the daemon is told, degrees: it takes no perfect compass.
 const MIN_COMPASS_SIGMA_DEG: f64 = 0.1;
+/// The smallest gyro noise the daemon is told, degrees/s: it takes no perfect gyro either.
+const MIN_GYRO_NOISE_DPS: f64 = 0.01;
 
 /// One surface of the daemon's structure map.
 #[derive(Debug, Clone, PartialEq)]
@@ -143,6 +149,14 @@ impl DaemonSetup {
                 );
             }
             fusion.insert("odometry_slip_sigma".into(), f.odometry_slip_sigma.into());
+            if let Some(g) = &f.gyro {
+                fusion.insert(
+                    "gyro_noise_dps".into(),
+                    g.gyro_noise_dps.max(MIN_GYRO_NOISE_DPS).into(),
+                );
+                fusion.insert("gyro_bias_sigma_dps".into(), g.gyro_bias_dps.into());
+                fusion.insert("gyro_bias_walk_dps".into(), g.gyro_bias_walk_dps.into());
+            }
             let surfaces = &f.surfaces;
             let surfaces: Vec<Value> = surfaces
                 .iter()
@@ -321,6 +335,12 @@ mod tests {
                 // A perfect compass is told as the daemon's floor.
                 compass_sigma_deg: Some(0.0),
                 odometry_slip_sigma: 0.03,
+                // A perfect gyro likewise.
+                gyro: Some(crate::robot::ImuParams {
+                    gyro_noise_dps: 0.0,
+                    gyro_bias_dps: 0.3,
+                    gyro_bias_walk_dps: 0.004,
+                }),
             }),
             cameras: vec![umbrad::config::CameraSection {
                 id: 0,
@@ -373,6 +393,9 @@ mod tests {
         assert_eq!(config.fusion.datum.map(|d| d.alt_m), Some(40.0));
         assert_eq!(config.fusion.compass_sigma_deg, 0.1);
         assert_eq!(config.fusion.odometry_slip_sigma, 0.03);
+        assert_eq!(config.fusion.gyro_noise_dps, 0.01);
+        assert_eq!(config.fusion.gyro_bias_sigma_dps, 0.3);
+        assert_eq!(config.fusion.gyro_bias_walk_dps, 0.004);
         let (route, guidance) = config.navigation().unwrap();
         assert_eq!(route.waypoint.len(), 2);
         assert_eq!(route.waypoint[0].radius_m, Some(3.0));

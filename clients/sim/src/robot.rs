@@ -1,5 +1,5 @@
 //! The simulated robot: a differential drive that follows `guidance` as a motor controller
-//! would, and the wheel odometry its encoders give.
+//! would, the wheel odometry its encoders give, and what an IMU on it measures.
 //!
 //! - **Command.** A driving command (`forward`, `left`, `right`, `avoid_*`) asks for its
 //!   `speed_mps` and `turn_rate_dps` (positive = right); every other command, and guidance
@@ -12,13 +12,19 @@
 //!   error drawn once: tyres differ) plus slip noise growing with the square root of the
 //!   distance rolled, plus a slow yaw drift that shows as a steady difference between the
 //!   wheels. The published rates are over the last odometry interval.
+//! - **IMU.** Each gyro reads the true turn rate about its axis over the last interval (REP 103:
+//!   x forward, y left, z up, anticlockwise positive, so a right turn reads a negative z), plus
+//!   its bias and white noise per sample. The bias is drawn once per axis at turn-on and walks
+//!   by `gyro_bias_walk_dps` per √s. The ground is flat: the true x and y rates are 0. The
+//!   accelerometers give the true specific force, without noise: the change of speed over the
+//!   interval forward, the centripetal acceleration sideways, gravity up.
 //!
 //! Pure: time comes from the caller; randomness from a seeded generator.
 
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
-use umbra_msg::{guidance_command as cmd, Guidance, Odometry};
+use umbra_msg::{guidance_command as cmd, Guidance, Imu, Odometry};
 
 /// Guidance older than this is no command: the robot stops, s.
 pub const COMMAND_TIMEOUT_S: f64 = 0.5;
@@ -48,6 +54,20 @@ pub struct OdometryParams {
     /// Steady yaw drift the wheels show, deg/s.
     pub yaw_drift_dps: f64,
 }
+
+/// The IMU's gyro errors, from the scenario.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ImuParams {
+    /// White noise of each turn rate, degrees/s per sample (1 sigma).
+    pub gyro_noise_dps: f64,
+    /// 1 sigma of each gyro's turn-on bias, degrees/s.
+    pub gyro_bias_dps: f64,
+    /// Random walk of each gyro's bias, degrees/s per √s.
+    pub gyro_bias_walk_dps: f64,
+}
+
+/// Standard gravity, m/s²: what the accelerometers of a robot on level ground feel upwards.
+pub const GRAVITY_MPS2: f64 = 9.80665;
 
 /// The robot's true state.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -211,11 +231,7 @@ impl Encoders {
         };
         for (i, sign) in [(0, 1.0), (1, -1.0)] {
             let rolled = wheels_m[i] - self.last_true_m[i];
-            let slip_sigma = self.params.slip_sigma * rolled.abs().sqrt();
-            let slip = match Normal::new(0.0, slip_sigma) {
-                Ok(d) if slip_sigma > 0.0 => d.sample(&mut self.rng),
-                _ => 0.0,
-            };
+            let slip = gaussian(&mut self.rng, self.params.slip_sigma * rolled.abs().sqrt());
             self.measured_m[i] += rolled * self.scale[i] + slip + sign * drift_m;
         }
         self.last_true_m = wheels_m;
@@ -236,6 +252,83 @@ impl Encoders {
         }
         self.last = Some((self.measured_m, now_s));
         odometry
+    }
+}
+
+/// The inertial unit: the true motion in, turn rates with their errors and the specific
+/// force out.
+#[derive(Debug, Clone)]
+pub struct InertialUnit {
+    params: ImuParams,
+    rng: ChaCha8Rng,
+    /// Each gyro's bias now, degrees/s (x, y, z).
+    bias_dps: [f64; 3],
+    /// The heading and speed at the last reading, and its time.
+    last: Option<(f64, f64, f64)>,
+}
+
+impl InertialUnit {
+    /// An IMU with its turn-on biases drawn from `seed`.
+    pub fn new(params: ImuParams, seed: u64) -> Self {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let bias_dps = [(); 3].map(|_| gaussian(&mut rng, params.gyro_bias_dps));
+        Self {
+            params,
+            rng,
+            bias_dps,
+            last: None,
+        }
+    }
+
+    /// Each gyro's bias now, degrees/s, about x, y and z.
+    pub fn bias_dps(&self) -> [f64; 3] {
+        self.bias_dps
+    }
+
+    /// A reading at `now_s` of a robot in `state`: the rates and the forward acceleration over
+    /// the interval since the last reading (at the first, the turn rate at the instant and
+    /// none).
+    pub fn read(&mut self, state: &State, now_s: f64) -> Imu {
+        let (rate_z_dps, accel_x_mps2) = match self.last {
+            Some((heading_deg, speed_mps, t)) if now_s > t => {
+                let dt = now_s - t;
+                // Clockwise from north is clockwise about up: the change of heading, negated.
+                let turned_deg =
+                    (state.heading_deg - heading_deg + 540.0).rem_euclid(360.0) - 180.0;
+                (-turned_deg / dt, (state.speed_mps - speed_mps) / dt)
+            }
+            _ => (-state.turn_rate_dps, 0.0),
+        };
+        let walk = match self.last {
+            Some((_, _, t)) => self.params.gyro_bias_walk_dps * (now_s - t).max(0.0).sqrt(),
+            None => 0.0,
+        };
+        self.last = Some((state.heading_deg, state.speed_mps, now_s));
+        let noise = self.params.gyro_noise_dps;
+        let truth = [0.0, 0.0, rate_z_dps];
+        let mut rates = [0.0; 3];
+        for (axis, rate) in rates.iter_mut().enumerate() {
+            self.bias_dps[axis] += gaussian(&mut self.rng, walk);
+            *rate = truth[axis] + self.bias_dps[axis] + gaussian(&mut self.rng, noise);
+        }
+        Imu {
+            rate_x_dps: rates[0],
+            rate_y_dps: rates[1],
+            rate_z_dps: rates[2],
+            accel_x_mps2,
+            // Towards the centre of the turn: left (+y) in a left (positive) turn.
+            accel_y_mps2: state.speed_mps * (-state.turn_rate_dps).to_radians(),
+            accel_z_mps2: GRAVITY_MPS2,
+            ..Imu::default()
+        }
+    }
+}
+
+/// A draw of zero-mean white noise of `sigma` (0 or less: none, and nothing drawn).
+fn gaussian(rng: &mut ChaCha8Rng, sigma: f64) -> f64 {
+    match Normal::new(0.0, sigma) {
+        Ok(d) if sigma > 0.0 => d.sample(rng),
+        _ => 0.0,
     }
 }
 
@@ -392,5 +485,133 @@ mod tests {
         // 100 m in 1 m steps: slip sigma 0.02 × √1 per step, 0.2 m after 100 steps.
         let spread: f64 = (0..200).map(|s| (run(s) - 100.0).powi(2)).sum::<f64>() / 200.0;
         assert!((spread.sqrt() - 0.2).abs() < 0.04, "{}", spread.sqrt());
+    }
+
+    fn imu(noise: f64, bias: f64, walk: f64) -> ImuParams {
+        ImuParams {
+            gyro_noise_dps: noise,
+            gyro_bias_dps: bias,
+            gyro_bias_walk_dps: walk,
+        }
+    }
+
+    fn at_rest(heading_deg: f64) -> State {
+        State {
+            e: 0.0,
+            n: 0.0,
+            heading_deg,
+            speed_mps: 0.0,
+            turn_rate_dps: 0.0,
+        }
+    }
+
+    /// Mean and standard deviation.
+    fn stats(v: &[f64]) -> (f64, f64) {
+        let n = v.len() as f64;
+        let mean = v.iter().sum::<f64>() / n;
+        let var = v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1.0);
+        (mean, var.sqrt())
+    }
+
+    #[test]
+    fn a_right_turn_reads_a_negative_yaw_rate_and_a_pull_to_the_right() {
+        let mut r = Robot::new(params(), 0.0, 0.0, 350.0);
+        let mut unit = InertialUnit::new(imu(0.0, 0.0, 0.0), 5);
+        // 1 m/s turning right at 30°/s, across north (350° -> 10° and on), read at 50 Hz.
+        let mut t = drive(&mut r, (cmd::RIGHT, 1.0, 30.0), 0.0, 2.0);
+        unit.read(&r.state(), t);
+        for _ in 0..25 {
+            t = drive(&mut r, (cmd::RIGHT, 1.0, 30.0), t, 0.02);
+            let i = unit.read(&r.state(), t);
+            assert!((i.rate_z_dps + 30.0).abs() < 1e-6, "{}", i.rate_z_dps);
+            assert_eq!((i.rate_x_dps, i.rate_y_dps), (0.0, 0.0));
+            // v·ω towards the centre, on the right: -y.
+            let centripetal = 1.0 * 30f64.to_radians();
+            assert!(
+                (i.accel_y_mps2 + centripetal).abs() < 1e-9,
+                "{}",
+                i.accel_y_mps2
+            );
+            assert!(i.accel_x_mps2.abs() < 1e-9);
+            assert_eq!(i.accel_z_mps2, GRAVITY_MPS2);
+        }
+        // A left turn the other way.
+        let mut r = Robot::new(params(), 0.0, 0.0, 10.0);
+        let mut unit = InertialUnit::new(imu(0.0, 0.0, 0.0), 5);
+        let t = drive(&mut r, (cmd::LEFT, 0.0, -20.0), 0.0, 2.0);
+        unit.read(&r.state(), t);
+        let t = drive(&mut r, (cmd::LEFT, 0.0, -20.0), t, 0.1);
+        assert!((unit.read(&r.state(), t).rate_z_dps - 20.0).abs() < 1e-6);
+    }
+
+    #[test]
+    fn the_forward_acceleration_is_the_change_of_speed_over_the_interval() {
+        let mut r = Robot::new(params(), 0.0, 0.0, 0.0);
+        let mut unit = InertialUnit::new(imu(0.0, 0.0, 0.0), 5);
+        let first = unit.read(&r.state(), 0.0);
+        assert_eq!((first.accel_x_mps2, first.rate_z_dps), (0.0, 0.0));
+        // The limit is 1 m/s².
+        drive(&mut r, (cmd::FORWARD, 1.0, 0.0), 0.0, 0.5);
+        let i = unit.read(&r.state(), 0.5);
+        assert!((i.accel_x_mps2 - 1.0).abs() < 1e-9, "{}", i.accel_x_mps2);
+    }
+
+    #[test]
+    fn gyro_biases_noise_and_walk_have_their_sigmas() {
+        // Turn-on biases over 2000 seeds: zero mean, σ 0.2°/s on each axis.
+        let biases: Vec<[f64; 3]> = (0..2000)
+            .map(|seed| InertialUnit::new(imu(0.1, 0.2, 0.0), seed).bias_dps())
+            .collect();
+        for axis in 0..3 {
+            let (mean, sigma) = stats(&biases.iter().map(|b| b[axis]).collect::<Vec<_>>());
+            assert!(mean.abs() < 0.015, "axis {axis}: mean {mean}");
+            assert!((sigma - 0.2).abs() < 0.015, "axis {axis}: σ {sigma}");
+        }
+        // One IMU at rest, 5000 samples at 50 Hz: each axis its bias plus white noise of σ 0.1.
+        let mut unit = InertialUnit::new(imu(0.1, 0.2, 0.0), 11);
+        let bias = unit.bias_dps();
+        let samples: Vec<Imu> = (0..5000)
+            .map(|k| unit.read(&at_rest(123.0), k as f64 * 0.02))
+            .collect();
+        let axes = [
+            samples.iter().map(|i| i.rate_x_dps).collect::<Vec<_>>(),
+            samples.iter().map(|i| i.rate_y_dps).collect(),
+            samples.iter().map(|i| i.rate_z_dps).collect(),
+        ];
+        for (axis, rates) in axes.iter().enumerate() {
+            let (mean, sigma) = stats(rates);
+            assert!(
+                (mean - bias[axis]).abs() < 0.006,
+                "axis {axis}: {mean} vs {}",
+                bias[axis]
+            );
+            assert!((sigma - 0.1).abs() < 0.005, "axis {axis}: σ {sigma}");
+        }
+        // The walk: after 100 s the bias has moved by 0.002 × √100 = 0.02°/s (σ, over seeds).
+        let moved: Vec<f64> = (0..500)
+            .map(|seed| {
+                let mut unit = InertialUnit::new(imu(0.0, 0.2, 0.002), seed);
+                let before = unit.bias_dps()[2];
+                for k in 0..=100 {
+                    unit.read(&at_rest(0.0), k as f64);
+                }
+                unit.bias_dps()[2] - before
+            })
+            .collect();
+        let (mean, sigma) = stats(&moved);
+        assert!(mean.abs() < 0.003, "{mean}");
+        assert!((sigma - 0.02).abs() < 0.002, "{sigma}");
+    }
+
+    #[test]
+    fn an_imu_reads_the_same_for_a_seed_and_otherwise_for_another() {
+        let run = |seed| {
+            let mut unit = InertialUnit::new(imu(0.1, 0.2, 0.002), seed);
+            (0..50)
+                .map(|k| unit.read(&at_rest(0.0), k as f64 * 0.02).rate_z_dps)
+                .collect::<Vec<_>>()
+        };
+        assert_eq!(run(3), run(3));
+        assert_ne!(run(3), run(4));
     }
 }

@@ -23,7 +23,7 @@ use crate::frames::FrameThread;
 use crate::gps::{GpsSim, Truth};
 use crate::pty::SerialDevice;
 use crate::report::{self, Published, RunInfo, Source, Track, TrackSample};
-use crate::robot::{Command, Encoders, Robot};
+use crate::robot::{Command, Encoders, InertialUnit, Robot};
 use crate::scenario::{FaultKind, Scenario};
 use crate::setup::{self, UTC_START, UTC_START_UNIX_S};
 use crate::sonar::{SonarFault, SonarParams, SonarSim};
@@ -314,11 +314,26 @@ fn run_in(
     }
     let mut truth_out =
         TopicPublisher::<SimTruth>::open(client.node(), &bus).context("opening sim_truth")?;
-    let mut odometry_out = TopicPublisher::<umbra_msg::Odometry>::open(client.node(), &bus)
-        .context("opening odometry")?;
-    if let Some(l) = &mut lockstep {
-        l.join_odometry(&mut odometry_out, &mut daemon)?;
-    }
+    let mut odometry = RobotTopic::<umbra_msg::Odometry>::open(
+        &client,
+        &bus,
+        scenario.robot.odometry.rate_hz,
+        lockstep.as_mut(),
+        &mut daemon,
+    )?;
+    let mut imu = match setup::imu(scenario) {
+        Some((params, rate_hz)) => Some((
+            RobotTopic::<umbra_msg::Imu>::open(
+                &client,
+                &bus,
+                rate_hz,
+                lockstep.as_mut(),
+                &mut daemon,
+            )?,
+            InertialUnit::new(params, seed.wrapping_add(11)),
+        )),
+        None => None,
+    };
     let frames_out = if cameras.is_empty() {
         None
     } else {
@@ -342,7 +357,6 @@ fn run_in(
         scenario.robot.track_width_m,
         seed.wrapping_add(7),
     );
-    let odometry_period = 1.0 / scenario.robot.odometry.rate_hz;
 
     // The daemon took a moment to start: the simulation begins where the clock is now, the
     // robot at rest until then.
@@ -364,8 +378,11 @@ fn run_in(
     };
     let mut collisions = 0u32;
     let mut colliding = false;
-    let (mut next_epoch_s, mut next_truth_s, mut next_odometry_s) =
-        (first_epoch_s, t_start, t_start);
+    let (mut next_epoch_s, mut next_truth_s) = (first_epoch_s, t_start);
+    odometry.next_s = t_start;
+    if let Some((topic, _)) = &mut imu {
+        topic.next_s = t_start;
+    }
     for (_, s) in &mut sonars {
         s.next_s = t_start;
     }
@@ -381,8 +398,6 @@ fn run_in(
     let mut last_source = Source::None;
     let mut next_status = Instant::now();
     let mut truth_seq = 0u64;
-    // Sample 1 was the one the daemon joined on (in lockstep).
-    let mut odometry_seq = 1u64;
     let total = scenario.route.waypoint.len();
     let stderr_tty = std::io::stderr().is_terminal();
     let mut t = t_start;
@@ -589,14 +604,14 @@ fn run_in(
                 }
             }
         }
-        if t >= next_odometry_s - 1e-9 {
-            let mut o = encoders.read(robot.wheels_m(), t);
-            odometry_seq += 1;
-            o.header = umbra_msg::Header::new(odometry_seq, mono_ns, umbra_msg::UTC_UNKNOWN);
-            odometry_out.publish(&o);
-            next_odometry_s += odometry_period;
-            if let Some(l) = &mut lockstep {
-                l.odometry(odometry_seq, &mut daemon)?;
+        if odometry.due(t) {
+            let o = encoders.read(robot.wheels_m(), t);
+            odometry.publish(o, mono_ns, lockstep.as_mut(), &mut daemon)?;
+        }
+        if let Some((topic, unit)) = &mut imu {
+            if topic.due(t) {
+                let i = unit.read(&state, t);
+                topic.publish(i, mono_ns, lockstep.as_mut(), &mut daemon)?;
             }
         }
         if t >= next_truth_s - 1e-9 {
@@ -1042,30 +1057,28 @@ impl Lockstep {
         })
     }
 
-    /// Publishes a first odometry sample (at rest) until the daemon has stepped it, so that
-    /// every later one is waited for: a sample published before the daemon subscribed would
-    /// otherwise be one it never sees, or sees at a time that depends on the machine.
-    fn join_odometry(
+    /// Publishes a first sample of a robot input (at rest) until the daemon has stepped it,
+    /// so that every later one is waited for: a sample published before the daemon
+    /// subscribed would otherwise be one it never sees, or sees at a time that depends on the
+    /// machine.
+    fn join<T: RobotInput>(
         &mut self,
-        out: &mut TopicPublisher<umbra_msg::Odometry>,
+        out: &mut TopicPublisher<T>,
         daemon: &mut Daemon,
     ) -> Result<()> {
-        let first = umbra_msg::Odometry {
-            header: umbra_msg::Header::new(1, self.now_ns, umbra_msg::UTC_UNKNOWN),
-            speed_mps: 0.0,
-            yaw_rate_dps: 0.0,
-            ..umbra_msg::Odometry::default()
-        };
+        let mut first = T::at_rest();
+        *first.header_mut() = umbra_msg::Header::new(1, self.now_ns, umbra_msg::UTC_UNKNOWN);
         let until = Instant::now() + Duration::from_secs(DAEMON_START_S);
         while Instant::now() < until && daemon.exited().is_none() {
             out.publish(&first);
             self.publish();
-            if self.wait_within(Duration::from_millis(20), daemon, |a| a.odometry >= 1)? {
+            if self.wait_within(Duration::from_millis(20), daemon, |a| T::stepped(a) >= 1)? {
                 return Ok(());
             }
         }
         anyhow::bail!(
-            "the daemon did not take the simulator's odometry (lockstep):\n{}",
+            "the daemon did not take the simulator's {} (lockstep):\n{}",
+            T::NAME,
             daemon.log_tail(20)
         )
     }
@@ -1094,8 +1107,108 @@ impl Lockstep {
         )
     }
 
-    /// Waits until the daemon has stepped odometry sample `count` (counted from the first).
-    fn odometry(&mut self, count: u64, daemon: &mut Daemon) -> Result<()> {
-        self.wait(daemon, "the odometry stepped", |a| a.odometry >= count)
+    /// Waits until the daemon has stepped sample `count` of a robot input (counted from the
+    /// first).
+    fn taken<T: RobotInput>(&mut self, count: u64, daemon: &mut Daemon) -> Result<()> {
+        let what = format!("the {} stepped", T::NAME);
+        self.wait(daemon, &what, |a| T::stepped(a) >= count)
+    }
+}
+
+/// A topic the simulated robot publishes into the daemon, as a motor controller would
+/// (`odometry`, `imu`).
+trait RobotInput: umbra_msg::Topic {
+    /// Samples of it the daemon has stepped, as its answer says.
+    fn stepped(ack: &SimAck) -> u64;
+    /// A sample of the robot at rest, unstamped: the one the daemon joins on in lockstep.
+    fn at_rest() -> Self;
+}
+
+impl RobotInput for umbra_msg::Odometry {
+    fn stepped(ack: &SimAck) -> u64 {
+        ack.odometry
+    }
+
+    fn at_rest() -> Self {
+        umbra_msg::Odometry {
+            speed_mps: 0.0,
+            yaw_rate_dps: 0.0,
+            ..umbra_msg::Odometry::default()
+        }
+    }
+}
+
+impl RobotInput for umbra_msg::Imu {
+    fn stepped(ack: &SimAck) -> u64 {
+        ack.imu
+    }
+
+    fn at_rest() -> Self {
+        umbra_msg::Imu {
+            rate_x_dps: 0.0,
+            rate_y_dps: 0.0,
+            rate_z_dps: 0.0,
+            accel_x_mps2: 0.0,
+            accel_y_mps2: 0.0,
+            accel_z_mps2: crate::robot::GRAVITY_MPS2,
+            ..umbra_msg::Imu::default()
+        }
+    }
+}
+
+/// A robot input on its publisher at its rate: in lockstep the daemon joins it before the
+/// world moves ([`Lockstep::join`]) and steps each sample before the world goes on.
+struct RobotTopic<T: RobotInput> {
+    out: TopicPublisher<T>,
+    period_s: f64,
+    /// When the next sample is due, sim seconds.
+    next_s: f64,
+    /// The last sample's number: sample 1 is the one the daemon joined on (in lockstep).
+    seq: u64,
+}
+
+impl<T: RobotInput> RobotTopic<T> {
+    /// Opens the topic at `rate_hz` and, in lockstep, has the daemon join it.
+    fn open(
+        client: &Client,
+        bus: &BusConfig,
+        rate_hz: f64,
+        lockstep: Option<&mut Lockstep>,
+        daemon: &mut Daemon,
+    ) -> Result<Self> {
+        let mut out = TopicPublisher::<T>::open(client.node(), bus)
+            .with_context(|| format!("opening {}", T::NAME))?;
+        if let Some(l) = lockstep {
+            l.join(&mut out, daemon)?;
+        }
+        Ok(Self {
+            out,
+            period_s: 1.0 / rate_hz,
+            next_s: 0.0,
+            seq: 1,
+        })
+    }
+
+    /// Whether a sample is due at `t`, sim seconds.
+    fn due(&self, t: f64) -> bool {
+        t >= self.next_s - 1e-9
+    }
+
+    /// Publishes `sample` as of `mono_ns`; in lockstep, once the daemon has stepped it.
+    fn publish(
+        &mut self,
+        mut sample: T,
+        mono_ns: u64,
+        lockstep: Option<&mut Lockstep>,
+        daemon: &mut Daemon,
+    ) -> Result<()> {
+        self.seq += 1;
+        *sample.header_mut() = umbra_msg::Header::new(self.seq, mono_ns, umbra_msg::UTC_UNKNOWN);
+        self.out.publish(&sample);
+        self.next_s += self.period_s;
+        match lockstep {
+            Some(l) => l.taken::<T>(self.seq, daemon),
+            None => Ok(()),
+        }
     }
 }

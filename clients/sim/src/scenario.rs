@@ -221,6 +221,9 @@ pub struct Robot {
     /// `[robot.odometry]`: the wheel odometry's errors and rate.
     #[serde(default)]
     pub odometry: Odometry,
+    /// `[robot.imu]`: an inertial unit's rate and gyro errors; none without the section.
+    #[serde(default)]
+    pub imu: Option<Imu>,
 }
 
 /// `robot.start`: the reference point's start pose.
@@ -279,6 +282,46 @@ impl Default for Odometry {
             yaw_drift_dps: 0.05,
             rate_hz: 20.0,
         }
+    }
+}
+
+/// `[robot.imu]`: an inertial unit on the robot, published on `imu`: its gyros' errors and
+/// its rate.
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Imu {
+    /// Output rate, Hz, 0 (no IMU) up to [`MAX_IMU_RATE_HZ`].
+    pub rate_hz: f64,
+    /// White noise of each turn rate, degrees/s per sample (1 sigma), >= 0.
+    #[serde(default = "default_gyro_noise_dps")]
+    pub gyro_noise_dps: f64,
+    /// 1 sigma of each gyro's turn-on bias, degrees/s, drawn once per axis, >= 0.
+    #[serde(default = "default_gyro_bias_dps")]
+    pub gyro_bias_dps: f64,
+    /// Random walk of each gyro's bias, degrees/s per √s, >= 0.
+    #[serde(default = "default_gyro_bias_walk_dps")]
+    pub gyro_bias_walk_dps: f64,
+}
+
+/// The fastest IMU the simulator can give: one sample a world step ([`crate::run::STEP_S`]).
+pub const MAX_IMU_RATE_HZ: f64 = 100.0;
+
+fn default_gyro_noise_dps() -> f64 {
+    0.1
+}
+
+fn default_gyro_bias_dps() -> f64 {
+    0.2
+}
+
+fn default_gyro_bias_walk_dps() -> f64 {
+    0.002
+}
+
+impl Imu {
+    /// Whether the robot has an IMU: a rate above 0.
+    pub fn publishes(&self) -> bool {
+        self.rate_hz > 0.0
     }
 }
 
@@ -1094,6 +1137,22 @@ impl Scenario {
                 "robot.odometry.rate_hz",
                 format!("must be at most 1000 Hz, got {}", o.rate_hz),
             ));
+        }
+        if let Some(imu) = &r.imu {
+            non_negative("robot.imu.rate_hz", imu.rate_hz)?;
+            if imu.rate_hz > MAX_IMU_RATE_HZ {
+                return Err(Invalid::new(
+                    "robot.imu.rate_hz",
+                    format!(
+                        "must be at most {MAX_IMU_RATE_HZ} Hz (a sample every world step of \
+                         10 ms; 0: no IMU), got {}",
+                        imu.rate_hz
+                    ),
+                ));
+            }
+            non_negative("robot.imu.gyro_noise_dps", imu.gyro_noise_dps)?;
+            non_negative("robot.imu.gyro_bias_dps", imu.gyro_bias_dps)?;
+            non_negative("robot.imu.gyro_bias_walk_dps", imu.gyro_bias_walk_dps)?;
         }
         Ok(())
     }
@@ -2474,6 +2533,60 @@ name = \"z\"
         assert_eq!(
             e.to_string(),
             "t.toml:11:11: gps.rate_hz: extra `=`, expected nothing"
+        );
+    }
+
+    #[test]
+    fn the_imu_is_off_without_its_section_and_has_its_defaults_with_one() {
+        let s = parse(BASE).unwrap();
+        assert_eq!(s.robot.imu, None);
+        let s = parse(&format!("{BASE}[robot.imu]\nrate_hz = 50\n")).unwrap();
+        assert_eq!(
+            s.robot.imu,
+            Some(Imu {
+                rate_hz: 50.0,
+                gyro_noise_dps: 0.1,
+                gyro_bias_dps: 0.2,
+                gyro_bias_walk_dps: 0.002,
+            })
+        );
+        assert!(s.robot.imu.unwrap().publishes());
+        let off = parse(&format!("{BASE}[robot.imu]\nrate_hz = 0\n")).unwrap();
+        assert!(!off.robot.imu.unwrap().publishes());
+    }
+
+    #[test]
+    fn imu_errors_name_their_key() {
+        assert_eq!(
+            error_with("[robot.imu]\nrate_hz = 200\n"),
+            "t.toml:11:11: robot.imu.rate_hz: must be at most 100 Hz (a sample every world step \
+             of 10 ms; 0: no IMU), got 200"
+        );
+        assert_eq!(
+            error_with("[robot.imu]\nrate_hz = -1\n"),
+            "t.toml:11:11: robot.imu.rate_hz: must be at least 0, got -1"
+        );
+        assert_eq!(
+            error_with("[robot.imu]\nrate_hz = 50\ngyro_noise_dps = -0.1\n"),
+            "t.toml:12:18: robot.imu.gyro_noise_dps: must be at least 0, got -0.1"
+        );
+        assert_eq!(
+            error_with("[robot.imu]\nrate_hz = 50\ngyro_bias_dps = nan\n"),
+            "t.toml:12:17: robot.imu.gyro_bias_dps: must be a finite number, got NaN"
+        );
+        assert_eq!(
+            error_with("[robot.imu]\nrate_hz = 50\ngyro_bias_walk_dps = -1e-3\n"),
+            "t.toml:12:22: robot.imu.gyro_bias_walk_dps: must be at least 0, got -0.001"
+        );
+        assert!(
+            error_with("[robot.imu]\ngyro_noise_dps = 0.1\n").contains("missing field `rate_hz`"),
+            "{}",
+            error_with("[robot.imu]\ngyro_noise_dps = 0.1\n")
+        );
+        assert_eq!(
+            error_with("[robot.imu]\nrate_hz = 50\naccel_noise = 0.1\n"),
+            "t.toml:12:1: robot.imu.accel_noise: unknown field `accel_noise`, expected one of \
+             `rate_hz`, `gyro_noise_dps`, `gyro_bias_dps`, `gyro_bias_walk_dps`"
         );
     }
 

@@ -8,7 +8,7 @@ use umbrad::config::{CameraSection, CameraSource};
 use crate::daemon::{FusionMap, MapSurface, RouteWaypoint};
 use crate::gps::{GpsParams, Shadow, UtcTime};
 use crate::report::{self, Expectation, PlotScene, Summary};
-use crate::robot::{OdometryParams, RobotParams};
+use crate::robot::{ImuParams, OdometryParams, RobotParams};
 use crate::scenario::{self, Scenario, WaypointsReached};
 use crate::sonar::{DaemonSensor, Mount, SonarParams};
 use crate::world::{self, distance_to_polygon_edge, point_in_polygon, Footprint, World};
@@ -95,6 +95,17 @@ pub fn odometry(s: &Scenario) -> OdometryParams {
     }
 }
 
+/// The IMU's gyro errors and its rate, Hz: none without `[robot.imu]` or at a rate of 0.
+pub fn imu(s: &Scenario) -> Option<(ImuParams, f64)> {
+    let i = s.robot.imu.filter(scenario::Imu::publishes)?;
+    let params = ImuParams {
+        gyro_noise_dps: i.gyro_noise_dps,
+        gyro_bias_dps: i.gyro_bias_dps,
+        gyro_bias_walk_dps: i.gyro_bias_walk_dps,
+    };
+    Some((params, i.rate_hz))
+}
+
 /// The receiver in open sky.
 pub fn gps(s: &Scenario) -> GpsParams {
     let g = s.gps;
@@ -150,7 +161,7 @@ pub fn daemon_sonar(s: &Scenario, params: &[SonarParams], ports: &[&Path]) -> Op
 }
 
 /// The daemon's `[fusion]` frame, map and sensor specifications: the scenario's datum, its
-/// mapped structures, its compass's noise and its wheels' slip.
+/// mapped structures, its compass's noise, its wheels' slip and its gyros' errors.
 pub fn daemon_fusion(s: &Scenario) -> Option<FusionMap> {
     let surfaces = s
         .structure
@@ -167,6 +178,7 @@ pub fn daemon_fusion(s: &Scenario) -> Option<FusionMap> {
         surfaces,
         compass_sigma_deg: s.gps.heading.then_some(s.gps.heading_sigma_deg),
         odometry_slip_sigma: s.robot.odometry.slip_sigma,
+        gyro: imu(s).map(|(params, _)| params),
     })
 }
 

@@ -5,11 +5,12 @@
 use serde::{Deserialize, Serialize};
 
 use crate::device::{DeviceReport, PortInput, PortTraffic};
-use crate::fusion::OdometryInput;
+use crate::fusion::{ImuInput, OdometryInput};
 use crate::laser::task::SightEvent;
 use crate::laser::PlaneEvent;
 
-/// One input of the core.
+/// One input of the core. The record holds these in postcard's encoding, which numbers the
+/// variants by their place: a new kind of event goes last, so that older records still read.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub enum CoreEvent {
     /// The daemon started at `mono_ns` with these devices (in `devices` order), none of them
@@ -42,6 +43,8 @@ pub enum CoreEvent {
     /// A client's request on the control service (the reply is not recorded: stepping the
     /// request again gives it again).
     Control(Box<ControlEvent>),
+    /// An inertial sample arrived on the `imu` topic.
+    Imu(ImuInput),
 }
 
 /// A control request as the core steps it.
@@ -70,6 +73,7 @@ impl CoreEvent {
             CoreEvent::Plane(p) => p.frame_mono_ns,
             CoreEvent::Sight(s) => s.frame_mono_ns,
             CoreEvent::Odometry(o) => o.mono_ns,
+            CoreEvent::Imu(i) => i.mono_ns,
             CoreEvent::Device(r) => r.entry.state_since_mono_ns.max(r.entry.last_rx_mono_ns),
             CoreEvent::Control(c) => c.mono_ns,
         }

@@ -133,12 +133,21 @@ pub(crate) async fn run(
         &stop_rx,
         &mut tasks,
     );
-    // Wheel odometry from the motor controller (or a simulator), for fusion.
-    let odometry = config.gps.is_some().then(|| {
-        OdometryFollower::start(
-            config.bus.bus_config(),
-            inbox(&events_tx, CoreEvent::Odometry),
-        )
+    // Wheel odometry and inertial samples from the motor controller (or a simulator), for
+    // fusion.
+    let inputs = config.gps.is_some().then(|| {
+        [
+            InputFollower::start(
+                config.bus.bus_config(),
+                inbox(&events_tx, CoreEvent::Odometry),
+                odometry_input,
+            ),
+            InputFollower::start(
+                config.bus.bus_config(),
+                inbox(&events_tx, CoreEvent::Imu),
+                imu_input,
+            ),
+        ]
     });
     let devices = registry
         .into_entries()
@@ -286,7 +295,7 @@ pub(crate) async fn run(
         }
     }
     drop(clock_follower);
-    drop(odometry);
+    drop(inputs);
     // The bus is dropped here, which removes the daemon's iceoryx2 node.
     drop(control);
     drop(bus);
@@ -431,21 +440,28 @@ impl SimClockFollower {
     }
 }
 
-/// A thread that takes the `odometry` topic to the core, whenever a publisher offers it.
-struct OdometryFollower;
+/// A thread that takes an input topic other processes publish (`odometry`, `imu`) to the
+/// core, whenever a publisher offers it, on a node of its own (`umbrad-<topic>`).
+struct InputFollower;
 
-impl OdometryFollower {
-    fn start(bus: umbra_msg::BusConfig, inbox: Inbox<crate::fusion::OdometryInput>) -> BusThread {
+impl InputFollower {
+    /// Follows topic `T`, each new sample turned by `input` (with the time it is taken at)
+    /// into what the core steps on.
+    fn start<T: umbra_msg::Topic, I: Send + 'static>(
+        bus: umbra_msg::BusConfig,
+        inbox: Inbox<I>,
+        input: fn(&T, u64) -> I,
+    ) -> BusThread {
         use std::sync::atomic::Ordering;
+        let name = format!("umbrad-{}", T::NAME);
         let (joined_tx, joined) = std::sync::mpsc::channel();
-        let thread = BusThread::spawn("umbrad-odometry", move |stopped| {
-            let client =
-                umbra_msg::Client::connect_without_signal_handlers(&bus, "umbrad-odometry");
+        let thread = BusThread::spawn(&name.clone(), move |stopped| {
+            let client = umbra_msg::Client::connect_without_signal_handlers(&bus, &name);
             let _ = joined_tx.send(());
             let client = match client {
                 Ok(c) => c,
                 Err(e) => {
-                    tracing::error!(error = %e, "odometry: cannot join the bus");
+                    tracing::error!(error = %e, topic = T::NAME, "cannot join the bus");
                     return;
                 }
             };
@@ -454,45 +470,41 @@ impl OdometryFollower {
             while !stopped.load(Ordering::Relaxed) {
                 let Some(sub) = &subscription else {
                     subscription = client
-                        .subscribe_when_available::<umbra_msg::Odometry>(Duration::from_millis(200))
+                        .subscribe_when_available::<T>(Duration::from_millis(200))
                         .ok();
                     if subscription.is_some() {
-                        tracing::info!("odometry: subscribed");
+                        tracing::info!(topic = T::NAME, "subscribed");
                     }
                     continue;
                 };
                 match sub.next(Duration::from_millis(100)) {
-                    Ok(Some(o)) => {
-                        let mut take = |o: umbra_msg::Odometry| {
+                    Ok(Some(sample)) => {
+                        let mut take = |sample: T| {
                             // History replays the last sample to a new subscriber; a
                             // restarted publisher starts its count again.
-                            if o.header.seq == last_seq {
+                            let header = sample.header();
+                            if header.seq == last_seq {
                                 return;
                             }
-                            last_seq = o.header.seq;
-                            // The publisher stamps the wheels' time on the same
+                            last_seq = header.seq;
+                            // The publisher stamps its sensor's time on the same
                             // CLOCK_MONOTONIC; one that does not is taken at arrival.
                             let now = clock::now_ns();
-                            let mono_ns = if o.header.mono_ns > 0 && o.header.mono_ns <= now {
-                                o.header.mono_ns
+                            let mono_ns = if header.mono_ns > 0 && header.mono_ns <= now {
+                                header.mono_ns
                             } else {
                                 now
                             };
-                            inbox.send(crate::fusion::OdometryInput {
-                                mono_ns,
-                                speed_mps: o.speed_mps,
-                                yaw_rate_dps: o.yaw_rate_dps,
-                                track_width_m: o.track_width_m,
-                            });
+                            inbox.send(input(&sample, mono_ns));
                         };
-                        take(o);
-                        while let Ok(Some(o)) = sub.try_next() {
-                            take(o);
+                        take(sample);
+                        while let Ok(Some(sample)) = sub.try_next() {
+                            take(sample);
                         }
                     }
                     Ok(None) => {}
                     Err(e) => {
-                        tracing::error!(error = %e, "odometry: reading the topic");
+                        tracing::error!(error = %e, topic = T::NAME, "reading the topic");
                         std::thread::sleep(Duration::from_millis(100));
                     }
                 }
@@ -501,6 +513,25 @@ impl OdometryFollower {
         // Its node exists by the time the daemon is up, as the daemon's own does.
         let _ = joined.recv_timeout(Duration::from_secs(2));
         thread
+    }
+}
+
+/// An `odometry` sample as fusion takes it, at `mono_ns`.
+fn odometry_input(o: &umbra_msg::Odometry, mono_ns: u64) -> crate::fusion::OdometryInput {
+    crate::fusion::OdometryInput {
+        mono_ns,
+        speed_mps: o.speed_mps,
+        yaw_rate_dps: o.yaw_rate_dps,
+        track_width_m: o.track_width_m,
+    }
+}
+
+/// An `imu` sample as fusion takes it, at `mono_ns`: its turn rates (the accelerations are
+/// carried on the topic for other clients; fusion's model has no state they measure).
+fn imu_input(i: &umbra_msg::Imu, mono_ns: u64) -> crate::fusion::ImuInput {
+    crate::fusion::ImuInput {
+        mono_ns,
+        rate_dps: [i.rate_x_dps, i.rate_y_dps, i.rate_z_dps],
     }
 }
 

@@ -136,6 +136,7 @@ pub(crate) struct Acks {
     serial_bytes: u64,
     frames: u64,
     odometry: u64,
+    imu: u64,
     ports_lost: u64,
     devices_open: u64,
     seq: u64,
@@ -160,6 +161,7 @@ impl Acks {
             },
             CoreEvent::Plane(_) | CoreEvent::Sight(_) => self.frames += 1,
             CoreEvent::Odometry(_) => self.odometry += 1,
+            CoreEvent::Imu(_) => self.imu += 1,
             CoreEvent::Start { devices, .. } => {
                 for r in devices {
                     self.device(r.index, r.entry.state);
@@ -206,6 +208,7 @@ impl Acks {
             odometry: self.odometry,
             ports_lost: self.ports_lost,
             devices_open: self.devices_open,
+            imu: self.imu,
         });
     }
 }

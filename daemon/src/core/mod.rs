@@ -232,6 +232,13 @@ impl Core {
                 out.guidance(nav.obstacles(&o));
             }
         };
+        // And every fused position, the same way.
+        let position = |out: &mut Stamped<'_, _>, nav: &mut Option<Nav>, p: Position| {
+            out.position(p);
+            if let Some(nav) = nav {
+                out.guidance(nav.position(&p));
+            }
+        };
         fixes.clear();
         match event {
             CoreEvent::Start {
@@ -293,20 +300,19 @@ impl Core {
                     out.laser(wire);
                     views.plane(event, &mut |v| out.view(v));
                     if let Some(p) = fusion.as_mut().and_then(|f| f.plane(event)) {
-                        out.position(p);
-                        if let Some(nav) = nav {
-                            out.guidance(nav.position(&p));
-                        }
+                        position(&mut out, nav, p);
                     }
                 }
             }
             CoreEvent::Sight(event) => views.sight(event, &mut |v| out.view(v)),
             CoreEvent::Odometry(o) => {
                 if let Some(p) = fusion.as_mut().and_then(|f| f.odometry(o)) {
-                    out.position(p);
-                    if let Some(nav) = nav {
-                        out.guidance(nav.position(&p));
-                    }
+                    position(&mut out, nav, p);
+                }
+            }
+            CoreEvent::Imu(i) => {
+                if let Some(p) = fusion.as_mut().and_then(|f| f.imu(i)) {
+                    position(&mut out, nav, p);
                 }
             }
             CoreEvent::Device(report) => {
@@ -351,10 +357,7 @@ impl Core {
         if let CoreEvent::Tick { mono_ns } = event {
             // The steady-rate position between updates.
             if let Some(p) = fusion.as_mut().and_then(|f| f.tick(*mono_ns)) {
-                out.position(p);
-                if let Some(nav) = nav {
-                    out.guidance(nav.position(&p));
-                }
+                position(&mut out, nav, p);
             }
             // What navigation knew went stale with nothing new to say so.
             if let Some(nav) = nav {

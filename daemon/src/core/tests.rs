@@ -628,3 +628,70 @@ fn without_navigation_route_requests_are_unavailable_and_nothing_is_published() 
     assert!(reply.message().contains("navigation is switched off"));
     assert!(waypoints.is_empty() && out.is_empty());
 }
+
+#[test]
+fn an_imu_sample_is_fused_and_its_position_followed_by_guidance_as_odometrys_is() {
+    let mut core = Core::new(&nav_config(
+        "[[route.waypoint]]\nname = \"N\"\nlat = 48.2\nlon = 11.516666666666667\n",
+    ));
+    let mut out = Vec::new();
+    core.step(&start(0), &mut out);
+    // Before the first fix fusion has nothing to move: no position.
+    let early = crate::fusion::ImuInput {
+        mono_ns: S / 2,
+        rate_dps: [0.0, 0.0, -10.0],
+    };
+    out.clear();
+    core.step(&CoreEvent::Imu(early), &mut out);
+    assert!(out.is_empty(), "{out:?}");
+    // Fusion starts on the receiver's first epochs with a heading.
+    for n in 1..=3 {
+        core.step(
+            &read(u64::from(n) * S, compass_epoch(n, 350.0, "")),
+            &mut out,
+        );
+    }
+    let heading_at_fix = positions(&out).last().unwrap().heading_deg;
+    assert!((heading_at_fix - 350.0).abs() < 0.5, "{heading_at_fix}");
+    // A right turn at 10°/s (clockwise: negative about up), 50 samples a second for 1 s.
+    out.clear();
+    for k in 1..=50u64 {
+        let imu = crate::fusion::ImuInput {
+            mono_ns: 3 * S + k * 20 * MS,
+            rate_dps: [0.0, 0.0, -10.0],
+        };
+        core.step(&CoreEvent::Imu(imu), &mut out);
+    }
+    let kinds: Vec<&str> = out
+        .iter()
+        .map(|s| match s {
+            Sample::Position(_) => "position",
+            Sample::Guidance(_) => "guidance",
+            _ => "other",
+        })
+        .collect();
+    assert_eq!(kinds, ["position", "guidance"].repeat(50));
+    let last = *positions(&out).last().unwrap();
+    assert_eq!(last.header.mono_ns, 4 * S);
+    // The heading turned clockwise, from 350° towards north.
+    let turned = (last.heading_deg - heading_at_fix).rem_euclid(360.0);
+    assert!((4.0..=11.0).contains(&turned), "turned {turned}°");
+    // A sample without a yaw rate says nothing.
+    out.clear();
+    let unmeasured = crate::fusion::ImuInput {
+        mono_ns: 4 * S + 20 * MS,
+        rate_dps: [0.0, 0.0, f64::NAN],
+    };
+    core.step(&CoreEvent::Imu(unmeasured), &mut out);
+    assert!(out.is_empty(), "{out:?}");
+}
+
+fn positions(samples: &[Sample]) -> Vec<Position> {
+    samples
+        .iter()
+        .filter_map(|s| match s {
+            Sample::Position(p) => Some(**p),
+            _ => None,
+        })
+        .collect()
+}
