@@ -19,15 +19,20 @@
 //! [`VERTICAL_PER_HORIZONTAL`] times larger. In a shadow of depth d the satellites used and the
 //! HDOP move linearly from their open-sky values to the zone's, the white noise from `sigma_m`
 //! to the zone's `error_m`, and a multipath bias of `d · multipath_bias_m` (its direction drawn
-//! when the antenna enters a shadow) is added, and the compass is deviated by `d ·
+//! when the antenna enters a shadow) is added, and a fixed offset of `d · bias_m` (east, north:
+//! a reflection off a known wall, the same way every time), and the compass is deviated by `d ·
 //! compass_deviation_deg` (a structure's steel; the sign goes with the multipath's direction).
 //! The bias state evolves every epoch, with or
 //! without a fix, so a fix that comes back carries no jump the model does not make.
 //!
-//! The receiver is honest: `$PGRME` states the error the model actually makes, as gpsd and the
-//! daemon read it (horizontal figure = CEP50 = 1.1774 σ per axis, vertical = 50 % bound =
-//! 0.6745 σ, spherical = their root sum square; see FACTS.md), and the HDOP scales with the
-//! noise during reacquisition.
+//! The receiver is honest in open sky: `$PGRME` states the error the model actually makes, as
+//! gpsd and the daemon read it (horizontal figure = CEP50 = 1.1774 σ per axis, vertical = 50 %
+//! bound = 0.6745 σ, spherical = their root sum square; see FACTS.md), the multipath and the
+//! fixed offset counted as a spread of their size over both axes, and the HDOP scales with the
+//! noise during reacquisition. A shadow may make it over-confident: PGRME and the HDOP are
+//! then its honest figures times `1 + (reported_error_scale − 1) · d`, what a receiver that
+//! takes reflected signals for direct ones does in a street canyon, so a quality gate that
+//! trusts them lets the biased fix through.
 //!
 //! Loss of fix: after `loss_after_s` of continuous full depth the fix is lost (GGA quality 0 and
 //! no position, RMC `V`, GSA mode 1, empty PGRME; the clock keeps running, so time fields stay).
@@ -64,6 +69,10 @@ pub const SPEED_NOISE_PER_M: f64 = 0.025;
 pub const MAX_CHANNELS: u32 = 12;
 /// Highest HDOP written; the daemon reads values above 89.99 as unknown.
 pub const MAX_HDOP: f64 = 50.0;
+/// Lowest HDOP written: no receiver claims a better geometry.
+pub const MIN_HDOP: f64 = 0.5;
+/// Smallest [`Shadow::reported_error_scale`]: a receiver 20 times over-confident.
+pub const MIN_REPORTED_ERROR_SCALE: f64 = 0.05;
 
 const KNOTS_PER_MPS: f64 = 3600.0 / 1852.0;
 const NM_PER_M: f64 = 1.0 / 1852.0;
@@ -173,10 +182,10 @@ impl GpsParams {
                 ),
             ));
         }
-        if !(self.hdop.is_finite() && (0.5..=MAX_HDOP).contains(&self.hdop)) {
+        if !(self.hdop.is_finite() && (MIN_HDOP..=MAX_HDOP).contains(&self.hdop)) {
             return Err(invalid(
                 "hdop",
-                format!("must be in 0.5..={MAX_HDOP}, got {}", self.hdop),
+                format!("must be in {MIN_HDOP}..={MAX_HDOP}, got {}", self.hdop),
             ));
         }
         finite_at_least("heading_sigma_deg", self.heading_sigma_deg, 0.0)?;
@@ -259,8 +268,9 @@ pub struct Truth {
 
 /// The shadow at the antenna this epoch: `depth` 0 (open sky) .. 1 (full), with the zone's
 /// full-depth profile. Values out of range are clamped (depth to 0..=1, sats to 0..=12, hdop to
-/// 0.5..=50, the rest to >= 0).
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
+/// 0.5..=50, `reported_error_scale` to [`MIN_REPORTED_ERROR_SCALE`]..=1, a `bias_m` that is not
+/// finite to none, the rest to >= 0).
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Shadow {
     /// How deep in the shadow the antenna is, 0..=1.
     pub depth: f64,
@@ -273,6 +283,12 @@ pub struct Shadow {
     pub error_m: f64,
     /// Multipath bias at full depth, m (horizontal, in one direction per shadow entry).
     pub multipath_bias_m: f64,
+    /// Fixed offset of the position at full depth, east and north, m: the same direction on
+    /// every entry, added to the multipath bias.
+    pub bias_m: [f64; 2],
+    /// What the receiver reports of its error (PGRME and HDOP) per its true error at full
+    /// depth, 1 honest, under 1 over-confident.
+    pub reported_error_scale: f64,
     /// The compass's deviation at full depth, degrees (the structure's steel; its sign drawn
     /// with the multipath's direction).
     pub compass_deviation_deg: f64,
@@ -328,9 +344,11 @@ pub struct ReportedFix {
     pub error_east_m: f64,
     /// Reported minus true position, north, m.
     pub error_north_m: f64,
-    /// The model's 1σ per horizontal axis this epoch (noise, bias and multipath), m.
+    /// The model's 1σ per horizontal axis this epoch (noise, bias, multipath and the fixed
+    /// offset), m: the receiver's true error, whatever it reports.
     pub sigma_axis_m: f64,
-    /// `$PGRME` horizontal figure as computed (CEP50), m.
+    /// `$PGRME` horizontal figure as computed (CEP50 of `sigma_axis_m`, times the shadow's
+    /// reported error scale), m.
     pub hpe_m: f64,
 }
 
@@ -487,6 +505,9 @@ impl GpsSim {
             .map_or((f64::from(p.sats), p.hdop, p.sigma_m, 0.0), |z| {
                 (f64::from(z.sats), z.hdop, z.error_m, z.multipath_bias_m)
             });
+        let (zone_offset, zone_reported) =
+            zone.map_or(([0.0; 2], 1.0), |z| (z.bias_m, z.reported_error_scale));
+        let reported = lerp(1.0, zone_reported);
         let deviation = depth
             * zone.map_or(0.0, |z| z.compass_deviation_deg)
             * self.multipath_azimuth_rad.sin().signum();
@@ -502,19 +523,21 @@ impl GpsSim {
             let missing = f64::from(target_sats.saturating_sub(REACQ_MIN_SATS)) * relax;
             target_sats - (missing.round() as u32)
         };
-        let hdop = (lerp(p.hdop, zone_hdop) * k).min(MAX_HDOP);
+        let hdop = (lerp(p.hdop, zone_hdop) * k * reported).clamp(MIN_HDOP, MAX_HDOP);
         let noise = lerp(p.sigma_m, zone_error).max(0.0) * k;
         let multipath = depth * zone_multipath;
         let (mp_sin, mp_cos) = self.multipath_azimuth_rad.sin_cos();
+        let fixed = [depth * zone_offset[0], depth * zone_offset[1]];
 
-        let err_e = self.bias_m[0] + noise * draws.noise[0] + multipath * mp_sin;
-        let err_n = self.bias_m[1] + noise * draws.noise[1] + multipath * mp_cos;
+        let err_e = self.bias_m[0] + noise * draws.noise[0] + multipath * mp_sin + fixed[0];
+        let err_n = self.bias_m[1] + noise * draws.noise[1] + multipath * mp_cos + fixed[1];
         let err_u = self.bias_m[2] + VERTICAL_PER_HORIZONTAL * noise * draws.noise[2];
+        let offsets_squared = multipath * multipath + fixed[0] * fixed[0] + fixed[1] * fixed[1];
         let sigma_axis =
-            (noise * noise + p.bias_sigma_m * p.bias_sigma_m + multipath * multipath / 2.0).sqrt();
+            (noise * noise + p.bias_sigma_m * p.bias_sigma_m + offsets_squared / 2.0).sqrt();
         let sigma_v = VERTICAL_PER_HORIZONTAL * noise.hypot(p.bias_sigma_m);
-        let hpe = CEP50_PER_SIGMA * sigma_axis;
-        let vpe = HALF_BOUND_PER_SIGMA * sigma_v;
+        let hpe = CEP50_PER_SIGMA * sigma_axis * reported;
+        let vpe = HALF_BOUND_PER_SIGMA * sigma_v * reported;
 
         let (lat, lon) = offset(truth.lat_deg, truth.lon_deg, truth.alt_m, err_e, err_n);
         let alt = truth.alt_m + err_u;
@@ -844,13 +867,23 @@ fn clamped(z: &Shadow) -> Shadow {
     Shadow {
         depth: if z.depth > 0.0 { z.depth.min(1.0) } else { 0.0 },
         sats: z.sats.min(MAX_CHANNELS),
-        hdop: if z.hdop > 0.5 {
+        hdop: if z.hdop > MIN_HDOP {
             z.hdop.min(MAX_HDOP)
         } else {
-            0.5
+            MIN_HDOP
         },
         error_m: non_negative(z.error_m),
         multipath_bias_m: non_negative(z.multipath_bias_m),
+        bias_m: if z.bias_m.iter().all(|v| v.is_finite()) {
+            z.bias_m
+        } else {
+            [0.0; 2]
+        },
+        reported_error_scale: if z.reported_error_scale > MIN_REPORTED_ERROR_SCALE {
+            z.reported_error_scale.min(1.0)
+        } else {
+            MIN_REPORTED_ERROR_SCALE
+        },
         compass_deviation_deg: non_negative(z.compass_deviation_deg).min(180.0),
         loss_after_s: z.loss_after_s.map(non_negative),
         recovery_s: non_negative(z.recovery_s),
@@ -1098,6 +1131,8 @@ mod tests {
             hdop: 4.0,
             error_m: 6.0,
             multipath_bias_m: 4.0,
+            bias_m: [0.0; 2],
+            reported_error_scale: 1.0,
             compass_deviation_deg: 0.0,
             loss_after_s: Some(5.0),
             recovery_s: 4.0,
@@ -1395,6 +1430,106 @@ mod tests {
         // it is left: back at 34.
         let expected: Vec<bool> = (0..40).map(|i| !(10..34).contains(&i)).collect();
         assert_eq!(valid, expected);
+    }
+
+    #[test]
+    fn an_over_confident_receiver_reports_a_share_of_the_error_it_makes() {
+        let honest = Shadow {
+            loss_after_s: None,
+            ..zone()
+        };
+        let over = Shadow {
+            reported_error_scale: 0.4,
+            ..honest
+        };
+        let mut a = GpsSim::new(one_hz(), 8, start()).unwrap();
+        let mut b = GpsSim::new(one_hz(), 8, start()).unwrap();
+        let (mut da, mut db) = (Daemon::default(), Daemon::default());
+        for (i, depth) in [0.0, 0.5, 1.0, 1.0, 0.0].into_iter().enumerate() {
+            let t = i as f64;
+            let truth = driving(t);
+            let shadow = |z: &Shadow| (depth > 0.0).then_some(Shadow { depth, ..*z });
+            let ea = a.epoch(t, &truth, shadow(&honest).as_ref(), None);
+            let eb = b.epoch(t, &truth, shadow(&over).as_ref(), None);
+            // The same position and true error: only what it says of them changes.
+            assert_eq!(
+                (ea.fix.lat_deg, ea.fix.lon_deg),
+                (eb.fix.lat_deg, eb.fix.lon_deg)
+            );
+            assert_eq!(ea.fix.sigma_axis_m, eb.fix.sigma_axis_m);
+            // 1 in open sky, 0.7 half way in, 0.4 at full depth.
+            let scale = 1.0 - 0.6 * depth;
+            assert!(
+                (eb.fix.hpe_m - scale * ea.fix.hpe_m).abs() < 1e-9,
+                "epoch {i}"
+            );
+            assert!(
+                (eb.fix.hdop - scale * ea.fix.hdop).abs() < 1e-9,
+                "epoch {i}"
+            );
+            let (fa, fb) = (
+                &da.feed(&ea.bytes, ns(t)).0[0],
+                &db.feed(&eb.bytes, ns(t)).0[0],
+            );
+            let (epe_a, epe_b) = (fa.epe_h_m.unwrap(), fb.epe_h_m.unwrap());
+            // PGRME carries a tenth of a metre.
+            assert!(
+                (epe_b - scale * epe_a).abs() < 0.15,
+                "epoch {i}: {epe_b} {epe_a}"
+            );
+            assert!((fb.hdop.unwrap() - eb.fix.hdop).abs() <= 0.05 + 1e-9);
+        }
+        // At full depth: HDOP 4.0 said as 1.6, the error of 6 m noise, 2 m bias and 4 m
+        // multipath said as 40 % of its CEP50.
+        let e = b.epoch(5.0, &driving(5.0), Some(&over), None);
+        assert!((e.fix.hdop - 1.6).abs() < 1e-9);
+        let sigma = (36.0f64 + 4.0 + 8.0).sqrt();
+        assert!((e.fix.sigma_axis_m - sigma).abs() < 1e-9);
+        assert!((e.fix.hpe_m - 0.4 * CEP50_PER_SIGMA * sigma).abs() < 1e-9);
+        // The HDOP it writes stays a receiver's: never under 0.5.
+        let tiny = Shadow {
+            hdop: 1.0,
+            reported_error_scale: 0.1,
+            ..honest
+        };
+        assert_eq!(b.epoch(6.0, &driving(6.0), Some(&tiny), None).fix.hdop, 0.5);
+        assert!(da.errors.is_empty() && db.errors.is_empty());
+    }
+
+    #[test]
+    fn a_fixed_bias_moves_the_fix_by_the_depth_into_the_shadow() {
+        let exact = GpsParams {
+            sigma_m: 0.0,
+            bias_sigma_m: 0.0,
+            ..one_hz()
+        };
+        let mut sim = GpsSim::new(exact, 4, start()).unwrap();
+        let mut daemon = Daemon::default();
+        let shadow = Shadow {
+            error_m: 0.0,
+            multipath_bias_m: 0.0,
+            bias_m: [3.0, -4.0],
+            loss_after_s: None,
+            ..zone()
+        };
+        for (i, depth) in [0.0, 0.5, 1.0, 0.25, 0.0].into_iter().enumerate() {
+            let t = i as f64;
+            let truth = driving(t);
+            let here = Shadow { depth, ..shadow };
+            let epoch = sim.epoch(t, &truth, (depth > 0.0).then_some(&here), None);
+            let (fixes, _) = daemon.feed(&epoch.bytes, ns(t));
+            let (e, n) = decoded_error(&fixes[0], &truth);
+            // East and north in the zone's direction, every entry the same.
+            assert!((e - 3.0 * depth).abs() < 0.15, "epoch {i}: {e}");
+            assert!((n + 4.0 * depth).abs() < 0.15, "epoch {i}: {n}");
+            assert_eq!(epoch.fix.error_east_m, 3.0 * depth);
+            assert_eq!(epoch.fix.error_north_m, -4.0 * depth);
+            // Honest: the offset counts in the error it states, spread over both axes.
+            let sigma = 5.0 * depth / 2f64.sqrt();
+            assert!((epoch.fix.sigma_axis_m - sigma).abs() < 1e-9, "epoch {i}");
+            assert!((epoch.fix.hpe_m - CEP50_PER_SIGMA * sigma).abs() < 1e-9);
+        }
+        assert!(daemon.errors.is_empty());
     }
 
     #[test]

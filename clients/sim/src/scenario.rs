@@ -28,6 +28,8 @@ use umbrad::geo::{Enu, EnuFrame, Geodetic};
 use umbrad::laser::Rig;
 use umbrad::sonar::model::{self, ModelSpec};
 
+use crate::gps::MIN_REPORTED_ERROR_SCALE;
+
 /// Most sonars a scenario can have: the daemon's array limit.
 pub const MAX_SONARS: usize = umbrad::sonar::MAX_SENSORS;
 
@@ -59,6 +61,10 @@ pub const MOUNT_TOLERANCE_M: f64 = 0.005;
 /// How far a structure's point may lie off its plane, m; also the distance under which
 /// points count as collinear when the plane is chosen.
 pub const PLANAR_TOLERANCE_M: f64 = 0.01;
+
+/// Longest fixed offset a zone may give the fix (`bias_m`), m: multipath off buildings makes
+/// metres to tens of metres, more is a mistyped value.
+pub const MAX_ZONE_BIAS_M: f64 = 100.0;
 
 /// Output rates a GPS receiver is run at, Hz.
 pub const GPS_RATES_HZ: &[u32] = &[1, 2, 4, 5, 10];
@@ -564,12 +570,21 @@ pub struct Zone {
     /// HDOP at full depth, > 0 and <= 99.9.
     #[serde(default = "default_zone_hdop")]
     pub hdop: f64,
-    /// Horizontal error the receiver reports (PGRME) at full depth, m, >= 0.
+    /// White noise of the horizontal position at full depth, m, 1σ per axis, >= 0.
     #[serde(default = "default_zone_error_m")]
     pub error_m: f64,
-    /// Multipath bias added to the position at full depth, m, >= 0.
+    /// Multipath bias added to the position at full depth, m, >= 0, in a direction drawn on
+    /// each entry.
     #[serde(default = "default_zone_multipath_bias_m")]
     pub multipath_bias_m: f64,
+    /// Fixed offset added to the position at full depth, [east_m, north_m], m, at most
+    /// [`MAX_ZONE_BIAS_M`] long: the same way on every entry (a reflection off one wall).
+    #[serde(default)]
+    pub bias_m: [f64; 2],
+    /// What the receiver reports of its error at full depth (PGRME and HDOP) per what it
+    /// makes, [`MIN_REPORTED_ERROR_SCALE`]..=1: 1 honest, 0.5 claiming half its error.
+    #[serde(default = "default_zone_reported_error_scale")]
+    pub reported_error_scale: f64,
     /// The compass's deviation at full depth (the structure's steel), degrees, 0..=180.
     #[serde(default)]
     pub compass_deviation_deg: f64,
@@ -794,6 +809,9 @@ fn default_zone_multipath_bias_m() -> f64 {
 }
 fn default_zone_recovery_s() -> f64 {
     8.0
+}
+fn default_zone_reported_error_scale() -> f64 {
+    1.0
 }
 
 /// A scenario refused: where and why.
@@ -1425,6 +1443,23 @@ impl Scenario {
             hdop(&format!("{p}.hdop"), z.hdop)?;
             non_negative(&format!("{p}.error_m"), z.error_m)?;
             non_negative(&format!("{p}.multipath_bias_m"), z.multipath_bias_m)?;
+            for (j, v) in z.bias_m.iter().enumerate() {
+                finite(&format!("{p}.bias_m.{j}"), *v)?;
+            }
+            let bias = z.bias_m[0].hypot(z.bias_m[1]);
+            if bias > MAX_ZONE_BIAS_M {
+                return Err(Invalid::new(
+                    format!("{p}.bias_m"),
+                    format!("is {bias:.1} m long; at most {MAX_ZONE_BIAS_M} m"),
+                ));
+            }
+            within(
+                &format!("{p}.reported_error_scale"),
+                z.reported_error_scale,
+                MIN_REPORTED_ERROR_SCALE,
+                1.0,
+                "",
+            )?;
             within(
                 &format!("{p}.compass_deviation_deg"),
                 z.compass_deviation_deg,
@@ -2189,6 +2224,12 @@ fn check_tuples(doc: &Spanned<DeTable>) -> Result<(), Invalid> {
             }
         }
     }
+    for (i, t) in tables("zone") {
+        if let Some(v) = t.get("bias_m") {
+            let what = "[east_m, north_m]";
+            check(format!("zone.{i}.bias_m"), array_of(v.get_ref()), 2, what)?;
+        }
+    }
     for (i, t) in tables("obstacle") {
         for (field, what) in [
             ("center", "[east_m, north_m]"),
@@ -2340,7 +2381,57 @@ name = \"z\"
             (z.multipath_bias_m, z.loss_after_s, z.recovery_s),
             (4.0, None, 8.0)
         );
+        assert_eq!((z.bias_m, z.reported_error_scale), ([0.0, 0.0], 1.0));
         assert_eq!(s.expect.zone[0].p95_error_m, None);
+    }
+
+    #[test]
+    fn a_zone_biases_and_over_confidence_are_read_and_checked() {
+        let zone = "[[zone]]\nname = \"canyon\"\npolygon = [[0, 0], [10, 0], [10, 10]]\n";
+        let s = parse(&format!(
+            "{BASE}{zone}bias_m = [2.5, -1]\nreported_error_scale = 0.4\n"
+        ))
+        .unwrap();
+        assert_eq!(s.zone[0].bias_m, [2.5, -1.0]);
+        assert_eq!(s.zone[0].reported_error_scale, 0.4);
+        for (extra, message) in [
+            (
+                "bias_m = [2.5]\n",
+                "t.toml:13:10: zone.0.bias_m: must be [east_m, north_m]: 2 numbers, got 1",
+            ),
+            (
+                "bias_m = [1, 2, 3]\n",
+                "t.toml:13:10: zone.0.bias_m: must be [east_m, north_m]: 2 numbers, got 3",
+            ),
+            (
+                "bias_m = 3.0\n",
+                "t.toml:13:10: zone.0.bias_m: invalid type: floating point `3.0`, expected an \
+                 array of length 2",
+            ),
+            (
+                "bias_m = [0, nan]\n",
+                "t.toml:13:14: zone.0.bias_m.1: must be a finite number, got NaN",
+            ),
+            (
+                "bias_m = [80, 80]\n",
+                "t.toml:13:10: zone.0.bias_m: is 113.1 m long; at most 100 m",
+            ),
+            (
+                "reported_error_scale = 0\n",
+                "t.toml:13:24: zone.0.reported_error_scale: must be between 0.05 and 1, got 0",
+            ),
+            (
+                "reported_error_scale = 1.5\n",
+                "t.toml:13:24: zone.0.reported_error_scale: must be between 0.05 and 1, got 1.5",
+            ),
+            (
+                "reported_error_scale = \"half\"\n",
+                "t.toml:13:24: zone.0.reported_error_scale: invalid type: string \"half\", \
+                 expected f64",
+            ),
+        ] {
+            assert_eq!(error_with(&format!("{zone}{extra}")), message, "{extra}");
+        }
     }
 
     #[test]
@@ -2473,8 +2564,9 @@ name = \"z\"
             .collect();
         assert_eq!(
             blocks.len(),
-            6,
-            "the minimal scenario, cameras, obstacles, structures, ellipses, daemon settings"
+            7,
+            "the minimal scenario, cameras, obstacles, structures, an over-confident zone, \
+             ellipses, daemon settings"
         );
         let minimal = parse(blocks[0]).unwrap();
         assert_eq!(
@@ -2486,6 +2578,11 @@ name = \"z\"
         assert_eq!((all.obstacle.len(), all.structure.len()), (2, 2));
         assert_eq!(all.camera.len(), 2);
         assert_eq!(all.structure[1].facing, Some([1.0, 0.0, 0.0]));
+        let canyon = all.zone.iter().find(|z| z.name == "canyon").unwrap();
+        assert_eq!(
+            (canyon.bias_m, canyon.reported_error_scale),
+            ([2.5, 0.0], 0.4)
+        );
         assert_eq!(all.expect.ellipse_95["laser_visual"], [0.85, 0.99]);
         let gate = all.daemon["gps"]["gate"]["settle_s"].as_float();
         assert_eq!(gate, Some(2.0));

@@ -245,6 +245,8 @@ pub fn shadow_at(s: &Scenario, p: [f64; 2]) -> Option<Shadow> {
                 hdop: z.hdop,
                 error_m: z.error_m,
                 multipath_bias_m: z.multipath_bias_m,
+                bias_m: z.bias_m,
+                reported_error_scale: z.reported_error_scale,
                 compass_deviation_deg: z.compass_deviation_deg,
                 loss_after_s: z.loss_after_s,
                 recovery_s: z.recovery_s,
