@@ -1,7 +1,9 @@
 //! The shipped fusion scenarios, run whole in lockstep (`--max`) on the release binaries: the
 //! simulator, the real daemon and the bus, with fixed seeds, and their summaries asserted.
 //! `flyover.toml` (a deck on piers, GPS lost beneath it, two cameras) on two seeds, the same
-//! run with both cameras dark (dead reckoning alone), and `tunnel.toml`.
+//! run with both cameras dark (dead reckoning alone), the same deck turning the compass 10°
+//! with a gyro on `imu` and without, `tunnel.toml`, `open_field.toml`, `oblique.toml` and
+//! `canyon.toml`.
 
 use std::path::{Path, PathBuf};
 use std::time::Duration;
@@ -159,4 +161,97 @@ fn after_an_outage_in_an_open_field_refused_fixes_move_the_robot_on_instead_of_a
     assert!(inside >= 0.85, "{inside}");
     let step = s["max_step_m"].as_f64().unwrap();
     assert!(step <= 0.2, "{step}");
+}
+
+/// The flyover with its compass turned `deviation_deg` at full depth under the deck and, with
+/// `gyro`, an IMU on `imu` at 50 Hz; run on `seed` in its own scratch.
+fn flyover_with(name: &str, deviation_deg: f64, gyro: bool, seed: u64) -> (Option<i32>, Value) {
+    let scratch = Scratch::new(name);
+    let scenario = std::fs::read_to_string(shipped("flyover.toml")).unwrap();
+    let rigs = shipped("../rigs");
+    let start = "start = { east_m = 0.0, north_m = 0.0, heading_deg = 0.0 }\n";
+    assert!(scenario.contains(start) && scenario.contains("compass_deviation_deg = 2.0\n"));
+    let mut text = scenario
+        .replace("\"../rigs/", &format!("\"{}/", rigs.display()))
+        .replace(
+            "compass_deviation_deg = 2.0\n",
+            &format!("compass_deviation_deg = {deviation_deg:.1}\n"),
+        );
+    if gyro {
+        text = text.replace(start, &format!("{start}imu = {{ rate_hz = 50.0 }}\n"));
+    }
+    let path = scratch.write("flyover.toml", &text);
+    run(&scratch, &path, seed)
+}
+
+#[test]
+fn a_gyro_carries_the_heading_under_a_deck_that_turns_the_compass_ten_degrees() {
+    let (code, straight) = flyover_with("gyro-0", 0.0, true, 4);
+    assert_eq!(code, Some(0), "{straight}");
+    let (code, bent) = flyover_with("gyro-10", 10.0, true, 4);
+    // The compass refused while it departs, the gyro holds the heading: every expectation
+    // holds and the deck's p95 is within 1.2 times the one under a compass the deck leaves be.
+    assert_eq!(code, Some(0), "{bent}");
+    let (a, b) = (
+        zone_p95(&straight, "under the deck"),
+        zone_p95(&bent, "under the deck"),
+    );
+    assert!(
+        b <= 0.5 && b <= 1.2 * a,
+        "10 degrees {b} m against 0 degrees {a} m"
+    );
+    assert_eq!(bent["waypoints_reached"], 3);
+    // Without the gyro the wheels alone carry the heading past the refused compass.
+    let (_, wheels) = flyover_with("wheels-10", 10.0, false, 4);
+    let c = zone_p95(&wheels, "under the deck");
+    assert!(c >= 3.0 * b, "wheels alone {c} m against the gyro's {b} m");
+}
+
+/// The error of the first position after the first change from `gps`: what the robot enters
+/// the shadow with.
+fn entry_error(summary: &Value) -> f64 {
+    summary["transitions"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|t| t["from"] == "gps")
+        .and_then(|t| t["error_m"].as_f64())
+        .unwrap_or_else(|| panic!("no change from gps: {summary}"))
+}
+
+#[test]
+fn under_a_viaduct_crossed_obliquely_its_late_faces_hold_what_the_robot_entered_with() {
+    let scratch = Scratch::new("oblique");
+    let (code, s) = run(&scratch, &shipped("oblique.toml"), 3);
+    assert_eq!(code, Some(0), "{s}");
+    // Dead reckoning into the shadow, laser-visual once the blades come into view, GPS after.
+    let to = sources_to(&s);
+    assert_eq!(to[..2], ["gps", "dead_reckoning"], "{s}");
+    assert!(to.contains(&"laser_visual"), "{s}");
+    assert_eq!(to.last(), Some(&"gps"), "{s}");
+    // Faces seen obliquely, one direction at a time: no worse than the error at the edge
+    // plus 0.3 m, and no step.
+    let (p95, entry) = (zone_p95(&s, "under the viaduct"), entry_error(&s));
+    assert!(p95 <= entry + 0.3, "p95 {p95} m, entered with {entry} m");
+    assert!(s["max_step_m"].as_f64().unwrap() <= 0.2, "{s}");
+    assert_eq!(s["route_done"], true);
+}
+
+#[test]
+fn in_a_street_canyon_the_walls_carry_the_bend_and_the_robot_gets_round_the_skip() {
+    let scratch = Scratch::new("canyon");
+    let (code, s) = run(&scratch, &shipped("canyon.toml"), 2);
+    assert_eq!(code, Some(0), "{s}");
+    // The over-confident fix passes the gate in the canyon; the walls take over around the
+    // bend, where it is lost, and the receiver back after it.
+    let to = sources_to(&s);
+    assert_eq!(to[..2], ["gps", "laser_visual"], "{s}");
+    assert_eq!(to.last(), Some(&"gps"), "{s}");
+    let (p95, entry) = (zone_p95(&s, "around the bend"), entry_error(&s));
+    assert!(p95 <= entry + 0.3, "p95 {p95} m, entered with {entry} m");
+    // Round the skip on the sonars, without GPS.
+    assert_eq!(s["collisions"], 0);
+    assert!(s["min_clearance_m"].as_f64().unwrap() > 0.3, "{s}");
+    assert!(s["max_step_m"].as_f64().unwrap() <= 0.2, "{s}");
+    assert_eq!(s["waypoints_reached"], 2);
 }

@@ -5,6 +5,7 @@ pub mod camera;
 pub mod daemon;
 pub mod frames;
 pub mod gps;
+pub mod pool;
 pub mod pty;
 pub mod report;
 pub mod robot;

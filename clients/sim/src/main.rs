@@ -1,8 +1,10 @@
 //! `umbra-sim run SCENARIO.toml`: drives the real daemon through a simulated world.
+//! `umbra-sim pool SUMMARY.json...`: the figures of many runs, per scenario.
 //!
-//! Exit codes: 0 every expectation holds; 1 one fails (each failing one is named); 2 the
-//! scenario is bad (`FILE:LINE:COL: key: message`); 3 the run could not happen (no daemon
-//! binary, a daemon that would not start or ended during the run).
+//! Exit codes of `run`: 0 every expectation holds; 1 one fails (each failing one is named); 2
+//! the scenario is bad (`FILE:LINE:COL: key: message`); 3 the run could not happen (no daemon
+//! binary, a daemon that would not start or ended during the run). Of `pool`: 0, or 2 when a
+//! file cannot be read or is not a summary (named).
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -68,9 +70,52 @@ enum Cmd {
         #[arg(long, value_name = "FILE.mcap")]
         record: Option<PathBuf>,
     },
+    /// Pools the summaries of many runs (`run --summary-json`, one per seed) into each
+    /// scenario's figures: zone p95 over the runs, largest step and switch jump, the share
+    /// inside the 95% ellipse per source over all samples, the error entering the first
+    /// shadow, the runs that reached every waypoint, the rate.
+    Pool {
+        /// The summaries.
+        #[arg(value_name = "SUMMARY.json", required = true)]
+        summaries: Vec<PathBuf>,
+    },
+}
+
+/// `umbra-sim pool`: reads every summary, prints the pooled figures.
+fn pool(files: &[PathBuf]) -> ExitCode {
+    let mut summaries = Vec::new();
+    for file in files {
+        let name = file.display().to_string();
+        let value = std::fs::read_to_string(file)
+            .map_err(|e| format!("{name}: cannot read: {e}"))
+            .and_then(|text| {
+                serde_json::from_str(&text).map_err(|e| format!("{name}: not JSON: {e}"))
+            });
+        match value {
+            Ok(v) => summaries.push((name, v)),
+            Err(e) => {
+                eprintln!("umbra-sim: {e}");
+                return ExitCode::from(2);
+            }
+        }
+    }
+    match umbra_sim::pool::pool(&summaries) {
+        Ok(pooled) => {
+            print!("{}", umbra_sim::pool::human(&pooled));
+            ExitCode::SUCCESS
+        }
+        Err(e) => {
+            eprintln!("umbra-sim: {e}");
+            ExitCode::from(2)
+        }
+    }
 }
 
 fn main() -> ExitCode {
+    let command = Args::parse().command;
+    if let Cmd::Pool { summaries } = &command {
+        return pool(summaries);
+    }
     let Cmd::Run {
         scenario: path,
         seed,
@@ -84,7 +129,10 @@ fn main() -> ExitCode {
         max,
         quiet,
         record,
-    } = Args::parse().command;
+    } = command
+    else {
+        unreachable!("`pool` has returned above")
+    };
     let scenario = match Scenario::from_file(&path) {
         Ok(s) => s,
         Err(e) => {

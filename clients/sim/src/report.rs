@@ -30,7 +30,8 @@
 //!   sample to the next one that has a published position (samples with none in between are
 //!   skipped), at the time of the later one; `jump_m` is how far the published position moved
 //!   between the two beyond what the robot truly moved: the jump a consumer of the position
-//!   sees at the switch.
+//!   sees at the switch; `error_m` is the later one's error (at a change from `gps`, what the
+//!   robot enters the shadow with).
 
 use serde::{Deserialize, Serialize};
 use serde_json::Value;
@@ -341,6 +342,9 @@ pub struct Transition {
     pub to: Source,
     /// The horizontal distance between the last position before and the first after, m.
     pub jump_m: f64,
+    /// The horizontal error of the first position after (against the truth then), m: at a
+    /// change from `gps`, the error the robot goes into the shadow with.
+    pub error_m: f64,
 }
 
 /// The summary of a run. Its JSON ([`Summary::to_json`]) has the fields in this order.
@@ -466,6 +470,7 @@ pub fn summarize(
                     from: before.source,
                     to: p.source,
                     jump_m,
+                    error_m: error_m(p, s.truth),
                 });
             }
         }
@@ -754,9 +759,10 @@ pub fn human(summary: &Summary) -> String {
             let change = format!("{} -> {}", t.from.name(), t.to.name());
             let _ = writeln!(
                 out,
-                "  {:>9}  {change:<33}  jump {}",
+                "  {:>9}  {change:<33}  jump {}  error {}",
                 seconds(Some(t.t_s)),
-                metres(Some(t.jump_m))
+                metres(Some(t.jump_m)),
+                metres(Some(t.error_m))
             );
         }
     }

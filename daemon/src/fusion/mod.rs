@@ -603,6 +603,14 @@ impl Fusion {
         };
         if taken {
             self.last_gps_ns = Some(epoch_ns);
+            // The surfaces a camera was kept off (it had stepped off them onto something
+            // else) were kept off because a loose pose let the gate pass anything near them;
+            // with a fix taken the pose is the receiver's, and the gate judges again. Kept,
+            // one false step (a turn the motion model had wrong) kept a wall off for as long
+            // as the camera went on seeing it.
+            for last in self.last_planes.values_mut() {
+                last.excluded.clear();
+            }
             if fix.alt_hae_m.is_finite() {
                 let z = SVector::<f64, 1>::new(enu.u);
                 let r = SMatrix::<f64, 1, 1>::new(var_u);
@@ -877,7 +885,19 @@ impl Fusion {
             let recent_gps = self
                 .last_gps_ns
                 .is_some_and(|g| event.frame_mono_ns.saturating_sub(g) <= REGISTER_AFTER_GPS_NS);
+            // A mapped surface around the spots, facing the way the plane does, is what the
+            // camera sees from a pose that is off (or one it is kept off): registered again
+            // beside itself it would only make every later plane of it ambiguous.
+            let parallel = PLANE_CONTINUITY_DEG.to_radians().cos();
+            let beside_mapped = spots_w.is_some_and(|p| {
+                self.map.surfaces.iter().any(|s| {
+                    s.disc.is_none()
+                        && s.normal.dot(&seen_w).abs() >= parallel
+                        && s.contains(&p, margin)
+                })
+            });
             if !near
+                && !beside_mapped
                 && self.config.register_surfaces
                 && recent_gps
                 && sigma_h <= self.config.register_max_sigma_m

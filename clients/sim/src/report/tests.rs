@@ -367,11 +367,11 @@ fn summary_json_of_the_hand_track_reads_back() {
     let v: Value = serde_json::from_str(&text).unwrap();
     assert_eq!(
         v["transitions"][0],
-        json!({"t_s": 4.0, "from": "gps", "to": "laser_visual", "jump_m": 20f64.sqrt()})
+        json!({"t_s": 4.0, "from": "gps", "to": "laser_visual", "jump_m": 20f64.sqrt(), "error_m": 2.0})
     );
     let t = v["transitions"][0].as_object().unwrap();
     let keys: Vec<&str> = t.keys().map(String::as_str).collect();
-    assert_eq!(keys, ["t_s", "from", "to", "jump_m"]);
+    assert_eq!(keys, ["t_s", "from", "to", "jump_m", "error_m"]);
     assert_eq!(
         v["expectations"][0],
         json!({"name": "gps p95", "holds": false, "value": 4.0, "bound": {"at_most": 3.0}})
@@ -454,10 +454,10 @@ fn human_summary_lines() {
         "       never           -          -         0          -          -",
         "",
         "transitions",
-        "      4.0 s  gps -> laser_visual                jump 4.47 m",
-        "      7.0 s  laser_visual -> dead_reckoning     jump 0.00 m",
-        "      8.0 s  dead_reckoning -> none             jump 1.00 m",
-        "      9.0 s  none -> gps                        jump 0.25 m",
+        "      4.0 s  gps -> laser_visual                jump 4.47 m  error 2.00 m",
+        "      7.0 s  laser_visual -> dead_reckoning     jump 0.00 m  error 1.00 m",
+        "      8.0 s  dead_reckoning -> none             jump 1.00 m  error 0.00 m",
+        "      9.0 s  none -> gps                        jump 0.25 m  error 0.25 m",
         "",
         "expectations",
         "  FAIL  gps p95 error      4 (<= 3)",
