@@ -440,6 +440,9 @@ impl SimClockFollower {
     }
 }
 
+/// How often an input follower looks for its topic's publisher while there is none.
+const INPUT_RETRY: Duration = Duration::from_millis(500);
+
 /// A thread that takes an input topic other processes publish (`odometry`, `imu`) to the
 /// core, whenever a publisher offers it, on a node of its own (`umbrad-<topic>`).
 struct InputFollower;
@@ -469,11 +472,18 @@ impl InputFollower {
             let mut last_seq = 0;
             while !stopped.load(Ordering::Relaxed) {
                 let Some(sub) = &subscription else {
-                    subscription = client
-                        .subscribe_when_available::<T>(Duration::from_millis(200))
-                        .ok();
+                    // One look for a publisher every INPUT_RETRY: a robot without an IMU
+                    // (or before its motor controller starts) costs next to nothing, where
+                    // looking every 50 ms cost a quarter of a per cent of a core.
+                    subscription = client.subscribe::<T>().ok();
                     if subscription.is_some() {
                         tracing::info!(topic = T::NAME, "subscribed");
+                    } else {
+                        let until = std::time::Instant::now() + INPUT_RETRY;
+                        while !stopped.load(Ordering::Relaxed) && std::time::Instant::now() < until
+                        {
+                            std::thread::sleep(Duration::from_millis(50));
+                        }
                     }
                     continue;
                 };
