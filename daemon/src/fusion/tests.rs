@@ -845,6 +845,42 @@ fn a_wall_seen_while_gps_is_good_learns_the_receivers_offset_across_it() {
 }
 
 #[test]
+fn a_wall_the_camera_was_kept_off_is_taken_again_under_gps_and_never_registered_twice() {
+    // At 20 s the wall's planes move 0.4 m in one frame and stay there (a camera bumped on
+    // its mount, or a turn the motion model had wrong): the camera is taken to have stepped
+    // off the wall, and its next frames go on from there. Under GPS the gate judges them
+    // again at the next fix taken; the wall is never registered a second time beside itself.
+    let mut fusion = Fusion::new(&config(vec![wall(-5.0, "wall")]), None);
+    let mut matched_at_21 = 0;
+    let run = drive_inputs(
+        &mut fusion,
+        40.0,
+        1.0,
+        |epoch| fix(epoch, (0.0, 0.0), 1.5),
+        |t| vec![plane(t, -5.0, if t < 20.0 { 0.0 } else { 0.4 })],
+    );
+    for (t, p) in &run.samples {
+        if *t <= 21.0 {
+            matched_at_21 = p.planes_matched;
+        }
+    }
+    let last = run.samples.last().unwrap().1;
+    assert_eq!(
+        fusion.map().surfaces.len(),
+        1,
+        "{:?}",
+        fusion.map().surfaces
+    );
+    // 10 planes a second from 21 s to 40 s, all but a few of them taken.
+    assert!(
+        last.planes_matched >= matched_at_21 + 170,
+        "{} then {}",
+        matched_at_21,
+        last.planes_matched
+    );
+}
+
+#[test]
 fn a_face_that_ends_dead_reckoning_is_smoothed_in_not_jumped() {
     let walls = || config(vec![wall(-5.0, "piers")]);
     // Each face puts right what the wheels and the compass let drift between the faces.
