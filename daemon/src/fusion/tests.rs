@@ -779,17 +779,17 @@ fn a_gyro_finds_the_compass_departing_and_carries_the_heading_through_it() {
     let (plain_worst, plain_inside) = across(&plain);
     let (bent_worst, bent_inside) = across(&bent);
     assert!(
-        plain_worst < 0.3 && plain_inside > 0.95,
+        plain_worst < 0.05 && plain_inside > 0.95,
         "{plain_worst:.3} m, {plain_inside:.3} inside"
     );
     assert!(
-        bent_worst < 1.2 * plain_worst.max(0.1) && bent_inside > 0.95,
+        bent_worst < 1.2 * plain_worst.max(0.02) && bent_inside > 0.95,
         "{bent_worst:.3} m against {plain_worst:.3} m, {bent_inside:.3} inside"
     );
-    // Under the structure 90 headings come at 1 Hz: most of the bent ones are refused,
-    // hardly any of the others.
+    // Under the structure 90 headings come at 1 Hz: nearly all of the bent ones are
+    // refused, hardly any of the others.
     assert!(
-        refused.counters().compass_rejected >= 60,
+        refused.counters().compass_rejected >= 80,
         "{:?}",
         refused.counters()
     );
@@ -801,11 +801,7 @@ fn a_gyro_finds_the_compass_departing_and_carries_the_heading_through_it() {
     // Without the gyro the wheels' slip leaves the heading too loose to tell: the same 10°
     // drags the position metres across.
     let (wheels, _) = under_steel_with(walls(), 10.0, None);
-    assert!(
-        across(&wheels).0 > 2.0 * bent_worst,
-        "{:?}",
-        across(&wheels)
-    );
+    assert!(across(&wheels).0 > 2.0, "{:?}", across(&wheels));
 }
 
 #[test]
