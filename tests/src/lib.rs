@@ -102,6 +102,19 @@ pub fn release_sim_run(
     sim_summary(&mut sim, summary, limit)
 }
 
+/// The text of a scenario file whose cameras name their rigs relative to it (`"../rigs/..."`,
+/// as the shipped ones do), those paths made absolute, so that the text can be changed and
+/// written anywhere (a test's scratch directory).
+pub fn scenario_text_anywhere(scenario: &Path) -> String {
+    let text = std::fs::read_to_string(scenario)
+        .unwrap_or_else(|e| panic!("reading {}: {e}", scenario.display()));
+    let rigs = scenario
+        .parent()
+        .expect("a file in a directory")
+        .join("../rigs");
+    text.replace("\"../rigs/", &format!("\"{}/", rigs.display()))
+}
+
 /// The expectation `name` of a `umbra-sim` summary.
 pub fn sim_expectation<'a>(summary: &'a serde_json::Value, name: &str) -> &'a serde_json::Value {
     summary["expectations"]

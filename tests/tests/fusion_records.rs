@@ -9,7 +9,7 @@ use std::process::Command;
 use std::time::Duration;
 
 use serde_json::Value;
-use umbra_tests::{release_binary, release_sim_run, Scratch};
+use umbra_tests::{release_binary, release_sim_run, scenario_text_anywhere, Scratch};
 
 /// Longest a run may take in wall time (10 to 30 s on this kind of machine).
 const RUN_LIMIT: Duration = Duration::from_secs(300);
@@ -139,9 +139,7 @@ fn max_switch_jump(samples: &[Sample]) -> f64 {
 
 /// The street with `extra` appended (faults, structures).
 fn street_with(scratch: &Scratch, name: &str, extra: &str) -> PathBuf {
-    let text = std::fs::read_to_string(street()).unwrap();
-    let rigs = street().parent().unwrap().join("../rigs");
-    let text = text.replace("\"../rigs/", &format!("\"{}/", rigs.display()));
+    let text = scenario_text_anywhere(&street());
     scratch.write(name, &format!("{text}\n{extra}"))
 }
 

@@ -9,7 +9,7 @@ use std::path::{Path, PathBuf};
 use std::time::Duration;
 
 use serde_json::Value;
-use umbra_tests::{release_sim_run, sim_expectation, Scratch};
+use umbra_tests::{release_sim_run, scenario_text_anywhere, sim_expectation, Scratch};
 
 /// Longest a run may take in wall time (it takes 10 to 30 s on this kind of machine).
 const RUN_LIMIT: Duration = Duration::from_secs(300);
@@ -93,15 +93,12 @@ fn under_the_flyover_the_position_holds_on_two_seeds() {
 #[test]
 fn without_its_cameras_the_robot_is_dead_reckoned_into_none_under_the_deck() {
     let scratch = Scratch::new("fly-dark");
-    let scenario = std::fs::read_to_string(shipped("flyover.toml")).unwrap();
-    let rigs = shipped("../rigs");
+    let scenario = scenario_text_anywhere(&shipped("flyover.toml"));
     // It stops under the deck well before 260 s: the rest would be waiting.
     let dark = format!(
         "{}\n[[fault]]\nkind = \"camera_dark\"\ndevice = \"up\"\nat_s = 0.5\nduration_s = 259.0\n\n\
          [[fault]]\nkind = \"camera_dark\"\ndevice = \"left\"\nat_s = 0.5\nduration_s = 259.0\n",
-        scenario
-            .replace("\"../rigs/", &format!("\"{}/", rigs.display()))
-            .replace("duration_s = 500.0", "duration_s = 260.0")
+        scenario.replace("duration_s = 500.0", "duration_s = 260.0")
     );
     let path = scratch.write("flyover-dark.toml", &dark);
     let (code, without) = run(&scratch, &path, 4);
@@ -167,16 +164,13 @@ fn after_an_outage_in_an_open_field_refused_fixes_move_the_robot_on_instead_of_a
 /// `gyro`, an IMU on `imu` at 50 Hz; run on `seed` in its own scratch.
 fn flyover_with(name: &str, deviation_deg: f64, gyro: bool, seed: u64) -> (Option<i32>, Value) {
     let scratch = Scratch::new(name);
-    let scenario = std::fs::read_to_string(shipped("flyover.toml")).unwrap();
-    let rigs = shipped("../rigs");
+    let scenario = scenario_text_anywhere(&shipped("flyover.toml"));
     let start = "start = { east_m = 0.0, north_m = 0.0, heading_deg = 0.0 }\n";
     assert!(scenario.contains(start) && scenario.contains("compass_deviation_deg = 2.0\n"));
-    let mut text = scenario
-        .replace("\"../rigs/", &format!("\"{}/", rigs.display()))
-        .replace(
-            "compass_deviation_deg = 2.0\n",
-            &format!("compass_deviation_deg = {deviation_deg:.1}\n"),
-        );
+    let mut text = scenario.replace(
+        "compass_deviation_deg = 2.0\n",
+        &format!("compass_deviation_deg = {deviation_deg:.1}\n"),
+    );
     if gyro {
         text = text.replace(start, &format!("{start}imu = {{ rate_hz = 50.0 }}\n"));
     }
