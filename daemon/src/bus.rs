@@ -37,14 +37,6 @@ pub enum PublishError {
         /// iceoryx2's error.
         detail: String,
     },
-    /// A device thread that publishes could not be started.
-    #[error("cannot start the {what} thread: {detail}")]
-    Thread {
-        /// `gps` or `sonar`.
-        what: &'static str,
-        /// Why.
-        detail: String,
-    },
 }
 
 /// A sample loaned ahead of its publication.
@@ -151,34 +143,6 @@ impl<T: Topic> TopicPublisher<T> {
             if let Err(e) = self.notifier.notify() {
                 tracing::debug!(topic = T::NAME, error = ?e, "notify failed");
             }
-        }
-    }
-}
-
-/// Who publishes a device thread's samples ([`crate::gps::task`], [`crate::sonar::task`]).
-#[derive(Debug, Clone)]
-pub(crate) enum Role {
-    /// The thread does, on `bus`, from the daemon's start at `start_ns` (the core's
-    /// [`crate::core::CoreEvent::Start`] time), connecting new subscribers every `refresh`.
-    Publish {
-        /// The bus.
-        bus: BusConfig,
-        /// The daemon's start, CLOCK_MONOTONIC ns.
-        start_ns: u64,
-        /// How often new subscribers are connected.
-        refresh: Duration,
-    },
-    /// The core does (lockstep): the thread relays the traffic, on the clock of its own the
-    /// core moves.
-    Relay(crate::device::ClockSteps),
-}
-
-impl Role {
-    /// In lockstep, the thread's clock.
-    pub(crate) fn steps(&self) -> Option<crate::device::ClockSteps> {
-        match self {
-            Self::Relay(steps) => Some(steps.clone()),
-            Self::Publish { .. } => None,
         }
     }
 }

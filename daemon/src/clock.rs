@@ -179,6 +179,16 @@ pub fn wall(d: Duration) -> Duration {
     }
 }
 
+/// The `CLOCK_MONOTONIC` time (ns) at which the daemon's clock reads `ns`, for a timer on
+/// `CLOCK_MONOTONIC` (a device thread's `timerfd`). Not in lockstep, where the simulator moves
+/// the time: there it is the time itself.
+pub fn mono_at(ns: u64) -> u64 {
+    match SCALED.get() {
+        Some(s) => s.origin_ns + (ns.saturating_sub(s.origin_ns) as f64 / s.rate) as u64,
+        None => ns,
+    }
+}
+
 /// The tokio instant at which the daemon's clock reads `ns` (now, when that has passed).
 pub fn instant_at(ns: u64) -> tokio::time::Instant {
     let wait = Duration::from_nanos(ns.saturating_sub(now_ns()));

@@ -43,6 +43,9 @@ pub enum RunError {
     /// The bus could not be opened.
     #[error("bus: {0}")]
     Bus(#[from] bus::PublishError),
+    /// A device thread could not be started.
+    #[error(transparent)]
+    Thread(#[from] device::ThreadError),
     /// A replay would publish beside another daemon on the same bus.
     #[error(
         "another umbrad (a live daemon or a replay) publishes in bus domain {domain:?}: replay \

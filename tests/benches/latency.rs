@@ -6,7 +6,7 @@
 //! cargo build --release -p umbrad -p umbractl  # the benchmark runs target/release/umbrad
 //! cargo bench -p umbra-tests --bench latency
 //! cargo bench -p umbra-tests --bench latency -- --epochs N --period-ms MS --no-spin --no-gpsd
-//!     --no-cli
+//!     --no-cli --umbrad PATH
 //! ```
 //!
 //! For each peer the benchmark feeds a scripted receiver (GGA, GSA, RMC per epoch) into a fresh
@@ -22,6 +22,8 @@
 //!   The sample's own timestamp (when umbrad read the sentence) splits each latency into the
 //!   pty's share and umbrad's plus the bus's. A second run with the probe busy-polling the
 //!   topic shows the path without the subscriber's wake-up.
+//! - `--umbrad PATH`: measure that daemon binary instead (a build of another commit, to run
+//!   side by side with this one in alternating runs).
 //! - `--subscribers N`: umbra again with N subscribers in all, one of which never reads. The
 //!   event-woken probe is measured once joined after the others (notified last) and once
 //!   before them (notified first); with busy-polling on, a busy-polling probe among them
@@ -105,6 +107,9 @@ struct Options {
     /// `[bus] max_subscribers` of the daemon and of the bus-only publisher (raised to fit
     /// `--subscribers`).
     max_subscribers: usize,
+    /// The daemon to measure, where not `target/release/umbrad` (a build of another commit,
+    /// run side by side with this one).
+    umbrad: Option<PathBuf>,
 }
 
 impl Options {
@@ -118,6 +123,7 @@ impl Options {
             record: false,
             cli: true,
             max_subscribers: umbra_msg::DEFAULT_MAX_SUBSCRIBERS,
+            umbrad: None,
         };
         let mut args = std::env::args().skip(1);
         while let Some(arg) = args.next() {
@@ -158,11 +164,18 @@ impl Options {
                 "--no-gpsd" => o.gpsd = false,
                 "--record" => o.record = true,
                 "--no-cli" => o.cli = false,
+                "--umbrad" => {
+                    let path = PathBuf::from(args.next().ok_or("--umbrad needs a path")?);
+                    if !path.is_file() {
+                        return Err(format!("--umbrad {}: no such file", path.display()));
+                    }
+                    o.umbrad = Some(path);
+                }
                 other => {
                     return Err(format!(
                         "unknown argument {other:?}; options: --epochs N, --period-ms MS, \
                          --subscribers N, --max-subscribers N, --no-spin, --no-gpsd, --no-cli, \
-                         --record"
+                         --record, --umbrad PATH"
                     ))
                 }
             }
@@ -183,7 +196,7 @@ fn main() {
             std::process::exit(2);
         }
     };
-    let umbrad = match release_umbrad() {
+    let umbrad = match options.umbrad.clone().map_or_else(release_umbrad, Ok) {
         Ok(path) => path,
         Err(e) => {
             eprintln!("latency: {e}");

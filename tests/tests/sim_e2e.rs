@@ -363,6 +363,9 @@ fn an_unplugged_receiver_is_dead_reckoned_through_and_a_silent_sonar_stops_the_r
         .subscribe_when_available::<Position>(Duration::from_secs(20))
         .expect("position");
     let (mut absent_at, mut back_at, mut blind_at) = (None, None, None);
+    // The receiver's entry starts `absent` until the port opens: the unplug is the first
+    // `absent` after it was receiving.
+    let mut received = false;
     let (mut reckoned, mut position_stop) = (0u32, None);
     let mut sim_s = 0.0;
     let until = Instant::now() + RUN_LIMIT;
@@ -373,7 +376,8 @@ fn an_unplugged_receiver_is_dead_reckoned_through_and_a_silent_sonar_stops_the_r
         while let Some(d) = devices.try_next().unwrap() {
             let gps = d.entries().iter().find(|e| fixed_str(&e.name) == "gps");
             let Some(gps) = gps else { continue };
-            if gps.state == device_state::ABSENT && absent_at.is_none() && sim_s > 1.0 {
+            received |= gps.state == device_state::RECEIVING;
+            if gps.state == device_state::ABSENT && absent_at.is_none() && received {
                 absent_at = Some(sim_s);
             }
             if absent_at.is_some() && gps.state == device_state::RECEIVING && back_at.is_none() {

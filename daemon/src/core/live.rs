@@ -15,9 +15,11 @@ use tokio::task::JoinSet;
 
 use super::lockstep::{Acks, DeviceClocks};
 use super::{ControlEvent, Core, CoreEvent};
-use crate::bus::{Bus, Offered, PublishError, Role};
+use crate::bus::{Bus, Offered};
 use crate::config::Config;
-use crate::device::{ClockAnswer, DeviceRegistry, DeviceReport, DeviceThread, Inbox, ThreadClock};
+use crate::device::{
+    ClockAnswer, DeviceRegistry, DeviceReport, DeviceThread, Inbox, Role, ThreadClock, ThreadError,
+};
 use crate::laser::task::CameraEvent;
 use crate::record::Recorder;
 use crate::service::ServiceManager;
@@ -323,7 +325,7 @@ fn inbox<T: 'static>(
 }
 
 /// Starts a device thread, its trackers from the registry, in a role.
-type DeviceSpawn<'a> = dyn Fn(&mut DeviceRegistry, Role) -> Result<DeviceThread, PublishError> + 'a;
+type DeviceSpawn<'a> = dyn Fn(&mut DeviceRegistry, Role) -> Result<DeviceThread, ThreadError> + 'a;
 
 /// What a device thread does with its samples: publishes them, or in lockstep relays them on
 /// a clock of its own, whose other side (the next of `clocks`) is returned for the loop.
@@ -348,11 +350,9 @@ fn device_role(
         let _ = events.send(LoopEvent::Answer(a));
     });
     let (clock, steps) =
-        ThreadClock::new(clocks.next_thread(), start_ns, answers).map_err(|e| {
-            PublishError::Thread {
-                what: "device clock",
-                detail: format!("eventfd: {e}"),
-            }
+        ThreadClock::new(clocks.next_thread(), start_ns, answers).map_err(|e| ThreadError {
+            what: "device clock",
+            detail: format!("eventfd: {e}"),
         })?;
     Ok((Role::Relay(steps), Some(clock)))
 }

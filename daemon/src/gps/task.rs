@@ -1,14 +1,16 @@
 //! The GPS device thread: owns the receiver's serial port (or a replayed log) on a thread of
 //! its own, and is the fast path from a byte on the wire to a `gps` sample on the bus.
 //!
-//! It blocks in `ppoll` on the port ([`BlockingPort`]); when bytes come it steps its own
-//! [`Receiver`] on the read buffer, publishes every sample that completes on a publisher of its
-//! own, notifies, and only then tells the core what happened ([`PortTraffic`]: the bytes, the
-//! stream broken or ended, and each time it stepped the receiver's deadline,
-//! [`PortInput::Due`]). The core steps an identical [`Receiver`] on exactly that traffic, so it
-//! gets every fix (for fusion and navigation) and the record replays it, without anything on
-//! the publishing path waiting for the core, allocating or formatting. Between epochs, on any
-//! wake that publishes nothing, the next sample is loaned ahead ([`crate::bus::TopicPublisher::prepare`]).
+//! It runs on the device-thread shell ([`crate::device::shell`]): a current-thread tokio
+//! runtime of its own waits on the port (tokio-serial); when bytes come the same task steps the
+//! thread's own [`Receiver`] on the read buffer, publishes every sample that completes on a
+//! publisher of its own, notifies, and only then tells the core what happened
+//! ([`PortTraffic`]: the bytes, the stream broken or ended, and each time it stepped the
+//! receiver's deadline, [`PortInput::Due`]). The core steps an identical [`Receiver`] on exactly
+//! that traffic, so it gets every fix (for fusion and navigation) and the record replays it,
+//! without anything on the publishing path waiting for the core, allocating or formatting.
+//! Between epochs, on any wake that publishes nothing, the next sample is loaned ahead
+//! ([`crate::bus::TopicPublisher::prepare`]).
 //!
 //! In lockstep with a simulator the thread only relays the traffic: the core steps the
 //! receiver on the simulator's time and publishes, as it does on a replay. The thread's own
@@ -18,26 +20,24 @@
 //! The port is reopened with bounded backoff whenever it fails, hits EOF, its path disappears,
 //! or its path starts leading to another tty (a USB receiver that came back under a new name
 //! behind the same `/dev/serial/by-id/...` link). A port silent for longer than the gate's
-//! staleness timeout shows `stale` on `devices`.
+//! staleness timeout shows `stale` on `devices`. A replayed log (`source = "replay:..."`) is fed
+//! by the thread's [`Work`] on the log's own epoch times, through the same lane.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::time::Duration;
 
 use umbra_msg::{device_kind, device_state, BusConfig, GpsFix};
 
 use super::config::{GpsSection, GpsSource};
-use crate::bus::{OwnPublisher, PublishError, Role};
+use crate::bus::{OwnPublisher, PublishError};
 use crate::clock;
 use crate::device::{
-    Backoff, BlockingPort, DeviceRegistry, DeviceThread, Inbox, PortEvent, PortInput, PortLink,
-    PortTraffic, Wait, Wake,
+    Backoff, DeviceRegistry, DeviceThread, Inbox, Io, Lane, PortInput, PortLink, PortTraffic, Role,
+    SerialPort, Shell, ThreadError, ThreadPort, Work,
 };
 use crate::gps::epoch::EpochAssembler;
 use crate::gps::nmea::Decoder;
 use crate::gps::Receiver;
-
-/// How often counters are reported, the device path is checked and silence looked for.
-const HOUSEKEEPING: Duration = Duration::from_millis(250);
 
 /// Starts the receiver's thread, with its tracker from `registry`. With [`Role::Publish`] it
 /// returns once the thread's publisher is up (or failed to come up).
@@ -46,48 +46,47 @@ pub(crate) fn spawn(
     registry: &mut DeviceRegistry,
     traffic: Inbox<PortTraffic>,
     role: Role,
-) -> Result<DeviceThread, PublishError> {
+) -> Result<DeviceThread, ThreadError> {
     let (kind, path) = match config.source() {
         GpsSource::Replay(file) => (device_kind::GPS_REPLAY, file),
         GpsSource::Serial(dev) => (device_kind::GPS, dev),
     };
     let tracker = registry.tracker(&config.name, kind, &path);
     let config = config.clone();
-    let lane_config = config.clone();
-    DeviceThread::spawn(
-        "gps",
-        role.steps(),
-        move || match role {
+    DeviceThread::spawn("gps", role.steps(), move || {
+        let lane = match role {
             Role::Publish {
                 bus,
                 start_ns,
                 refresh,
-            } => Lane::open(&lane_config, &bus, start_ns, refresh).map(Some),
-            Role::Relay(_) => Ok(None),
-        },
-        move |lane, stop| {
-            let stale_ns = (config.gate.stale_timeout_s * 1e9) as u64;
-            let mut thread = Thread {
-                lane,
-                link: PortLink::new(tracker, traffic, 0, stale_ns),
-                stop,
-                housekeeping_at_ns: 0,
-            };
-            match config.source() {
-                GpsSource::Serial(path) => thread.run_serial(&config, &path),
-                GpsSource::Replay(file) => thread.run_replay(&config, &file),
+            } => Some(GpsLane::open(&config, &bus, start_ns, refresh)?),
+            Role::Relay(_) => None,
+        };
+        let stale_ns = (config.gate.stale_timeout_s * 1e9) as u64;
+        let mut link = PortLink::new(tracker, traffic, 0, stale_ns);
+        let (serial, replay) = match config.source() {
+            GpsSource::Serial(path) => {
+                let backoff = Backoff::new(
+                    Duration::from_secs_f64(config.reconnect_min_s),
+                    Duration::from_secs_f64(config.reconnect_max_s),
+                );
+                let serial = SerialPort::new(&path, config.baud, "gps", backoff);
+                (Some(serial), None)
             }
-        },
-    )
+            GpsSource::Replay(file) => (None, Some(Replay::open(&config, &file, &mut link))),
+        };
+        let ports = vec![ThreadPort { link, serial }];
+        Ok::<_, PublishError>(Shell::new(lane, ports, GpsWork { replay }))
+    })
 }
 
 /// The receiver and its publisher, on the thread: everything between a read and the notify.
-struct Lane {
+struct GpsLane {
     receiver: Receiver,
     out: OwnPublisher<GpsFix>,
 }
 
-impl Lane {
+impl GpsLane {
     /// Joins the bus as a node of its own and publishes the start sample, as the core's
     /// [`Receiver::start`] gives it.
     fn open(
@@ -104,9 +103,10 @@ impl Lane {
         lane.out.publish(start);
         Ok(lane)
     }
+}
 
-    /// Bytes read at `mono_ns`: whatever they complete goes out now. True if anything did.
-    fn read(&mut self, bytes: &[u8], mono_ns: u64) -> bool {
+impl Lane for GpsLane {
+    fn read(&mut self, _port: u8, bytes: &[u8], mono_ns: u64) -> bool {
         let Self { receiver, out } = self;
         let mut published = false;
         receiver.read(bytes, mono_ns, &mut |fix, _| {
@@ -116,118 +116,62 @@ impl Lane {
         published
     }
 
-    /// Any other input of the port.
-    fn input(&mut self, input: &PortInput) {
+    fn input(&mut self, _port: u8, input: &PortInput) {
         let Self { receiver, out } = self;
         receiver.input(input, &mut |fix, _| out.publish(fix));
     }
-}
 
-/// The thread's state: the lane (when it publishes), the port's link to the core.
-struct Thread<'a> {
-    lane: Option<Lane>,
-    link: PortLink,
-    stop: &'a Wake,
-    housekeeping_at_ns: u64,
-}
-
-impl Thread<'_> {
-    /// Steps `input` on the lane, then tells the core.
-    fn forward(&mut self, input: PortInput) {
-        if let Some(lane) = &mut self.lane {
-            lane.input(&input);
-        }
-        self.link.send(input);
-    }
-
-    /// Bytes read at `mono_ns`: published first, then to the core.
-    fn received(&mut self, bytes: &[u8], mono_ns: u64) {
-        let published = self
-            .lane
-            .as_mut()
-            .is_some_and(|lane| lane.read(bytes, mono_ns));
-        self.link.received(bytes, mono_ns);
-        if !published {
-            self.idle(mono_ns);
-        }
-    }
-
-    /// The receiver's deadline, when it has passed: the stale fix or the quiet line.
-    fn due(&mut self, now_ns: u64) {
-        let due = self
-            .lane
-            .as_ref()
-            .and_then(|lane| lane.receiver.next_deadline_ns())
-            .is_some_and(|due| due <= now_ns);
-        if due {
-            self.forward(PortInput::Due { mono_ns: now_ns });
-        }
+    fn next_deadline_ns(&self) -> Option<u64> {
+        self.receiver.next_deadline_ns()
     }
 
     fn idle(&mut self, now_ns: u64) {
-        if let Some(lane) = &mut self.lane {
-            lane.out.idle(now_ns);
-        }
+        self.out.idle(now_ns);
     }
 
     fn refresh(&mut self, now_ns: u64) {
-        if let Some(lane) = &mut self.lane {
-            lane.out.refresh(now_ns);
+        self.out.refresh(now_ns);
+    }
+
+    fn refresh_at_ns(&self) -> u64 {
+        self.out.refresh_at_ns()
+    }
+}
+
+/// The receiver's part of the thread: a replayed log's lines, when the source is one.
+struct GpsWork {
+    replay: Option<Replay>,
+}
+
+impl Work for GpsWork {
+    type Lane = GpsLane;
+
+    fn due(&mut self, _now_ns: u64, io: &mut Io<'_, GpsLane>) {
+        if let Some(replay) = &mut self.replay {
+            replay.feed(io);
         }
     }
 
-    /// When the thread must next wake with nothing read: the receiver's deadline, the next
-    /// housekeeping, the next connection refresh.
-    fn wake_at_ns(&self) -> u64 {
-        let lane = self.lane.as_ref();
-        let receiver = lane.and_then(|l| l.receiver.next_deadline_ns());
-        let refresh = lane.map(|l| l.out.refresh_at_ns());
-        [Some(self.housekeeping_at_ns), receiver, refresh]
-            .into_iter()
-            .flatten()
-            .min()
-            .unwrap_or(self.housekeeping_at_ns)
+    fn next_ns(&self) -> Option<u64> {
+        self.replay.as_ref().and_then(Replay::next_ns)
     }
+}
 
-    /// Housekeeping, when it is due: the port's path (a changed one breaks the stream), its
-    /// silence, a counter report.
-    fn housekeeping(&mut self, now_ns: u64, port: Option<&mut BlockingPort>) {
-        if now_ns < self.housekeeping_at_ns {
-            return;
-        }
-        self.housekeeping_at_ns = now_ns + HOUSEKEEPING.as_nanos() as u64;
-        if port.is_some_and(|port| port.check_path(&mut self.link.tracker)) {
-            self.forward(PortInput::Broken { mono_ns: now_ns });
-        }
-        self.link.housekeeping();
-        self.idle(now_ns);
-    }
+/// A replayed log, fed line by line on its own epochs' times.
+struct Replay {
+    log: Vec<u8>,
+    /// Where each line (with its ending) starts and ends in `log`, without `#` comments.
+    lines: Vec<(usize, usize)>,
+    next_line: usize,
+    feed_at_ns: u64,
+    passes: u64,
+    looped: bool,
+    pacing: Pacing,
+}
 
-    fn run_serial(&mut self, config: &GpsSection, path: &Path) {
-        let backoff = Backoff::new(
-            Duration::from_secs_f64(config.reconnect_min_s),
-            Duration::from_secs_f64(config.reconnect_max_s),
-        );
-        let mut port = BlockingPort::new(path, config.baud, "gps", backoff);
-        let mut buf = [0u8; 1024];
-        loop {
-            let now_ns = clock::now_ns();
-            self.due(now_ns);
-            self.refresh(now_ns);
-            self.housekeeping(now_ns, Some(&mut port));
-            let wake_at = self.wake_at_ns();
-            match port.wait(&mut buf, wake_at, self.stop, &mut self.link.tracker) {
-                Wait::Stop => return,
-                Wait::Timeout | Wait::Port(PortEvent::Opened) => {}
-                Wait::Port(PortEvent::Bytes { n, mono_ns }) => self.received(&buf[..n], mono_ns),
-                Wait::Port(PortEvent::Lost) => self.forward(PortInput::Broken {
-                    mono_ns: clock::now_ns(),
-                }),
-            }
-        }
-    }
-
-    fn run_replay(&mut self, config: &GpsSection, file: &PathBuf) {
+impl Replay {
+    /// Reads `file`: an unreadable one is reported on the port's tracker and feeds nothing.
+    fn open(config: &GpsSection, file: &Path, link: &mut PortLink) -> Self {
         let log = match std::fs::read(file) {
             Ok(bytes) => bytes,
             Err(e) => {
@@ -238,60 +182,62 @@ impl Thread<'_> {
                 } else {
                     device_state::ERROR
                 };
-                self.link.tracker.fail(state, &message, clock::now_ns());
+                link.tracker.fail(state, &message, clock::now_ns());
                 Vec::new()
             }
         };
         let lines = replay_lines(&log);
         if !log.is_empty() {
-            self.link
-                .tracker
-                .set_state(device_state::OPEN, clock::now_ns());
+            link.tracker.set_state(device_state::OPEN, clock::now_ns());
             tracing::info!(file = %file.display(), lines = lines.len(), "gps replay");
         }
-        // The log is paced by its own epochs' times: this thread reads them with a decoder of
-        // its own (the receiver's does the real decoding).
-        let mut pacing = Pacing {
-            decoder: Decoder::new(),
-            assembler: EpochAssembler::new(),
-            pacer: ReplayPacer::new(config.replay_speed),
-        };
-        let mut next_line = 0usize;
-        let mut feed_at_ns = clock::now_ns();
-        let mut passes = 0u64;
-        loop {
-            let now_ns = clock::now_ns();
-            self.due(now_ns);
-            self.refresh(now_ns);
-            self.housekeeping(now_ns, None);
-            let more = next_line < lines.len();
-            if more && now_ns >= feed_at_ns {
-                self.received(lines[next_line], now_ns);
-                feed_at_ns =
-                    clock::now_ns() + pacing.delay_after(lines[next_line]).as_nanos() as u64;
-                next_line += 1;
-                if next_line == lines.len() {
-                    passes += 1;
-                    self.forward(PortInput::Ended {
+        Self {
+            log,
+            lines,
+            next_line: 0,
+            feed_at_ns: clock::now_ns(),
+            passes: 0,
+            looped: config.replay_loop,
+            // The log is paced by its own epochs' times: the thread reads them with a decoder
+            // of its own (the receiver's does the real decoding).
+            pacing: Pacing {
+                decoder: Decoder::new(),
+                assembler: EpochAssembler::new(),
+                pacer: ReplayPacer::new(config.replay_speed),
+            },
+        }
+    }
+
+    /// When the next line is due, while there is one.
+    fn next_ns(&self) -> Option<u64> {
+        (self.next_line < self.lines.len()).then_some(self.feed_at_ns)
+    }
+
+    /// Feeds every line that is due.
+    fn feed(&mut self, io: &mut Io<'_, GpsLane>) {
+        while self.next_line < self.lines.len() && clock::now_ns() >= self.feed_at_ns {
+            let (start, end) = self.lines[self.next_line];
+            let line = &self.log[start..end];
+            io.received(0, line, clock::now_ns());
+            self.feed_at_ns = clock::now_ns() + self.pacing.delay_after(line).as_nanos() as u64;
+            self.next_line += 1;
+            if self.next_line == self.lines.len() {
+                self.passes += 1;
+                io.forward(
+                    0,
+                    PortInput::Ended {
                         mono_ns: clock::now_ns(),
-                    });
-                    pacing.assembler.flush(&mut |_| {});
-                    if config.replay_loop {
-                        next_line = 0;
-                        feed_at_ns = clock::now_ns() + pacing.pacer.nominal().as_nanos() as u64;
-                        tracing::debug!(passes, "gps replay looping");
-                    } else {
-                        tracing::info!("gps replay finished");
-                    }
+                    },
+                );
+                self.pacing.assembler.flush(&mut |_| {});
+                if self.looped {
+                    self.next_line = 0;
+                    self.feed_at_ns =
+                        clock::now_ns() + self.pacing.pacer.nominal().as_nanos() as u64;
+                    tracing::debug!(passes = self.passes, "gps replay looping");
+                } else {
+                    tracing::info!("gps replay finished");
                 }
-                continue;
-            }
-            let mut wake_at = self.wake_at_ns();
-            if next_line < lines.len() {
-                wake_at = wake_at.min(feed_at_ns);
-            }
-            if !self.stop.sleep_until(wake_at) {
-                return;
             }
         }
     }
@@ -321,11 +267,18 @@ impl Pacing {
     }
 }
 
-/// The lines of a replay log with their line endings, without `#` comment lines.
-fn replay_lines(log: &[u8]) -> Vec<&[u8]> {
-    log.split_inclusive(|&b| b == b'\n')
-        .filter(|line| !line.starts_with(b"#"))
-        .collect()
+/// Where the lines of a replay log start and end (with their line endings), without `#`
+/// comment lines.
+fn replay_lines(log: &[u8]) -> Vec<(usize, usize)> {
+    let mut start = 0;
+    let mut lines = Vec::new();
+    for line in log.split_inclusive(|&b| b == b'\n') {
+        if !line.starts_with(b"#") {
+            lines.push((start, start + line.len()));
+        }
+        start += line.len();
+    }
+    lines
 }
 
 /// Paces a replay by the epochs' own UTC times.
@@ -363,7 +316,10 @@ mod tests {
     #[test]
     fn replay_lines_drop_comments_and_keep_endings() {
         let log = b"# header\n$GPGGA,1*00\r\n# note\n$GPRMC,2*00\r\n$GPGSA";
-        let lines = replay_lines(log);
+        let lines: Vec<&[u8]> = replay_lines(log)
+            .into_iter()
+            .map(|(start, end)| &log[start..end])
+            .collect();
         assert_eq!(
             lines,
             vec![
