@@ -72,6 +72,13 @@ expect -rw-r--r-- etc/umbra/umbrad.toml
 expect -rw-r--r-- usr/share/doc/umbra/examples/umbrad.toml
 expect -rw-r--r-- usr/share/doc/umbra/examples/99-umbra.rules
 expect -rw-r--r-- usr/share/doc/umbra/README.md
+# Every page of docs/ beside it, so that the README's links resolve in the installed copy too.
+for page in docs/*.md; do
+    expect -rw-r--r-- "usr/share/doc/umbra/$page"
+done
+if awk '$1 ~ /^-/ { print $2 }' "$out/modes" | grep -x '\./usr/share/doc/umbra/docs/.*' | grep -vxF -f <(for p in docs/*.md; do echo "./usr/share/doc/umbra/$p"; done); then
+    fail "the package holds pages that docs/ does not"
+fi
 expect -rw-r--r-- usr/share/doc/umbra/copyright
 # The udev rules are an example to adapt: never active as installed.
 if grep -E '\./(usr/)?lib/udev/|\./etc/udev/' "$out/modes"; then
@@ -112,6 +119,10 @@ cmp systemd/umbra.sysusers "$out/root/usr/lib/sysusers.d/umbra.conf" || fail "pa
 cmp systemd/umbra.tmpfiles "$out/root/usr/lib/tmpfiles.d/umbra.conf" || fail "packaged tmpfiles differs"
 cmp systemd/umbrad.toml "$out/root/etc/umbra/umbrad.toml" || fail "packaged config differs"
 cmp config/umbrad.toml "$out/root/usr/share/doc/umbra/examples/umbrad.toml" || fail "packaged reference config differs"
+cmp README.md "$out/root/usr/share/doc/umbra/README.md" || fail "packaged README differs"
+for page in docs/*.md; do
+    cmp "$page" "$out/root/usr/share/doc/umbra/$page" || fail "packaged $page differs"
+done
 # The packaged daemon accepts the packaged config.
 "$out/root/usr/bin/umbrad" --config "$out/root/etc/umbra/umbrad.toml" --check
 "$out/root/usr/bin/umbractl" --help >/dev/null
