@@ -58,7 +58,7 @@ fn example_rigs_load() {
 
 #[test]
 fn example_5beam_spells_out_the_defaults() {
-    // The README points at this file for the [detect] and [solve] keys: keep it equal to them.
+    // docs/laser.md points at this file for the [detect] and [solve] keys: keep it equal to them.
     let five = Rig::load(&rigs_dir().join("example-5beam.toml")).unwrap();
     assert_eq!(five.detect, DetectSettings::default());
     assert_eq!(five.solve, SolveSettings::default());

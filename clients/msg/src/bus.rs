@@ -25,8 +25,9 @@ pub const DEFAULT_DOMAIN: &str = "umbra";
 pub const DEFAULT_ROOT: &str = "/tmp/iceoryx2";
 /// Subscribers a topic accepts by default (`[bus] max_subscribers`): a UI, a logger, a motor
 /// controller and a dozen `umbractl watch` sessions fit with room to spare. The bound costs the
-/// publisher on every loan and send, whether the places are taken or not (see the README's
-/// latency figures), so it is sized to need rather than to the most a machine could run.
+/// publisher on every loan and send, whether the places are taken or not (see the latency
+/// figures in docs/benchmarks.md), so it is sized to need rather than to the most a machine
+/// could run.
 pub const DEFAULT_MAX_SUBSCRIBERS: usize = 32;
 /// The largest `max_subscribers` a bus may be given (what [`MAX_NODES`] leaves room for).
 pub const MAX_SUBSCRIBERS: usize = 128;

@@ -151,7 +151,7 @@ pub struct GpsFix {
     pub vdop: f64,
     /// Position dilution of precision.
     pub pdop: f64,
-    /// Estimated horizontal position error, m (1σ-equivalent radial, see the README).
+    /// Estimated horizontal position error, m (1σ-equivalent radial, see docs/configuration.md, "Quality gate").
     pub epe_h_m: f64,
     /// Estimated vertical position error, m.
     pub epe_v_m: f64,

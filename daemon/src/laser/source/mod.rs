@@ -6,8 +6,8 @@
 //!   ([`crate::v4l2::capture`]), detects in the driver's buffer in place (MJPEG decoded to
 //!   luma first), and reopens the device with backoff when it fails or goes.
 //! - **files** ([`files`]): a tokio task loads the images once and replays them in a loop
-//!   at `fps`. Detection runs inline on the task: it takes about 0.1 ms per frame (README,
-//!   "Laser-visual positioning"), less than handing the frame to a blocking thread would.
+//!   at `fps`. Detection runs inline on the task: it takes about 0.1 ms per frame
+//!   (docs/laser.md), less than handing the frame to a blocking thread would.
 //! - **bus** ([`bus`]): one dedicated thread for every bus camera subscribes to the
 //!   `frames` topic, the one topic the daemon reads. iceoryx2 waits block, so they never run on
 //!   a tokio worker; the thread sleeps on the topic's listener, runs the detector on each
