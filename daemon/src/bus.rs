@@ -178,7 +178,7 @@ impl<T: Topic> OwnPublisher<T> {
 
     /// Stamps `sample` with the topic's next sequence number and publishes it.
     pub(crate) fn publish(&mut self, sample: T) {
-        let sample = crate::core::stamp(&mut self.seq, sample);
+        let sample = crate::contract::stamp(&mut self.seq, sample);
         self.publisher.publish(&sample);
     }
 
@@ -340,9 +340,9 @@ impl Bus {
     }
 }
 
-impl crate::core::Outputs for Bus {
-    fn publish(&mut self, sample: crate::core::SampleRef<'_>) {
-        use crate::core::SampleRef;
+impl crate::contract::Outputs for Bus {
+    fn publish(&mut self, sample: crate::contract::SampleRef<'_>) {
+        use crate::contract::SampleRef;
         match sample {
             SampleRef::Gps(s) => {
                 if let Some(gps) = &mut self.gps {

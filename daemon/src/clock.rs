@@ -25,7 +25,7 @@ use std::time::Duration;
 
 use serde::{Deserialize, Serialize};
 
-use crate::config::Invalid;
+use crate::config::invalid::Invalid;
 
 /// The fastest simulated clock, as a multiple of real time.
 pub const MAX_RATE: f64 = 1000.0;

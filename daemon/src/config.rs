@@ -18,7 +18,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::sonar::config::SonarConfig;
 
-mod invalid;
+pub mod invalid;
 pub use invalid::Invalid;
 
 // The domains' sections, also under the names they had before each domain owned its own

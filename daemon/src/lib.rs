@@ -18,6 +18,7 @@ pub mod body;
 pub mod bus;
 pub mod clock;
 pub mod config;
+pub mod contract;
 pub mod core;
 pub mod device;
 pub mod fusion;
@@ -35,7 +36,7 @@ use std::future::Future;
 use thiserror::Error;
 
 pub use crate::config::Config;
-pub use crate::core::CoreEvent;
+pub use crate::contract::CoreEvent;
 
 /// Why the daemon could not run.
 #[derive(Debug, Error)]

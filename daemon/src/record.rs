@@ -33,7 +33,7 @@ use std::time::{Duration, Instant};
 
 use thiserror::Error;
 
-use crate::core::CoreEvent;
+use crate::contract::CoreEvent;
 use crate::laser::{Frame, Image, PixelFormat};
 
 /// The version of the record's contents (the events' encoding). A record of another version
@@ -247,7 +247,7 @@ impl Recorder {
             .add_schema(
                 "umbra.CoreEvent",
                 "rust-postcard",
-                b"umbrad::core::CoreEvent, postcard 1 encoding; see daemon/src/core/event.rs",
+                b"umbrad::contract::CoreEvent, postcard 1 encoding; see daemon/src/contract.rs",
             )
             .map_err(mcap_err)?;
         let frame_schema = writer
@@ -898,7 +898,7 @@ mod tests {
         let (_, imu) = &events()[203];
         assert_eq!(code(&CoreEvent::Tick { mono_ns: 1 }), 1);
         assert_eq!(code(odometry), 6);
-        let control = CoreEvent::Control(Box::new(crate::core::ControlEvent {
+        let control = CoreEvent::Control(Box::new(crate::contract::ControlEvent {
             mono_ns: 1,
             command: 0,
             payload: Vec::new(),

@@ -27,11 +27,11 @@ use std::time::{Duration, Instant};
 use umbra_msg::{device_kind, device_state, set_fixed_str, DeviceEntry};
 use umbra_tests::Scratch;
 use umbrad::body::{BodyPose, Mount};
+use umbrad::contract::{DeviceReport, PortInput, PortTraffic};
 use umbrad::core::replay::replay_into;
 use umbrad::core::{CoreEvent, Outputs, SampleRef};
-use umbrad::device::{DeviceReport, PortInput, PortTraffic};
 use umbrad::laser::synth::{render, PlanePose, SceneSettings};
-use umbrad::laser::{task::process, Detector, Rig};
+use umbrad::laser::{process::process, Detector, Rig};
 use umbrad::record::{RecordHeader, Recorder};
 
 const MS: u64 = 1_000_000;

@@ -20,7 +20,7 @@ use crate::config::Config;
 use crate::device::{
     ClockAnswer, DeviceRegistry, DeviceReport, DeviceThread, Inbox, Role, ThreadClock, ThreadError,
 };
-use crate::laser::task::CameraEvent;
+use crate::laser::event::CameraEvent;
 use crate::record::Recorder;
 use crate::service::ServiceManager;
 use crate::{gps, sonar, RunError};
@@ -123,7 +123,7 @@ pub(crate) async fn run(
             })
         })
         .transpose()?;
-    crate::laser::task::spawn(
+    crate::laser::source::spawn(
         &config.camera,
         &config.bus.bus_config(),
         &mut registry,

@@ -9,18 +9,17 @@
 //! Adding a capability costs a field here and an arm in [`Core::step`].
 
 mod devices;
-pub mod event;
 pub(crate) mod live;
 mod lockstep;
 pub mod replay;
 
 use umbra_msg::control::{ControlReply, RouteWaypoint};
 use umbra_msg::{
-    DeviceStatus, GpsFix, Guidance, ObstacleState, PlaneObservation, Position, Topic,
-    ViewObservation,
+    DeviceStatus, GpsFix, Guidance, ObstacleState, PlaneObservation, Position, ViewObservation,
 };
 
-pub use event::{ControlEvent, CoreEvent};
+use crate::contract::stamp;
+pub use crate::contract::{ControlEvent, CoreEvent, Outputs, Sample, SampleRef};
 
 use crate::config::Config;
 use crate::device::{PortInput, PortTraffic};
@@ -32,71 +31,6 @@ use crate::nav::{Nav, ReceiverRoute};
 use crate::sonar::Array;
 use devices::DeviceTable;
 
-/// One published sample, borrowed.
-#[derive(Debug, Clone, Copy)]
-pub enum SampleRef<'a> {
-    /// `gps`.
-    Gps(&'a GpsFix),
-    /// `position`.
-    Position(&'a Position),
-    /// `obstacles`.
-    Obstacles(&'a ObstacleState),
-    /// `laser`.
-    Laser(&'a PlaneObservation),
-    /// `view`.
-    View(&'a ViewObservation),
-    /// `devices`.
-    Devices(&'a DeviceStatus),
-    /// `guidance`.
-    Guidance(&'a Guidance),
-}
-
-/// One published sample, owned (a test's or a dump's copy).
-#[derive(Debug, Clone, PartialEq)]
-pub enum Sample {
-    /// `gps`.
-    Gps(Box<GpsFix>),
-    /// `position`.
-    Position(Box<Position>),
-    /// `obstacles`.
-    Obstacles(Box<ObstacleState>),
-    /// `laser`.
-    Laser(Box<PlaneObservation>),
-    /// `view`.
-    View(Box<ViewObservation>),
-    /// `devices`.
-    Devices(Box<DeviceStatus>),
-    /// `guidance`.
-    Guidance(Box<Guidance>),
-}
-
-impl SampleRef<'_> {
-    /// An owned copy.
-    pub fn to_owned(self) -> Sample {
-        match self {
-            SampleRef::Gps(s) => Sample::Gps(Box::new(*s)),
-            SampleRef::Position(s) => Sample::Position(Box::new(*s)),
-            SampleRef::Obstacles(s) => Sample::Obstacles(Box::new(*s)),
-            SampleRef::Laser(s) => Sample::Laser(Box::new(*s)),
-            SampleRef::View(s) => Sample::View(Box::new(*s)),
-            SampleRef::Devices(s) => Sample::Devices(Box::new(*s)),
-            SampleRef::Guidance(s) => Sample::Guidance(Box::new(*s)),
-        }
-    }
-}
-
-/// Where the core's samples go.
-pub trait Outputs {
-    /// Publishes one sample (its header already stamped).
-    fn publish(&mut self, sample: SampleRef<'_>);
-}
-
-impl Outputs for Vec<Sample> {
-    fn publish(&mut self, sample: SampleRef<'_>) {
-        self.push(sample.to_owned());
-    }
-}
-
 /// Each topic's next sequence number.
 #[derive(Debug, Default)]
 struct Sequence {
@@ -107,15 +41,6 @@ struct Sequence {
     view: u64,
     devices: u64,
     guidance: u64,
-}
-
-/// Stamps `sample`'s header with the topic's next sequence number and the bus schema.
-pub(crate) fn stamp<T: Topic>(counter: &mut u64, mut sample: T) -> T {
-    *counter += 1;
-    let header = sample.header_mut();
-    header.seq = *counter;
-    header.schema_version = umbra_msg::SCHEMA_VERSION;
-    sample
 }
 
 /// The sink, seen through each topic: every sample is stamped with its topic's next sequence

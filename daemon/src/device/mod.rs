@@ -19,13 +19,12 @@ pub(crate) mod shell;
 pub mod wait;
 
 use std::path::Path;
-use std::sync::Arc;
 use std::time::Duration;
 
 use crate::clock;
-use serde::{Deserialize, Serialize};
-use umbra_msg::{device_state, fixed_str, set_fixed_str, DeviceEntry};
+use umbra_msg::{device_state, set_fixed_str, DeviceEntry};
 
+pub use crate::contract::{DecodeCounters, DeviceReport, Inbox, PortInput, PortTraffic};
 pub use serial::{
     lower_latency_timer, open_serial, path_changed, set_low_latency, DeviceIdentity, OpenError,
     OpenPort, PortLatency, PortRead, SerialPort,
@@ -35,208 +34,6 @@ pub use wait::{ClockAnswer, ClockSteps, ThreadClock, Wake};
 
 /// Counter-only reports are sent at most this often; state changes go out at once.
 const REPORT_INTERVAL_NS: u64 = 1_000_000_000;
-
-/// Where a device task sends what it has to say: the core's inbox, seen through the one type
-/// of message this task sends (device code never sees the core's own event type).
-pub struct Inbox<T> {
-    deliver: Arc<dyn Fn(T) + Send + Sync>,
-}
-
-impl<T> Clone for Inbox<T> {
-    fn clone(&self) -> Self {
-        Self {
-            deliver: Arc::clone(&self.deliver),
-        }
-    }
-}
-
-impl<T> std::fmt::Debug for Inbox<T> {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str("Inbox")
-    }
-}
-
-impl<T> Inbox<T> {
-    /// An inbox that hands each message to `deliver`.
-    pub fn new(deliver: impl Fn(T) + Send + Sync + 'static) -> Self {
-        Self {
-            deliver: Arc::new(deliver),
-        }
-    }
-
-    /// Sends one message. The core only goes away at shutdown, when a lost message does not
-    /// matter, so this never fails.
-    pub fn send(&self, message: T) {
-        (self.deliver)(message);
-    }
-}
-
-/// What happened on a serial port, as its device task saw it: the input of the domain that
-/// decodes the port (the GPS receiver, the sonar array). Recorded and replayed.
-#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
-pub enum PortInput {
-    /// Bytes were read.
-    Read {
-        /// CLOCK_MONOTONIC when the read returned, ns.
-        mono_ns: u64,
-        /// The bytes, as read.
-        bytes: Vec<u8>,
-    },
-    /// The daemon wrote (or tried to write) a command to the device.
-    Wrote {
-        /// CLOCK_MONOTONIC of the write, ns.
-        mono_ns: u64,
-        /// The bytes.
-        bytes: Vec<u8>,
-    },
-    /// The stream broke (read error, unplug, a re-pointed path): whatever was in flight is
-    /// gone.
-    Broken {
-        /// CLOCK_MONOTONIC when that was seen, ns.
-        mono_ns: u64,
-    },
-    /// The stream ended cleanly (the end of a replayed log): what is pending is complete.
-    Ended {
-        /// CLOCK_MONOTONIC when that was seen, ns.
-        mono_ns: u64,
-    },
-    /// The decoding domain's own deadline passed (the GPS receiver's quiet line or stale fix,
-    /// a sonar cycle to close): whoever drives the domain stepped its time to `mono_ns`. Recorded like the rest,
-    /// so that a replay ticks the domain exactly when the live daemon did.
-    Due {
-        /// CLOCK_MONOTONIC the domain was stepped to, ns.
-        mono_ns: u64,
-    },
-}
-
-/// A port's decoding counters, kept by the domain that decodes it and shown on `devices`
-/// beside the state its task reports.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
-pub struct DecodeCounters {
-    /// Bytes decoded.
-    pub bytes: u64,
-    /// Sentences (readings, lines) that passed framing, checksum and parsing.
-    pub sentences_good: u64,
-    /// Rejected for a missing or wrong checksum.
-    pub checksum_failures: u64,
-    /// Rejected as malformed.
-    pub malformed: u64,
-    /// Valid, but of no use to the daemon.
-    pub ignored: u64,
-}
-
-impl DecodeCounters {
-    /// Writes the counters into `entry`.
-    pub fn apply(&self, entry: &mut DeviceEntry) {
-        entry.bytes = self.bytes;
-        entry.sentences_good = self.sentences_good;
-        entry.checksum_failures = self.checksum_failures;
-        entry.malformed = self.malformed;
-        entry.ignored = self.ignored;
-    }
-}
-
-/// [`PortInput`] of one port: which device (its place in `devices`) and which of the domain's
-/// ports (the GPS: 0; the sonar bridge: 0; a free-running sonar: its sensor id).
-#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
-pub struct PortTraffic {
-    /// The device's place in the `devices` topic.
-    pub device: usize,
-    /// The domain's own number for the port.
-    pub port: u8,
-    /// What happened.
-    pub input: PortInput,
-}
-
-/// One device's entry as its task last reported it: its place in the `devices` topic and its
-/// state and counters. Recorded and replayed like any other input of the core.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct DeviceReport {
-    /// Its place in the `devices` topic.
-    pub index: usize,
-    /// Its entry.
-    pub entry: DeviceEntry,
-}
-
-/// The serialized form of a [`DeviceReport`]: every field of the entry, strings as text.
-#[derive(Serialize, Deserialize)]
-struct ReportFields {
-    index: u32,
-    kind: u8,
-    state: u8,
-    name: String,
-    path: String,
-    last_error: String,
-    bytes: u64,
-    sentences_good: u64,
-    checksum_failures: u64,
-    malformed: u64,
-    ignored: u64,
-    reconnects: u64,
-    frames_dropped: u32,
-    low_latency: u8,
-    latency_timer_ms: u8,
-    last_rx_mono_ns: u64,
-    state_since_mono_ns: u64,
-    last_error_mono_ns: u64,
-}
-
-impl Serialize for DeviceReport {
-    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
-        let e = &self.entry;
-        ReportFields {
-            index: u32::try_from(self.index).unwrap_or(u32::MAX),
-            kind: e.kind,
-            state: e.state,
-            name: fixed_str(&e.name).to_string(),
-            path: fixed_str(&e.path).to_string(),
-            last_error: fixed_str(&e.last_error).to_string(),
-            bytes: e.bytes,
-            sentences_good: e.sentences_good,
-            checksum_failures: e.checksum_failures,
-            malformed: e.malformed,
-            ignored: e.ignored,
-            reconnects: e.reconnects,
-            frames_dropped: e.frames_dropped,
-            low_latency: e.low_latency,
-            latency_timer_ms: e.latency_timer_ms,
-            last_rx_mono_ns: e.last_rx_mono_ns,
-            state_since_mono_ns: e.state_since_mono_ns,
-            last_error_mono_ns: e.last_error_mono_ns,
-        }
-        .serialize(s)
-    }
-}
-
-impl<'de> Deserialize<'de> for DeviceReport {
-    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
-        let f = ReportFields::deserialize(d)?;
-        let mut entry = DeviceEntry {
-            kind: f.kind,
-            state: f.state,
-            bytes: f.bytes,
-            sentences_good: f.sentences_good,
-            checksum_failures: f.checksum_failures,
-            malformed: f.malformed,
-            ignored: f.ignored,
-            reconnects: f.reconnects,
-            frames_dropped: f.frames_dropped,
-            low_latency: f.low_latency,
-            latency_timer_ms: f.latency_timer_ms,
-            last_rx_mono_ns: f.last_rx_mono_ns,
-            state_since_mono_ns: f.state_since_mono_ns,
-            last_error_mono_ns: f.last_error_mono_ns,
-            ..DeviceEntry::default()
-        };
-        set_fixed_str(&mut entry.name, &f.name);
-        set_fixed_str(&mut entry.path, &f.path);
-        set_fixed_str(&mut entry.last_error, &f.last_error);
-        Ok(Self {
-            index: f.index as usize,
-            entry,
-        })
-    }
-}
 
 /// Hands out the places in the `devices` topic: each domain asks it for a tracker per device
 /// it owns, in its own order, and the topic lists them in the order they were asked for.
@@ -559,7 +356,7 @@ mod tests {
         assert_eq!((a.index, b.index), (0, 1));
         let entries = registry.into_entries();
         assert_eq!(entries.len(), 2);
-        assert_eq!(fixed_str(&entries[1].name), "sonar");
-        assert_eq!(fixed_str(&entries[1].path), "/dev/b");
+        assert_eq!(umbra_msg::fixed_str(&entries[1].name), "sonar");
+        assert_eq!(umbra_msg::fixed_str(&entries[1].path), "/dev/b");
     }
 }

@@ -6,7 +6,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::config::Invalid;
+use crate::config::invalid::Invalid;
 
 /// Most surfaces a map may hold (configured and registered together).
 pub const MAX_SURFACES: usize = 256;

@@ -85,33 +85,7 @@ const AMBIGUITY_RATIO: f64 = 100.0;
 const MIN_PLANE_SIGMA_M: f64 = 0.005;
 const MIN_PLANE_SIGMA_RAD: f64 = 0.005;
 
-/// Wheel odometry as fusion takes it.
-#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
-pub struct OdometryInput {
-    /// When the wheels were read, CLOCK_MONOTONIC ns.
-    pub mono_ns: u64,
-    /// Forward speed, m/s.
-    pub speed_mps: f64,
-    /// Turn rate, degrees per second, clockwise positive.
-    pub yaw_rate_dps: f64,
-    /// The distance between the wheels the rates assume, m (NaN: not given).
-    #[serde(default = "unknown")]
-    pub track_width_m: f64,
-}
-
-fn unknown() -> f64 {
-    f64::NAN
-}
-
-/// An inertial sample as fusion takes it (topic `imu`).
-#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
-pub struct ImuInput {
-    /// When it was measured, CLOCK_MONOTONIC ns.
-    pub mono_ns: u64,
-    /// Angular rates about the body's x (forward), y (left) and z (up), degrees per second,
-    /// anticlockwise positive (REP 103); NaN: not measured.
-    pub rate_dps: [f64; 3],
-}
+pub use crate::contract::{ImuInput, OdometryInput};
 
 /// The track width odometry's noise is reckoned over when the sample does not give one, m.
 const DEFAULT_TRACK_WIDTH_M: f64 = 0.5;

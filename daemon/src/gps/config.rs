@@ -11,7 +11,7 @@ use std::path::PathBuf;
 use serde::{Deserialize, Serialize};
 
 use super::gate::GateConfig;
-use crate::config::Invalid;
+use crate::config::invalid::Invalid;
 
 /// `[gps]`.
 #[derive(Debug, Clone, PartialEq, Deserialize, Serialize)]

@@ -26,7 +26,7 @@
 use serde::{Deserialize, Serialize};
 
 use super::epoch::Fix;
-use crate::config::Invalid;
+use crate::config::invalid::Invalid;
 
 /// Thresholds of the gate: the `[gps.gate]` table of the configuration file.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

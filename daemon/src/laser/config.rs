@@ -12,7 +12,7 @@ use serde::{Deserialize, Serialize};
 
 use super::Rig;
 use crate::body::Mount;
-use crate::config::Invalid;
+use crate::config::invalid::Invalid;
 
 /// Most cameras one daemon runs.
 pub const MAX_CAMERAS: usize = 4;

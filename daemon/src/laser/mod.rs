@@ -27,15 +27,16 @@
 pub mod cameras;
 pub mod config;
 pub mod detect;
+pub mod event;
 pub mod frame;
 pub mod image_file;
 pub mod intrinsics;
+pub mod process;
 pub mod rig;
 pub mod sight;
 pub mod solve;
 pub(crate) mod source;
 pub mod synth;
-pub mod task;
 pub mod view;
 pub mod views;
 pub mod wire;
@@ -43,12 +44,12 @@ pub mod wire;
 pub use cameras::Cameras;
 pub use config::CameraSection;
 pub use detect::Detector;
+pub use event::PlaneEvent;
 pub use frame::{Frame, FrameError, Image, PixelFormat};
 pub use image_file::{read_image, solve_image_file, write_image, ImageError, ImageReport};
 pub use intrinsics::Intrinsics;
 pub use rig::{BeamSpec, Channel, DetectSettings, Refine, Rig, RigError, SolveSettings};
 pub use solve::{solve, PlaneSolution, Refusal, RefusalReason, Spot, SpotObservation};
-pub use task::PlaneEvent;
 
 /// The shipped example rigs, parsed once per test that asks.
 #[cfg(test)]

@@ -21,8 +21,8 @@ use std::collections::VecDeque;
 use umbra_msg::{view_prior, ViewObservation};
 
 use super::config::CameraSection;
+use super::event::{PlaneEvent, SightEvent};
 use super::intrinsics::Intrinsics;
-use super::task::{PlaneEvent, SightEvent};
 use super::view::{locate, mounted_pose, Pose, ViewRefusal, ViewSettings, ViewSolution};
 use super::{PlaneSolution, Rig};
 use crate::body::BodyPose;

@@ -101,7 +101,7 @@ mod tests {
             z_m: 0.2,
             ..Default::default()
         });
-        crate::laser::task::process(&mut detector, 3, &body, &image.as_frame(), 77 * MS)
+        crate::laser::process::process(&mut detector, 3, &body, &image.as_frame(), 77 * MS)
     }
 
     #[test]

@@ -12,7 +12,7 @@
 use serde::{Deserialize, Serialize};
 
 use super::route::{Route, Waypoint};
-use crate::config::Invalid;
+use crate::config::invalid::Invalid;
 
 /// `[route]`.
 #[derive(Debug, Clone, PartialEq, Default, Deserialize, Serialize)]

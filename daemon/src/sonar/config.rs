@@ -19,7 +19,7 @@ use super::obstacle::ObstacleConfig;
 use super::sequence::SequencingMode;
 use super::{SensorSpec, MAX_SENSORS};
 use crate::body::Mount;
-use crate::config::Invalid;
+use crate::config::invalid::Invalid;
 
 /// Longest sensor name (the `devices` topic's fixed name field, NUL included).
 pub const MAX_NAME_LEN: usize = 31;

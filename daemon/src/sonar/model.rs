@@ -11,7 +11,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::config::Invalid;
+use crate::config::invalid::Invalid;
 
 /// Extra pulse width tolerated past either end of a model's range, µs, on top of half a unit:
 /// a microcontroller's `micros()` ticks in 4 µs steps and `pulseIn` adds a few µs, so a target

@@ -38,7 +38,7 @@ use serde::{Deserialize, Serialize};
 use super::sequence::Cycle;
 use super::{Echo, SensorMask, SensorSpec, MAX_SENSORS};
 use crate::body::Mount;
-use crate::config::Invalid;
+use crate::config::invalid::Invalid;
 
 /// Longest median filter.
 pub const MAX_MEDIAN_LEN: u8 = 9;

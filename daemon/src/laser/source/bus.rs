@@ -12,7 +12,8 @@ use umbra_msg::{device_state, frame_flags, frame_format, BusConfig, CameraFrame}
 use super::{stopped, STOP_POLL};
 use crate::body::BodyPose;
 use crate::device::{DeviceTracker, Inbox};
-use crate::laser::task::{deliver_or_hold, CameraEvent, Processor, PulsePairs};
+use crate::laser::event::CameraEvent;
+use crate::laser::process::{deliver_or_hold, Processor, PulsePairs};
 use crate::laser::{Frame, PixelFormat};
 use crate::record::FrameSink;
 

@@ -13,7 +13,8 @@ use umbra_msg::device_state;
 use crate::body::BodyPose;
 use crate::device::{DeviceTracker, Inbox};
 use crate::laser::config::CameraSection;
-use crate::laser::task::{deliver_or_hold, process_one, CameraEvent, Processor, PulsePairs};
+use crate::laser::event::CameraEvent;
+use crate::laser::process::{deliver_or_hold, process_one, Processor, PulsePairs};
 use crate::laser::{read_image, Image, Rig};
 use crate::record::FrameSink;
 

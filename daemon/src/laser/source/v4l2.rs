@@ -15,7 +15,8 @@ use super::{stopped, STOP_POLL};
 use crate::body::BodyPose;
 use crate::device::{Backoff, DeviceTracker, Inbox};
 use crate::laser::config::{CameraSection, PixelFormatChoice};
-use crate::laser::task::{deliver_or_hold, process_one, CameraEvent, Processor, PulsePairs};
+use crate::laser::event::CameraEvent;
+use crate::laser::process::{deliver_or_hold, process_one, Processor, PulsePairs};
 use crate::laser::{Frame, PixelFormat, Rig};
 use crate::record::FrameSink;
 use crate::v4l2::capture::{Capture, CaptureError, FormatChoice, Negotiated, Settings};
@@ -283,8 +284,8 @@ mod tests {
 
     use super::super::section;
     use super::*;
+    use crate::laser::event::PlaneEvent;
     use crate::laser::synth::{gray_to_yuyv, render, PlanePose, SceneSettings};
-    use crate::laser::task::PlaneEvent;
     use crate::laser::{Detector, Image, RefusalReason};
     use crate::v4l2::sim::Sim;
     use umbra_msg::{device_kind, fixed_str, DeviceEntry};

@@ -1,75 +1,24 @@
-//! What every camera source shares, and the one place that starts them.
+//! What every camera source shares: the step each frame takes.
 //!
 //! Each frame, whatever its source (`laser/source/`), takes one step, [`process`]: detect the
 //! laser spots, solve for the plane, time it, and give the plane in the body frame too, through
 //! the camera's mount ([`BodyPose`]). Pulsed lasers pair each laser-on frame with its laser-off
 //! neighbour first (`PulsePairs`). `deliver` counts the result on the camera's device and
 //! hands it to the core as a [`PlaneEvent`], the laser domain's output.
-//!
-//! `spawn` starts every configured camera: a tokio task per files camera, a thread per V4L2
-//! camera, one thread for all the bus cameras, and a task that joins each thread at stop.
+//! The sources themselves, and the one place that starts them, are in [`super::source`].
 
 use std::time::Instant;
 
 use crate::clock;
-use tokio::sync::watch;
-use tokio::task::JoinSet;
-use umbra_msg::{device_kind, device_state};
+use umbra_msg::device_state;
 
-use super::config::{CameraSection, CameraSource};
+use super::config::CameraSection;
+use super::event::{unknown_point, CameraEvent, PlaneEvent, SightEvent};
 use super::sight::Sighter;
-use super::source::bus::{spawn_bus, BusCamera};
-use super::source::files::{device_path, run_files};
-use super::source::v4l2::{spawn_v4l2, V4l2Camera};
-use super::view::{SeenSpot, ViewRefusal};
-use super::{Detector, Frame, Image, PlaneSolution, Refusal, RefusalReason};
+use super::view::ViewRefusal;
+use super::{Detector, Frame, Image, RefusalReason};
 use crate::body::BodyPose;
 use crate::device::{DeviceTracker, Inbox};
-
-/// One processed frame of one camera: the laser path's output, and what the core records.
-#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
-pub struct PlaneEvent {
-    /// The camera's configured id.
-    pub camera_id: u32,
-    /// The plane's normal in the body frame (NaN when refused).
-    pub body_normal: [f64; 3],
-    /// The plane's distance from the body origin, mm (NaN when refused).
-    pub body_perpendicular_mm: f64,
-    /// The centre of the spots the fit used, body frame, mm (NaN when refused): where on
-    /// the surface the plane was seen.
-    #[serde(default = "unknown_point")]
-    pub body_spots_mm: [f64; 3],
-    /// CLOCK_MONOTONIC (ns) when the frame was taken or arrived.
-    pub frame_mono_ns: u64,
-    /// Time spent detecting and solving, ns.
-    pub processing_ns: u64,
-    /// The plane, or why there is none.
-    pub result: Result<PlaneSolution, Refusal>,
-}
-
-/// One processed frame of an observing camera (`[[camera]] observes`): the spots it saw, which
-/// the core pairs with the observed camera's frame (`laser::views`).
-#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
-pub struct SightEvent {
-    /// The observing camera's configured id.
-    pub camera_id: u32,
-    /// CLOCK_MONOTONIC (ns) when the frame was taken or arrived.
-    pub frame_mono_ns: u64,
-    /// Time spent finding the spots, ns.
-    pub processing_ns: u64,
-    /// The spots, brightest first, or why the frame gave none.
-    pub result: Result<Vec<SeenSpot>, ViewRefusal>,
-}
-
-/// What a camera's frame gave: a plane (a camera with lasers) or the spots an observing camera
-/// saw.
-#[derive(Debug, Clone, PartialEq)]
-pub enum CameraEvent {
-    /// A camera with lasers.
-    Plane(PlaneEvent),
-    /// An observing camera.
-    Sight(SightEvent),
-}
 
 /// What a camera does with its frames: detect its own lasers' spots and solve for the plane,
 /// or (an observing camera) find every spot it sees.
@@ -214,10 +163,6 @@ fn process_pair(
         processing_ns,
         result,
     }
-}
-
-fn unknown_point() -> [f64; 3] {
-    [f64::NAN; 3]
 }
 
 /// The longest a held frame waits for its partner of a laser on/off pair, ns.
@@ -395,91 +340,4 @@ pub(crate) fn deliver_or_hold(
             tracker.report_if_due(now);
         }
     }
-}
-
-/// Starts every configured camera, each with its place on `devices` from `registry` (in
-/// configuration order): files cameras as tasks on `tasks`, a thread per V4L2 camera, and one
-/// thread that reads `frames` for every bus camera; a task on `tasks` joins each thread once
-/// `stop` turns true. A camera that cannot start is logged and left out; the others run.
-pub(crate) fn spawn(
-    cameras: &[CameraSection],
-    bus: &umbra_msg::BusConfig,
-    registry: &mut crate::device::DeviceRegistry,
-    planes: crate::device::Inbox<CameraEvent>,
-    frames: Option<crate::record::FrameSink>,
-    stop: &tokio::sync::watch::Receiver<bool>,
-    tasks: &mut tokio::task::JoinSet<()>,
-) {
-    let mut bus_cameras = Vec::new();
-    for camera in cameras {
-        let Some(rig) = camera.rig() else {
-            // `Config::load` loads every rig. Only a replay's configuration
-            // (`Config::parse_recorded`) has none, and a replay starts no camera: this guards
-            // a configuration handed here by mistake (or built by code), never a file's.
-            tracing::error!(camera = %camera.name, "camera without a loaded rig: not started");
-            continue;
-        };
-        let path = match camera.source {
-            CameraSource::Files => device_path(camera),
-            CameraSource::Bus => camera.rig.clone(),
-            CameraSource::V4l2 => camera.device.clone().unwrap_or_default(),
-        };
-        let tracker = registry.tracker(&camera.name, device_kind::CAMERA, &path);
-        match camera.source {
-            CameraSource::Files => {
-                tasks.spawn(run_files(
-                    camera.clone(),
-                    rig.clone(),
-                    tracker,
-                    planes.clone(),
-                    frames.clone(),
-                    stop.clone(),
-                ));
-            }
-            CameraSource::Bus => bus_cameras.push(BusCamera {
-                id: camera.id,
-                processor: Processor::new(camera, rig),
-                body: BodyPose::from_mount(&camera.mount),
-                pairs: PulsePairs::default(),
-                tracker,
-                frames: frames.clone(),
-            }),
-            CameraSource::V4l2 => {
-                let v4l2 = V4l2Camera {
-                    camera: camera.clone(),
-                    rig: rig.clone(),
-                    tracker,
-                    frames: frames.clone(),
-                };
-                match spawn_v4l2(v4l2, planes.clone(), stop.clone()) {
-                    Ok(thread) => join_at_stop(tasks, stop, thread, "camera"),
-                    Err(e) => {
-                        tracing::error!(camera = %camera.name, error = %e, "cannot start the camera thread")
-                    }
-                }
-            }
-        }
-    }
-    if !bus_cameras.is_empty() {
-        match spawn_bus(bus.clone(), bus_cameras, planes.clone(), stop.clone()) {
-            Ok(thread) => join_at_stop(tasks, stop, thread, "frames"),
-            Err(e) => tracing::error!(error = %e, "cannot start the frames thread"),
-        }
-    }
-}
-
-/// Has a task join a device thread once the daemon stops (the thread watches `stop` too).
-fn join_at_stop(
-    tasks: &mut JoinSet<()>,
-    stop: &watch::Receiver<bool>,
-    thread: std::thread::JoinHandle<()>,
-    what: &'static str,
-) {
-    let mut stop = stop.clone();
-    tasks.spawn(async move {
-        let _ = stop.changed().await;
-        if let Ok(Err(_)) = tokio::task::spawn_blocking(move || thread.join()).await {
-            tracing::error!(thread = what, "a device thread panicked");
-        }
-    });
 }
