@@ -171,6 +171,13 @@ pub fn now_ns() -> u64 {
     }
 }
 
+/// `CLOCK_MONOTONIC` itself, ns, whatever the daemon's clock is: for what is stamped on that
+/// clock outside the daemon (a V4L2 driver's buffer times), a timer on it, and a record's log
+/// times. Everything the daemon decides on reads [`now_ns`].
+pub fn monotonic_ns() -> u64 {
+    umbra_msg::mono_now_ns()
+}
+
 /// The wall time a wait of `d` on the daemon's clock takes.
 pub fn wall(d: Duration) -> Duration {
     match SCALED.get() {

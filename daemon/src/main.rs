@@ -1,6 +1,6 @@
 //! `umbrad`: parses arguments, sets up logging, loads the configuration, wires SIGTERM and
 //! SIGINT to one shutdown, and runs [`umbrad::run`] (with `--record`, writing every input to
-//! a record) or replays a record (`umbrad replay`).
+//! a record). Its other commands, `umbrad replay` and `umbrad laser-solve`, are in [`cmd`].
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -10,19 +10,11 @@ use clap::Parser;
 use tokio::signal::unix::{signal, SignalKind};
 use tracing_subscriber::EnvFilter;
 use umbrad::config::{Config, LogFormat};
-use umbrad::core::replay::Pace;
-use umbrad::record::{ReadError, RecordHeader, Recorder};
+use umbrad::record::Recorder;
 
-/// sysexits.h EX_CONFIG: the configuration is invalid.
-const EX_CONFIG: u8 = 78;
-/// sysexits.h EX_DATAERR: the record is not one this umbrad can replay.
-const EX_DATAERR: u8 = 65;
-/// sysexits.h EX_USAGE: a bad option value.
-const EX_USAGE: u8 = 64;
-/// sysexits.h EX_NOINPUT: the record cannot be read.
-const EX_NOINPUT: u8 = 66;
-/// sysexits.h EX_CANTCREAT: the record cannot be created.
-const EX_CANTCREAT: u8 = 73;
+mod cmd;
+
+use cmd::EX_CONFIG;
 
 /// umbra's positioning daemon: GPS, sonar and laser-visual positioning for ground robots,
 /// published on an iceoryx2 shared-memory bus.
@@ -133,9 +125,9 @@ fn main() -> ExitCode {
         }) => {
             return match (observer_rig, observer_image) {
                 (Some(o), Some(i)) => {
-                    laser_solve_pair(rig, images, o, i, observer_prior.as_deref())
+                    cmd::laser_solve::pair(rig, images, o, i, observer_prior.as_deref())
                 }
-                _ => laser_solve(rig, images),
+                _ => cmd::laser_solve::solve(rig, images),
             }
         }
         Some(Command::Replay {
@@ -147,24 +139,17 @@ fn main() -> ExitCode {
             domain,
             root,
         }) => {
-            if let Some(dir) = frames {
-                return export_frames(path, dir);
-            }
-            if !(speed.is_finite() && *speed > 0.0 && *speed <= 1e6) {
-                eprintln!("umbrad: replay: --speed must be above 0 and at most 1e6 (got {speed})");
-                return ExitCode::from(EX_USAGE);
-            }
-            let pace = if *max { Pace::Max } else { Pace::Speed(*speed) };
-            let target = if *dump {
-                ReplayTarget::Dump
-            } else {
-                ReplayTarget::Bus {
+            return cmd::replay::run(
+                path,
+                cmd::replay::Options {
+                    speed: *speed,
+                    max: *max,
+                    dump: *dump,
+                    frames: frames.clone(),
                     domain: domain.clone(),
                     root: root.clone(),
-                    pace,
-                }
-            };
-            return replay(path, target);
+                },
+            );
         }
         None => {}
     }
@@ -182,47 +167,10 @@ fn main() -> ExitCode {
     init_logging(&config);
     let recorder = match &args.record {
         None => None,
-        Some(path) => {
-            let text = match std::fs::read_to_string(&args.config) {
-                Ok(text) => text,
-                Err(e) => {
-                    eprintln!("umbrad: {}: {e}", args.config.display());
-                    return ExitCode::from(EX_CONFIG);
-                }
-            };
-            let config_path = std::path::absolute(&args.config).unwrap_or(args.config.clone());
-            let mut header = RecordHeader::new(&config_path, text);
-            for camera in &config.camera {
-                // Loading the configuration read each rig: it is there.
-                if let Ok(rig) = std::fs::read_to_string(&camera.rig) {
-                    header.rigs.insert(camera.id, rig);
-                }
-            }
-            let path = &match record_path(path) {
-                Ok(path) => path,
-                Err(e) => {
-                    eprintln!("umbrad: cannot record: {}: {e}", path.display());
-                    return ExitCode::from(EX_CANTCREAT);
-                }
-            };
-            let created = Recorder::create(path, &header).map(|r| {
-                if args.record_frames {
-                    r.with_frames()
-                } else {
-                    r
-                }
-            });
-            match created {
-                Ok(recorder) => {
-                    tracing::info!(record = %path.display(), "recording");
-                    Some(recorder)
-                }
-                Err(e) => {
-                    eprintln!("umbrad: cannot record: {e}");
-                    return ExitCode::from(EX_CANTCREAT);
-                }
-            }
-        }
+        Some(path) => match cmd::record::start(path, &args.config, &config, args.record_frames) {
+            Ok(recorder) => Some(recorder),
+            Err(code) => return code,
+        },
     };
     match serve(config, recorder) {
         Ok(()) => ExitCode::SUCCESS,
@@ -234,163 +182,7 @@ fn main() -> ExitCode {
     }
 }
 
-fn laser_solve(rig: &std::path::Path, images: &[PathBuf]) -> ExitCode {
-    use std::io::Write as _;
-    let rig = match umbrad::laser::Rig::load(rig) {
-        Ok(rig) => rig,
-        Err(e) => {
-            eprintln!("{e}");
-            return ExitCode::from(EX_CONFIG);
-        }
-    };
-    let mut detector = umbrad::laser::Detector::new(&rig);
-    let mut out = std::io::stdout().lock();
-    let mut unreadable = false;
-    for image in images {
-        let report = umbrad::laser::image_file::solve_image_file_with(&mut detector, image);
-        unreadable |= report.reason.as_deref() == Some("unreadable_image");
-        let line = match serde_json::to_string(&report) {
-            Ok(line) => line,
-            Err(e) => {
-                eprintln!("umbrad: {}: cannot encode the report: {e}", image.display());
-                return ExitCode::FAILURE;
-            }
-        };
-        if writeln!(out, "{line}").is_err() {
-            // The reader went away: nothing left to tell.
-            return ExitCode::SUCCESS;
-        }
-    }
-    if unreadable {
-        ExitCode::FAILURE
-    } else {
-        ExitCode::SUCCESS
-    }
-}
-
-/// `laser-solve` for an image pair: the observed camera's image, then the observer's.
-fn laser_solve_pair(
-    rig: &std::path::Path,
-    images: &[PathBuf],
-    observer_rig: &std::path::Path,
-    observer_image: &std::path::Path,
-    prior: Option<&str>,
-) -> ExitCode {
-    let [image] = images else {
-        eprintln!(
-            "umbrad: laser-solve with an observer takes one IMAGE of the observed camera, not {}",
-            images.len()
-        );
-        return ExitCode::from(EX_USAGE);
-    };
-    let prior = match prior.map(parse_pose).transpose() {
-        Ok(p) => p,
-        Err(e) => {
-            eprintln!("umbrad: --observer-prior: {e}");
-            return ExitCode::from(EX_USAGE);
-        }
-    };
-    let load = |path: &std::path::Path| {
-        umbrad::laser::Rig::load(path).map_err(|e| {
-            eprintln!("{e}");
-            ExitCode::from(EX_CONFIG)
-        })
-    };
-    let (subject, observer) = match (load(rig), load(observer_rig)) {
-        (Ok(s), Ok(o)) => (s, o),
-        (Err(code), _) | (_, Err(code)) => return code,
-    };
-    if subject.beams.len() < umbrad::laser::view::MIN_VIEW_SPOTS {
-        eprintln!(
-            "{}: locating an observer needs at least {} beams, the rig has {}",
-            rig.display(),
-            umbrad::laser::view::MIN_VIEW_SPOTS,
-            subject.beams.len()
-        );
-        return ExitCode::from(EX_CONFIG);
-    }
-    if !observer.beams.is_empty() {
-        eprintln!(
-            "{}: an observing camera's rig has no lasers, this one has {}",
-            observer_rig.display(),
-            observer.beams.len()
-        );
-        return ExitCode::from(EX_CONFIG);
-    }
-    let name = image.display().to_string();
-    let (report, plane) = match umbrad::laser::read_image(image) {
-        Ok(frame) => {
-            let result = umbrad::laser::Detector::new(&subject).solve(&frame.as_frame());
-            (
-                umbrad::laser::ImageReport::new(&name, &result),
-                Some(result),
-            )
-        }
-        Err(e) => (umbrad::laser::ImageReport::unreadable(&name, &e), None),
-    };
-    let view = umbrad::laser::image_file::locate_image_pair(
-        &subject,
-        plane.as_ref(),
-        &name,
-        &observer,
-        observer_image,
-        prior.as_ref(),
-    );
-    let unreadable = plane.is_none() || view.reason.as_deref() == Some("unreadable_image");
-    use std::io::Write as _;
-    let mut out = std::io::stdout().lock();
-    let lines = [serde_json::to_string(&report), serde_json::to_string(&view)];
-    for line in lines {
-        match line {
-            Ok(line) => {
-                if writeln!(out, "{line}").is_err() {
-                    return ExitCode::SUCCESS;
-                }
-            }
-            Err(e) => {
-                eprintln!("umbrad: cannot encode the report: {e}");
-                return ExitCode::FAILURE;
-            }
-        }
-    }
-    if unreadable {
-        ExitCode::FAILURE
-    } else {
-        ExitCode::SUCCESS
-    }
-}
-
-/// `X,Y,Z,QX,QY,QZ,QW`: a position (mm) and a unit quaternion.
-fn parse_pose(text: &str) -> Result<umbrad::laser::view::Pose, String> {
-    let values: Vec<f64> = text
-        .split(',')
-        .map(|v| {
-            v.trim()
-                .parse::<f64>()
-                .map_err(|_| format!("{v:?} is not a number"))
-        })
-        .collect::<Result<_, _>>()?;
-    let [x, y, z, qx, qy, qz, qw] = values[..] else {
-        return Err(format!(
-            "wants 7 numbers X,Y,Z,QX,QY,QZ,QW, got {}",
-            values.len()
-        ));
-    };
-    if values.iter().any(|v| !v.is_finite()) {
-        return Err("every number must be finite".to_string());
-    }
-    let q = nalgebra::Quaternion::new(qw, qx, qy, qz);
-    if (q.norm() - 1.0).abs() > 1e-3 {
-        return Err(format!("the quaternion's norm is {:.4}, not 1", q.norm()));
-    }
-    let rotation = nalgebra::UnitQuaternion::from_quaternion(q).to_rotation_matrix();
-    Ok(umbrad::laser::view::Pose {
-        rotation: *rotation.matrix(),
-        position_mm: nalgebra::Vector3::new(x, y, z),
-    })
-}
-
-fn init_logging(config: &Config) {
+pub(crate) fn init_logging(config: &Config) {
     // RUST_LOG, when set, overrides the configured filter.
     let filter =
         EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new(&config.log.level));
@@ -403,235 +195,8 @@ fn init_logging(config: &Config) {
     }
 }
 
-/// The file `--record PATH` writes: a new file in PATH when it is a directory, named by the
-/// start time; PATH itself otherwise, after an existing regular file there is renamed out of
-/// the way (a service restarted after a crash must not overwrite the record of that crash).
-fn record_path(path: &std::path::Path) -> std::io::Result<PathBuf> {
-    if path.is_dir() {
-        let now = std::time::SystemTime::now()
-            .duration_since(std::time::UNIX_EPOCH)
-            .map(|d| i64::try_from(d.as_nanos()).unwrap_or(i64::MAX))
-            .unwrap_or(0);
-        let stamp = umbra_msg::iso8601_utc_ms(now)
-            .unwrap_or_else(|| now.to_string())
-            .replace(':', "-");
-        return Ok(free_name(&path.join(format!("umbra-{stamp}.mcap"))));
-    }
-    // Only a regular file is moved aside: a device or a pipe given as PATH is written to.
-    if std::fs::symlink_metadata(path).is_ok_and(|m| m.file_type().is_file()) {
-        let kept = free_name(&PathBuf::from(format!("{}.1", path.display())));
-        std::fs::rename(path, &kept)?;
-        eprintln!(
-            "umbrad: {} exists: kept as {}",
-            path.display(),
-            kept.display()
-        );
-    }
-    Ok(path.to_path_buf())
-}
-
-/// `path`, or the first of `path` with its last number counted up that does not exist.
-fn free_name(path: &std::path::Path) -> PathBuf {
-    let mut candidate = path.to_path_buf();
-    let text = path.display().to_string();
-    let (stem, mut n) = match text.rsplit_once('.') {
-        Some((stem, n)) if n.parse::<u32>().is_ok() => (stem.to_string(), n.parse().unwrap_or(1)),
-        _ => (text.clone(), 0),
-    };
-    while candidate.exists() {
-        n += 1;
-        candidate = PathBuf::from(format!("{stem}.{n}"));
-    }
-    candidate
-}
-
-/// Where a replay's samples go.
-enum ReplayTarget {
-    /// JSON lines on stdout.
-    Dump,
-    /// The bus.
-    Bus {
-        domain: Option<String>,
-        root: Option<PathBuf>,
-        pace: Pace,
-    },
-}
-
-/// Reads a record, or says why not (on stderr) and with which exit code. A record cut short
-/// is read, with a warning.
-fn open_record(path: &std::path::Path) -> Result<umbrad::record::Record, ExitCode> {
-    let record = match umbrad::record::read(path) {
-        Ok(record) => record,
-        Err(ReadError::Io(e)) => {
-            eprintln!("umbrad: {}: {e}", path.display());
-            return Err(ExitCode::from(EX_NOINPUT));
-        }
-        Err(ReadError::Invalid(why)) => {
-            eprintln!("umbrad: {}: {why}", path.display());
-            return Err(ExitCode::from(EX_DATAERR));
-        }
-    };
-    if let Some(why) = &record.truncated {
-        eprintln!(
-            "umbrad: warning: {}: {why}; replaying the {} whole events",
-            path.display(),
-            record.events.len()
-        );
-    }
-    Ok(record)
-}
-
-fn replay(path: &std::path::Path, target: ReplayTarget) -> ExitCode {
-    let record = match open_record(path) {
-        Ok(record) => record,
-        Err(code) => return code,
-    };
-    let mut config = match Config::parse_recorded(&record.header.config, &record.header.config_path)
-    {
-        Ok(config) => config,
-        Err(e) => {
-            eprintln!(
-                "umbrad: {}: the recorded configuration: {e}",
-                path.display()
-            );
-            return ExitCode::from(EX_CONFIG);
-        }
-    };
-    // The observing cameras' poses are worked out again from the spots recorded: with the
-    // rigs recorded with them, not those on this machine now.
-    if let Err(e) = umbrad::laser::config::rigs_from_record(&mut config.camera, &record.header.rigs)
-    {
-        eprintln!("umbrad: {}: {e}", path.display());
-        return ExitCode::from(EX_DATAERR);
-    }
-    let (domain, root, pace) = match target {
-        ReplayTarget::Dump => {
-            let mut out = umbrad::core::replay::JsonLines::new(std::io::stdout().lock());
-            umbrad::core::replay::replay_into(&record, &config, &mut out);
-            return match out.finish() {
-                Ok(()) => ExitCode::SUCCESS,
-                // The reader went away: nothing left to tell.
-                Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => ExitCode::SUCCESS,
-                Err(e) => {
-                    eprintln!("umbrad: stdout: {e}");
-                    ExitCode::FAILURE
-                }
-            };
-        }
-        ReplayTarget::Bus { domain, root, pace } => (domain, root, pace),
-    };
-    if let Some(domain) = domain {
-        config.bus.domain = domain;
-    }
-    if let Some(root) = root {
-        config.bus.root = root;
-    }
-    let bus = config.bus.bus_config();
-    if let Err(e) = umbra_msg::validate_domain(&bus.domain).and_then(|()| bus.validate()) {
-        eprintln!("umbrad: replay bus: {e}");
-        return ExitCode::from(EX_USAGE);
-    }
-    init_logging(&config);
-    let played = runtime().and_then(|runtime| {
-        runtime.block_on(async {
-            let shutdown = shutdown_signal()?;
-            let stats =
-                umbrad::core::replay::replay_on_bus(&record, &config, &bus, pace, shutdown, || {
-                    tracing::info!("replaying")
-                })
-                .await
-                .context("cannot replay")?;
-            anyhow::Ok(stats)
-        })
-    });
-    match played {
-        Ok(stats) => {
-            tracing::info!(events = stats.events, "replay finished");
-            ExitCode::SUCCESS
-        }
-        Err(e) => {
-            tracing::error!(error = format!("{e:#}"), "replay failed");
-            eprintln!("umbrad: {e:#}");
-            ExitCode::FAILURE
-        }
-    }
-}
-
-/// `umbrad replay PATH --frames DIR`: the recorded frames as image files, each camera's rig
-/// beside them.
-fn export_frames(path: &std::path::Path, dir: &std::path::Path) -> ExitCode {
-    use umbrad::laser::{write_image, Image, PixelFormat};
-    let record = match open_record(path) {
-        Ok(record) => record,
-        Err(code) => return code,
-    };
-    if record.frame_count() == 0 {
-        eprintln!(
-            "umbrad: {}: no frames in this record (record with --record-frames)",
-            path.display()
-        );
-        return ExitCode::from(EX_DATAERR);
-    }
-    if let Err(e) = std::fs::create_dir_all(dir) {
-        eprintln!("umbrad: {}: {e}", dir.display());
-        return ExitCode::from(EX_CANTCREAT);
-    }
-    for (id, rig) in &record.header.rigs {
-        let file = dir.join(format!("cam{id}.rig.toml"));
-        if let Err(e) = std::fs::write(&file, rig) {
-            eprintln!("umbrad: {}: {e}", file.display());
-            return ExitCode::from(EX_CANTCREAT);
-        }
-    }
-    let mut counts = std::collections::BTreeMap::<u32, u64>::new();
-    for frame in record.frames() {
-        let frame = match frame {
-            Ok(frame) => frame,
-            Err(why) => {
-                eprintln!("umbrad: {}: {why}", path.display());
-                return ExitCode::from(EX_DATAERR);
-            }
-        };
-        let f = &frame.image;
-        let (format, data, ext) = match f.format {
-            PixelFormat::Gray8 => (PixelFormat::Gray8, f.data.clone(), "pgm"),
-            PixelFormat::Rgb8 => (PixelFormat::Rgb8, f.data.clone(), "png"),
-            // What the detector reads of a YUYV frame: its luma.
-            PixelFormat::Yuyv => (
-                PixelFormat::Gray8,
-                f.data.iter().step_by(2).copied().collect(),
-                "pgm",
-            ),
-        };
-        let n = counts.entry(frame.camera_id).or_default();
-        *n += 1;
-        let suffix = match frame.laser_off {
-            Some(true) => "-off",
-            _ => "",
-        };
-        let file = dir.join(format!(
-            "cam{}-{:06}-{}{suffix}.{ext}",
-            frame.camera_id, n, frame.mono_ns
-        ));
-        let image = Image {
-            width: f.width,
-            height: f.height,
-            format,
-            data,
-        };
-        if let Err(e) = write_image(&file, &image) {
-            eprintln!("umbrad: {e}");
-            return ExitCode::from(EX_CANTCREAT);
-        }
-    }
-    for (id, n) in counts {
-        println!("camera {id}: {n} frames");
-    }
-    ExitCode::SUCCESS
-}
-
 /// One thread: see [`serve`].
-fn runtime() -> anyhow::Result<tokio::runtime::Runtime> {
+pub(crate) fn runtime() -> anyhow::Result<tokio::runtime::Runtime> {
     tokio::runtime::Builder::new_current_thread()
         .enable_all()
         .build()
@@ -639,7 +204,7 @@ fn runtime() -> anyhow::Result<tokio::runtime::Runtime> {
 }
 
 /// SIGTERM or SIGINT, whichever comes first.
-fn shutdown_signal() -> anyhow::Result<impl std::future::Future<Output = ()>> {
+pub(crate) fn shutdown_signal() -> anyhow::Result<impl std::future::Future<Output = ()>> {
     let mut term = signal(SignalKind::terminate()).context("cannot handle SIGTERM")?;
     let mut int = signal(SignalKind::interrupt()).context("cannot handle SIGINT")?;
     Ok(async move {

@@ -397,7 +397,7 @@ impl FrameSink {
             return;
         }
         let row = frame.width as usize * frame.format.bytes_per_pixel();
-        let log_time = umbra_msg::mono_now_ns();
+        let log_time = crate::clock::monotonic_ns();
         let Ok(mut pending) = self.frames.lock() else {
             return;
         };

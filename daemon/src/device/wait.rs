@@ -325,7 +325,7 @@ impl Waiter {
         let Some((steps, _)) = &self.steps else {
             let at_mono_ns = if clock::lockstep() {
                 let wait = Duration::from_nanos(until_ns.saturating_sub(now_ns));
-                umbra_msg::mono_now_ns() + wait.min(LOCKSTEP_POLL).as_nanos() as u64
+                clock::monotonic_ns() + wait.min(LOCKSTEP_POLL).as_nanos() as u64
             } else {
                 clock::mono_at(until_ns)
             };

@@ -17,7 +17,7 @@ use std::fmt;
 use std::io;
 use std::time::Duration;
 
-use umbra_msg::mono_now_ns;
+use crate::clock::monotonic_ns;
 
 use super::device::{Driver, Mapping, Request};
 use super::raw;
@@ -399,7 +399,7 @@ impl<D: Driver> Capture<D> {
                 })
             }
         }
-        let now = mono_now_ns();
+        let now = monotonic_ns();
         let Some(mapping) = self.buffers.get(buf.index as usize) else {
             return Err(CaptureError::BadBuffer(buf.index));
         };

@@ -9,7 +9,7 @@ use std::io;
 use std::rc::Rc;
 use std::time::Duration;
 
-use umbra_msg::mono_now_ns;
+use crate::clock::monotonic_ns;
 
 use super::device::{Driver, Mapping, Request};
 use super::raw;
@@ -262,7 +262,7 @@ impl Driver for Sim {
                         0
                     };
                 // Stamped 2 ms before it is dequeued.
-                let t = mono_now_ns() - 2_000_000;
+                let t = monotonic_ns() - 2_000_000;
                 b.timestamp = libc::timeval {
                     tv_sec: (t / 1_000_000_000) as libc::time_t,
                     tv_usec: ((t % 1_000_000_000) / 1000) as libc::suseconds_t,

@@ -9,7 +9,7 @@ use std::path::Path;
 use std::time::{Duration, Instant};
 
 use tokio::sync::watch;
-use umbra_msg::{device_state, mono_now_ns};
+use umbra_msg::device_state;
 
 use super::{stopped, STOP_POLL};
 use crate::body::BodyPose;
@@ -136,7 +136,7 @@ fn run_v4l2<D: Driver>(
                 if let Some(fps) = capture.negotiated().fps.filter(|&f| f < 0.9 * camera.fps) {
                     tracing::warn!(camera = %camera.name, asked = camera.fps, got = fps, "the camera runs slower than asked in this format (another pixel_format may be faster)");
                 }
-                tracker.set_state(device_state::OPEN, mono_now_ns());
+                tracker.set_state(device_state::OPEN, crate::clock::now_ns());
                 match stream(
                     &camera,
                     &mut capture,
@@ -162,7 +162,7 @@ fn run_v4l2<D: Driver>(
             tracing::warn!(camera = %camera.name, %error, "camera not capturing; retrying");
             last_error = error.clone();
         }
-        tracker.fail(state, &error, mono_now_ns());
+        tracker.fail(state, &error, crate::clock::now_ns());
         let until = Instant::now() + backoff.next_delay();
         while !stopped(stop) && Instant::now() < until {
             std::thread::sleep(STOP_POLL.min(until.saturating_duration_since(Instant::now())));
@@ -194,7 +194,7 @@ fn stream<D: Driver>(
         let frame = match capture.next(STOP_POLL) {
             Err(e) => return Some(e),
             Ok(None) => {
-                let now = mono_now_ns();
+                let now = crate::clock::now_ns();
                 if last_frame.elapsed() >= stale_after && tracker.state() != device_state::STALE {
                     tracing::warn!(camera = %camera.name, silent_s = last_frame.elapsed().as_secs_f64(), "camera delivers no frames");
                     tracker.set_state(device_state::STALE, now);
@@ -220,7 +220,7 @@ fn stream<D: Driver>(
             let counters = tracker.counters();
             counters.malformed += 1;
             counters.bytes += frame.data.len() as u64;
-            tracker.report_if_due(mono_now_ns());
+            tracker.report_if_due(crate::clock::now_ns());
             continue;
         }
         match v4l2_frame(&negotiated, frame.data, mjpeg) {
@@ -242,7 +242,7 @@ fn stream<D: Driver>(
                 deliver_or_hold(tracker, planes, event, frame.data.len());
             }
             Err(e) => {
-                let now = mono_now_ns();
+                let now = crate::clock::now_ns();
                 let counters = tracker.counters();
                 counters.malformed += 1;
                 counters.bytes += frame.data.len() as u64;
@@ -392,7 +392,9 @@ mod tests {
             );
             assert_eq!(p.camera_id, 0);
             // The driver's stamp (the simulated driver stamps 2 ms before the dequeue).
-            assert!(p.frame_mono_ns > 0 && p.frame_mono_ns < mono_now_ns() - 2_000_000);
+            assert!(
+                p.frame_mono_ns > 0 && p.frame_mono_ns < crate::clock::monotonic_ns() - 2_000_000
+            );
         }
     }
 

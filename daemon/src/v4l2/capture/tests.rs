@@ -141,7 +141,7 @@ fn frames_cycle_through_the_buffers_in_place() {
         assert_eq!(f.dropped_before, 0);
         assert!(!f.damaged);
         assert!(f.driver_timestamp);
-        let age = mono_now_ns() - f.mono_ns;
+        let age = monotonic_ns() - f.mono_ns;
         assert!((2_000_000..1_000_000_000).contains(&age), "{age}");
     }
     drop(c);
@@ -159,11 +159,11 @@ fn dropped_damaged_and_unstamped_frames_are_told() {
     let mut c = Capture::start(sim, &settings(FormatChoice::Auto)).unwrap();
     let mut seen = Vec::new();
     for _ in 0..6 {
-        let before = mono_now_ns();
+        let before = monotonic_ns();
         let f = c.next(Duration::ZERO).unwrap().unwrap();
         // A copied timestamp is not CLOCK_MONOTONIC: the dequeue time stands in.
         assert!(!f.driver_timestamp);
-        assert!(f.mono_ns >= before && f.mono_ns <= mono_now_ns());
+        assert!(f.mono_ns >= before && f.mono_ns <= monotonic_ns());
         seen.push((f.sequence, f.dropped_before, f.damaged));
     }
     assert_eq!(
