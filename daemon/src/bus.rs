@@ -486,3 +486,35 @@ fn refused(message: String) -> (ControlReply, Vec<RouteWaypoint>) {
     umbra_msg::set_fixed_str(&mut reply.message, &message);
     (reply, Vec::new())
 }
+
+/// A thread of the daemon's that subscribes to a topic other processes publish, told to stop
+/// and joined when dropped.
+pub(crate) struct BusThread {
+    stop: std::sync::Arc<std::sync::atomic::AtomicBool>,
+    thread: Option<std::thread::JoinHandle<()>>,
+}
+
+impl BusThread {
+    /// Runs `body` on a thread named `name`; `body` returns once its flag is set.
+    pub(crate) fn spawn(
+        name: &str,
+        body: impl FnOnce(std::sync::Arc<std::sync::atomic::AtomicBool>) + Send + 'static,
+    ) -> Self {
+        let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+        let stopped = stop.clone();
+        let thread = std::thread::Builder::new()
+            .name(name.into())
+            .spawn(move || body(stopped))
+            .ok();
+        Self { stop, thread }
+    }
+}
+
+impl Drop for BusThread {
+    fn drop(&mut self) {
+        self.stop.store(true, std::sync::atomic::Ordering::Relaxed);
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+    }
+}

@@ -13,13 +13,14 @@ use crate::clock;
 use tokio::sync::{mpsc, watch};
 use tokio::task::JoinSet;
 
-use super::lockstep::{Acks, DeviceClocks};
 use super::{ControlEvent, Core, CoreEvent};
 use crate::bus::{Bus, Offered};
+use crate::clock::lockstep::{Acks, DeviceClocks, SimClockFollower};
 use crate::config::Config;
 use crate::device::{
     ClockAnswer, DeviceRegistry, DeviceReport, DeviceThread, Inbox, Role, ThreadClock, ThreadError,
 };
+use crate::fusion::follow::{imu_input, odometry_input, InputFollower};
 use crate::laser::event::CameraEvent;
 use crate::record::Recorder;
 use crate::service::ServiceManager;
@@ -364,186 +365,6 @@ fn become_ready(ready: impl FnOnce(), service: &mut ServiceManager) {
 
 /// How long a lockstep daemon waits for the simulator's first clock.
 const SIM_CLOCK_WAIT: Duration = Duration::from_secs(30);
-
-/// A thread of the daemon's that subscribes to a topic other processes publish, told to stop
-/// and joined when dropped.
-struct BusThread {
-    stop: std::sync::Arc<std::sync::atomic::AtomicBool>,
-    thread: Option<std::thread::JoinHandle<()>>,
-}
-
-impl BusThread {
-    /// Runs `body` on a thread named `name`; `body` returns once its flag is set.
-    fn spawn(
-        name: &str,
-        body: impl FnOnce(std::sync::Arc<std::sync::atomic::AtomicBool>) + Send + 'static,
-    ) -> Self {
-        let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
-        let stopped = stop.clone();
-        let thread = std::thread::Builder::new()
-            .name(name.into())
-            .spawn(move || body(stopped))
-            .ok();
-        Self { stop, thread }
-    }
-}
-
-impl Drop for BusThread {
-    fn drop(&mut self) {
-        self.stop.store(true, std::sync::atomic::Ordering::Relaxed);
-        if let Some(t) = self.thread.take() {
-            let _ = t.join();
-        }
-    }
-}
-
-/// A thread that follows the simulator's `sim_clock` topic into the daemon's clock.
-struct SimClockFollower;
-
-impl SimClockFollower {
-    fn start(bus: umbra_msg::BusConfig) -> BusThread {
-        use std::sync::atomic::Ordering;
-        BusThread::spawn("umbrad-sim-clock", move |stopped| {
-            let client =
-                match umbra_msg::Client::connect_without_signal_handlers(&bus, "umbrad-clock") {
-                    Ok(c) => c,
-                    Err(e) => {
-                        tracing::error!(error = %e, "lockstep: cannot join the bus");
-                        return;
-                    }
-                };
-            let mut clock = None;
-            while !stopped.load(Ordering::Relaxed) {
-                let Some(sub) = &clock else {
-                    clock = client
-                        .subscribe_when_available::<umbra_msg::SimClock>(Duration::from_millis(200))
-                        .ok();
-                    continue;
-                };
-                match sub.next(Duration::from_millis(100)) {
-                    Ok(Some(c)) => {
-                        // Every queued move, the latest last.
-                        let mut latest = c.now_ns;
-                        while let Ok(Some(c)) = sub.try_next() {
-                            latest = latest.max(c.now_ns);
-                        }
-                        clock::drive(latest);
-                    }
-                    Ok(None) => {}
-                    Err(e) => {
-                        tracing::error!(error = %e, "lockstep: sim_clock");
-                        std::thread::sleep(Duration::from_millis(100));
-                    }
-                }
-            }
-        })
-    }
-}
-
-/// How often an input follower looks for its topic's publisher while there is none.
-const INPUT_RETRY: Duration = Duration::from_millis(500);
-
-/// A thread that takes an input topic other processes publish (`odometry`, `imu`) to the
-/// core, whenever a publisher offers it, on a node of its own (`umbrad-<topic>`).
-struct InputFollower;
-
-impl InputFollower {
-    /// Follows topic `T`, each new sample turned by `input` (with the time it is taken at)
-    /// into what the core steps on.
-    fn start<T: umbra_msg::Topic, I: Send + 'static>(
-        bus: umbra_msg::BusConfig,
-        inbox: Inbox<I>,
-        input: fn(&T, u64) -> I,
-    ) -> BusThread {
-        use std::sync::atomic::Ordering;
-        let name = format!("umbrad-{}", T::NAME);
-        let (joined_tx, joined) = std::sync::mpsc::channel();
-        let thread = BusThread::spawn(&name.clone(), move |stopped| {
-            let client = umbra_msg::Client::connect_without_signal_handlers(&bus, &name);
-            let _ = joined_tx.send(());
-            let client = match client {
-                Ok(c) => c,
-                Err(e) => {
-                    tracing::error!(error = %e, topic = T::NAME, "cannot join the bus");
-                    return;
-                }
-            };
-            let mut subscription = None;
-            let mut last_seq = 0;
-            while !stopped.load(Ordering::Relaxed) {
-                let Some(sub) = &subscription else {
-                    // One look for a publisher every INPUT_RETRY: a robot without an IMU
-                    // (or before its motor controller starts) costs next to nothing, where
-                    // looking every 50 ms cost a quarter of a per cent of a core.
-                    subscription = client.subscribe::<T>().ok();
-                    if subscription.is_some() {
-                        tracing::info!(topic = T::NAME, "subscribed");
-                    } else {
-                        let until = std::time::Instant::now() + INPUT_RETRY;
-                        while !stopped.load(Ordering::Relaxed) && std::time::Instant::now() < until
-                        {
-                            std::thread::sleep(Duration::from_millis(50));
-                        }
-                    }
-                    continue;
-                };
-                match sub.next(Duration::from_millis(100)) {
-                    Ok(Some(sample)) => {
-                        let mut take = |sample: T| {
-                            // History replays the last sample to a new subscriber; a
-                            // restarted publisher starts its count again.
-                            let header = sample.header();
-                            if header.seq == last_seq {
-                                return;
-                            }
-                            last_seq = header.seq;
-                            // The publisher stamps its sensor's time on the same
-                            // CLOCK_MONOTONIC; one that does not is taken at arrival.
-                            let now = clock::now_ns();
-                            let mono_ns = if header.mono_ns > 0 && header.mono_ns <= now {
-                                header.mono_ns
-                            } else {
-                                now
-                            };
-                            inbox.send(input(&sample, mono_ns));
-                        };
-                        take(sample);
-                        while let Ok(Some(sample)) = sub.try_next() {
-                            take(sample);
-                        }
-                    }
-                    Ok(None) => {}
-                    Err(e) => {
-                        tracing::error!(error = %e, topic = T::NAME, "reading the topic");
-                        std::thread::sleep(Duration::from_millis(100));
-                    }
-                }
-            }
-        });
-        // Its node exists by the time the daemon is up, as the daemon's own does.
-        let _ = joined.recv_timeout(Duration::from_secs(2));
-        thread
-    }
-}
-
-/// An `odometry` sample as fusion takes it, at `mono_ns`.
-fn odometry_input(o: &umbra_msg::Odometry, mono_ns: u64) -> crate::fusion::OdometryInput {
-    crate::fusion::OdometryInput {
-        mono_ns,
-        speed_mps: o.speed_mps,
-        yaw_rate_dps: o.yaw_rate_dps,
-        track_width_m: o.track_width_m,
-    }
-}
-
-/// An `imu` sample as fusion takes it, at `mono_ns`: its turn rates (the accelerations are
-/// carried on the topic for other clients; fusion's model has no state they measure).
-fn imu_input(i: &umbra_msg::Imu, mono_ns: u64) -> crate::fusion::ImuInput {
-    crate::fusion::ImuInput {
-        mono_ns,
-        rate_dps: [i.rate_x_dps, i.rate_y_dps, i.rate_z_dps],
-    }
-}
 
 /// In lockstep, waits for the simulator's clock to move; otherwise forever.
 async fn clock_moved(moves: &mut Option<watch::Receiver<u64>>) {

@@ -10,7 +10,6 @@
 
 mod devices;
 pub(crate) mod live;
-mod lockstep;
 pub mod replay;
 
 use umbra_msg::control::{ControlReply, RouteWaypoint};

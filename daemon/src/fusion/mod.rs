@@ -85,6 +85,8 @@ const AMBIGUITY_RATIO: f64 = 100.0;
 const MIN_PLANE_SIGMA_M: f64 = 0.005;
 const MIN_PLANE_SIGMA_RAD: f64 = 0.005;
 
+pub mod follow;
+
 pub use crate::contract::{ImuInput, OdometryInput};
 
 /// The track width odometry's noise is reckoned over when the sample does not give one, m.

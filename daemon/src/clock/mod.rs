@@ -18,6 +18,8 @@
 //!
 //! The pure parts of the daemon never read a clock: their time comes with their inputs.
 
+pub(crate) mod lockstep;
+
 use std::cell::OnceCell;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, OnceLock};

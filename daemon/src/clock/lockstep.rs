@@ -1,6 +1,7 @@
-//! The daemon's side of the lockstep with a simulator (`[clock] lockstep`): how the core loop
-//! moves the device threads' clocks after its own deadlines, and what it tells the simulator
-//! on `sim_ack`.
+//! The daemon's side of the lockstep with a simulator (`[clock] lockstep`): the thread that
+//! follows the simulator's `sim_clock` into the daemon's clock ([`SimClockFollower`]), how the
+//! core loop moves the device threads' clocks after its own deadlines ([`DeviceClocks`]), and
+//! what it tells the simulator on `sim_ack` ([`Acks`]).
 //!
 //! Every timing decision a device thread makes (a housekeeping round, a reopen after backoff,
 //! the sonar bridge's trigger) follows the thread's own clock ([`ThreadClock`]). When the
@@ -13,12 +14,15 @@
 //! waits for the acknowledgement, never moves on before the daemon has done what the time
 //! implies (a reopened port is open when the simulator's next bytes come).
 //!
-//! Nothing here reads a clock.
+//! Nothing here reads a clock but the follower, which sets it.
 
 use std::ops::Range;
 
-use super::CoreEvent;
-use crate::bus::Bus;
+use std::time::Duration;
+
+use crate::bus::{Bus, BusThread};
+use crate::clock;
+use crate::contract::CoreEvent;
 use crate::device::{ClockAnswer, PortInput, ThreadClock};
 use umbra_msg::device_state;
 
@@ -210,6 +214,50 @@ impl Acks {
             devices_open: self.devices_open,
             imu: self.imu,
         });
+    }
+}
+
+/// A thread that follows the simulator's `sim_clock` topic into the daemon's clock.
+pub(crate) struct SimClockFollower;
+
+impl SimClockFollower {
+    /// Starts it, on a node of its own (`umbrad-clock`).
+    pub(crate) fn start(bus: umbra_msg::BusConfig) -> BusThread {
+        use std::sync::atomic::Ordering;
+        BusThread::spawn("umbrad-sim-clock", move |stopped| {
+            let client =
+                match umbra_msg::Client::connect_without_signal_handlers(&bus, "umbrad-clock") {
+                    Ok(c) => c,
+                    Err(e) => {
+                        tracing::error!(error = %e, "lockstep: cannot join the bus");
+                        return;
+                    }
+                };
+            let mut clock = None;
+            while !stopped.load(Ordering::Relaxed) {
+                let Some(sub) = &clock else {
+                    clock = client
+                        .subscribe_when_available::<umbra_msg::SimClock>(Duration::from_millis(200))
+                        .ok();
+                    continue;
+                };
+                match sub.next(Duration::from_millis(100)) {
+                    Ok(Some(c)) => {
+                        // Every queued move, the latest last.
+                        let mut latest = c.now_ns;
+                        while let Ok(Some(c)) = sub.try_next() {
+                            latest = latest.max(c.now_ns);
+                        }
+                        clock::drive(latest);
+                    }
+                    Ok(None) => {}
+                    Err(e) => {
+                        tracing::error!(error = %e, "lockstep: sim_clock");
+                        std::thread::sleep(Duration::from_millis(100));
+                    }
+                }
+            }
+        })
     }
 }
 
