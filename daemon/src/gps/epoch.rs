@@ -33,6 +33,7 @@ use super::nmea::{
     wrap_360, Date, Gga, Gll, Gns, Gst, Gsv, Hdg, Hdt, Pgrme, Pgrmz, Rmb, Rmc, Sentence, Talker,
     Vtg, Zda, KNOTS_TO_MPS, NM_TO_M,
 };
+use crate::civil::days_from_civil;
 
 /// Time-of-day differences up to this are the same epoch (gpsd uses the same 10 ms).
 pub const TIME_TOLERANCE_MS: u32 = 10;
@@ -911,7 +912,11 @@ impl EpochAssembler {
             }
         };
         self.date = Some((date, t));
-        let days = days_from_civil(i64::from(date.year), date.month, date.day);
+        let days = days_from_civil(
+            i64::from(date.year),
+            u32::from(date.month),
+            u32::from(date.day),
+        );
         Some((days * i64::from(DAY_MS) + i64::from(t)) * 1_000_000)
     }
 }
@@ -1005,18 +1010,6 @@ fn next_day(d: Date) -> Date {
             day: 1,
         }
     }
-}
-
-/// Days since 1970-01-01 of a proleptic Gregorian date (H. Hinnant's algorithm).
-fn days_from_civil(y: i64, m: u8, d: u8) -> i64 {
-    let (m, d) = (i64::from(m), i64::from(d));
-    let y = if m <= 2 { y - 1 } else { y };
-    let era = y.div_euclid(400);
-    let yoe = y - era * 400;
-    let mp = (m + 9) % 12;
-    let doy = (153 * mp + 2) / 5 + d - 1;
-    let doe = yoe * 365 + yoe / 4 - yoe / 100 + doy;
-    era * 146_097 + doe - 719_468
 }
 
 #[cfg(test)]

@@ -2,6 +2,7 @@
 
 use std::fmt::Write as _;
 
+use umbrad::civil::civil_from_days;
 use umbrad::geo::{Enu, EnuFrame, Geodetic};
 
 use super::{xml_escape, Track};
@@ -22,7 +23,7 @@ const INTERVAL_SLACK_S: f64 = 1e-6;
 pub fn gpx(datum: Geodetic, track: &Track, name: &str, utc_start_unix_s: i64) -> String {
     let frame = EnuFrame::new(datum);
     let name = xml_escape(name);
-    let start_ms = i128::from(utc_start_unix_s) * 1000;
+    let start_ms = utc_start_unix_s.saturating_mul(1000);
     let mut out = String::new();
     out.push_str("<?xml version=\"1.0\" encoding=\"UTF-8\"?>\n");
     out.push_str(
@@ -48,7 +49,7 @@ pub fn gpx(datum: Geodetic, track: &Track, name: &str, utc_start_unix_s: i64) ->
             n: s.truth[1],
             u: 0.0,
         });
-        let time_ms = start_ms + (s.t_s * 1000.0).round() as i128;
+        let time_ms = start_ms.saturating_add((s.t_s * 1000.0).round() as i64);
         let _ = writeln!(
             out,
             "      <trkpt lat=\"{:.9}\" lon=\"{:.9}\"><time>{}</time></trkpt>",
@@ -63,7 +64,7 @@ pub fn gpx(datum: Geodetic, track: &Track, name: &str, utc_start_unix_s: i64) ->
 
 /// Milliseconds since the Unix epoch as ISO 8601 UTC, `1970-01-01T00:00:00.000Z` (proleptic
 /// Gregorian calendar; years before 1 or after 9999 are written as they come).
-pub(crate) fn utc_iso8601_ms(unix_ms: i128) -> String {
+pub(crate) fn utc_iso8601_ms(unix_ms: i64) -> String {
     let days = unix_ms.div_euclid(86_400_000);
     let ms_of_day = unix_ms.rem_euclid(86_400_000);
     let (year, month, day) = civil_from_days(days);
@@ -74,18 +75,4 @@ pub(crate) fn utc_iso8601_ms(unix_ms: i128) -> String {
         ms_of_day % 1000,
     );
     format!("{year:04}-{month:02}-{day:02}T{h:02}:{m:02}:{s:02}.{ms:03}Z")
-}
-
-/// The Gregorian date of a day count from 1970-01-01 (H. Hinnant's `civil_from_days`).
-fn civil_from_days(days: i128) -> (i128, u32, u32) {
-    let z = days + 719_468;
-    let era = z.div_euclid(146_097);
-    let doe = z.rem_euclid(146_097); // [0, 146096]
-    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365; // [0, 399]
-    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100); // [0, 365]
-    let mp = (5 * doy + 2) / 153; // [0, 11], from March
-    let day = (doy - (153 * mp + 2) / 5 + 1) as u32;
-    let month = if mp < 10 { mp + 3 } else { mp - 9 } as u32;
-    let year = yoe + era * 400 + i128::from(month <= 2);
-    (year, month, day)
 }

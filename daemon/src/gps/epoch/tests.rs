@@ -348,10 +348,7 @@ fn no_date_no_utc() {
 }
 
 #[test]
-fn civil_date_arithmetic() {
-    assert_eq!(days_from_civil(1970, 1, 1), 0);
-    assert_eq!(days_from_civil(2000, 3, 1), 11_017);
-    assert_eq!(days_from_civil(1969, 12, 31), -1);
+fn next_day_rolls_over_february() {
     assert_eq!(
         next_day(Date {
             year: 2024,
