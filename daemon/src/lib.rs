@@ -26,6 +26,7 @@ pub mod geo;
 pub mod gps;
 pub mod laser;
 pub mod nav;
+pub mod pty;
 pub mod record;
 pub mod service;
 pub mod sonar;

@@ -5,10 +5,7 @@
 //! Every wait here has a deadline, and a test that misses one fails with what it saw instead of
 //! hanging.
 
-use std::ffi::CStr;
-use std::fs::File;
 use std::io::{BufRead, BufReader, Write};
-use std::os::fd::{FromRawFd, OwnedFd};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::sync::atomic::{AtomicU32, Ordering};
@@ -233,11 +230,10 @@ impl Drop for Scratch {
 }
 
 /// A pseudo-terminal: the test writes to the master, the daemon opens the slave as its
-/// "serial port".
+/// "serial port" (the daemon library's [`umbrad::pty::Pty`], which fails the test when it
+/// cannot do what is asked).
 pub struct Pty {
-    master: File,
-    // Held open so that the slave side keeps its raw settings between the daemon's opens.
-    _slave: OwnedFd,
+    pty: umbrad::pty::Pty,
     /// The slave's path (`/dev/pts/N`).
     pub path: PathBuf,
 }
@@ -245,65 +241,28 @@ pub struct Pty {
 impl Pty {
     /// Opens a new pty pair with the slave in raw mode (no echo, no line editing).
     pub fn open() -> Pty {
-        let mut master: libc::c_int = -1;
-        let mut slave: libc::c_int = -1;
-        let mut name = [0 as libc::c_char; 128];
-        // SAFETY: openpty writes two fds and a NUL-terminated name into buffers we own; the
-        // name buffer is larger than any pts path.
-        let rc = unsafe {
-            libc::openpty(
-                &mut master,
-                &mut slave,
-                name.as_mut_ptr(),
-                std::ptr::null(),
-                std::ptr::null(),
-            )
-        };
-        assert_eq!(rc, 0, "openpty: {}", std::io::Error::last_os_error());
-        // SAFETY: both fds were just returned by openpty and are owned by nobody else.
-        let (master, slave) = unsafe { (File::from_raw_fd(master), OwnedFd::from_raw_fd(slave)) };
-        // SAFETY: termios is plain data; tcgetattr fills it from a valid fd.
-        unsafe {
-            use std::os::fd::AsRawFd;
-            let mut t: libc::termios = std::mem::zeroed();
-            assert_eq!(libc::tcgetattr(slave.as_raw_fd(), &mut t), 0);
-            libc::cfmakeraw(&mut t);
-            assert_eq!(libc::tcsetattr(slave.as_raw_fd(), libc::TCSANOW, &t), 0);
-        }
-        // SAFETY: openpty NUL-terminated the name.
-        let path = unsafe { CStr::from_ptr(name.as_ptr()) }
-            .to_string_lossy()
-            .into_owned();
-        Pty {
-            master,
-            _slave: slave,
-            path: PathBuf::from(path),
-        }
+        let pty = umbrad::pty::Pty::open().unwrap_or_else(|e| panic!("{e}"));
+        let path = pty.path().to_path_buf();
+        Pty { pty, path }
     }
 
     /// Writes bytes as the device would send them.
     pub fn send(&mut self, bytes: &[u8]) {
-        self.master.write_all(bytes).expect("write to pty master");
+        self.pty
+            .master()
+            .write_all(bytes)
+            .expect("write to pty master");
     }
 
     /// What the daemon wrote to the slave (commands to the device), waiting up to `timeout`
     /// for the first byte; empty when nothing came.
     pub fn read_some(&mut self, timeout: Duration) -> Vec<u8> {
         use std::io::Read;
-        use std::os::fd::AsRawFd;
-        let mut poll = libc::pollfd {
-            fd: self.master.as_raw_fd(),
-            events: libc::POLLIN,
-            revents: 0,
-        };
-        let ms = libc::c_int::try_from(timeout.as_millis()).unwrap_or(libc::c_int::MAX);
-        // SAFETY: poll on one pollfd we own, for a bounded time.
-        let ready = unsafe { libc::poll(&mut poll, 1, ms) };
-        if ready <= 0 || poll.revents & libc::POLLIN == 0 {
+        if !self.pty.readable_within(timeout) {
             return Vec::new();
         }
         let mut buf = [0u8; 256];
-        match self.master.read(&mut buf) {
+        match self.pty.master().read(&mut buf) {
             Ok(n) => buf[..n].to_vec(),
             Err(_) => Vec::new(),
         }
@@ -312,14 +271,8 @@ impl Pty {
     /// Writes what fits without blocking (nobody may be reading the slave any more); returns
     /// how many bytes were taken.
     pub fn try_send(&mut self, bytes: &[u8]) -> usize {
-        use std::os::fd::AsRawFd;
-        let fd = self.master.as_raw_fd();
-        // SAFETY: fcntl on a fd we own; only the O_NONBLOCK flag changes.
-        unsafe {
-            let flags = libc::fcntl(fd, libc::F_GETFL);
-            libc::fcntl(fd, libc::F_SETFL, flags | libc::O_NONBLOCK);
-        }
-        match self.master.write(bytes) {
+        self.pty.nonblocking().expect("pty master non-blocking");
+        match self.pty.master().write(bytes) {
             Ok(n) => n,
             Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => 0,
             Err(e) => panic!("write to pty master: {e}"),

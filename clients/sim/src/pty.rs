@@ -3,84 +3,29 @@
 //! link (the daemon's read fails and the path vanishes, as with a USB receiver pulled out);
 //! plugging in again makes a new pair behind the same link.
 
-use std::ffi::CStr;
-use std::fs::File;
 use std::io::Write;
-use std::os::fd::{AsRawFd, FromRawFd, OwnedFd};
 use std::path::{Path, PathBuf};
 
-use anyhow::{bail, Context, Result};
+use anyhow::{Context, Result};
+use umbrad::pty::Pty;
 
-/// One pty pair.
-struct Pair {
-    master: File,
-    // Held open so that the slave keeps its raw settings between the daemon's opens, and to
-    // see how much the daemon has not read yet.
-    slave: OwnedFd,
-}
-
-impl Pair {
-    fn open() -> Result<(Pair, PathBuf)> {
-        let mut master: libc::c_int = -1;
-        let mut slave: libc::c_int = -1;
-        let mut name = [0 as libc::c_char; 128];
-        // SAFETY: openpty writes two fds and a NUL-terminated name into buffers we own; the
-        // name buffer is larger than any pts path.
-        let rc = unsafe {
-            libc::openpty(
-                &mut master,
-                &mut slave,
-                name.as_mut_ptr(),
-                std::ptr::null(),
-                std::ptr::null(),
-            )
-        };
-        if rc != 0 {
-            bail!("openpty: {}", std::io::Error::last_os_error());
-        }
-        // SAFETY: both fds were just returned by openpty and are owned by nobody else.
-        let (master, slave) = unsafe { (File::from_raw_fd(master), OwnedFd::from_raw_fd(slave)) };
-        // Neither is inherited by the daemon this process starts: a daemon holding a copy of
-        // the master would keep its port alive when the device is pulled out, and see the
-        // unplug only when it next looked at the path.
-        for fd in [master.as_raw_fd(), slave.as_raw_fd()] {
-            // SAFETY: fcntl on a fd we own; only FD_CLOEXEC changes.
-            if unsafe { libc::fcntl(fd, libc::F_SETFD, libc::FD_CLOEXEC) } != 0 {
-                bail!("fcntl FD_CLOEXEC: {}", std::io::Error::last_os_error());
-            }
-        }
-        // SAFETY: termios is plain data; tcgetattr fills it from a valid fd, and cfmakeraw and
-        // tcsetattr only read and write it.
-        unsafe {
-            let mut t: libc::termios = std::mem::zeroed();
-            if libc::tcgetattr(slave.as_raw_fd(), &mut t) != 0 {
-                bail!("tcgetattr: {}", std::io::Error::last_os_error());
-            }
-            libc::cfmakeraw(&mut t);
-            if libc::tcsetattr(slave.as_raw_fd(), libc::TCSANOW, &t) != 0 {
-                bail!("tcsetattr: {}", std::io::Error::last_os_error());
-            }
-        }
-        // The simulator never waits for the daemon: what does not fit is lost, as on a
-        // serial line nobody reads.
-        // SAFETY: fcntl on a fd we own; only O_NONBLOCK changes.
-        unsafe {
-            let fd = master.as_raw_fd();
-            let flags = libc::fcntl(fd, libc::F_GETFL);
-            libc::fcntl(fd, libc::F_SETFL, flags | libc::O_NONBLOCK);
-        }
-        // SAFETY: openpty NUL-terminated the name.
-        let path = unsafe { CStr::from_ptr(name.as_ptr()) }
-            .to_string_lossy()
-            .into_owned();
-        Ok((Pair { master, slave }, PathBuf::from(path)))
-    }
+/// One pty pair, opened for a device: not inherited by the daemon this process starts (a
+/// daemon holding a copy of the master would keep its port alive when the device is pulled
+/// out, and see the unplug only when it next looked at the path), and never waiting for the
+/// daemon (what does not fit is lost, as on a serial line nobody reads). Its slave stays open
+/// here, so that it keeps its raw settings between the daemon's opens, and to see how much the
+/// daemon has not read yet.
+fn open_pair() -> Result<Pty> {
+    let pty = Pty::open()?;
+    pty.close_on_exec()?;
+    pty.nonblocking()?;
+    Ok(pty)
 }
 
 /// A serial device behind a link.
 pub struct SerialDevice {
     link: PathBuf,
-    pair: Option<Pair>,
+    pair: Option<Pty>,
     written: u64,
     dropped: u64,
 }
@@ -113,9 +58,10 @@ impl SerialDevice {
         if self.pair.is_some() {
             return Ok(());
         }
-        let (pair, path) = Pair::open()?;
+        let pair = open_pair()?;
+        let path = pair.path();
         let _ = std::fs::remove_file(&self.link);
-        std::os::unix::fs::symlink(&path, &self.link)
+        std::os::unix::fs::symlink(path, &self.link)
             .with_context(|| format!("linking {} to {}", self.link.display(), path.display()))?;
         self.pair = Some(pair);
         Ok(())
@@ -134,11 +80,11 @@ impl SerialDevice {
     /// Writes `bytes` as the device sends them; while unplugged, or when the daemon does not
     /// read, they are lost (and counted).
     pub fn send(&mut self, bytes: &[u8]) {
-        let Some(pair) = &mut self.pair else {
+        let Some(pair) = &self.pair else {
             self.dropped += bytes.len() as u64;
             return;
         };
-        match pair.master.write(bytes) {
+        match pair.master().write(bytes) {
             Ok(n) => {
                 self.written += n as u64;
                 self.dropped += (bytes.len() - n) as u64;
@@ -149,17 +95,7 @@ impl SerialDevice {
 
     /// Bytes written that the daemon has not read yet (0 while unplugged).
     pub fn unread(&self) -> u64 {
-        let Some(pair) = &self.pair else {
-            return 0;
-        };
-        let mut n: libc::c_int = 0;
-        // SAFETY: FIONREAD writes one int into `n`, on a fd we own.
-        let rc = unsafe { libc::ioctl(pair.slave.as_raw_fd(), libc::FIONREAD, &mut n) };
-        if rc == 0 {
-            n.max(0) as u64
-        } else {
-            0
-        }
+        self.pair.as_ref().map_or(0, Pty::unread)
     }
 
     /// The device sent `bytes` to no one (nothing has its port open): they are lost, and
@@ -182,8 +118,10 @@ impl Drop for SerialDevice {
 
 #[cfg(test)]
 mod tests {
-    use super::*;
+    use std::fs::File;
     use std::io::Read;
+
+    use super::*;
 
     #[test]
     fn bytes_reach_the_slave_through_the_link_and_unplugging_removes_it() {
