@@ -81,17 +81,21 @@ const NM_PER_M: f64 = 1.0 / 1852.0;
 const TIME_EPS_S: f64 = 1e-6;
 const DAY_CS: i64 = 8_640_000;
 
-/// The receiver: its output cadence and line, and its error model in open sky.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+/// The receiver: its output cadence and line, its error model in open sky and its compass. As
+/// a scenario's `[gps]` table (`crate::scenario`, which checks the ranges the file allows:
+/// `rate_hz` is a whole number of hertz there), every key is optional: [`Default`] fills in
+/// what is left out.
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct GpsParams {
-    /// Epochs per second (Garmin handhelds: 0.5 or 1; at most 20).
+    /// Epochs per second (at most 20; Garmin handhelds: 0.5 or 1).
+    #[serde(deserialize_with = "whole_hz")]
     pub rate_hz: f64,
-    /// Line speed, 8N1 (eTrex: 4800).
+    /// Line speed, 8N1.
     pub baud: u32,
     /// White position noise per horizontal axis, 1σ, m.
     pub sigma_m: f64,
-    /// Stationary 1σ of the Gauss-Markov bias per horizontal axis, m.
+    /// Stationary 1σ of the slowly wandering (Gauss-Markov) bias per horizontal axis, m.
     pub bias_sigma_m: f64,
     /// Correlation time of the bias, s.
     pub bias_tau_s: f64,
@@ -108,23 +112,27 @@ pub struct GpsParams {
 }
 
 impl Default for GpsParams {
-    /// An eTrex Vista class handheld: ~2.5 m per axis in open sky, reporting every 2 s at 4800
-    /// baud as Garmin handhelds do (its full output with a route is ~530 bytes, more than the
-    /// 480 bytes a second the line carries).
+    /// A scenario's `[gps]` with no keys: a 5 Hz receiver at 38400 baud, 0.5 m of noise and
+    /// 1 m of bias per axis in open sky, with a compass.
     fn default() -> Self {
         Self {
-            rate_hz: 0.5,
-            baud: 4800,
-            sigma_m: 1.5,
-            bias_sigma_m: 2.0,
-            bias_tau_s: 60.0,
-            sats: 9,
-            hdop: 1.0,
+            rate_hz: 5.0,
+            baud: 38400,
+            sigma_m: 0.5,
+            bias_sigma_m: 1.0,
+            bias_tau_s: 120.0,
+            sats: 10,
+            hdop: 0.9,
             heading: true,
-            heading_sigma_deg: 2.0,
+            heading_sigma_deg: 1.0,
             variation_deg: 0.0,
         }
     }
+}
+
+/// `rate_hz` as a file gives it: a whole number of hertz.
+fn whole_hz<'de, D: serde::Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
+    u32::deserialize(d).map(f64::from)
 }
 
 /// A [`GpsParams`] or start time that cannot be simulated; `key` names the field.
@@ -1026,12 +1034,30 @@ mod tests {
         }
     }
 
+    /// An eTrex Vista class handheld: ~2.5 m per axis in open sky, reporting every 2 s at 4800
+    /// baud as Garmin handhelds do (its full output with a route is ~530 bytes, more than the
+    /// 480 bytes a second the line carries).
+    fn etrex() -> GpsParams {
+        GpsParams {
+            rate_hz: 0.5,
+            baud: 4800,
+            sigma_m: 1.5,
+            bias_sigma_m: 2.0,
+            bias_tau_s: 60.0,
+            sats: 9,
+            hdop: 1.0,
+            heading: true,
+            heading_sigma_deg: 2.0,
+            variation_deg: 0.0,
+        }
+    }
+
     /// A 1 Hz receiver on a 9600 baud line (its full output fits in a second).
     fn one_hz() -> GpsParams {
         GpsParams {
             rate_hz: 1.0,
             baud: 9600,
-            ..GpsParams::default()
+            ..etrex()
         }
     }
 
@@ -1119,7 +1145,7 @@ mod tests {
         let params = GpsParams {
             rate_hz: 5.0,
             baud: 38_400,
-            ..GpsParams::default()
+            ..etrex()
         };
         let mut sim = GpsSim::new(params, 7, start()).unwrap();
         let dest = RmbDest {
@@ -1188,10 +1214,7 @@ mod tests {
             arrived: false,
         };
         for rate_hz in [0.5, 1.0] {
-            let params = GpsParams {
-                rate_hz,
-                ..GpsParams::default()
-            };
+            let params = GpsParams { rate_hz, ..etrex() };
             let mut sim = GpsSim::new(params, 1, start()).unwrap();
             for i in 0..20 {
                 let t = f64::from(i) * sim.period_s();
@@ -1297,7 +1320,7 @@ mod tests {
             bias_tau_s: 10.0,
             ..one_hz()
         };
-        let mut sim = GpsSim::new(params.clone(), 3, start()).unwrap();
+        let mut sim = GpsSim::new(params, 3, start()).unwrap();
         let mut daemon = Daemon::default();
         let mut bias = Vec::new();
         for i in 0..120u32 {
@@ -1718,39 +1741,21 @@ mod tests {
     #[test]
     fn impossible_parameters_are_rejected_by_name() {
         let bad = |p: GpsParams| GpsSim::new(p, 0, start()).unwrap_err().key;
-        let ok = GpsParams::default();
-        assert_eq!(
-            bad(GpsParams {
-                rate_hz: 0.0,
-                ..ok.clone()
-            }),
-            "rate_hz"
-        );
-        assert_eq!(
-            bad(GpsParams {
-                baud: 0,
-                ..ok.clone()
-            }),
-            "baud"
-        );
+        let ok = etrex();
+        assert_eq!(bad(GpsParams { rate_hz: 0.0, ..ok }), "rate_hz");
+        assert_eq!(bad(GpsParams { baud: 0, ..ok }), "baud");
         assert_eq!(
             bad(GpsParams {
                 bias_tau_s: 0.0,
-                ..ok.clone()
+                ..ok
             }),
             "bias_tau_s"
         );
-        assert_eq!(
-            bad(GpsParams {
-                sats: 3,
-                ..ok.clone()
-            }),
-            "sats"
-        );
+        assert_eq!(bad(GpsParams { sats: 3, ..ok }), "sats");
         assert_eq!(
             bad(GpsParams {
                 sigma_m: f64::NAN,
-                ..ok.clone()
+                ..ok
             }),
             "sigma_m"
         );

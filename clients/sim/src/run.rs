@@ -171,7 +171,7 @@ fn run_in(
 
     // The devices.
     let mut gps_port = SerialDevice::new(&dir.join("gps.tty"))?;
-    let mut gps = GpsSim::new(setup::gps(scenario), seed, UTC_START)
+    let mut gps = GpsSim::new(scenario.gps, seed, UTC_START)
         .map_err(|e| RunError::Scenario(format!("{}: gps.{e}", path.display())))?;
     let params: Vec<SonarParams> = scenario.sonar.iter().map(setup::sonar).collect();
     let mut sonars: Vec<(String, Sonar)> = Vec::new();

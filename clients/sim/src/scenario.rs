@@ -28,7 +28,7 @@ use umbrad::geo::{Enu, EnuFrame, Geodetic};
 use umbrad::laser::Rig;
 use umbrad::sonar::model::{self, ModelSpec};
 
-use crate::gps::MIN_REPORTED_ERROR_SCALE;
+use crate::gps::{GpsParams, MIN_REPORTED_ERROR_SCALE};
 
 /// Most sonars a scenario can have: the daemon's array limit.
 pub const MAX_SONARS: usize = umbrad::sonar::MAX_SENSORS;
@@ -96,9 +96,11 @@ pub struct Scenario {
     pub route: Route,
     /// `[robot]`: its start, motion limits, shape and odometry.
     pub robot: Robot,
-    /// `[gps]`: the simulated receiver (and compass) in open sky.
+    /// `[gps]`: the simulated receiver (and compass) in open sky, the very parameters of
+    /// [`crate::gps::GpsSim`]. The file's rate is one of [`GPS_RATES_HZ`], its baud one of
+    /// [`BAUD_RATES`], its satellites 4..=99 and its HDOP above 0 and at most 99.9.
     #[serde(default)]
-    pub gps: Gps,
+    pub gps: GpsParams,
     /// `[[sonar]]`: the range sensors, at most [`MAX_SONARS`].
     #[serde(default)]
     pub sonar: Vec<Sonar>,
@@ -328,49 +330,6 @@ impl Imu {
     /// Whether the robot has an IMU: a rate above 0.
     pub fn publishes(&self) -> bool {
         self.rate_hz > 0.0
-    }
-}
-
-/// `[gps]`: the simulated receiver's output and errors in open sky, and its compass.
-#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct Gps {
-    /// Fix rate, Hz: one of [`GPS_RATES_HZ`].
-    pub rate_hz: u32,
-    /// Serial baud rate: one of [`BAUD_RATES`].
-    pub baud: u32,
-    /// White noise of the horizontal position, m, per axis (1 sigma), >= 0.
-    pub sigma_m: f64,
-    /// Standard deviation of the slowly wandering bias, m, per axis, >= 0.
-    pub bias_sigma_m: f64,
-    /// Correlation time of the bias (first-order Gauss-Markov), s, > 0.
-    pub bias_tau_s: f64,
-    /// Satellites used, 4..=99.
-    pub sats: u32,
-    /// Horizontal dilution of precision, > 0 and <= 99.9.
-    pub hdop: f64,
-    /// Whether a compass sends its heading (HCHDG).
-    pub heading: bool,
-    /// The compass's heading noise, degrees (1 sigma), >= 0.
-    pub heading_sigma_deg: f64,
-    /// Magnetic variation, degrees, east positive, -180..=180.
-    pub variation_deg: f64,
-}
-
-impl Default for Gps {
-    fn default() -> Self {
-        Self {
-            rate_hz: 5,
-            baud: 38400,
-            sigma_m: 0.5,
-            bias_sigma_m: 1.0,
-            bias_tau_s: 120.0,
-            sats: 10,
-            hdop: 0.9,
-            heading: true,
-            heading_sigma_deg: 1.0,
-            variation_deg: 0.0,
-        }
     }
 }
 
@@ -1177,7 +1136,7 @@ impl Scenario {
 
     fn validate_gps(&self) -> Result<(), Invalid> {
         let g = &self.gps;
-        if !GPS_RATES_HZ.contains(&g.rate_hz) {
+        if !GPS_RATES_HZ.iter().any(|&r| f64::from(r) == g.rate_hz) {
             return Err(Invalid::new(
                 "gps.rate_hz",
                 format!(
@@ -2324,8 +2283,8 @@ mount = { x_m = 0.3, y_m = 0.0, z_m = 0.2, yaw_deg = 0.0 }
         assert_eq!(s.robot.odometry.slip_sigma, 0.02);
         assert_eq!(s.robot.odometry.yaw_drift_dps, 0.05);
         assert_eq!(s.robot.odometry.rate_hz, 20.0);
-        assert_eq!(s.gps, Gps::default());
-        assert_eq!((s.gps.rate_hz, s.gps.baud, s.gps.sats), (5, 38400, 10));
+        assert_eq!(s.gps, GpsParams::default());
+        assert_eq!((s.gps.rate_hz, s.gps.baud, s.gps.sats), (5.0, 38400, 10));
         assert_eq!(
             (s.gps.sigma_m, s.gps.bias_sigma_m, s.gps.bias_tau_s),
             (0.5, 1.0, 120.0)

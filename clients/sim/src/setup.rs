@@ -6,7 +6,7 @@ use std::path::Path;
 use umbrad::config::{CameraSection, CameraSource};
 
 use crate::daemon::{FusionMap, MapSurface, RouteWaypoint};
-use crate::gps::{GpsParams, Shadow, UtcTime};
+use crate::gps::{Shadow, UtcTime};
 use crate::report::{self, Expectation, PlotScene, Summary};
 use crate::robot::{ImuParams, OdometryParams, RobotParams};
 use crate::scenario::{self, Scenario, WaypointsReached};
@@ -104,23 +104,6 @@ pub fn imu(s: &Scenario) -> Option<(ImuParams, f64)> {
         gyro_bias_walk_dps: i.gyro_bias_walk_dps,
     };
     Some((params, i.rate_hz))
-}
-
-/// The receiver in open sky.
-pub fn gps(s: &Scenario) -> GpsParams {
-    let g = s.gps;
-    GpsParams {
-        rate_hz: f64::from(g.rate_hz),
-        baud: g.baud,
-        sigma_m: g.sigma_m,
-        bias_sigma_m: g.bias_sigma_m,
-        bias_tau_s: g.bias_tau_s,
-        sats: g.sats,
-        hdop: g.hdop,
-        heading: g.heading,
-        heading_sigma_deg: g.heading_sigma_deg,
-        variation_deg: g.variation_deg,
-    }
 }
 
 /// Sonar `i`'s parameters.
@@ -431,7 +414,7 @@ mod tests {
             let w = world(&s);
             assert_eq!(w.obstacles.len(), s.obstacle.len(), "{name}");
             assert_eq!(w.surfaces.len(), s.structure.len(), "{name}");
-            gps(&s).validate().unwrap();
+            s.gps.validate().unwrap();
             let params: Vec<SonarParams> = s.sonar.iter().map(sonar).collect();
             let ports: Vec<std::path::PathBuf> = (0..params.len())
                 .map(|i| std::path::PathBuf::from(format!("/tmp/sonar-{i}")))
