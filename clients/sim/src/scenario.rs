@@ -19,11 +19,11 @@ use std::fmt;
 use std::ops::Range;
 use std::path::{Path, PathBuf};
 
-use serde::de::{self, Unexpected, Visitor};
+use serde::de::{self, DeserializeSeed, Unexpected, Visitor};
 use serde::{Deserialize, Deserializer};
 use toml::de::{DeArray, DeTable, DeValue};
 use toml::Spanned;
-use umbrad::body::Mount;
+use umbrad::body::{Mount, MountForm};
 use umbrad::geo::{Enu, EnuFrame, Geodetic};
 use umbrad::laser::Rig;
 use umbrad::sonar::model::{self, ModelSpec};
@@ -341,8 +341,9 @@ pub struct Sonar {
     pub name: String,
     /// A built-in model of the daemon with a serial output ([`Sonar::spec`]).
     pub model: String,
-    /// Where it sits on the body, inside the footprint.
-    pub mount: SonarMount,
+    /// Where it sits on the body, inside the footprint ([`SONAR_MOUNT`]).
+    #[serde(deserialize_with = "sonar_mount")]
+    pub mount: Mount,
     /// Range noise, m (1 sigma), >= 0.
     #[serde(default = "default_sonar_sigma_m")]
     pub sigma_m: f64,
@@ -359,18 +360,16 @@ impl Sonar {
 }
 
 /// `sonar.mount`: a sonar's position and direction in the body frame (x forward, y left, z up,
-/// from the reference point).
-#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct SonarMount {
-    /// Forward of the reference point, m.
-    pub x_m: f64,
-    /// Left of the reference point, m.
-    pub y_m: f64,
-    /// Above the ground, m.
-    pub z_m: f64,
-    /// Direction of the beam's axis, degrees from forward, left positive.
-    pub yaw_deg: f64,
+/// from the reference point on the ground): `x_m`, `y_m`, `z_m` (above the ground) and `yaw_deg`
+/// (the beam's axis, degrees from forward, left positive), every one required; a sonar looks
+/// level (no roll or pitch).
+const SONAR_MOUNT: MountForm = MountForm {
+    expecting: "struct SonarMount",
+    keys: &["x_m", "y_m", "z_m", "yaw_deg"],
+};
+
+fn sonar_mount<'de, D: Deserializer<'de>>(d: D) -> Result<Mount, D::Error> {
+    SONAR_MOUNT.deserialize(d).map(|(mount, _)| mount)
 }
 
 /// `[[camera]]`: a camera with laser pointers beside it (a rig), whose frames the simulator
@@ -2795,6 +2794,23 @@ name = \"z\"
             error(&text),
             "t.toml:12:9: sonar.0.model: `hc_sr04` has no serial output, which the simulator \
              writes; use one of [\"lv_maxsonar_ez\", \"hrlv_maxsonar_ez\"]"
+        );
+    }
+
+    #[test]
+    fn sonar_mount_keys_are_located() {
+        assert_eq!(
+            error_with(&SONAR.replace("yaw_deg = 0.0", "yaw_deg = 0.0, pitch_deg = 1.0")),
+            "t.toml:13:59: sonar.0.mount.pitch_deg: unknown field `pitch_deg`, expected one of \
+             `x_m`, `y_m`, `z_m`, `yaw_deg`"
+        );
+        assert_eq!(
+            error_with(&SONAR.replace("z_m = 0.2, ", "")),
+            "t.toml:13:9: sonar.0.mount.z_m: missing field `z_m`"
+        );
+        assert_eq!(
+            error_with(&SONAR.replace("y_m = 0.0", "y_m = \"left\"")),
+            "t.toml:13:28: sonar.0.mount.y_m: invalid type: string \"left\", expected f64"
         );
     }
 

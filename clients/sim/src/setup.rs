@@ -10,7 +10,7 @@ use crate::gps::{Shadow, UtcTime};
 use crate::report::{self, Expectation, PlotScene, Summary};
 use crate::robot::{ImuParams, OdometryParams, RobotParams};
 use crate::scenario::{self, Scenario, WaypointsReached};
-use crate::sonar::{DaemonSensor, Mount, SonarParams};
+use crate::sonar::{DaemonSensor, SonarParams};
 use crate::world::{self, distance_to_polygon_edge, point_in_polygon, Footprint, World};
 
 /// UTC at simulated time 0: a fixed instant, so that a seed gives the same bytes every run.
@@ -112,12 +112,7 @@ pub fn sonar(s: &scenario::Sonar) -> SonarParams {
         model: s
             .spec()
             .expect("a validated scenario names built-in serial models only"),
-        mount: Mount {
-            x_m: s.mount.x_m,
-            y_m: s.mount.y_m,
-            z_m: s.mount.z_m,
-            yaw_deg: s.mount.yaw_deg,
-        },
+        mount: s.mount,
         sigma_m: s.sigma_m,
         beam_half_angle_deg: s.beam_half_angle_deg,
     }

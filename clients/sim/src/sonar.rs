@@ -19,6 +19,7 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
 use serde::{Deserialize, Serialize};
+use umbrad::body::Mount;
 use umbrad::sonar::model::{self, ModelSpec};
 use umbrad::sonar::ObstacleConfig;
 
@@ -31,28 +32,14 @@ pub const CONE_RINGS: usize = 4;
 /// the sensor's left, so that every ring has a ray to either side in the horizontal plane.
 pub const CONE_RAYS_PER_RING: usize = 6;
 
-/// Where a sensor sits on the body: forward, left and up of the body origin, m, and its yaw,
-/// degrees, left positive. A sonar looks level.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct Mount {
-    /// Forward of the body origin, m.
-    pub x_m: f64,
-    /// Left of the body origin, m.
-    pub y_m: f64,
-    /// Above the ground, m.
-    pub z_m: f64,
-    /// Yaw from the body x axis, degrees, left positive.
-    pub yaw_deg: f64,
-}
-
 /// One simulated sensor.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct SonarParams {
     /// The sensor model (units, serial digits, range limits, period), as the daemon knows it.
     pub model: ModelSpec,
-    /// Where it sits.
+    /// Where it sits: forward, left and up of the body origin (on the ground), m, and its yaw,
+    /// degrees, left positive. A sonar looks level: its roll and pitch are not used.
     pub mount: Mount,
     /// Standard deviation of the range noise, m.
     pub sigma_m: f64,
@@ -327,9 +314,9 @@ mod tests {
             model,
             mount: Mount {
                 x_m: 0.3,
-                y_m: 0.0,
                 z_m: 0.2,
                 yaw_deg,
+                ..Mount::default()
             },
             sigma_m,
             beam_half_angle_deg: half_deg,

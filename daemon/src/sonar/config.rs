@@ -11,14 +11,15 @@
 use std::collections::BTreeMap;
 use std::path::PathBuf;
 
-use serde::{Deserialize, Serialize};
+use serde::de::DeserializeSeed;
+use serde::{Deserialize, Deserializer, Serialize, Serializer};
 
 use super::bridge::DEFAULT_BAUD;
 use super::model::{self, ModelSpec};
 use super::obstacle::ObstacleConfig;
 use super::sequence::SequencingMode;
 use super::{SensorSpec, MAX_SENSORS};
-use crate::body::Mount;
+use crate::body::{Mount, MountForm};
 use crate::config::Invalid;
 
 /// Longest sensor name (the `devices` topic's fixed name field, NUL included).
@@ -136,7 +137,7 @@ pub struct SensorConfig {
 }
 
 /// A `[[sonar.sensors]]` entry as the file spells it: [`SensorConfig`] with the beam width
-/// inside the `mount` table, every mount key required.
+/// inside the `mount` table ([`SENSOR_MOUNT`]).
 #[derive(Serialize, Deserialize)]
 // The names the errors give are those of the types the file was read into before.
 #[serde(deny_unknown_fields, expecting = "struct SensorConfig")]
@@ -146,39 +147,39 @@ struct SensorTable {
     model: String,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     port: Option<PathBuf>,
-    mount: MountTable,
+    #[serde(
+        deserialize_with = "read_sensor_mount",
+        serialize_with = "write_sensor_mount"
+    )]
+    mount: (Mount, Vec<f64>),
 }
 
-/// A sensor's `mount` table.
-#[derive(Serialize, Deserialize)]
-#[serde(deny_unknown_fields, expecting = "struct Mount")]
-struct MountTable {
-    x_m: f64,
-    y_m: f64,
-    yaw_deg: f64,
-    beam_width_deg: f64,
+/// A sensor's `mount` table: a sonar is mounted level (no height, roll or pitch), every key
+/// required, its beam width beside them.
+const SENSOR_MOUNT: MountForm = MountForm {
+    expecting: "struct Mount",
+    keys: &["x_m", "y_m", "yaw_deg", "beam_width_deg"],
+};
+
+fn read_sensor_mount<'de, D: Deserializer<'de>>(d: D) -> Result<(Mount, Vec<f64>), D::Error> {
+    SENSOR_MOUNT.deserialize(d)
+}
+
+fn write_sensor_mount<S: Serializer>(mount: &(Mount, Vec<f64>), s: S) -> Result<S::Ok, S::Error> {
+    SENSOR_MOUNT.serialize(&mount.0, &mount.1, s)
 }
 
 impl From<SensorTable> for SensorConfig {
     fn from(s: SensorTable) -> Self {
-        let MountTable {
-            x_m,
-            y_m,
-            yaw_deg,
-            beam_width_deg,
-        } = s.mount;
+        let (mount, beside) = s.mount;
         Self {
             id: s.id,
             name: s.name,
             model: s.model,
             port: s.port,
-            mount: Mount {
-                x_m,
-                y_m,
-                yaw_deg,
-                ..Mount::default()
-            },
-            beam_width_deg,
+            mount,
+            // The form has one key that is not the mount's.
+            beam_width_deg: beside[0],
         }
     }
 }
@@ -190,12 +191,7 @@ impl From<SensorConfig> for SensorTable {
             name: s.name,
             model: s.model,
             port: s.port,
-            mount: MountTable {
-                x_m: s.mount.x_m,
-                y_m: s.mount.y_m,
-                yaw_deg: s.mount.yaw_deg,
-                beam_width_deg: s.beam_width_deg,
-            },
+            mount: (s.mount, vec![s.beam_width_deg]),
         }
     }
 }
