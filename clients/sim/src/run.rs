@@ -15,7 +15,7 @@ use umbra_msg::{
     SimAck, SimClock, SimTruth,
 };
 use umbrad::bus::TopicPublisher;
-use umbrad::geo::{EnuFrame, Geodetic};
+use umbrad::geo::{Enu, EnuFrame, Geodetic};
 
 use crate::camera::{CameraFault, CameraSim};
 use crate::daemon::{find_binary, Daemon, DaemonSetup};
@@ -23,11 +23,11 @@ use crate::frames::FrameThread;
 use crate::gps::{GpsSim, Truth};
 use crate::pty::SerialDevice;
 use crate::report::{self, Published, RunInfo, Source, Track, TrackSample};
-use crate::robot::{Command, Encoders, InertialUnit, Robot};
+use crate::robot::{Command, Encoders, InertialUnit, Robot, State};
 use crate::scenario::{FaultKind, Scenario};
 use crate::setup::{self, UTC_START, UTC_START_UNIX_S};
 use crate::sonar::{SonarFault, SonarParams, SonarSim};
-use crate::world::Pose;
+use crate::world::{Footprint, Pose, World};
 
 /// The world's step, s.
 pub const STEP_S: f64 = 0.01;
@@ -39,6 +39,8 @@ pub const AFTER_DONE_S: f64 = 2.0;
 const LAG_WARNING_S: f64 = 0.1;
 /// How long the daemon has to create its topics, s.
 const DAEMON_START_S: u64 = 10;
+/// [`UTC_START_UNIX_S`] in ns: UTC at simulated time 0.
+const UTC_START_NS: i64 = UTC_START_UNIX_S * 1_000_000_000;
 
 /// What a run is asked to do.
 #[derive(Debug, Clone)]
@@ -145,6 +147,8 @@ fn own_domain() -> String {
     format!("umbra-sim-{}", std::process::id())
 }
 
+/// The run's scratch directory (its ptys' links, the daemon's configuration and log), made
+/// anew.
 fn run_dir() -> Result<PathBuf> {
     let base = std::env::temp_dir();
     for n in 0..1000 {
@@ -156,6 +160,9 @@ fn run_dir() -> Result<PathBuf> {
     anyhow::bail!("cannot make a run directory in {}", base.display())
 }
 
+/// The run in the scratch directory `dir`, step by step: the devices on their ptys, the daemon
+/// started on them, the bus's topics, the world stepped to the end, the daemon stopped, the
+/// summary.
 fn run_in(
     scenario: &Scenario,
     path: &Path,
@@ -163,323 +170,597 @@ fn run_in(
     seed: u64,
     dir: &Path,
 ) -> Result<Outcome, RunError> {
-    let frame: EnuFrame = scenario.frame();
-    let datum_h_m = scenario.datum.alt_m;
-    let world = setup::world(scenario);
-    let footprint = setup::footprint(scenario);
-    let height_m = scenario.robot.height_m;
-
-    // The devices.
-    let mut gps_port = SerialDevice::new(&dir.join("gps.tty"))?;
-    let mut gps = GpsSim::new(scenario.gps, seed, UTC_START)
-        .map_err(|e| RunError::Scenario(format!("{}: gps.{e}", path.display())))?;
-    let params: Vec<SonarParams> = scenario.sonar.iter().map(setup::sonar).collect();
-    let mut sonars: Vec<(String, Sonar)> = Vec::new();
-    for (i, (s, p)) in scenario.sonar.iter().zip(&params).enumerate() {
-        let port = SerialDevice::new(&dir.join(format!("sonar-{i}.tty")))?;
-        sonars.push((
-            s.name.clone(),
-            Sonar {
-                sim: SonarSim::new(p.clone(), seed.wrapping_add(100 + i as u64)),
-                port,
-                next_s: 0.0,
-            },
-        ));
-    }
-
-    // The cameras: their frames are rendered on a thread of their own (see `frames`).
-    let camera_sims: Vec<CameraSim> = scenario
-        .camera
-        .iter()
-        .enumerate()
-        .map(|(i, c)| {
-            let rig = c
-                .loaded_rig
-                .as_ref()
-                .expect("a scenario read from its file has its rigs loaded");
-            CameraSim::new(rig, &c.mount, c.pulsed, seed.wrapping_add(200 + i as u64))
-        })
-        .collect();
-    let mut cameras: Vec<Camera> = scenario
-        .camera
-        .iter()
-        .map(|c| Camera {
-            name: c.name.clone(),
-            period_s: 1.0 / c.fps,
-            next_s: 0.0,
-            fault: None,
-        })
-        .collect();
-
-    // The daemon.
-    let domain = options.domain.clone().unwrap_or_else(own_domain);
-    let mut bus = BusConfig::with_domain(&domain);
-    if let Some(root) = &options.root {
-        bus.root = root.clone();
-    }
-    let ports: Vec<&Path> = sonars.iter().map(|(_, s)| s.port.link()).collect();
-    let daemon_setup = DaemonSetup {
-        domain: domain.clone(),
-        root: bus.root.clone(),
-        gps: Some((gps_port.link().to_path_buf(), scenario.gps.baud)),
-        sonar_toml: setup::daemon_sonar(scenario, &params, &ports),
-        cameras: setup::daemon_cameras(scenario),
-        route: setup::route(scenario),
-        fusion: setup::daemon_fusion(scenario),
-        overrides: scenario.daemon.clone(),
-    };
-    // The daemon's clock and the simulation's agree from here: simulated time t is the
-    // daemon's `origin + t`, reached at wall time `wall0 + t / speed`.
-    let speed = options.speed;
-    let origin_ns = umbra_msg::mono_now_ns();
-    let wall0 = Instant::now();
-    let mut overrides = daemon_setup.overrides.clone();
-    if options.max {
-        let mut clock = toml::Table::new();
-        clock.insert("lockstep".into(), true.into());
-        overrides.insert("clock".into(), clock.into());
-    } else if speed != 1.0 {
-        let mut clock = toml::Table::new();
-        clock.insert("rate".into(), speed.into());
-        clock.insert("origin_mono_ns".into(), (origin_ns as i64).into());
-        overrides.insert("clock".into(), clock.into());
-    }
-    let daemon_setup = DaemonSetup {
-        overrides,
-        ..daemon_setup
-    };
-    let config_path = dir.join("umbrad.toml");
-    let text = daemon_setup.config_toml()?;
-    // The daemon's own checks, before it starts: a bad `[daemon]` table is the scenario's.
-    umbrad::config::Config::parse(&text, &config_path, dir).map_err(|e| {
-        let line = e
-            .position
-            .and_then(|(line, _)| text.lines().nth(line.saturating_sub(1)))
-            .map(|l| format!(" (its line `{}`)", l.trim()))
-            .unwrap_or_default();
-        RunError::Scenario(format!(
-            "{}: daemon: the daemon refuses the configuration generated for it: {}{line}",
-            path.display(),
-            e.message
-        ))
-    })?;
-    std::fs::write(&config_path, text)
-        .with_context(|| format!("writing {}", config_path.display()))?;
-    let binary = find_binary(options.daemon.as_deref())?;
-    let client = Client::connect(&bus, "umbra-sim").context("connecting to the bus")?;
-    let mut lockstep = if options.max {
-        Some(Lockstep::open(&client, &bus, origin_ns)?)
-    } else {
-        None
-    };
-    let mut daemon = Daemon::start(
-        &binary,
-        &config_path,
-        &dir.join("umbrad.log"),
-        options.record.as_deref(),
-    )?;
-    if let Some(l) = &mut lockstep {
-        l.start(&client, &mut daemon)?;
-        l.wait_for_ports(&client, 1 + sonars.len() + cameras.len(), &mut daemon)?;
-    }
-
+    let (devices, camera_sims) = Devices::open(scenario, path, seed, dir)?;
+    let mut link = DaemonLink::start(scenario, path, options, dir, &devices)?;
     if options.status {
+        let domain = &link.domain;
         eprintln!(
             "umbra-sim: {} (seed {seed}) on bus domain {domain}: `umbractl --domain {domain} watch` \
              shows the daemon's topics",
             scenario.name
         );
     }
-    let guidance = client
-        .subscribe_when_available::<Guidance>(Duration::from_secs(DAEMON_START_S))
-        .with_context(|| {
-            format!(
-                "the daemon did not start its guidance topic:\n{}",
-                daemon.log_tail(20)
-            )
+    let world = setup::world(scenario);
+    let topics = Topics::open(scenario, seed, &mut link, &devices, &world, camera_sims)?;
+    let mut run = Run::new(scenario, options, seed, link, devices, topics, world);
+    let ended = run.drive()?;
+    let wall_time_s = run.shut_down(ended)?;
+    Ok(run.outcome(seed, wall_time_s))
+}
+
+/// The simulated devices of a run: the GPS receiver and the sonars on their ptys, and the
+/// cameras' frame times.
+struct Devices {
+    gps_port: SerialDevice,
+    gps: GpsSim,
+    /// The sonars' parameters, in the scenario's order.
+    sonar_params: Vec<SonarParams>,
+    /// The sonars by name, in the scenario's order.
+    sonars: Vec<(String, Sonar)>,
+    cameras: Vec<Camera>,
+}
+
+impl Devices {
+    /// The scenario's devices, their ptys' links in `dir`; with the cameras' renderers, which
+    /// go to the frame thread (see `frames`).
+    fn open(
+        scenario: &Scenario,
+        path: &Path,
+        seed: u64,
+        dir: &Path,
+    ) -> Result<(Self, Vec<CameraSim>), RunError> {
+        let gps_port = SerialDevice::new(&dir.join("gps.tty"))?;
+        let gps = GpsSim::new(scenario.gps, seed, UTC_START)
+            .map_err(|e| RunError::Scenario(format!("{}: gps.{e}", path.display())))?;
+        let sonar_params: Vec<SonarParams> = scenario.sonar.iter().map(setup::sonar).collect();
+        let mut sonars: Vec<(String, Sonar)> = Vec::new();
+        for (i, (s, p)) in scenario.sonar.iter().zip(&sonar_params).enumerate() {
+            let port = SerialDevice::new(&dir.join(format!("sonar-{i}.tty")))?;
+            sonars.push((
+                s.name.clone(),
+                Sonar {
+                    sim: SonarSim::new(p.clone(), seed.wrapping_add(100 + i as u64)),
+                    port,
+                    next_s: 0.0,
+                },
+            ));
+        }
+        let camera_sims: Vec<CameraSim> = scenario
+            .camera
+            .iter()
+            .enumerate()
+            .map(|(i, c)| {
+                let rig = c
+                    .loaded_rig
+                    .as_ref()
+                    .expect("a scenario read from its file has its rigs loaded");
+                CameraSim::new(rig, &c.mount, c.pulsed, seed.wrapping_add(200 + i as u64))
+            })
+            .collect();
+        let cameras: Vec<Camera> = scenario
+            .camera
+            .iter()
+            .map(|c| Camera {
+                name: c.name.clone(),
+                period_s: 1.0 / c.fps,
+                next_s: 0.0,
+                fault: None,
+            })
+            .collect();
+        let devices = Self {
+            gps_port,
+            gps,
+            sonar_params,
+            sonars,
+            cameras,
+        };
+        Ok((devices, camera_sims))
+    }
+}
+
+/// The daemon of a run, started on the devices' ports, and the simulator's side of its bus.
+struct DaemonLink {
+    domain: String,
+    bus: BusConfig,
+    client: Client,
+    daemon: Daemon,
+    /// With `--max`: the simulator's clock, which the daemon's follows.
+    lockstep: Option<Lockstep>,
+    /// The daemon's clock at simulated time 0, ns.
+    origin_ns: u64,
+    /// The wall time of simulated time 0 (at `speed`, not in lockstep).
+    wall0: Instant,
+}
+
+impl DaemonLink {
+    /// Writes the daemon's configuration for the scenario (once the daemon's own checks have
+    /// passed it) and starts the daemon; in lockstep, waits until it answers the simulator's
+    /// clock and has every port open.
+    fn start(
+        scenario: &Scenario,
+        path: &Path,
+        options: &Options,
+        dir: &Path,
+        devices: &Devices,
+    ) -> Result<Self, RunError> {
+        let domain = options.domain.clone().unwrap_or_else(own_domain);
+        let mut bus = BusConfig::with_domain(&domain);
+        if let Some(root) = &options.root {
+            bus.root = root.clone();
+        }
+        // The daemon's clock and the simulation's agree from here: simulated time t is the
+        // daemon's `origin + t`, reached at wall time `wall0 + t / speed`.
+        let origin_ns = umbra_msg::mono_now_ns();
+        let wall0 = Instant::now();
+        let config_path = dir.join("umbrad.toml");
+        let text = daemon_config(scenario, options, &domain, &bus, devices, origin_ns)?;
+        // The daemon's own checks, before it starts: a bad `[daemon]` table is the scenario's.
+        umbrad::config::Config::parse(&text, &config_path, dir).map_err(|e| {
+            let line = e
+                .position
+                .and_then(|(line, _)| text.lines().nth(line.saturating_sub(1)))
+                .map(|l| format!(" (its line `{}`)", l.trim()))
+                .unwrap_or_default();
+            RunError::Scenario(format!(
+                "{}: daemon: the daemon refuses the configuration generated for it: {}{line}",
+                path.display(),
+                e.message
+            ))
         })?;
-    let fixes = client
-        .subscribe_when_available::<GpsFix>(Duration::from_secs(DAEMON_START_S))
-        .context("the daemon did not start its gps topic")?;
-    let positions = client
-        .subscribe_when_available::<Position>(Duration::from_secs(DAEMON_START_S))
-        .context("the daemon did not start its position topic")?;
-    // In lockstep, the world waits until the daemon delivers to these subscriptions (it
-    // connects new subscribers every `[bus] refresh_ms` of wall time): what it publishes from
-    // the first step on is then seen in every run alike.
-    let mut early: (VecDeque<Guidance>, VecDeque<Position>) = Default::default();
-    if let Some(l) = &mut lockstep {
-        l.wait_delivered(&guidance, &mut early.0, &mut daemon)?;
-        l.wait_delivered(&positions, &mut early.1, &mut daemon)?;
-    }
-    let mut truth_out =
-        TopicPublisher::<SimTruth>::open(client.node(), &bus).context("opening sim_truth")?;
-    let mut odometry = RobotTopic::<umbra_msg::Odometry>::open(
-        &client,
-        &bus,
-        scenario.robot.odometry.rate_hz,
-        lockstep.as_mut(),
-        &mut daemon,
-    )?;
-    let mut imu = match setup::imu(scenario) {
-        Some((params, rate_hz)) => Some((
-            RobotTopic::<umbra_msg::Imu>::open(
-                &client,
-                &bus,
-                rate_hz,
-                lockstep.as_mut(),
-                &mut daemon,
-            )?,
-            InertialUnit::new(params, seed.wrapping_add(11)),
-        )),
-        None => None,
-    };
-    let frames_out = if cameras.is_empty() {
-        None
-    } else {
-        Some(FrameThread::start(
-            &bus,
-            world.clone(),
-            camera_sims,
-            lockstep.is_some(),
-        )?)
-    };
-
-    let start = &scenario.robot.start;
-    let mut robot = Robot::new(
-        setup::robot(scenario),
-        start.east_m,
-        start.north_m,
-        start.heading_deg,
-    );
-    let mut encoders = Encoders::new(
-        setup::odometry(scenario),
-        scenario.robot.track_width_m,
-        seed.wrapping_add(7),
-    );
-
-    // The daemon took a moment to start: the simulation begins where the clock is now, the
-    // robot at rest until then.
-    let t_start = if lockstep.is_some() {
-        0.0
-    } else {
-        ((wall0.elapsed().as_secs_f64() * speed) / STEP_S).ceil() * STEP_S
-    };
-    let gps_period = gps.period_s();
-    let first_epoch_s = (t_start / gps_period).ceil() * gps_period;
-    let utc0_ns = UTC_START_UNIX_S * 1_000_000_000;
-    let mut command: Option<Command> = None;
-    let world_start_ns = origin_ns + (t_start * 1e9).round() as u64;
-    // The truth of the last seconds, by the daemon's clock, to set each position beside.
-    let mut recent_truth: VecDeque<(u64, [f64; 2])> = VecDeque::new();
-    let mut latency = SwitchLatency::default();
-    let mut track = Track {
-        samples: Vec::new(),
-    };
-    let mut collisions = 0u32;
-    let mut colliding = false;
-    let (mut next_epoch_s, mut next_truth_s) = (first_epoch_s, t_start);
-    odometry.next_s = t_start;
-    if let Some((topic, _)) = &mut imu {
-        topic.next_s = t_start;
-    }
-    for (_, s) in &mut sonars {
-        s.next_s = t_start;
-    }
-    // Cameras with the same rate take their frames in turn, not in the same step.
-    let n_cameras = cameras.len().max(1) as f64;
-    for (i, c) in cameras.iter_mut().enumerate() {
-        c.next_s = t_start + c.period_s * i as f64 / n_cameras;
-    }
-    let mut max_lag_s = 0.0f64;
-    let mut reached = 0usize;
-    let mut done_at: Option<f64> = None;
-    let mut last_error_m = f64::NAN;
-    let mut last_source = Source::None;
-    let mut next_status = Instant::now();
-    let mut truth_seq = 0u64;
-    let total = scenario.route.waypoint.len();
-    let stderr_tty = std::io::stderr().is_terminal();
-    let mut t = t_start;
-    let mut fault_active = vec![false; scenario.fault.len()];
-    let mut ended = None;
-    while t < scenario.duration_s {
-        if let Some(l) = &mut lockstep {
-            // The daemon's clock moves to t, and its deadlines up to t are stepped.
-            l.advance(origin_ns + (t * 1e9).round() as u64, &mut daemon)?;
+        std::fs::write(&config_path, text)
+            .with_context(|| format!("writing {}", config_path.display()))?;
+        let binary = find_binary(options.daemon.as_deref())?;
+        let client = Client::connect(&bus, "umbra-sim").context("connecting to the bus")?;
+        let mut lockstep = if options.max {
+            Some(Lockstep::open(&client, &bus, origin_ns)?)
         } else {
-            // The step at t happens at wall0 + t / speed.
-            let due = wall0 + Duration::from_secs_f64(t / speed);
+            None
+        };
+        let mut daemon = Daemon::start(
+            &binary,
+            &config_path,
+            &dir.join("umbrad.log"),
+            options.record.as_deref(),
+        )?;
+        if let Some(l) = &mut lockstep {
+            l.start(&client, &mut daemon)?;
+            let ports = 1 + devices.sonars.len() + devices.cameras.len();
+            l.wait_for_ports(&client, ports, &mut daemon)?;
+        }
+        Ok(Self {
+            domain,
+            bus,
+            client,
+            daemon,
+            lockstep,
+            origin_ns,
+            wall0,
+        })
+    }
+}
+
+/// The daemon's configuration for the scenario on the devices' ports, with its clock set to
+/// the run's: in lockstep the simulator's, else running at `speed` from `origin_ns`.
+fn daemon_config(
+    scenario: &Scenario,
+    options: &Options,
+    domain: &str,
+    bus: &BusConfig,
+    devices: &Devices,
+    origin_ns: u64,
+) -> Result<String> {
+    let ports: Vec<&Path> = devices.sonars.iter().map(|(_, s)| s.port.link()).collect();
+    let mut overrides = scenario.daemon.clone();
+    if options.max {
+        let mut clock = toml::Table::new();
+        clock.insert("lockstep".into(), true.into());
+        overrides.insert("clock".into(), clock.into());
+    } else if options.speed != 1.0 {
+        let mut clock = toml::Table::new();
+        clock.insert("rate".into(), options.speed.into());
+        clock.insert("origin_mono_ns".into(), (origin_ns as i64).into());
+        overrides.insert("clock".into(), clock.into());
+    }
+    let daemon_setup = DaemonSetup {
+        domain: domain.to_string(),
+        root: bus.root.clone(),
+        gps: Some((devices.gps_port.link().to_path_buf(), scenario.gps.baud)),
+        sonar_toml: setup::daemon_sonar(scenario, &devices.sonar_params, &ports),
+        cameras: setup::daemon_cameras(scenario),
+        route: setup::route(scenario),
+        fusion: setup::daemon_fusion(scenario),
+        overrides,
+    };
+    daemon_setup.config_toml()
+}
+
+/// The run's topics: what the daemon says, and what the simulator publishes into it.
+struct Topics {
+    guidance: umbra_msg::Subscription<Guidance>,
+    fixes: umbra_msg::Subscription<GpsFix>,
+    positions: umbra_msg::Subscription<Position>,
+    /// In lockstep, what the daemon delivered before the world began (read first).
+    early: (VecDeque<Guidance>, VecDeque<Position>),
+    truth_out: TopicPublisher<SimTruth>,
+    odometry: RobotTopic<umbra_msg::Odometry>,
+    /// The IMU's topic and the simulated unit, when the robot has one.
+    imu: Option<(RobotTopic<umbra_msg::Imu>, InertialUnit)>,
+    /// The cameras' frames, rendered and published on a thread of their own (with cameras).
+    frames_out: Option<FrameThread>,
+}
+
+impl Topics {
+    /// Subscribes to the daemon's topics once it has started them (in lockstep, until they
+    /// deliver) and opens the simulator's (in lockstep, each robot input joined by the daemon).
+    fn open(
+        scenario: &Scenario,
+        seed: u64,
+        link: &mut DaemonLink,
+        devices: &Devices,
+        world: &World,
+        camera_sims: Vec<CameraSim>,
+    ) -> Result<Self> {
+        let DaemonLink {
+            client,
+            bus,
+            daemon,
+            lockstep,
+            ..
+        } = link;
+        let guidance = client
+            .subscribe_when_available::<Guidance>(Duration::from_secs(DAEMON_START_S))
+            .with_context(|| {
+                format!(
+                    "the daemon did not start its guidance topic:\n{}",
+                    daemon.log_tail(20)
+                )
+            })?;
+        let fixes = client
+            .subscribe_when_available::<GpsFix>(Duration::from_secs(DAEMON_START_S))
+            .context("the daemon did not start its gps topic")?;
+        let positions = client
+            .subscribe_when_available::<Position>(Duration::from_secs(DAEMON_START_S))
+            .context("the daemon did not start its position topic")?;
+        // In lockstep, the world waits until the daemon delivers to these subscriptions (it
+        // connects new subscribers every `[bus] refresh_ms` of wall time): what it publishes
+        // from the first step on is then seen in every run alike.
+        let mut early: (VecDeque<Guidance>, VecDeque<Position>) = Default::default();
+        if let Some(l) = lockstep.as_mut() {
+            l.wait_delivered(&guidance, &mut early.0, daemon)?;
+            l.wait_delivered(&positions, &mut early.1, daemon)?;
+        }
+        let truth_out =
+            TopicPublisher::<SimTruth>::open(client.node(), bus).context("opening sim_truth")?;
+        let odometry = RobotTopic::<umbra_msg::Odometry>::open(
+            client,
+            bus,
+            scenario.robot.odometry.rate_hz,
+            lockstep.as_mut(),
+            daemon,
+        )?;
+        let imu = match setup::imu(scenario) {
+            Some((params, rate_hz)) => Some((
+                RobotTopic::<umbra_msg::Imu>::open(
+                    client,
+                    bus,
+                    rate_hz,
+                    lockstep.as_mut(),
+                    daemon,
+                )?,
+                InertialUnit::new(params, seed.wrapping_add(11)),
+            )),
+            None => None,
+        };
+        let frames_out = if devices.cameras.is_empty() {
+            None
+        } else {
+            Some(FrameThread::start(
+                bus,
+                world.clone(),
+                camera_sims,
+                lockstep.is_some(),
+            )?)
+        };
+        Ok(Self {
+            guidance,
+            fixes,
+            positions,
+            early,
+            truth_out,
+            odometry,
+            imu,
+            frames_out,
+        })
+    }
+}
+
+/// Where the robot is at a step, and what that means in the world.
+struct Here {
+    state: State,
+    pose: Pose,
+    clearance_m: f64,
+    collision: bool,
+    zone: Option<usize>,
+}
+
+/// What a run measures as it goes, for its summary and its status line.
+struct Measured {
+    track: Track,
+    latency: SwitchLatency,
+    /// The truth of the last seconds, by the daemon's clock, to set each position beside.
+    recent_truth: VecDeque<(u64, [f64; 2])>,
+    collisions: u32,
+    colliding: bool,
+    /// Waypoints reached.
+    reached: usize,
+    /// When the daemon said the route is done, s.
+    done_at: Option<f64>,
+    last_error_m: f64,
+    last_source: Source,
+    /// The furthest the simulation fell behind the daemon's clock, s (not in lockstep).
+    max_lag_s: f64,
+}
+
+/// A run under way: the world stepped from `t_start` to its end, each step the daemon's
+/// clock moved (or waited for), what the daemon said read, faults begun and ended, the
+/// sensors written, the truth published and the robot moved by the daemon's guidance.
+struct Run<'a> {
+    scenario: &'a Scenario,
+    options: &'a Options,
+    link: DaemonLink,
+    devices: Devices,
+    topics: Topics,
+    frame: EnuFrame,
+    world: World,
+    footprint: Footprint,
+    robot: Robot,
+    encoders: Encoders,
+    command: Option<Command>,
+    /// Simulated time, s.
+    t: f64,
+    /// The daemon's clock when the world began, ns.
+    world_start_ns: u64,
+    next_epoch_s: f64,
+    next_truth_s: f64,
+    truth_seq: u64,
+    fault_active: Vec<bool>,
+    measured: Measured,
+    next_status: Instant,
+    stderr_tty: bool,
+}
+
+impl<'a> Run<'a> {
+    /// The robot at its start, every device's first time due at the world's first step.
+    fn new(
+        scenario: &'a Scenario,
+        options: &'a Options,
+        seed: u64,
+        link: DaemonLink,
+        mut devices: Devices,
+        mut topics: Topics,
+        world: World,
+    ) -> Self {
+        let start = &scenario.robot.start;
+        let robot = Robot::new(
+            setup::robot(scenario),
+            start.east_m,
+            start.north_m,
+            start.heading_deg,
+        );
+        let encoders = Encoders::new(
+            setup::odometry(scenario),
+            scenario.robot.track_width_m,
+            seed.wrapping_add(7),
+        );
+        // The daemon took a moment to start: the simulation begins where the clock is now, the
+        // robot at rest until then.
+        let t_start = if link.lockstep.is_some() {
+            0.0
+        } else {
+            ((link.wall0.elapsed().as_secs_f64() * options.speed) / STEP_S).ceil() * STEP_S
+        };
+        let gps_period = devices.gps.period_s();
+        let first_epoch_s = (t_start / gps_period).ceil() * gps_period;
+        let world_start_ns = link.origin_ns + (t_start * 1e9).round() as u64;
+        topics.odometry.next_s = t_start;
+        if let Some((topic, _)) = &mut topics.imu {
+            topic.next_s = t_start;
+        }
+        for (_, s) in &mut devices.sonars {
+            s.next_s = t_start;
+        }
+        // Cameras with the same rate take their frames in turn, not in the same step.
+        let n_cameras = devices.cameras.len().max(1) as f64;
+        for (i, c) in devices.cameras.iter_mut().enumerate() {
+            c.next_s = t_start + c.period_s * i as f64 / n_cameras;
+        }
+        Self {
+            scenario,
+            options,
+            link,
+            devices,
+            topics,
+            frame: scenario.frame(),
+            world,
+            footprint: setup::footprint(scenario),
+            robot,
+            encoders,
+            command: None,
+            t: t_start,
+            world_start_ns,
+            next_epoch_s: first_epoch_s,
+            next_truth_s: t_start,
+            truth_seq: 0,
+            fault_active: vec![false; scenario.fault.len()],
+            measured: Measured {
+                track: Track {
+                    samples: Vec::new(),
+                },
+                latency: SwitchLatency::default(),
+                recent_truth: VecDeque::new(),
+                collisions: 0,
+                colliding: false,
+                reached: 0,
+                done_at: None,
+                last_error_m: f64::NAN,
+                last_source: Source::None,
+                max_lag_s: 0.0,
+            },
+            next_status: Instant::now(),
+            stderr_tty: std::io::stderr().is_terminal(),
+        }
+    }
+
+    /// The daemon's clock at simulated time `t`, rounded, ns.
+    fn clock_ns(&self, t: f64) -> u64 {
+        self.link.origin_ns + (t * 1e9).round() as u64
+    }
+
+    /// Steps the world to its end: the scenario's duration, the route done (and
+    /// [`AFTER_DONE_S`] after), a signal, or the daemon ending (its exit status).
+    fn drive(&mut self) -> Result<Option<std::process::ExitStatus>> {
+        while self.t < self.scenario.duration_s {
+            self.wait_for_step()?;
+            if INTERRUPTED.load(Ordering::Relaxed) {
+                break;
+            }
+            if let Some(status) = self.link.daemon.exited() {
+                return Ok(Some(status));
+            }
+            self.read_guidance()?;
+            let here = self.here();
+            self.read_positions(&here)?;
+            self.apply_faults()?;
+            self.write_sensors(&here)?;
+            self.publish_truth(&here);
+            self.show_status(here.clearance_m);
+            self.robot
+                .step(self.command.as_ref(), self.t + STEP_S, STEP_S);
+            self.t += STEP_S;
+            if self
+                .measured
+                .done_at
+                .is_some_and(|d| self.t >= d + AFTER_DONE_S)
+            {
+                break;
+            }
+        }
+        Ok(None)
+    }
+
+    /// Brings the daemon to the step at `t`: in lockstep its clock moves to `t` and its
+    /// deadlines up to it are stepped; else the step waits for its wall time, `wall0 + t /
+    /// speed` (how late it is noted).
+    fn wait_for_step(&mut self) -> Result<()> {
+        let t = self.t;
+        let now_ns = self.clock_ns(t);
+        if let Some(l) = &mut self.link.lockstep {
+            l.advance(now_ns, &mut self.link.daemon)?;
+        } else {
+            let speed = self.options.speed;
+            let due = self.link.wall0 + Duration::from_secs_f64(t / speed);
             match due.checked_duration_since(Instant::now()) {
                 Some(wait) => std::thread::sleep(wait),
                 None => {
-                    max_lag_s =
-                        max_lag_s.max(Instant::now().duration_since(due).as_secs_f64() * speed)
+                    self.measured.max_lag_s = self
+                        .measured
+                        .max_lag_s
+                        .max(Instant::now().duration_since(due).as_secs_f64() * speed)
                 }
             }
         }
-        if INTERRUPTED.load(Ordering::Relaxed) {
-            break;
-        }
-        if let Some(status) = daemon.exited() {
-            ended = Some(status);
-            break;
-        }
-        // What the daemon said.
-        while let Some(g) = match early.0.pop_front() {
+        Ok(())
+    }
+
+    /// What the daemon said to do: the latest guidance becomes the robot's command, and the
+    /// waypoints reached are counted.
+    fn read_guidance(&mut self) -> Result<()> {
+        let total = self.scenario.route.waypoint.len();
+        let m = &mut self.measured;
+        while let Some(g) = match self.topics.early.0.pop_front() {
             Some(g) => Some(g),
-            None => guidance.try_next().context("reading guidance")?,
+            None => self
+                .topics
+                .guidance
+                .try_next()
+                .context("reading guidance")?,
         } {
             if g.command == cmd::ARRIVED {
-                reached = total;
-                done_at.get_or_insert(t);
+                m.reached = total;
+                m.done_at.get_or_insert(self.t);
             } else if g.waypoint_index >= 0 {
-                reached = reached.max(g.waypoint_index as usize);
+                m.reached = m.reached.max(g.waypoint_index as usize);
             }
-            command = Some(Command {
+            self.command = Some(Command {
                 guidance: g,
-                at_s: t,
+                at_s: self.t,
             });
         }
-        let state = robot.state();
+        Ok(())
+    }
+
+    /// The robot where it is now: its clearance, whether it hits something (a new collision
+    /// counted), its zone; its truth kept to set the daemon's positions beside.
+    fn here(&mut self) -> Here {
+        let state = self.robot.state();
         let pose = Pose {
             e: state.e,
             n: state.n,
             heading_deg: state.heading_deg,
         };
-        let clearance = world.clearance_m(&pose, &footprint, height_m);
-        let collision = world.collides(&pose, &footprint, height_m);
-        if collision && !colliding {
-            collisions += 1;
+        let height_m = self.scenario.robot.height_m;
+        let clearance_m = self.world.clearance_m(&pose, &self.footprint, height_m);
+        let collision = self.world.collides(&pose, &self.footprint, height_m);
+        let m = &mut self.measured;
+        if collision && !m.colliding {
+            m.collisions += 1;
         }
-        colliding = collision;
-        let zone = setup::zone_at(scenario, [state.e, state.n]);
-        let now_ns = origin_ns + (t * 1e9).round() as u64;
-        recent_truth.push_back((now_ns, [state.e, state.n]));
-        while recent_truth.len() > TRUTH_HISTORY {
-            recent_truth.pop_front();
+        m.colliding = collision;
+        let zone = setup::zone_at(self.scenario, [state.e, state.n]);
+        let now_ns = self.clock_ns(self.t);
+        let m = &mut self.measured;
+        m.recent_truth.push_back((now_ns, [state.e, state.n]));
+        while m.recent_truth.len() > TRUTH_HISTORY {
+            m.recent_truth.pop_front();
         }
-        while let Some(f) = fixes.try_next().context("reading gps")? {
-            latency.gps(&f);
+        Here {
+            state,
+            pose,
+            clearance_m,
+            collision,
+            zone,
         }
-        while let Some(p) = match early.1.pop_front() {
+    }
+
+    /// The daemon's fixes (for the switch latency) and positions: each position since the
+    /// world began goes on the track beside the truth at its time.
+    fn read_positions(&mut self, here: &Here) -> Result<()> {
+        let m = &mut self.measured;
+        while let Some(f) = self.topics.fixes.try_next().context("reading gps")? {
+            m.latency.gps(&f);
+        }
+        while let Some(p) = match self.topics.early.1.pop_front() {
             Some(p) => Some(p),
-            None => positions.try_next().context("reading position")?,
+            None => self
+                .topics
+                .positions
+                .try_next()
+                .context("reading position")?,
         } {
-            latency.position(&p);
+            m.latency.position(&p);
             // What the daemon said before the world began (its start, which a subscriber sees
             // or not depending on when it connected) is not part of the run.
-            if p.header.mono_ns <= world_start_ns {
+            if p.header.mono_ns <= self.world_start_ns {
                 continue;
             }
-            let Some(truth) = truth_at(&recent_truth, p.header.mono_ns) else {
+            let Some(truth) = truth_at(&m.recent_truth, p.header.mono_ns) else {
                 continue;
             };
             let (e, n) = if p.lat_deg.is_finite() && p.lon_deg.is_finite() {
-                let enu = frame.to_enu(&Geodetic {
+                let enu = self.frame.to_enu(&Geodetic {
                     lat_deg: p.lat_deg,
                     lon_deg: p.lon_deg,
-                    h_m: datum_h_m,
+                    h_m: self.scenario.datum.alt_m,
                 });
                 (enu.e, enu.n)
             } else {
@@ -492,36 +773,43 @@ fn run_in(
                 cov_en_m2: p.cov_en_m2,
             };
             if p.usable == 1 {
-                last_error_m = (e - truth[0]).hypot(n - truth[1]);
+                m.last_error_m = (e - truth[0]).hypot(n - truth[1]);
             }
-            last_source = published.source;
-            track.samples.push(TrackSample {
-                t_s: t,
+            m.last_source = published.source;
+            m.track.samples.push(TrackSample {
+                t_s: self.t,
                 truth,
-                heading_deg: state.heading_deg,
+                heading_deg: here.state.heading_deg,
                 published: Some(published),
-                clearance_m: clearance,
-                collision,
-                zone: setup::zone_at(scenario, truth),
+                clearance_m: here.clearance_m,
+                collision: here.collision,
+                zone: setup::zone_at(self.scenario, truth),
             });
         }
+        Ok(())
+    }
 
-        // Faults, as they begin and end.
-        for (f, was) in scenario.fault.iter().zip(&mut fault_active) {
+    /// The scenario's faults, as they begin and end.
+    fn apply_faults(&mut self) -> Result<()> {
+        let t = self.t;
+        let link = &mut self.link;
+        let devices = &mut self.devices;
+        for (f, was) in self.scenario.fault.iter().zip(&mut self.fault_active) {
             let active = t >= f.at_s && t < f.end_s();
             if active == *was {
                 continue;
             }
             *was = active;
             match f.kind {
-                FaultKind::GpsUnplugged if active => match &mut lockstep {
-                    Some(l) => l.unplug(&mut gps_port, &mut daemon)?,
-                    None => gps_port.unplug(),
+                FaultKind::GpsUnplugged if active => match &mut link.lockstep {
+                    Some(l) => l.unplug(&mut devices.gps_port, &mut link.daemon)?,
+                    None => devices.gps_port.unplug(),
                 },
                 // The daemon reopens it after its backoff (in lockstep, when its clock says).
-                FaultKind::GpsUnplugged => gps_port.plug()?,
+                FaultKind::GpsUnplugged => devices.gps_port.plug()?,
                 FaultKind::SonarStuck | FaultKind::SonarSilent => {
-                    let Some((_, s)) = sonars
+                    let Some((_, s)) = devices
+                        .sonars
                         .iter_mut()
                         .find(|(name, _)| Some(name.as_str()) == f.device.as_deref())
                     else {
@@ -534,7 +822,8 @@ fn run_in(
                     s.sim.set_fault(active.then_some(fault));
                 }
                 FaultKind::CameraDark | FaultKind::LasersOff => {
-                    let Some(c) = cameras
+                    let Some(c) = devices
+                        .cameras
                         .iter_mut()
                         .find(|c| Some(c.name.as_str()) == f.device.as_deref())
                     else {
@@ -548,10 +837,20 @@ fn run_in(
                 }
             }
         }
+        Ok(())
+    }
 
-        // The sensors.
-        if t >= next_epoch_s - 1e-9 {
-            let g = frame.to_geodetic(umbrad::geo::Enu {
+    /// The sensors due at this step, in a fixed order: the receiver's epoch, the sonars'
+    /// readings, the cameras' frames, the odometry, the IMU. In lockstep the daemon steps each
+    /// before the next is written.
+    fn write_sensors(&mut self, here: &Here) -> Result<()> {
+        let t = self.t;
+        let state = &here.state;
+        let link = &mut self.link;
+        let devices = &mut self.devices;
+        let topics = &mut self.topics;
+        if t >= self.next_epoch_s - 1e-9 {
+            let g = self.frame.to_geodetic(Enu {
                 e: state.e,
                 n: state.n,
                 u: 0.0,
@@ -564,169 +863,205 @@ fn run_in(
                 course_deg: state.heading_deg,
                 heading_deg: state.heading_deg,
             };
-            let shadow = setup::shadow_at(scenario, [state.e, state.n]);
-            let epoch = gps.epoch(next_epoch_s, &truth, shadow.as_ref(), None);
-            next_epoch_s += gps.period_s();
+            let shadow = setup::shadow_at(self.scenario, [state.e, state.n]);
+            let epoch = devices
+                .gps
+                .epoch(self.next_epoch_s, &truth, shadow.as_ref(), None);
+            self.next_epoch_s += devices.gps.period_s();
             // One device at a time in lockstep: the daemon steps what each sends in the order
             // it was sent, the same in every run.
-            match &mut lockstep {
+            match &mut link.lockstep {
                 Some(l) => {
-                    l.send(&mut gps_port, &epoch.bytes);
-                    l.settle(&gps_port, &sonars, &mut daemon)?;
+                    l.send(&mut devices.gps_port, &epoch.bytes);
+                    l.settle(&devices.gps_port, &devices.sonars, &mut link.daemon)?;
                 }
-                None => gps_port.send(&epoch.bytes),
+                None => devices.gps_port.send(&epoch.bytes),
             }
         }
-        for i in 0..sonars.len() {
-            let s = &mut sonars[i].1;
+        for i in 0..devices.sonars.len() {
+            let s = &mut devices.sonars[i].1;
             if t >= s.next_s - 1e-9 {
-                let (bytes, _) = s.sim.reading(&world, &pose);
+                let (bytes, _) = s.sim.reading(&self.world, &here.pose);
                 s.next_s += s.sim.period_s();
-                match &mut lockstep {
+                match &mut link.lockstep {
                     Some(l) => {
                         l.send(&mut s.port, &bytes);
-                        l.settle(&gps_port, &sonars, &mut daemon)?;
+                        l.settle(&devices.gps_port, &devices.sonars, &mut link.daemon)?;
                     }
                     None => s.port.send(&bytes),
                 }
             }
         }
-        let mono_ns = origin_ns + (t * 1e9) as u64;
-        if let Some(out) = &frames_out {
-            for (i, c) in cameras.iter_mut().enumerate() {
+        let mono_ns = link.origin_ns + (t * 1e9) as u64;
+        if let Some(out) = &topics.frames_out {
+            for (i, c) in devices.cameras.iter_mut().enumerate() {
                 if t >= c.next_s - 1e-9 {
-                    out.take(i, pose, mono_ns, c.fault);
+                    out.take(i, here.pose, mono_ns, c.fault);
                     c.next_s += c.period_s;
                     // In lockstep the daemon solves it before anything else happens.
-                    if let Some(l) = &mut lockstep {
-                        l.planes(out.published(), &mut daemon)?;
+                    if let Some(l) = &mut link.lockstep {
+                        l.planes(out.published(), &mut link.daemon)?;
                     }
                 }
             }
         }
-        if odometry.due(t) {
-            let o = encoders.read(robot.wheels_m(), t);
-            odometry.publish(o, mono_ns, lockstep.as_mut(), &mut daemon)?;
+        if topics.odometry.due(t) {
+            let o = self.encoders.read(self.robot.wheels_m(), t);
+            topics
+                .odometry
+                .publish(o, mono_ns, link.lockstep.as_mut(), &mut link.daemon)?;
         }
-        if let Some((topic, unit)) = &mut imu {
+        if let Some((topic, unit)) = &mut topics.imu {
             if topic.due(t) {
-                let i = unit.read(&state, t);
-                topic.publish(i, mono_ns, lockstep.as_mut(), &mut daemon)?;
+                let i = unit.read(state, t);
+                topic.publish(i, mono_ns, link.lockstep.as_mut(), &mut link.daemon)?;
             }
         }
-        if t >= next_truth_s - 1e-9 {
-            let g = frame.to_geodetic(umbrad::geo::Enu {
-                e: state.e,
-                n: state.n,
-                u: 0.0,
-            });
-            truth_seq += 1;
-            let truth = SimTruth {
-                header: umbra_msg::Header::new(
-                    truth_seq,
-                    mono_ns,
-                    utc0_ns + (t * 1e9).round() as i64,
-                ),
-                sim_time_s: t,
-                lat_deg: g.lat_deg,
-                lon_deg: g.lon_deg,
-                alt_hae_m: g.h_m,
-                east_m: state.e,
-                north_m: state.n,
-                up_m: 0.0,
-                heading_deg: state.heading_deg,
-                speed_mps: state.speed_mps,
-                turn_rate_dps: state.turn_rate_dps,
-                clearance_m: clearance,
-                collisions,
-                zone: zone.map_or(-1, |z| z as i32),
-            };
-            truth_out.publish(&truth);
-            track.samples.push(TrackSample {
-                t_s: t,
-                truth: [state.e, state.n],
-                heading_deg: state.heading_deg,
-                published: None,
-                clearance_m: clearance,
-                collision,
-                zone,
-            });
-            next_truth_s += TRUTH_PERIOD_S;
+        Ok(())
+    }
+
+    /// The ground truth on `sim_truth`, and on the track, every [`TRUTH_PERIOD_S`].
+    fn publish_truth(&mut self, here: &Here) {
+        let t = self.t;
+        if t < self.next_truth_s - 1e-9 {
+            return;
         }
-        if options.status && Instant::now() >= next_status {
-            let line = status_line(
-                t,
-                reached,
-                total,
-                command.as_ref(),
-                last_source,
-                last_error_m,
-                clearance,
+        let state = &here.state;
+        let mono_ns = self.link.origin_ns + (t * 1e9) as u64;
+        let g = self.frame.to_geodetic(Enu {
+            e: state.e,
+            n: state.n,
+            u: 0.0,
+        });
+        self.truth_seq += 1;
+        let truth = SimTruth {
+            header: umbra_msg::Header::new(
+                self.truth_seq,
+                mono_ns,
+                UTC_START_NS + (t * 1e9).round() as i64,
+            ),
+            sim_time_s: t,
+            lat_deg: g.lat_deg,
+            lon_deg: g.lon_deg,
+            alt_hae_m: g.h_m,
+            east_m: state.e,
+            north_m: state.n,
+            up_m: 0.0,
+            heading_deg: state.heading_deg,
+            speed_mps: state.speed_mps,
+            turn_rate_dps: state.turn_rate_dps,
+            clearance_m: here.clearance_m,
+            collisions: self.measured.collisions,
+            zone: here.zone.map_or(-1, |z| z as i32),
+        };
+        self.topics.truth_out.publish(&truth);
+        self.measured.track.samples.push(TrackSample {
+            t_s: t,
+            truth: [state.e, state.n],
+            heading_deg: state.heading_deg,
+            published: None,
+            clearance_m: here.clearance_m,
+            collision: here.collision,
+            zone: here.zone,
+        });
+        self.next_truth_s += TRUTH_PERIOD_S;
+    }
+
+    /// The live status line, when asked for and due: rewritten in place on a terminal every
+    /// 200 ms, else a line every 5 s.
+    fn show_status(&mut self, clearance_m: f64) {
+        if !(self.options.status && Instant::now() >= self.next_status) {
+            return;
+        }
+        let m = &self.measured;
+        let line = status_line(
+            self.t,
+            m.reached,
+            self.scenario.route.waypoint.len(),
+            self.command.as_ref(),
+            m.last_source,
+            m.last_error_m,
+            clearance_m,
+        );
+        let mut err = std::io::stderr();
+        if self.stderr_tty {
+            let _ = write!(err, "\r{line}\x1b[K");
+        } else {
+            let _ = writeln!(err, "{line}");
+        }
+        self.next_status =
+            Instant::now() + Duration::from_millis(if self.stderr_tty { 200 } else { 5000 });
+    }
+
+    /// Ends the run: the status line closed, the frame thread's report and the lag warning
+    /// given, the daemon stopped; an error when it had ended (`ended`) during the run. The
+    /// run's wall time, s.
+    fn shut_down(&mut self, ended: Option<std::process::ExitStatus>) -> Result<f64, RunError> {
+        if self.options.status && self.stderr_tty {
+            let _ = writeln!(std::io::stderr());
+        }
+        let wall = self.link.wall0.elapsed().as_secs_f64();
+        let frames = self
+            .topics
+            .frames_out
+            .take()
+            .map(FrameThread::finish)
+            .unwrap_or_default();
+        if self.options.status {
+            if let Some(line) = frames.summary() {
+                eprintln!("umbra-sim: {line}");
+            }
+        } else if let Some(e) = &frames.first_error {
+            eprintln!(
+                "umbra-sim: {} camera frames not published: {e}",
+                frames.errors
             );
-            let mut err = std::io::stderr();
-            if stderr_tty {
-                let _ = write!(err, "\r{line}\x1b[K");
-            } else {
-                let _ = writeln!(err, "{line}");
-            }
-            next_status =
-                Instant::now() + Duration::from_millis(if stderr_tty { 200 } else { 5000 });
         }
-
-        robot.step(command.as_ref(), t + STEP_S, STEP_S);
-        t += STEP_S;
-        if done_at.is_some_and(|d| t >= d + AFTER_DONE_S) {
-            break;
+        let max_lag_s = self.measured.max_lag_s;
+        if max_lag_s > LAG_WARNING_S {
+            eprintln!(
+                "umbra-sim: the simulation fell up to {max_lag_s:.2} s of simulated time behind \
+                 the daemon's clock: the machine could not keep up with --speed {}",
+                self.options.speed
+            );
         }
-    }
-    if options.status && stderr_tty {
-        let _ = writeln!(std::io::stderr());
-    }
-    let wall = wall0.elapsed().as_secs_f64();
-    let frames = frames_out.map(FrameThread::finish).unwrap_or_default();
-    if options.status {
-        if let Some(line) = frames.summary() {
-            eprintln!("umbra-sim: {line}");
+        self.link.daemon.stop(Duration::from_secs(5));
+        if let Some(status) = ended {
+            return Err(anyhow::anyhow!(
+                "the daemon ended during the run ({status}):\n{}",
+                self.link.daemon.log_tail(20)
+            )
+            .into());
         }
-    } else if let Some(e) = &frames.first_error {
-        eprintln!(
-            "umbra-sim: {} camera frames not published: {e}",
-            frames.errors
-        );
-    }
-    if max_lag_s > LAG_WARNING_S {
-        eprintln!(
-            "umbra-sim: the simulation fell up to {max_lag_s:.2} s of simulated time behind the \
-             daemon's clock: the machine could not keep up with --speed {speed}"
-        );
-    }
-    daemon.stop(Duration::from_secs(5));
-    if let Some(status) = ended {
-        return Err(anyhow::anyhow!(
-            "the daemon ended during the run ({status}):\n{}",
-            daemon.log_tail(20)
-        )
-        .into());
+        Ok(wall)
     }
 
-    let info = RunInfo {
-        scenario: scenario.name.clone(),
-        seed,
-        sim_time_s: t,
-        wall_time_s: wall,
-        waypoints_total: total,
-        waypoints_reached: reached,
-        route_done: done_at.is_some(),
-    };
-    let zones = setup::zones(scenario);
-    let mut summary = report::summarize(&info, &track, &zones, Vec::new());
-    let checks = setup::Checks {
-        ellipse_95: report::ellipse_95(&track),
-        source_samples: report::source_samples(&track),
-        switch_latencies_s: latency.done,
-    };
-    summary.expectations = setup::expectations(scenario, &summary, &checks);
-    Ok(Outcome { summary, track })
+    /// The run's summary, checked against the scenario's expectations, and its track.
+    fn outcome(self, seed: u64, wall_time_s: f64) -> Outcome {
+        let scenario = self.scenario;
+        let m = self.measured;
+        let info = RunInfo {
+            scenario: scenario.name.clone(),
+            seed,
+            sim_time_s: self.t,
+            wall_time_s,
+            waypoints_total: scenario.route.waypoint.len(),
+            waypoints_reached: m.reached,
+            route_done: m.done_at.is_some(),
+        };
+        let zones = setup::zones(scenario);
+        let mut summary = report::summarize(&info, &m.track, &zones, Vec::new());
+        let checks = setup::Checks {
+            ellipse_95: report::ellipse_95(&m.track),
+            source_samples: report::source_samples(&m.track),
+            switch_latencies_s: m.latency.done,
+        };
+        summary.expectations = setup::expectations(scenario, &summary, &checks);
+        Outcome {
+            summary,
+            track: m.track,
+        }
+    }
 }
 
 /// The run drawn as SVG.
@@ -738,7 +1073,7 @@ pub fn plot(scenario: &Scenario, outcome: &Outcome) -> String {
 pub fn gpx(scenario: &Scenario, outcome: &Outcome) -> String {
     let d = scenario.datum;
     report::gpx(
-        umbrad::geo::Geodetic {
+        Geodetic {
             lat_deg: d.lat,
             lon_deg: d.lon,
             h_m: d.alt_m,
