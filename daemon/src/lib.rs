@@ -13,6 +13,9 @@
 //!
 //! Position geometry is [`geo`]'s: WGS84, ECEF and the local east-north-up plane, with the
 //! bearings, distances and leg offsets that navigation computes in it.
+//!
+//! The simulator (`umbra-sim`) uses this library only through [`sim_api`], which lists what
+//! it may use and why.
 
 pub mod body;
 pub mod bus;
@@ -29,6 +32,7 @@ pub mod nav;
 pub mod pty;
 pub mod record;
 pub mod service;
+pub mod sim_api;
 pub mod sonar;
 pub mod v4l2;
 

@@ -1,6 +1,6 @@
 //! The robot's laser-pointer cameras: where each beam of a camera's rig meets the world at the
 //! robot's true pose, and the frame the camera takes of it, rendered by the daemon's own
-//! renderer ([`umbrad::laser::synth::Renderer`]) so that the daemon's detector and solver see
+//! renderer ([`umbrad::sim_api::laser::Renderer`]) so that the daemon's detector and solver see
 //! what they would see on the robot.
 //!
 //! A frame shows one plane, as the renderer draws one: the surface most of the beams hit.
@@ -28,9 +28,9 @@
 //! Deterministic: a camera's background is drawn once from its seed, each frame's sensor noise
 //! from the seed and the frame's number. Pure: no I/O, no clock.
 
-use umbrad::body::{BodyPose, Mount};
-use umbrad::laser::synth::{PlanePose, Renderer, SceneSettings, TrueSpot};
-use umbrad::laser::{Image, PixelFormat, Rig};
+use umbrad::sim_api::body::{BodyPose, Mount};
+use umbrad::sim_api::laser::{Image, PixelFormat, Rig};
+use umbrad::sim_api::laser::{PlanePose, Renderer, SceneSettings, TrueSpot};
 
 use crate::world::{body_to_world, Hit, HitWhat, Pose, World};
 
@@ -417,7 +417,7 @@ fn dot(a: [f64; 3], b: [f64; 3]) -> f64 {
 mod tests {
     use super::*;
     use crate::world::Surface;
-    use umbrad::laser::{Detector, RefusalReason};
+    use umbrad::sim_api::laser::{Detector, RefusalReason};
 
     fn rig() -> Rig {
         let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -461,7 +461,7 @@ mod tests {
         heading_deg: 0.0,
     };
 
-    fn ids(spots: &[umbrad::laser::Spot]) -> Vec<u32> {
+    fn ids(spots: &[umbrad::sim_api::laser::Spot]) -> Vec<u32> {
         spots.iter().map(|s| s.laser).collect()
     }
 

@@ -30,7 +30,7 @@ pub const MAP_SIGMA_M: f64 = 0.005;
 #[derive(Debug, Clone, PartialEq)]
 pub struct FusionMap {
     /// The datum.
-    pub datum: umbrad::fusion::config::Datum,
+    pub datum: umbrad::sim_api::config::Datum,
     /// Each surface: its name, corners (ENU m of the datum) and, for a one-sided face, the
     /// direction out of its front.
     pub surfaces: Vec<MapSurface>,
@@ -73,7 +73,7 @@ pub struct DaemonSetup {
     /// The `[sonar]` section's text, when the robot has sonars.
     pub sonar_toml: Option<String>,
     /// The `[[camera]]` sections: the simulator's cameras, each publishing on `frames`.
-    pub cameras: Vec<umbrad::config::CameraSection>,
+    pub cameras: Vec<umbrad::sim_api::config::CameraSection>,
     /// The route.
     pub route: Vec<RouteWaypoint>,
     /// `[fusion]`: the local frame and the structure map.
@@ -322,7 +322,7 @@ mod tests {
             gps: Some((PathBuf::from("/tmp/umbra-sim/gps.tty"), 38400)),
             sonar_toml: None,
             fusion: Some(FusionMap {
-                datum: umbrad::fusion::config::Datum {
+                datum: umbrad::sim_api::config::Datum {
                     lat: 51.5,
                     lon: -0.1,
                     alt_m: 40.0,
@@ -342,19 +342,19 @@ mod tests {
                     gyro_bias_walk_dps: 0.004,
                 }),
             }),
-            cameras: vec![umbrad::config::CameraSection {
+            cameras: vec![umbrad::sim_api::config::CameraSection {
                 id: 0,
                 name: "up".into(),
                 rig: Path::new(env!("CARGO_MANIFEST_DIR"))
                     .join("../../config/rigs/example-5beam.toml"),
-                source: umbrad::config::CameraSource::Bus,
+                source: umbrad::sim_api::config::CameraSource::Bus,
                 files: Vec::new(),
                 dir: None,
                 device: None,
                 pixel_format: None,
                 fps: 10.0,
                 pulsed: false,
-                mount: umbrad::body::Mount {
+                mount: umbrad::sim_api::body::Mount {
                     z_m: 0.4,
                     pitch_deg: -90.0,
                     ..Default::default()
@@ -380,9 +380,12 @@ mod tests {
             overrides,
         };
         let text = setup.config_toml().unwrap();
-        let config =
-            umbrad::config::Config::parse(&text, Path::new("/tmp/sim.toml"), Path::new("/tmp"))
-                .unwrap_or_else(|e| panic!("{e}\n{text}"));
+        let config = umbrad::sim_api::config::Config::parse(
+            &text,
+            Path::new("/tmp/sim.toml"),
+            Path::new("/tmp"),
+        )
+        .unwrap_or_else(|e| panic!("{e}\n{text}"));
         let gps = config.gps.as_ref().unwrap();
         assert_eq!(gps.baud, 38400);
         assert_eq!(gps.gate.settle_s, 2.0);
@@ -403,7 +406,7 @@ mod tests {
         assert_eq!(config.bus.domain, "umbra-sim-test");
         let camera = &config.camera[0];
         assert_eq!((camera.id, camera.name.as_str()), (0, "up"));
-        assert_eq!(camera.source, umbrad::config::CameraSource::Bus);
+        assert_eq!(camera.source, umbrad::sim_api::config::CameraSource::Bus);
         assert_eq!((camera.mount.z_m, camera.mount.pitch_deg), (0.4, -90.0));
         assert_eq!(camera.rig().map(|r| r.beams.len()), Some(5));
     }

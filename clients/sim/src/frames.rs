@@ -303,8 +303,8 @@ mod tests {
     use crate::world::Surface;
     use iceoryx2::prelude::*;
     use umbra_msg::CameraFrame;
-    use umbrad::body::Mount;
-    use umbrad::laser::Rig;
+    use umbrad::sim_api::body::Mount;
+    use umbrad::sim_api::laser::Rig;
 
     type FrameSubscriber = iceoryx2::port::subscriber::Subscriber<ipc::Service, CameraFrame, ()>;
 

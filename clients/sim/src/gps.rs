@@ -48,8 +48,8 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
-use umbrad::civil::{civil_from_days, days_from_civil};
-use umbrad::geo::{self, EnuFrame, Geodetic, WGS84_A, WGS84_E2};
+use umbrad::sim_api::civil::{civil_from_days, days_from_civil};
+use umbrad::sim_api::geo::{self, EnuFrame, Geodetic, WGS84_A, WGS84_E2};
 
 /// Vertical error per horizontal error (VDOP ≈ 1.5 HDOP in the Garmin captures: 3.0 vs 2.0).
 pub const VERTICAL_PER_HORIZONTAL: f64 = 1.5;
@@ -997,9 +997,9 @@ fn days_in_month(y: u16, m: u8) -> u8 {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use umbrad::geo::Enu;
-    use umbrad::gps::epoch::{EpochAssembler, Fix};
-    use umbrad::gps::nmea::{DecodeError, Decoder};
+    use umbrad::sim_api::geo::Enu;
+    use umbrad::sim_api::gps::{DecodeError, Decoder};
+    use umbrad::sim_api::gps::{EpochAssembler, Fix};
 
     /// Half the resolution of `ddmm.mmmm`, degrees, plus rounding slack.
     const LAT_LON_RES_DEG: f64 = 0.5e-4 / 60.0 + 1e-12;

@@ -200,7 +200,7 @@ fn main() -> ExitCode {
 
 /// `--speed`: 1 (real time) to the daemon's fastest clock.
 fn parse_speed(text: &str) -> Result<f64, String> {
-    let max = umbrad::clock::MAX_RATE;
+    let max = umbrad::sim_api::clock::MAX_RATE;
     match text.parse::<f64>() {
         Ok(x) if x.is_finite() && (1.0..=max).contains(&x) => Ok(x),
         _ => Err(format!("must be a number from 1 to {max}, got {text:?}")),

@@ -7,7 +7,7 @@ use std::io::Write;
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
-use umbrad::pty::Pty;
+use umbrad::sim_api::pty::Pty;
 
 /// One pty pair, opened for a device: not inherited by the daemon this process starts (a
 /// daemon holding a copy of the master would keep its port alive when the device is pulled

@@ -14,8 +14,8 @@ use umbra_msg::{
     guidance_command as cmd, position_source, BusConfig, Client, GpsFix, Guidance, Position,
     SimAck, SimClock, SimTruth,
 };
-use umbrad::bus::TopicPublisher;
-use umbrad::geo::{Enu, EnuFrame, Geodetic};
+use umbrad::sim_api::bus::TopicPublisher;
+use umbrad::sim_api::geo::{Enu, EnuFrame, Geodetic};
 
 use crate::camera::{CameraFault, CameraSim};
 use crate::daemon::{find_binary, Daemon, DaemonSetup};
@@ -295,7 +295,7 @@ impl DaemonLink {
         let config_path = dir.join("umbrad.toml");
         let text = daemon_config(scenario, options, &domain, &bus, devices, origin_ns)?;
         // The daemon's own checks, before it starts: a bad `[daemon]` table is the scenario's.
-        umbrad::config::Config::parse(&text, &config_path, dir).map_err(|e| {
+        umbrad::sim_api::config::Config::parse(&text, &config_path, dir).map_err(|e| {
             let line = e
                 .position
                 .and_then(|(line, _)| text.lines().nth(line.saturating_sub(1)))

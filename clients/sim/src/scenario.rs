@@ -3,7 +3,7 @@
 //! `config/scenarios/README.md`.
 //!
 //! Frames: every position in a scenario is in the local east-north-up (ENU) frame whose
-//! origin is `[datum]` (metres east, north and up of it, through [`umbrad::geo::EnuFrame`]);
+//! origin is `[datum]` (metres east, north and up of it, through [`umbrad::sim_api::geo::EnuFrame`]);
 //! sensor mounts are in the robot's body frame (x forward, y left, z up, metres from the
 //! reference point, yaw degrees left positive); headings are degrees true, clockwise from
 //! north.
@@ -23,18 +23,18 @@ use serde::de::{self, DeserializeSeed, Unexpected, Visitor};
 use serde::{Deserialize, Deserializer};
 use toml::de::{DeArray, DeTable, DeValue};
 use toml::Spanned;
-use umbrad::body::{Mount, MountForm};
-use umbrad::geo::{Enu, EnuFrame, Geodetic};
-use umbrad::laser::Rig;
-use umbrad::sonar::model::{self, ModelSpec};
+use umbrad::sim_api::body::{Mount, MountForm};
+use umbrad::sim_api::geo::{Enu, EnuFrame, Geodetic};
+use umbrad::sim_api::laser::Rig;
+use umbrad::sim_api::sonar::model::{self, ModelSpec};
 
 use crate::gps::{GpsParams, MIN_REPORTED_ERROR_SCALE};
 
 /// Most sonars a scenario can have: the daemon's array limit.
-pub const MAX_SONARS: usize = umbrad::sonar::MAX_SENSORS;
+pub const MAX_SONARS: usize = umbrad::sim_api::sonar::MAX_SENSORS;
 
 /// Longest sonar name, bytes: the daemon's (the `devices` topic's fixed name field).
-pub const MAX_SONAR_NAME_LEN: usize = umbrad::sonar::config::MAX_NAME_LEN;
+pub const MAX_SONAR_NAME_LEN: usize = umbrad::sim_api::sonar::MAX_NAME_LEN;
 
 /// Longest waypoint name, bytes: what the bus carries without cutting it.
 pub const MAX_WAYPOINT_NAME_LEN: usize = umbra_msg::WAYPOINT_NAME_BYTES;
@@ -44,7 +44,7 @@ pub const MAX_WAYPOINT_NAME_LEN: usize = umbra_msg::WAYPOINT_NAME_BYTES;
 pub const MAX_WAYPOINT_DISTANCE_M: f64 = 10_000.0;
 
 /// Most cameras a scenario can have: the daemon's limit.
-pub const MAX_CAMERAS: usize = umbrad::config::MAX_CAMERAS;
+pub const MAX_CAMERAS: usize = umbrad::sim_api::config::MAX_CAMERAS;
 
 /// Longest camera name, bytes: the `devices` topic's fixed name field, as the daemon has it.
 pub const MAX_CAMERA_NAME_LEN: usize = umbra_msg::DEVICE_NAME_LEN - 1;
@@ -132,7 +132,7 @@ pub struct Scenario {
 
 /// `[datum]`: the ENU frame's origin on WGS84 (`lat`, `lon`, `alt_m` above the ellipsoid),
 /// the same table as the daemon's `[fusion] datum`, which `umbra-sim` sets from it.
-pub use umbrad::fusion::config::Datum;
+pub use umbrad::sim_api::config::Datum;
 
 /// `[route]`.
 #[derive(Debug, Clone, PartialEq, Deserialize)]

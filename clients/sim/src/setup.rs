@@ -3,7 +3,7 @@
 
 use std::path::Path;
 
-use umbrad::config::{CameraSection, CameraSource};
+use umbrad::sim_api::config::{CameraSection, CameraSource};
 
 use crate::daemon::{FusionMap, MapSurface, RouteWaypoint};
 use crate::gps::{Shadow, UtcTime};
@@ -426,9 +426,12 @@ mod tests {
                 overrides: s.daemon.clone(),
             };
             let text = setup.config_toml().unwrap();
-            let config =
-                umbrad::config::Config::parse(&text, Path::new("/tmp/x.toml"), Path::new("/tmp"))
-                    .unwrap_or_else(|e| panic!("{name}: {e}\n{text}"));
+            let config = umbrad::sim_api::config::Config::parse(
+                &text,
+                Path::new("/tmp/x.toml"),
+                Path::new("/tmp"),
+            )
+            .unwrap_or_else(|e| panic!("{name}: {e}\n{text}"));
             let (r, _) = config.navigation().unwrap();
             assert_eq!(r.waypoint.len(), s.route.waypoint.len(), "{name}");
             assert_eq!(

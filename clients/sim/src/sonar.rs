@@ -19,9 +19,9 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
 use serde::{Deserialize, Serialize};
-use umbrad::body::Mount;
-use umbrad::sonar::model::{self, ModelSpec};
-use umbrad::sonar::ObstacleConfig;
+use umbrad::sim_api::body::Mount;
+use umbrad::sim_api::sonar::model::{self, ModelSpec};
+use umbrad::sim_api::sonar::ObstacleConfig;
 
 use crate::world::{body_to_world, Footprint, Pose, World};
 
@@ -299,9 +299,9 @@ pub fn daemon_sonar_toml(sensors: &[DaemonSensor<'_>], footprint: &Footprint) ->
 mod tests {
     use std::path::PathBuf;
 
-    use umbrad::sonar::maxbotix::{SerialDecoder, SerialError};
-    use umbrad::sonar::model::{HRLV_MAXSONAR_EZ, LV_MAXSONAR_EZ};
-    use umbrad::sonar::{SequencingMode, SonarConfig};
+    use umbrad::sim_api::sonar::model::{HRLV_MAXSONAR_EZ, LV_MAXSONAR_EZ};
+    use umbrad::sim_api::sonar::{SequencingMode, SonarConfig};
+    use umbrad::sim_api::sonar::{SerialDecoder, SerialError};
 
     use super::*;
     use crate::world::{Obstacle, Surface};

@@ -2,8 +2,8 @@
 
 use std::fmt::Write as _;
 
-use umbrad::civil::civil_from_days;
-use umbrad::geo::{Enu, EnuFrame, Geodetic};
+use umbrad::sim_api::civil::civil_from_days;
+use umbrad::sim_api::geo::{Enu, EnuFrame, Geodetic};
 
 use super::{xml_escape, Track};
 

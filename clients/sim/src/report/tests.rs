@@ -1,6 +1,6 @@
 use serde_json::{json, Value};
-use umbrad::geo::{Enu, EnuFrame, Geodetic};
-use umbrad::nav::route::Route;
+use umbrad::sim_api::geo::{Enu, EnuFrame, Geodetic};
+use umbrad::sim_api::nav::Route;
 use xml::reader::{EventReader, XmlEvent};
 
 use super::gpx::utc_iso8601_ms;
