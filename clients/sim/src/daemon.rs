@@ -8,6 +8,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::{bail, Context, Result};
 use toml::{Table, Value};
+use umbrad::sim_api::config::{CameraSection, Datum};
 
 /// One waypoint of the daemon's `[[route.waypoint]]`.
 #[derive(Debug, Clone, PartialEq)]
@@ -30,7 +31,7 @@ pub const MAP_SIGMA_M: f64 = 0.005;
 #[derive(Debug, Clone, PartialEq)]
 pub struct FusionMap {
     /// The datum.
-    pub datum: umbrad::sim_api::config::Datum,
+    pub datum: Datum,
     /// Each surface: its name, corners (ENU m of the datum) and, for a one-sided face, the
     /// direction out of its front.
     pub surfaces: Vec<MapSurface>,
@@ -73,7 +74,7 @@ pub struct DaemonSetup {
     /// The `[sonar]` section's text, when the robot has sonars.
     pub sonar_toml: Option<String>,
     /// The `[[camera]]` sections: the simulator's cameras, each publishing on `frames`.
-    pub cameras: Vec<umbrad::sim_api::config::CameraSection>,
+    pub cameras: Vec<CameraSection>,
     /// The route.
     pub route: Vec<RouteWaypoint>,
     /// `[fusion]`: the local frame and the structure map.
@@ -303,6 +304,9 @@ pub fn find_binary(explicit: Option<&Path>) -> Result<PathBuf> {
 
 #[cfg(test)]
 mod tests {
+    use umbrad::sim_api::body::Mount;
+    use umbrad::sim_api::config::{CameraSource, Config};
+
     use super::*;
 
     #[test]
@@ -322,7 +326,7 @@ mod tests {
             gps: Some((PathBuf::from("/tmp/umbra-sim/gps.tty"), 38400)),
             sonar_toml: None,
             fusion: Some(FusionMap {
-                datum: umbrad::sim_api::config::Datum {
+                datum: Datum {
                     lat: 51.5,
                     lon: -0.1,
                     alt_m: 40.0,
@@ -342,19 +346,19 @@ mod tests {
                     gyro_bias_walk_dps: 0.004,
                 }),
             }),
-            cameras: vec![umbrad::sim_api::config::CameraSection {
+            cameras: vec![CameraSection {
                 id: 0,
                 name: "up".into(),
                 rig: Path::new(env!("CARGO_MANIFEST_DIR"))
                     .join("../../config/rigs/example-5beam.toml"),
-                source: umbrad::sim_api::config::CameraSource::Bus,
+                source: CameraSource::Bus,
                 files: Vec::new(),
                 dir: None,
                 device: None,
                 pixel_format: None,
                 fps: 10.0,
                 pulsed: false,
-                mount: umbrad::sim_api::body::Mount {
+                mount: Mount {
                     z_m: 0.4,
                     pitch_deg: -90.0,
                     ..Default::default()
@@ -380,12 +384,8 @@ mod tests {
             overrides,
         };
         let text = setup.config_toml().unwrap();
-        let config = umbrad::sim_api::config::Config::parse(
-            &text,
-            Path::new("/tmp/sim.toml"),
-            Path::new("/tmp"),
-        )
-        .unwrap_or_else(|e| panic!("{e}\n{text}"));
+        let config = Config::parse(&text, Path::new("/tmp/sim.toml"), Path::new("/tmp"))
+            .unwrap_or_else(|e| panic!("{e}\n{text}"));
         let gps = config.gps.as_ref().unwrap();
         assert_eq!(gps.baud, 38400);
         assert_eq!(gps.gate.settle_s, 2.0);
@@ -406,7 +406,7 @@ mod tests {
         assert_eq!(config.bus.domain, "umbra-sim-test");
         let camera = &config.camera[0];
         assert_eq!((camera.id, camera.name.as_str()), (0, "up"));
-        assert_eq!(camera.source, umbrad::sim_api::config::CameraSource::Bus);
+        assert_eq!(camera.source, CameraSource::Bus);
         assert_eq!((camera.mount.z_m, camera.mount.pitch_deg), (0.4, -90.0));
         assert_eq!(camera.rig().map(|r| r.beams.len()), Some(5));
     }

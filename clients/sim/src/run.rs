@@ -15,6 +15,7 @@ use umbra_msg::{
     SimAck, SimClock, SimTruth,
 };
 use umbrad::sim_api::bus::TopicPublisher;
+use umbrad::sim_api::config::Config;
 use umbrad::sim_api::geo::{Enu, EnuFrame, Geodetic};
 
 use crate::camera::{CameraFault, CameraSim};
@@ -295,7 +296,7 @@ impl DaemonLink {
         let config_path = dir.join("umbrad.toml");
         let text = daemon_config(scenario, options, &domain, &bus, devices, origin_ns)?;
         // The daemon's own checks, before it starts: a bad `[daemon]` table is the scenario's.
-        umbrad::sim_api::config::Config::parse(&text, &config_path, dir).map_err(|e| {
+        Config::parse(&text, &config_path, dir).map_err(|e| {
             let line = e
                 .position
                 .and_then(|(line, _)| text.lines().nth(line.saturating_sub(1)))

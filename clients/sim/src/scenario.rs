@@ -341,7 +341,7 @@ pub struct Sonar {
     pub name: String,
     /// A built-in model of the daemon with a serial output ([`Sonar::spec`]).
     pub model: String,
-    /// Where it sits on the body, inside the footprint ([`SONAR_MOUNT`]).
+    /// Where it sits on the body, inside the footprint (its table: `SONAR_MOUNT`).
     #[serde(deserialize_with = "sonar_mount")]
     pub mount: Mount,
     /// Range noise, m (1 sigma), >= 0.

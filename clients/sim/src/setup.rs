@@ -388,6 +388,8 @@ const DEFAULT_RADIUS_M: f64 = 2.0;
 
 #[cfg(test)]
 mod tests {
+    use umbrad::sim_api::config::Config;
+
     use super::*;
 
     fn shipped(name: &str) -> Scenario {
@@ -426,12 +428,8 @@ mod tests {
                 overrides: s.daemon.clone(),
             };
             let text = setup.config_toml().unwrap();
-            let config = umbrad::sim_api::config::Config::parse(
-                &text,
-                Path::new("/tmp/x.toml"),
-                Path::new("/tmp"),
-            )
-            .unwrap_or_else(|e| panic!("{name}: {e}\n{text}"));
+            let config = Config::parse(&text, Path::new("/tmp/x.toml"), Path::new("/tmp"))
+                .unwrap_or_else(|e| panic!("{name}: {e}\n{text}"));
             let (r, _) = config.navigation().unwrap();
             assert_eq!(r.waypoint.len(), s.route.waypoint.len(), "{name}");
             assert_eq!(
