@@ -13,9 +13,13 @@
 //!
 //! Position geometry is [`geo`]'s: WGS84, ECEF and the local east-north-up plane, with the
 //! bearings, distances and leg offsets that navigation computes in it.
+//!
+//! The simulator (`umbra-sim`) uses this library only through [`sim_api`], which lists what
+//! it may use and why.
 
 pub mod body;
 pub mod bus;
+pub mod civil;
 pub mod clock;
 pub mod config;
 pub mod contract;
@@ -26,8 +30,10 @@ pub mod geo;
 pub mod gps;
 pub mod laser;
 pub mod nav;
+pub mod pty;
 pub mod record;
 pub mod service;
+pub mod sim_api;
 pub mod sonar;
 pub mod v4l2;
 

@@ -1,5 +1,5 @@
 //! `umbra-sim pool SUMMARY.json...`: the figures of many runs of a scenario (one per seed) in
-//! one table, as the README gives them. One run holds few independent draws of the slowly
+//! one table, as docs/fusion.md gives them. One run holds few independent draws of the slowly
 //! varying errors (the receiver's offset, the wheels' scale, the error at a shadow's edge), so
 //! a scenario's figures are for many seeds: per scenario, each zone's p95 error over the runs
 //! (least, median, most) and its largest error; the largest step of the published position

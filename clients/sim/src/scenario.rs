@@ -3,7 +3,7 @@
 //! `config/scenarios/README.md`.
 //!
 //! Frames: every position in a scenario is in the local east-north-up (ENU) frame whose
-//! origin is `[datum]` (metres east, north and up of it, through [`umbrad::geo::EnuFrame`]);
+//! origin is `[datum]` (metres east, north and up of it, through [`umbrad::sim_api::geo::EnuFrame`]);
 //! sensor mounts are in the robot's body frame (x forward, y left, z up, metres from the
 //! reference point, yaw degrees left positive); headings are degrees true, clockwise from
 //! north.
@@ -19,22 +19,22 @@ use std::fmt;
 use std::ops::Range;
 use std::path::{Path, PathBuf};
 
-use serde::de::{self, Unexpected, Visitor};
+use serde::de::{self, DeserializeSeed, Unexpected, Visitor};
 use serde::{Deserialize, Deserializer};
 use toml::de::{DeArray, DeTable, DeValue};
 use toml::Spanned;
-use umbrad::body::Mount;
-use umbrad::geo::{Enu, EnuFrame, Geodetic};
-use umbrad::laser::Rig;
-use umbrad::sonar::model::{self, ModelSpec};
+use umbrad::sim_api::body::{Mount, MountForm};
+use umbrad::sim_api::geo::{Enu, EnuFrame, Geodetic};
+use umbrad::sim_api::laser::Rig;
+use umbrad::sim_api::sonar::model::{self, ModelSpec};
 
-use crate::gps::MIN_REPORTED_ERROR_SCALE;
+use crate::gps::{GpsParams, MIN_REPORTED_ERROR_SCALE};
 
 /// Most sonars a scenario can have: the daemon's array limit.
-pub const MAX_SONARS: usize = umbrad::sonar::MAX_SENSORS;
+pub const MAX_SONARS: usize = umbrad::sim_api::sonar::MAX_SENSORS;
 
 /// Longest sonar name, bytes: the daemon's (the `devices` topic's fixed name field).
-pub const MAX_SONAR_NAME_LEN: usize = umbrad::sonar::config::MAX_NAME_LEN;
+pub const MAX_SONAR_NAME_LEN: usize = umbrad::sim_api::sonar::MAX_NAME_LEN;
 
 /// Longest waypoint name, bytes: what the bus carries without cutting it.
 pub const MAX_WAYPOINT_NAME_LEN: usize = umbra_msg::WAYPOINT_NAME_BYTES;
@@ -44,7 +44,7 @@ pub const MAX_WAYPOINT_NAME_LEN: usize = umbra_msg::WAYPOINT_NAME_BYTES;
 pub const MAX_WAYPOINT_DISTANCE_M: f64 = 10_000.0;
 
 /// Most cameras a scenario can have: the daemon's limit.
-pub const MAX_CAMERAS: usize = umbrad::config::MAX_CAMERAS;
+pub const MAX_CAMERAS: usize = umbrad::sim_api::config::MAX_CAMERAS;
 
 /// Longest camera name, bytes: the `devices` topic's fixed name field, as the daemon has it.
 pub const MAX_CAMERA_NAME_LEN: usize = umbra_msg::DEVICE_NAME_LEN - 1;
@@ -96,9 +96,11 @@ pub struct Scenario {
     pub route: Route,
     /// `[robot]`: its start, motion limits, shape and odometry.
     pub robot: Robot,
-    /// `[gps]`: the simulated receiver (and compass) in open sky.
+    /// `[gps]`: the simulated receiver (and compass) in open sky, the very parameters of
+    /// [`crate::gps::GpsSim`]. The file's rate is one of [`GPS_RATES_HZ`], its baud one of
+    /// [`BAUD_RATES`], its satellites 4..=99 and its HDOP above 0 and at most 99.9.
     #[serde(default)]
-    pub gps: Gps,
+    pub gps: GpsParams,
     /// `[[sonar]]`: the range sensors, at most [`MAX_SONARS`].
     #[serde(default)]
     pub sonar: Vec<Sonar>,
@@ -130,7 +132,7 @@ pub struct Scenario {
 
 /// `[datum]`: the ENU frame's origin on WGS84 (`lat`, `lon`, `alt_m` above the ellipsoid),
 /// the same table as the daemon's `[fusion] datum`, which `umbra-sim` sets from it.
-pub use umbrad::fusion::config::Datum;
+pub use umbrad::sim_api::config::Datum;
 
 /// `[route]`.
 #[derive(Debug, Clone, PartialEq, Deserialize)]
@@ -331,49 +333,6 @@ impl Imu {
     }
 }
 
-/// `[gps]`: the simulated receiver's output and errors in open sky, and its compass.
-#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct Gps {
-    /// Fix rate, Hz: one of [`GPS_RATES_HZ`].
-    pub rate_hz: u32,
-    /// Serial baud rate: one of [`BAUD_RATES`].
-    pub baud: u32,
-    /// White noise of the horizontal position, m, per axis (1 sigma), >= 0.
-    pub sigma_m: f64,
-    /// Standard deviation of the slowly wandering bias, m, per axis, >= 0.
-    pub bias_sigma_m: f64,
-    /// Correlation time of the bias (first-order Gauss-Markov), s, > 0.
-    pub bias_tau_s: f64,
-    /// Satellites used, 4..=99.
-    pub sats: u32,
-    /// Horizontal dilution of precision, > 0 and <= 99.9.
-    pub hdop: f64,
-    /// Whether a compass sends its heading (HCHDG).
-    pub heading: bool,
-    /// The compass's heading noise, degrees (1 sigma), >= 0.
-    pub heading_sigma_deg: f64,
-    /// Magnetic variation, degrees, east positive, -180..=180.
-    pub variation_deg: f64,
-}
-
-impl Default for Gps {
-    fn default() -> Self {
-        Self {
-            rate_hz: 5,
-            baud: 38400,
-            sigma_m: 0.5,
-            bias_sigma_m: 1.0,
-            bias_tau_s: 120.0,
-            sats: 10,
-            hdop: 0.9,
-            heading: true,
-            heading_sigma_deg: 1.0,
-            variation_deg: 0.0,
-        }
-    }
-}
-
 /// `[[sonar]]`: an ultrasonic range sensor with a serial output.
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -382,8 +341,9 @@ pub struct Sonar {
     pub name: String,
     /// A built-in model of the daemon with a serial output ([`Sonar::spec`]).
     pub model: String,
-    /// Where it sits on the body, inside the footprint.
-    pub mount: SonarMount,
+    /// Where it sits on the body, inside the footprint (its table: `SONAR_MOUNT`).
+    #[serde(deserialize_with = "sonar_mount")]
+    pub mount: Mount,
     /// Range noise, m (1 sigma), >= 0.
     #[serde(default = "default_sonar_sigma_m")]
     pub sigma_m: f64,
@@ -400,18 +360,16 @@ impl Sonar {
 }
 
 /// `sonar.mount`: a sonar's position and direction in the body frame (x forward, y left, z up,
-/// from the reference point).
-#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct SonarMount {
-    /// Forward of the reference point, m.
-    pub x_m: f64,
-    /// Left of the reference point, m.
-    pub y_m: f64,
-    /// Above the ground, m.
-    pub z_m: f64,
-    /// Direction of the beam's axis, degrees from forward, left positive.
-    pub yaw_deg: f64,
+/// from the reference point on the ground): `x_m`, `y_m`, `z_m` (above the ground) and `yaw_deg`
+/// (the beam's axis, degrees from forward, left positive), every one required; a sonar looks
+/// level (no roll or pitch).
+const SONAR_MOUNT: MountForm = MountForm {
+    expecting: "struct SonarMount",
+    keys: &["x_m", "y_m", "z_m", "yaw_deg"],
+};
+
+fn sonar_mount<'de, D: Deserializer<'de>>(d: D) -> Result<Mount, D::Error> {
+    SONAR_MOUNT.deserialize(d).map(|(mount, _)| mount)
 }
 
 /// `[[camera]]`: a camera with laser pointers beside it (a rig), whose frames the simulator
@@ -1177,7 +1135,7 @@ impl Scenario {
 
     fn validate_gps(&self) -> Result<(), Invalid> {
         let g = &self.gps;
-        if !GPS_RATES_HZ.contains(&g.rate_hz) {
+        if !GPS_RATES_HZ.iter().any(|&r| f64::from(r) == g.rate_hz) {
             return Err(Invalid::new(
                 "gps.rate_hz",
                 format!(
@@ -2324,8 +2282,8 @@ mount = { x_m = 0.3, y_m = 0.0, z_m = 0.2, yaw_deg = 0.0 }
         assert_eq!(s.robot.odometry.slip_sigma, 0.02);
         assert_eq!(s.robot.odometry.yaw_drift_dps, 0.05);
         assert_eq!(s.robot.odometry.rate_hz, 20.0);
-        assert_eq!(s.gps, Gps::default());
-        assert_eq!((s.gps.rate_hz, s.gps.baud, s.gps.sats), (5, 38400, 10));
+        assert_eq!(s.gps, GpsParams::default());
+        assert_eq!((s.gps.rate_hz, s.gps.baud, s.gps.sats), (5.0, 38400, 10));
         assert_eq!(
             (s.gps.sigma_m, s.gps.bias_sigma_m, s.gps.bias_tau_s),
             (0.5, 1.0, 120.0)
@@ -2836,6 +2794,23 @@ name = \"z\"
             error(&text),
             "t.toml:12:9: sonar.0.model: `hc_sr04` has no serial output, which the simulator \
              writes; use one of [\"lv_maxsonar_ez\", \"hrlv_maxsonar_ez\"]"
+        );
+    }
+
+    #[test]
+    fn sonar_mount_keys_are_located() {
+        assert_eq!(
+            error_with(&SONAR.replace("yaw_deg = 0.0", "yaw_deg = 0.0, pitch_deg = 1.0")),
+            "t.toml:13:59: sonar.0.mount.pitch_deg: unknown field `pitch_deg`, expected one of \
+             `x_m`, `y_m`, `z_m`, `yaw_deg`"
+        );
+        assert_eq!(
+            error_with(&SONAR.replace("z_m = 0.2, ", "")),
+            "t.toml:13:9: sonar.0.mount.z_m: missing field `z_m`"
+        );
+        assert_eq!(
+            error_with(&SONAR.replace("y_m = 0.0", "y_m = \"left\"")),
+            "t.toml:13:28: sonar.0.mount.y_m: invalid type: string \"left\", expected f64"
         );
     }
 

@@ -3,14 +3,14 @@
 
 use std::path::Path;
 
-use umbrad::config::{CameraSection, CameraSource};
+use umbrad::sim_api::config::{CameraSection, CameraSource};
 
 use crate::daemon::{FusionMap, MapSurface, RouteWaypoint};
-use crate::gps::{GpsParams, Shadow, UtcTime};
+use crate::gps::{Shadow, UtcTime};
 use crate::report::{self, Expectation, PlotScene, Summary};
 use crate::robot::{ImuParams, OdometryParams, RobotParams};
 use crate::scenario::{self, Scenario, WaypointsReached};
-use crate::sonar::{DaemonSensor, Mount, SonarParams};
+use crate::sonar::{DaemonSensor, SonarParams};
 use crate::world::{self, distance_to_polygon_edge, point_in_polygon, Footprint, World};
 
 /// UTC at simulated time 0: a fixed instant, so that a seed gives the same bytes every run.
@@ -106,35 +106,13 @@ pub fn imu(s: &Scenario) -> Option<(ImuParams, f64)> {
     Some((params, i.rate_hz))
 }
 
-/// The receiver in open sky.
-pub fn gps(s: &Scenario) -> GpsParams {
-    let g = s.gps;
-    GpsParams {
-        rate_hz: f64::from(g.rate_hz),
-        baud: g.baud,
-        sigma_m: g.sigma_m,
-        bias_sigma_m: g.bias_sigma_m,
-        bias_tau_s: g.bias_tau_s,
-        sats: g.sats,
-        hdop: g.hdop,
-        heading: g.heading,
-        heading_sigma_deg: g.heading_sigma_deg,
-        variation_deg: g.variation_deg,
-    }
-}
-
 /// Sonar `i`'s parameters.
 pub fn sonar(s: &scenario::Sonar) -> SonarParams {
     SonarParams {
         model: s
             .spec()
             .expect("a validated scenario names built-in serial models only"),
-        mount: Mount {
-            x_m: s.mount.x_m,
-            y_m: s.mount.y_m,
-            z_m: s.mount.z_m,
-            yaw_deg: s.mount.yaw_deg,
-        },
+        mount: s.mount,
         sigma_m: s.sigma_m,
         beam_half_angle_deg: s.beam_half_angle_deg,
     }
@@ -410,6 +388,8 @@ const DEFAULT_RADIUS_M: f64 = 2.0;
 
 #[cfg(test)]
 mod tests {
+    use umbrad::sim_api::config::Config;
+
     use super::*;
 
     fn shipped(name: &str) -> Scenario {
@@ -431,7 +411,7 @@ mod tests {
             let w = world(&s);
             assert_eq!(w.obstacles.len(), s.obstacle.len(), "{name}");
             assert_eq!(w.surfaces.len(), s.structure.len(), "{name}");
-            gps(&s).validate().unwrap();
+            s.gps.validate().unwrap();
             let params: Vec<SonarParams> = s.sonar.iter().map(sonar).collect();
             let ports: Vec<std::path::PathBuf> = (0..params.len())
                 .map(|i| std::path::PathBuf::from(format!("/tmp/sonar-{i}")))
@@ -448,9 +428,8 @@ mod tests {
                 overrides: s.daemon.clone(),
             };
             let text = setup.config_toml().unwrap();
-            let config =
-                umbrad::config::Config::parse(&text, Path::new("/tmp/x.toml"), Path::new("/tmp"))
-                    .unwrap_or_else(|e| panic!("{name}: {e}\n{text}"));
+            let config = Config::parse(&text, Path::new("/tmp/x.toml"), Path::new("/tmp"))
+                .unwrap_or_else(|e| panic!("{name}: {e}\n{text}"));
             let (r, _) = config.navigation().unwrap();
             assert_eq!(r.waypoint.len(), s.route.waypoint.len(), "{name}");
             assert_eq!(

@@ -433,27 +433,14 @@ mod tests {
 
     #[test]
     fn a_pty_or_a_file_has_no_low_latency_setting_and_says_so() {
-        let (mut master, mut slave) = (0, 0);
-        // SAFETY: openpty writes two fds into the integers we own; name, termios and winsize
-        // may be null.
-        let rc = unsafe {
-            libc::openpty(
-                &mut master,
-                &mut slave,
-                std::ptr::null_mut(),
-                std::ptr::null(),
-                std::ptr::null(),
-            )
-        };
-        assert_eq!(rc, 0, "openpty: {}", io::Error::last_os_error());
-        assert_eq!(set_low_latency(slave), low_latency::UNSUPPORTED);
-        // SAFETY: both fds came from openpty above and are closed once.
-        unsafe {
-            libc::close(slave);
-            libc::close(master);
-        }
-        let file = std::fs::File::open("/dev/null").unwrap();
         use std::os::fd::AsRawFd;
+        let pty = crate::pty::Pty::open().unwrap();
+        assert_eq!(
+            set_low_latency(pty.slave().as_raw_fd()),
+            low_latency::UNSUPPORTED
+        );
+        drop(pty);
+        let file = std::fs::File::open("/dev/null").unwrap();
         assert_eq!(set_low_latency(file.as_raw_fd()), low_latency::UNSUPPORTED);
     }
 

@@ -403,48 +403,14 @@ mod tests {
     use crate::device::{Backoff, DeviceTracker, SerialPort};
     use umbra_msg::device_state;
 
-    /// A pty: the master's fd, the slave's, and the slave's path.
-    fn pty() -> (OwnedFd, OwnedFd, std::path::PathBuf) {
-        let (mut master, mut slave) = (0, 0);
-        // SAFETY: openpty writes two fds into the integers we own; name, termios and winsize
-        // may be null.
-        let rc = unsafe {
-            libc::openpty(
-                &mut master,
-                &mut slave,
-                std::ptr::null_mut(),
-                std::ptr::null(),
-                std::ptr::null(),
-            )
-        };
-        assert_eq!(rc, 0, "openpty: {}", io::Error::last_os_error());
-        // SAFETY: both fds came from openpty and are owned by nothing else.
-        let (master, slave) =
-            unsafe { (OwnedFd::from_raw_fd(master), OwnedFd::from_raw_fd(slave)) };
-        let path = std::fs::read_link(format!("/proc/self/fd/{}", {
-            use std::os::fd::AsRawFd;
-            slave.as_raw_fd()
-        }))
-        .unwrap();
-        (master, slave, path)
-    }
-
-    fn write(fd: &OwnedFd, bytes: &[u8]) {
-        use std::os::fd::AsRawFd;
-        // SAFETY: writes `bytes`, which we own, to the master fd we own.
-        let n = unsafe { libc::write(fd.as_raw_fd(), bytes.as_ptr().cast(), bytes.len()) };
-        assert_eq!(n, bytes.len() as isize);
-    }
-
     #[test]
     fn a_wait_returns_the_bytes_read_the_deadline_the_stop_and_a_lost_port() {
         let runtime = tokio::runtime::Builder::new_current_thread()
             .enable_io()
             .build()
             .unwrap();
-        // The slave's own fd is kept until the port has opened its own, so that the pty is
-        // never without a slave in between.
-        let (master, slave, path) = pty();
+        let pty = crate::pty::Pty::open().unwrap();
+        let path = pty.path().to_path_buf();
         // The tracker's own state is what is looked at here, not its reports.
         let inbox = Inbox::new(|_: crate::device::DeviceReport| {});
         let mut tracker = DeviceTracker::new(0, "gps", 1, &path, inbox);
@@ -455,7 +421,6 @@ mod tests {
             let mut waiter = Waiter::new(Arc::clone(&stop), None).unwrap();
             assert!(port.reopen_if_due(&mut tracker));
             assert_eq!(tracker.state(), device_state::OPEN);
-            drop(slave);
             let mut buf = [0u8; 64];
             // Nothing to read: the wait ends at its deadline, not before.
             let until_ns = clock::now_ns() + 20_000_000;
@@ -463,7 +428,7 @@ mod tests {
             assert_eq!(woke, Woke::Timeout);
             assert!(clock::now_ns() >= until_ns);
             // Bytes end it with the bytes.
-            write(&master, b"$GPGGA");
+            std::io::Write::write_all(&mut pty.master(), b"$GPGGA").unwrap();
             let far_ns = clock::now_ns() + 10_000_000_000;
             let woke = one_wait(&mut waiter, &mut port, &mut tracker, &mut buf, far_ns).await;
             let Woke::Read {
@@ -485,7 +450,7 @@ mod tests {
         let stop = Arc::new(Wake::new().unwrap());
         runtime.block_on(async {
             let mut waiter = Waiter::new(stop, None).unwrap();
-            drop(master);
+            drop(pty);
             let mut buf = [0u8; 64];
             let far_ns = clock::now_ns() + 10_000_000_000;
             let woke = one_wait(&mut waiter, &mut port, &mut tracker, &mut buf, far_ns).await;
