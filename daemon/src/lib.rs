@@ -1,15 +1,19 @@
 //! umbrad, the umbra positioning daemon, as a library: `main.rs` parses arguments, sets up
 //! logging and signals, and calls [`run`] or [`core::replay`]; tests call them in-process too.
 //!
-//! Shape: device tasks own their devices and send what happens on them over one channel to
-//! the core loop ([`core`]), a dispatcher that hands each [`CoreEvent`] to its domain ([`gps`],
-//! [`sonar`], [`laser`]) and publishes what they produce on the [`bus::Bus`] (iceoryx2 ports
-//! are not `Send`, so the core runs on the thread that calls [`run`]). Every event can be
-//! written to a [`record`] and replayed through the same core. One shutdown signal reaches
-//! every task.
+//! Shape: device threads and tasks own their devices and send what happens on them over one
+//! channel to the core loop ([`core`]), a dispatcher that hands each [`CoreEvent`] to its
+//! domain ([`gps`], [`sonar`], [`laser`], [`fusion`], [`nav`]) and publishes what they produce
+//! on the [`bus::Bus`] (iceoryx2 ports are not `Send`, so the core runs on the thread that
+//! calls [`run`]). What the core steps on and hands out is the [`contract`], at the bottom of
+//! the imports. The serial devices (the GPS receiver, the sonar ports) each run on a thread
+//! with a tokio runtime of its own ([`device`]'s shell), which also publishes their samples
+//! the moment they complete. Every event can be written to a [`record`] and replayed through
+//! the same core. One shutdown signal reaches every task.
 //!
-//! The daemon publishes every topic but one: it subscribes to `frames`, camera frames from
-//! another process, on a thread of its own (`laser::source::bus`).
+//! The daemon subscribes to three topics other processes publish: `frames` (camera frames,
+//! `laser::source::bus`), `odometry` and `imu` ([`fusion`]'s followers), each on a thread of
+//! its own; in lockstep also the simulator's `sim_clock` ([`clock`]).
 //!
 //! Position geometry is [`geo`]'s: WGS84, ECEF and the local east-north-up plane, with the
 //! bearings, distances and leg offsets that navigation computes in it.

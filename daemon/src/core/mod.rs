@@ -26,7 +26,7 @@ use crate::fusion::Fusion;
 use crate::gps::Receiver;
 use crate::laser::views::Views;
 use crate::laser::Cameras;
-use crate::nav::{Nav, ReceiverRoute};
+use crate::nav::Nav;
 use crate::sonar::Array;
 use devices::DeviceTable;
 
@@ -248,16 +248,7 @@ impl Core {
         }
         // The receiver's samples, each followed by the guidance it gives. Several epochs in
         // one read share the receiver's route as the last of them left it.
-        let route = gps
-            .as_ref()
-            .and_then(Receiver::route)
-            .map(|r| ReceiverRoute {
-                valid: r.valid,
-                destination: r.destination.as_str().to_string(),
-                lat_deg: r.dest_lat_deg.unwrap_or(f64::NAN),
-                lon_deg: r.dest_lon_deg.unwrap_or(f64::NAN),
-                arrived: r.arrived,
-            });
+        let route = gps.as_ref().and_then(Receiver::route);
         // The fix goes out first: fusion and guidance must not delay it. With fusion,
         // guidance steers by the fused position; the fix still brings the receiver's route.
         for (fix, first) in fixes.drain(..) {

@@ -256,12 +256,13 @@ impl Timer {
                     std::mem::size_of::<u64>(),
                 )
             };
+            // Fired, or not yet (re-armed since it last fired): either way the next expiry is
+            // a new edge, so the readiness is cleared now rather than by a read that fails.
+            guard.clear_ready();
             if n == std::mem::size_of::<u64>() as isize {
                 self.armed_ns = None;
                 return Poll::Ready(());
             }
-            // Not yet (re-armed since it last fired): wait for the next edge.
-            guard.clear_ready();
         }
     }
 }

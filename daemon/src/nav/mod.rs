@@ -32,6 +32,7 @@ use umbra_msg::{heading_source, ObstacleState};
 
 use crate::geo::{along_track_m, angle_diff_deg, bearing_deg, cross_track_m, distance_m};
 use crate::geo::{EnuFrame, Geodetic};
+use crate::gps::epoch::RouteStatus;
 use avoid::{Action, Avoidance, ObstacleView, Side, Tuning};
 use config::{GuidanceSection, RouteSection, SonarFallback};
 use heading::{Heading, HeadingSelector};
@@ -47,21 +48,6 @@ const SLOW_TURN_DEG: f64 = 30.0;
 /// A horizontal 1σ (largest axis) times this is the radius that holds 95% of the error (the
 /// chi-square quantile of 2 degrees of freedom, 5.99, square-rooted).
 const SIGMA_TO_95_RADIUS: f64 = 2.4477;
-
-/// The receiver's active route at one epoch (from RMB), as navigation needs it.
-#[derive(Debug, Clone, PartialEq)]
-pub struct ReceiverRoute {
-    /// RMB says its data is valid.
-    pub valid: bool,
-    /// The destination's ID.
-    pub destination: String,
-    /// The destination, degrees.
-    pub lat_deg: f64,
-    /// The destination, degrees.
-    pub lon_deg: f64,
-    /// The receiver says the destination is reached.
-    pub arrived: bool,
-}
 
 /// The position guidance works from.
 #[derive(Debug, Clone, Copy)]
@@ -256,7 +242,7 @@ impl Nav {
     }
 
     /// A `gps` sample was published (with the receiver's route at that epoch, from RMB).
-    pub fn gps(&mut self, fix: &GpsFix, receiver: Option<&ReceiverRoute>) -> Guidance {
+    pub fn gps(&mut self, fix: &GpsFix, receiver: Option<&RouteStatus>) -> Guidance {
         let now = fix.header.mono_ns;
         self.fixed = if fix.usable == 1 && fix.lat_deg.is_finite() && fix.lon_deg.is_finite() {
             Fixed::Usable(Position {
@@ -288,7 +274,7 @@ impl Nav {
 
     /// The receiver's route at a `gps` sample, when guidance steers by the fused position:
     /// with `follow_receiver`, a new destination or an arrival flag moves the route on.
-    pub fn receiver(&mut self, fix: &GpsFix, receiver: Option<&ReceiverRoute>) {
+    pub fn receiver(&mut self, fix: &GpsFix, receiver: Option<&RouteStatus>) {
         if self.follow_receiver && fix.unusable_reason != reason::STALE {
             self.follow(receiver);
         }
@@ -415,16 +401,19 @@ impl Nav {
 
     /// Takes the receiver's route: a new destination becomes the active waypoint (the one
     /// before it reached); the receiver's arrival flag reaches it.
-    fn follow(&mut self, receiver: Option<&ReceiverRoute>) {
-        let Some(r) =
-            receiver.filter(|r| r.valid && r.lat_deg.is_finite() && r.lon_deg.is_finite())
+    fn follow(&mut self, receiver: Option<&RouteStatus>) {
+        let Some(r) = receiver.filter(|r| r.valid) else {
+            return;
+        };
+        let finite = |v: Option<f64>| v.filter(|v| v.is_finite());
+        let (Some(lat_deg), Some(lon_deg)) = (finite(r.dest_lat_deg), finite(r.dest_lon_deg))
         else {
             return;
         };
         let waypoint = Waypoint {
-            name: r.destination.clone(),
-            lat_deg: r.lat_deg,
-            lon_deg: r.lon_deg,
+            name: r.destination.as_str().to_string(),
+            lat_deg,
+            lon_deg,
             radius_m: None,
         };
         let active = self.route.get_or_insert_with(|| Active {
@@ -434,9 +423,10 @@ impl Nav {
             origin: None,
             receiver: true,
         });
-        let current = active.waypoints.last().filter(|w| {
-            w.name == waypoint.name && w.lat_deg == r.lat_deg && w.lon_deg == r.lon_deg
-        });
+        let current = active
+            .waypoints
+            .last()
+            .filter(|w| w.name == waypoint.name && w.lat_deg == lat_deg && w.lon_deg == lon_deg);
         if current.is_none() {
             if let Some(last) = active.reached.last_mut() {
                 *last = true;

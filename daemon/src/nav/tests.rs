@@ -5,6 +5,7 @@ use umbra_msg::{obstacle_flags, obstacle_level, reason, GpsFix, ObstacleSector, 
 use super::config::{GuidanceSection, RouteSection, SonarFallback, WaypointEntry};
 use super::*;
 use crate::geo::{Enu, EnuFrame, Geodetic};
+use crate::gps::epoch::WaypointId;
 
 const S: u64 = 1_000_000_000;
 
@@ -421,12 +422,13 @@ fn the_receivers_route_is_followed_through_rmb() {
     };
     let mut n = Nav::new(&route, &GuidanceSection::default(), false);
     let dest = at(0.0, 50.0);
-    let rmb = |name: &str, p: Geodetic, arrived: bool| ReceiverRoute {
+    let rmb = |name: &str, p: Geodetic, arrived: bool| RouteStatus {
         valid: true,
-        destination: name.to_string(),
-        lat_deg: p.lat_deg,
-        lon_deg: p.lon_deg,
+        destination: WaypointId::new(name.as_bytes()),
+        dest_lat_deg: Some(p.lat_deg),
+        dest_lon_deg: Some(p.lon_deg),
         arrived,
+        ..RouteStatus::default()
     };
     let g = n.gps(&fix(S, origin(), 0.0), None);
     assert_eq!(g.command, cmd::NO_ROUTE);
