@@ -182,24 +182,26 @@ impl<T: Topic> OwnPublisher<T> {
         self.publisher.publish(&sample);
     }
 
-    /// Connects new subscribers (which hands them the current sample), when that is due.
-    pub(crate) fn refresh(&mut self, now_ns: u64) {
-        if now_ns >= self.refresh_at_ns {
-            self.publisher.update_connections();
-            self.refresh_at_ns = now_ns + self.refresh_ns;
-        }
-    }
-
     /// When the next refresh is due, ns.
     pub(crate) fn refresh_at_ns(&self) -> u64 {
         self.refresh_at_ns
     }
+}
 
+impl<T: Topic> crate::device::Publisher for OwnPublisher<T> {
     /// Work that may wait for a wake with nothing to publish: new subscribers connected, the
     /// next sample loaned.
-    pub(crate) fn idle(&mut self, now_ns: u64) {
+    fn idle(&mut self, now_ns: u64) {
         self.refresh(now_ns);
         self.publisher.prepare();
+    }
+
+    /// Connects new subscribers (which hands them the current sample), when that is due.
+    fn refresh(&mut self, now_ns: u64) {
+        if now_ns >= self.refresh_at_ns {
+            self.publisher.update_connections();
+            self.refresh_at_ns = now_ns + self.refresh_ns;
+        }
     }
 }
 

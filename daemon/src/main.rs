@@ -59,98 +59,21 @@ enum Command {
     /// sigma_position_mm, sigma_rotation_deg, covariance, rms_px, noise_px, matches, seen`).
     /// Exit 0 when every image was read (solved or refused), 1 when one could not be read, 78
     /// for a bad rig, 64 for a bad --observer-prior or several IMAGEs with an observer.
-    LaserSolve {
-        /// The rig file (camera intrinsics and laser beams; see config/rigs/).
-        #[arg(long, value_name = "RIG.toml")]
-        rig: PathBuf,
-        /// PGM (P5, 8-bit) or PNG (8-bit gray or RGB) images.
-        #[arg(required = true, value_name = "IMAGE")]
-        images: Vec<PathBuf>,
-        /// The observing camera's rig (a camera without lasers; see
-        /// config/rigs/example-observer.toml).
-        #[arg(long, value_name = "RIG.toml", requires = "observer_image")]
-        observer_rig: Option<PathBuf>,
-        /// The observing camera's image of the same spots, taken with IMAGE.
-        #[arg(long, value_name = "IMAGE", requires = "observer_rig")]
-        observer_image: Option<PathBuf>,
-        /// Where the observer is expected, in the observed camera's frame: position (mm) and
-        /// rotation (unit quaternion), `X,Y,Z,QX,QY,QZ,QW`. Without it every matching of spots
-        /// to beams is tried (a regular pattern of beams may then be ambiguous).
-        #[arg(long, value_name = "X,Y,Z,QX,QY,QZ,QW", requires = "observer_rig")]
-        observer_prior: Option<String>,
-    },
+    LaserSolve(cmd::laser_solve::Args),
     /// Replay a record (`--record`) through the same core, with time taken only from the
     /// record: on the bus as the live daemon published it (for `umbractl watch` and any
     /// client), or as JSON lines (`--dump`). Exit 0 when replayed (also when the record was cut
     /// short: a warning says where), 65 when the file is not an umbra record of this version,
     /// 66 when it cannot be read, 78 when its configuration is invalid, 64 for a bad --speed,
     /// --domain or --root, 1 when the bus cannot be opened.
-    Replay {
-        /// The record file.
-        #[arg(value_name = "PATH")]
-        path: PathBuf,
-        /// Play at this multiple of the recorded speed.
-        #[arg(long, value_name = "X", default_value_t = 1.0, conflicts_with = "max")]
-        speed: f64,
-        /// Play as fast as the CPU allows.
-        #[arg(long)]
-        max: bool,
-        /// Print every output sample as one JSON line (the fields of `umbractl --format
-        /// json`, with `topic`) instead of publishing on the bus; always as fast as possible.
-        #[arg(long, conflicts_with_all = ["speed", "max"])]
-        dump: bool,
-        /// Write the recorded camera frames (`--record-frames`) to DIR instead of replaying:
-        /// `cam<ID>-<N>-<mono_ns>.pgm` (gray; YUYV as its luma) or `.png` (RGB), and each
-        /// camera's rig as `cam<ID>.rig.toml`, for `umbrad laser-solve --rig`.
-        #[arg(long, value_name = "DIR", conflicts_with_all = ["speed", "max", "dump"])]
-        frames: Option<PathBuf>,
-        /// Publish in this bus domain instead of the recorded configuration's.
-        #[arg(long, value_name = "NAME")]
-        domain: Option<String>,
-        /// The iceoryx2 root directory of that bus instead of the recorded configuration's.
-        #[arg(long, value_name = "DIR")]
-        root: Option<PathBuf>,
-    },
+    Replay(cmd::replay::Args),
 }
 
 fn main() -> ExitCode {
     let args = Args::parse();
     match &args.command {
-        Some(Command::LaserSolve {
-            rig,
-            images,
-            observer_rig,
-            observer_image,
-            observer_prior,
-        }) => {
-            return match (observer_rig, observer_image) {
-                (Some(o), Some(i)) => {
-                    cmd::laser_solve::pair(rig, images, o, i, observer_prior.as_deref())
-                }
-                _ => cmd::laser_solve::solve(rig, images),
-            }
-        }
-        Some(Command::Replay {
-            path,
-            speed,
-            max,
-            dump,
-            frames,
-            domain,
-            root,
-        }) => {
-            return cmd::replay::run(
-                path,
-                cmd::replay::Options {
-                    speed: *speed,
-                    max: *max,
-                    dump: *dump,
-                    frames: frames.clone(),
-                    domain: domain.clone(),
-                    root: root.clone(),
-                },
-            );
-        }
+        Some(Command::LaserSolve(args)) => return cmd::laser_solve::run(args),
+        Some(Command::Replay(args)) => return cmd::replay::run(args),
         None => {}
     }
     let config = match Config::load(&args.config) {

@@ -19,7 +19,7 @@ mod frames;
 #[cfg(feature = "json")]
 pub mod json;
 mod payload;
-mod time;
+pub mod time;
 
 pub use bus::{
     create_node, open_event, open_publish_subscribe, remove_domain, validate_domain, BusConfig,

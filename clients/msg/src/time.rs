@@ -1,4 +1,5 @@
-//! Time formatting for bus times (no feature needed: text output shows times too).
+//! Time formatting for bus times (no feature needed: text output shows times too), and the
+//! civil-date arithmetic it rests on, which the daemon and the simulator use too.
 
 use crate::UTC_UNKNOWN;
 
@@ -21,10 +22,24 @@ pub fn iso8601_utc_ms(utc_ns: i64) -> Option<String> {
     ))
 }
 
-/// Howard Hinnant's `civil_from_days`: the proleptic Gregorian (year, month, day) of a day
-/// count since 1970-01-01. Exact for every i64 nanosecond time (years 1677..=2262), and far
-/// beyond; see <https://howardhinnant.github.io/date_algorithms.html#civil_from_days>.
-fn civil_from_days(days: i64) -> (i64, u32, u32) {
+/// Civil dates: the proleptic Gregorian calendar's (year, month, day) and days since
+/// 1970-01-01, both ways (Howard Hinnant's algorithms, exact for every `i64` day count a year
+/// fits in; see <https://howardhinnant.github.io/date_algorithms.html>).
+/// Days since 1970-01-01 of the date `y`-`m`-`d` (month 1..=12, day from 1).
+pub fn days_from_civil(y: i64, m: u32, d: u32) -> i64 {
+    let (m, d) = (i64::from(m), i64::from(d));
+    let y = if m <= 2 { y - 1 } else { y };
+    let era = y.div_euclid(400);
+    let yoe = y - era * 400; // year of era, [0, 399]
+    let mp = (m + 9) % 12; // month from March, [0, 11]
+    let doy = (153 * mp + 2) / 5 + d - 1; // day of year from March 1st, [0, 365]
+    let doe = yoe * 365 + yoe / 4 - yoe / 100 + doy; // day of era, [0, 146096]
+    era * 146_097 + doe - 719_468
+}
+
+/// The date (year, month 1..=12, day from 1) of a day count since 1970-01-01: the inverse of
+/// [`days_from_civil`].
+pub fn civil_from_days(days: i64) -> (i64, u32, u32) {
     let z = days + 719_468;
     let era = z.div_euclid(146_097);
     let doe = z.rem_euclid(146_097); // day of era, [0, 146096]
@@ -94,6 +109,50 @@ mod tests {
                 if m > 12 {
                     m = 1;
                     y += 1;
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn day_counts_of_known_dates() {
+        assert_eq!(days_from_civil(1970, 1, 1), 0);
+        assert_eq!(days_from_civil(2000, 3, 1), 11_017);
+        assert_eq!(days_from_civil(1969, 12, 31), -1);
+        assert_eq!(civil_from_days(0), (1970, 1, 1));
+        assert_eq!(civil_from_days(-1), (1969, 12, 31));
+        assert_eq!(civil_from_days(11_016), (2000, 2, 29));
+        assert_eq!(civil_from_days(2_932_896), (9999, 12, 31));
+    }
+
+    #[test]
+    fn dates_and_day_counts_are_inverses() {
+        for day in [-1, 0, 365, 10_957, 20_619, 36_524] {
+            let (y, m, d) = civil_from_days(day);
+            assert_eq!(days_from_civil(y, m, d), day);
+        }
+    }
+
+    #[test]
+    fn day_counts_match_a_day_by_day_walk() {
+        let leap = |y: i64| (y % 4 == 0 && y % 100 != 0) || y % 400 == 0;
+        let in_month = |y, m| match m {
+            2 if leap(y) => 29,
+            2 => 28,
+            4 | 6 | 9 | 11 => 30,
+            _ => 31,
+        };
+        let (mut y, mut m, mut d) = (1896, 1, 1);
+        let mut days = days_from_civil(y, m, d);
+        while y < 2104 {
+            assert_eq!(civil_from_days(days), (y, m, d), "day {days}");
+            assert_eq!(days_from_civil(y, m, d), days);
+            days += 1;
+            d += 1;
+            if d > in_month(y, m) {
+                (d, m) = (1, m + 1);
+                if m > 12 {
+                    (m, y) = (1, y + 1);
                 }
             }
         }

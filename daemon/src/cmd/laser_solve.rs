@@ -6,8 +6,45 @@ use std::process::ExitCode;
 
 use super::{EX_CONFIG, EX_USAGE};
 
+/// What `umbrad laser-solve` was asked for (its arguments).
+#[derive(Debug, clap::Args)]
+pub(crate) struct Args {
+    /// The rig file (camera intrinsics and laser beams; see config/rigs/).
+    #[arg(long, value_name = "RIG.toml")]
+    pub rig: PathBuf,
+    /// PGM (P5, 8-bit) or PNG (8-bit gray or RGB) images.
+    #[arg(required = true, value_name = "IMAGE")]
+    pub images: Vec<PathBuf>,
+    /// The observing camera's rig (a camera without lasers; see
+    /// config/rigs/example-observer.toml).
+    #[arg(long, value_name = "RIG.toml", requires = "observer_image")]
+    pub observer_rig: Option<PathBuf>,
+    /// The observing camera's image of the same spots, taken with IMAGE.
+    #[arg(long, value_name = "IMAGE", requires = "observer_rig")]
+    pub observer_image: Option<PathBuf>,
+    /// Where the observer is expected, in the observed camera's frame: position (mm) and
+    /// rotation (unit quaternion), `X,Y,Z,QX,QY,QZ,QW`. Without it every matching of spots
+    /// to beams is tried (a regular pattern of beams may then be ambiguous).
+    #[arg(long, value_name = "X,Y,Z,QX,QY,QZ,QW", requires = "observer_rig")]
+    pub observer_prior: Option<String>,
+}
+
+/// Runs `umbrad laser-solve`: one camera's images, or an image pair with an observer.
+pub(crate) fn run(args: &Args) -> ExitCode {
+    match (&args.observer_rig, &args.observer_image) {
+        (Some(o), Some(i)) => pair(
+            &args.rig,
+            &args.images,
+            o,
+            i,
+            args.observer_prior.as_deref(),
+        ),
+        _ => solve(&args.rig, &args.images),
+    }
+}
+
 /// `umbrad laser-solve RIG IMAGE...`: one JSON object per image, its plane or why none.
-pub(crate) fn solve(rig: &Path, images: &[PathBuf]) -> ExitCode {
+fn solve(rig: &Path, images: &[PathBuf]) -> ExitCode {
     use std::io::Write as _;
     let rig = match umbrad::laser::Rig::load(rig) {
         Ok(rig) => rig,
@@ -44,7 +81,7 @@ pub(crate) fn solve(rig: &Path, images: &[PathBuf]) -> ExitCode {
 /// `laser-solve` for an image pair: the observed camera's image, then the observer's.
 /// `umbrad laser-solve RIG IMAGE --observer-rig R --observer-image I [--observer-prior P]`:
 /// the plane seen by the camera and its observer together.
-pub(crate) fn pair(
+fn pair(
     rig: &std::path::Path,
     images: &[PathBuf],
     observer_rig: &std::path::Path,

@@ -15,34 +15,49 @@ use crate::{init_logging, runtime, shutdown_signal};
 
 use super::{EX_CANTCREAT, EX_CONFIG, EX_DATAERR, EX_NOINPUT, EX_USAGE};
 
-/// What `umbrad replay` was asked for.
-pub(crate) struct Options {
-    /// `--speed`: times the record's own pace.
+/// What `umbrad replay` was asked for (its arguments).
+#[derive(Debug, clap::Args)]
+pub(crate) struct Args {
+    /// The record file.
+    #[arg(value_name = "PATH")]
+    pub path: PathBuf,
+    /// Play at this multiple of the recorded speed.
+    #[arg(long, value_name = "X", default_value_t = 1.0, conflicts_with = "max")]
     pub speed: f64,
-    /// `--max`: as fast as it goes.
+    /// Play as fast as the CPU allows.
+    #[arg(long)]
     pub max: bool,
-    /// `--dump`: JSON lines on stdout instead of the bus.
+    /// Print every output sample as one JSON line (the fields of `umbractl --format
+    /// json`, with `topic`) instead of publishing on the bus; always as fast as possible.
+    #[arg(long, conflicts_with_all = ["speed", "max"])]
     pub dump: bool,
-    /// `--frames DIR`: the recorded frames as images in DIR instead.
+    /// Write the recorded camera frames (`--record-frames`) to DIR instead of replaying:
+    /// `cam<ID>-<N>-<mono_ns>.pgm` (gray; YUYV as its luma) or `.png` (RGB), and each
+    /// camera's rig as `cam<ID>.rig.toml`, for `umbrad laser-solve --rig`.
+    #[arg(long, value_name = "DIR", conflicts_with_all = ["speed", "max", "dump"])]
     pub frames: Option<PathBuf>,
-    /// `--domain`: the bus domain.
+    /// Publish in this bus domain instead of the recorded configuration's.
+    #[arg(long, value_name = "NAME")]
     pub domain: Option<String>,
-    /// `--root`: the bus's root directory.
+    /// The iceoryx2 root directory of that bus instead of the recorded configuration's.
+    #[arg(long, value_name = "DIR")]
     pub root: Option<PathBuf>,
 }
 
-/// Runs `umbrad replay` on the record at `path`.
-pub(crate) fn run(path: &Path, options: Options) -> ExitCode {
-    let Options {
+/// Runs `umbrad replay`.
+pub(crate) fn run(args: &Args) -> ExitCode {
+    let Args {
+        path,
         speed,
         max,
         dump,
         frames,
         domain,
         root,
-    } = options;
+    } = args;
+    let (speed, max, dump) = (*speed, *max, *dump);
     if let Some(dir) = frames {
-        return export_frames(path, &dir);
+        return export_frames(path, dir);
     }
     if !(speed.is_finite() && speed > 0.0 && speed <= 1e6) {
         eprintln!("umbrad: replay: --speed must be above 0 and at most 1e6 (got {speed})");
@@ -52,7 +67,11 @@ pub(crate) fn run(path: &Path, options: Options) -> ExitCode {
     let target = if dump {
         ReplayTarget::Dump
     } else {
-        ReplayTarget::Bus { domain, root, pace }
+        ReplayTarget::Bus {
+            domain: domain.clone(),
+            root: root.clone(),
+            pace,
+        }
     };
     replay(path, target)
 }

@@ -29,7 +29,9 @@ pub use serial::{
     lower_latency_timer, open_serial, path_changed, set_low_latency, DeviceIdentity, OpenError,
     OpenPort, PortLatency, PortRead, SerialPort,
 };
-pub(crate) use shell::{DeviceThread, Io, Lane, Role, Shell, ThreadError, ThreadPort, Work};
+pub(crate) use shell::{
+    DeviceThread, Io, Lane, Publisher, Role, Shell, ThreadError, ThreadPort, Work,
+};
 pub use wait::{ClockAnswer, ClockSteps, ThreadClock, Wake};
 
 /// Counter-only reports are sent at most this often; state changes go out at once.

@@ -63,12 +63,18 @@ pub(crate) trait Lane {
     fn input(&mut self, port: u8, input: &PortInput);
     /// When the domain next has something to do with nothing read (daemon clock, ns).
     fn next_deadline_ns(&self) -> Option<u64>;
+    /// The lane's publisher.
+    fn out(&mut self) -> &mut dyn Publisher;
+    /// When its next connection refresh is due (daemon clock, ns).
+    fn refresh_at_ns(&self) -> u64;
+}
+
+/// A lane's publisher, as the shell keeps it between samples.
+pub(crate) trait Publisher {
     /// A wake that published nothing: the next sample is loaned ahead.
     fn idle(&mut self, now_ns: u64);
     /// New subscribers are connected, when that is due.
     fn refresh(&mut self, now_ns: u64);
-    /// When that is next due (daemon clock, ns).
-    fn refresh_at_ns(&self) -> u64;
 }
 
 /// One port of a device thread: its link to the core, and the serial port behind it (none for
@@ -120,7 +126,7 @@ impl<L: Lane> Io<'_, L> {
         link.received(bytes, mono_ns);
         if !published {
             if let Some(lane) = self.lane.as_mut() {
-                lane.idle(mono_ns);
+                lane.out().idle(mono_ns);
             }
         }
     }
@@ -178,7 +184,7 @@ impl<W: Work> Shell<W> {
             let (mut io, work) = self.io();
             work.due(now_ns, &mut io);
             if let Some(lane) = &mut self.lane {
-                lane.refresh(now_ns);
+                lane.out().refresh(now_ns);
             }
             self.housekeeping(now_ns);
             for i in 0..self.ports.len() {
@@ -262,7 +268,7 @@ impl<W: Work> Shell<W> {
             self.ports[i].link.housekeeping();
         }
         if let Some(lane) = &mut self.lane {
-            lane.idle(now_ns);
+            lane.out().idle(now_ns);
         }
     }
 

@@ -32,8 +32,8 @@ use super::config::{GpsSection, GpsSource};
 use crate::bus::{OwnPublisher, PublishError};
 use crate::clock;
 use crate::device::{
-    Backoff, DeviceRegistry, DeviceThread, Inbox, Io, Lane, PortInput, PortLink, PortTraffic, Role,
-    SerialPort, Shell, ThreadError, ThreadPort, Work,
+    Backoff, DeviceRegistry, DeviceThread, Inbox, Io, Lane, PortInput, PortLink, PortTraffic,
+    Publisher, Role, SerialPort, Shell, ThreadError, ThreadPort, Work,
 };
 use crate::gps::epoch::EpochAssembler;
 use crate::gps::nmea::Decoder;
@@ -125,12 +125,8 @@ impl Lane for GpsLane {
         self.receiver.next_deadline_ns()
     }
 
-    fn idle(&mut self, now_ns: u64) {
-        self.out.idle(now_ns);
-    }
-
-    fn refresh(&mut self, now_ns: u64) {
-        self.out.refresh(now_ns);
+    fn out(&mut self) -> &mut dyn Publisher {
+        &mut self.out
     }
 
     fn refresh_at_ns(&self) -> u64 {

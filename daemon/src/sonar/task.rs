@@ -37,8 +37,8 @@ use super::maxbotix::BAUD as SERIAL_BAUD;
 use super::{Array, SequencingMode};
 use crate::bus::{OwnPublisher, PublishError};
 use crate::device::{
-    Backoff, DeviceRegistry, DeviceThread, Inbox, Io, Lane, PortInput, PortLink, PortTraffic, Role,
-    SerialPort, Shell, ThreadError, ThreadPort, Work,
+    Backoff, DeviceRegistry, DeviceThread, Inbox, Io, Lane, PortInput, PortLink, PortTraffic,
+    Publisher, Role, SerialPort, Shell, ThreadError, ThreadPort, Work,
 };
 
 /// Starts the sonar ports' thread, with their trackers from `registry`: the bridge alone when
@@ -158,12 +158,8 @@ impl Lane for SonarLane {
         self.array.next_deadline_ns()
     }
 
-    fn idle(&mut self, now_ns: u64) {
-        self.out.idle(now_ns);
-    }
-
-    fn refresh(&mut self, now_ns: u64) {
-        self.out.refresh(now_ns);
+    fn out(&mut self) -> &mut dyn Publisher {
+        &mut self.out
     }
 
     fn refresh_at_ns(&self) -> u64 {
