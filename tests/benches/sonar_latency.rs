@@ -12,13 +12,13 @@
 //!
 //! ```sh
 //! cargo build --release -p umbrad
-//! cargo bench -p umbra-tests --bench sonar_latency -- [--cycles N]
+//! cargo bench -p umbra-tests --bench sonar_latency -- [--cycles N] [--umbrad PATH]
 //! ```
 
 use std::time::{Duration, Instant};
 
 use umbra_msg::{mono_now_ns, BusConfig, Client, ObstacleState};
-use umbra_tests::{start_daemon, Pty, Scratch};
+use umbra_tests::{start_daemon, start_daemon_binary, Pty, Scratch};
 
 /// Gap between the head of a cycle and its last line, so that t0 marks one write only.
 const HEAD_GAP: Duration = Duration::from_millis(1);
@@ -53,6 +53,7 @@ fn print_row(name: &str, mut samples: Vec<u64>) {
 
 fn main() {
     let mut cycles = 250u32;
+    let mut umbrad = None;
     let mut args = std::env::args().skip(1);
     while let Some(arg) = args.next() {
         match arg.as_str() {
@@ -63,10 +64,20 @@ fn main() {
                     std::process::exit(64);
                 }
             },
+            // Another build of the daemon, to run side by side with this one.
+            "--umbrad" => match args.next().map(std::path::PathBuf::from) {
+                Some(path) if path.is_file() => umbrad = Some(path),
+                _ => {
+                    eprintln!("sonar_latency: --umbrad needs the path of a daemon binary");
+                    std::process::exit(64);
+                }
+            },
             // cargo bench passes --bench.
             "--bench" => {}
             other => {
-                eprintln!("sonar_latency: unknown argument {other:?}; usage: [--cycles N]");
+                eprintln!(
+                    "sonar_latency: unknown argument {other:?}; usage: [--cycles N] [--umbrad PATH]"
+                );
                 std::process::exit(64);
             }
         }
@@ -93,7 +104,10 @@ fn main() {
             link.display()
         ),
     );
-    let _daemon = start_daemon(&cfg);
+    let _daemon = match &umbrad {
+        Some(umbrad) => start_daemon_binary(umbrad, &cfg, &[]),
+        None => start_daemon(&cfg),
+    };
     let bus = BusConfig {
         domain: scratch.domain.clone(),
         root: scratch.dir.join("iox"),

@@ -428,10 +428,16 @@ pub fn start_daemon(config: &Path) -> Proc {
 
 /// Starts `umbrad --config FILE ARGS...` and waits until it logs that it is ready.
 pub fn start_daemon_with(config: &Path, args: &[&str]) -> Proc {
+    start_daemon_binary(&binary("umbrad"), config, args)
+}
+
+/// Starts the daemon binary `umbrad` (a build of another commit, for a benchmark's side by
+/// side run) with `--config FILE ARGS...` and waits until it logs that it is ready.
+pub fn start_daemon_binary(umbrad: &Path, config: &Path, args: &[&str]) -> Proc {
     let config = config.to_string_lossy();
     let mut all = vec!["--config", &config];
     all.extend_from_slice(args);
-    let mut daemon = Proc::spawn(&binary("umbrad"), &all, false);
+    let mut daemon = Proc::spawn(umbrad, &all, false);
     daemon.wait_for(Duration::from_secs(20), "umbrad ready", |l| {
         l.contains("ready")
     });
