@@ -622,6 +622,19 @@ impl Record {
 /// mapped, not read whole: it must not be shortened while it is replayed (a record still
 /// being written only grows, which is fine).
 pub fn read(path: &Path) -> Result<Record, ReadError> {
+    // Looked at before it is opened: opening a FIFO would wait for a writer.
+    let kind = std::fs::metadata(path).map_err(ReadError::Io)?.file_type();
+    if !kind.is_file() {
+        let what = if kind.is_dir() {
+            "a directory"
+        } else {
+            "not a regular file (a FIFO, a socket or a device)"
+        };
+        return Err(ReadError::Io(std::io::Error::new(
+            std::io::ErrorKind::InvalidInput,
+            format!("{what}, not a record"),
+        )));
+    }
     let file = File::open(path).map_err(ReadError::Io)?;
     if file.metadata().map_err(ReadError::Io)?.len() == 0 {
         return Err(ReadError::Invalid("an empty file".to_string()));

@@ -290,6 +290,21 @@ fn a_record_of_another_schema_or_no_record_is_refused_with_65() {
     assert_eq!(code, Some(66), "{err}");
     assert!(err.contains("/nonexistent/umbra.mcap"), "{err}");
 
+    // A directory, or a FIFO (which would block an open for ever), is not read at all.
+    let (code, _, err) = umbrad(&["replay", &scratch.dir.to_string_lossy(), "--dump"]);
+    assert_eq!(code, Some(66), "{err}");
+    assert!(err.contains("a directory, not a record"), "{err}");
+    let fifo = scratch.dir.join("fifo.mcap");
+    let c_path = std::ffi::CString::new(fifo.to_string_lossy().as_bytes()).unwrap();
+    // SAFETY: mkfifo reads the NUL-terminated path we own.
+    assert_eq!(unsafe { libc::mkfifo(c_path.as_ptr(), 0o600) }, 0);
+    let (code, _, err) = umbrad(&["replay", &fifo.to_string_lossy(), "--dump"]);
+    assert_eq!(code, Some(66), "{err}");
+    assert!(
+        err.contains("not a regular file") && err.contains("fifo.mcap"),
+        "{err}"
+    );
+
     let (code, _, err) = umbrad(&["replay", &path.to_string_lossy(), "--speed", "0"]);
     assert_eq!(code, Some(64), "{err}");
     assert!(err.contains("--speed"), "{err}");
