@@ -291,6 +291,14 @@ pub(crate) async fn run(
     stop(stop_tx, tasks).await;
     drop(gps_thread);
     drop(sonar_thread);
+    // What the device threads and tasks sent before they stopped: a device thread publishes
+    // before it tells the core, so its last samples may be out already. The core steps these
+    // too, so that the record holds the event behind every sample published.
+    while let Ok(event) = events.try_recv() {
+        if let LoopEvent::Core(event) = event {
+            step(&mut core, &mut bus, event);
+        }
+    }
     if let Some(recorder) = recorder {
         match recorder.finish() {
             Ok(events) => tracing::info!(events, "record closed"),
