@@ -884,6 +884,25 @@ fn check_cargo_target(
     Ok(())
 }
 
+/// Checks one command line against the binaries' `--help` or the workspace's cargo targets;
+/// `None` when it runs none of them.
+fn check_words(
+    helps: &mut Helps,
+    packages: &BTreeMap<String, PathBuf>,
+    words: &[String],
+) -> Option<Result<(), String>> {
+    Some(match invocation(words) {
+        Invocation::None => return None,
+        Invocation::Binary(bin, args) => check_invocation(helps, &bin, &args),
+        Invocation::CargoTarget {
+            package,
+            kind,
+            name,
+            args,
+        } => check_cargo_target(packages, &package, kind, &name, &args),
+    })
+}
+
 /// Every command line of a page's shell blocks checked; returns how many ran one of ours.
 fn check_commands(
     page: &Page,
@@ -913,15 +932,8 @@ fn check_commands(
         };
         for (line, text) in lines {
             for words in simple_commands(&text) {
-                let result = match invocation(&words) {
-                    Invocation::None => continue,
-                    Invocation::Binary(bin, args) => check_invocation(helps, &bin, &args),
-                    Invocation::CargoTarget {
-                        package,
-                        kind,
-                        name,
-                        args,
-                    } => check_cargo_target(packages, &package, kind, &name, &args),
+                let Some(result) = check_words(helps, packages, &words) else {
+                    continue;
                 };
                 checked += 1;
                 eprintln!("{}:{line}: {}", page.path.display(), words.join(" "));
@@ -944,15 +956,8 @@ fn check_commands(
             continue;
         }
         for words in simple_commands(span) {
-            let result = match invocation(&words) {
-                Invocation::None => continue,
-                Invocation::Binary(bin, args) => check_invocation(helps, &bin, &args),
-                Invocation::CargoTarget {
-                    package,
-                    kind,
-                    name,
-                    args,
-                } => check_cargo_target(packages, &package, kind, &name, &args),
+            let Some(result) = check_words(helps, packages, &words) else {
+                continue;
             };
             checked += 1;
             eprintln!(
